@@ -1,0 +1,43 @@
+//! One error type for the whole crate. Every message names the file, tensor or frame at fault.
+
+use std::path::{Path, PathBuf};
+
+/// Everything that can go wrong, from loading weights to running on the GPU.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// No GPU adapter is visible to wgpu at all.
+    #[error("no GPU adapter found (Vulkan, Metal or DX12); on Linux without a GPU install Mesa lavapipe: apt-get install mesa-vulkan-drivers")]
+    NoAdapter,
+    /// `--adapter NAME` (or `POSEFM_ADAPTER`) matched none of the adapters.
+    #[error("no GPU adapter matches '{wanted}'; available: {available}")]
+    AdapterNotFound { wanted: String, available: String },
+    /// The adapter refused to open a device.
+    #[error("could not open a device on adapter '{adapter}': {reason}")]
+    Device { adapter: String, reason: String },
+    /// A validation, out-of-memory or device-lost error reported by wgpu.
+    #[error("GPU error: {0}")]
+    Gpu(String),
+    /// A weights file that is unreadable, corrupt, or not the layout we expect.
+    #[error("{}: {msg}", path.display())]
+    Weights { path: PathBuf, msg: String },
+    /// An image that cannot be read or decoded.
+    #[error("{}: {msg}", path.display())]
+    Image { path: PathBuf, msg: String },
+    /// Reading or writing a file failed.
+    #[error("{}: {source}", path.display())]
+    Io { path: PathBuf, source: std::io::Error },
+    /// A caller-supplied value is out of range (sizes, intrinsics, sample counts).
+    #[error("{0}")]
+    Invalid(String),
+}
+
+impl Error {
+    pub(crate) fn weights(path: &Path, msg: impl Into<String>) -> Self {
+        Error::Weights { path: path.to_path_buf(), msg: msg.into() }
+    }
+    pub(crate) fn io(path: &Path, source: std::io::Error) -> Self {
+        Error::Io { path: path.to_path_buf(), source }
+    }
+}
+
+pub type Result<T> = std::result::Result<T, Error>;

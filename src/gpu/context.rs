@@ -1,0 +1,118 @@
+//! The GPU context: adapter choice, device with the adapter's own limits, and error capture so
+//! that wgpu validation or device loss becomes an `Error` instead of a panic.
+
+use std::sync::{Arc, Mutex};
+
+use crate::error::{Error, Result};
+
+/// Environment variable naming the adapter when no `--adapter` is given.
+pub const ADAPTER_ENV: &str = "POSEFM_ADAPTER";
+
+/// An opened GPU device and its queue.
+pub struct Gpu {
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    pub info: wgpu::AdapterInfo,
+    pub limits: wgpu::Limits,
+    pub features: wgpu::Features,
+    errors: Arc<Mutex<Vec<String>>>,
+}
+
+impl Gpu {
+    /// Opens the adapter whose name contains `name` (case-insensitive), else the one named by
+    /// `POSEFM_ADAPTER`, else the high-performance adapter.
+    pub fn new(name: Option<&str>) -> Result<Self> {
+        pollster::block_on(Self::open(name))
+    }
+
+    async fn open(name: Option<&str>) -> Result<Self> {
+        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+        let wanted = name.map(str::to_string).or_else(|| std::env::var(ADAPTER_ENV).ok().filter(|s| !s.is_empty()));
+        let adapter = match wanted {
+            Some(wanted) => {
+                let adapters = instance.enumerate_adapters(wgpu::Backends::all()).await;
+                if adapters.is_empty() {
+                    return Err(Error::NoAdapter);
+                }
+                let needle = wanted.to_lowercase();
+                let names: Vec<String> = adapters.iter().map(describe).collect();
+                adapters
+                    .into_iter()
+                    .find(|a| a.get_info().name.to_lowercase().contains(&needle))
+                    .ok_or_else(|| Error::AdapterNotFound { wanted, available: names.join(", ") })?
+            }
+            None => instance
+                .request_adapter(&wgpu::RequestAdapterOptions {
+                    power_preference: wgpu::PowerPreference::HighPerformance,
+                    ..Default::default()
+                })
+                .await
+                .map_err(|_| Error::NoAdapter)?,
+        };
+        let info = adapter.get_info();
+        let limits = adapter.limits();
+        let features = adapter.features() & wgpu::Features::TIMESTAMP_QUERY;
+        let (device, queue) = adapter
+            .request_device(&wgpu::DeviceDescriptor {
+                label: Some("posefm"),
+                required_features: features,
+                required_limits: limits.clone(),
+                experimental_features: wgpu::ExperimentalFeatures::disabled(),
+                memory_hints: wgpu::MemoryHints::Performance,
+                trace: wgpu::Trace::Off,
+            })
+            .await
+            .map_err(|e| Error::Device { adapter: info.name.clone(), reason: e.to_string() })?;
+
+        let errors = Arc::new(Mutex::new(Vec::new()));
+        let sink = errors.clone();
+        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+            if let Ok(mut v) = sink.lock() {
+                v.push(e.to_string());
+            }
+        }));
+        let lost = errors.clone();
+        device.set_device_lost_callback(move |reason, msg| {
+            if let Ok(mut v) = lost.lock() {
+                v.push(format!("device lost ({reason:?}): {msg}"));
+            }
+        });
+        Ok(Gpu { device, queue, info, limits, features, errors })
+    }
+
+    /// "name (backend, type)", as shown by `posefm --help` examples and errors.
+    pub fn describe(&self) -> String {
+        format!("{} ({:?}, {:?})", self.info.name, self.info.backend, self.info.device_type)
+    }
+
+    /// Returns the first GPU error recorded since the last check.
+    pub fn check(&self) -> Result<()> {
+        let mut v = self.errors.lock().map_err(|_| Error::Gpu("error log poisoned".into()))?;
+        if v.is_empty() {
+            Ok(())
+        } else {
+            let first = v.remove(0);
+            v.clear();
+            Err(Error::Gpu(first))
+        }
+    }
+
+    /// Waits for all submitted work.
+    pub fn wait(&self) -> Result<()> {
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| Error::Gpu(format!("waiting for the GPU failed: {e}")))?;
+        self.check()
+    }
+}
+
+fn describe(a: &wgpu::Adapter) -> String {
+    let i = a.get_info();
+    format!("'{}' ({:?}, {:?})", i.name, i.backend, i.device_type)
+}
+
+/// Names of all adapters wgpu can see, for `posefm adapters` and error messages.
+pub fn list_adapters() -> Vec<String> {
+    let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+    pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all())).iter().map(describe).collect()
+}

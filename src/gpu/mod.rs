@@ -1,0 +1,22 @@
+//! GPU plumbing: device context, tensors, pipelines and dispatch plans.
+
+mod context;
+mod plan;
+mod tensor;
+
+pub use context::{list_adapters, Gpu, ADAPTER_ENV};
+pub use plan::{groups_1d, Kernel, Pipelines, Plan};
+pub use tensor::{constant_buffer, GpuTensor};
+
+/// A device plus its compiled pipelines: what every op needs.
+pub struct Ctx {
+    pub gpu: Gpu,
+    pub pipelines: Pipelines,
+}
+
+impl Ctx {
+    /// Opens a GPU (see [`Gpu::new`] for how `adapter` is matched).
+    pub fn new(adapter: Option<&str>) -> crate::Result<Self> {
+        Ok(Ctx { gpu: Gpu::new(adapter)?, pipelines: Pipelines::default() })
+    }
+}

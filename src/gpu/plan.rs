@@ -1,0 +1,162 @@
+//! Pipelines built once per kernel, and plans: a list of dispatches (pipeline, bind group,
+//! workgroup counts) built once per model and shape, then recorded into one compute pass and
+//! submitted at once for every forward.
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+
+use wgpu::util::DeviceExt;
+
+use super::Gpu;
+use crate::error::{Error, Result};
+
+/// The kernel families, one .wgsl file each under shaders/.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Kernel {
+    Conv,
+    Deconv,
+    Corr,
+    Warp,
+    Preprocess,
+    Copy,
+}
+
+impl Kernel {
+    pub const ALL: [Kernel; 6] = [Kernel::Conv, Kernel::Deconv, Kernel::Corr, Kernel::Warp, Kernel::Preprocess, Kernel::Copy];
+
+    /// (file name, WGSL source) of this kernel family.
+    pub fn source(self) -> (&'static str, &'static str) {
+        match self {
+            Kernel::Conv => ("conv.wgsl", include_str!("../../shaders/conv.wgsl")),
+            Kernel::Deconv => ("deconv.wgsl", include_str!("../../shaders/deconv.wgsl")),
+            Kernel::Corr => ("corr.wgsl", include_str!("../../shaders/corr.wgsl")),
+            Kernel::Warp => ("warp.wgsl", include_str!("../../shaders/warp.wgsl")),
+            Kernel::Preprocess => ("preprocess.wgsl", include_str!("../../shaders/preprocess.wgsl")),
+            Kernel::Copy => ("copy.wgsl", include_str!("../../shaders/copy.wgsl")),
+        }
+    }
+}
+
+/// Compiled pipelines, created on first use and shared by every plan.
+#[derive(Default)]
+pub struct Pipelines {
+    cache: Mutex<HashMap<Kernel, Arc<wgpu::ComputePipeline>>>,
+}
+
+impl Pipelines {
+    pub fn get(&self, gpu: &Gpu, kernel: Kernel) -> Result<Arc<wgpu::ComputePipeline>> {
+        let mut cache = self.cache.lock().map_err(|_| Error::Gpu("pipeline cache poisoned".into()))?;
+        if let Some(p) = cache.get(&kernel) {
+            return Ok(p.clone());
+        }
+        let (name, src) = kernel.source();
+        let module = gpu.device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some(name),
+            source: wgpu::ShaderSource::Wgsl(src.into()),
+        });
+        let pipeline = Arc::new(gpu.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some(name),
+            layout: None,
+            module: &module,
+            entry_point: Some("main"),
+            compilation_options: Default::default(),
+            cache: None,
+        }));
+        gpu.check().map_err(|e| Error::Gpu(format!("{name}: {e}")))?;
+        cache.insert(kernel, pipeline.clone());
+        Ok(pipeline)
+    }
+}
+
+struct Dispatch {
+    label: String,
+    pipeline: Arc<wgpu::ComputePipeline>,
+    bind_group: wgpu::BindGroup,
+    groups: [u32; 3],
+}
+
+/// A recorded sequence of dispatches with their bind groups and parameters, built once.
+#[derive(Default)]
+pub struct Plan {
+    dispatches: Vec<Dispatch>,
+}
+
+impl Plan {
+    /// Adds a dispatch of `kernel`: binding 0 is a uniform holding `params`, bindings 1.. are
+    /// `buffers` in order.
+    pub fn push(
+        &mut self,
+        gpu: &Gpu,
+        pipelines: &Pipelines,
+        kernel: Kernel,
+        label: impl Into<String>,
+        params: &[u8],
+        buffers: &[&wgpu::Buffer],
+        groups: [u32; 3],
+    ) -> Result<()> {
+        let label = label.into();
+        let pipeline = pipelines.get(gpu, kernel)?;
+        let max = gpu.limits.max_compute_workgroups_per_dimension;
+        if groups.iter().any(|g| *g > max) {
+            return Err(Error::Gpu(format!("{label}: dispatch {groups:?} exceeds the adapter's {max} workgroups per dimension")));
+        }
+        let uniform = gpu.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some(&label),
+            contents: params,
+            usage: wgpu::BufferUsages::UNIFORM,
+        });
+        let mut entries = vec![wgpu::BindGroupEntry { binding: 0, resource: uniform.as_entire_binding() }];
+        entries.extend(
+            buffers.iter().enumerate().map(|(i, b)| wgpu::BindGroupEntry { binding: i as u32 + 1, resource: b.as_entire_binding() }),
+        );
+        let bind_group = gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some(&label),
+            layout: &pipeline.get_bind_group_layout(0),
+            entries: &entries,
+        });
+        gpu.check().map_err(|e| Error::Gpu(format!("{label}: {e}")))?;
+        self.dispatches.push(Dispatch { label, pipeline, bind_group, groups });
+        Ok(())
+    }
+
+    pub fn len(&self) -> usize {
+        self.dispatches.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.dispatches.is_empty()
+    }
+
+    /// Records every dispatch into `pass`.
+    pub fn record(&self, pass: &mut wgpu::ComputePass<'_>) {
+        for d in &self.dispatches {
+            pass.set_pipeline(&d.pipeline);
+            pass.set_bind_group(0, &d.bind_group, &[]);
+            pass.dispatch_workgroups(d.groups[0], d.groups[1], d.groups[2]);
+        }
+    }
+
+    /// Records, submits and waits.
+    pub fn run(&self, gpu: &Gpu) -> Result<()> {
+        let mut enc = gpu.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("posefm"), timestamp_writes: None });
+            self.record(&mut pass);
+        }
+        gpu.queue.submit([enc.finish()]);
+        gpu.wait()
+    }
+
+    /// Labels of the dispatches, in order (for timing reports).
+    pub fn labels(&self) -> impl Iterator<Item = &str> {
+        self.dispatches.iter().map(|d| d.label.as_str())
+    }
+}
+
+/// Splits `n` workgroups of a 1-D problem over x and y so neither exceeds 65535; shaders
+/// rebuild the linear index as gid.x + gid.y * num_workgroups.x * 64.
+pub fn groups_1d(items: u32) -> [u32; 3] {
+    let n = items.div_ceil(64).max(1);
+    let x = n.min(65535);
+    [x, n.div_ceil(x), 1]
+}

@@ -1,0 +1,101 @@
+//! Device tensors: CHW views (element offset + shape) into shared storage buffers, so that a
+//! channel range of a concatenation buffer is itself a tensor.
+
+use std::sync::Arc;
+
+use wgpu::util::DeviceExt;
+
+use super::Gpu;
+use crate::error::{Error, Result};
+
+/// A C x H x W float tensor living in `buf` from element `off` on.
+#[derive(Clone, Debug)]
+pub struct GpuTensor {
+    pub buf: Arc<wgpu::Buffer>,
+    pub off: u32,
+    pub c: u32,
+    pub h: u32,
+    pub w: u32,
+}
+
+impl GpuTensor {
+    /// A new zeroed tensor with its own buffer.
+    pub fn new(gpu: &Gpu, label: &str, c: u32, h: u32, w: u32) -> Result<Self> {
+        let bytes = 4 * c as u64 * h as u64 * w as u64;
+        let max = gpu.limits.max_storage_buffer_binding_size as u64;
+        if bytes > max {
+            return Err(Error::Gpu(format!("tensor {label} ({c}x{h}x{w}) needs {bytes} bytes, over the adapter's {max}-byte storage binding limit")));
+        }
+        let buf = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: bytes.max(4),
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        Ok(GpuTensor { buf: Arc::new(buf), off: 0, c, h, w })
+    }
+
+    /// Channels `start..start + count` of this tensor.
+    pub fn channels(&self, start: u32, count: u32) -> Self {
+        assert!(start + count <= self.c, "channel view {start}+{count} beyond {} channels", self.c);
+        GpuTensor { off: self.off + start * self.plane(), c: count, ..self.clone() }
+    }
+
+    pub fn plane(&self) -> u32 {
+        self.h * self.w
+    }
+
+    pub fn len(&self) -> u32 {
+        self.c * self.plane()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Uploads `data` (exactly `len()` values) into this view.
+    pub fn write(&self, gpu: &Gpu, data: &[f32]) -> Result<()> {
+        if data.len() != self.len() as usize {
+            return Err(Error::Invalid(format!("upload of {} values into a {}x{}x{} tensor", data.len(), self.c, self.h, self.w)));
+        }
+        gpu.queue.write_buffer(&self.buf, self.off as u64 * 4, bytemuck::cast_slice(data));
+        Ok(())
+    }
+
+    /// Copies this view back to the CPU (waits for the GPU).
+    pub fn read(&self, gpu: &Gpu) -> Result<Vec<f32>> {
+        let bytes = self.len() as u64 * 4;
+        let staging = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("readback"),
+            size: bytes.max(4),
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut enc = gpu.device.create_command_encoder(&Default::default());
+        enc.copy_buffer_to_buffer(&self.buf, self.off as u64 * 4, &staging, 0, bytes);
+        gpu.queue.submit([enc.finish()]);
+        let (tx, rx) = std::sync::mpsc::channel();
+        staging.slice(..).map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        gpu.wait()?;
+        rx.recv()
+            .map_err(|_| Error::Gpu("readback was never answered".into()))?
+            .map_err(|e| Error::Gpu(format!("readback failed: {e}")))?;
+        let view = staging.slice(..).get_mapped_range().map_err(|e| Error::Gpu(format!("readback mapping failed: {e}")))?;
+        let out = bytemuck::cast_slice(&view[..bytes as usize]).to_vec();
+        drop(view);
+        staging.unmap();
+        Ok(out)
+    }
+}
+
+/// A read-only storage buffer holding `data` (weights, biases).
+pub fn constant_buffer(gpu: &Gpu, label: &str, data: &[f32]) -> Arc<wgpu::Buffer> {
+    let contents: &[u8] = if data.is_empty() { &[0; 4] } else { bytemuck::cast_slice(data) };
+    Arc::new(gpu.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some(label),
+        contents,
+        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+    }))
+}

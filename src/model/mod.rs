@@ -1,0 +1,7 @@
+//! Network graphs that mirror the published modules.
+
+pub mod arch;
+pub mod pwc;
+
+pub use arch::Variant;
+pub use pwc::{FlowBuffers, FlowNet};

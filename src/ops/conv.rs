@@ -1,0 +1,139 @@
+//! 2-D convolution (shaders/conv.wgsl).
+
+use std::sync::Arc;
+
+use super::expect_shape;
+use crate::error::{Error, Result};
+use crate::gpu::{constant_buffer, Ctx, GpuTensor, Kernel, Plan};
+use crate::weights::Tensor;
+
+/// Activation fused after bias (and residual).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Act {
+    None = 0,
+    Leaky = 1,
+    Relu = 2,
+}
+
+/// A convolution layer on the GPU: weights re-laid out to [ic][ky][kx][oc padded to 8].
+pub struct ConvWeights {
+    w: Arc<wgpu::Buffer>,
+    b: Arc<wgpu::Buffer>,
+    pub in_c: u32,
+    pub out_c: u32,
+    pub k: u32,
+    pub stride: u32,
+    pub pad: u32,
+    pub dil: u32,
+    pub act: Act,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    in_c: u32,
+    in_h: u32,
+    in_w: u32,
+    in_off: u32,
+    out_c: u32,
+    out_h: u32,
+    out_w: u32,
+    out_off: u32,
+    stride: u32,
+    pad: u32,
+    dil: u32,
+    ksize: u32,
+    act: u32,
+    oc_vec4: u32,
+    x_tiles: u32,
+    res_off: u32,
+}
+
+impl ConvWeights {
+    /// `weight` is PyTorch (out, in, k, k), `bias` (out,).
+    pub fn new(ctx: &Ctx, name: &str, weight: &Tensor, bias: &Tensor, stride: u32, pad: u32, dil: u32, act: Act) -> Result<Self> {
+        let [out_c, in_c, k, k2] = weight.shape[..] else {
+            return Err(Error::Invalid(format!("{name}: weight shape {:?} is not 4-D", weight.shape)));
+        };
+        if k != k2 || bias.shape != [out_c] || stride == 0 || dil == 0 {
+            return Err(Error::Invalid(format!("{name}: unsupported conv weight {:?} / bias {:?}", weight.shape, bias.shape)));
+        }
+        let ocp = out_c.div_ceil(8) * 8;
+        let mut w = vec![0f32; in_c * k * k * ocp];
+        for o in 0..out_c {
+            for i in 0..in_c {
+                for t in 0..k * k {
+                    w[(i * k * k + t) * ocp + o] = weight.data[(o * in_c + i) * k * k + t];
+                }
+            }
+        }
+        let mut b = bias.data.clone();
+        b.resize(ocp, 0.0);
+        Ok(ConvWeights {
+            w: constant_buffer(&ctx.gpu, name, &w),
+            b: constant_buffer(&ctx.gpu, name, &b),
+            in_c: in_c as u32,
+            out_c: out_c as u32,
+            k: k as u32,
+            stride,
+            pad,
+            dil,
+            act,
+        })
+    }
+
+    /// Output height and width for an `h x w` input.
+    pub fn out_size(&self, h: u32, w: u32) -> Result<(u32, u32)> {
+        let span = self.dil * (self.k - 1) + 1;
+        if h + 2 * self.pad < span || w + 2 * self.pad < span {
+            return Err(Error::Invalid(format!("input {h}x{w} is smaller than the {span}x{span} kernel span")));
+        }
+        Ok(((h + 2 * self.pad - span) / self.stride + 1, (w + 2 * self.pad - span) / self.stride + 1))
+    }
+
+    /// Multiply-accumulates for one `h x w` input (for GFLOP/s figures).
+    pub fn macs(&self, h: u32, w: u32) -> u64 {
+        let (oh, ow) = self.out_size(h, w).unwrap_or((0, 0));
+        oh as u64 * ow as u64 * self.out_c as u64 * self.in_c as u64 * (self.k * self.k) as u64
+    }
+}
+
+/// out = act(conv(input) + bias [+ residual]).
+pub fn conv(ctx: &Ctx, plan: &mut Plan, label: &str, cw: &ConvWeights, input: &GpuTensor, out: &GpuTensor, residual: Option<&GpuTensor>) -> Result<()> {
+    let (oh, ow) = cw.out_size(input.h, input.w).map_err(|e| Error::Invalid(format!("{label}: {e}")))?;
+    expect_shape(label, "input", input, cw.in_c, input.h, input.w)?;
+    expect_shape(label, "output", out, cw.out_c, oh, ow)?;
+    if let Some(r) = residual {
+        expect_shape(label, "residual", r, cw.out_c, oh, ow)?;
+    }
+    let x_tiles = ow.div_ceil(4);
+    let params = Params {
+        in_c: cw.in_c,
+        in_h: input.h,
+        in_w: input.w,
+        in_off: input.off,
+        out_c: cw.out_c,
+        out_h: oh,
+        out_w: ow,
+        out_off: out.off,
+        stride: cw.stride,
+        pad: cw.pad,
+        dil: cw.dil,
+        ksize: cw.k,
+        act: cw.act as u32,
+        oc_vec4: cw.out_c.div_ceil(8) * 2,
+        x_tiles,
+        res_off: residual.map_or(u32::MAX, |r| r.off),
+    };
+    let res_buf = residual.map_or(&out.buf, |r| &r.buf);
+    let [gx, gz, _] = crate::gpu::groups_1d(oh * x_tiles);
+    plan.push(
+        &ctx.gpu,
+        &ctx.pipelines,
+        Kernel::Conv,
+        label,
+        bytemuck::bytes_of(&params),
+        &[&input.buf, &cw.w, &cw.b, res_buf, &out.buf],
+        [gx, cw.out_c.div_ceil(8), gz],
+    )
+}

@@ -1,0 +1,53 @@
+//! Transposed convolution 4x4, stride 2, padding 1 (shaders/deconv.wgsl).
+
+use std::sync::Arc;
+
+use super::expect_shape;
+use crate::error::{Error, Result};
+use crate::gpu::{constant_buffer, groups_1d, Ctx, GpuTensor, Kernel, Plan};
+use crate::weights::Tensor;
+
+/// A ConvTranspose2d(k=4, s=2, p=1) layer; weights stay in PyTorch (in, out, 4, 4) layout.
+pub struct DeconvWeights {
+    w: Arc<wgpu::Buffer>,
+    b: Arc<wgpu::Buffer>,
+    pub in_c: u32,
+    pub out_c: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Params {
+    in_c: u32,
+    in_h: u32,
+    in_w: u32,
+    in_off: u32,
+    out_c: u32,
+    out_off: u32,
+    _pad: [u32; 2],
+}
+
+impl DeconvWeights {
+    pub fn new(ctx: &Ctx, name: &str, weight: &Tensor, bias: &Tensor) -> Result<Self> {
+        let [in_c, out_c, 4, 4] = weight.shape[..] else {
+            return Err(Error::Invalid(format!("{name}: deconv weight shape {:?} is not (in, out, 4, 4)", weight.shape)));
+        };
+        if bias.shape != [out_c] {
+            return Err(Error::Invalid(format!("{name}: bias shape {:?}, expected [{out_c}]", bias.shape)));
+        }
+        Ok(DeconvWeights {
+            w: constant_buffer(&ctx.gpu, name, &weight.data),
+            b: constant_buffer(&ctx.gpu, name, &bias.data),
+            in_c: in_c as u32,
+            out_c: out_c as u32,
+        })
+    }
+}
+
+/// out (out_c x 2h x 2w) = deconv(input (in_c x h x w)).
+pub fn deconv(ctx: &Ctx, plan: &mut Plan, label: &str, dw: &DeconvWeights, input: &GpuTensor, out: &GpuTensor) -> Result<()> {
+    expect_shape(label, "input", input, dw.in_c, input.h, input.w)?;
+    expect_shape(label, "output", out, dw.out_c, 2 * input.h, 2 * input.w)?;
+    let params = Params { in_c: dw.in_c, in_h: input.h, in_w: input.w, in_off: input.off, out_c: dw.out_c, out_off: out.off, _pad: [0; 2] };
+    plan.push(&ctx.gpu, &ctx.pipelines, Kernel::Deconv, label, bytemuck::bytes_of(&params), &[&input.buf, &dw.w, &dw.b, &out.buf], groups_1d(out.len()))
+}

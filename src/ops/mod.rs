@@ -1,0 +1,25 @@
+//! One module per kernel family: shape checks, weight layout, parameters and dispatch.
+//! Each op appends dispatches to a [`Plan`](crate::gpu::Plan); nothing runs until the plan does.
+
+pub mod conv;
+pub mod corr;
+pub mod deconv;
+pub mod preprocess;
+pub mod warp;
+
+pub use conv::{conv, Act, ConvWeights};
+pub use corr::{copy, corr};
+pub use deconv::{deconv, DeconvWeights};
+pub use preprocess::{preprocess, Crop, ImageUpload};
+pub use warp::warp;
+
+use crate::error::{Error, Result};
+use crate::gpu::GpuTensor;
+
+/// Fails with a message naming `label` unless `t` is `c x h x w`.
+pub(crate) fn expect_shape(label: &str, what: &str, t: &GpuTensor, c: u32, h: u32, w: u32) -> Result<()> {
+    if (t.c, t.h, t.w) != (c, h, w) {
+        return Err(Error::Invalid(format!("{label}: {what} is {}x{}x{}, expected {c}x{h}x{w}", t.c, t.h, t.w)));
+    }
+    Ok(())
+}

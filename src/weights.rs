@@ -1,0 +1,158 @@
+//! Weights: safetensors files with the published PyTorch names and layouts (weights-format/SPEC.md).
+//!
+//! Everything is validated on the CPU before any GPU work: header sanity, dtype, every expected
+//! tensor present with its published shape, no unexpected tensor under our prefixes, finite values.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use safetensors::{Dtype, SafeTensors};
+
+use crate::error::{Error, Result};
+use crate::model::arch::{self, Variant};
+
+/// Version of our file layout, written as metadata key `format_version`.
+pub const FORMAT_VERSION: &str = "1";
+
+/// One tensor in PyTorch layout, converted to f32.
+#[derive(Clone, Debug)]
+pub struct Tensor {
+    pub shape: Vec<usize>,
+    pub data: Vec<f32>,
+}
+
+/// A validated set of weights for one published variant.
+#[derive(Debug)]
+pub struct Weights {
+    pub variant: Variant,
+    /// Where the weights came from (metadata `source`, or the file name).
+    pub source: String,
+    tensors: HashMap<String, Tensor>,
+}
+
+impl Weights {
+    pub(crate) fn from_tensors(variant: Variant, tensors: HashMap<String, Tensor>, source: String) -> Self {
+        Weights { variant, source, tensors }
+    }
+
+    /// Reads and validates a safetensors file.
+    pub fn load(path: &Path) -> Result<Self> {
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        Self::parse(&bytes, path)
+    }
+
+    /// Validates safetensors bytes; `path` only names the file in errors.
+    pub fn parse(bytes: &[u8], path: &Path) -> Result<Self> {
+        check_header(bytes, path)?;
+        let st = SafeTensors::deserialize(bytes)
+            .map_err(|e| Error::weights(path, format!("not a valid safetensors file: {e}")))?;
+        let metadata = SafeTensors::read_metadata(bytes).ok().and_then(|(_, m)| m.metadata().clone());
+
+        let mut raw = HashMap::new();
+        for (name, view) in st.iter() {
+            let name = name.strip_prefix("module.").unwrap_or(name);
+            if !["flowNet.", "poseNet.", "flowPoseNet."].iter().any(|p| name.starts_with(p)) {
+                continue; // optimiser state or other networks: not ours to judge
+            }
+            raw.insert(name.to_string(), view);
+        }
+        let has = |prefix: &str| raw.keys().any(|k| k.starts_with(prefix));
+        let variant = match (has("poseNet."), has("flowPoseNet.")) {
+            (true, true) => return Err(Error::weights(path, "holds both poseNet.* and flowPoseNet.* tensors")),
+            (true, false) => Variant::PoseFm,
+            (false, true) => Variant::TartanVo,
+            (false, false) if has("flowNet.") => Variant::FlowOnly,
+            _ => return Err(Error::weights(path, "no flowNet.*, poseNet.* or flowPoseNet.* tensors: not a PoseFM or TartanVO checkpoint")),
+        };
+
+        let expected = arch::tensors(variant);
+        let mut tensors = HashMap::with_capacity(expected.len());
+        for (name, shape) in &expected {
+            let view = raw.remove(name).ok_or_else(|| {
+                Error::weights(path, format!("missing tensor {name} (expected shape {shape:?}) for a {} checkpoint", variant.name()))
+            })?;
+            if view.shape() != shape.as_slice() {
+                return Err(Error::weights(path, format!("tensor {name} has shape {:?}, expected {shape:?}", view.shape())));
+            }
+            let data = to_f32(view.dtype(), view.data())
+                .ok_or_else(|| Error::weights(path, format!("tensor {name} has dtype {:?}; F32, F16 and BF16 are accepted", view.dtype())))?;
+            if let Some(i) = data.iter().position(|v| !v.is_finite()) {
+                return Err(Error::weights(path, format!("tensor {name} holds a non-finite value ({}) at element {i}", data[i])));
+            }
+            tensors.insert(name.clone(), Tensor { shape: shape.clone(), data });
+        }
+        // deconv2 is in every published checkpoint but unused; anything else left over is a mismatch.
+        if let Some(extra) = raw.keys().filter(|k| !k.starts_with("flowNet.deconv2.")).min() {
+            return Err(Error::weights(path, format!("unexpected tensor {extra}: not part of the {} layout", variant.name())));
+        }
+        let source = metadata
+            .as_ref()
+            .and_then(|m| m.get("source").cloned())
+            .unwrap_or_else(|| path.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default());
+        Ok(Weights { variant, source, tensors })
+    }
+
+    /// A tensor by its published name (without `module.`).
+    pub fn get(&self, name: &str) -> Result<&Tensor> {
+        self.tensors.get(name).ok_or_else(|| Error::Invalid(format!("weights have no tensor {name}")))
+    }
+
+    /// Names and shapes in published order.
+    pub fn list(&self) -> Vec<(String, Vec<usize>)> {
+        arch::tensors(self.variant)
+    }
+
+    /// Number of parameters.
+    pub fn parameter_count(&self) -> usize {
+        self.tensors.values().map(|t| t.data.len()).sum()
+    }
+
+    /// Writes an F32 safetensors file with our metadata, atomically (temporary file, then rename).
+    pub fn save(&self, path: &Path) -> Result<()> {
+        let mut names: Vec<&String> = self.tensors.keys().collect();
+        names.sort();
+        let views = names
+            .iter()
+            .map(|n| {
+                let t = &self.tensors[*n];
+                let view = safetensors::tensor::TensorView::new(Dtype::F32, t.shape.clone(), bytemuck::cast_slice(&t.data))
+                    .map_err(|e| Error::weights(path, format!("tensor {n}: {e}")))?;
+                Ok((n.as_str(), view))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let metadata = HashMap::from([
+            ("format".to_string(), "posefm-weights".to_string()),
+            ("format_version".to_string(), FORMAT_VERSION.to_string()),
+            ("variant".to_string(), self.variant.name().to_string()),
+            ("source".to_string(), self.source.clone()),
+        ]);
+        let bytes = safetensors::serialize(views, Some(metadata)).map_err(|e| Error::weights(path, e.to_string()))?;
+        crate::io::write_atomic(path, &bytes)
+    }
+}
+
+/// The 8-byte length prefix and the JSON header must fit in the file; checked before parsing so
+/// the error says which of the two is wrong.
+fn check_header(bytes: &[u8], path: &Path) -> Result<()> {
+    if bytes.len() < 8 {
+        return Err(Error::weights(path, format!("file is {} bytes long, too short for a safetensors header", bytes.len())));
+    }
+    let n = u64::from_le_bytes(bytes[..8].try_into().expect("8 bytes"));
+    if n > 100_000_000 {
+        return Err(Error::weights(path, format!("header size {n} bytes is absurd (limit 100 MB): not a safetensors file or corrupt")));
+    }
+    if n > bytes.len() as u64 - 8 {
+        return Err(Error::weights(path, format!("header size {n} bytes exceeds the file ({} bytes): truncated file", bytes.len())));
+    }
+    Ok(())
+}
+
+fn to_f32(dtype: Dtype, data: &[u8]) -> Option<Vec<f32>> {
+    let words = |n: usize| data.chunks_exact(n);
+    Some(match dtype {
+        Dtype::F32 => words(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect(),
+        Dtype::F16 => words(2).map(|b| half::f16::from_le_bytes([b[0], b[1]]).to_f32()).collect(),
+        Dtype::BF16 => words(2).map(|b| half::bf16::from_le_bytes([b[0], b[1]]).to_f32()).collect(),
+        _ => return None,
+    })
+}

@@ -1,0 +1,38 @@
+//! The whole PWC-Net at 448x640 against the PyTorch reference (float64), on synthetic weights
+//! regenerated here from seed 7 (weights-format/synth.py computed the golden from the same
+//! algorithm, so a drift of the Rust generator fails this test too).
+
+mod common;
+
+use common::{ctx, errors, golden, repo};
+use posefm::io::image::Image;
+use posefm::model::Variant;
+use posefm::FlowEngine;
+
+#[test]
+fn flow_network_matches_pytorch_reference() {
+    let weights = posefm::synth::synth_weights(Variant::PoseFm, 7);
+    let mut engine = FlowEngine::new(ctx(), &weights).unwrap();
+    let a = Image::load(&repo("tests/data/frame0.png")).unwrap();
+    let b = Image::load(&repo("tests/data/frame1.png")).unwrap();
+    let t = std::time::Instant::now();
+    let crop = engine.run(&a, &b).unwrap();
+    println!("adapter {}, one forward {:.2} s (not a benchmark)", engine.ctx.gpu.describe(), t.elapsed().as_secs_f64());
+    assert_eq!((crop.x1, crop.y1, crop.scale), (0, 16, 1.0));
+
+    let g = golden("tests/golden/flow_448x640.safetensors");
+    let bufs = engine.buffers();
+    let mut worst = 0f32;
+    for (i, level) in (2..=6).rev().enumerate() {
+        let got = bufs.flows[i].read(&engine.ctx.gpu).unwrap();
+        let e = errors(&got, &g[&format!("flow{level}")].1);
+        println!("flow{level}: max abs {:.3e}  max|ref| {:.3e}", e.max_abs, e.max_ref);
+        worst = worst.max(e.max_abs);
+    }
+    let got = bufs.flow.read(&engine.ctx.gpu).unwrap();
+    let want = &g["flow"].1;
+    let e = errors(&got, want);
+    println!("flow (final, flow/20 units): max abs {:.3e}  max|ref| {:.3e}  max rel {:.3e}", e.max_abs, e.max_ref, e.max_rel);
+    let above = got.iter().zip(want).filter(|(x, y)| (*x - *y).abs() > 1e-3).count();
+    assert!(e.max_abs <= 1e-3 && worst <= 1e-3, "{above} elements above 1e-3 (max {:.3e}, intermediate max {worst:.3e})", e.max_abs);
+}

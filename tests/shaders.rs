@@ -1,0 +1,25 @@
+//! Every WGSL kernel parses and validates with naga; needs no GPU.
+
+use posefm::gpu::Kernel;
+
+#[test]
+fn every_shader_validates() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
+    let mut on_disk: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".wgsl"))
+        .collect();
+    on_disk.sort();
+    let mut loaded: Vec<String> = Kernel::ALL.iter().map(|k| k.source().0.to_string()).collect();
+    loaded.sort();
+    assert_eq!(on_disk, loaded, "every .wgsl file under shaders/ is a kernel the library loads");
+    for kernel in Kernel::ALL {
+        let (name, src) = kernel.source();
+        let module = naga::front::wgsl::parse_str(src).unwrap_or_else(|e| panic!("{name}: {}", e.emit_to_string(src)));
+        naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::empty())
+            .validate(&module)
+            .unwrap_or_else(|e| panic!("{name}: {e:?}"));
+        assert!(module.entry_points.iter().any(|e| e.name == "main"), "{name} has a main entry point");
+    }
+}
