@@ -1,102 +1,328 @@
-//! The embeddable entry points: load weights once, then run image pairs. One pair is one
-//! submission: preprocessing, both feature pyramids and the decoder are recorded into a single
-//! compute pass, and only the result is read back.
+//! The embeddable entry points. Weights are loaded once into an [`Engine`]; every image pair is
+//! then one submission: preprocessing, feature pyramids, flow decoder, FMNet encoder and all
+//! m-sample ODE steps are recorded into a single compute pass, and only the final samples are
+//! read back.
 
 use crate::error::{Error, Result};
-use crate::gpu::{Ctx, Plan};
+use crate::geometry::{Intrinsics, Trajectory};
+use crate::gpu::{Ctx, GpuTensor, Plan};
 use crate::io::flo::FlowField;
 use crate::io::image::Image;
-use crate::model::{FlowBuffers, FlowNet};
+use crate::model::fmnet::{Encoder, EncoderBuffers, Regression, SamplerBuffers, VectorField};
+use crate::model::sampler::{InitialSamples, Motion, SamplerConfig, X0Generator};
+use crate::model::{FlowBuffers, FlowNet, Variant};
 use crate::ops::{self, Crop, ImageUpload};
 use crate::weights::Weights;
 
 /// Network input size (rows, cols) of the published models.
 pub const NET_H: u32 = 448;
 pub const NET_W: u32 = 640;
-/// The network's flow is in pixels / 20.
+/// The flow network's output is in pixels / 20.
 pub const FLOW_SCALE: f32 = 20.0;
 
-/// Preprocessing for one input size: two uploads and their dispatches.
+/// Preprocessing for one input image size: two upload slots and a plan for each.
 struct Prep {
     crop: Crop,
     uploads: [ImageUpload; 2],
-    plan: Plan,
+    plans: [Plan; 2],
 }
 
-/// PWC-Net flow on the GPU.
-pub struct FlowEngine {
+enum Head {
+    FlowMatching(VectorField),
+    Regression(Regression),
+}
+
+/// FMNet and its plan (encoder + sampler or regression heads).
+struct Pose {
+    encoder: Encoder,
+    enc_bufs: EncoderBuffers,
+    head: Head,
+    sampler: SamplerBuffers,
+    plan: Plan,
+    readback: wgpu::Buffer,
+}
+
+/// PoseFM (or TartanVO) on the GPU: weights, buffers and plans, built once.
+pub struct Engine {
     pub ctx: Ctx,
-    net: FlowNet,
-    bufs: FlowBuffers,
-    plan: Plan,
+    variant: Variant,
+    flow_net: FlowNet,
+    flow_bufs: FlowBuffers,
+    pyramid_plans: [Plan; 2],
+    /// `decoder_plans[first]` decodes with pyramid `first` as the first image.
+    decoder_plans: [Plan; 2],
     prep: Option<Prep>,
+    pose: Option<Pose>,
+    config: SamplerConfig,
+    x0: X0Generator,
+    intrinsics_written: Option<(Crop, Intrinsics)>,
 }
 
-impl FlowEngine {
-    /// Builds the network on `ctx` from validated weights (any variant: all hold `flowNet.*`).
-    pub fn new(ctx: Ctx, weights: &Weights) -> Result<Self> {
-        let net = FlowNet::new(&ctx, weights)?;
-        let bufs = FlowBuffers::new(&ctx, NET_H, NET_W)?;
+impl Engine {
+    /// Builds everything for `weights` on `ctx`. The variant is detected from the weights:
+    /// PoseFM samples the vector field, TartanVO regresses one motion, flow-only weights run
+    /// only [`Engine::flow`].
+    pub fn new(ctx: Ctx, weights: &Weights, config: SamplerConfig) -> Result<Self> {
+        config.validate()?;
+        let flow_net = FlowNet::new(&ctx, weights)?;
+        let flow_bufs = FlowBuffers::new(&ctx, NET_H, NET_W)?;
+        let mut pyramid_plans = [Plan::default(), Plan::default()];
+        let mut decoder_plans = [Plan::default(), Plan::default()];
+        for i in 0..2 {
+            flow_net.record_pyramid(&ctx, &mut pyramid_plans[i], &flow_bufs, i)?;
+            flow_net.record_decoder(&ctx, &mut decoder_plans[i], &flow_bufs, i)?;
+        }
+        let x0 = X0Generator::new(match config.init {
+            InitialSamples::Seed(s) => s,
+            InitialSamples::Given(_) => 0,
+        });
+        let mut engine = Engine { ctx, variant: weights.variant, flow_net, flow_bufs, pyramid_plans, decoder_plans, prep: None, pose: None, config, x0, intrinsics_written: None };
+        engine.pose = engine.build_pose(weights)?;
+        Ok(engine)
+    }
+
+    fn build_pose(&self, weights: &Weights) -> Result<Option<Pose>> {
+        let ctx = &self.ctx;
+        let (prefix, head, m) = match self.variant {
+            Variant::FlowOnly => return Ok(None),
+            Variant::PoseFm => ("poseNet", Head::FlowMatching(VectorField::new(ctx, weights)?), self.config.samples as u32),
+            Variant::TartanVo => ("flowPoseNet", Head::Regression(Regression::new(ctx, weights)?), 1),
+        };
+        let encoder = Encoder::new(ctx, weights, prefix)?;
+        let enc_bufs = EncoderBuffers::new(ctx, self.flow_bufs.pose_input.clone())?;
+        let sampler = SamplerBuffers::new(ctx, m)?;
         let mut plan = Plan::default();
-        net.record_pyramid(&ctx, &mut plan, &bufs, 0)?;
-        net.record_pyramid(&ctx, &mut plan, &bufs, 1)?;
-        net.record_decoder(&ctx, &mut plan, &bufs)?;
-        Ok(FlowEngine { ctx, net, bufs, plan, prep: None })
-    }
-
-    /// The activation buffers (for tests and for chaining further GPU work).
-    pub fn buffers(&self) -> &FlowBuffers {
-        &self.bufs
-    }
-
-    /// Multiply-accumulates of one forward.
-    pub fn macs(&self) -> u64 {
-        self.net.macs(NET_H, NET_W)
-    }
-
-    /// Runs the network on two images of the same size; returns the crop used and leaves the
-    /// flow (flow/20 units) in `buffers().flow`.
-    pub fn run(&mut self, img1: &Image, img2: &Image) -> Result<Crop> {
-        if (img1.width, img1.height) != (img2.width, img2.height) {
-            return Err(Error::Invalid(format!(
-                "the two images differ in size: {}x{} and {}x{}",
-                img1.width, img1.height, img2.width, img2.height
-            )));
+        encoder.record(ctx, &mut plan, &enc_bufs)?;
+        match &head {
+            Head::FlowMatching(vf) => vf.record_sampler(ctx, &mut plan, enc_bufs.features(), &sampler, self.config.num_t)?,
+            Head::Regression(r) => r.record(ctx, &mut plan, enc_bufs.features(), &sampler)?,
         }
-        self.prepare(img1.width, img1.height)?;
-        let prep = self.prep.as_ref().expect("prepared above");
-        prep.uploads[0].write(&self.ctx.gpu, &img1.rgba)?;
-        prep.uploads[1].write(&self.ctx.gpu, &img2.rgba)?;
-        let gpu = &self.ctx.gpu;
-        let mut enc = gpu.device.create_command_encoder(&Default::default());
-        {
-            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("flow"), timestamp_writes: None });
-            prep.plan.record(&mut pass);
-            self.plan.record(&mut pass);
-        }
-        gpu.queue.submit([enc.finish()]);
-        gpu.wait()?;
-        Ok(prep.crop)
+        let readback = ctx.gpu.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("samples readback"),
+            size: 24 * m as u64,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        Ok(Some(Pose { encoder, enc_bufs, head, sampler, plan, readback }))
+    }
+
+    pub fn variant(&self) -> Variant {
+        self.variant
+    }
+
+    pub fn config(&self) -> &SamplerConfig {
+        &self.config
+    }
+
+    /// The flow network's activation buffers (for tests and for chaining further GPU work).
+    pub fn flow_buffers(&self) -> &FlowBuffers {
+        &self.flow_bufs
+    }
+
+    /// The encoder's flattened features after the last run (PoseFM and TartanVO).
+    pub fn features(&self) -> Option<&GpuTensor> {
+        self.pose.as_ref().map(|p| p.enc_bufs.features())
+    }
+
+    /// Multiply-accumulates per pair: (flow network, encoder, sampler or heads).
+    pub fn macs(&self) -> (u64, u64, u64) {
+        let flow = self.flow_net.macs(NET_H, NET_W);
+        let Some(p) = &self.pose else { return (flow, 0, 0) };
+        let head = match &p.head {
+            Head::FlowMatching(vf) => vf.macs(p.sampler.m, self.config.num_t),
+            Head::Regression(_) => 1536 * 256 + 64 * 128,
+        };
+        (flow, p.encoder.macs(&p.enc_bufs), head)
     }
 
     /// Flow in pixels of the 448 x 640 crop, at 1/4 resolution (112 x 160).
     pub fn flow(&mut self, img1: &Image, img2: &Image) -> Result<FlowField> {
-        self.run(img1, img2)?;
-        let f = &self.bufs.flow;
+        self.upload_pair(img1, img2)?;
+        self.submit(&[0, 1], Some(0), false)?;
+        let f = &self.flow_bufs.flow;
         let data = f.read(&self.ctx.gpu)?.into_iter().map(|v| v * FLOW_SCALE).collect();
         Ok(FlowField { width: f.w, height: f.h, data })
     }
 
-    fn prepare(&mut self, w: u32, h: u32) -> Result<()> {
+    /// The motion from `img1` to `img2` (same size), with intrinsics of the original images.
+    pub fn estimate(&mut self, img1: &Image, img2: &Image, k: &Intrinsics) -> Result<Motion> {
+        let crop = self.upload_pair(img1, img2)?;
+        self.prepare_pose(&crop, k)?;
+        self.submit(&[0, 1], Some(0), true)?;
+        self.read_motion()
+    }
+
+    /// The motion from a given flow (2 x 112 x 160, flow/20 units, channel 0 = x, e.g. from
+    /// another flow estimator) of images of `image_size` (w, h), skipping PWC-Net.
+    pub fn estimate_from_flow(&mut self, flow: &[f32], image_size: (u32, u32), k: &Intrinsics) -> Result<Motion> {
+        let crop = Crop::new(image_size.0, image_size.1, NET_W, NET_H)?;
+        self.flow_bufs.flow.write(&self.ctx.gpu, flow).map_err(|e| Error::Invalid(format!("flow: {e} (expected 2x112x160)")))?;
+        self.prepare_pose(&crop, k)?;
+        self.submit(&[], None, true)?;
+        self.read_motion()
+    }
+
+    /// Starts a stream: frames go one at a time into [`Odometry::push`].
+    pub fn odometry(self, k: Intrinsics) -> Odometry {
+        Odometry { engine: self, k, frames: 0, size: None, trajectory: Trajectory::new() }
+    }
+
+    fn upload_pair(&mut self, img1: &Image, img2: &Image) -> Result<Crop> {
+        if (img1.width, img1.height) != (img2.width, img2.height) {
+            return Err(Error::Invalid(format!("the two images differ in size: {}x{} and {}x{}", img1.width, img1.height, img2.width, img2.height)));
+        }
+        let crop = self.prepare(img1.width, img1.height)?;
+        self.upload(0, img1)?;
+        self.upload(1, img2)?;
+        Ok(crop)
+    }
+
+    /// Builds (or keeps) the preprocessing for `w x h` images; returns its crop.
+    fn prepare(&mut self, w: u32, h: u32) -> Result<Crop> {
         if self.prep.as_ref().is_none_or(|p| (p.crop.src_w, p.crop.src_h) != (w, h)) {
             let crop = Crop::new(w, h, NET_W, NET_H)?;
             let uploads = [ImageUpload::new(&self.ctx.gpu, w, h)?, ImageUpload::new(&self.ctx.gpu, w, h)?];
-            let mut plan = Plan::default();
-            for (i, up) in uploads.iter().enumerate() {
-                ops::preprocess(&self.ctx, &mut plan, &format!("preprocess{i}"), up, &crop, &self.bufs.input[i])?;
+            let mut plans = [Plan::default(), Plan::default()];
+            for i in 0..2 {
+                ops::preprocess(&self.ctx, &mut plans[i], &format!("preprocess{i}"), &uploads[i], &crop, &self.flow_bufs.input[i])?;
             }
-            self.prep = Some(Prep { crop, uploads, plan });
+            self.prep = Some(Prep { crop, uploads, plans });
+        }
+        Ok(self.prep.as_ref().expect("prepared above").crop)
+    }
+
+    fn upload(&self, slot: usize, img: &Image) -> Result<()> {
+        let prep = self.prep.as_ref().ok_or_else(|| Error::Invalid("no image size prepared".into()))?;
+        prep.uploads[slot].write(&self.ctx.gpu, &img.rgba)
+    }
+
+    /// Writes the intrinsics layer (when it changed) and this pair's x0.
+    fn prepare_pose(&mut self, crop: &Crop, k: &Intrinsics) -> Result<()> {
+        let Some(pose) = &self.pose else {
+            return Err(Error::Invalid("these weights hold only flowNet.*: no pose network to run".into()));
+        };
+        if self.intrinsics_written != Some((*crop, *k)) {
+            let layer = intrinsics_layer(crop, k, self.flow_bufs.pose_input.h, self.flow_bufs.pose_input.w);
+            self.flow_bufs.pose_input.channels(2, 2).write(&self.ctx.gpu, &layer)?;
+            self.intrinsics_written = Some((*crop, *k));
+        }
+        if let Head::FlowMatching(_) = pose.head {
+            let x0 = match &self.config.init {
+                InitialSamples::Given(x0) => x0.clone(),
+                InitialSamples::Seed(_) => self.x0.samples(self.config.samples),
+            };
+            let flat: Vec<f32> = x0.iter().flatten().copied().collect();
+            self.ctx.gpu.queue.write_buffer(&pose.sampler.state, 0, bytemuck::cast_slice(&flat));
         }
         Ok(())
+    }
+
+    /// One submission: preprocessing and pyramids of `slots`, the decoder (if `first` is
+    /// given), FMNet (if `pose`), and the copy of the samples to the readback buffer.
+    fn submit(&self, slots: &[usize], first: Option<usize>, pose: bool) -> Result<()> {
+        let gpu = &self.ctx.gpu;
+        let mut enc = gpu.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("pair"), timestamp_writes: None });
+            for &s in slots {
+                self.prep.as_ref().ok_or_else(|| Error::Invalid("no image uploaded".into()))?.plans[s].record(&mut pass);
+                self.pyramid_plans[s].record(&mut pass);
+            }
+            if let Some(first) = first {
+                self.decoder_plans[first].record(&mut pass);
+            }
+            if let (true, Some(p)) = (pose, &self.pose) {
+                p.plan.record(&mut pass);
+            }
+        }
+        if let (true, Some(p)) = (pose, &self.pose) {
+            enc.copy_buffer_to_buffer(&p.sampler.state, 0, &p.readback, 0, p.readback.size());
+        }
+        gpu.queue.submit([enc.finish()]);
+        gpu.wait()
+    }
+
+    fn read_motion(&self) -> Result<Motion> {
+        let p = self.pose.as_ref().ok_or_else(|| Error::Invalid("no pose network".into()))?;
+        let (tx, rx) = std::sync::mpsc::channel();
+        p.readback.slice(..).map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        self.ctx.gpu.wait()?;
+        rx.recv().map_err(|_| Error::Gpu("readback never answered".into()))?.map_err(|e| Error::Gpu(format!("readback failed: {e}")))?;
+        let raw: Vec<[f32; 6]> = {
+            let view = p.readback.slice(..).get_mapped_range().map_err(|e| Error::Gpu(format!("readback mapping failed: {e}")))?;
+            bytemuck::cast_slice::<u8, f32>(&view).chunks_exact(6).map(|c| [c[0], c[1], c[2], c[3], c[4], c[5]]).collect()
+        };
+        p.readback.unmap();
+        if let Some(i) = raw.iter().position(|s| s.iter().any(|v| !v.is_finite())) {
+            return Err(Error::Gpu(format!("sample {i} is not finite: {:?}", raw[i])));
+        }
+        Ok(Motion::from_normalised(&raw))
+    }
+}
+
+/// The intrinsics layer (spec 2.3) at network resolution: channel 0 at column j is
+/// (x1 + 4j + 1.5 - cx + 0.5) / fx, channel 1 at row i is (y1 + 4i + 1.5 - cy + 0.5) / fy, with
+/// intrinsics scaled by the enlargement.
+pub fn intrinsics_layer(crop: &Crop, k: &Intrinsics, h: u32, w: u32) -> Vec<f32> {
+    let [fx, fy, cx, cy] = crop.scale_intrinsics([k.fx, k.fy, k.cx, k.cy]);
+    let mut out = Vec::with_capacity(2 * (h * w) as usize);
+    for _ in 0..h {
+        out.extend((0..w).map(|j| ((crop.x1 as f64 + 4.0 * j as f64 + 2.0 - cx) / fx) as f32));
+    }
+    for i in 0..h {
+        let v = ((crop.y1 as f64 + 4.0 * i as f64 + 2.0 - cy) / fy) as f32;
+        out.extend((0..w).map(|_| v));
+    }
+    out
+}
+
+/// Streaming odometry: one frame at a time; the previous frame's upload and feature pyramid
+/// stay on the GPU, so each new frame costs one pyramid, one decoder and one FMNet pass.
+pub struct Odometry {
+    engine: Engine,
+    k: Intrinsics,
+    frames: usize,
+    size: Option<(u32, u32)>,
+    trajectory: Trajectory,
+}
+
+impl Odometry {
+    /// Feeds the next frame; returns the motion from the previous frame (None for the first).
+    pub fn push(&mut self, frame: &Image) -> Result<Option<Motion>> {
+        let size = (frame.width, frame.height);
+        if self.size.is_some_and(|s| s != size) {
+            return Err(Error::Invalid(format!("frame {} is {}x{}, earlier frames were {}x{}", self.frames, size.0, size.1, self.size.unwrap_or_default().0, self.size.unwrap_or_default().1)));
+        }
+        let slot = self.frames % 2;
+        let crop = self.engine.prepare(size.0, size.1)?;
+        self.engine.upload(slot, frame)?;
+        let result = if self.frames == 0 {
+            self.engine.submit(&[slot], None, false)?;
+            None
+        } else {
+            self.engine.prepare_pose(&crop, &self.k)?;
+            self.engine.submit(&[slot], Some(1 - slot), true)?;
+            let motion = self.engine.read_motion()?;
+            self.trajectory.push(&motion.mean);
+            Some(motion)
+        };
+        self.size = Some(size);
+        self.frames += 1;
+        Ok(result)
+    }
+
+    /// Poses so far (NED; `.camera()` for the camera frame), one per frame pushed.
+    pub fn trajectory(&self) -> &Trajectory {
+        &self.trajectory
+    }
+
+    pub fn frames(&self) -> usize {
+        self.frames
+    }
+
+    pub fn engine(&self) -> &Engine {
+        &self.engine
     }
 }

@@ -2,20 +2,24 @@
 //! handwritten WGSL compute shaders.
 //!
 //! Data flow (see ARCHITECTURE.md): image bytes -> [`io::image`] -> preprocessing kernel
-//! ([`ops::preprocess`]) -> PWC-Net ([`model::pwc`]) -> flow.
+//! ([`ops::preprocess`]) -> PWC-Net ([`model::pwc`]) -> FMNet encoder and m-sample midpoint ODE
+//! ([`model::fmnet`]) -> [`Motion`] (samples, mean, std) -> [`geometry::Trajectory`].
 //!
 //! ```no_run
-//! use posefm::{FlowEngine, Weights, gpu::Ctx, io::image::Image};
+//! use posefm::{Engine, Intrinsics, SamplerConfig, Weights, gpu::Ctx, io::image::Image};
 //! # fn main() -> posefm::Result<()> {
 //! let weights = Weights::load("posefm.safetensors".as_ref())?;
-//! let mut engine = FlowEngine::new(Ctx::new(None)?, &weights)?;
-//! let flow = engine.flow(&Image::load("a.png".as_ref())?, &Image::load("b.png".as_ref())?)?;
-//! println!("flow at the centre: {:?}", flow.at(80, 56));
+//! let mut engine = Engine::new(Ctx::new(None)?, &weights, SamplerConfig::default())?;
+//! let k = Intrinsics::new(320.0, 320.0, 320.0, 240.0)?;
+//! let (a, b) = (Image::load("a.png".as_ref())?, Image::load("b.png".as_ref())?);
+//! let motion = engine.estimate(&a, &b, &k)?;
+//! println!("motion {:?} +- {:?}", motion.mean, motion.std);
 //! # Ok(()) }
 //! ```
 
 pub mod engine;
 pub mod error;
+pub mod geometry;
 pub mod gpu;
 pub mod io;
 pub mod model;
@@ -23,6 +27,8 @@ pub mod ops;
 pub mod synth;
 pub mod weights;
 
-pub use engine::FlowEngine;
+pub use engine::{Engine, Odometry};
+pub use geometry::{Intrinsics, Pose, Trajectory};
+pub use model::sampler::{InitialSamples, Motion, SamplerConfig};
 pub use error::{Error, Result};
 pub use weights::Weights;

@@ -13,6 +13,7 @@ fn every_shader_validates() {
     on_disk.sort();
     let mut loaded: Vec<String> = Kernel::ALL.iter().map(|k| k.source().0.to_string()).collect();
     loaded.sort();
+    loaded.dedup();
     assert_eq!(on_disk, loaded, "every .wgsl file under shaders/ is a kernel the library loads");
     for kernel in Kernel::ALL {
         let (name, src) = kernel.source();
@@ -20,6 +21,6 @@ fn every_shader_validates() {
         naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::empty())
             .validate(&module)
             .unwrap_or_else(|e| panic!("{name}: {e:?}"));
-        assert!(module.entry_points.iter().any(|e| e.name == "main"), "{name} has a main entry point");
+        assert!(module.entry_points.iter().any(|e| e.name == kernel.entry()), "{name} has entry point {}", kernel.entry());
     }
 }

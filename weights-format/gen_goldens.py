@@ -15,7 +15,6 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from PIL import Image
-from safetensors.numpy import save_file
 from safetensors.torch import load_file
 
 import reference as ref
@@ -48,6 +47,22 @@ ACTIVATIONS = {"leaky": lambda x: F.leaky_relu(x, 0.1), "relu": F.relu, "none": 
 def f32(t):
     """Contiguous float32 numpy copy of a tensor."""
     return np.ascontiguousarray(t.detach().to(torch.float32).numpy())
+
+
+def save_file(tensors, path, metadata):
+    """Write float32 arrays as safetensors with a sorted header, so reruns are byte-identical."""
+    header, offset = {"__metadata__": metadata}, 0
+    for name in sorted(tensors):
+        nbytes = tensors[name].astype("<f4").nbytes
+        header[name] = {"dtype": "F32", "shape": list(tensors[name].shape),
+                        "data_offsets": [offset, offset + nbytes]}
+        offset += nbytes
+    text = json.dumps(header, sort_keys=True, separators=(",", ":")).encode()
+    text += b" " * (-len(text) % 8)
+    with open(path, "wb") as out:
+        out.write(len(text).to_bytes(8, "little") + text)
+        for name in sorted(tensors):
+            out.write(tensors[name].astype("<f4").tobytes())
 
 
 def randn(gen, *shape, scale=1.0):
@@ -221,7 +236,7 @@ def flow_golden():
     meta = {"weights": f"synthetic posefm seed {SEED}", "images": "tests/data/frame0.png, frame1.png",
             "crop": "s=1 x1=0 y1=16", "units": "pixels of the 448x640 crop / 20",
             "torch_f32_vs_f64_max_abs": f"{err:.6g}"}
-    save_file(tensors, str(GOLDEN / "flow_448x640.safetensors"), meta)
+    save_file(tensors, GOLDEN / "flow_448x640.safetensors", meta)
 
 
 def fmnet_golden():
@@ -265,13 +280,13 @@ def fmnet_golden():
             "batched_vs_loop_max_abs": f"{diff:.6g}",
             "torch_f32_vs_f64_max_abs_features": f"{f_err:.6g}",
             "torch_f32_vs_f64_max_abs_samples": f"{s_err:.6g}"}
-    save_file({k: f32(v) for k, v in tensors.items()}, str(GOLDEN / "fmnet.safetensors"), meta)
+    save_file({k: f32(v) for k, v in tensors.items()}, GOLDEN / "fmnet.safetensors", meta)
 
 
 def main():
     GOLDEN.mkdir(parents=True, exist_ok=True)
     tensors, cases = kernel_goldens()
-    save_file(tensors, str(GOLDEN / "kernels.safetensors"), {"format": "posefm-kernel-goldens"})
+    save_file(tensors, GOLDEN / "kernels.safetensors", {"format": "posefm-kernel-goldens"})
     (GOLDEN / "kernels.json").write_text(json.dumps(cases, indent=1) + "\n")
     print(f"kernels: {len(cases)} cases, {len(tensors)} tensors")
     write_images()

@@ -7,7 +7,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 use posefm::gpu::{list_adapters, Ctx, ADAPTER_ENV};
 use posefm::io::image::Image;
 use posefm::model::Variant;
-use posefm::{synth, FlowEngine, Result, Weights};
+use posefm::{synth, Engine, Result, SamplerConfig, Weights};
 
 #[derive(Parser)]
 #[command(name = "posefm", version, about = "PoseFM / TartanVO visual odometry on the GPU (wgpu + WGSL)")]
@@ -90,7 +90,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Flow { weights, img1, img2, out, png, gpu } => {
             let weights = Weights::load(&weights)?;
             let (a, b) = (Image::load(&img1)?, Image::load(&img2)?);
-            let mut engine = FlowEngine::new(Ctx::new(gpu.adapter.as_deref())?, &weights)?;
+            let mut engine = Engine::new(Ctx::new(gpu.adapter.as_deref())?, &weights, SamplerConfig::default())?;
             let flow = engine.flow(&a, &b)?;
             posefm::io::write_atomic(&out, &flow.to_flo())?;
             if let Some(png) = png {

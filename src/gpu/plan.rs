@@ -19,10 +19,23 @@ pub enum Kernel {
     Warp,
     Preprocess,
     Copy,
+    Linear,
+    Embed,
+    HeadStep,
 }
 
 impl Kernel {
-    pub const ALL: [Kernel; 6] = [Kernel::Conv, Kernel::Deconv, Kernel::Corr, Kernel::Warp, Kernel::Preprocess, Kernel::Copy];
+    pub const ALL: [Kernel; 9] = [
+        Kernel::Conv,
+        Kernel::Deconv,
+        Kernel::Corr,
+        Kernel::Warp,
+        Kernel::Preprocess,
+        Kernel::Copy,
+        Kernel::Linear,
+        Kernel::Embed,
+        Kernel::HeadStep,
+    ];
 
     /// (file name, WGSL source) of this kernel family.
     pub fn source(self) -> (&'static str, &'static str) {
@@ -33,6 +46,17 @@ impl Kernel {
             Kernel::Warp => ("warp.wgsl", include_str!("../../shaders/warp.wgsl")),
             Kernel::Preprocess => ("preprocess.wgsl", include_str!("../../shaders/preprocess.wgsl")),
             Kernel::Copy => ("copy.wgsl", include_str!("../../shaders/copy.wgsl")),
+            Kernel::Linear | Kernel::Embed | Kernel::HeadStep => ("mlp.wgsl", include_str!("../../shaders/mlp.wgsl")),
+        }
+    }
+
+    /// Entry point of this kernel in its file.
+    pub fn entry(self) -> &'static str {
+        match self {
+            Kernel::Linear => "linear",
+            Kernel::Embed => "embed",
+            Kernel::HeadStep => "head_step",
+            _ => "main",
         }
     }
 }
@@ -58,7 +82,7 @@ impl Pipelines {
             label: Some(name),
             layout: None,
             module: &module,
-            entry_point: Some("main"),
+            entry_point: Some(kernel.entry()),
             compilation_options: Default::default(),
             cache: None,
         }));

@@ -5,3 +5,5 @@ pub mod pwc;
 
 pub use arch::Variant;
 pub use pwc::{FlowBuffers, FlowNet};
+pub mod fmnet;
+pub mod sampler;

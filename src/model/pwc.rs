@@ -85,11 +85,12 @@ impl FlowNet {
         Ok(())
     }
 
-    /// Records the coarse-to-fine decoder and context network from both pyramids to `bufs.flow`.
-    pub fn record_decoder(&self, ctx: &Ctx, plan: &mut Plan, bufs: &FlowBuffers) -> Result<()> {
+    /// Records the coarse-to-fine decoder and context network to `bufs.flow`, with
+    /// `bufs.pyramid[first]` as the first image (so a stream can reuse the last frame's pyramid).
+    pub fn record_decoder(&self, ctx: &Ctx, plan: &mut Plan, bufs: &FlowBuffers, first: usize) -> Result<()> {
         for (i, dec) in self.decoders.iter().enumerate() {
             let level = 6 - i;
-            let (c1, c2) = (&bufs.pyramid[0][level - 1], &bufs.pyramid[1][level - 1]);
+            let (c1, c2) = (&bufs.pyramid[first][level - 1], &bufs.pyramid[1 - first][level - 1]);
             let dense = &bufs.dense[i];
             let x0 = DENSE_ADDED as u32;
             let corr = dense.channels(x0, CORR_CHANNELS as u32);
@@ -171,8 +172,10 @@ pub struct FlowBuffers {
     pub dense: Vec<GpuTensor>,
     /// Flow predictions of levels 6..2 (before the context network), flow/20 units.
     pub flows: Vec<GpuTensor>,
-    /// Final flow at 1/4 resolution, flow/20 units.
+    /// Final flow at 1/4 resolution, flow/20 units: channels 0-1 of `pose_input`.
     pub flow: GpuTensor,
+    /// FMNet input, concat(flow, intrinsics layer) at 1/4 resolution: the flow is written in place.
+    pub pose_input: GpuTensor,
     scratch: [Scratch; 2],
 }
 
@@ -196,10 +199,11 @@ impl FlowBuffers {
             .map(|l| GpuTensor::new(gpu, &format!("dense{l}"), (arch::decoder_input(l) + DENSE_ADDED) as u32, level(l).0, level(l).1))
             .collect::<Result<Vec<_>>>()?;
         let flows = (2..=6).rev().map(|l| GpuTensor::new(gpu, &format!("flow{l}"), 2, level(l).0, level(l).1)).collect::<Result<Vec<_>>>()?;
-        let flow = GpuTensor::new(gpu, "flow", 2, h / 4, w / 4)?;
+        let pose_input = GpuTensor::new(gpu, "flow+intrinsics", 4, h / 4, w / 4)?;
+        let flow = pose_input.channels(0, 2);
         // Largest intermediate: level-1 features (16 x h/2 x w/2) or context activations (128 x h/4 x w/4).
         let scratch_len = (16 * level(1).0 * level(1).1).max(128 * level(2).0 * level(2).1);
         let scratch = [Scratch(GpuTensor::new(gpu, "scratch0", scratch_len, 1, 1)?), Scratch(GpuTensor::new(gpu, "scratch1", scratch_len, 1, 1)?)];
-        Ok(FlowBuffers { input, pyramid, dense, flows, flow, scratch })
+        Ok(FlowBuffers { input, pyramid, dense, flows, flow, pose_input, scratch })
     }
 }

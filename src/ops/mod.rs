@@ -4,6 +4,7 @@
 pub mod conv;
 pub mod corr;
 pub mod deconv;
+pub mod mlp;
 pub mod preprocess;
 pub mod warp;
 

@@ -1,0 +1,130 @@
+//! FMNet, the vector field, the midpoint ODE and the TartanVO regression against the PyTorch
+//! reference (tests/golden/fmnet.safetensors, float64), on synthetic weights of seed 7.
+
+mod common;
+
+use common::{ctx, errors, golden, repo};
+use posefm::engine::intrinsics_layer;
+use posefm::gpu::{GpuTensor, Plan};
+use posefm::io::image::Image;
+use posefm::model::fmnet::{SamplerBuffers, VectorField};
+use posefm::model::sampler::POSE_STD;
+use posefm::model::Variant;
+use posefm::ops::Crop;
+use posefm::{synth, Engine, InitialSamples, Intrinsics, Motion, SamplerConfig};
+
+type Golden = std::collections::HashMap<String, (Vec<usize>, Vec<f32>)>;
+
+fn k() -> Intrinsics {
+    Intrinsics::new(320.0, 320.0, 320.0, 240.0).unwrap()
+}
+
+fn rows(data: &[f32]) -> Vec<[f32; 6]> {
+    data.chunks_exact(6).map(|c| [c[0], c[1], c[2], c[3], c[4], c[5]]).collect()
+}
+
+fn given_x0(g: &Golden) -> SamplerConfig {
+    SamplerConfig { samples: 10, num_t: 5, init: InitialSamples::Given(rows(&g["x0"].1)) }
+}
+
+/// Samples divided back by pose_std, flattened.
+fn normalised(m: &Motion) -> Vec<f32> {
+    m.samples.iter().flat_map(|s| (0..6).map(move |k| (s[k] / POSE_STD[k]) as f32)).collect()
+}
+
+fn report(name: &str, got: &[f32], want: &[f32]) -> f32 {
+    let e = errors(got, want);
+    println!("{name}: max abs {:.3e}  max|ref| {:.3e}  max rel {:.3e}", e.max_abs, e.max_ref, e.max_rel);
+    e.max_abs
+}
+
+#[test]
+fn intrinsics_layer_matches_reference() {
+    let g = golden("tests/golden/fmnet.safetensors");
+    let crop = Crop::new(640, 480, 640, 448).unwrap();
+    let got = intrinsics_layer(&crop, &k(), 112, 160);
+    assert!(report("intrinsics", &got, &g["intrinsics"].1) <= 1e-6);
+}
+
+#[test]
+fn encoder_and_ode_from_flow_match_reference() {
+    let g = golden("tests/golden/fmnet.safetensors");
+    let weights = synth::synth_weights(Variant::PoseFm, 7);
+    let mut engine = Engine::new(ctx(), &weights, given_x0(&g)).unwrap();
+    let motion = engine.estimate_from_flow(&g["flow"].1, (640, 480), &k()).unwrap();
+    let features = engine.features().unwrap().read(&engine.ctx.gpu).unwrap();
+    let e = errors(&features, &g["features"].1);
+    println!("features: max abs {:.3e}  max|ref| {:.3e}", e.max_abs, e.max_ref);
+    assert!(e.max_abs <= 1e-4 * e.max_ref, "encoder features");
+    assert!(report("samples (normalised)", &normalised(&motion), &g["samples"].1) <= 1e-4);
+    assert!(report("samples vs published loop", &normalised(&motion), &g["samples_loop"].1) <= 1e-4);
+    // The same x0 again gives the same numbers: the plan has no hidden state.
+    let again = engine.estimate_from_flow(&g["flow"].1, (640, 480), &k()).unwrap();
+    assert_eq!(again, motion);
+}
+
+#[test]
+fn vector_field_evaluations_match_reference() {
+    let g = golden("tests/golden/fmnet.safetensors");
+    let ctx = ctx();
+    let weights = synth::synth_weights(Variant::PoseFm, 7);
+    let vf = VectorField::new(&ctx, &weights).unwrap();
+    let features = GpuTensor::new(&ctx.gpu, "features", 1536, 1, 1).unwrap();
+    features.write(&ctx.gpu, &g["features"].1).unwrap();
+    let taus = &g["tau"].1;
+    let s = SamplerBuffers::new(&ctx, taus.len() as u32).unwrap();
+    ctx.gpu.queue.write_buffer(&s.state, 0, bytemuck::cast_slice(&g["x"].1));
+    let mut plan = Plan::default();
+    vf.record_eval(&ctx, &mut plan, &features, &s, taus).unwrap();
+    plan.run(&ctx.gpu).unwrap();
+    let state = GpuTensor { buf: s.state.clone(), off: 0, c: 2 * 6 * s.m, h: 1, w: 1 }.read(&ctx.gpu).unwrap();
+    assert!(report("u(x, tau)", &state[6 * s.m as usize..], &g["u"].1) <= 1e-4);
+}
+
+#[test]
+fn tartanvo_regression_matches_reference() {
+    let g = golden("tests/golden/fmnet.safetensors");
+    let weights = synth::synth_weights(Variant::TartanVo, 7);
+    let mut engine = Engine::new(ctx(), &weights, SamplerConfig::default()).unwrap();
+    assert_eq!(engine.variant(), Variant::TartanVo);
+    let motion = engine.estimate_from_flow(&g["flow"].1, (640, 480), &k()).unwrap();
+    let features = engine.features().unwrap().read(&engine.ctx.gpu).unwrap();
+    let e = errors(&features, &g["tartanvo_features"].1);
+    assert!(e.max_abs <= 1e-4 * e.max_ref, "tartanvo features {:.3e}", e.max_abs);
+    assert_eq!(motion.samples.len(), 1);
+    assert_eq!(motion.std, [0.0; 6]);
+    let err = report("tartanvo motion (normalised)", &normalised(&motion), &g["tartanvo_motion"].1);
+    assert!(err <= 1e-4 * e.max_ref.max(1.0), "regression output");
+}
+
+#[test]
+fn same_seed_gives_bit_identical_samples() {
+    let g = golden("tests/golden/fmnet.safetensors");
+    let weights = synth::synth_weights(Variant::PoseFm, 7);
+    let config = SamplerConfig { samples: 10, num_t: 5, init: InitialSamples::Seed(42) };
+    let run = || Engine::new(ctx(), &weights, config.clone()).unwrap().estimate_from_flow(&g["flow"].1, (640, 480), &k()).unwrap();
+    let (a, b) = (run(), run());
+    assert!(a.samples.iter().flatten().zip(b.samples.iter().flatten()).all(|(x, y)| x.to_bits() == y.to_bits()));
+    assert!(a.std.iter().all(|s| *s > 0.0), "random x0 spread the samples");
+}
+
+/// Images -> flow -> encoder -> ODE in one submission, and the stream that reuses the previous
+/// frame's pyramid, both equal the reference from the same x0.
+#[test]
+fn full_pipeline_and_stream_match_reference() {
+    let g = golden("tests/golden/fmnet.safetensors");
+    let weights = synth::synth_weights(Variant::PoseFm, 7);
+    let a = Image::load(&repo("tests/data/frame0.png")).unwrap();
+    let b = Image::load(&repo("tests/data/frame1.png")).unwrap();
+    let mut engine = Engine::new(ctx(), &weights, given_x0(&g)).unwrap();
+    let pair = engine.estimate(&a, &b, &k()).unwrap();
+    assert!(report("samples from images", &normalised(&pair), &g["samples"].1) <= 1e-4);
+
+    let mut odo = engine.odometry(k());
+    assert!(odo.push(&a).unwrap().is_none());
+    let streamed = odo.push(&b).unwrap().unwrap();
+    assert!(report("stream vs pair", &normalised(&streamed), &normalised(&pair)) <= 1e-6);
+    let back = odo.push(&a).unwrap().unwrap();
+    assert_eq!(odo.trajectory().ned().len(), 3);
+    assert_ne!(back.mean, streamed.mean, "the reverse pair is a different motion");
+}
