@@ -139,6 +139,11 @@ impl Engine {
     pub fn flow(&mut self, img1: &Image, img2: &Image) -> Result<FlowField> {
         self.upload_pair(img1, img2)?;
         self.submit(&[0, 1], Some(0), false)?;
+        self.last_flow()
+    }
+
+    /// The flow of the last pair run (pixels of the 448 x 640 crop), e.g. for `--save-flow`.
+    pub fn last_flow(&self) -> Result<FlowField> {
         let f = &self.flow_bufs.flow;
         let data = f.read(&self.ctx.gpu)?.into_iter().map(|v| v * FLOW_SCALE).collect();
         Ok(FlowField { width: f.w, height: f.h, data })
@@ -324,5 +329,10 @@ impl Odometry {
 
     pub fn engine(&self) -> &Engine {
         &self.engine
+    }
+
+    /// The flow of the last pair (pixels of the 448 x 640 crop).
+    pub fn last_flow(&self) -> Result<FlowField> {
+        self.engine.last_flow()
     }
 }

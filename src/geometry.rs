@@ -2,13 +2,15 @@
 
 use glam::{DMat3, DQuat, DVec3};
 
-/// Pinhole intrinsics in pixels of the original image.
+/// Pinhole intrinsics in pixels of the original image, with optional radial-tangential
+/// distortion (k1, k2, p1, p2, k3; OpenCV's model), undone on the GPU before the crop.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Intrinsics {
     pub fx: f64,
     pub fy: f64,
     pub cx: f64,
     pub cy: f64,
+    pub distortion: [f64; 5],
 }
 
 impl Intrinsics {
@@ -16,7 +18,19 @@ impl Intrinsics {
         if !(fx > 0.0 && fy > 0.0 && fx.is_finite() && fy.is_finite() && cx.is_finite() && cy.is_finite()) {
             return Err(crate::Error::Invalid(format!("intrinsics fx={fx} fy={fy} cx={cx} cy={cy}: focal lengths must be positive and all values finite")));
         }
-        Ok(Intrinsics { fx, fy, cx, cy })
+        Ok(Intrinsics { fx, fy, cx, cy, distortion: [0.0; 5] })
+    }
+
+    /// The same camera with distortion coefficients k1, k2, p1, p2, k3.
+    pub fn with_distortion(self, d: [f64; 5]) -> crate::Result<Self> {
+        if d.iter().any(|v| !v.is_finite()) {
+            return Err(crate::Error::Invalid(format!("distortion coefficients {d:?} must be finite")));
+        }
+        Ok(Intrinsics { distortion: d, ..self })
+    }
+
+    pub fn is_distorted(&self) -> bool {
+        self.distortion.iter().any(|v| *v != 0.0)
     }
 }
 
