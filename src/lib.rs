@@ -19,11 +19,14 @@
 
 pub mod engine;
 pub mod error;
+pub mod eval;
 pub mod geometry;
 pub mod gpu;
 pub mod io;
 pub mod model;
 pub mod ops;
+pub mod plot;
+pub mod run;
 pub mod synth;
 pub mod weights;
 

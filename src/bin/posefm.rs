@@ -4,10 +4,16 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand, ValueEnum};
+use posefm::eval::{self, Align};
 use posefm::gpu::{list_adapters, Ctx, ADAPTER_ENV};
+use posefm::io::calib;
+use posefm::io::dataset::DatasetKind;
 use posefm::io::image::Image;
+use posefm::io::trajectory::{self, TrajFormat};
+use posefm::model::sampler::parse_x0;
 use posefm::model::Variant;
-use posefm::{synth, Engine, Result, SamplerConfig, Weights};
+use posefm::run::{Event, GroundTruthChoice, ProgressBar, RunOptions, Source};
+use posefm::{synth, Engine, Error, InitialSamples, Result, SamplerConfig, Weights};
 
 #[derive(Parser)]
 #[command(name = "posefm", version, about = "PoseFM / TartanVO visual odometry on the GPU (wgpu + WGSL)")]
@@ -42,6 +48,50 @@ enum Command {
         #[command(flatten)]
         gpu: GpuArgs,
     },
+    /// Visual odometry over an image sequence: trajectory, uncertainty, metrics.
+    ///
+    /// Input: a folder of images (--images DIR with --calib or --intrinsics) or a dataset in its
+    /// published layout (--dataset KIND PATH). Frames stream through the GPU one at a time; each
+    /// pair of consecutive frames gives m samples of the relative motion: their mean is the
+    /// estimate, their standard deviation its uncertainty.
+    ///
+    /// Files written to --out DIR (poses in the camera frame, x right, y down, z forward, unless
+    /// named otherwise):
+    ///
+    ///   trajectory.tum    `timestamp tx ty tz qx qy qz qw` per frame (dataset timestamps in
+    ///                     seconds, else the frame index); evo: `evo_ape tum GT trajectory.tum -as`
+    ///
+    ///   trajectory.kitti  12 values of [R | t] per frame, row-major
+    ///
+    ///   motions.csv       per pair: pair,t0,t1,tx,ty,tz,rx,ry,rz,std_tx,...,std_rz: mean and
+    ///                     standard deviation of the samples, NED body frame (x forward, y right,
+    ///                     z down), pose_std applied, before any ground-truth scale alignment
+    ///
+    ///   samples.csv       pair,sample,tx,ty,tz,rx,ry,rz: every sample, same frame and units
+    ///
+    ///   metrics.json      with ground truth: ATE (Sim(3)-aligned) and RPE (delta 1 frame), as
+    ///                     `posefm eval --json` prints them
+    ///
+    ///   trajectory.png    top view of the estimate (and ground truth) with propagated 1-sigma
+    ///                     position ellipses, and the per-pair translation std
+    ///
+    ///   flow/NNNNNN.flo   with --save-flow: the flow of pair N (Middlebury .flo)
+    ///
+    /// With ground truth, every pair's samples are first rescaled to the ground-truth
+    /// translation norm of that pair (the paper's protocol); trajectory files, metrics and plot
+    /// use the rescaled motions; motions.csv and samples.csv keep the raw ones.
+    ///
+    /// A progress bar (frames done, frames per second, time left) is drawn on stderr when it is
+    /// a terminal.
+    #[command(verbatim_doc_comment)]
+    Run(RunArgs),
+    /// ATE and RPE of an estimated trajectory against a reference, as evo computes them.
+    ///
+    /// ATE: position errors after Umeyama alignment (`evo_ape -a -s` for sim3); RPE: relative
+    /// pose errors for consecutive poses (`evo_rpe --delta 1 -a -s`), on the aligned estimate.
+    /// TUM files are associated by nearest timestamp (within --max-diff); KITTI files must have
+    /// one pose per frame each.
+    Eval(EvalArgs),
     /// List and validate the tensors of a weights file.
     Inspect {
         /// Weights file (.safetensors).
@@ -59,6 +109,102 @@ enum Command {
     },
     /// List the GPU adapters wgpu can see (names usable with --adapter).
     Adapters,
+}
+
+#[derive(clap::Args)]
+struct RunArgs {
+    /// Weights file (.safetensors): PoseFM (poseNet.*) or TartanVO (flowPoseNet.*).
+    #[arg(long, value_name = "FILE")]
+    weights: PathBuf,
+    /// Output folder (created when missing); existing output files are replaced.
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// Folder of .png/.jpg/.jpeg images, taken in natural order (img2 before img10); other
+    /// files are ignored. Needs --calib or --intrinsics.
+    #[arg(long, value_name = "DIR", conflicts_with = "dataset", required_unless_present = "dataset")]
+    images: Option<PathBuf>,
+    /// A dataset in its published layout. KIND: kitti (PATH = dataset/sequences/NN: image_2/,
+    /// calib.txt P2, times.txt; ground truth dataset/poses/NN.txt), tum (rgb.txt, groundtruth.txt;
+    /// camera fr1/fr2/fr3 from the folder name), tartanair (image_left/, pose_left.txt in NED;
+    /// fx = fy = 320, cx = 320, cy = 240), euroc (mav0/cam0/data.csv and sensor.yaml; ground
+    /// truth mav0/state_groundtruth_estimate0/data.csv).
+    #[arg(long, num_args = 2, value_names = ["KIND", "PATH"])]
+    dataset: Option<Vec<String>>,
+    /// Calibration file: one line `fx fy cx cy [k1 k2 p1 p2 [k3]]` (the DPVO / DROID-SLAM
+    /// format), in pixels of the original images; distortion is undone before the crop.
+    /// Overrides a dataset's camera.
+    #[arg(long, value_name = "FILE", conflicts_with = "intrinsics")]
+    calib: Option<PathBuf>,
+    /// Camera as fx,fy,cx,cy[,k1,k2,p1,p2[,k3]] in pixels. Overrides a dataset's camera.
+    #[arg(long, value_name = "FX,FY,CX,CY")]
+    intrinsics: Option<String>,
+    /// Samples per pair (m) [default: 10, or the number of rows of --x0].
+    #[arg(long, value_name = "M")]
+    samples: Option<usize>,
+    /// Points of the ODE time grid (num_t): N - 1 midpoint steps from tau = 0 to 1.
+    #[arg(long, value_name = "N", default_value_t = 5)]
+    steps: usize,
+    /// Seed of the initial samples: a fresh set of m per pair, reproducible.
+    #[arg(long, value_name = "S", default_value_t = 0, conflicts_with = "x0")]
+    seed: u64,
+    /// Initial samples from a file (one `tx ty tz rx ry rz` row per sample, in the network's
+    /// normalised units; `#` comments), the same for every pair.
+    #[arg(long, value_name = "FILE")]
+    x0: Option<PathBuf>,
+    /// Ground truth from a trajectory file (TUM: associated by timestamp within 0.01 s, the frame
+    /// index where the input has no timestamps; KITTI: one pose per frame), camera frame. Takes
+    /// the place of a dataset's own.
+    #[arg(long, value_name = "FILE", conflicts_with = "no_gt")]
+    gt: Option<PathBuf>,
+    /// Leave out the dataset's ground truth (no scale alignment, no metrics).
+    #[arg(long)]
+    no_gt: bool,
+    /// Only frames START..END (0-based, END excluded; `100:`, `:500` and `100:500` work).
+    #[arg(long, value_name = "START:END")]
+    frames: Option<String>,
+    /// Also write the flow of every pair as flow/NNNNNN.flo (Middlebury; 112x160, in pixels of
+    /// the 448x640 network crop).
+    #[arg(long)]
+    save_flow: bool,
+    #[command(flatten)]
+    gpu: GpuArgs,
+}
+
+#[derive(clap::Args)]
+struct EvalArgs {
+    /// Reference (ground-truth) trajectory.
+    #[arg(long = "ref", value_name = "FILE")]
+    reference: PathBuf,
+    /// Estimated trajectory.
+    #[arg(long, value_name = "FILE")]
+    est: PathBuf,
+    /// Format of both files [default: from the first data line: 8 values TUM, 12 KITTI].
+    #[arg(long, value_enum)]
+    format: Option<FormatArg>,
+    /// Alignment of the estimate to the reference before errors are taken: sim3 (Umeyama with
+    /// scale, `evo_ape -a -s`), se3 (without scale, `-a`) or none.
+    #[arg(long, value_enum, default_value_t = AlignArg::Sim3)]
+    align: AlignArg,
+    /// Largest timestamp difference, in seconds, for associating TUM poses (evo's default).
+    #[arg(long, value_name = "SECONDS", default_value_t = eval::MAX_DIFF)]
+    max_diff: f64,
+    /// Print {"ate":{"rmse","mean","median","max","std"},"rpe":{"trans_rmse","rot_rmse_deg"},
+    /// "scale","pairs"} as JSON instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum FormatArg {
+    Tum,
+    Kitti,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum AlignArg {
+    Sim3,
+    Se3,
+    None,
 }
 
 #[derive(clap::Args)]
@@ -87,49 +233,168 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Flow { weights, img1, img2, out, png, gpu } => {
-            let weights = Weights::load(&weights)?;
-            let (a, b) = (Image::load(&img1)?, Image::load(&img2)?);
-            let mut engine = Engine::new(Ctx::new(gpu.adapter.as_deref())?, &weights, SamplerConfig::default())?;
-            let flow = engine.flow(&a, &b)?;
-            posefm::io::write_atomic(&out, &flow.to_flo())?;
-            if let Some(png) = png {
-                let mut bytes = Vec::new();
-                flow.to_color()
-                    .write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)
-                    .map_err(|e| posefm::Error::Invalid(format!("{}: cannot encode PNG: {e}", png.display())))?;
-                posefm::io::write_atomic(&png, &bytes)?;
-            }
-            eprintln!("wrote {} ({}x{} flow) on {}", out.display(), flow.width, flow.height, engine.ctx.gpu.describe());
-            Ok(())
-        }
-        Command::Inspect { weights } => {
-            let w = Weights::load(&weights)?;
-            for (name, shape) in w.list() {
-                println!("{name}\t{shape:?}");
-            }
-            println!("# {}: {} checkpoint, {} tensors, {} parameters, source: {}", weights.display(), w.variant.name(), w.list().len(), w.parameter_count(), w.source);
-            Ok(())
-        }
-        Command::SynthWeights { seed, variant, out } => {
-            let variant = match variant {
-                SynthVariant::Posefm => Variant::PoseFm,
-                SynthVariant::Tartanvo => Variant::TartanVo,
-            };
-            synth::synth_weights(variant, seed).save(&out)?;
-            eprintln!("wrote {} ({} weights, seed {seed})", out.display(), variant.name());
-            Ok(())
-        }
-        Command::Adapters => {
-            let adapters = list_adapters();
-            if adapters.is_empty() {
-                return Err(posefm::Error::NoAdapter);
-            }
-            for a in adapters {
-                println!("{a}");
-            }
-            eprintln!("(choose one with --adapter NAME or {ADAPTER_ENV}=NAME)");
-            Ok(())
-        }
+        Command::Flow { weights, img1, img2, out, png, gpu } => cmd_flow(weights, img1, img2, out, png, gpu),
+        Command::Run(args) => cmd_run(args),
+        Command::Eval(args) => cmd_eval(args),
+        Command::Inspect { weights } => cmd_inspect(weights),
+        Command::SynthWeights { seed, variant, out } => cmd_synth_weights(seed, variant, out),
+        Command::Adapters => cmd_adapters(),
     }
+}
+
+fn cmd_flow(weights: PathBuf, img1: PathBuf, img2: PathBuf, out: PathBuf, png: Option<PathBuf>, gpu: GpuArgs) -> Result<()> {
+    let weights = Weights::load(&weights)?;
+    let (a, b) = (Image::load(&img1)?, Image::load(&img2)?);
+    let mut engine = Engine::new(Ctx::new(gpu.adapter.as_deref())?, &weights, SamplerConfig::default())?;
+    let flow = engine.flow(&a, &b)?;
+    posefm::io::write_atomic(&out, &flow.to_flo())?;
+    if let Some(png) = png {
+        let mut bytes = Vec::new();
+        flow.to_color().write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png).map_err(|e| posefm::Error::Invalid(format!("{}: cannot encode PNG: {e}", png.display())))?;
+        posefm::io::write_atomic(&png, &bytes)?;
+    }
+    eprintln!("wrote {} ({}x{} flow) on {}", out.display(), flow.width, flow.height, engine.ctx.gpu.describe());
+    Ok(())
+}
+
+/// `START:END`, `START:`, `:END` (END exclusive).
+fn parse_frames(s: &str) -> Result<(usize, Option<usize>)> {
+    let bad = || Error::Invalid(format!("--frames '{s}': expected START:END, START: or :END with frame indices"));
+    let (a, b) = s.split_once(':').ok_or_else(bad)?;
+    let start = if a.trim().is_empty() { 0 } else { a.trim().parse().map_err(|_| bad())? };
+    let end = if b.trim().is_empty() { None } else { Some(b.trim().parse().map_err(|_| bad())?) };
+    Ok((start, end))
+}
+
+fn cmd_run(args: RunArgs) -> Result<()> {
+    let source = match (&args.images, &args.dataset) {
+        (Some(dir), _) => Source::Images(dir.clone()),
+        (None, Some(d)) => {
+            let kind = match d[0].to_lowercase().as_str() {
+                "kitti" => DatasetKind::Kitti,
+                "tum" => DatasetKind::Tum,
+                "tartanair" => DatasetKind::TartanAir,
+                "euroc" => DatasetKind::Euroc,
+                other => return Err(Error::Invalid(format!("--dataset '{other}': expected kitti, tum, tartanair or euroc"))),
+            };
+            Source::Dataset(kind, PathBuf::from(&d[1]))
+        }
+        (None, None) => return Err(Error::Invalid("give --images DIR or --dataset KIND PATH".into())),
+    };
+    let intrinsics = match (&args.calib, &args.intrinsics) {
+        (Some(f), _) => Some(calib::load_calib(f)?),
+        (None, Some(s)) => Some(calib::parse_intrinsics_arg(s)?),
+        (None, None) => None,
+    };
+    let init = match &args.x0 {
+        Some(f) => {
+            let text = std::fs::read_to_string(f).map_err(|e| Error::Invalid(format!("{}: {e}", f.display())))?;
+            InitialSamples::Given(parse_x0(&text, &f.display().to_string())?)
+        }
+        None => InitialSamples::Seed(args.seed),
+    };
+    let samples = match (&init, args.samples) {
+        (InitialSamples::Given(x0), Some(m)) if x0.len() != m => {
+            return Err(Error::Invalid(format!("--samples {m} but {} holds {} initial samples", args.x0.as_deref().unwrap_or_else(|| "".as_ref()).display(), x0.len())));
+        }
+        (InitialSamples::Given(x0), _) => x0.len(),
+        (_, Some(m)) => m,
+        (_, None) => 10,
+    };
+    let ground_truth = match (&args.gt, args.no_gt) {
+        (Some(f), _) => GroundTruthChoice::File(f.clone()),
+        (None, true) => GroundTruthChoice::Ignore,
+        (None, false) => GroundTruthChoice::Dataset,
+    };
+    let opts = RunOptions {
+        source,
+        intrinsics,
+        weights: args.weights,
+        out: args.out,
+        sampler: SamplerConfig { samples, num_t: args.steps, init },
+        ground_truth,
+        frames: args.frames.as_deref().map(parse_frames).transpose()?,
+        adapter: args.gpu.adapter,
+        save_flow: args.save_flow,
+    };
+    let mut bar: Option<ProgressBar> = None;
+    let result = posefm::run::run(&opts, &mut |event| match event {
+        Event::Note(n) => eprintln!("note: {n}"),
+        Event::Progress { done, total } => bar.get_or_insert_with(|| ProgressBar::new(total)).update(done),
+    });
+    if let Some(b) = &mut bar {
+        b.finish();
+    }
+    let summary = result?;
+    let r = &summary.results;
+    let frames = r.timestamps.len();
+    eprintln!(
+        "{}: {frames} frames, {} pairs in {:.1} s ({:.2} frames/s) on {}; wrote {}",
+        r.name,
+        r.motions.len(),
+        summary.seconds,
+        frames as f64 / summary.seconds.max(1e-9),
+        summary.device,
+        summary.files.iter().map(|p| p.file_name().unwrap_or_default().to_string_lossy().into_owned()).collect::<Vec<_>>().join(", ")
+    );
+    if let Some(m) = &r.metrics {
+        print!("{}", m.summary(Align::Sim3));
+    }
+    Ok(())
+}
+
+fn cmd_eval(args: EvalArgs) -> Result<()> {
+    let format = args.format.map(|f| match f {
+        FormatArg::Tum => TrajFormat::Tum,
+        FormatArg::Kitti => TrajFormat::Kitti,
+    });
+    let align = match args.align {
+        AlignArg::Sim3 => Align::Sim3,
+        AlignArg::Se3 => Align::Se3,
+        AlignArg::None => Align::None,
+    };
+    if !(args.max_diff >= 0.0 && args.max_diff.is_finite()) {
+        return Err(Error::Invalid(format!("--max-diff {}: must be a non-negative number of seconds", args.max_diff)));
+    }
+    let reference = trajectory::read(&args.reference, format)?;
+    let estimate = trajectory::read(&args.est, format)?;
+    let (r, e) = (args.reference.display().to_string(), args.est.display().to_string());
+    let metrics = eval::evaluate_files(&reference, &estimate, align, args.max_diff, (&r, &e))?;
+    if args.json {
+        println!("{}", metrics.json(false));
+    } else {
+        print!("{}", metrics.summary(align));
+    }
+    Ok(())
+}
+
+fn cmd_inspect(weights: PathBuf) -> Result<()> {
+    let w = Weights::load(&weights)?;
+    for (name, shape) in w.list() {
+        println!("{name}\t{shape:?}");
+    }
+    println!("# {}: {} checkpoint, {} tensors, {} parameters, source: {}", weights.display(), w.variant.name(), w.list().len(), w.parameter_count(), w.source);
+    Ok(())
+}
+
+fn cmd_synth_weights(seed: u64, variant: SynthVariant, out: PathBuf) -> Result<()> {
+    let variant = match variant {
+        SynthVariant::Posefm => Variant::PoseFm,
+        SynthVariant::Tartanvo => Variant::TartanVo,
+    };
+    synth::synth_weights(variant, seed).save(&out)?;
+    eprintln!("wrote {} ({} weights, seed {seed})", out.display(), variant.name());
+    Ok(())
+}
+
+fn cmd_adapters() -> Result<()> {
+    let adapters = list_adapters();
+    if adapters.is_empty() {
+        return Err(posefm::Error::NoAdapter);
+    }
+    for a in adapters {
+        println!("{a}");
+    }
+    eprintln!("(choose one with --adapter NAME or {ADAPTER_ENV}=NAME)");
+    Ok(())
 }

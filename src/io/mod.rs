@@ -1,7 +1,11 @@
-//! Files in and out: images, Middlebury .flo, and atomic writes.
+//! Files in and out: images, Middlebury .flo, trajectories, calibration, dataset layouts, and
+//! atomic writes.
 
+pub mod calib;
+pub mod dataset;
 pub mod flo;
 pub mod image;
+pub mod trajectory;
 
 use std::path::Path;
 

@@ -1,0 +1,440 @@
+//! Trajectory metrics exactly as evo computes them (spec section 7): timestamp association,
+//! Umeyama alignment, ATE (`evo_ape -a -s`) and RPE for delta = 1 frame (`evo_rpe --delta 1`).
+//!
+//! Every step mirrors evo 1.x and the SciPy it calls, so results agree to rounding:
+//! - association: for each stamp of the shorter trajectory the nearest stamp of the longer one,
+//!   kept when within `max_diff` (0.01 s by default); ties go to the earlier stamp;
+//! - Umeyama: means, sigma_x^2 = mean ||x - mu_x||^2, Sigma = mean (y - mu_y)(x - mu_x)^T,
+//!   Sigma = U D V^T, S = diag(1, 1, -1) when det(U) det(V) < 0, R = U S V^T,
+//!   c = tr(D S) / sigma_x^2, t = mu_y - c R mu_x; the estimate is scaled by c then moved by (R, t);
+//! - ATE errors ||p_est - p_ref|| on the aligned estimate;
+//! - RPE: E_i = (Q_i^-1 Q_{i+1})^-1 (P_i^-1 P_{i+1}) with inverses through the transpose (as
+//!   evo does; KITTI rotations are not quite orthonormal), on the aligned estimate; translation
+//!   ||t(E_i)||, rotation the angle of R(E_i) in degrees as SciPy's Rotation.from_matrix
+//!   (orthonormalised by SVD when not orthonormal to 1e-12) and as_rotvec compute it.
+
+use glam::{DMat3, DVec3};
+
+use crate::error::{Error, Result};
+use crate::geometry::Pose;
+use crate::io::trajectory::TrajectoryFile;
+
+/// evo's default maximum timestamp difference for association, in seconds.
+pub const MAX_DIFF: f64 = 0.01;
+
+/// How the estimate is aligned to the reference before the errors are taken.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Align {
+    /// Umeyama with scale (`evo_ape -a -s`).
+    Sim3,
+    /// Umeyama without scale (`evo_ape -a`).
+    Se3,
+    /// No alignment.
+    None,
+}
+
+/// Statistics of a set of errors (evo's: rmse, mean, median, max, population std).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Stats {
+    pub rmse: f64,
+    pub mean: f64,
+    pub median: f64,
+    pub max: f64,
+    pub min: f64,
+    pub std: f64,
+}
+
+impl Stats {
+    pub fn of(errors: &[f64]) -> Stats {
+        let n = errors.len() as f64;
+        let mean = errors.iter().sum::<f64>() / n;
+        let rmse = (errors.iter().map(|e| e * e).sum::<f64>() / n).sqrt();
+        let std = (errors.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / n).sqrt();
+        let mut sorted = errors.to_vec();
+        sorted.sort_by(f64::total_cmp);
+        let k = sorted.len();
+        let median = if k % 2 == 1 { sorted[k / 2] } else { (sorted[k / 2 - 1] + sorted[k / 2]) / 2.0 };
+        Stats { rmse, mean, median, max: sorted[k - 1], min: sorted[0], std }
+    }
+}
+
+/// A similarity transform x -> c R x + t.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Sim3 {
+    pub r: DMat3,
+    pub t: DVec3,
+    pub c: f64,
+}
+
+impl Sim3 {
+    pub const IDENTITY: Sim3 = Sim3 { r: DMat3::IDENTITY, t: DVec3::ZERO, c: 1.0 };
+
+    /// The pose moved as evo moves it: translation scaled by c, then (R, t) applied on the left.
+    pub fn apply(&self, p: &Pose) -> Pose {
+        Pose { r: self.r * p.r, t: self.r * (p.t * self.c) + self.t }
+    }
+
+    pub fn apply_point(&self, x: DVec3) -> DVec3 {
+        self.r * (x * self.c) + self.t
+    }
+}
+
+/// Everything `posefm eval` reports.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Metrics {
+    /// Absolute trajectory error (translation, metres) after alignment.
+    pub ate: Stats,
+    /// Relative pose error for delta = 1 frame: translation (metres) and rotation (degrees).
+    pub rpe_trans: Stats,
+    pub rpe_rot_deg: Stats,
+    /// The alignment applied to the estimate (identity for `Align::None`).
+    pub alignment: Sim3,
+    /// Number of associated poses.
+    pub pairs: usize,
+    /// Per-pose ATE errors and per-pair RPE errors (for plots and checks).
+    pub ate_errors: Vec<f64>,
+    pub rpe_trans_errors: Vec<f64>,
+    pub rpe_rot_errors_deg: Vec<f64>,
+}
+
+impl Metrics {
+    /// The JSON of `posefm eval --json` (compact) and of `metrics.json` (pretty), keys in this
+    /// order: {"ate":{"rmse","mean","median","max","std"},"rpe":{"trans_rmse","rot_rmse_deg"},
+    /// "scale","pairs"}. Numbers are the shortest that read back exactly; NaN would be null.
+    pub fn json(&self, pretty: bool) -> String {
+        let num = |v: f64| serde_json::to_string(&v).unwrap_or_else(|_| "null".into());
+        let a = &self.ate;
+        let (sep, colon) = if pretty { (", ", ": ") } else { (",", ":") };
+        let obj = |fields: &[(&str, f64)]| format!("{{{}}}", fields.iter().map(|(k, v)| format!("\"{k}\"{colon}{}", num(*v))).collect::<Vec<_>>().join(sep));
+        let parts = [
+            format!("\"ate\"{colon}{}", obj(&[("rmse", a.rmse), ("mean", a.mean), ("median", a.median), ("max", a.max), ("std", a.std)])),
+            format!("\"rpe\"{colon}{}", obj(&[("trans_rmse", self.rpe_trans.rmse), ("rot_rmse_deg", self.rpe_rot_deg.rmse)])),
+            format!("\"scale\"{colon}{}", num(self.alignment.c)),
+            format!("\"pairs\"{colon}{}", self.pairs),
+        ];
+        if pretty {
+            format!("{{\n  {}\n}}\n", parts.join(",\n  "))
+        } else {
+            format!("{{{}}}", parts.join(","))
+        }
+    }
+
+    /// Human-readable lines.
+    pub fn summary(&self, align: Align) -> String {
+        let a = &self.ate;
+        let align = match align {
+            Align::Sim3 => format!("Sim(3) Umeyama, scale {:.6}", self.alignment.c),
+            Align::Se3 => "SE(3) Umeyama".to_string(),
+            Align::None => "none".to_string(),
+        };
+        format!(
+            "associated poses: {}\nalignment: {align}\nATE [m]: rmse {:.6}  mean {:.6}  median {:.6}  max {:.6}  std {:.6}\nRPE (delta 1 frame): translation rmse {:.6} m, rotation rmse {:.6} deg\n",
+            self.pairs, a.rmse, a.mean, a.median, a.max, a.std, self.rpe_trans.rmse, self.rpe_rot_deg.rmse
+        )
+    }
+}
+
+/// evo's nearest-timestamp association of two stamp lists: returns the matched indices into
+/// `a` and into `b`, in the order of the shorter list (the second list on equal length).
+pub fn associate(a: &[f64], b: &[f64], max_diff: f64) -> (Vec<usize>, Vec<usize>) {
+    let b_longer = b.len() > a.len();
+    let (short, long) = if b_longer { (a, b) } else { (b, a) };
+    let (mut is, mut il) = (Vec::new(), Vec::new());
+    if long.is_empty() {
+        return (is, il);
+    }
+    let sorted = long.windows(2).all(|w| w[1] - w[0] >= 0.0);
+    for (i, &s) in short.iter().enumerate() {
+        let best = if sorted {
+            nearest_sorted(long, s, max_diff)
+        } else {
+            // argmin of |long - s|, first on ties.
+            let (j, d) = long.iter().enumerate().map(|(j, &l)| (j, (l - s).abs())).fold((0, f64::INFINITY), |m, x| if x.1 < m.1 { x } else { m });
+            (d <= max_diff).then_some(j)
+        };
+        if let Some(j) = best {
+            is.push(i);
+            il.push(j);
+        }
+    }
+    if b_longer {
+        (is, il)
+    } else {
+        (il, is)
+    }
+}
+
+/// evo's binary-search match in sorted stamps.
+fn nearest_sorted(long: &[f64], s: f64, max_diff: f64) -> Option<usize> {
+    let (first, last) = (long[0], long[long.len() - 1]);
+    if s < first - max_diff || s > last + max_diff {
+        return None;
+    }
+    let mut j = long.partition_point(|&l| l <= s); // searchsorted side = right
+    if j >= long.len() {
+        j = long.len() - 1;
+    }
+    let ub = long[j] - s;
+    let lb = if j > 0 { s - long[j - 1] } else { f64::INFINITY };
+    if ub <= max_diff && ub < lb {
+        Some(j)
+    } else if lb <= max_diff && lb <= ub {
+        Some(j - 1)
+    } else {
+        None
+    }
+}
+
+/// Singular value decomposition of a 3x3 matrix by one-sided Jacobi: a = U diag(d) V^T with
+/// d descending and non-negative, U and V orthogonal (U completed by a cross product when a
+/// has rank 2 or less).
+pub fn svd3(a: DMat3) -> (DMat3, [f64; 3], DMat3) {
+    let mut w = [a.x_axis, a.y_axis, a.z_axis];
+    let mut v = [DVec3::X, DVec3::Y, DVec3::Z];
+    for _ in 0..100 {
+        let mut rotated = false;
+        for (p, q) in [(0, 1), (0, 2), (1, 2)] {
+            let (alpha, beta, gamma) = (w[p].length_squared(), w[q].length_squared(), w[p].dot(w[q]));
+            if gamma == 0.0 || gamma.abs() <= f64::EPSILON * (alpha * beta).sqrt() {
+                continue;
+            }
+            rotated = true;
+            let zeta = (beta - alpha) / (2.0 * gamma);
+            let t = zeta.signum() / (zeta.abs() + (1.0 + zeta * zeta).sqrt());
+            let c = 1.0 / (1.0 + t * t).sqrt();
+            let s = c * t;
+            let (wp, wq) = (w[p], w[q]);
+            w[p] = wp * c - wq * s;
+            w[q] = wp * s + wq * c;
+            let (vp, vq) = (v[p], v[q]);
+            v[p] = vp * c - vq * s;
+            v[q] = vp * s + vq * c;
+        }
+        if !rotated {
+            break;
+        }
+    }
+    let mut order = [0usize, 1, 2];
+    let norms = w.map(|c| c.length());
+    order.sort_by(|&i, &j| norms[j].total_cmp(&norms[i]));
+    let d = order.map(|i| norms[i]);
+    let mut u = order.map(|i| w[i]);
+    let vs = order.map(|i| v[i]);
+    let tiny = d[0] * 1e-13;
+    if d[0] == 0.0 {
+        u = [DVec3::X, DVec3::Y, DVec3::Z];
+    } else {
+        u[0] /= d[0];
+        if d[1] > tiny {
+            u[1] /= d[1];
+        } else {
+            u[1] = u[0].any_orthonormal_vector();
+        }
+        u[2] = if d[2] > tiny { u[2] / d[2] } else { u[0].cross(u[1]) };
+    }
+    (DMat3::from_cols(u[0], u[1], u[2]), d, DMat3::from_cols(vs[0], vs[1], vs[2]))
+}
+
+/// Umeyama's least-squares similarity (with scale) or rigid transform (without) taking the
+/// points `x` onto `y`, as evo's geometry.umeyama_alignment.
+pub fn umeyama(x: &[DVec3], y: &[DVec3], with_scale: bool) -> Result<Sim3> {
+    if x.len() != y.len() || x.is_empty() {
+        return Err(Error::Invalid(format!("alignment needs two equally long, non-empty point sets, got {} and {}", x.len(), y.len())));
+    }
+    let n = x.len() as f64;
+    let mx = x.iter().sum::<DVec3>() / n;
+    let my = y.iter().sum::<DVec3>() / n;
+    let sigma_x = x.iter().map(|p| (*p - mx).length_squared()).sum::<f64>() / n;
+    let mut cov = DMat3::ZERO;
+    for (a, b) in x.iter().zip(y) {
+        let (dx, dy) = (*a - mx, *b - my);
+        cov += DMat3::from_cols(dy * dx.x, dy * dx.y, dy * dx.z);
+    }
+    cov *= 1.0 / n;
+    let (u, d, v) = svd3(cov);
+    if d.iter().filter(|s| **s > f64::EPSILON).count() < 2 {
+        return Err(Error::Invalid(format!("degenerate point configuration ({} poses, singular values {d:?}): the positions are static or collinear, so Umeyama alignment is not possible", x.len())));
+    }
+    let flip = u.determinant() * v.determinant() < 0.0;
+    let s = DVec3::new(1.0, 1.0, if flip { -1.0 } else { 1.0 });
+    let r = u * DMat3::from_diagonal(s) * v.transpose();
+    let c = if with_scale { (d[0] * s.x + d[1] * s.y + d[2] * s.z) / sigma_x } else { 1.0 };
+    Ok(Sim3 { r, t: my - r * mx * c, c })
+}
+
+/// evo's inverse through the transpose and relative pose a^-1 b.
+fn relative(a: &Pose, b: &Pose) -> Pose {
+    let rt = a.r.transpose();
+    let inv = Pose { r: rt, t: -(rt * a.t) };
+    inv.compose(b)
+}
+
+/// The rotation angle in radians of a (nearly) rotation matrix, as
+/// `np.linalg.norm(Rotation.from_matrix(m).as_rotvec())` in SciPy 1.17.
+pub fn rotation_angle(m: DMat3) -> f64 {
+    let g = m * m.transpose();
+    let orthogonal = (0..3).all(|i| {
+        (0..3).all(|j| {
+            let e = if i == j { 1.0 } else { 0.0 };
+            (g.col(j)[i] - e).abs() <= 1e-12 + 1e-5 * e
+        })
+    });
+    let m = if orthogonal {
+        m
+    } else {
+        let (u, _, v) = svd3(m);
+        u * v.transpose()
+    };
+    let at = |i: usize, j: usize| m.col(j)[i];
+    let tr = at(0, 0) + at(1, 1) + at(2, 2);
+    let decision = [at(0, 0), at(1, 1), at(2, 2), tr];
+    let mut choice = 0;
+    for k in 1..4 {
+        if decision[k] > decision[choice] {
+            choice = k;
+        }
+    }
+    let q = match choice {
+        0 => [1.0 - tr + 2.0 * at(0, 0), at(1, 0) + at(0, 1), at(2, 0) + at(0, 2), at(2, 1) - at(1, 2)],
+        1 => [at(1, 0) + at(0, 1), 1.0 - tr + 2.0 * at(1, 1), at(2, 1) + at(1, 2), at(0, 2) - at(2, 0)],
+        2 => [at(2, 0) + at(0, 2), at(2, 1) + at(1, 2), 1.0 - tr + 2.0 * at(2, 2), at(1, 0) - at(0, 1)],
+        _ => [at(2, 1) - at(1, 2), at(0, 2) - at(2, 0), at(1, 0) - at(0, 1), 1.0 + tr],
+    };
+    let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
+    let q = q.map(|v| v / n);
+    let ax = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt();
+    let angle = 2.0 * ax.atan2(q[3].abs());
+    let scale = if angle <= 1e-3 {
+        let a2 = angle * angle;
+        2.0 + a2 / 12.0 + 7.0 * a2 * a2 / 2880.0
+    } else {
+        angle / (angle / 2.0).sin()
+    };
+    scale * ax
+}
+
+/// ATE and RPE (delta = 1) of `estimate` against `reference`, pose i with pose i.
+pub fn evaluate(reference: &[Pose], estimate: &[Pose], align: Align) -> Result<Metrics> {
+    if reference.len() != estimate.len() {
+        return Err(Error::Invalid(format!("the reference has {} poses and the estimate {}: they must correspond one to one", reference.len(), estimate.len())));
+    }
+    if reference.len() < 2 {
+        return Err(Error::Invalid(format!("{} associated poses: at least 2 are needed", reference.len())));
+    }
+    let x: Vec<DVec3> = estimate.iter().map(|p| p.t).collect();
+    let y: Vec<DVec3> = reference.iter().map(|p| p.t).collect();
+    let alignment = match align {
+        Align::Sim3 => umeyama(&x, &y, true)?,
+        Align::Se3 => umeyama(&x, &y, false)?,
+        Align::None => Sim3::IDENTITY,
+    };
+    let est: Vec<Pose> = match align {
+        Align::None => estimate.to_vec(),
+        _ => estimate.iter().map(|p| alignment.apply(p)).collect(),
+    };
+    let ate_errors: Vec<f64> = est.iter().zip(reference).map(|(e, r)| (e.t - r.t).length()).collect();
+    let (mut rpe_t, mut rpe_r) = (Vec::new(), Vec::new());
+    for i in 0..est.len() - 1 {
+        let q_rel = relative(&reference[i], &reference[i + 1]);
+        let p_rel = relative(&est[i], &est[i + 1]);
+        let e = relative(&q_rel, &p_rel);
+        rpe_t.push(e.t.length());
+        rpe_r.push(rotation_angle(e.r).to_degrees());
+    }
+    Ok(Metrics {
+        ate: Stats::of(&ate_errors),
+        rpe_trans: Stats::of(&rpe_t),
+        rpe_rot_deg: Stats::of(&rpe_r),
+        alignment,
+        pairs: est.len(),
+        ate_errors,
+        rpe_trans_errors: rpe_t,
+        rpe_rot_errors_deg: rpe_r,
+    })
+}
+
+/// Associates two trajectory files (by timestamp when both are TUM, else one to one) and
+/// evaluates; `origins` name the files in errors.
+pub fn evaluate_files(reference: &TrajectoryFile, estimate: &TrajectoryFile, align: Align, max_diff: f64, origins: (&str, &str)) -> Result<Metrics> {
+    match (&reference.stamps, &estimate.stamps) {
+        (Some(rs), Some(es)) => {
+            let (ir, ie) = associate(rs, es, max_diff);
+            if ir.is_empty() {
+                return Err(Error::Invalid(format!("no timestamps of {} and {} are within {max_diff} s of each other", origins.0, origins.1)));
+            }
+            let r: Vec<Pose> = ir.iter().map(|&i| reference.poses[i]).collect();
+            let e: Vec<Pose> = ie.iter().map(|&i| estimate.poses[i]).collect();
+            evaluate(&r, &e, align)
+        }
+        (None, None) => {
+            if reference.poses.len() != estimate.poses.len() {
+                return Err(Error::Invalid(format!(
+                    "{} has {} poses and {} has {}: KITTI files carry no timestamps, so they must have one pose per frame each",
+                    origins.0,
+                    reference.poses.len(),
+                    origins.1,
+                    estimate.poses.len()
+                )));
+            }
+            evaluate(&reference.poses, &estimate.poses, align)
+        }
+        _ => Err(Error::Invalid(format!("{} is {} and {} is {}: both must have timestamps (TUM) or neither (KITTI)", origins.0, reference.format.name(), origins.1, estimate.format.name()))),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::rodrigues;
+
+    fn close(a: DMat3, b: DMat3, tol: f64) -> bool {
+        (a - b).to_cols_array().iter().all(|v| v.abs() <= tol)
+    }
+
+    #[test]
+    fn svd_reconstructs_including_rank_deficient() {
+        let mats = [
+            DMat3::from_cols_array(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.5, -7.0, 8.0, 0.1]),
+            DMat3::from_cols_array(&[1.0, 2.0, 3.0, 2.0, 4.0, 6.0, 0.5, -1.0, 2.0]),
+            DMat3::from_cols_array(&[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0]),
+            rodrigues(DVec3::new(0.3, -2.0, 1.0)),
+        ];
+        for a in mats {
+            let (u, d, v) = svd3(a);
+            assert!(d[0] >= d[1] && d[1] >= d[2] && d[2] >= 0.0);
+            assert!(close(u * DMat3::from_diagonal(DVec3::from_array(d)) * v.transpose(), a, 1e-14), "{a}");
+            assert!(close(u.transpose() * u, DMat3::IDENTITY, 1e-14) && close(v.transpose() * v, DMat3::IDENTITY, 1e-14));
+        }
+    }
+
+    #[test]
+    fn umeyama_recovers_a_similarity_and_refuses_a_line() {
+        let x: Vec<DVec3> = (0..10).map(|i| DVec3::new(i as f64, (i * i) as f64 * 0.1, (i as f64).sin())).collect();
+        let truth = Sim3 { r: rodrigues(DVec3::new(0.2, 0.5, -0.3)), t: DVec3::new(1.0, -2.0, 3.0), c: 2.5 };
+        let y: Vec<DVec3> = x.iter().map(|p| truth.apply_point(*p)).collect();
+        let s = umeyama(&x, &y, true).unwrap();
+        assert!(close(s.r, truth.r, 1e-12) && (s.t - truth.t).length() < 1e-11 && (s.c - 2.5).abs() < 1e-12);
+        // A mirrored copy needs the reflection guard: the result is a rotation.
+        let mirrored: Vec<DVec3> = y.iter().map(|p| DVec3::new(p.x, p.y, -p.z)).collect();
+        let s = umeyama(&x, &mirrored, true).unwrap();
+        assert!((s.r.determinant() - 1.0).abs() < 1e-12);
+        let line: Vec<DVec3> = (0..5).map(|i| DVec3::X * i as f64).collect();
+        assert!(umeyama(&line, &line, true).is_err());
+    }
+
+    #[test]
+    fn association_matches_evo_rules() {
+        let a = [0.0, 1.0, 2.0, 3.0];
+        let b = [0.004, 0.995, 2.02, 2.995, 3.006, 4.0];
+        // a is shorter: each a stamp finds its nearest b stamp within 0.01.
+        assert_eq!(associate(&a, &b, 0.01), (vec![0, 1, 3], vec![0, 1, 3]));
+        assert_eq!(associate(&b, &a, 0.01), (vec![0, 1, 3], vec![0, 1, 3]));
+    }
+
+    #[test]
+    fn rotation_angle_of_exact_and_noisy_rotations() {
+        for r in [DVec3::new(0.001, -0.002, 0.0005), DVec3::new(1.0, 2.0, -0.5), DVec3::new(0.0, 3.1, 0.0), DVec3::ZERO] {
+            assert!((rotation_angle(rodrigues(r)) - r.length()).abs() < 1e-12, "{r}");
+        }
+    }
+}

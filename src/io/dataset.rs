@@ -1,0 +1,441 @@
+//! Image sequences: a folder of images, or the published layouts of KITTI odometry, TUM-RGBD,
+//! TartanAir and EuRoC. Loaders list frames (paths, timestamps), the camera, and the ground
+//! truth when the dataset carries it, as camera poses (x right, y down, z forward) one per
+//! frame. They check that every listed image exists but decode none.
+
+use std::cmp::Ordering;
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+use crate::eval::MAX_DIFF;
+use crate::geometry::{Intrinsics, Pose};
+use crate::io::calib;
+use crate::io::trajectory::{self, data_lines, numbers, TrajFormat};
+
+/// The dataset layouts `posefm run --dataset` reads.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DatasetKind {
+    /// KITTI odometry: `dataset/sequences/NN/{image_2/, calib.txt, times.txt}`, ground truth
+    /// `dataset/poses/NN.txt`.
+    Kitti,
+    /// TUM-RGBD: `rgb.txt`, `rgb/`, `groundtruth.txt`; camera fr1/fr2/fr3 from the folder name.
+    Tum,
+    /// TartanAir trajectory: `image_left/*_left.png`, `pose_left.txt` (NED).
+    TartanAir,
+    /// EuRoC MAV (ASL layout): `mav0/cam0/{data.csv, data/, sensor.yaml}`, ground truth
+    /// `mav0/state_groundtruth_estimate0/data.csv`.
+    Euroc,
+}
+
+impl DatasetKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            DatasetKind::Kitti => "kitti",
+            DatasetKind::Tum => "tum",
+            DatasetKind::TartanAir => "tartanair",
+            DatasetKind::Euroc => "euroc",
+        }
+    }
+}
+
+/// One image of a sequence.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Frame {
+    pub path: PathBuf,
+    /// Seconds, when the dataset has timestamps.
+    pub timestamp: Option<f64>,
+}
+
+/// Ground-truth camera poses (camera frame, x right, y down, z forward), one per frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GroundTruth {
+    /// The file the poses came from (for messages).
+    pub source: PathBuf,
+    pub poses: Vec<Pose>,
+}
+
+/// A sequence ready to run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Sequence {
+    pub name: String,
+    /// The selected frames (all, unless a range was given).
+    pub frames: Vec<Frame>,
+    /// Index of `frames[0]` in the whole sequence, and the whole sequence's length.
+    pub first: usize,
+    pub total: usize,
+    pub intrinsics: Intrinsics,
+    pub gt: Option<GroundTruth>,
+    /// Things a user should hear about (e.g. files of an image folder that were left out).
+    pub notes: Vec<String>,
+}
+
+impl Sequence {
+    /// Timestamps of the frames: the dataset's, else the frame index in the whole sequence.
+    pub fn timestamps(&self) -> Vec<f64> {
+        self.frames.iter().enumerate().map(|(i, f)| f.timestamp.unwrap_or((self.first + i) as f64)).collect()
+    }
+}
+
+/// Frames `start..end` of a sequence (`end` exclusive, None = to the end); None = all.
+pub type FrameRange = Option<(usize, Option<usize>)>;
+
+/// Applies a range: (selected frames, index of the first, total).
+fn apply_range(frames: Vec<Frame>, range: FrameRange) -> Result<(Vec<Frame>, usize, usize)> {
+    let n = frames.len();
+    let Some((start, end)) = range else { return Ok((frames, 0, n)) };
+    let end = end.unwrap_or(n);
+    if start >= end || end > n {
+        return Err(Error::Invalid(format!("--frames {start}:{end}: the sequence has frames 0..{n}")));
+    }
+    Ok((frames[start..end].to_vec(), start, n))
+}
+
+/// Loads a dataset; `intrinsics` overrides the dataset's camera; `with_gt` reads the ground
+/// truth when the dataset has one; `range` selects frames (the ground truth only needs to cover
+/// those).
+pub fn load(kind: DatasetKind, path: &Path, intrinsics: Option<Intrinsics>, with_gt: bool, range: FrameRange) -> Result<Sequence> {
+    if !path.is_dir() {
+        return Err(Error::Invalid(format!("{}: not a folder (expected a {} sequence)", path.display(), kind.name())));
+    }
+    match kind {
+        DatasetKind::Kitti => kitti(path, intrinsics, with_gt, range),
+        DatasetKind::Tum => tum(path, intrinsics, with_gt, range),
+        DatasetKind::TartanAir => tartanair(path, intrinsics, with_gt, range),
+        DatasetKind::Euroc => euroc(path, intrinsics, with_gt, range),
+    }
+}
+
+/// Folder name, for the sequence name.
+fn folder_name(path: &Path) -> String {
+    let abs = std::fs::canonicalize(path).unwrap_or_else(|_| path.to_path_buf());
+    abs.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| path.display().to_string())
+}
+
+fn read_text(path: &Path) -> Result<String> {
+    std::fs::read_to_string(path).map_err(|e| Error::io(path, e))
+}
+
+/// Orders names with their digit runs compared as numbers (`img2` before `img10`); names with
+/// zero-padded numbers come out as in a plain sort.
+pub fn natural_cmp(a: &str, b: &str) -> Ordering {
+    fn runs(s: &str) -> Vec<(bool, &str)> {
+        let mut out = Vec::new();
+        let mut start = 0;
+        let bytes = s.as_bytes();
+        for i in 1..=bytes.len() {
+            if i == bytes.len() || bytes[i].is_ascii_digit() != bytes[start].is_ascii_digit() {
+                out.push((bytes[start].is_ascii_digit(), &s[start..i]));
+                start = i;
+            }
+        }
+        out
+    }
+    let (ra, rb) = (runs(a), runs(b));
+    for (x, y) in ra.iter().zip(&rb) {
+        let o = match (x.0, y.0) {
+            (true, true) => {
+                let (tx, ty) = (x.1.trim_start_matches('0'), y.1.trim_start_matches('0'));
+                tx.len().cmp(&ty.len()).then_with(|| tx.cmp(ty))
+            }
+            _ => x.1.cmp(y.1),
+        };
+        if o != Ordering::Equal {
+            return o;
+        }
+    }
+    ra.len().cmp(&rb.len()).then_with(|| a.cmp(b))
+}
+
+fn is_image(path: &Path) -> bool {
+    path.extension().and_then(|e| e.to_str()).is_some_and(|e| ["png", "jpg", "jpeg"].contains(&e.to_ascii_lowercase().as_str()))
+}
+
+/// The PNG and JPEG files of a folder (extensions png, jpg, jpeg in any case), in natural
+/// order. Errors when there is none.
+pub fn image_folder(dir: &Path) -> Result<Vec<Frame>> {
+    image_folder_noting(dir, &mut Vec::new())
+}
+
+/// [`image_folder`], adding a note about the files it leaves out.
+fn image_folder_noting(dir: &Path, notes: &mut Vec<String>) -> Result<Vec<Frame>> {
+    let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
+    let (mut paths, mut others) = (Vec::new(), Vec::new());
+    for entry in entries {
+        let entry = entry.map_err(|e| Error::io(dir, e))?;
+        let path = entry.path();
+        if is_image(&path) && path.is_file() {
+            paths.push(path);
+        } else if path.is_file() {
+            others.push(entry.file_name().to_string_lossy().into_owned());
+        }
+    }
+    if paths.is_empty() {
+        return Err(Error::Invalid(format!("{}: no .png or .jpg images", dir.display())));
+    }
+    if !others.is_empty() {
+        others.sort_by(|a, b| natural_cmp(a, b));
+        let shown = others.iter().take(3).cloned().collect::<Vec<_>>().join(", ");
+        let more = if others.len() > 3 { format!(" and {} more", others.len() - 3) } else { String::new() };
+        notes.push(format!("{}: {} file(s) that are not .png/.jpg left out: {shown}{more}", dir.display(), others.len()));
+    }
+    paths.sort_by(|a, b| natural_cmp(&a.file_name().unwrap_or_default().to_string_lossy(), &b.file_name().unwrap_or_default().to_string_lossy()));
+    Ok(paths.into_iter().map(|path| Frame { path, timestamp: None }).collect())
+}
+
+/// A folder of images with a given camera; no timestamps, no ground truth.
+pub fn images(dir: &Path, intrinsics: Intrinsics, range: FrameRange) -> Result<Sequence> {
+    let mut notes = Vec::new();
+    let (frames, first, total) = apply_range(image_folder_noting(dir, &mut notes)?, range)?;
+    Ok(Sequence { name: folder_name(dir), frames, first, total, intrinsics, gt: None, notes })
+}
+
+fn require_file(path: &Path, what: &str) -> Result<()> {
+    if path.is_file() {
+        Ok(())
+    } else {
+        Err(Error::Invalid(format!("{}: missing ({what})", path.display())))
+    }
+}
+
+fn count_mismatch(source: &Path, poses: usize, frames: usize) -> Error {
+    Error::Invalid(format!("{}: {poses} poses for {frames} images: the ground truth must have one pose per image", source.display()))
+}
+
+/// KITTI odometry: `path` is `dataset/sequences/NN`.
+pub fn kitti(path: &Path, intrinsics: Option<Intrinsics>, with_gt: bool, range: FrameRange) -> Result<Sequence> {
+    let name = folder_name(path);
+    let mut notes = Vec::new();
+    let mut frames = image_folder_noting(&path.join("image_2"), &mut notes)?;
+    let intrinsics = match intrinsics {
+        Some(k) => k,
+        None => {
+            let calib = path.join("calib.txt");
+            require_file(&calib, "KITTI calibration with the P2 line; or pass --calib / --intrinsics")?;
+            calib::parse_kitti_p2(&read_text(&calib)?, &calib.display().to_string())?
+        }
+    };
+    let times = path.join("times.txt");
+    if times.is_file() {
+        let origin = times.display().to_string();
+        let mut stamps = Vec::new();
+        for (line, fields) in data_lines(&read_text(&times)?) {
+            if fields.len() != 1 {
+                return Err(Error::Invalid(format!("{origin}:{line}: expected one timestamp, got {} values", fields.len())));
+            }
+            stamps.push(numbers(&fields, &origin, line)?[0]);
+        }
+        if stamps.len() != frames.len() {
+            return Err(Error::Invalid(format!("{origin}: {} timestamps for {} images in image_2", stamps.len(), frames.len())));
+        }
+        frames.iter_mut().zip(stamps).for_each(|(f, s)| f.timestamp = Some(s));
+    }
+    let (frames, first, total) = apply_range(frames, range)?;
+    let poses = path.parent().and_then(Path::parent).map(|d| d.join("poses").join(format!("{name}.txt")));
+    let gt = match poses {
+        Some(p) if with_gt && p.is_file() => {
+            let t = trajectory::read(&p, Some(TrajFormat::Kitti))?;
+            if t.poses.len() != total {
+                return Err(count_mismatch(&p, t.poses.len(), total));
+            }
+            Some(GroundTruth { source: p, poses: t.poses[first..first + frames.len()].to_vec() })
+        }
+        _ => None,
+    };
+    Ok(Sequence { name, frames, first, total, intrinsics, gt, notes })
+}
+
+/// For each frame the pose with the nearest stamp within [`MAX_DIFF`] (frames without a
+/// timestamp use their index in the whole sequence, `first + i`); an error names the first
+/// frame not covered.
+pub fn associate_frames(frames: &[Frame], first: usize, stamps: &[f64], poses: &[Pose], source: &Path) -> Result<Vec<Pose>> {
+    let mut order: Vec<usize> = (0..stamps.len()).collect();
+    order.sort_by(|&a, &b| stamps[a].total_cmp(&stamps[b]));
+    let sorted: Vec<f64> = order.iter().map(|&i| stamps[i]).collect();
+    let mut out = Vec::with_capacity(frames.len());
+    for (k, f) in frames.iter().enumerate() {
+        let i = first + k;
+        let t = f.timestamp.unwrap_or(i as f64);
+        let j = sorted.partition_point(|&s| s < t);
+        let best = [j.checked_sub(1), (j < sorted.len()).then_some(j)].into_iter().flatten().min_by(|&a, &b| (sorted[a] - t).abs().total_cmp(&(sorted[b] - t).abs()));
+        let Some(best) = best else {
+            return Err(Error::Invalid(format!("{}: no poses", source.display())));
+        };
+        let d = (sorted[best] - t).abs();
+        if d > MAX_DIFF {
+            return Err(Error::Invalid(format!(
+                "{}: the ground truth does not cover frame {i} ({}, t = {t} s): its nearest pose is {d:.3} s away (at most {MAX_DIFF} s); choose covered frames with --frames START:END or leave the ground truth out with --no-gt",
+                source.display(),
+                f.path.display()
+            )));
+        }
+        out.push(poses[order[best]]);
+    }
+    Ok(out)
+}
+
+/// TUM-RGBD: `path` holds `rgb.txt` (`timestamp rgb/NAME.png` lines), the images, and
+/// optionally `groundtruth.txt` (TUM format), associated by nearest timestamp (0.01 s).
+pub fn tum(path: &Path, intrinsics: Option<Intrinsics>, with_gt: bool, range: FrameRange) -> Result<Sequence> {
+    let name = folder_name(path);
+    let intrinsics = match intrinsics {
+        Some(k) => k,
+        None => {
+            let fr = calib::tum_freiburg_from_name(&name)
+                .ok_or_else(|| Error::Invalid(format!("{}: cannot tell the camera (freiburg1, 2 or 3) from the folder name '{name}'; pass --calib or --intrinsics", path.display())))?;
+            calib::tum_camera(fr).ok_or_else(|| Error::Invalid(format!("no TUM camera fr{fr}")))?
+        }
+    };
+    let list = path.join("rgb.txt");
+    require_file(&list, "TUM-RGBD image list")?;
+    let origin = list.display().to_string();
+    let mut frames = Vec::new();
+    for (line, fields) in data_lines(&read_text(&list)?) {
+        if fields.len() != 2 {
+            return Err(Error::Invalid(format!("{origin}:{line}: expected 'timestamp filename', got {} values", fields.len())));
+        }
+        let t = numbers(&fields[..1], &origin, line)?[0];
+        let image = path.join(fields[1]);
+        if !image.is_file() {
+            return Err(Error::Invalid(format!("{origin}:{line}: image {} does not exist", image.display())));
+        }
+        frames.push(Frame { path: image, timestamp: Some(t) });
+    }
+    if frames.is_empty() {
+        return Err(Error::Invalid(format!("{origin}: no images listed")));
+    }
+    let (frames, first, total) = apply_range(frames, range)?;
+    let gt_path = path.join("groundtruth.txt");
+    let gt = if with_gt && gt_path.is_file() {
+        let t = trajectory::read(&gt_path, Some(TrajFormat::Tum))?;
+        let stamps = t.stamps.unwrap_or_default();
+        Some(GroundTruth { poses: associate_frames(&frames, first, &stamps, &t.poses, &gt_path)?, source: gt_path })
+    } else {
+        None
+    };
+    Ok(Sequence { name, frames, first, total, intrinsics, gt, notes: Vec::new() })
+}
+
+/// TartanAir trajectory folder (e.g. `abandonedfactory/Easy/P000`): `image_left/*.png` and
+/// optionally `pose_left.txt` (`tx ty tz qx qy qz qw` per image, NED), converted to the camera
+/// frame as P_cam = M P_ned M^-1.
+pub fn tartanair(path: &Path, intrinsics: Option<Intrinsics>, with_gt: bool, range: FrameRange) -> Result<Sequence> {
+    let name = folder_name(path);
+    let mut notes = Vec::new();
+    let (frames, first, total) = apply_range(image_folder_noting(&path.join("image_left"), &mut notes)?, range)?;
+    let intrinsics = intrinsics.unwrap_or_else(calib::tartanair_camera);
+    let pose_file = path.join("pose_left.txt");
+    let gt = if with_gt && pose_file.is_file() {
+        let origin = pose_file.display().to_string();
+        let mut poses = Vec::new();
+        for (line, fields) in data_lines(&read_text(&pose_file)?) {
+            if fields.len() != 7 {
+                return Err(Error::Invalid(format!("{origin}:{line}: expected 7 values (tx ty tz qx qy qz qw), got {}", fields.len())));
+            }
+            let v = numbers(&fields, &origin, line)?;
+            let p = trajectory::pose_from_tum(&[v[0], v[1], v[2]], &[v[3], v[4], v[5], v[6]]).ok_or_else(|| Error::Invalid(format!("{origin}:{line}: the quaternion is zero")))?;
+            poses.push(p.ned_to_camera());
+        }
+        if poses.len() != total {
+            return Err(count_mismatch(&pose_file, poses.len(), total));
+        }
+        Some(GroundTruth { source: pose_file, poses: poses[first..first + frames.len()].to_vec() })
+    } else {
+        None
+    };
+    Ok(Sequence { name, frames, first, total, intrinsics, gt, notes })
+}
+
+/// `timestamp [ns], ...` CSV rows of EuRoC: (line, seconds, the other fields).
+fn euroc_rows(text: &str) -> impl Iterator<Item = (usize, &str, Vec<&str>)> {
+    text.lines().enumerate().filter_map(|(i, l)| {
+        let l = l.trim();
+        if l.is_empty() || l.starts_with('#') {
+            return None;
+        }
+        let mut f = l.split(',').map(str::trim);
+        let ts = f.next().unwrap_or("");
+        Some((i + 1, ts, f.collect()))
+    })
+}
+
+fn euroc_seconds(ts: &str, origin: &str, line: usize) -> Result<f64> {
+    let ns: u64 = ts.parse().map_err(|_| Error::Invalid(format!("{origin}:{line}: '{ts}' is not a timestamp in nanoseconds")))?;
+    Ok((ns / 1_000_000_000) as f64 + (ns % 1_000_000_000) as f64 * 1e-9)
+}
+
+/// EuRoC MAV in the ASL layout: `path` is the sequence folder holding `mav0` (or `mav0`
+/// itself). Frames from `cam0/data.csv`, camera from `cam0/sensor.yaml`; ground truth from
+/// `state_groundtruth_estimate0/data.csv` (body poses, moved to cam0 with T_BS).
+pub fn euroc(path: &Path, intrinsics: Option<Intrinsics>, with_gt: bool, range: FrameRange) -> Result<Sequence> {
+    let mav0 = if path.join("mav0").is_dir() { path.join("mav0") } else { path.to_path_buf() };
+    let name = folder_name(if mav0 == path { mav0.parent().unwrap_or(path) } else { path });
+    let cam0 = mav0.join("cam0");
+    let list = cam0.join("data.csv");
+    require_file(&list, "EuRoC image list mav0/cam0/data.csv")?;
+    let yaml = cam0.join("sensor.yaml");
+    require_file(&yaml, "EuRoC camera calibration mav0/cam0/sensor.yaml")?;
+    let camera = calib::parse_euroc_sensor(&read_text(&yaml)?, &yaml.display().to_string())?;
+    let origin = list.display().to_string();
+    let mut frames = Vec::new();
+    for (line, ts, rest) in euroc_rows(&read_text(&list)?) {
+        if rest.len() != 1 {
+            return Err(Error::Invalid(format!("{origin}:{line}: expected 'timestamp,filename', got {} values", rest.len() + 1)));
+        }
+        let t = euroc_seconds(ts, &origin, line)?;
+        let image = cam0.join("data").join(rest[0]);
+        if !image.is_file() {
+            return Err(Error::Invalid(format!("{origin}:{line}: image {} does not exist", image.display())));
+        }
+        frames.push(Frame { path: image, timestamp: Some(t) });
+    }
+    if frames.is_empty() {
+        return Err(Error::Invalid(format!("{origin}: no images listed")));
+    }
+    let (frames, first, total) = apply_range(frames, range)?;
+    let gt_path = mav0.join("state_groundtruth_estimate0").join("data.csv");
+    let gt = if with_gt && gt_path.is_file() {
+        let origin = gt_path.display().to_string();
+        let (mut stamps, mut poses) = (Vec::new(), Vec::new());
+        for (line, ts, rest) in euroc_rows(&read_text(&gt_path)?) {
+            if rest.len() < 7 {
+                return Err(Error::Invalid(format!("{origin}:{line}: expected timestamp, p_x, p_y, p_z, q_w, q_x, q_y, q_z, ...; got {} values", rest.len() + 1)));
+            }
+            let v = numbers(&rest[..7], &origin, line)?;
+            let body = trajectory::pose_from_tum(&[v[0], v[1], v[2]], &[v[4], v[5], v[6], v[3]]).ok_or_else(|| Error::Invalid(format!("{origin}:{line}: the quaternion is zero")))?;
+            stamps.push(euroc_seconds(ts, &origin, line)?);
+            poses.push(body.compose(&camera.t_bs));
+        }
+        Some(GroundTruth { poses: associate_frames(&frames, first, &stamps, &poses, &gt_path)?, source: gt_path })
+    } else {
+        None
+    };
+    Ok(Sequence { name, frames, first, total, intrinsics: intrinsics.unwrap_or(camera.intrinsics), gt, notes: Vec::new() })
+}
+
+/// Ground truth for `seq` from a trajectory file: a TUM file is associated by timestamp (the
+/// frame index where the frames have none) within 0.01 s; a KITTI file needs one pose per frame
+/// of the whole sequence.
+pub fn ground_truth_file(path: &Path, seq: &Sequence) -> Result<GroundTruth> {
+    let t = trajectory::read(path, None)?;
+    let poses = match &t.stamps {
+        Some(stamps) => associate_frames(&seq.frames, seq.first, stamps, &t.poses, path)?,
+        None if t.poses.len() == seq.total => t.poses[seq.first..seq.first + seq.frames.len()].to_vec(),
+        None => return Err(count_mismatch(path, t.poses.len(), seq.total)),
+    };
+    Ok(GroundTruth { source: path.to_path_buf(), poses })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn natural_order() {
+        let mut v = vec!["img10.png", "img2.png", "img1.png", "a.png", "img02.png"];
+        v.sort_by(|a, b| natural_cmp(a, b));
+        assert_eq!(v, ["a.png", "img1.png", "img02.png", "img2.png", "img10.png"]);
+        let mut z = vec!["000010.png", "000002.png", "000001.png"];
+        z.sort_by(|a, b| natural_cmp(a, b));
+        assert_eq!(z, ["000001.png", "000002.png", "000010.png"]);
+    }
+}
