@@ -1,7 +1,9 @@
-// Direct 2-D convolution over CHW tensors (k x k, stride, padding, dilation, bias, fused residual
-// add and activation). Each invocation computes 8 output channels x 4 adjacent output pixels of
-// one row: 12 loads per 32 FMAs. Weights are re-laid out at load to [ic][ky][kx][oc], oc padded
-// to a multiple of 8, so the 8 channels are two vec4 loads.
+// Direct 2-D convolution over CHW tensors (any k, stride, padding, dilation; bias, fused residual
+// add and activation): the general path (strided convs, odd widths). conv_vec4.wgsl is the fast
+// path for the stride-1 3x3 convs. Each invocation computes 8 output channels x 8 adjacent
+// output pixels of one row; the output-channel group comes from the workgroup id, so the weight
+// loads are uniform (one scalar load each on CPU adapters). Weights are re-laid out at load to
+// [ic][ky][kx][oc], oc padded to a multiple of 8, so the 8 channels are two vec4 loads.
 //
 // Tensors are views into larger buffers (`*_off` in elements), so a dense block writes its new
 // channels straight into the slice of its concatenation buffer. All activation bindings are
@@ -14,7 +16,7 @@ struct Params {
     stride: u32, pad: u32, dil: u32, ksize: u32,
     act: u32,      // 0 none, 1 LeakyReLU(0.1), 2 ReLU
     oc_vec4: u32,  // padded output channels / 4 (row length of the weights in vec4)
-    x_tiles: u32,  // ceil(out_w / 4)
+    x_tiles: u32,  // ceil(out_w / 8)
     res_off: u32,  // residual view offset; u32 max = no residual
 }
 
@@ -63,18 +65,22 @@ fn store(acc: vec4<f32>, oc0: u32, oy: u32, ox: u32, b: vec4<f32>) {
 }
 
 @compute @workgroup_size(64)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let tile = gid.x + gid.z * nwg.x * 64u;
+fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let tile = lid + 64u * (wid.y + wid.z * nwg.y);
     let oy = tile / p.x_tiles;
     if (oy >= p.out_h) {
         return;
     }
-    let ox0 = (tile % p.x_tiles) * 4u;
-    let og = gid.y;
-    var a0 = vec4<f32>(0.0); var b0 = vec4<f32>(0.0);
-    var a1 = vec4<f32>(0.0); var b1 = vec4<f32>(0.0);
-    var a2 = vec4<f32>(0.0); var b2 = vec4<f32>(0.0);
-    var a3 = vec4<f32>(0.0); var b3 = vec4<f32>(0.0);
+    let ox0 = (tile % p.x_tiles) * 8u;
+    let og = wid.x;
+    var a0_0 = vec4<f32>(0.0); var a0_1 = vec4<f32>(0.0);
+    var a1_0 = vec4<f32>(0.0); var a1_1 = vec4<f32>(0.0);
+    var a2_0 = vec4<f32>(0.0); var a2_1 = vec4<f32>(0.0);
+    var a3_0 = vec4<f32>(0.0); var a3_1 = vec4<f32>(0.0);
+    var a4_0 = vec4<f32>(0.0); var a4_1 = vec4<f32>(0.0);
+    var a5_0 = vec4<f32>(0.0); var a5_1 = vec4<f32>(0.0);
+    var a6_0 = vec4<f32>(0.0); var a6_1 = vec4<f32>(0.0);
+    var a7_0 = vec4<f32>(0.0); var a7_1 = vec4<f32>(0.0);
     let plane = p.in_h * p.in_w;
     let iy0 = i32(oy * p.stride) - i32(p.pad);
     let ix0 = i32(ox0 * p.stride) - i32(p.pad);
@@ -89,25 +95,42 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
             let row = base + u32(iy) * p.in_w;
             for (var kx = 0u; kx < p.ksize; kx++) {
                 let wi = ((ic * p.ksize + ky) * p.ksize + kx) * p.oc_vec4 + og * 2u;
-                let w0 = wts[wi];
+                let w0 = wts[wi + 0u];
                 let w1 = wts[wi + 1u];
                 let ix = ix0 + i32(kx * p.dil);
-                let v0 = load(row, ix);
-                let v1 = load(row, ix + s);
+                let v0 = load(row, ix + 0 * s);
+                let v1 = load(row, ix + 1 * s);
                 let v2 = load(row, ix + 2 * s);
                 let v3 = load(row, ix + 3 * s);
-                a0 += v0 * w0; b0 += v0 * w1;
-                a1 += v1 * w0; b1 += v1 * w1;
-                a2 += v2 * w0; b2 += v2 * w1;
-                a3 += v3 * w0; b3 += v3 * w1;
+                let v4 = load(row, ix + 4 * s);
+                let v5 = load(row, ix + 5 * s);
+                let v6 = load(row, ix + 6 * s);
+                let v7 = load(row, ix + 7 * s);
+                a0_0 += v0 * w0; a0_1 += v0 * w1;
+                a1_0 += v1 * w0; a1_1 += v1 * w1;
+                a2_0 += v2 * w0; a2_1 += v2 * w1;
+                a3_0 += v3 * w0; a3_1 += v3 * w1;
+                a4_0 += v4 * w0; a4_1 += v4 * w1;
+                a5_0 += v5 * w0; a5_1 += v5 * w1;
+                a6_0 += v6 * w0; a6_1 += v6 * w1;
+                a7_0 += v7 * w0; a7_1 += v7 * w1;
             }
         }
     }
-    let oc0 = og * 8u;
-    let bl = bias[og * 2u];
-    let bh = bias[og * 2u + 1u];
-    store(a0, oc0, oy, ox0, bl); store(b0, oc0 + 4u, oy, ox0, bh);
-    store(a1, oc0, oy, ox0 + 1u, bl); store(b1, oc0 + 4u, oy, ox0 + 1u, bh);
-    store(a2, oc0, oy, ox0 + 2u, bl); store(b2, oc0 + 4u, oy, ox0 + 2u, bh);
-    store(a3, oc0, oy, ox0 + 3u, bl); store(b3, oc0 + 4u, oy, ox0 + 3u, bh);
+    store(a0_0, (og * 2u + 0u) * 4u, oy, ox0 + 0u, bias[og * 2u + 0u]);
+    store(a0_1, (og * 2u + 1u) * 4u, oy, ox0 + 0u, bias[og * 2u + 1u]);
+    store(a1_0, (og * 2u + 0u) * 4u, oy, ox0 + 1u, bias[og * 2u + 0u]);
+    store(a1_1, (og * 2u + 1u) * 4u, oy, ox0 + 1u, bias[og * 2u + 1u]);
+    store(a2_0, (og * 2u + 0u) * 4u, oy, ox0 + 2u, bias[og * 2u + 0u]);
+    store(a2_1, (og * 2u + 1u) * 4u, oy, ox0 + 2u, bias[og * 2u + 1u]);
+    store(a3_0, (og * 2u + 0u) * 4u, oy, ox0 + 3u, bias[og * 2u + 0u]);
+    store(a3_1, (og * 2u + 1u) * 4u, oy, ox0 + 3u, bias[og * 2u + 1u]);
+    store(a4_0, (og * 2u + 0u) * 4u, oy, ox0 + 4u, bias[og * 2u + 0u]);
+    store(a4_1, (og * 2u + 1u) * 4u, oy, ox0 + 4u, bias[og * 2u + 1u]);
+    store(a5_0, (og * 2u + 0u) * 4u, oy, ox0 + 5u, bias[og * 2u + 0u]);
+    store(a5_1, (og * 2u + 1u) * 4u, oy, ox0 + 5u, bias[og * 2u + 1u]);
+    store(a6_0, (og * 2u + 0u) * 4u, oy, ox0 + 6u, bias[og * 2u + 0u]);
+    store(a6_1, (og * 2u + 1u) * 4u, oy, ox0 + 6u, bias[og * 2u + 1u]);
+    store(a7_0, (og * 2u + 0u) * 4u, oy, ox0 + 7u, bias[og * 2u + 0u]);
+    store(a7_1, (og * 2u + 1u) * 4u, oy, ox0 + 7u, bias[og * 2u + 1u]);
 }

@@ -5,7 +5,7 @@
 
 use crate::error::{Error, Result};
 use crate::geometry::{Intrinsics, Trajectory};
-use crate::gpu::{Ctx, GpuTensor, Plan};
+use crate::gpu::{Ctx, GpuTensor, Plan, Timer};
 use crate::io::flo::FlowField;
 use crate::io::image::Image;
 use crate::model::fmnet::{Encoder, EncoderBuffers, Regression, SamplerBuffers, VectorField};
@@ -20,9 +20,11 @@ pub const NET_W: u32 = 640;
 /// The flow network's output is in pixels / 20.
 pub const FLOW_SCALE: f32 = 20.0;
 
-/// Preprocessing for one input image size: two upload slots and a plan for each.
+/// Preprocessing for one input image size (and camera, when it undistorts): two upload slots
+/// and a plan for each.
 struct Prep {
     crop: Crop,
+    camera: Option<Intrinsics>,
     uploads: [ImageUpload; 2],
     plans: [Plan; 2],
 }
@@ -38,7 +40,8 @@ struct Pose {
     enc_bufs: EncoderBuffers,
     head: Head,
     sampler: SamplerBuffers,
-    plan: Plan,
+    encoder_plan: Plan,
+    head_plan: Plan,
     readback: wgpu::Buffer,
 }
 
@@ -56,7 +59,14 @@ pub struct Engine {
     config: SamplerConfig,
     x0: X0Generator,
     intrinsics_written: Option<(Crop, Intrinsics)>,
+    timer: Option<Timer>,
+    /// CPU milliseconds of the last upload (queue writes) and readback (map and copy).
+    cpu_ms: (f64, f64),
 }
+
+/// The stages of one submission, each recorded as a compute pass of its own (and timed as such
+/// when timing is on): preprocess, pyramid, decoder, encoder, sampler.
+pub const STAGES: [&str; 5] = ["preprocess", "pyramid", "decoder", "encoder", "sampler"];
 
 impl Engine {
     /// Builds everything for `weights` on `ctx`. The variant is detected from the weights:
@@ -76,7 +86,21 @@ impl Engine {
             InitialSamples::Seed(s) => s,
             InitialSamples::Given(_) => 0,
         });
-        let mut engine = Engine { ctx, variant: weights.variant, flow_net, flow_bufs, pyramid_plans, decoder_plans, prep: None, pose: None, config, x0, intrinsics_written: None };
+        let mut engine = Engine {
+            ctx,
+            variant: weights.variant,
+            flow_net,
+            flow_bufs,
+            pyramid_plans,
+            decoder_plans,
+            prep: None,
+            pose: None,
+            config,
+            x0,
+            intrinsics_written: None,
+            timer: None,
+            cpu_ms: (0.0, 0.0),
+        };
         engine.pose = engine.build_pose(weights)?;
         Ok(engine)
     }
@@ -91,19 +115,20 @@ impl Engine {
         let encoder = Encoder::new(ctx, weights, prefix)?;
         let enc_bufs = EncoderBuffers::new(ctx, self.flow_bufs.pose_input.clone())?;
         let sampler = SamplerBuffers::new(ctx, m)?;
-        let mut plan = Plan::default();
-        encoder.record(ctx, &mut plan, &enc_bufs)?;
+        let mut encoder_plan = Plan::default();
+        encoder.record(ctx, &mut encoder_plan, &enc_bufs)?;
+        let mut head_plan = Plan::default();
         match &head {
-            Head::FlowMatching(vf) => vf.record_sampler(ctx, &mut plan, enc_bufs.features(), &sampler, self.config.num_t)?,
-            Head::Regression(r) => r.record(ctx, &mut plan, enc_bufs.features(), &sampler)?,
+            Head::FlowMatching(vf) => vf.record_sampler(ctx, &mut head_plan, enc_bufs.features(), &sampler, self.config.num_t)?,
+            Head::Regression(r) => r.record(ctx, &mut head_plan, enc_bufs.features(), &sampler)?,
         }
-        let readback = ctx.gpu.device.create_buffer(&wgpu::BufferDescriptor {
+        let readback = ctx.gpu.buffer(&wgpu::BufferDescriptor {
             label: Some("samples readback"),
             size: 24 * m as u64,
             usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        Ok(Some(Pose { encoder, enc_bufs, head, sampler, plan, readback }))
+        Ok(Some(Pose { encoder, enc_bufs, head, sampler, encoder_plan, head_plan, readback }))
     }
 
     pub fn variant(&self) -> Variant {
@@ -124,7 +149,12 @@ impl Engine {
         self.pose.as_ref().map(|p| p.enc_bufs.features())
     }
 
-    /// Multiply-accumulates per pair: (flow network, encoder, sampler or heads).
+    /// Multiply-accumulates of one image's feature pyramid.
+    pub fn pyramid_macs(&self) -> u64 {
+        self.flow_net.pyramid_macs(NET_H, NET_W)
+    }
+
+    /// Multiply-accumulates per pair: (flow network with both pyramids, encoder, sampler or heads).
     pub fn macs(&self) -> (u64, u64, u64) {
         let flow = self.flow_net.macs(NET_H, NET_W);
         let Some(p) = &self.pose else { return (flow, 0, 0) };
@@ -137,7 +167,7 @@ impl Engine {
 
     /// Flow in pixels of the 448 x 640 crop, at 1/4 resolution (112 x 160).
     pub fn flow(&mut self, img1: &Image, img2: &Image) -> Result<FlowField> {
-        self.upload_pair(img1, img2)?;
+        self.upload_pair(img1, img2, None)?;
         self.submit(&[0, 1], Some(0), false)?;
         self.last_flow()
     }
@@ -151,7 +181,7 @@ impl Engine {
 
     /// The motion from `img1` to `img2` (same size), with intrinsics of the original images.
     pub fn estimate(&mut self, img1: &Image, img2: &Image, k: &Intrinsics) -> Result<Motion> {
-        let crop = self.upload_pair(img1, img2)?;
+        let crop = self.upload_pair(img1, img2, Some(k))?;
         self.prepare_pose(&crop, k)?;
         self.submit(&[0, 1], Some(0), true)?;
         self.read_motion()
@@ -167,38 +197,62 @@ impl Engine {
         self.read_motion()
     }
 
+    /// Runs the last prepared pair again with every dispatch timed on its own: (label, ms).
+    /// For finding slow kernels; serialised passes make the total larger than a real run.
+    pub fn profile(&self) -> Result<Vec<(String, f64)>> {
+        let gpu = &self.ctx.gpu;
+        let mut out = Vec::new();
+        if let Some(prep) = &self.prep {
+            for i in 0..2 {
+                out.extend(prep.plans[i].profile(gpu)?);
+                out.extend(self.pyramid_plans[i].profile(gpu)?);
+            }
+        }
+        out.extend(self.decoder_plans[0].profile(gpu)?);
+        if let Some(p) = &self.pose {
+            out.extend(p.encoder_plan.profile(gpu)?);
+            out.extend(p.head_plan.profile(gpu)?);
+        }
+        Ok(out)
+    }
+
     /// Starts a stream: frames go one at a time into [`Odometry::push`].
     pub fn odometry(self, k: Intrinsics) -> Odometry {
         Odometry { engine: self, k, frames: 0, size: None, trajectory: Trajectory::new() }
     }
 
-    fn upload_pair(&mut self, img1: &Image, img2: &Image) -> Result<Crop> {
+    fn upload_pair(&mut self, img1: &Image, img2: &Image, camera: Option<&Intrinsics>) -> Result<Crop> {
         if (img1.width, img1.height) != (img2.width, img2.height) {
             return Err(Error::Invalid(format!("the two images differ in size: {}x{} and {}x{}", img1.width, img1.height, img2.width, img2.height)));
         }
-        let crop = self.prepare(img1.width, img1.height)?;
+        let crop = self.prepare(img1.width, img1.height, camera)?;
         self.upload(0, img1)?;
         self.upload(1, img2)?;
         Ok(crop)
     }
 
-    /// Builds (or keeps) the preprocessing for `w x h` images; returns its crop.
-    fn prepare(&mut self, w: u32, h: u32) -> Result<Crop> {
-        if self.prep.as_ref().is_none_or(|p| (p.crop.src_w, p.crop.src_h) != (w, h)) {
+    /// Builds (or keeps) the preprocessing for `w x h` images, undistorting with `camera` when
+    /// it has distortion coefficients; returns its crop.
+    fn prepare(&mut self, w: u32, h: u32, camera: Option<&Intrinsics>) -> Result<Crop> {
+        let camera = camera.filter(|k| k.is_distorted()).copied();
+        if self.prep.as_ref().is_none_or(|p| (p.crop.src_w, p.crop.src_h) != (w, h) || p.camera != camera) {
             let crop = Crop::new(w, h, NET_W, NET_H)?;
             let uploads = [ImageUpload::new(&self.ctx.gpu, w, h)?, ImageUpload::new(&self.ctx.gpu, w, h)?];
             let mut plans = [Plan::default(), Plan::default()];
             for i in 0..2 {
-                ops::preprocess(&self.ctx, &mut plans[i], &format!("preprocess{i}"), &uploads[i], &crop, &self.flow_bufs.input[i])?;
+                ops::preprocess(&self.ctx, &mut plans[i], &format!("preprocess{i}"), &uploads[i], &crop, camera.as_ref(), &self.flow_bufs.input[i])?;
             }
-            self.prep = Some(Prep { crop, uploads, plans });
+            self.prep = Some(Prep { crop, camera, uploads, plans });
         }
         Ok(self.prep.as_ref().expect("prepared above").crop)
     }
 
-    fn upload(&self, slot: usize, img: &Image) -> Result<()> {
+    fn upload(&mut self, slot: usize, img: &Image) -> Result<()> {
+        let t0 = std::time::Instant::now();
         let prep = self.prep.as_ref().ok_or_else(|| Error::Invalid("no image size prepared".into()))?;
-        prep.uploads[slot].write(&self.ctx.gpu, &img.rgba)
+        prep.uploads[slot].write(&self.ctx.gpu, &img.rgba)?;
+        self.cpu_ms.0 = t0.elapsed().as_secs_f64() * 1e3;
+        Ok(())
     }
 
     /// Writes the intrinsics layer (when it changed) and this pair's x0.
@@ -222,32 +276,69 @@ impl Engine {
         Ok(())
     }
 
+    /// Times every stage of the following submissions with GPU timestamps, where the adapter
+    /// has them; returns whether it does.
+    pub fn enable_timing(&mut self) -> bool {
+        if self.timer.is_none() {
+            self.timer = Timer::new(&self.ctx.gpu, STAGES.len() as u32);
+        }
+        self.timer.is_some()
+    }
+
+    /// GPU milliseconds per stage of the last submission (empty without timing).
+    pub fn stage_times(&mut self) -> Result<Vec<(String, f64)>> {
+        match &mut self.timer {
+            Some(t) => t.read(&self.ctx.gpu),
+            None => Ok(Vec::new()),
+        }
+    }
+
     /// One submission: preprocessing and pyramids of `slots`, the decoder (if `first` is
     /// given), FMNet (if `pose`), and the copy of the samples to the readback buffer.
-    fn submit(&self, slots: &[usize], first: Option<usize>, pose: bool) -> Result<()> {
+    fn submit(&mut self, slots: &[usize], first: Option<usize>, pose: bool) -> Result<()> {
+        let prep = match (slots.is_empty(), &self.prep) {
+            (true, _) => None,
+            (false, Some(p)) => Some(p),
+            (false, None) => return Err(Error::Invalid("no image uploaded".into())),
+        };
+        let pose = if pose { self.pose.as_ref() } else { None };
+        let stages: [Vec<&Plan>; 5] = [
+            prep.map(|p| slots.iter().map(|&s| &p.plans[s]).collect()).unwrap_or_default(),
+            slots.iter().map(|&s| &self.pyramid_plans[s]).collect(),
+            first.map(|f| vec![&self.decoder_plans[f]]).unwrap_or_default(),
+            pose.map(|p| vec![&p.encoder_plan]).unwrap_or_default(),
+            pose.map(|p| vec![&p.head_plan]).unwrap_or_default(),
+        ];
         let gpu = &self.ctx.gpu;
         let mut enc = gpu.device.create_command_encoder(&Default::default());
-        {
-            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("pair"), timestamp_writes: None });
-            for &s in slots {
-                self.prep.as_ref().ok_or_else(|| Error::Invalid("no image uploaded".into()))?.plans[s].record(&mut pass);
-                self.pyramid_plans[s].record(&mut pass);
+        for (name, plans) in STAGES.iter().zip(&stages) {
+            if plans.is_empty() {
+                continue;
             }
-            if let Some(first) = first {
-                self.decoder_plans[first].record(&mut pass);
-            }
-            if let (true, Some(p)) = (pose, &self.pose) {
-                p.plan.record(&mut pass);
+            let timestamp_writes = self.timer.as_mut().and_then(|t| t.pass(name));
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(name), timestamp_writes });
+            for plan in plans {
+                plan.record(&mut pass);
             }
         }
-        if let (true, Some(p)) = (pose, &self.pose) {
+        if let Some(t) = &self.timer {
+            t.resolve(&mut enc);
+        }
+        if let Some(p) = pose {
             enc.copy_buffer_to_buffer(&p.sampler.state, 0, &p.readback, 0, p.readback.size());
         }
         gpu.queue.submit([enc.finish()]);
         gpu.wait()
     }
 
-    fn read_motion(&self) -> Result<Motion> {
+    fn read_motion(&mut self) -> Result<Motion> {
+        let t0 = std::time::Instant::now();
+        let motion = self.map_samples();
+        self.cpu_ms.1 = t0.elapsed().as_secs_f64() * 1e3;
+        motion
+    }
+
+    fn map_samples(&self) -> Result<Motion> {
         let p = self.pose.as_ref().ok_or_else(|| Error::Invalid("no pose network".into()))?;
         let (tx, rx) = std::sync::mpsc::channel();
         p.readback.slice(..).map_async(wgpu::MapMode::Read, move |r| {
@@ -301,7 +392,7 @@ impl Odometry {
             return Err(Error::Invalid(format!("frame {} is {}x{}, earlier frames were {}x{}", self.frames, size.0, size.1, self.size.unwrap_or_default().0, self.size.unwrap_or_default().1)));
         }
         let slot = self.frames % 2;
-        let crop = self.engine.prepare(size.0, size.1)?;
+        let crop = self.engine.prepare(size.0, size.1, Some(&self.k))?;
         self.engine.upload(slot, frame)?;
         let result = if self.frames == 0 {
             self.engine.submit(&[slot], None, false)?;
@@ -334,5 +425,15 @@ impl Odometry {
     /// The flow of the last pair (pixels of the 448 x 640 crop).
     pub fn last_flow(&self) -> Result<FlowField> {
         self.engine.last_flow()
+    }
+
+    /// GPU milliseconds per stage of the last frame (after [`Engine::enable_timing`]).
+    pub fn stage_times(&mut self) -> Result<Vec<(String, f64)>> {
+        self.engine.stage_times()
+    }
+
+    /// CPU milliseconds of the last frame's upload and readback.
+    pub fn last_cpu_ms(&self) -> (f64, f64) {
+        self.engine.cpu_ms
     }
 }

@@ -17,6 +17,7 @@
 //! # Ok(()) }
 //! ```
 
+pub mod bench;
 pub mod engine;
 pub mod error;
 pub mod geometry;

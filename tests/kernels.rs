@@ -122,7 +122,12 @@ fn run_case(ctx: &Ctx, g: &Golden, case: &Value, failures: &mut Vec<String>) {
             let up = ImageUpload::new(&ctx.gpu, w, h).unwrap();
             up.write(&ctx.gpu, &img.rgba).unwrap();
             let out = embedded(ctx, 3, th, tw, None);
-            ops::preprocess(ctx, &mut plan, name, &up, &crop, &out).unwrap();
+            let camera = case.get("k").map(|k| {
+                let v = |a: &Value, i: usize| a[i].as_f64().unwrap();
+                let d = &case["dist"];
+                posefm::Intrinsics::new(v(k, 0), v(k, 1), v(k, 2), v(k, 3)).unwrap().with_distortion([0, 1, 2, 3, 4].map(|i| v(d, i))).unwrap()
+            });
+            ops::preprocess(ctx, &mut plan, name, &up, &crop, camera.as_ref(), &out).unwrap();
             plan.run(&ctx.gpu).unwrap();
             check(name, &read_checked(ctx, &out, name), &tensor(g, &key("output")).data, failures);
         }

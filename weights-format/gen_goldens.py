@@ -40,6 +40,9 @@ DECONV_CASES = [("deconv_a", 2, 2, 7, 10), ("deconv_b", 37, 2, 5, 6), ("deconv_c
 CORR_CASES = [("corr_a", 3, 7, 9), ("corr_b", 13, 12, 15), ("corr_c", 1, 3, 4)]
 PRE_CASES = [("pre_a", 30, 50), ("pre_b", 20, 23), ("pre_c", 28, 40), ("pre_d", 9, 31),
              ("pre_e", 17, 17)]
+# Undistortion while preprocessing: name, h, w, (fx, fy, cx, cy), (k1, k2, p1, p2, k3).
+UNDISTORT_CASES = [("undist_a", 30, 50, (38.0, 41.0, 24.3, 14.8), (-0.28, 0.07, 0.0012, -0.0009, 0.01)),
+                   ("undist_b", 20, 23, (21.0, 22.5, 11.2, 9.7), (0.12, -0.03, -0.002, 0.0015, 0.0))]
 PRE_TARGET = (28, 40)
 ACTIVATIONS = {"leaky": lambda x: F.leaky_relu(x, 0.1), "relu": F.relu, "none": lambda x: x}
 
@@ -177,6 +180,13 @@ def kernel_goldens():
         tensors.update({f"{name}.image": torch.from_numpy(img.astype(np.float64)),
                         f"{name}.output": out})
         cases.append(dict(name=name, op="preprocess", h=h, w=w, th=th, tw=tw, s=s, x1=x1, y1=y1))
+    for name, h, w, k, dist in UNDISTORT_CASES:
+        img = torch.randint(0, 256, (h, w, 3), generator=gen, dtype=torch.uint8).numpy()
+        out, (s, x1, y1) = ref.undistort_preprocess(img, k, dist, PRE_TARGET)
+        tensors.update({f"{name}.image": torch.from_numpy(img.astype(np.float64)),
+                        f"{name}.output": out})
+        cases.append(dict(name=name, op="preprocess", h=h, w=w, th=th, tw=tw, s=s, x1=x1, y1=y1,
+                          k=list(k), dist=list(dist)))
     return {k: f32(v) for k, v in tensors.items()}, cases
 
 

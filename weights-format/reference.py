@@ -89,6 +89,48 @@ def preprocess(img_rgb_u8, target=TARGET):
     return torch.from_numpy(np.ascontiguousarray(crop.transpose(2, 0, 1))), (s, cx1, cy1)
 
 
+def undistort_preprocess(img_rgb_u8, k, dist, target=TARGET):
+    """preprocess() of an image with radial-tangential distortion (OpenCV's model, k1 k2 p1 p2 k3),
+    undistorted to the same camera matrix k = (fx, fy, cx, cy) in the same resampling: every
+    network pixel maps to an undistorted image position (the enlargement's half-pixel rule when
+    s > 1), then through the distortion model to the source image, sampled bilinearly with
+    zeros outside (cv2.undistort's border)."""
+    img = np.asarray(img_rgb_u8, dtype=np.float64)
+    h, w = img.shape[:2]
+    th, tw = target
+    s = max(th / h, tw / w)
+    if s > 1:
+        nh, nw = math.floor(h * s + 0.5), math.floor(w * s + 0.5)
+    else:
+        s, nh, nw = 1.0, h, w
+    cx1, cy1 = (nw - tw) // 2, (nh - th) // 2
+    ex = np.arange(tw, dtype=np.float64) + cx1
+    ey = np.arange(th, dtype=np.float64) + cy1
+    if s > 1:
+        ex, ey = (ex + 0.5) / s - 0.5, (ey + 0.5) / s - 0.5
+    u, v = np.meshgrid(ex, ey)
+    fx, fy, cx, cy = k
+    k1, k2, p1, p2, k3 = dist
+    xn, yn = (u - cx) / fx, (v - cy) / fy
+    r2 = xn * xn + yn * yn
+    radial = 1 + k1 * r2 + k2 * r2 * r2 + k3 * r2 * r2 * r2
+    xd = xn * radial + 2 * p1 * xn * yn + p2 * (r2 + 2 * xn * xn)
+    yd = yn * radial + p1 * (r2 + 2 * yn * yn) + 2 * p2 * xn * yn
+    ud, vd = fx * xd + cx, fy * yd + cy
+    x0, y0 = np.floor(ud), np.floor(vd)
+    out = np.zeros((th, tw, 3))
+    for dy in (0, 1):
+        for dx in (0, 1):
+            xi, yi = x0 + dx, y0 + dy
+            wgt = (1 - np.abs(ud - xi)) * (1 - np.abs(vd - yi))
+            inside = (xi >= 0) & (xi <= w - 1) & (yi >= 0) & (yi <= h - 1)
+            xi = np.clip(xi, 0, w - 1).astype(np.int64)
+            yi = np.clip(yi, 0, h - 1).astype(np.int64)
+            out += (wgt * inside)[..., None] * img[yi, xi]
+    crop = out[..., ::-1] / 255.0
+    return torch.from_numpy(np.ascontiguousarray(crop.transpose(2, 0, 1))), (s, cx1, cy1)
+
+
 def intrinsics_layer(fx, fy, cx, cy, x1, y1, s, size=(TARGET[0] // 4, TARGET[1] // 4)):
     """Intrinsics layer (2, h, w) in float64 (spec 2.3); fx..cy in original-image pixels."""
     fx, fy, cx, cy = fx * s, fy * s, cx * s, cy * s

@@ -1,7 +1,10 @@
 //! The GPU context: adapter choice, device with the adapter's own limits, and error capture so
 //! that wgpu validation or device loss becomes an `Error` instead of a panic.
 
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
+
+use wgpu::util::DeviceExt;
 
 use crate::error::{Error, Result};
 
@@ -16,6 +19,7 @@ pub struct Gpu {
     pub limits: wgpu::Limits,
     pub features: wgpu::Features,
     errors: Arc<Mutex<Vec<String>>>,
+    allocated: AtomicU64,
 }
 
 impl Gpu {
@@ -77,12 +81,29 @@ impl Gpu {
                 v.push(format!("device lost ({reason:?}): {msg}"));
             }
         });
-        Ok(Gpu { device, queue, info, limits, features, errors })
+        Ok(Gpu { device, queue, info, limits, features, errors, allocated: AtomicU64::new(0) })
     }
 
     /// "name (backend, type)", as shown by `posefm --help` examples and errors.
     pub fn describe(&self) -> String {
         format!("{} ({:?}, {:?})", self.info.name, self.info.backend, self.info.device_type)
+    }
+
+    /// Creates a long-lived buffer and counts it in [`Gpu::allocated_bytes`].
+    pub fn buffer(&self, desc: &wgpu::BufferDescriptor<'_>) -> wgpu::Buffer {
+        self.allocated.fetch_add(desc.size, Ordering::Relaxed);
+        self.device.create_buffer(desc)
+    }
+
+    /// Creates and fills a long-lived buffer, counted like [`Gpu::buffer`].
+    pub fn buffer_init(&self, desc: &wgpu::util::BufferInitDescriptor<'_>) -> wgpu::Buffer {
+        self.allocated.fetch_add(desc.contents.len() as u64, Ordering::Relaxed);
+        self.device.create_buffer_init(desc)
+    }
+
+    /// Bytes of all long-lived buffers created so far (weights, activations, uniforms).
+    pub fn allocated_bytes(&self) -> u64 {
+        self.allocated.load(Ordering::Relaxed)
     }
 
     /// Returns the first GPU error recorded since the last check.

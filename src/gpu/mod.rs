@@ -3,10 +3,12 @@
 mod context;
 mod plan;
 mod tensor;
+mod timer;
 
 pub use context::{list_adapters, Gpu, ADAPTER_ENV};
 pub use plan::{groups_1d, Kernel, Pipelines, Plan};
 pub use tensor::{constant_buffer, GpuTensor};
+pub use timer::Timer;
 
 /// A device plus its compiled pipelines: what every op needs.
 pub struct Ctx {

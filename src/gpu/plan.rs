@@ -5,15 +5,15 @@
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
-use wgpu::util::DeviceExt;
-
 use super::Gpu;
 use crate::error::{Error, Result};
 
-/// The kernel families, one .wgsl file each under shaders/.
+/// The kernels: an entry point of a .wgsl file under shaders/, with its pipeline constants.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Kernel {
     Conv,
+    /// The stride-1 3x3 fast path, specialised for a dilation.
+    ConvVec4 { dil: u32 },
     Deconv,
     Corr,
     Warp,
@@ -25,8 +25,9 @@ pub enum Kernel {
 }
 
 impl Kernel {
-    pub const ALL: [Kernel; 9] = [
+    pub const ALL: [Kernel; 10] = [
         Kernel::Conv,
+        Kernel::ConvVec4 { dil: 1 },
         Kernel::Deconv,
         Kernel::Corr,
         Kernel::Warp,
@@ -41,6 +42,7 @@ impl Kernel {
     pub fn source(self) -> (&'static str, &'static str) {
         match self {
             Kernel::Conv => ("conv.wgsl", include_str!("../../shaders/conv.wgsl")),
+            Kernel::ConvVec4 { .. } => ("conv_vec4.wgsl", include_str!("../../shaders/conv_vec4.wgsl")),
             Kernel::Deconv => ("deconv.wgsl", include_str!("../../shaders/deconv.wgsl")),
             Kernel::Corr => ("corr.wgsl", include_str!("../../shaders/corr.wgsl")),
             Kernel::Warp => ("warp.wgsl", include_str!("../../shaders/warp.wgsl")),
@@ -59,6 +61,14 @@ impl Kernel {
             _ => "main",
         }
     }
+
+    /// Values of the file's `override` constants for this kernel.
+    pub fn constants(self) -> Vec<(&'static str, f64)> {
+        match self {
+            Kernel::ConvVec4 { dil } => vec![("DIL", dil as f64)],
+            _ => vec![],
+        }
+    }
 }
 
 /// Compiled pipelines, created on first use and shared by every plan.
@@ -74,6 +84,7 @@ impl Pipelines {
             return Ok(p.clone());
         }
         let (name, src) = kernel.source();
+        let constants = kernel.constants();
         let module = gpu.device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some(name),
             source: wgpu::ShaderSource::Wgsl(src.into()),
@@ -83,7 +94,7 @@ impl Pipelines {
             layout: None,
             module: &module,
             entry_point: Some(kernel.entry()),
-            compilation_options: Default::default(),
+            compilation_options: wgpu::PipelineCompilationOptions { constants: &constants, ..Default::default() },
             cache: None,
         }));
         gpu.check().map_err(|e| Error::Gpu(format!("{name}: {e}")))?;
@@ -124,7 +135,7 @@ impl Plan {
         if groups.iter().any(|g| *g > max) {
             return Err(Error::Gpu(format!("{label}: dispatch {groups:?} exceeds the adapter's {max} workgroups per dimension")));
         }
-        let uniform = gpu.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        let uniform = gpu.buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some(&label),
             contents: params,
             usage: wgpu::BufferUsages::UNIFORM,
@@ -171,9 +182,21 @@ impl Plan {
         gpu.wait()
     }
 
-    /// Labels of the dispatches, in order (for timing reports).
-    pub fn labels(&self) -> impl Iterator<Item = &str> {
-        self.dispatches.iter().map(|d| d.label.as_str())
+    /// Runs every dispatch in a pass of its own with timestamps: (label, ms) per dispatch.
+    /// For profiling only: the passes serialise what one pass would overlap.
+    pub fn profile(&self, gpu: &Gpu) -> Result<Vec<(String, f64)>> {
+        let mut timer = super::Timer::new(gpu, self.dispatches.len() as u32).ok_or_else(|| Error::Gpu("the adapter has no timestamp queries".into()))?;
+        let mut enc = gpu.device.create_command_encoder(&Default::default());
+        for d in &self.dispatches {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(&d.label), timestamp_writes: timer.pass(&d.label) });
+            pass.set_pipeline(&d.pipeline);
+            pass.set_bind_group(0, &d.bind_group, &[]);
+            pass.dispatch_workgroups(d.groups[0], d.groups[1], d.groups[2]);
+        }
+        timer.resolve(&mut enc);
+        gpu.queue.submit([enc.finish()]);
+        gpu.wait()?;
+        timer.read(gpu)
     }
 }
 

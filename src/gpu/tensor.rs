@@ -3,8 +3,6 @@
 
 use std::sync::Arc;
 
-use wgpu::util::DeviceExt;
-
 use super::Gpu;
 use crate::error::{Error, Result};
 
@@ -26,7 +24,7 @@ impl GpuTensor {
         if bytes > max {
             return Err(Error::Gpu(format!("tensor {label} ({c}x{h}x{w}) needs {bytes} bytes, over the adapter's {max}-byte storage binding limit")));
         }
-        let buf = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+        let buf = gpu.buffer(&wgpu::BufferDescriptor {
             label: Some(label),
             size: bytes.max(4),
             usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
@@ -93,7 +91,7 @@ impl GpuTensor {
 /// A read-only storage buffer holding `data` (weights, biases).
 pub fn constant_buffer(gpu: &Gpu, label: &str, data: &[f32]) -> Arc<wgpu::Buffer> {
     let contents: &[u8] = if data.is_empty() { &[0; 4] } else { bytemuck::cast_slice(data) };
-    Arc::new(gpu.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+    Arc::new(gpu.buffer_init(&wgpu::util::BufferInitDescriptor {
         label: Some(label),
         contents,
         usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,

@@ -133,18 +133,24 @@ impl FlowNet {
         Ok(())
     }
 
-    /// Multiply-accumulates of one forward (both pyramids and the decoder) at `h x w`.
-    pub fn macs(&self, h: u32, w: u32) -> u64 {
+    /// Multiply-accumulates of one image's feature pyramid at `h x w`.
+    pub fn pyramid_macs(&self, h: u32, w: u32) -> u64 {
         let mut total = 0;
         let (mut lh, mut lw) = (h, w);
         for convs in &self.pyramid {
             for (i, c) in convs.iter().enumerate() {
-                total += 2 * c.macs(lh, lw);
+                total += c.macs(lh, lw);
                 if i == 0 {
                     (lh, lw) = (lh.div_ceil(2), lw.div_ceil(2));
                 }
             }
         }
+        total
+    }
+
+    /// Multiply-accumulates of one forward (both pyramids and the decoder) at `h x w`.
+    pub fn macs(&self, h: u32, w: u32) -> u64 {
+        let mut total = 2 * self.pyramid_macs(h, w);
         for (i, dec) in self.decoders.iter().enumerate() {
             let (dh, dw) = (h >> (6 - i), w >> (6 - i));
             total += dec.dense.iter().chain([&dec.predict]).map(|c| c.macs(dh, dw)).sum::<u64>();

@@ -98,6 +98,32 @@ impl ConvWeights {
     }
 }
 
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Vec4Params {
+    in_c: u32,
+    h: u32,
+    w4: u32,
+    in_off4: u32,
+    out_c: u32,
+    out_off: u32,
+    act: u32,
+    oc_vec4: u32,
+    res_off: u32,
+    _pad: [u32; 3],
+}
+
+/// Whether conv_vec4.wgsl applies: stride-1 3x3 "same" convs on widths and views aligned to 4.
+fn vec4_path(cw: &ConvWeights, input: &GpuTensor, out: &GpuTensor, residual: Option<&GpuTensor>) -> bool {
+    cw.k == 3
+        && cw.stride == 1
+        && cw.pad == cw.dil
+        && input.w % 4 == 0
+        && input.off % 4 == 0
+        && out.off % 4 == 0
+        && residual.is_none_or(|r| r.off % 4 == 0)
+}
+
 /// out = act(conv(input) + bias [+ residual]).
 pub fn conv(ctx: &Ctx, plan: &mut Plan, label: &str, cw: &ConvWeights, input: &GpuTensor, out: &GpuTensor, residual: Option<&GpuTensor>) -> Result<()> {
     let (oh, ow) = cw.out_size(input.h, input.w).map_err(|e| Error::Invalid(format!("{label}: {e}")))?;
@@ -106,7 +132,33 @@ pub fn conv(ctx: &Ctx, plan: &mut Plan, label: &str, cw: &ConvWeights, input: &G
     if let Some(r) = residual {
         expect_shape(label, "residual", r, cw.out_c, oh, ow)?;
     }
-    let x_tiles = ow.div_ceil(4);
+    let res_buf = residual.map_or(&out.buf, |r| &r.buf);
+    let res_off = residual.map_or(u32::MAX, |r| r.off);
+    if vec4_path(cw, input, out, residual) {
+        let params = Vec4Params {
+            in_c: cw.in_c,
+            h: input.h,
+            w4: input.w / 4,
+            in_off4: input.off / 4,
+            out_c: cw.out_c,
+            out_off: out.off,
+            act: cw.act as u32,
+            oc_vec4: cw.out_c.div_ceil(8) * 2,
+            res_off,
+            _pad: [0; 3],
+        };
+        let [gy, gz, _] = crate::gpu::groups_1d(oh * ow / 4);
+        return plan.push(
+            &ctx.gpu,
+            &ctx.pipelines,
+            Kernel::ConvVec4 { dil: cw.dil },
+            label,
+            bytemuck::bytes_of(&params),
+            &[&input.buf, &cw.w, &cw.b, res_buf, &out.buf],
+            [cw.out_c.div_ceil(8), gy, gz],
+        );
+    }
+    let x_tiles = ow.div_ceil(8);
     let params = Params {
         in_c: cw.in_c,
         in_h: input.h,
@@ -123,10 +175,9 @@ pub fn conv(ctx: &Ctx, plan: &mut Plan, label: &str, cw: &ConvWeights, input: &G
         act: cw.act as u32,
         oc_vec4: cw.out_c.div_ceil(8) * 2,
         x_tiles,
-        res_off: residual.map_or(u32::MAX, |r| r.off),
+        res_off,
     };
-    let res_buf = residual.map_or(&out.buf, |r| &r.buf);
-    let [gx, gz, _] = crate::gpu::groups_1d(oh * x_tiles);
+    let [gy, gz, _] = crate::gpu::groups_1d(oh * x_tiles);
     plan.push(
         &ctx.gpu,
         &ctx.pipelines,
@@ -134,6 +185,6 @@ pub fn conv(ctx: &Ctx, plan: &mut Plan, label: &str, cw: &ConvWeights, input: &G
         label,
         bytemuck::bytes_of(&params),
         &[&input.buf, &cw.w, &cw.b, res_buf, &out.buf],
-        [gx, cw.out_c.div_ceil(8), gz],
+        [cw.out_c.div_ceil(8), gy, gz],
     )
 }

@@ -5,6 +5,7 @@ use std::sync::Arc;
 
 use super::expect_shape;
 use crate::error::{Error, Result};
+use crate::geometry::Intrinsics;
 use crate::gpu::{groups_1d, Ctx, Gpu, GpuTensor, Kernel, Plan};
 
 /// Where the network's window sits in an image: enlargement s = num / den (when > 1) and the
@@ -62,7 +63,7 @@ impl ImageUpload {
         if bytes == 0 || bytes > gpu.limits.max_storage_buffer_binding_size as u64 {
             return Err(Error::Invalid(format!("image {w}x{h} does not fit the adapter's storage binding limit")));
         }
-        let buf = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+        let buf = gpu.buffer(&wgpu::BufferDescriptor {
             label: Some("image"),
             size: bytes,
             usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
@@ -94,11 +95,16 @@ struct Params {
     den: u32,
     enlarge: u32,
     out_off: u32,
-    _pad: [u32; 2],
+    distort: u32,
+    _pad0: u32,
+    /// fx fy cx cy k1 k2 p1 p2 k3
+    camera: [f32; 9],
+    _pad1: [u32; 3],
 }
 
-/// out (3 x out_h x out_w) = crop(enlarge(img)) in BGR / 255.
-pub fn preprocess(ctx: &Ctx, plan: &mut Plan, label: &str, img: &ImageUpload, crop: &Crop, out: &GpuTensor) -> Result<()> {
+/// out (3 x out_h x out_w) = crop(enlarge(img)) in BGR / 255, undistorted first when `camera`
+/// has distortion coefficients (intrinsics in pixels of the original image).
+pub fn preprocess(ctx: &Ctx, plan: &mut Plan, label: &str, img: &ImageUpload, crop: &Crop, camera: Option<&Intrinsics>, out: &GpuTensor) -> Result<()> {
     if (img.w, img.h) != (crop.src_w, crop.src_h) {
         return Err(Error::Invalid(format!("{label}: image is {}x{}, crop was planned for {}x{}", img.w, img.h, crop.src_w, crop.src_h)));
     }
@@ -114,7 +120,13 @@ pub fn preprocess(ctx: &Ctx, plan: &mut Plan, label: &str, img: &ImageUpload, cr
         den: crop.den,
         enlarge: (crop.scale > 1.0) as u32,
         out_off: out.off,
-        _pad: [0; 2],
+        distort: camera.is_some_and(|k| k.is_distorted()) as u32,
+        _pad0: 0,
+        camera: camera.map_or([0.0; 9], |k| {
+            let d = k.distortion;
+            [k.fx, k.fy, k.cx, k.cy, d[0], d[1], d[2], d[3], d[4]].map(|v| v as f32)
+        }),
+        _pad1: [0; 3],
     };
     plan.push(&ctx.gpu, &ctx.pipelines, Kernel::Preprocess, label, bytemuck::bytes_of(&params), &[&img.buf, &out.buf], groups_1d(crop.out_w * crop.out_h))
 }

@@ -1,0 +1,120 @@
+// Fast path of the 3x3 convolution for stride 1, input and output widths a multiple of 4 and
+// all view offsets a multiple of 4 (every dense-block, predict and context conv of PWC-Net at
+// 448x640). Each invocation computes 4 adjacent pixels (one vec4) x 8 output channels.
+//
+// Why this shape: on CPU adapters (lavapipe) a load whose address differs between invocations
+// costs a loop over the SIMD lanes, while a uniform load is one scalar load. Loading the input
+// row as whole vec4s makes one such loop fetch 4 pixels, and the three taps of a row are
+// recombined from at most three vec4s for free; the weights (uniform per workgroup) are
+// broadcast. Dilation is a pipeline constant so the tap recombination folds away.
+
+override DIL: u32 = 1u;
+
+struct Params {
+    in_c: u32, h: u32, w4: u32, in_off4: u32,   // input view: channels, rows, width / 4, offset / 4
+    out_c: u32, out_off: u32, act: u32, oc_vec4: u32,
+    res_off: u32, pad0: u32, pad1: u32, pad2: u32,
+}
+
+@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(1) var<storage, read_write> src: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> wts: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read> bias: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read_write> res: array<f32>;
+@group(0) @binding(5) var<storage, read_write> dst: array<f32>;
+
+const NO_RESIDUAL: u32 = 0xffffffffu;
+
+// vec4 number x4 of a row (in units of 4 pixels), zero outside the row.
+fn load4(row: u32, x4: i32) -> vec4<f32> {
+    let inside = x4 >= 0 && x4 < i32(p.w4);
+    let v = src[row + u32(clamp(x4, 0, i32(p.w4) - 1))];
+    return select(vec4<f32>(0.0), v, inside);
+}
+
+// The taps at x - DIL, x, x + DIL for the 4 pixels of vec4 x4.
+fn taps(row: u32, x4: i32) -> array<vec4<f32>, 3> {
+    if (DIL % 4u == 0u) {
+        let s = i32(DIL / 4u);
+        return array<vec4<f32>, 3>(load4(row, x4 - s), load4(row, x4), load4(row, x4 + s));
+    }
+    let a = load4(row, x4 - 1);
+    let c = load4(row, x4);
+    let b = load4(row, x4 + 1);
+    if (DIL == 1u) {
+        return array<vec4<f32>, 3>(vec4<f32>(a.w, c.x, c.y, c.z), c, vec4<f32>(c.y, c.z, c.w, b.x));
+    }
+    if (DIL == 2u) {
+        return array<vec4<f32>, 3>(vec4<f32>(a.z, a.w, c.x, c.y), c, vec4<f32>(c.z, c.w, b.x, b.y));
+    }
+    return array<vec4<f32>, 3>(vec4<f32>(a.y, a.z, a.w, c.x), c, vec4<f32>(c.w, b.x, b.y, b.z));
+}
+
+fn activate(v: vec4<f32>) -> vec4<f32> {
+    if (p.act == 1u) {
+        return select(0.1 * v, v, v > vec4<f32>(0.0));
+    }
+    if (p.act == 2u) {
+        return max(v, vec4<f32>(0.0));
+    }
+    return v;
+}
+
+fn store(acc: vec4<f32>, oc: u32, pix: u32, b: f32, valid: bool) {
+    if (oc >= p.out_c || !valid) {
+        return;
+    }
+    let i = oc * p.h * p.w4 * 4u + pix;
+    var v = acc + b;
+    if (p.res_off != NO_RESIDUAL) {
+        let r = p.res_off + i;
+        v += vec4<f32>(res[r], res[r + 1u], res[r + 2u], res[r + 3u]);
+    }
+    v = activate(v);
+    let o = p.out_off + i;
+    dst[o] = v.x;
+    dst[o + 1u] = v.y;
+    dst[o + 2u] = v.z;
+    dst[o + 3u] = v.w;
+}
+
+@compute @workgroup_size(64)
+fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    // No early return: invocations past the end compute a clamped tile and skip only the store,
+    // so control flow stays uniform and uniform loads stay cheap on CPU adapters.
+    let tile = lid + 64u * (wid.y + wid.z * nwg.y);
+    let valid = tile < p.h * p.w4;
+    let t_c = min(tile, p.h * p.w4 - 1u);
+    let y = t_c / p.w4;
+    let x4 = i32(t_c % p.w4);
+    let og = wid.x;  // workgroup-uniform: weight loads are uniform
+    var a0 = vec4<f32>(0.0); var a1 = vec4<f32>(0.0); var a2 = vec4<f32>(0.0); var a3 = vec4<f32>(0.0);
+    var a4 = vec4<f32>(0.0); var a5 = vec4<f32>(0.0); var a6 = vec4<f32>(0.0); var a7 = vec4<f32>(0.0);
+    let plane4 = p.h * p.w4;
+    for (var ic = 0u; ic < p.in_c; ic++) {
+        let base = p.in_off4 + ic * plane4;
+        for (var ky = 0u; ky < 3u; ky++) {
+            let iy = i32(y) + (i32(ky) - 1) * i32(DIL);
+            let row_ok = iy >= 0 && iy < i32(p.h);
+            let row = base + u32(clamp(iy, 0, i32(p.h) - 1)) * p.w4;
+            var t = taps(row, x4);
+            if (!row_ok) {
+                t = array<vec4<f32>, 3>(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
+            }
+            let wi = (ic * 9u + ky * 3u) * p.oc_vec4 + og * 2u;
+            for (var kx = 0u; kx < 3u; kx++) {
+                let lo = wts[wi + kx * p.oc_vec4];
+                let hi = wts[wi + kx * p.oc_vec4 + 1u];
+                let v = t[kx];
+                a0 += v * lo.x; a1 += v * lo.y; a2 += v * lo.z; a3 += v * lo.w;
+                a4 += v * hi.x; a5 += v * hi.y; a6 += v * hi.z; a7 += v * hi.w;
+            }
+        }
+    }
+    let oc = og * 8u;
+    let pix = y * p.w4 * 4u + u32(x4) * 4u;
+    let bl = bias[og * 2u];
+    let bh = bias[og * 2u + 1u];
+    store(a0, oc, pix, bl.x, valid); store(a1, oc + 1u, pix, bl.y, valid); store(a2, oc + 2u, pix, bl.z, valid); store(a3, oc + 3u, pix, bl.w, valid);
+    store(a4, oc + 4u, pix, bh.x, valid); store(a5, oc + 5u, pix, bh.y, valid); store(a6, oc + 6u, pix, bh.z, valid); store(a7, oc + 7u, pix, bh.w, valid);
+}
