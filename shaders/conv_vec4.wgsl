@@ -1,6 +1,7 @@
-// Fast path of the 3x3 convolution for stride 1, input and output widths a multiple of 4 and
-// all view offsets a multiple of 4 (every dense-block, predict and context conv of PWC-Net at
-// 448x640). Each invocation computes 4 adjacent pixels (one vec4) x 8 output channels.
+// Fast path of the 3x3 convolution for stride 1, widths a multiple of 4, even heights and view
+// offsets a multiple of 4 (every dense-block, predict and context conv of PWC-Net at 448x640
+// but level 6). Each invocation computes 2 rows x 4 adjacent pixels (one vec4) x 8 output
+// channels, so every weight broadcast feeds 8 pixels.
 //
 // Why this shape: on CPU adapters (lavapipe) a load whose address differs between invocations
 // costs a loop over the SIMD lanes, while a uniform load is one scalar load. Loading the input
@@ -78,43 +79,57 @@ fn store(acc: vec4<f32>, oc: u32, pix: u32, b: f32, valid: bool) {
     dst[o + 3u] = v.w;
 }
 
+// The three taps of input row iy (zero outside the image).
+fn row_taps(base: u32, iy: i32, x4: i32) -> array<vec4<f32>, 3> {
+    let t = taps(base + u32(clamp(iy, 0, i32(p.h) - 1)) * p.w4, x4);
+    if (iy < 0 || iy >= i32(p.h)) {
+        return array<vec4<f32>, 3>(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
+    }
+    return t;
+}
+
 @compute @workgroup_size(64)
 fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     // No early return: invocations past the end compute a clamped tile and skip only the store,
     // so control flow stays uniform and uniform loads stay cheap on CPU adapters.
+    let tiles = (p.h / 2u) * p.w4;
     let tile = lid + 64u * (wid.y + wid.z * nwg.y);
-    let valid = tile < p.h * p.w4;
-    let t_c = min(tile, p.h * p.w4 - 1u);
-    let y = t_c / p.w4;
+    let valid = tile < tiles;
+    let t_c = min(tile, tiles - 1u);
+    let y = 2u * (t_c / p.w4);
     let x4 = i32(t_c % p.w4);
     let og = wid.x;  // workgroup-uniform: weight loads are uniform
     var a0 = vec4<f32>(0.0); var a1 = vec4<f32>(0.0); var a2 = vec4<f32>(0.0); var a3 = vec4<f32>(0.0);
     var a4 = vec4<f32>(0.0); var a5 = vec4<f32>(0.0); var a6 = vec4<f32>(0.0); var a7 = vec4<f32>(0.0);
+    var b0 = vec4<f32>(0.0); var b1 = vec4<f32>(0.0); var b2 = vec4<f32>(0.0); var b3 = vec4<f32>(0.0);
+    var b4 = vec4<f32>(0.0); var b5 = vec4<f32>(0.0); var b6 = vec4<f32>(0.0); var b7 = vec4<f32>(0.0);
     let plane4 = p.h * p.w4;
     for (var ic = 0u; ic < p.in_c; ic++) {
         let base = p.in_off4 + ic * plane4;
         for (var ky = 0u; ky < 3u; ky++) {
             let iy = i32(y) + (i32(ky) - 1) * i32(DIL);
-            let row_ok = iy >= 0 && iy < i32(p.h);
-            let row = base + u32(clamp(iy, 0, i32(p.h) - 1)) * p.w4;
-            var t = taps(row, x4);
-            if (!row_ok) {
-                t = array<vec4<f32>, 3>(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
-            }
+            let ta = row_taps(base, iy, x4);
+            let tb = row_taps(base, iy + 1, x4);
             let wi = (ic * 9u + ky * 3u) * p.oc_vec4 + og * 2u;
             for (var kx = 0u; kx < 3u; kx++) {
                 let lo = wts[wi + kx * p.oc_vec4];
                 let hi = wts[wi + kx * p.oc_vec4 + 1u];
-                let v = t[kx];
-                a0 += v * lo.x; a1 += v * lo.y; a2 += v * lo.z; a3 += v * lo.w;
-                a4 += v * hi.x; a5 += v * hi.y; a6 += v * hi.z; a7 += v * hi.w;
+                let u = ta[kx];
+                let v = tb[kx];
+                a0 += u * lo.x; a1 += u * lo.y; a2 += u * lo.z; a3 += u * lo.w;
+                a4 += u * hi.x; a5 += u * hi.y; a6 += u * hi.z; a7 += u * hi.w;
+                b0 += v * lo.x; b1 += v * lo.y; b2 += v * lo.z; b3 += v * lo.w;
+                b4 += v * hi.x; b5 += v * hi.y; b6 += v * hi.z; b7 += v * hi.w;
             }
         }
     }
     let oc = og * 8u;
-    let pix = y * p.w4 * 4u + u32(x4) * 4u;
+    let pa = y * p.w4 * 4u + u32(x4) * 4u;
+    let pb = pa + p.w4 * 4u;
     let bl = bias[og * 2u];
     let bh = bias[og * 2u + 1u];
-    store(a0, oc, pix, bl.x, valid); store(a1, oc + 1u, pix, bl.y, valid); store(a2, oc + 2u, pix, bl.z, valid); store(a3, oc + 3u, pix, bl.w, valid);
-    store(a4, oc + 4u, pix, bh.x, valid); store(a5, oc + 5u, pix, bh.y, valid); store(a6, oc + 6u, pix, bh.z, valid); store(a7, oc + 7u, pix, bh.w, valid);
+    store(a0, oc, pa, bl.x, valid); store(a1, oc + 1u, pa, bl.y, valid); store(a2, oc + 2u, pa, bl.z, valid); store(a3, oc + 3u, pa, bl.w, valid);
+    store(a4, oc + 4u, pa, bh.x, valid); store(a5, oc + 5u, pa, bh.y, valid); store(a6, oc + 6u, pa, bh.z, valid); store(a7, oc + 7u, pa, bh.w, valid);
+    store(b0, oc, pb, bl.x, valid); store(b1, oc + 1u, pb, bl.y, valid); store(b2, oc + 2u, pb, bl.z, valid); store(b3, oc + 3u, pb, bl.w, valid);
+    store(b4, oc + 4u, pb, bh.x, valid); store(b5, oc + 5u, pb, bh.y, valid); store(b6, oc + 6u, pb, bh.z, valid); store(b7, oc + 7u, pb, bh.w, valid);
 }

@@ -119,6 +119,7 @@ fn vec4_path(cw: &ConvWeights, input: &GpuTensor, out: &GpuTensor, residual: Opt
         && cw.stride == 1
         && cw.pad == cw.dil
         && input.w % 4 == 0
+        && input.h % 2 == 0
         && input.off % 4 == 0
         && out.off % 4 == 0
         && residual.is_none_or(|r| r.off % 4 == 0)
@@ -147,7 +148,7 @@ pub fn conv(ctx: &Ctx, plan: &mut Plan, label: &str, cw: &ConvWeights, input: &G
             res_off,
             _pad: [0; 3],
         };
-        let [gy, gz, _] = crate::gpu::groups_1d(oh * ow / 4);
+        let [gy, gz, _] = crate::gpu::groups_1d(oh / 2 * ow / 4);
         return plan.push(
             &ctx.gpu,
             &ctx.pipelines,
