@@ -5,7 +5,7 @@
 mod common;
 
 use common::{ctx, errors, golden};
-use posefm::gpu::{Ctx, GpuTensor, Plan};
+use posefm::gpu::{Ctx, GpuTensor, Kernel, Plan};
 use posefm::ops::{self, Act, ConvWeights, Crop, DeconvWeights, ImageUpload};
 use posefm::weights::Tensor;
 use serde_json::Value;
@@ -70,6 +70,8 @@ fn run_case(ctx: &Ctx, g: &Golden, case: &Value, failures: &mut Vec<String>) {
             let want = tensor(g, &key("output"));
             let (oc, oh, ow) = (want.shape[0] as u32, want.shape[1] as u32, want.shape[2] as u32);
             let out = embedded(ctx, oc, oh, ow, None);
+            let fast = matches!(ops::conv::kernel_for(&cw, &x, &out, None), Kernel::ConvVec4 { .. });
+            assert_eq!(fast, ["conv_i", "conv_j", "conv_k", "conv_l", "conv_m"].contains(&name), "{name}: kernel choice");
             ops::conv(ctx, &mut plan, name, &cw, &x, &out, None).unwrap();
             plan.run(&ctx.gpu).unwrap();
             check(name, &read_checked(ctx, &out, name), &want.data, failures);

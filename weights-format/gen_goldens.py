@@ -36,6 +36,15 @@ CONV_CASES = [  # name, in_c, out_c, h, w, k, stride, pad, dil, act
     ("conv_g", 37, 33, 15, 21, 3, 1, 1, 1, "leaky"),
     ("conv_h", 70, 130, 6, 5, 3, 1, 16, 16, "leaky"),
 ]
+# Shapes that take the engine's stride-1 vec4 fast path (width % 4 == 0, even height), drawn
+# after all other cases so those stay unchanged.
+CONV_VEC4_CASES = [
+    ("conv_i", 19, 13, 12, 16, 3, 1, 1, 1, "leaky"),
+    ("conv_j", 21, 9, 10, 8, 3, 1, 2, 2, "none"),
+    ("conv_k", 6, 10, 8, 12, 3, 1, 4, 4, "relu"),
+    ("conv_l", 5, 7, 6, 8, 3, 1, 8, 8, "none"),
+    ("conv_m", 7, 17, 4, 20, 3, 1, 16, 16, "leaky"),
+]
 DECONV_CASES = [("deconv_a", 2, 2, 7, 10), ("deconv_b", 37, 2, 5, 6), ("deconv_c", 5, 3, 4, 9)]
 CORR_CASES = [("corr_a", 3, 7, 9), ("corr_b", 13, 12, 15), ("corr_c", 1, 3, 4)]
 PRE_CASES = [("pre_a", 30, 50), ("pre_b", 20, 23), ("pre_c", 28, 40), ("pre_d", 9, 31),
@@ -134,19 +143,24 @@ def raw_mask(flow):
     return F.grid_sample(ones, grid[None], align_corners=True)[0, 0]
 
 
+def conv_case(gen, tensors, cases, name, cin, cout, h, w, k, stride, pad, dil, act):
+    """One conv golden: random input, fan-in-scaled weights, bias; output after activation."""
+    x = randn(gen, cin, h, w)
+    wt = randn(gen, cout, cin, k, k, scale=1 / math.sqrt(cin * k * k))
+    b = randn(gen, cout, scale=0.1)
+    y = ACTIVATIONS[act](F.conv2d(x[None], wt, b, stride, pad, dil)[0])
+    tensors.update({f"{name}.input": x, f"{name}.weight": wt, f"{name}.bias": b,
+                    f"{name}.output": y})
+    cases.append(dict(name=name, op="conv", in_c=cin, out_c=cout, h=h, w=w, k=k,
+                      stride=stride, pad=pad, dil=dil, act=act))
+
+
 def kernel_goldens():
     """Small per-kernel cases: {tensor name: array} and the json case list."""
     tensors, cases = {}, []
     gen = torch.Generator().manual_seed(SEED)
     for name, cin, cout, h, w, k, stride, pad, dil, act in CONV_CASES:
-        x = randn(gen, cin, h, w)
-        wt = randn(gen, cout, cin, k, k, scale=1 / math.sqrt(cin * k * k))
-        b = randn(gen, cout, scale=0.1)
-        y = ACTIVATIONS[act](F.conv2d(x[None], wt, b, stride, pad, dil)[0])
-        tensors.update({f"{name}.input": x, f"{name}.weight": wt, f"{name}.bias": b,
-                        f"{name}.output": y})
-        cases.append(dict(name=name, op="conv", in_c=cin, out_c=cout, h=h, w=w, k=k,
-                          stride=stride, pad=pad, dil=dil, act=act))
+        conv_case(gen, tensors, cases, name, cin, cout, h, w, k, stride, pad, dil, act)
     for name, cin, cout, h, w in DECONV_CASES:
         x = randn(gen, cin, h, w)
         wt = randn(gen, cin, cout, 4, 4, scale=1 / math.sqrt(cin * 4))
@@ -187,6 +201,8 @@ def kernel_goldens():
                         f"{name}.output": out})
         cases.append(dict(name=name, op="preprocess", h=h, w=w, th=th, tw=tw, s=s, x1=x1, y1=y1,
                           k=list(k), dist=list(dist)))
+    for case in CONV_VEC4_CASES:
+        conv_case(gen, tensors, cases, *case)
     return {k: f32(v) for k, v in tensors.items()}, cases
 
 

@@ -113,7 +113,16 @@ struct Vec4Params {
     _pad: [u32; 3],
 }
 
-/// Whether conv_vec4.wgsl applies: stride-1 3x3 "same" convs on widths and views aligned to 4.
+/// The kernel a convolution runs on: conv_vec4.wgsl for stride-1 3x3 "same" convs on widths and
+/// views aligned to 4 and even heights, conv.wgsl otherwise.
+pub fn kernel_for(cw: &ConvWeights, input: &GpuTensor, out: &GpuTensor, residual: Option<&GpuTensor>) -> Kernel {
+    if vec4_path(cw, input, out, residual) {
+        Kernel::ConvVec4 { dil: cw.dil }
+    } else {
+        Kernel::Conv
+    }
+}
+
 fn vec4_path(cw: &ConvWeights, input: &GpuTensor, out: &GpuTensor, residual: Option<&GpuTensor>) -> bool {
     cw.k == 3
         && cw.stride == 1
