@@ -5,7 +5,7 @@
 mod common;
 
 use common::{ctx, errors, golden};
-use posefm::gpu::{Ctx, GpuTensor, Plan};
+use posefm::gpu::{Ctx, GpuTensor, Kernel, Plan};
 use posefm::ops::{self, Act, ConvWeights, Crop, DeconvWeights, ImageUpload};
 use posefm::weights::Tensor;
 use serde_json::Value;
@@ -70,6 +70,8 @@ fn run_case(ctx: &Ctx, g: &Golden, case: &Value, failures: &mut Vec<String>) {
             let want = tensor(g, &key("output"));
             let (oc, oh, ow) = (want.shape[0] as u32, want.shape[1] as u32, want.shape[2] as u32);
             let out = embedded(ctx, oc, oh, ow, None);
+            let fast = matches!(ops::conv::kernel_for(&cw, &x, &out, None), Kernel::ConvVec4 { .. });
+            assert_eq!(fast, ["conv_i", "conv_j", "conv_k", "conv_l", "conv_m"].contains(&name), "{name}: kernel choice");
             ops::conv(ctx, &mut plan, name, &cw, &x, &out, None).unwrap();
             plan.run(&ctx.gpu).unwrap();
             check(name, &read_checked(ctx, &out, name), &want.data, failures);
@@ -122,7 +124,12 @@ fn run_case(ctx: &Ctx, g: &Golden, case: &Value, failures: &mut Vec<String>) {
             let up = ImageUpload::new(&ctx.gpu, w, h).unwrap();
             up.write(&ctx.gpu, &img.rgba).unwrap();
             let out = embedded(ctx, 3, th, tw, None);
-            ops::preprocess(ctx, &mut plan, name, &up, &crop, &out).unwrap();
+            let camera = case.get("k").map(|k| {
+                let v = |a: &Value, i: usize| a[i].as_f64().unwrap();
+                let d = &case["dist"];
+                posefm::Intrinsics::new(v(k, 0), v(k, 1), v(k, 2), v(k, 3)).unwrap().with_distortion([0, 1, 2, 3, 4].map(|i| v(d, i))).unwrap()
+            });
+            ops::preprocess(ctx, &mut plan, name, &up, &crop, camera.as_ref(), &out).unwrap();
             plan.run(&ctx.gpu).unwrap();
             check(name, &read_checked(ctx, &out, name), &tensor(g, &key("output")).data, failures);
         }
