@@ -422,6 +422,11 @@ impl Odometry {
         &self.engine
     }
 
+    /// Ends the stream and returns the engine, e.g. to run the next sequence without rebuilding.
+    pub fn into_engine(self) -> Engine {
+        self.engine
+    }
+
     /// The flow of the last pair (pixels of the 448 x 640 crop).
     pub fn last_flow(&self) -> Result<FlowField> {
         self.engine.last_flow()

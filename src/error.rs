@@ -32,10 +32,10 @@ pub enum Error {
 }
 
 impl Error {
-    pub(crate) fn weights(path: &Path, msg: impl Into<String>) -> Self {
+    pub fn weights(path: &Path, msg: impl Into<String>) -> Self {
         Error::Weights { path: path.to_path_buf(), msg: msg.into() }
     }
-    pub(crate) fn io(path: &Path, source: std::io::Error) -> Self {
+    pub fn io(path: &Path, source: std::io::Error) -> Self {
         Error::Io { path: path.to_path_buf(), source }
     }
 }

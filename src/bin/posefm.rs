@@ -92,6 +92,36 @@ enum Command {
     /// TUM files are associated by nearest timestamp (within --max-diff); KITTI files must have
     /// one pose per frame each.
     Eval(EvalArgs),
+    /// Frames per second: a stream of generated 640x480 frames through the whole pipeline.
+    ///
+    /// Synthetic PoseFM weights (seed 7) unless --weights is given. Runs --warmup frames first
+    /// (pipeline compilation), then reports the median of --frames frames per stage: upload
+    /// (CPU), preprocess, pyramid (one image: the stream reuses the previous frame's), decoder,
+    /// encoder, sampler (GPU timestamps where the adapter has them) and readback (CPU), with
+    /// end-to-end ms, frames per second, GFLOP/s and the GPU memory allocated.
+    /// `cargo bench --bench fps` runs the same code.
+    Bench {
+        /// Weights file (.safetensors); default: synthetic weights.
+        #[arg(long, value_name = "FILE")]
+        weights: Option<PathBuf>,
+        /// Timed frames.
+        #[arg(long, default_value_t = 5)]
+        frames: usize,
+        /// Untimed frames first.
+        #[arg(long, default_value_t = 2)]
+        warmup: usize,
+        /// m, samples per pair.
+        #[arg(long, default_value_t = 10)]
+        samples: usize,
+        /// num_t, points of the ODE time grid (num_t - 1 midpoint steps).
+        #[arg(long, default_value_t = 5)]
+        steps: usize,
+        /// Print one JSON object: {"adapter":..,"fps":..,"ms":{..,"total":..},"gflops":..,"gpu_mem_mb":..}.
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        gpu: GpuArgs,
+    },
     /// List and validate the tensors of a weights file.
     Inspect {
         /// Weights file (.safetensors).
@@ -236,6 +266,9 @@ fn run(cli: Cli) -> Result<()> {
         Command::Flow { weights, img1, img2, out, png, gpu } => cmd_flow(weights, img1, img2, out, png, gpu),
         Command::Run(args) => cmd_run(args),
         Command::Eval(args) => cmd_eval(args),
+        Command::Bench { weights, frames, warmup, samples, steps, json, gpu } => {
+            cmd_bench(posefm::bench::BenchOptions { weights, frames, warmup, samples, num_t: steps, adapter: gpu.adapter }, json)
+        }
         Command::Inspect { weights } => cmd_inspect(weights),
         Command::SynthWeights { seed, variant, out } => cmd_synth_weights(seed, variant, out),
         Command::Adapters => cmd_adapters(),
@@ -364,6 +397,16 @@ fn cmd_eval(args: EvalArgs) -> Result<()> {
         println!("{}", metrics.json(false));
     } else {
         print!("{}", metrics.summary(align));
+    }
+    Ok(())
+}
+
+fn cmd_bench(opts: posefm::bench::BenchOptions, json: bool) -> Result<()> {
+    let report = posefm::bench::run(&opts)?;
+    if json {
+        println!("{}", report.to_json());
+    } else {
+        print!("{}", report.table());
     }
     Ok(())
 }
