@@ -116,10 +116,10 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
                 let hi = wts[wi + kx * p.oc_vec4 + 1u];
                 let u = ta[kx];
                 let v = tb[kx];
-                a0 += u * lo.x; a1 += u * lo.y; a2 += u * lo.z; a3 += u * lo.w;
-                a4 += u * hi.x; a5 += u * hi.y; a6 += u * hi.z; a7 += u * hi.w;
-                b0 += v * lo.x; b1 += v * lo.y; b2 += v * lo.z; b3 += v * lo.w;
-                b4 += v * hi.x; b5 += v * hi.y; b6 += v * hi.z; b7 += v * hi.w;
+                a0 = fma(u, vec4<f32>(lo.x), a0); a1 = fma(u, vec4<f32>(lo.y), a1); a2 = fma(u, vec4<f32>(lo.z), a2); a3 = fma(u, vec4<f32>(lo.w), a3);
+                a4 = fma(u, vec4<f32>(hi.x), a4); a5 = fma(u, vec4<f32>(hi.y), a5); a6 = fma(u, vec4<f32>(hi.z), a6); a7 = fma(u, vec4<f32>(hi.w), a7);
+                b0 = fma(v, vec4<f32>(lo.x), b0); b1 = fma(v, vec4<f32>(lo.y), b1); b2 = fma(v, vec4<f32>(lo.z), b2); b3 = fma(v, vec4<f32>(lo.w), b3);
+                b4 = fma(v, vec4<f32>(hi.x), b4); b5 = fma(v, vec4<f32>(hi.y), b5); b6 = fma(v, vec4<f32>(hi.z), b6); b7 = fma(v, vec4<f32>(hi.w), b7);
             }
         }
     }
