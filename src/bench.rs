@@ -128,6 +128,54 @@ fn median(mut v: Vec<f64>) -> f64 {
     }
 }
 
+/// Times every dispatch of one pair on its own (`posefm bench --profile`): the slowest
+/// dispatches and the totals per layer family, as a table.
+pub fn profile(opts: &BenchOptions) -> Result<String> {
+    let weights = match &opts.weights {
+        Some(p) => Weights::load(p)?,
+        None => synth::synth_weights(Variant::PoseFm, 7),
+    };
+    let config = SamplerConfig { samples: opts.samples, num_t: opts.num_t, init: InitialSamples::Seed(0) };
+    let mut engine = Engine::new(Ctx::new(opts.adapter.as_deref())?, &weights, config)?;
+    let k = Intrinsics::new(320.0, 320.0, 320.0, 240.0)?;
+    let (a, b) = (frame(0, 640, 480), frame(1, 640, 480));
+    engine.estimate(&a, &b, &k)?; // compiles every pipeline
+    let times = engine.profile()?;
+    let total: f64 = times.iter().map(|(_, ms)| ms).sum();
+    // Family: the label without digits ("decoder2.conv3" -> "decoder.conv").
+    let mut families: Vec<(String, f64, usize)> = Vec::new();
+    for (label, ms) in &times {
+        let family: String = label.chars().filter(|c| !c.is_ascii_digit()).collect();
+        match families.iter_mut().find(|f| f.0 == family) {
+            Some(f) => {
+                f.1 += ms;
+                f.2 += 1;
+            }
+            None => families.push((family, *ms, 1)),
+        }
+    }
+    families.sort_by(|x, y| y.1.total_cmp(&x.1));
+    let mut slowest = times.clone();
+    slowest.sort_by(|x, y| y.1.total_cmp(&x.1));
+    let mut out = format!("adapter {}
+{} dispatches, {total:.1} ms when each runs alone
+
+by family:
+", engine.ctx.gpu.describe(), times.len());
+    for (family, ms, n) in &families {
+        out += &format!("{ms:10.1} ms {:5.1}%  {n:3}x  {family}
+", 100.0 * ms / total);
+    }
+    out += "
+slowest dispatches:
+";
+    for (label, ms) in slowest.iter().take(15) {
+        out += &format!("{ms:10.1} ms  {label}
+");
+    }
+    Ok(out)
+}
+
 /// Runs the benchmark.
 pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     let weights = match &opts.weights {

@@ -119,6 +119,9 @@ enum Command {
         /// Print one JSON object: {"adapter":..,"fps":..,"ms":{..,"total":..},"gflops":..,"gpu_mem_mb":..}.
         #[arg(long)]
         json: bool,
+        /// Instead, time every dispatch of one pair on its own and list the slowest layers.
+        #[arg(long, conflicts_with = "json")]
+        profile: bool,
         #[command(flatten)]
         gpu: GpuArgs,
     },
@@ -266,8 +269,8 @@ fn run(cli: Cli) -> Result<()> {
         Command::Flow { weights, img1, img2, out, png, gpu } => cmd_flow(weights, img1, img2, out, png, gpu),
         Command::Run(args) => cmd_run(args),
         Command::Eval(args) => cmd_eval(args),
-        Command::Bench { weights, frames, warmup, samples, steps, json, gpu } => {
-            cmd_bench(posefm::bench::BenchOptions { weights, frames, warmup, samples, num_t: steps, adapter: gpu.adapter }, json)
+        Command::Bench { weights, frames, warmup, samples, steps, json, profile, gpu } => {
+            cmd_bench(posefm::bench::BenchOptions { weights, frames, warmup, samples, num_t: steps, adapter: gpu.adapter }, json, profile)
         }
         Command::Inspect { weights } => cmd_inspect(weights),
         Command::SynthWeights { seed, variant, out } => cmd_synth_weights(seed, variant, out),
@@ -401,7 +404,11 @@ fn cmd_eval(args: EvalArgs) -> Result<()> {
     Ok(())
 }
 
-fn cmd_bench(opts: posefm::bench::BenchOptions, json: bool) -> Result<()> {
+fn cmd_bench(opts: posefm::bench::BenchOptions, json: bool, profile: bool) -> Result<()> {
+    if profile {
+        print!("{}", posefm::bench::profile(&opts)?);
+        return Ok(());
+    }
     let report = posefm::bench::run(&opts)?;
     if json {
         println!("{}", report.to_json());
