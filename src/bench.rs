@@ -128,15 +128,20 @@ fn median(mut v: Vec<f64>) -> f64 {
     }
 }
 
-/// Times every dispatch of one pair on its own (`posefm bench --profile`): the slowest
-/// dispatches and the totals per layer family, as a table.
-pub fn profile(opts: &BenchOptions) -> Result<String> {
+/// The engine the benchmark runs: the given weights or synthetic ones, seeded x0.
+fn engine(opts: &BenchOptions) -> Result<Engine> {
     let weights = match &opts.weights {
         Some(p) => Weights::load(p)?,
         None => synth::synth_weights(Variant::PoseFm, 7),
     };
     let config = SamplerConfig { samples: opts.samples, num_t: opts.num_t, init: InitialSamples::Seed(0) };
-    let mut engine = Engine::new(Ctx::new(opts.adapter.as_deref())?, &weights, config)?;
+    Engine::new(Ctx::new(opts.adapter.as_deref())?, &weights, config)
+}
+
+/// Times every dispatch of one pair on its own (`posefm bench --profile`): the slowest
+/// dispatches and the totals per layer family, as a table.
+pub fn profile(opts: &BenchOptions) -> Result<String> {
+    let mut engine = engine(opts)?;
     let k = Intrinsics::new(320.0, 320.0, 320.0, 240.0)?;
     let (a, b) = (frame(0, 640, 480), frame(1, 640, 480));
     engine.estimate(&a, &b, &k)?; // compiles every pipeline
@@ -178,12 +183,7 @@ slowest dispatches:
 
 /// Runs the benchmark.
 pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
-    let weights = match &opts.weights {
-        Some(p) => Weights::load(p)?,
-        None => synth::synth_weights(Variant::PoseFm, 7),
-    };
-    let config = SamplerConfig { samples: opts.samples, num_t: opts.num_t, init: InitialSamples::Seed(0) };
-    let mut engine = Engine::new(Ctx::new(opts.adapter.as_deref())?, &weights, config)?;
+    let mut engine = engine(opts)?;
     let timestamps = engine.enable_timing();
     let adapter = engine.ctx.gpu.describe();
     let (flow_macs, encoder_macs, head_macs) = engine.macs();

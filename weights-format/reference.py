@@ -64,6 +64,17 @@ def _bilinear_taps(n_out, n_in, s):
     return i0, i1, src - i0
 
 
+def crop_geometry(h, w, target=TARGET):
+    """(s, enlarged height, enlarged width, x1, y1) of the spec's enlarge-then-centre-crop rule."""
+    th, tw = target
+    s = max(th / h, tw / w)
+    if s > 1:
+        nh, nw = math.floor(h * s + 0.5), math.floor(w * s + 0.5)
+    else:
+        s, nh, nw = 1.0, h, w
+    return s, nh, nw, (nw - tw) // 2, (nh - th) // 2
+
+
 def preprocess(img_rgb_u8, target=TARGET):
     """RGB uint8 (H, W, 3) -> float64 tensor (3, th, tw) in BGR order / 255, and (s, x1, y1).
 
@@ -73,18 +84,14 @@ def preprocess(img_rgb_u8, target=TARGET):
     img = np.asarray(img_rgb_u8, dtype=np.float64)
     h, w = img.shape[:2]
     th, tw = target
-    s = max(th / h, tw / w)
+    s, nh, nw, cx1, cy1 = crop_geometry(h, w, target)
     if s > 1:
-        nh, nw = math.floor(h * s + 0.5), math.floor(w * s + 0.5)
         y0, y1, wy = _bilinear_taps(nh, h, s)
         x0, x1, wx = _bilinear_taps(nw, w, s)
         wx, wy = wx[None, :, None], wy[:, None, None]
         top = (1 - wx) * img[y0][:, x0] + wx * img[y0][:, x1]
         bottom = (1 - wx) * img[y1][:, x0] + wx * img[y1][:, x1]
         img = (1 - wy) * top + wy * bottom
-    else:
-        s, nh, nw = 1.0, h, w
-    cx1, cy1 = (nw - tw) // 2, (nh - th) // 2
     crop = img[cy1:cy1 + th, cx1:cx1 + tw, ::-1] / 255.0
     return torch.from_numpy(np.ascontiguousarray(crop.transpose(2, 0, 1))), (s, cx1, cy1)
 
@@ -98,12 +105,7 @@ def undistort_preprocess(img_rgb_u8, k, dist, target=TARGET):
     img = np.asarray(img_rgb_u8, dtype=np.float64)
     h, w = img.shape[:2]
     th, tw = target
-    s = max(th / h, tw / w)
-    if s > 1:
-        nh, nw = math.floor(h * s + 0.5), math.floor(w * s + 0.5)
-    else:
-        s, nh, nw = 1.0, h, w
-    cx1, cy1 = (nw - tw) // 2, (nh - th) // 2
+    s, nh, nw, cx1, cy1 = crop_geometry(h, w, target)
     ex = np.arange(tw, dtype=np.float64) + cx1
     ey = np.arange(th, dtype=np.float64) + cy1
     if s > 1:
