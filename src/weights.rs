@@ -50,7 +50,7 @@ impl Weights {
 
         let mut raw = HashMap::new();
         for (name, view) in st.iter() {
-            let name = name.strip_prefix("module.").unwrap_or(name);
+            let name = name.trim_start_matches("module.");
             if !["flowNet.", "poseNet.", "flowPoseNet."].iter().any(|p| name.starts_with(p)) {
                 continue; // optimiser state or other networks: not ours to judge
             }
