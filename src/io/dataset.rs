@@ -201,6 +201,76 @@ fn count_mismatch(source: &Path, poses: usize, frames: usize) -> Error {
     Error::Invalid(format!("{}: {poses} poses for {frames} images: the ground truth must have one pose per image", source.display()))
 }
 
+/// KITTI's times.txt: one timestamp (seconds) per line.
+pub fn parse_kitti_times(text: &str, origin: &str) -> Result<Vec<f64>> {
+    let mut stamps = Vec::new();
+    for (line, fields) in data_lines(text) {
+        if fields.len() != 1 {
+            return Err(Error::Invalid(format!("{origin}:{line}: expected one timestamp, got {} values", fields.len())));
+        }
+        stamps.push(numbers(&fields, origin, line)?[0]);
+    }
+    Ok(stamps)
+}
+
+/// An image list entry: (1-based line, timestamp in seconds, file name as written).
+pub type ListEntry = (usize, f64, String);
+
+/// TUM-RGBD's rgb.txt: `timestamp rgb/NAME.png` lines.
+pub fn parse_tum_list(text: &str, origin: &str) -> Result<Vec<ListEntry>> {
+    let mut out = Vec::new();
+    for (line, fields) in data_lines(text) {
+        if fields.len() != 2 {
+            return Err(Error::Invalid(format!("{origin}:{line}: expected 'timestamp filename', got {} values", fields.len())));
+        }
+        out.push((line, numbers(&fields[..1], origin, line)?[0], fields[1].to_string()));
+    }
+    Ok(out)
+}
+
+/// TartanAir's pose_left.txt (`tx ty tz qx qy qz qw` per image, NED), as camera-frame poses
+/// P_cam = M P_ned M^-1.
+pub fn parse_tartanair_poses(text: &str, origin: &str) -> Result<Vec<Pose>> {
+    let mut poses = Vec::new();
+    for (line, fields) in data_lines(text) {
+        if fields.len() != 7 {
+            return Err(Error::Invalid(format!("{origin}:{line}: expected 7 values (tx ty tz qx qy qz qw), got {}", fields.len())));
+        }
+        let v = numbers(&fields, origin, line)?;
+        let p = trajectory::pose_from_tum(&[v[0], v[1], v[2]], &[v[3], v[4], v[5], v[6]]).ok_or_else(|| Error::Invalid(format!("{origin}:{line}: the quaternion is zero")))?;
+        poses.push(p.ned_to_camera());
+    }
+    Ok(poses)
+}
+
+/// EuRoC's cam0/data.csv: `timestamp [ns],filename` rows.
+pub fn parse_euroc_list(text: &str, origin: &str) -> Result<Vec<ListEntry>> {
+    let mut out = Vec::new();
+    for (line, ts, rest) in euroc_rows(text) {
+        if rest.len() != 1 {
+            return Err(Error::Invalid(format!("{origin}:{line}: expected 'timestamp,filename', got {} values", rest.len() + 1)));
+        }
+        out.push((line, euroc_seconds(ts, origin, line)?, rest[0].to_string()));
+    }
+    Ok(out)
+}
+
+/// EuRoC's state_groundtruth_estimate0/data.csv (`timestamp [ns], p_x, p_y, p_z, q_w, q_x,
+/// q_y, q_z, ...` body poses), moved to the camera with `t_bs`: (seconds, camera poses).
+pub fn parse_euroc_groundtruth(text: &str, origin: &str, t_bs: &Pose) -> Result<(Vec<f64>, Vec<Pose>)> {
+    let (mut stamps, mut poses) = (Vec::new(), Vec::new());
+    for (line, ts, rest) in euroc_rows(text) {
+        if rest.len() < 7 {
+            return Err(Error::Invalid(format!("{origin}:{line}: expected timestamp, p_x, p_y, p_z, q_w, q_x, q_y, q_z, ...; got {} values", rest.len() + 1)));
+        }
+        let v = numbers(&rest[..7], origin, line)?;
+        let body = trajectory::pose_from_tum(&[v[0], v[1], v[2]], &[v[4], v[5], v[6], v[3]]).ok_or_else(|| Error::Invalid(format!("{origin}:{line}: the quaternion is zero")))?;
+        stamps.push(euroc_seconds(ts, origin, line)?);
+        poses.push(body.compose(t_bs));
+    }
+    Ok((stamps, poses))
+}
+
 /// KITTI odometry: `path` is `dataset/sequences/NN`.
 pub fn kitti(path: &Path, intrinsics: Option<Intrinsics>, with_gt: bool, range: FrameRange) -> Result<Sequence> {
     let name = folder_name(path);
@@ -217,13 +287,7 @@ pub fn kitti(path: &Path, intrinsics: Option<Intrinsics>, with_gt: bool, range: 
     let times = path.join("times.txt");
     if times.is_file() {
         let origin = times.display().to_string();
-        let mut stamps = Vec::new();
-        for (line, fields) in data_lines(&read_text(&times)?) {
-            if fields.len() != 1 {
-                return Err(Error::Invalid(format!("{origin}:{line}: expected one timestamp, got {} values", fields.len())));
-            }
-            stamps.push(numbers(&fields, &origin, line)?[0]);
-        }
+        let stamps = parse_kitti_times(&read_text(&times)?, &origin)?;
         if stamps.len() != frames.len() {
             return Err(Error::Invalid(format!("{origin}: {} timestamps for {} images in image_2", stamps.len(), frames.len())));
         }
@@ -289,12 +353,8 @@ pub fn tum(path: &Path, intrinsics: Option<Intrinsics>, with_gt: bool, range: Fr
     require_file(&list, "TUM-RGBD image list")?;
     let origin = list.display().to_string();
     let mut frames = Vec::new();
-    for (line, fields) in data_lines(&read_text(&list)?) {
-        if fields.len() != 2 {
-            return Err(Error::Invalid(format!("{origin}:{line}: expected 'timestamp filename', got {} values", fields.len())));
-        }
-        let t = numbers(&fields[..1], &origin, line)?[0];
-        let image = path.join(fields[1]);
+    for (line, t, file) in parse_tum_list(&read_text(&list)?, &origin)? {
+        let image = path.join(file);
         if !image.is_file() {
             return Err(Error::Invalid(format!("{origin}:{line}: image {} does not exist", image.display())));
         }
@@ -325,16 +385,7 @@ pub fn tartanair(path: &Path, intrinsics: Option<Intrinsics>, with_gt: bool, ran
     let intrinsics = intrinsics.unwrap_or_else(calib::tartanair_camera);
     let pose_file = path.join("pose_left.txt");
     let gt = if with_gt && pose_file.is_file() {
-        let origin = pose_file.display().to_string();
-        let mut poses = Vec::new();
-        for (line, fields) in data_lines(&read_text(&pose_file)?) {
-            if fields.len() != 7 {
-                return Err(Error::Invalid(format!("{origin}:{line}: expected 7 values (tx ty tz qx qy qz qw), got {}", fields.len())));
-            }
-            let v = numbers(&fields, &origin, line)?;
-            let p = trajectory::pose_from_tum(&[v[0], v[1], v[2]], &[v[3], v[4], v[5], v[6]]).ok_or_else(|| Error::Invalid(format!("{origin}:{line}: the quaternion is zero")))?;
-            poses.push(p.ned_to_camera());
-        }
+        let poses = parse_tartanair_poses(&read_text(&pose_file)?, &pose_file.display().to_string())?;
         if poses.len() != total {
             return Err(count_mismatch(&pose_file, poses.len(), total));
         }
@@ -377,12 +428,8 @@ pub fn euroc(path: &Path, intrinsics: Option<Intrinsics>, with_gt: bool, range: 
     let camera = calib::parse_euroc_sensor(&read_text(&yaml)?, &yaml.display().to_string())?;
     let origin = list.display().to_string();
     let mut frames = Vec::new();
-    for (line, ts, rest) in euroc_rows(&read_text(&list)?) {
-        if rest.len() != 1 {
-            return Err(Error::Invalid(format!("{origin}:{line}: expected 'timestamp,filename', got {} values", rest.len() + 1)));
-        }
-        let t = euroc_seconds(ts, &origin, line)?;
-        let image = cam0.join("data").join(rest[0]);
+    for (line, t, file) in parse_euroc_list(&read_text(&list)?, &origin)? {
+        let image = cam0.join("data").join(file);
         if !image.is_file() {
             return Err(Error::Invalid(format!("{origin}:{line}: image {} does not exist", image.display())));
         }
@@ -394,17 +441,7 @@ pub fn euroc(path: &Path, intrinsics: Option<Intrinsics>, with_gt: bool, range: 
     let (frames, first, total) = apply_range(frames, range)?;
     let gt_path = mav0.join("state_groundtruth_estimate0").join("data.csv");
     let gt = if with_gt && gt_path.is_file() {
-        let origin = gt_path.display().to_string();
-        let (mut stamps, mut poses) = (Vec::new(), Vec::new());
-        for (line, ts, rest) in euroc_rows(&read_text(&gt_path)?) {
-            if rest.len() < 7 {
-                return Err(Error::Invalid(format!("{origin}:{line}: expected timestamp, p_x, p_y, p_z, q_w, q_x, q_y, q_z, ...; got {} values", rest.len() + 1)));
-            }
-            let v = numbers(&rest[..7], &origin, line)?;
-            let body = trajectory::pose_from_tum(&[v[0], v[1], v[2]], &[v[4], v[5], v[6], v[3]]).ok_or_else(|| Error::Invalid(format!("{origin}:{line}: the quaternion is zero")))?;
-            stamps.push(euroc_seconds(ts, &origin, line)?);
-            poses.push(body.compose(&camera.t_bs));
-        }
+        let (stamps, poses) = parse_euroc_groundtruth(&read_text(&gt_path)?, &gt_path.display().to_string(), &camera.t_bs)?;
         Some(GroundTruth { poses: associate_frames(&frames, first, &stamps, &poses, &gt_path)?, source: gt_path })
     } else {
         None

@@ -17,13 +17,18 @@ const MAGIC: f32 = 202021.25;
 impl FlowField {
     /// (u, v) at pixel (x, y).
     pub fn at(&self, x: u32, y: u32) -> (f32, f32) {
-        let i = (y * self.width + x) as usize;
-        (self.data[i], self.data[(self.width * self.height) as usize + i])
+        let i = y as usize * self.width as usize + x as usize;
+        (self.data[i], self.data[self.pixels() + i])
+    }
+
+    /// width x height.
+    pub fn pixels(&self) -> usize {
+        self.width as usize * self.height as usize
     }
 
     /// Middlebury .flo bytes: "PIEH", width, height, then interleaved (u, v) rows.
     pub fn to_flo(&self) -> Vec<u8> {
-        let mut out = Vec::with_capacity(12 + 8 * (self.width * self.height) as usize);
+        let mut out = Vec::with_capacity(12 + 8 * self.pixels());
         out.extend_from_slice(&MAGIC.to_le_bytes());
         out.extend_from_slice(&(self.width as i32).to_le_bytes());
         out.extend_from_slice(&(self.height as i32).to_le_bytes());
@@ -49,10 +54,14 @@ impl FlowField {
             return Err(bad(format!("implausible size {w}x{h}")));
         }
         let (w, h) = (w as u32, h as u32);
-        let n = (w * h) as usize;
-        if bytes.len() != 12 + 8 * n {
-            return Err(bad(format!("{} bytes, expected {} for {w}x{h}", bytes.len(), 12 + 8 * n)));
+        // In u64: w * h overflows u32 from 65536 x 65536 on (a crash found by fuzz/fuzz_targets/flo.rs,
+        // kept as tests/fixtures/fuzz/flo-crash-65536x65536.flo).
+        let n = w as u64 * h as u64;
+        let want = 12 + 8 * n;
+        if bytes.len() as u64 != want {
+            return Err(bad(format!("{} bytes, expected {want} for {w}x{h}", bytes.len())));
         }
+        let n = n as usize;
         let vals: Vec<f32> = bytes[12..].chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
         let mut data = vec![0.0; 2 * n];
         for i in 0..n {
@@ -65,7 +74,7 @@ impl FlowField {
     /// Colour-coded picture (Baker et al. colour wheel, saturation by magnitude / max magnitude).
     pub fn to_color(&self) -> image::RgbImage {
         let wheel = color_wheel();
-        let n = (self.width * self.height) as usize;
+        let n = self.pixels();
         let max_rad = (0..n).map(|i| self.data[i].hypot(self.data[n + i])).fold(1e-6f32, f32::max);
         image::RgbImage::from_fn(self.width, self.height, |x, y| {
             let (u, v) = self.at(x, y);

@@ -1,0 +1,24 @@
+//! Calibration parsers: the one-line `fx fy cx cy [k1 k2 p1 p2 [k3]]` file, `--intrinsics`,
+//! KITTI's P2 line and EuRoC's sensor.yaml. Whatever parses is a usable camera.
+#![no_main]
+use libfuzzer_sys::fuzz_target;
+use posefm::io::calib;
+use posefm::Intrinsics;
+
+fn usable(k: &Intrinsics) {
+    assert!(k.fx > 0.0 && k.fy > 0.0, "{k:?}");
+    assert!([k.fx, k.fy, k.cx, k.cy].iter().chain(&k.distortion).all(|v| v.is_finite()), "{k:?}");
+}
+
+fuzz_target!(|data: &[u8]| {
+    let text = String::from_utf8_lossy(data);
+    for r in [calib::parse_calib(&text, "c.txt"), calib::parse_intrinsics_arg(&text), calib::parse_kitti_p2(&text, "calib.txt")] {
+        if let Ok(k) = r {
+            usable(&k);
+        }
+    }
+    if let Ok(c) = calib::parse_euroc_sensor(&text, "sensor.yaml") {
+        usable(&c.intrinsics);
+        assert!(c.t_bs.r.is_finite() && c.t_bs.t.is_finite());
+    }
+});
