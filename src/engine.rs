@@ -62,6 +62,8 @@ pub struct Engine {
     timer: Option<Timer>,
     /// CPU milliseconds of the last upload (queue writes) and readback (map and copy).
     cpu_ms: (f64, f64),
+    /// Set when the device was lost: every later call fails with this message at once.
+    lost: Option<String>,
 }
 
 /// The stages of one submission, each recorded as a compute pass of its own (and timed as such
@@ -100,6 +102,7 @@ impl Engine {
             intrinsics_written: None,
             timer: None,
             cpu_ms: (0.0, 0.0),
+            lost: None,
         };
         engine.pose = engine.build_pose(weights)?;
         Ok(engine)
@@ -174,6 +177,7 @@ impl Engine {
 
     /// The flow of the last pair run (pixels of the 448 x 640 crop), e.g. for `--save-flow`.
     pub fn last_flow(&self) -> Result<FlowField> {
+        self.alive()?;
         let f = &self.flow_bufs.flow;
         let data = f.read(&self.ctx.gpu)?.into_iter().map(|v| v * FLOW_SCALE).collect();
         Ok(FlowField { width: f.w, height: f.h, data })
@@ -221,6 +225,25 @@ impl Engine {
         Odometry { engine: self, k, frames: 0, size: None, trajectory: Trajectory::new() }
     }
 
+    /// Fails when the device was lost earlier (a lost device never comes back).
+    fn alive(&self) -> Result<()> {
+        match &self.lost {
+            Some(m) => Err(Error::Gpu(m.clone())),
+            None => Ok(()),
+        }
+    }
+
+    /// Remembers a device loss in `r`, so later calls fail at once with the same message.
+    fn note_loss<T>(&mut self, r: Result<T>) -> Result<T> {
+        if let Err(Error::Gpu(m)) = &r {
+            if m.contains("device lost") && self.lost.is_none() {
+                self.lost = Some(format!("{}; the GPU device is gone: build a new Ctx and Engine", m.trim_end().trim_end_matches(':')));
+                return Err(Error::Gpu(self.lost.clone().unwrap_or_default()));
+            }
+        }
+        r
+    }
+
     fn upload_pair(&mut self, img1: &Image, img2: &Image, camera: Option<&Intrinsics>) -> Result<Crop> {
         if (img1.width, img1.height) != (img2.width, img2.height) {
             return Err(Error::Invalid(format!("the two images differ in size: {}x{} and {}x{}", img1.width, img1.height, img2.width, img2.height)));
@@ -234,7 +257,17 @@ impl Engine {
     /// Builds (or keeps) the preprocessing for `w x h` images, undistorting with `camera` when
     /// it has distortion coefficients; returns its crop.
     fn prepare(&mut self, w: u32, h: u32, camera: Option<&Intrinsics>) -> Result<Crop> {
+        self.alive()?;
         let camera = camera.filter(|k| k.is_distorted()).copied();
+        // The upload buffer holds the image as RGBA8; say so plainly when it cannot exist.
+        let bytes = 4 * w as u64 * h as u64;
+        let limit = (self.ctx.gpu.limits.max_storage_buffer_binding_size as u64).min(self.ctx.gpu.limits.max_buffer_size);
+        if bytes > limit {
+            return Err(Error::Invalid(format!(
+                "image {w}x{h} needs {bytes} bytes on the GPU (RGBA8), over the adapter's limit of {limit} bytes per storage buffer ({}); downscale the images",
+                self.ctx.gpu.info.name
+            )));
+        }
         if self.prep.as_ref().is_none_or(|p| (p.crop.src_w, p.crop.src_h) != (w, h) || p.camera != camera) {
             let crop = Crop::new(w, h, NET_W, NET_H)?;
             let uploads = [ImageUpload::new(&self.ctx.gpu, w, h)?, ImageUpload::new(&self.ctx.gpu, w, h)?];
@@ -296,6 +329,12 @@ impl Engine {
     /// One submission: preprocessing and pyramids of `slots`, the decoder (if `first` is
     /// given), FMNet (if `pose`), and the copy of the samples to the readback buffer.
     fn submit(&mut self, slots: &[usize], first: Option<usize>, pose: bool) -> Result<()> {
+        self.alive()?;
+        let r = self.submit_inner(slots, first, pose);
+        self.note_loss(r)
+    }
+
+    fn submit_inner(&mut self, slots: &[usize], first: Option<usize>, pose: bool) -> Result<()> {
         let prep = match (slots.is_empty(), &self.prep) {
             (true, _) => None,
             (false, Some(p)) => Some(p),
@@ -332,8 +371,10 @@ impl Engine {
     }
 
     fn read_motion(&mut self) -> Result<Motion> {
+        self.alive()?;
         let t0 = std::time::Instant::now();
         let motion = self.map_samples();
+        let motion = self.note_loss(motion);
         self.cpu_ms.1 = t0.elapsed().as_secs_f64() * 1e3;
         motion
     }

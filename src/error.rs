@@ -29,6 +29,13 @@ pub enum Error {
     /// A caller-supplied value is out of range (sizes, intrinsics, sample counts).
     #[error("{0}")]
     Invalid(String),
+    /// A run stopped early on `cause` (a bad frame, a GPU error); `outputs` says what was
+    /// written for the frames finished before it.
+    #[error("{cause}; {outputs}")]
+    Stopped { cause: Box<Error>, outputs: String },
+    /// A run was interrupted (SIGINT or SIGTERM); the message says what was written.
+    #[error("interrupted: {0}")]
+    Interrupted(String),
 }
 
 impl Error {
@@ -37,6 +44,15 @@ impl Error {
     }
     pub fn io(path: &Path, source: std::io::Error) -> Self {
         Error::Io { path: path.to_path_buf(), source }
+    }
+
+    /// The process exit code for this error: 130 for an interrupt (as shells report SIGINT),
+    /// 1 for everything else.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            Error::Interrupted(_) => 130,
+            _ => 1,
+        }
     }
 }
 

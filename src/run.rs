@@ -6,6 +6,8 @@
 
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::Instant;
 
 use glam::{DMat3, DVec3};
@@ -17,7 +19,7 @@ use crate::gpu::Ctx;
 use crate::io::dataset::{self, DatasetKind, Frame, FrameRange, Sequence};
 use crate::io::image::Image;
 use crate::io::trajectory::{fmt_f64, kitti_string, tum_string};
-use crate::io::write_atomic;
+use crate::io::{check_writable_dir, write_atomic};
 use crate::model::sampler::{Motion, SamplerConfig};
 use crate::model::Variant;
 use crate::plot::{self, PlotInput};
@@ -57,6 +59,47 @@ pub struct RunOptions {
     pub frames: FrameRange,
     pub adapter: Option<String>,
     pub save_flow: bool,
+    /// Leave out frames that cannot be read or decoded, or that have another size than the
+    /// first readable frame, instead of stopping; each is listed in `skipped.csv`, and the
+    /// stream goes on from the last good frame.
+    pub skip_bad_frames: bool,
+    /// When set (e.g. by a SIGINT handler), the run stops before the next frame and writes the
+    /// outputs of the frames finished so far.
+    pub stop: Option<Arc<AtomicBool>>,
+}
+
+/// A frame left out by [`RunOptions::skip_bad_frames`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct Skipped {
+    /// Index in the whole sequence (as in the timestamps of frames without one).
+    pub frame: usize,
+    pub path: PathBuf,
+    pub reason: String,
+}
+
+/// `skipped.csv`: `frame,path,reason`, one row per frame left out.
+pub fn skipped_csv(skipped: &[Skipped]) -> String {
+    fn field(s: &str) -> String {
+        if s.contains([',', '"', '\n', '\r']) {
+            format!("\"{}\"", s.replace('"', "\"\""))
+        } else {
+            s.to_string()
+        }
+    }
+    let mut out = String::from("frame,path,reason\n");
+    for s in skipped {
+        out.push_str(&format!("{},{},{}\n", s.frame, field(&s.path.display().to_string()), field(&s.reason)));
+    }
+    out
+}
+
+/// Why a frame is bad, without the path (which `skipped.csv` has in its own column).
+fn reason(e: &Error) -> String {
+    match e {
+        Error::Image { msg, .. } => msg.clone(),
+        Error::Io { source, .. } => source.to_string(),
+        other => other.to_string(),
+    }
 }
 
 /// Lists the frames, camera and ground truth of a run, checking what can be checked without
@@ -85,12 +128,7 @@ pub fn load_sequence(source: &Source, intrinsics: Option<Intrinsics>, gt: &Groun
 pub fn check_images(frames: &[Frame]) -> Result<(u32, u32)> {
     let mut first: Option<(u32, u32, &Path)> = None;
     for (i, f) in frames.iter().enumerate() {
-        let dims = image::ImageReader::open(&f.path)
-            .map_err(|e| Error::io(&f.path, e))?
-            .with_guessed_format()
-            .map_err(|e| Error::io(&f.path, e))?
-            .into_dimensions()
-            .map_err(|e| Error::Image { path: f.path.clone(), msg: format!("frame {i}: cannot read the image header: {e}") })?;
+        let dims = image_size(&f.path, i)?;
         match first {
             None => first = Some((dims.0, dims.1, &f.path)),
             Some((w, h, p)) if (w, h) != dims => {
@@ -105,22 +143,66 @@ pub fn check_images(frames: &[Frame]) -> Result<(u32, u32)> {
     first.map(|(w, h, _)| (w, h)).ok_or_else(|| Error::Invalid("no frames".into()))
 }
 
+/// The size in the header of frame `i`.
+fn image_size(path: &Path, i: usize) -> Result<(u32, u32)> {
+    if std::fs::metadata(path).is_ok_and(|m| m.len() == 0) {
+        return Err(Error::Image { path: path.to_path_buf(), msg: format!("frame {i}: empty file (0 bytes)") });
+    }
+    image::ImageReader::open(path)
+        .map_err(|e| Error::io(path, e))?
+        .with_guessed_format()
+        .map_err(|e| Error::io(path, e))?
+        .into_dimensions()
+        .map_err(|e| Error::Image { path: path.to_path_buf(), msg: format!("frame {i}: cannot read the image header: {e}") })
+}
+
+/// [`check_images`] for `--skip-bad-frames`: frames whose header cannot be read, or whose size
+/// differs from the first readable frame, are returned as skipped (`first` is the index of
+/// `frames[0]` in the sequence). Errors when fewer than two frames are left.
+pub fn check_images_skipping(frames: &[Frame], first: usize) -> Result<((u32, u32), Vec<Skipped>)> {
+    let mut size: Option<(u32, u32, usize)> = None;
+    let mut skipped = Vec::new();
+    for (i, f) in frames.iter().enumerate() {
+        let bad = match (image_size(&f.path, i), size) {
+            (Err(e), _) => reason(&e),
+            (Ok(d), None) => {
+                size = Some((d.0, d.1, i));
+                continue;
+            }
+            (Ok(d), Some((w, h, j))) if d != (w, h) => format!("frame {i} is {}x{}, but frame {j} is {w}x{h}: all images of a sequence must have one size", d.0, d.1),
+            (Ok(_), Some(_)) => continue,
+        };
+        skipped.push(Skipped { frame: first + i, path: f.path.clone(), reason: bad });
+    }
+    let good = frames.len() - skipped.len();
+    match size {
+        Some((w, h, _)) if good >= 2 => Ok(((w, h), skipped)),
+        _ => Err(Error::Invalid(format!("{good} of {} frames can be read: at least 2 are needed (with --skip-bad-frames)", frames.len()))),
+    }
+}
+
 /// Decodes a frame; a JPEG without its end-of-image marker is reported as truncated (the
 /// decoder would fill the missing part with grey).
 pub fn load_frame(path: &Path) -> Result<Image> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    decode_frame(&bytes).map_err(|msg| Error::Image { path: path.to_path_buf(), msg })
+}
+
+/// [`load_frame`] on bytes: the error says why.
+pub fn decode_frame(bytes: &[u8]) -> std::result::Result<Image, String> {
     if bytes.starts_with(&[0xFF, 0xD8]) {
         let tail = &bytes[bytes.len().saturating_sub(4096)..];
         if !tail.windows(2).any(|w| w == [0xFF, 0xD9]) {
-            return Err(Error::Image { path: path.to_path_buf(), msg: "truncated JPEG: no end-of-image marker".into() });
+            return Err("truncated JPEG: no end-of-image marker".into());
         }
     }
-    Image::decode(&bytes).map_err(|msg| Error::Image { path: path.to_path_buf(), msg })
+    Image::decode(bytes)
 }
 
 fn at_frame(e: Error, i: usize, path: &Path) -> Error {
     match e {
         Error::Gpu(m) => Error::Gpu(format!("frame {i} ({}): {m}", path.display())),
+        Error::Image { path, msg } if !msg.starts_with("frame ") => Error::Image { path, msg: format!("frame {i}: {msg}") },
         Error::Image { .. } | Error::Io { .. } => e,
         other => Error::Invalid(format!("frame {i} ({}): {other}", path.display())),
     }
@@ -182,6 +264,8 @@ pub struct RunSummary {
     pub files: Vec<PathBuf>,
     pub seconds: f64,
     pub device: String,
+    /// Frames left out by `--skip-bad-frames`.
+    pub skipped: Vec<Skipped>,
 }
 
 /// What [`run`] reports while it works.
@@ -200,12 +284,15 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
     for n in &seq.notes {
         events(Event::Note(n.clone()));
     }
-    check_images(&seq.frames)?;
+    let (size, mut skipped) = if opts.skip_bad_frames { check_images_skipping(&seq.frames, seq.first)? } else { (check_images(&seq.frames)?, Vec::new()) };
+    for s in &skipped {
+        events(Event::Note(format!("skipped {}: {}", s.path.display(), s.reason)));
+    }
     opts.sampler.validate()?;
-    std::fs::create_dir_all(&opts.out).map_err(|e| Error::io(&opts.out, e))?;
+    check_writable_dir(&opts.out, "output folder")?;
     let flow_dir = opts.out.join("flow");
     if opts.save_flow {
-        std::fs::create_dir_all(&flow_dir).map_err(|e| Error::io(&flow_dir, e))?;
+        check_writable_dir(&flow_dir, "flow folder")?;
     }
     let weights = Weights::load(&opts.weights)?;
     if weights.variant == Variant::FlowOnly {
@@ -218,24 +305,123 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
     let start = Instant::now();
     let n = seq.frames.len();
     let mut motions = Vec::with_capacity(n - 1);
+    // Indices (into seq.frames) of the frames that went through the stream.
+    let mut done: Vec<usize> = Vec::with_capacity(n);
+    let mut stopped: Option<Error> = None;
+    let interrupted = || opts.stop.as_ref().is_some_and(|s| s.load(Ordering::SeqCst));
+    let mut header_bad = vec![false; n];
+    skipped.iter().for_each(|s| header_bad[s.frame - seq.first] = true);
     for (i, frame) in seq.frames.iter().enumerate() {
-        let img = load_frame(&frame.path).map_err(|e| at_frame(e, i, &frame.path))?;
-        if let Some(m) = odometry.push(&img).map_err(|e| at_frame(e, i, &frame.path))? {
-            if opts.save_flow {
-                let flow = odometry.last_flow().map_err(|e| at_frame(e, i, &frame.path))?;
-                write_atomic(&flow_dir.join(format!("{:06}.flo", motions.len())), &flow.to_flo())?;
+        if header_bad[i] {
+            continue;
+        }
+        if interrupted() {
+            stopped = Some(Error::Interrupted(String::new()));
+            break;
+        }
+        let img = match load_frame(&frame.path) {
+            Ok(img) if (img.width, img.height) == size => Ok(img),
+            Ok(img) => Err(Error::Image { path: frame.path.clone(), msg: format!("frame {i} decodes to {}x{}, but its header says {}x{}", img.width, img.height, size.0, size.1) }),
+            Err(e) => Err(e),
+        };
+        let img = match img {
+            Ok(img) => img,
+            Err(e) if opts.skip_bad_frames => {
+                let s = Skipped { frame: seq.first + i, path: frame.path.clone(), reason: reason(&at_frame(e, i, &frame.path)) };
+                events(Event::Note(format!("skipped {}: {}", s.path.display(), s.reason)));
+                skipped.push(s);
+                continue;
             }
-            motions.push(m);
+            Err(e) => {
+                stopped = Some(at_frame(e, i, &frame.path));
+                break;
+            }
+        };
+        match odometry.push(&img) {
+            Ok(motion) => {
+                done.push(i);
+                if let Some(m) = motion {
+                    motions.push(m);
+                    if opts.save_flow {
+                        let saved = odometry.last_flow().and_then(|flow| write_atomic(&flow_dir.join(format!("{:06}.flo", motions.len() - 1)), &flow.to_flo()));
+                        if let Err(e) = saved {
+                            stopped = Some(at_frame(e, i, &frame.path));
+                            break;
+                        }
+                    }
+                }
+            }
+            Err(e) => {
+                stopped = Some(at_frame(e, i, &frame.path));
+                break;
+            }
         }
         events(Event::Progress { done: i + 1, total: n });
     }
     let seconds = start.elapsed().as_secs_f64();
-    let results = Results::new(&seq, motions)?;
-    let files = results.write(&opts.out)?;
+    skipped.sort_by_key(|s| s.frame);
+    if stopped.is_none() && interrupted() {
+        // Interrupted during the last frame: everything was done, but the user asked to stop.
+        stopped = Some(Error::Interrupted(String::new()));
+    }
+
+    // The outputs of the frames done, also when the run stopped early.
+    let stop_error = |cause: Error, outputs: String| match cause {
+        Error::Interrupted(_) => Error::Interrupted(outputs),
+        cause => Error::Stopped { cause: Box::new(cause), outputs },
+    };
+    if motions.is_empty() {
+        let cause = stopped.unwrap_or_else(|| Error::Invalid("fewer than 2 frames could be read".into()));
+        return Err(stop_error(cause, "no pair of frames was finished: no outputs written".into()));
+    }
+    let all = seq.timestamps();
+    let timestamps = done.iter().map(|&i| all[i]).collect();
+    let gt = seq.gt.as_ref().map(|g| done.iter().map(|&i| g.poses[i]).collect());
+    let results = Results::from_parts(seq.name.clone(), timestamps, motions, gt)?;
+    let written = (|| {
+        let mut files = results.write(&opts.out)?;
+        let csv = opts.out.join("skipped.csv");
+        if opts.skip_bad_frames {
+            write_atomic(&csv, skipped_csv(&skipped).as_bytes())?;
+            files.push(csv);
+        } else {
+            remove_stale(&csv)?;
+        }
+        if opts.save_flow {
+            // Flow files of pairs this run did not reach are from an earlier run.
+            for p in results.motions.len().. {
+                let f = flow_dir.join(format!("{p:06}.flo"));
+                if !f.exists() {
+                    break;
+                }
+                remove_stale(&f)?;
+            }
+        }
+        Ok::<_, Error>(files)
+    })();
+    let files = match (written, stopped) {
+        (Ok(files), None) => files,
+        (Ok(_), Some(cause)) => {
+            let (first, last) = (seq.first + done[0], seq.first + done[done.len() - 1]);
+            let pairs = results.motions.len();
+            let outputs = format!("the outputs of the {} frames finished ({pairs} pair{}, frames {first} to {last}) were written to {}", done.len(), if pairs == 1 { "" } else { "s" }, opts.out.display());
+            return Err(stop_error(cause, outputs));
+        }
+        (Err(e), None) => return Err(e),
+        (Err(e), Some(cause)) => return Err(stop_error(cause, format!("the outputs could not be written either: {e}"))),
+    };
     if let Some(e) = &results.metrics_error {
         return Err(Error::Invalid(format!("{}: outputs written, but no metrics: {e}", opts.out.display())));
     }
-    Ok(RunSummary { results, files, seconds, device })
+    Ok(RunSummary { results, files, seconds, device, skipped })
+}
+
+/// Removes an output file an earlier run left that this run does not write.
+fn remove_stale(path: &Path) -> Result<()> {
+    match std::fs::remove_file(path) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(Error::io(path, e)),
+        _ => Ok(()),
+    }
 }
 
 /// The outputs of a run, computed from the motions.
@@ -387,8 +573,9 @@ impl Results {
             ("motions.csv", self.motions_csv().into_bytes()),
             ("samples.csv", self.samples_csv().into_bytes()),
         ];
-        if let Some(json) = self.metrics_json() {
-            files.push(("metrics.json", json.into_bytes()));
+        match self.metrics_json() {
+            Some(json) => files.push(("metrics.json", json.into_bytes())),
+            None => remove_stale(&dir.join("metrics.json"))?,
         }
         files.push(("trajectory.png", self.plot_png()?));
         let mut paths = Vec::new();

@@ -6,7 +6,7 @@
 use std::collections::HashMap;
 use std::path::Path;
 
-use safetensors::{Dtype, SafeTensors};
+use safetensors::{Dtype, SafeTensorError, SafeTensors};
 
 use crate::error::{Error, Result};
 use crate::model::arch::{self, Variant};
@@ -44,8 +44,10 @@ impl Weights {
     /// Validates safetensors bytes; `path` only names the file in errors.
     pub fn parse(bytes: &[u8], path: &Path) -> Result<Self> {
         check_header(bytes, path)?;
-        let st = SafeTensors::deserialize(bytes)
-            .map_err(|e| Error::weights(path, format!("not a valid safetensors file: {e}")))?;
+        let st = SafeTensors::deserialize(bytes).map_err(|e| match e {
+            SafeTensorError::MetadataIncompleteBuffer => Error::weights(path, data_size_mismatch(bytes)),
+            e => Error::weights(path, format!("not a valid safetensors file: {e}")),
+        })?;
         let metadata = SafeTensors::read_metadata(bytes).ok().and_then(|(_, m)| m.metadata().clone());
 
         let mut raw = HashMap::new();
@@ -145,6 +147,20 @@ fn check_header(bytes: &[u8], path: &Path) -> Result<()> {
         return Err(Error::weights(path, format!("header size {n} bytes exceeds the file ({} bytes): truncated file", bytes.len())));
     }
     Ok(())
+}
+
+/// Why the tensor data after a valid header does not have the size the header describes.
+fn data_size_mismatch(bytes: &[u8]) -> String {
+    let n = u64::from_le_bytes(bytes[..8].try_into().expect("checked by check_header")) as usize;
+    let have = bytes.len() - 8 - n;
+    let described = serde_json::from_slice::<serde_json::Value>(&bytes[8..8 + n]).ok().and_then(|v| {
+        v.as_object().map(|o| o.iter().filter(|(k, _)| *k != "__metadata__").filter_map(|(_, t)| t["data_offsets"][1].as_u64()).max().unwrap_or(0))
+    });
+    match described {
+        Some(end) if (have as u64) < end => format!("truncated file: the header describes {end} bytes of tensor data, but only {have} follow it"),
+        Some(end) => format!("{} bytes after the {end} bytes of tensor data the header describes: not a safetensors file or corrupt", have as u64 - end),
+        None => "the tensor data does not match the header: not a safetensors file or corrupt".into(),
+    }
 }
 
 fn to_f32(dtype: Dtype, data: &[u8]) -> Option<Vec<f32>> {

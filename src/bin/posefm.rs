@@ -1,7 +1,11 @@
-//! The posefm command line. Every failure prints one line `error: ...` and exits with 1.
+//! The posefm command line. Every failure prints one line `error: ...` and exits with 1 (130
+//! after an interrupt).
 
-use std::path::PathBuf;
+use std::io::Write;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 
 use clap::{Parser, Subcommand, ValueEnum};
 use posefm::eval::{self, Align};
@@ -81,8 +85,15 @@ enum Command {
     /// translation norm of that pair (the paper's protocol); trajectory files, metrics and plot
     /// use the rescaled motions; motions.csv and samples.csv keep the raw ones.
     ///
+    ///   skipped.csv       with --skip-bad-frames: frame,path,reason of every frame left out
+    ///
     /// A progress bar (frames done, frames per second, time left) is drawn on stderr when it is
     /// a terminal.
+    ///
+    /// Every output file is written atomically (temporary file, then rename). A run that stops
+    /// early, on a frame that cannot be read or on an interrupt (Ctrl-C, SIGTERM; the current
+    /// frame is finished first, a second interrupt quits at once), still writes the outputs of
+    /// the frames finished so far and exits with 1 (130 after an interrupt).
     #[command(verbatim_doc_comment)]
     Run(RunArgs),
     /// ATE and RPE of an estimated trajectory against a reference, as evo computes them.
@@ -166,7 +177,7 @@ struct RunArgs {
     #[arg(long, value_name = "FILE", conflicts_with = "intrinsics")]
     calib: Option<PathBuf>,
     /// Camera as fx,fy,cx,cy[,k1,k2,p1,p2[,k3]] in pixels. Overrides a dataset's camera.
-    #[arg(long, value_name = "FX,FY,CX,CY")]
+    #[arg(long, value_name = "FX,FY,CX,CY", allow_hyphen_values = true)]
     intrinsics: Option<String>,
     /// Samples per pair (m) [default: 10, or the number of rows of --x0].
     #[arg(long, value_name = "M")]
@@ -196,6 +207,11 @@ struct RunArgs {
     /// the 448x640 network crop).
     #[arg(long)]
     save_flow: bool,
+    /// Leave out frames that cannot be read or decoded (or have another size than the first
+    /// readable one) instead of stopping; the stream goes on from the last good frame, and
+    /// skipped.csv lists every frame left out (frame index, path, reason).
+    #[arg(long)]
+    skip_bad_frames: bool,
     #[command(flatten)]
     gpu: GpuArgs,
 }
@@ -256,9 +272,15 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e}");
-            ExitCode::FAILURE
+            ExitCode::from(e.exit_code())
         }
     }
+}
+
+/// Writes to stdout; a closed pipe (`posefm inspect w | head`) is an error, not a panic.
+fn out(text: &str) -> Result<()> {
+    let mut stdout = std::io::stdout().lock();
+    stdout.write_all(text.as_bytes()).and_then(|_| stdout.flush()).map_err(|e| Error::io(Path::new("stdout"), e))
 }
 
 fn run(cli: Cli) -> Result<()> {
@@ -276,8 +298,24 @@ fn run(cli: Cli) -> Result<()> {
 }
 
 fn cmd_flow(weights: PathBuf, img1: PathBuf, img2: PathBuf, out: PathBuf, png: Option<PathBuf>, gpu: GpuArgs) -> Result<()> {
-    let weights = Weights::load(&weights)?;
+    // Everything that can be checked is checked before the GPU work.
     let (a, b) = (Image::load(&img1)?, Image::load(&img2)?);
+    if (a.width, a.height) != (b.width, b.height) {
+        return Err(Error::Invalid(format!(
+            "{} is {}x{} but {} is {}x{}: the two images of a pair must have one size",
+            img1.display(),
+            a.width,
+            a.height,
+            img2.display(),
+            b.width,
+            b.height
+        )));
+    }
+    for p in std::iter::once(&out).chain(&png) {
+        let dir = p.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        posefm::io::check_writable_dir(dir, "output folder")?;
+    }
+    let weights = Weights::load(&weights)?;
     let mut engine = Engine::new(Ctx::new(gpu.adapter.as_deref())?, &weights, SamplerConfig::default())?;
     let flow = engine.flow(&a, &b)?;
     posefm::io::write_atomic(&out, &flow.to_flo())?;
@@ -297,6 +335,23 @@ fn parse_frames(s: &str) -> Result<(usize, Option<usize>)> {
     let start = if a.trim().is_empty() { 0 } else { a.trim().parse().map_err(|_| bad())? };
     let end = if b.trim().is_empty() { None } else { Some(b.trim().parse().map_err(|_| bad())?) };
     Ok((start, end))
+}
+
+/// A flag set by the first SIGINT / SIGTERM (the run then stops after the current frame and
+/// writes its outputs); a second one quits at once (the files written so far are complete:
+/// every output is written atomically).
+fn interrupt_flag() -> Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    ctrlc::set_handler(move || {
+        if flag.swap(true, Ordering::SeqCst) {
+            eprintln!("\nerror: interrupted again: quitting without finishing the frame");
+            std::process::exit(130);
+        }
+        eprintln!("\nnote: interrupted: finishing the current frame, then writing the outputs of the frames done (interrupt again to quit now)");
+    })
+    .map_err(|e| Error::Invalid(format!("cannot install the interrupt handler: {e}")))?;
+    Ok(stop)
 }
 
 fn cmd_run(args: RunArgs) -> Result<()> {
@@ -349,6 +404,8 @@ fn cmd_run(args: RunArgs) -> Result<()> {
         frames: args.frames.as_deref().map(parse_frames).transpose()?,
         adapter: args.gpu.adapter,
         save_flow: args.save_flow,
+        skip_bad_frames: args.skip_bad_frames,
+        stop: Some(interrupt_flag()?),
     };
     let mut bar: Option<ProgressBar> = None;
     let result = posefm::run::run(&opts, &mut |event| match event {
@@ -370,8 +427,11 @@ fn cmd_run(args: RunArgs) -> Result<()> {
         summary.device,
         summary.files.iter().map(|p| p.file_name().unwrap_or_default().to_string_lossy().into_owned()).collect::<Vec<_>>().join(", ")
     );
+    if !summary.skipped.is_empty() {
+        eprintln!("note: {} frame(s) skipped, listed in skipped.csv", summary.skipped.len());
+    }
     if let Some(m) = &r.metrics {
-        print!("{}", m.summary(Align::Sim3));
+        out(&m.summary(Align::Sim3))?;
     }
     Ok(())
 }
@@ -394,9 +454,9 @@ fn cmd_eval(args: EvalArgs) -> Result<()> {
     let (r, e) = (args.reference.display().to_string(), args.est.display().to_string());
     let metrics = eval::evaluate_files(&reference, &estimate, align, args.max_diff, (&r, &e))?;
     if args.json {
-        println!("{}", metrics.json(false));
+        out(&format!("{}\n", metrics.json(false)))?;
     } else {
-        print!("{}", metrics.summary(align));
+        out(&metrics.summary(align))?;
     }
     Ok(())
 }
@@ -404,19 +464,21 @@ fn cmd_eval(args: EvalArgs) -> Result<()> {
 fn cmd_bench(opts: posefm::bench::BenchOptions, json: bool) -> Result<()> {
     let report = posefm::bench::run(&opts)?;
     if json {
-        println!("{}", report.to_json());
+        out(&format!("{}\n", report.to_json()))?;
     } else {
-        print!("{}", report.table());
+        out(&report.table())?;
     }
     Ok(())
 }
 
 fn cmd_inspect(weights: PathBuf) -> Result<()> {
     let w = Weights::load(&weights)?;
+    let mut text = String::new();
     for (name, shape) in w.list() {
-        println!("{name}\t{shape:?}");
+        text.push_str(&format!("{name}\t{shape:?}\n"));
     }
-    println!("# {}: {} checkpoint, {} tensors, {} parameters, source: {}", weights.display(), w.variant.name(), w.list().len(), w.parameter_count(), w.source);
+    text.push_str(&format!("# {}: {} checkpoint, {} tensors, {} parameters, source: {}\n", weights.display(), w.variant.name(), w.list().len(), w.parameter_count(), w.source));
+    out(&text)?;
     Ok(())
 }
 
@@ -435,9 +497,7 @@ fn cmd_adapters() -> Result<()> {
     if adapters.is_empty() {
         return Err(posefm::Error::NoAdapter);
     }
-    for a in adapters {
-        println!("{a}");
-    }
+    out(&adapters.iter().map(|a| format!("{a}\n")).collect::<String>())?;
     eprintln!("(choose one with --adapter NAME or {ADAPTER_ENV}=NAME)");
     Ok(())
 }
