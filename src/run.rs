@@ -184,7 +184,7 @@ pub fn check_images_skipping(frames: &[Frame], first: usize) -> Result<((u32, u3
 /// Decodes a frame; a JPEG without its end-of-image marker is reported as truncated (the
 /// decoder would fill the missing part with grey).
 pub fn load_frame(path: &Path) -> Result<Image> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = crate::io::read_file(path, crate::io::MAX_IMAGE_BYTES, "an image file")?;
     decode_frame(&bytes).map_err(|msg| Error::Image { path: path.to_path_buf(), msg })
 }
 

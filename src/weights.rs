@@ -37,7 +37,7 @@ impl Weights {
 
     /// Reads and validates a safetensors file.
     pub fn load(path: &Path) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let bytes = crate::io::read_file(path, crate::io::MAX_WEIGHTS_BYTES, "a weights file")?;
         Self::parse(&bytes, path)
     }
 

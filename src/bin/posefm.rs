@@ -268,13 +268,42 @@ enum SynthVariant {
 }
 
 fn main() -> ExitCode {
-    match run(Cli::parse()) {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) if !e.use_stderr() || e.kind() == clap::error::ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => e.exit(), // --help, --version, bare `posefm`
+        Err(e) => {
+            eprintln!("error: {}", one_line_usage_error(&e.render().to_string()));
+            return ExitCode::FAILURE;
+        }
+    };
+    match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e}");
             ExitCode::from(e.exit_code())
         }
     }
+}
+
+/// clap's usage error (message, tips, usage, each a paragraph) as one line.
+fn one_line_usage_error(rendered: &str) -> String {
+    let (mut msg, mut rest) = (String::new(), Vec::new());
+    for block in rendered.split("\n\n").map(str::trim).filter(|b| !b.is_empty()) {
+        if let Some(m) = block.strip_prefix("error:") {
+            let mut lines = m.lines().map(str::trim).filter(|l| !l.is_empty());
+            msg = lines.next().unwrap_or("").to_string();
+            let more: Vec<&str> = lines.collect();
+            if !more.is_empty() {
+                msg = format!("{} {}", msg, more.join(", "));
+            }
+        } else if let Some(u) = block.strip_prefix("Usage:") {
+            rest.push(format!("usage: {}", u.trim()));
+        } else if !block.starts_with("For more information") {
+            rest.push(block.lines().map(str::trim).collect::<Vec<_>>().join(" "));
+        }
+    }
+    rest.push("see --help".into());
+    format!("{msg} ({})", rest.join("; "))
 }
 
 /// Writes to stdout; a closed pipe (`posefm inspect w | head`) is an error, not a panic.
@@ -376,7 +405,7 @@ fn cmd_run(args: RunArgs) -> Result<()> {
     };
     let init = match &args.x0 {
         Some(f) => {
-            let text = std::fs::read_to_string(f).map_err(|e| Error::Invalid(format!("{}: {e}", f.display())))?;
+            let text = posefm::io::read_text(f)?;
             InitialSamples::Given(parse_x0(&text, &f.display().to_string())?)
         }
         None => InitialSamples::Seed(args.seed),

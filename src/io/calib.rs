@@ -40,7 +40,7 @@ pub fn parse_calib(text: &str, origin: &str) -> Result<Intrinsics> {
 
 /// Reads a calibration file (see [`parse_calib`]).
 pub fn load_calib(path: &Path) -> Result<Intrinsics> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = crate::io::read_text(path)?;
     parse_calib(&text, &path.display().to_string())
 }
 

@@ -112,7 +112,7 @@ fn folder_name(path: &Path) -> String {
 }
 
 fn read_text(path: &Path) -> Result<String> {
-    std::fs::read_to_string(path).map_err(|e| Error::io(path, e))
+    crate::io::read_text(path)
 }
 
 /// Orders names with their digit runs compared as numbers (`img2` before `img10`); names with

@@ -15,7 +15,7 @@ pub struct Image {
 impl Image {
     /// Decodes a PNG or JPEG file.
     pub fn load(path: &Path) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let bytes = crate::io::read_file(path, crate::io::MAX_IMAGE_BYTES, "an image file")?;
         Self::decode(&bytes).map_err(|msg| Error::Image { path: path.to_path_buf(), msg })
     }
 

@@ -7,11 +7,41 @@ pub mod flo;
 pub mod image;
 pub mod trajectory;
 
-use std::io::Write;
+use std::io::{Read, Write};
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use crate::error::{Error, Result};
+
+/// The largest weights file read (a PoseFM checkpoint in F32 is about 180 MB).
+pub const MAX_WEIGHTS_BYTES: u64 = 2 << 30;
+/// The largest image file read.
+pub const MAX_IMAGE_BYTES: u64 = 256 << 20;
+/// The largest text file read (calibration, trajectories, image lists, x0).
+pub const MAX_TEXT_BYTES: u64 = 256 << 20;
+
+/// Reads a whole file of at most `limit` bytes: larger files are refused up front, and pipes or
+/// devices (`/dev/zero`, which never ends) are read only up to the limit, so no input can exhaust
+/// memory or hang the reader. `what` names the kind of file in the error.
+pub fn read_file(path: &Path, limit: u64, what: &str) -> Result<Vec<u8>> {
+    let f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let meta = f.metadata().map_err(|e| Error::io(path, e))?;
+    if meta.is_file() && meta.len() > limit {
+        return Err(Error::Invalid(format!("{}: {} bytes, more than the {limit} bytes {what} may have", path.display(), meta.len())));
+    }
+    let mut bytes = Vec::with_capacity(if meta.is_file() { meta.len() as usize } else { 0 });
+    f.take(limit + 1).read_to_end(&mut bytes).map_err(|e| Error::io(path, e))?;
+    if bytes.len() as u64 > limit {
+        return Err(Error::Invalid(format!("{}: more than the {limit} bytes {what} may have (not a regular file; read up to the limit)", path.display())));
+    }
+    Ok(bytes)
+}
+
+/// [`read_file`] of a UTF-8 text file (at most [`MAX_TEXT_BYTES`]).
+pub fn read_text(path: &Path) -> Result<String> {
+    String::from_utf8(read_file(path, MAX_TEXT_BYTES, "a text file")?)
+        .map_err(|e| Error::Invalid(format!("{}: not a text file (invalid UTF-8 at byte {})", path.display(), e.utf8_error().valid_up_to())))
+}
 
 /// Writes `bytes` to `path` through a temporary file in the same folder, flushed to disk, and a
 /// rename, so a reader never sees a half-written file (not after a crash or power loss either)

@@ -74,7 +74,7 @@ pub fn detect_format(text: &str) -> Option<TrajFormat> {
 
 /// Reads a trajectory file; the format is detected from the first data line when not given.
 pub fn read(path: &Path, format: Option<TrajFormat>) -> Result<TrajectoryFile> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = crate::io::read_text(path)?;
     let origin = path.display().to_string();
     let format = match format {
         Some(f) => f,
