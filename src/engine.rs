@@ -261,7 +261,7 @@ impl Engine {
         let camera = camera.filter(|k| k.is_distorted()).copied();
         // The upload buffer holds the image as RGBA8; say so plainly when it cannot exist.
         let bytes = 4 * w as u64 * h as u64;
-        let limit = (self.ctx.gpu.limits.max_storage_buffer_binding_size as u64).min(self.ctx.gpu.limits.max_buffer_size);
+        let limit = self.ctx.gpu.limits.max_storage_buffer_binding_size.min(self.ctx.gpu.limits.max_buffer_size);
         if bytes > limit {
             return Err(Error::Invalid(format!(
                 "image {w}x{h} needs {bytes} bytes on the GPU (RGBA8), over the adapter's limit of {limit} bytes per storage buffer ({}); downscale the images",
