@@ -8,7 +8,10 @@ fn main() {
     let mut json = false;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
-        let mut value = |name: &str| args.next().unwrap_or_else(|| fail(&format!("{name} needs a value")));
+        let mut value = |name: &str| {
+            args.next()
+                .unwrap_or_else(|| fail(&format!("{name} needs a value")))
+        };
         match a.as_str() {
             "--frames" => opts.frames = parse(&value("--frames")),
             "--warmup" => opts.warmup = parse(&value("--warmup")),
@@ -29,7 +32,8 @@ fn main() {
 }
 
 fn parse(s: &str) -> usize {
-    s.parse().unwrap_or_else(|_| fail(&format!("not a number: {s}")))
+    s.parse()
+        .unwrap_or_else(|_| fail(&format!("not a number: {s}")))
 }
 
 fn fail(msg: &str) -> ! {

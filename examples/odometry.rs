@@ -18,10 +18,16 @@ fn main() -> posefm::Result<()> {
     let frames: Vec<String> = if args.len() > 1 {
         args[1..].to_vec()
     } else {
-        ["tests/data/frame0.png", "tests/data/frame1.png"].map(String::from).to_vec()
+        ["tests/data/frame0.png", "tests/data/frame1.png"]
+            .map(String::from)
+            .to_vec()
     };
     let engine = Engine::new(Ctx::new(None)?, &weights, SamplerConfig::default())?;
-    println!("{} weights on {}", engine.variant().name(), engine.ctx.gpu.describe());
+    println!(
+        "{} weights on {}",
+        engine.variant().name(),
+        engine.ctx.gpu.describe()
+    );
     // TartanAir's camera; use your own calibration here.
     let mut odo = engine.odometry(Intrinsics::new(320.0, 320.0, 320.0, 240.0)?);
     for path in &frames {
@@ -30,7 +36,12 @@ fn main() -> posefm::Result<()> {
             println!("{path}: t = ({:+.4} {:+.4} {:+.4}) r = ({:+.5} {:+.5} {:+.5})  std(t) = ({:.4} {:.4} {:.4})", t[0], t[1], t[2], t[3], t[4], t[5], m.std[0], m.std[1], m.std[2]);
         }
     }
-    let last = odo.trajectory().camera().last().copied().unwrap_or(posefm::Pose::IDENTITY);
+    let last = odo
+        .trajectory()
+        .camera()
+        .last()
+        .copied()
+        .unwrap_or(posefm::Pose::IDENTITY);
     println!("final camera position {:?}", last.t);
     Ok(())
 }

@@ -27,7 +27,14 @@ pub struct BenchOptions {
 
 impl Default for BenchOptions {
     fn default() -> Self {
-        BenchOptions { weights: None, frames: 5, warmup: 2, samples: 10, num_t: 5, adapter: None }
+        BenchOptions {
+            weights: None,
+            frames: 5,
+            warmup: 2,
+            samples: 10,
+            num_t: 5,
+            adapter: None,
+        }
     }
 }
 
@@ -61,7 +68,11 @@ impl BenchReport {
 
     /// `{"adapter":..,"fps":..,"ms":{..stages..,"total":..},"gflops":..,"gpu_mem_mb":..}`.
     pub fn to_json(&self) -> String {
-        let stages: Vec<String> = self.stages.iter().map(|(k, v)| format!("\"{k}\":{v:.3}")).collect();
+        let stages: Vec<String> = self
+            .stages
+            .iter()
+            .map(|(k, v)| format!("\"{k}\":{v:.3}"))
+            .collect();
         format!(
             "{{\"adapter\":{},\"fps\":{:.5},\"ms\":{{{},\"total\":{:.3}}},\"gflops\":{:.3},\"gpu_mem_mb\":{:.1},\"samples\":{},\"steps\":{},\"frames\":{},\"variant\":\"{}\"}}",
             json_string(&self.adapter),
@@ -84,17 +95,35 @@ impl BenchReport {
             self.adapter, self.variant, self.samples, self.num_t, self.frames, "stage", "ms", "GFLOP/s"
         );
         for (name, ms) in &self.stages {
-            let macs = self.stage_macs.iter().find(|(n, _)| n == name).map(|(_, m)| *m).unwrap_or(0);
-            let rate = if macs > 0 && *ms > 0.0 { format!("{:.2}", 2.0 * macs as f64 / (ms * 1e6)) } else { "-".into() };
+            let macs = self
+                .stage_macs
+                .iter()
+                .find(|(n, _)| n == name)
+                .map(|(_, m)| *m)
+                .unwrap_or(0);
+            let rate = if macs > 0 && *ms > 0.0 {
+                format!("{:.2}", 2.0 * macs as f64 / (ms * 1e6))
+            } else {
+                "-".into()
+            };
             out += &format!("{name:<12}{ms:>12.2}{rate:>12}\n");
         }
-        out += &format!("{:<12}{:>12.2}{:>12.2}\n\n", "total", self.total_ms, self.gflops());
+        out += &format!(
+            "{:<12}{:>12.2}{:>12.2}\n\n",
+            "total",
+            self.total_ms,
+            self.gflops()
+        );
         out += &format!(
             "{:.4} frames per second, {:.1} GFLOP per frame, {:.0} MB of GPU buffers{}\n",
             self.fps,
             2.0 * self.macs as f64 / 1e9,
             self.gpu_mem_mb,
-            if self.timestamps { "" } else { " (no timestamp queries: GPU stages not timed)" }
+            if self.timestamps {
+                ""
+            } else {
+                " (no timestamp queries: GPU stages not timed)"
+            }
         );
         out
     }
@@ -116,7 +145,11 @@ pub fn frame(n: usize, width: u32, height: u32) -> Image {
             rgba.extend([r as u8, g as u8, b as u8, 255]);
         }
     }
-    Image { width, height, rgba }
+    Image {
+        width,
+        height,
+        rgba,
+    }
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -134,7 +167,11 @@ fn engine(opts: &BenchOptions) -> Result<Engine> {
         Some(p) => Weights::load(p)?,
         None => synth::synth_weights(Variant::PoseFm, 7),
     };
-    let config = SamplerConfig { samples: opts.samples, num_t: opts.num_t, init: InitialSamples::Seed(0) };
+    let config = SamplerConfig {
+        samples: opts.samples,
+        num_t: opts.num_t,
+        init: InitialSamples::Seed(0),
+    };
     Engine::new(Ctx::new(opts.adapter.as_deref())?, &weights, config)
 }
 
@@ -162,21 +199,30 @@ pub fn profile(opts: &BenchOptions) -> Result<String> {
     families.sort_by(|x, y| y.1.total_cmp(&x.1));
     let mut slowest = times.clone();
     slowest.sort_by(|x, y| y.1.total_cmp(&x.1));
-    let mut out = format!("adapter {}
+    let mut out = format!(
+        "adapter {}
 {} dispatches, {total:.1} ms when each runs alone
 
 by family:
-", engine.ctx.gpu.describe(), times.len());
+",
+        engine.ctx.gpu.describe(),
+        times.len()
+    );
     for (family, ms, n) in &families {
-        out += &format!("{ms:10.1} ms {:5.1}%  {n:3}x  {family}
-", 100.0 * ms / total);
+        out += &format!(
+            "{ms:10.1} ms {:5.1}%  {n:3}x  {family}
+",
+            100.0 * ms / total
+        );
     }
     out += "
 slowest dispatches:
 ";
     for (label, ms) in slowest.iter().take(15) {
-        out += &format!("{ms:10.1} ms  {label}
-");
+        out += &format!(
+            "{ms:10.1} ms  {label}
+"
+        );
     }
     Ok(out)
 }
@@ -192,7 +238,9 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     let gpu_mem_mb = engine.ctx.gpu.allocated_bytes() as f64 / (1 << 20) as f64;
     let mut odo = engine.odometry(Intrinsics::new(320.0, 320.0, 320.0, 240.0)?);
     let (w, h) = (640, 480);
-    let frames: Vec<Image> = (0..=opts.warmup + opts.frames).map(|n| frame(n, w, h)).collect();
+    let frames: Vec<Image> = (0..=opts.warmup + opts.frames)
+        .map(|n| frame(n, w, h))
+        .collect();
 
     let mut per_stage: Vec<Vec<f64>> = vec![Vec::new(); STAGES.len() + 2];
     let mut totals = Vec::new();
@@ -208,12 +256,22 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
         totals.push(total);
         per_stage[0].push(upload);
         for (i, name) in STAGES.iter().enumerate() {
-            per_stage[i + 1].push(gpu.iter().find(|(l, _)| l == name).map(|(_, ms)| *ms).unwrap_or(0.0));
+            per_stage[i + 1].push(
+                gpu.iter()
+                    .find(|(l, _)| l == name)
+                    .map(|(_, ms)| *ms)
+                    .unwrap_or(0.0),
+            );
         }
         per_stage[STAGES.len() + 1].push(readback);
     }
-    let names = std::iter::once("upload").chain(STAGES).chain(std::iter::once("readback"));
-    let stages = names.zip(per_stage).map(|(n, v)| (n.to_string(), median(v))).collect();
+    let names = std::iter::once("upload")
+        .chain(STAGES)
+        .chain(std::iter::once("readback"));
+    let stages = names
+        .zip(per_stage)
+        .map(|(n, v)| (n.to_string(), median(v)))
+        .collect();
     let total_ms = median(totals);
     let decoder_macs = flow_macs - 2 * pyramid_macs;
     Ok(BenchReport {

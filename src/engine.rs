@@ -112,8 +112,16 @@ impl Engine {
         let ctx = &self.ctx;
         let (prefix, head, m) = match self.variant {
             Variant::FlowOnly => return Ok(None),
-            Variant::PoseFm => ("poseNet", Head::FlowMatching(VectorField::new(ctx, weights)?), self.config.samples as u32),
-            Variant::TartanVo => ("flowPoseNet", Head::Regression(Regression::new(ctx, weights)?), 1),
+            Variant::PoseFm => (
+                "poseNet",
+                Head::FlowMatching(VectorField::new(ctx, weights)?),
+                self.config.samples as u32,
+            ),
+            Variant::TartanVo => (
+                "flowPoseNet",
+                Head::Regression(Regression::new(ctx, weights)?),
+                1,
+            ),
         };
         let encoder = Encoder::new(ctx, weights, prefix)?;
         let enc_bufs = EncoderBuffers::new(ctx, self.flow_bufs.pose_input.clone())?;
@@ -122,7 +130,13 @@ impl Engine {
         encoder.record(ctx, &mut encoder_plan, &enc_bufs)?;
         let mut head_plan = Plan::default();
         match &head {
-            Head::FlowMatching(vf) => vf.record_sampler(ctx, &mut head_plan, enc_bufs.features(), &sampler, self.config.num_t)?,
+            Head::FlowMatching(vf) => vf.record_sampler(
+                ctx,
+                &mut head_plan,
+                enc_bufs.features(),
+                &sampler,
+                self.config.num_t,
+            )?,
             Head::Regression(r) => r.record(ctx, &mut head_plan, enc_bufs.features(), &sampler)?,
         }
         let readback = ctx.gpu.buffer(&wgpu::BufferDescriptor {
@@ -131,7 +145,15 @@ impl Engine {
             usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        Ok(Some(Pose { encoder, enc_bufs, head, sampler, encoder_plan, head_plan, readback }))
+        Ok(Some(Pose {
+            encoder,
+            enc_bufs,
+            head,
+            sampler,
+            encoder_plan,
+            head_plan,
+            readback,
+        }))
     }
 
     pub fn variant(&self) -> Variant {
@@ -160,7 +182,9 @@ impl Engine {
     /// Multiply-accumulates per pair: (flow network with both pyramids, encoder, sampler or heads).
     pub fn macs(&self) -> (u64, u64, u64) {
         let flow = self.flow_net.macs(NET_H, NET_W);
-        let Some(p) = &self.pose else { return (flow, 0, 0) };
+        let Some(p) = &self.pose else {
+            return (flow, 0, 0);
+        };
         let head = match &p.head {
             Head::FlowMatching(vf) => vf.macs(p.sampler.m, self.config.num_t),
             Head::Regression(_) => 1536 * 256 + 64 * 128,
@@ -179,8 +203,16 @@ impl Engine {
     pub fn last_flow(&self) -> Result<FlowField> {
         self.alive()?;
         let f = &self.flow_bufs.flow;
-        let data = f.read(&self.ctx.gpu)?.into_iter().map(|v| v * FLOW_SCALE).collect();
-        Ok(FlowField { width: f.w, height: f.h, data })
+        let data = f
+            .read(&self.ctx.gpu)?
+            .into_iter()
+            .map(|v| v * FLOW_SCALE)
+            .collect();
+        Ok(FlowField {
+            width: f.w,
+            height: f.h,
+            data,
+        })
     }
 
     /// The motion from `img1` to `img2` (same size), with intrinsics of the original images.
@@ -193,9 +225,17 @@ impl Engine {
 
     /// The motion from a given flow (2 x 112 x 160, flow/20 units, channel 0 = x, e.g. from
     /// another flow estimator) of images of `image_size` (w, h), skipping PWC-Net.
-    pub fn estimate_from_flow(&mut self, flow: &[f32], image_size: (u32, u32), k: &Intrinsics) -> Result<Motion> {
+    pub fn estimate_from_flow(
+        &mut self,
+        flow: &[f32],
+        image_size: (u32, u32),
+        k: &Intrinsics,
+    ) -> Result<Motion> {
         let crop = Crop::new(image_size.0, image_size.1, NET_W, NET_H)?;
-        self.flow_bufs.flow.write(&self.ctx.gpu, flow).map_err(|e| Error::Invalid(format!("flow: {e} (expected 2x112x160)")))?;
+        self.flow_bufs
+            .flow
+            .write(&self.ctx.gpu, flow)
+            .map_err(|e| Error::Invalid(format!("flow: {e} (expected 2x112x160)")))?;
         self.prepare_pose(&crop, k)?;
         self.submit(&[], None, true)?;
         self.read_motion()
@@ -222,7 +262,13 @@ impl Engine {
 
     /// Starts a stream: frames go one at a time into [`Odometry::push`].
     pub fn odometry(self, k: Intrinsics) -> Odometry {
-        Odometry { engine: self, k, frames: 0, size: None, trajectory: Trajectory::new() }
+        Odometry {
+            engine: self,
+            k,
+            frames: 0,
+            size: None,
+            trajectory: Trajectory::new(),
+        }
     }
 
     /// Fails when the device was lost earlier (a lost device never comes back).
@@ -237,16 +283,27 @@ impl Engine {
     fn note_loss<T>(&mut self, r: Result<T>) -> Result<T> {
         if let Err(Error::Gpu(m)) = &r {
             if m.contains("device lost") && self.lost.is_none() {
-                self.lost = Some(format!("{}; the GPU device is gone: build a new Ctx and Engine", m.trim_end().trim_end_matches(':')));
+                self.lost = Some(format!(
+                    "{}; the GPU device is gone: build a new Ctx and Engine",
+                    m.trim_end().trim_end_matches(':')
+                ));
                 return Err(Error::Gpu(self.lost.clone().unwrap_or_default()));
             }
         }
         r
     }
 
-    fn upload_pair(&mut self, img1: &Image, img2: &Image, camera: Option<&Intrinsics>) -> Result<Crop> {
+    fn upload_pair(
+        &mut self,
+        img1: &Image,
+        img2: &Image,
+        camera: Option<&Intrinsics>,
+    ) -> Result<Crop> {
         if (img1.width, img1.height) != (img2.width, img2.height) {
-            return Err(Error::Invalid(format!("the two images differ in size: {}x{} and {}x{}", img1.width, img1.height, img2.width, img2.height)));
+            return Err(Error::Invalid(format!(
+                "the two images differ in size: {}x{} and {}x{}",
+                img1.width, img1.height, img2.width, img2.height
+            )));
         }
         let crop = self.prepare(img1.width, img1.height, camera)?;
         self.upload(0, img1)?;
@@ -261,28 +318,56 @@ impl Engine {
         let camera = camera.filter(|k| k.is_distorted()).copied();
         // The upload buffer holds the image as RGBA8; say so plainly when it cannot exist.
         let bytes = 4 * w as u64 * h as u64;
-        let limit = self.ctx.gpu.limits.max_storage_buffer_binding_size.min(self.ctx.gpu.limits.max_buffer_size);
+        let limit = self
+            .ctx
+            .gpu
+            .limits
+            .max_storage_buffer_binding_size
+            .min(self.ctx.gpu.limits.max_buffer_size);
         if bytes > limit {
             return Err(Error::Invalid(format!(
                 "image {w}x{h} needs {bytes} bytes on the GPU (RGBA8), over the adapter's limit of {limit} bytes per storage buffer ({}); downscale the images",
                 self.ctx.gpu.info.name
             )));
         }
-        if self.prep.as_ref().is_none_or(|p| (p.crop.src_w, p.crop.src_h) != (w, h) || p.camera != camera) {
+        if self
+            .prep
+            .as_ref()
+            .is_none_or(|p| (p.crop.src_w, p.crop.src_h) != (w, h) || p.camera != camera)
+        {
             let crop = Crop::new(w, h, NET_W, NET_H)?;
-            let uploads = [ImageUpload::new(&self.ctx.gpu, w, h)?, ImageUpload::new(&self.ctx.gpu, w, h)?];
+            let uploads = [
+                ImageUpload::new(&self.ctx.gpu, w, h)?,
+                ImageUpload::new(&self.ctx.gpu, w, h)?,
+            ];
             let mut plans = [Plan::default(), Plan::default()];
             for i in 0..2 {
-                ops::preprocess(&self.ctx, &mut plans[i], &format!("preprocess{i}"), &uploads[i], &crop, camera.as_ref(), &self.flow_bufs.input[i])?;
+                ops::preprocess(
+                    &self.ctx,
+                    &mut plans[i],
+                    &format!("preprocess{i}"),
+                    &uploads[i],
+                    &crop,
+                    camera.as_ref(),
+                    &self.flow_bufs.input[i],
+                )?;
             }
-            self.prep = Some(Prep { crop, camera, uploads, plans });
+            self.prep = Some(Prep {
+                crop,
+                camera,
+                uploads,
+                plans,
+            });
         }
         Ok(self.prep.as_ref().expect("prepared above").crop)
     }
 
     fn upload(&mut self, slot: usize, img: &Image) -> Result<()> {
         let t0 = std::time::Instant::now();
-        let prep = self.prep.as_ref().ok_or_else(|| Error::Invalid("no image size prepared".into()))?;
+        let prep = self
+            .prep
+            .as_ref()
+            .ok_or_else(|| Error::Invalid("no image size prepared".into()))?;
         prep.uploads[slot].write(&self.ctx.gpu, &img.rgba)?;
         self.cpu_ms.0 = t0.elapsed().as_secs_f64() * 1e3;
         Ok(())
@@ -291,11 +376,21 @@ impl Engine {
     /// Writes the intrinsics layer (when it changed) and this pair's x0.
     fn prepare_pose(&mut self, crop: &Crop, k: &Intrinsics) -> Result<()> {
         let Some(pose) = &self.pose else {
-            return Err(Error::Invalid("these weights hold only flowNet.*: no pose network to run".into()));
+            return Err(Error::Invalid(
+                "these weights hold only flowNet.*: no pose network to run".into(),
+            ));
         };
         if self.intrinsics_written != Some((*crop, *k)) {
-            let layer = intrinsics_layer(crop, k, self.flow_bufs.pose_input.h, self.flow_bufs.pose_input.w);
-            self.flow_bufs.pose_input.channels(2, 2).write(&self.ctx.gpu, &layer)?;
+            let layer = intrinsics_layer(
+                crop,
+                k,
+                self.flow_bufs.pose_input.h,
+                self.flow_bufs.pose_input.w,
+            );
+            self.flow_bufs
+                .pose_input
+                .channels(2, 2)
+                .write(&self.ctx.gpu, &layer)?;
             self.intrinsics_written = Some((*crop, *k));
         }
         if let Head::FlowMatching(_) = pose.head {
@@ -304,7 +399,10 @@ impl Engine {
                 InitialSamples::Seed(_) => self.x0.samples(self.config.samples),
             };
             let flat: Vec<f32> = x0.iter().flatten().copied().collect();
-            self.ctx.gpu.queue.write_buffer(&pose.sampler.state, 0, bytemuck::cast_slice(&flat));
+            self.ctx
+                .gpu
+                .queue
+                .write_buffer(&pose.sampler.state, 0, bytemuck::cast_slice(&flat));
         }
         Ok(())
     }
@@ -342,9 +440,12 @@ impl Engine {
         };
         let pose = if pose { self.pose.as_ref() } else { None };
         let stages: [Vec<&Plan>; 5] = [
-            prep.map(|p| slots.iter().map(|&s| &p.plans[s]).collect()).unwrap_or_default(),
+            prep.map(|p| slots.iter().map(|&s| &p.plans[s]).collect())
+                .unwrap_or_default(),
             slots.iter().map(|&s| &self.pyramid_plans[s]).collect(),
-            first.map(|f| vec![&self.decoder_plans[f]]).unwrap_or_default(),
+            first
+                .map(|f| vec![&self.decoder_plans[f]])
+                .unwrap_or_default(),
             pose.map(|p| vec![&p.encoder_plan]).unwrap_or_default(),
             pose.map(|p| vec![&p.head_plan]).unwrap_or_default(),
         ];
@@ -355,7 +456,10 @@ impl Engine {
                 continue;
             }
             let timestamp_writes = self.timer.as_mut().and_then(|t| t.pass(name));
-            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(name), timestamp_writes });
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some(name),
+                timestamp_writes,
+            });
             for plan in plans {
                 plan.record(&mut pass);
             }
@@ -380,20 +484,37 @@ impl Engine {
     }
 
     fn map_samples(&self) -> Result<Motion> {
-        let p = self.pose.as_ref().ok_or_else(|| Error::Invalid("no pose network".into()))?;
+        let p = self
+            .pose
+            .as_ref()
+            .ok_or_else(|| Error::Invalid("no pose network".into()))?;
         let (tx, rx) = std::sync::mpsc::channel();
-        p.readback.slice(..).map_async(wgpu::MapMode::Read, move |r| {
-            let _ = tx.send(r);
-        });
+        p.readback
+            .slice(..)
+            .map_async(wgpu::MapMode::Read, move |r| {
+                let _ = tx.send(r);
+            });
         self.ctx.gpu.wait()?;
-        rx.recv().map_err(|_| Error::Gpu("readback never answered".into()))?.map_err(|e| Error::Gpu(format!("readback failed: {e}")))?;
+        rx.recv()
+            .map_err(|_| Error::Gpu("readback never answered".into()))?
+            .map_err(|e| Error::Gpu(format!("readback failed: {e}")))?;
         let raw: Vec<[f32; 6]> = {
-            let view = p.readback.slice(..).get_mapped_range().map_err(|e| Error::Gpu(format!("readback mapping failed: {e}")))?;
-            bytemuck::cast_slice::<u8, f32>(&view).chunks_exact(6).map(|c| [c[0], c[1], c[2], c[3], c[4], c[5]]).collect()
+            let view = p
+                .readback
+                .slice(..)
+                .get_mapped_range()
+                .map_err(|e| Error::Gpu(format!("readback mapping failed: {e}")))?;
+            bytemuck::cast_slice::<u8, f32>(&view)
+                .chunks_exact(6)
+                .map(|c| [c[0], c[1], c[2], c[3], c[4], c[5]])
+                .collect()
         };
         p.readback.unmap();
         if let Some(i) = raw.iter().position(|s| s.iter().any(|v| !v.is_finite())) {
-            return Err(Error::Gpu(format!("sample {i} is not finite: {:?}", raw[i])));
+            return Err(Error::Gpu(format!(
+                "sample {i} is not finite: {:?}",
+                raw[i]
+            )));
         }
         Ok(Motion::from_normalised(&raw))
     }
@@ -430,7 +551,14 @@ impl Odometry {
     pub fn push(&mut self, frame: &Image) -> Result<Option<Motion>> {
         let size = (frame.width, frame.height);
         if self.size.is_some_and(|s| s != size) {
-            return Err(Error::Invalid(format!("frame {} is {}x{}, earlier frames were {}x{}", self.frames, size.0, size.1, self.size.unwrap_or_default().0, self.size.unwrap_or_default().1)));
+            return Err(Error::Invalid(format!(
+                "frame {} is {}x{}, earlier frames were {}x{}",
+                self.frames,
+                size.0,
+                size.1,
+                self.size.unwrap_or_default().0,
+                self.size.unwrap_or_default().1
+            )));
         }
         let slot = self.frames % 2;
         let crop = self.engine.prepare(size.0, size.1, Some(&self.k))?;

@@ -25,7 +25,10 @@ pub enum Error {
     Image { path: PathBuf, msg: String },
     /// Reading or writing a file failed.
     #[error("{}: {source}", path.display())]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     /// A caller-supplied value is out of range (sizes, intrinsics, sample counts).
     #[error("{0}")]
     Invalid(String),
@@ -40,10 +43,16 @@ pub enum Error {
 
 impl Error {
     pub fn weights(path: &Path, msg: impl Into<String>) -> Self {
-        Error::Weights { path: path.to_path_buf(), msg: msg.into() }
+        Error::Weights {
+            path: path.to_path_buf(),
+            msg: msg.into(),
+        }
     }
     pub fn io(path: &Path, source: std::io::Error) -> Self {
-        Error::Io { path: path.to_path_buf(), source }
+        Error::Io {
+            path: path.to_path_buf(),
+            source,
+        }
     }
 
     /// The process exit code for this error: 130 for an interrupt (as shells report SIGINT),

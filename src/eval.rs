@@ -53,8 +53,19 @@ impl Stats {
         let mut sorted = errors.to_vec();
         sorted.sort_by(f64::total_cmp);
         let k = sorted.len();
-        let median = if k % 2 == 1 { sorted[k / 2] } else { (sorted[k / 2 - 1] + sorted[k / 2]) / 2.0 };
-        Stats { rmse, mean, median, max: sorted[k - 1], min: sorted[0], std }
+        let median = if k % 2 == 1 {
+            sorted[k / 2]
+        } else {
+            (sorted[k / 2 - 1] + sorted[k / 2]) / 2.0
+        };
+        Stats {
+            rmse,
+            mean,
+            median,
+            max: sorted[k - 1],
+            min: sorted[0],
+            std,
+        }
     }
 }
 
@@ -67,11 +78,18 @@ pub struct Sim3 {
 }
 
 impl Sim3 {
-    pub const IDENTITY: Sim3 = Sim3 { r: DMat3::IDENTITY, t: DVec3::ZERO, c: 1.0 };
+    pub const IDENTITY: Sim3 = Sim3 {
+        r: DMat3::IDENTITY,
+        t: DVec3::ZERO,
+        c: 1.0,
+    };
 
     /// The pose moved as evo moves it: translation scaled by c, then (R, t) applied on the left.
     pub fn apply(&self, p: &Pose) -> Pose {
-        Pose { r: self.r * p.r, t: self.r * (p.t * self.c) + self.t }
+        Pose {
+            r: self.r * p.r,
+            t: self.r * (p.t * self.c) + self.t,
+        }
     }
 
     pub fn apply_point(&self, x: DVec3) -> DVec3 {
@@ -105,10 +123,34 @@ impl Metrics {
         let num = |v: f64| serde_json::to_string(&v).unwrap_or_else(|_| "null".into());
         let a = &self.ate;
         let (sep, colon) = if pretty { (", ", ": ") } else { (",", ":") };
-        let obj = |fields: &[(&str, f64)]| format!("{{{}}}", fields.iter().map(|(k, v)| format!("\"{k}\"{colon}{}", num(*v))).collect::<Vec<_>>().join(sep));
+        let obj = |fields: &[(&str, f64)]| {
+            format!(
+                "{{{}}}",
+                fields
+                    .iter()
+                    .map(|(k, v)| format!("\"{k}\"{colon}{}", num(*v)))
+                    .collect::<Vec<_>>()
+                    .join(sep)
+            )
+        };
         let parts = [
-            format!("\"ate\"{colon}{}", obj(&[("rmse", a.rmse), ("mean", a.mean), ("median", a.median), ("max", a.max), ("std", a.std)])),
-            format!("\"rpe\"{colon}{}", obj(&[("trans_rmse", self.rpe_trans.rmse), ("rot_rmse_deg", self.rpe_rot_deg.rmse)])),
+            format!(
+                "\"ate\"{colon}{}",
+                obj(&[
+                    ("rmse", a.rmse),
+                    ("mean", a.mean),
+                    ("median", a.median),
+                    ("max", a.max),
+                    ("std", a.std)
+                ])
+            ),
+            format!(
+                "\"rpe\"{colon}{}",
+                obj(&[
+                    ("trans_rmse", self.rpe_trans.rmse),
+                    ("rot_rmse_deg", self.rpe_rot_deg.rmse)
+                ])
+            ),
             format!("\"scale\"{colon}{}", num(self.alignment.c)),
             format!("\"pairs\"{colon}{}", self.pairs),
         ];
@@ -149,7 +191,11 @@ pub fn associate(a: &[f64], b: &[f64], max_diff: f64) -> (Vec<usize>, Vec<usize>
             nearest_sorted(long, s, max_diff)
         } else {
             // argmin of |long - s|, first on ties.
-            let (j, d) = long.iter().enumerate().map(|(j, &l)| (j, (l - s).abs())).fold((0, f64::INFINITY), |m, x| if x.1 < m.1 { x } else { m });
+            let (j, d) = long
+                .iter()
+                .enumerate()
+                .map(|(j, &l)| (j, (l - s).abs()))
+                .fold((0, f64::INFINITY), |m, x| if x.1 < m.1 { x } else { m });
             (d <= max_diff).then_some(j)
         };
         if let Some(j) = best {
@@ -175,7 +221,11 @@ fn nearest_sorted(long: &[f64], s: f64, max_diff: f64) -> Option<usize> {
         j = long.len() - 1;
     }
     let ub = long[j] - s;
-    let lb = if j > 0 { s - long[j - 1] } else { f64::INFINITY };
+    let lb = if j > 0 {
+        s - long[j - 1]
+    } else {
+        f64::INFINITY
+    };
     if ub <= max_diff && ub < lb {
         Some(j)
     } else if lb <= max_diff && lb <= ub {
@@ -194,7 +244,8 @@ pub fn svd3(a: DMat3) -> (DMat3, [f64; 3], DMat3) {
     for _ in 0..100 {
         let mut rotated = false;
         for (p, q) in [(0, 1), (0, 2), (1, 2)] {
-            let (alpha, beta, gamma) = (w[p].length_squared(), w[q].length_squared(), w[p].dot(w[q]));
+            let (alpha, beta, gamma) =
+                (w[p].length_squared(), w[q].length_squared(), w[p].dot(w[q]));
             if gamma == 0.0 || gamma.abs() <= f64::EPSILON * (alpha * beta).sqrt() {
                 continue;
             }
@@ -230,16 +281,28 @@ pub fn svd3(a: DMat3) -> (DMat3, [f64; 3], DMat3) {
         } else {
             u[1] = u[0].any_orthonormal_vector();
         }
-        u[2] = if d[2] > tiny { u[2] / d[2] } else { u[0].cross(u[1]) };
+        u[2] = if d[2] > tiny {
+            u[2] / d[2]
+        } else {
+            u[0].cross(u[1])
+        };
     }
-    (DMat3::from_cols(u[0], u[1], u[2]), d, DMat3::from_cols(vs[0], vs[1], vs[2]))
+    (
+        DMat3::from_cols(u[0], u[1], u[2]),
+        d,
+        DMat3::from_cols(vs[0], vs[1], vs[2]),
+    )
 }
 
 /// Umeyama's least-squares similarity (with scale) or rigid transform (without) taking the
 /// points `x` onto `y`, as evo's geometry.umeyama_alignment.
 pub fn umeyama(x: &[DVec3], y: &[DVec3], with_scale: bool) -> Result<Sim3> {
     if x.len() != y.len() || x.is_empty() {
-        return Err(Error::Invalid(format!("alignment needs two equally long, non-empty point sets, got {} and {}", x.len(), y.len())));
+        return Err(Error::Invalid(format!(
+            "alignment needs two equally long, non-empty point sets, got {} and {}",
+            x.len(),
+            y.len()
+        )));
     }
     let n = x.len() as f64;
     let mx = x.iter().sum::<DVec3>() / n;
@@ -258,14 +321,25 @@ pub fn umeyama(x: &[DVec3], y: &[DVec3], with_scale: bool) -> Result<Sim3> {
     let flip = u.determinant() * v.determinant() < 0.0;
     let s = DVec3::new(1.0, 1.0, if flip { -1.0 } else { 1.0 });
     let r = u * DMat3::from_diagonal(s) * v.transpose();
-    let c = if with_scale { (d[0] * s.x + d[1] * s.y + d[2] * s.z) / sigma_x } else { 1.0 };
-    Ok(Sim3 { r, t: my - r * mx * c, c })
+    let c = if with_scale {
+        (d[0] * s.x + d[1] * s.y + d[2] * s.z) / sigma_x
+    } else {
+        1.0
+    };
+    Ok(Sim3 {
+        r,
+        t: my - r * mx * c,
+        c,
+    })
 }
 
 /// evo's inverse through the transpose and relative pose a^-1 b.
 fn relative(a: &Pose, b: &Pose) -> Pose {
     let rt = a.r.transpose();
-    let inv = Pose { r: rt, t: -(rt * a.t) };
+    let inv = Pose {
+        r: rt,
+        t: -(rt * a.t),
+    };
     inv.compose(b)
 }
 
@@ -295,10 +369,30 @@ pub fn rotation_angle(m: DMat3) -> f64 {
         }
     }
     let q = match choice {
-        0 => [1.0 - tr + 2.0 * at(0, 0), at(1, 0) + at(0, 1), at(2, 0) + at(0, 2), at(2, 1) - at(1, 2)],
-        1 => [at(1, 0) + at(0, 1), 1.0 - tr + 2.0 * at(1, 1), at(2, 1) + at(1, 2), at(0, 2) - at(2, 0)],
-        2 => [at(2, 0) + at(0, 2), at(2, 1) + at(1, 2), 1.0 - tr + 2.0 * at(2, 2), at(1, 0) - at(0, 1)],
-        _ => [at(2, 1) - at(1, 2), at(0, 2) - at(2, 0), at(1, 0) - at(0, 1), 1.0 + tr],
+        0 => [
+            1.0 - tr + 2.0 * at(0, 0),
+            at(1, 0) + at(0, 1),
+            at(2, 0) + at(0, 2),
+            at(2, 1) - at(1, 2),
+        ],
+        1 => [
+            at(1, 0) + at(0, 1),
+            1.0 - tr + 2.0 * at(1, 1),
+            at(2, 1) + at(1, 2),
+            at(0, 2) - at(2, 0),
+        ],
+        2 => [
+            at(2, 0) + at(0, 2),
+            at(2, 1) + at(1, 2),
+            1.0 - tr + 2.0 * at(2, 2),
+            at(1, 0) - at(0, 1),
+        ],
+        _ => [
+            at(2, 1) - at(1, 2),
+            at(0, 2) - at(2, 0),
+            at(1, 0) - at(0, 1),
+            1.0 + tr,
+        ],
     };
     let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
     let q = q.map(|v| v / n);
@@ -316,10 +410,17 @@ pub fn rotation_angle(m: DMat3) -> f64 {
 /// ATE and RPE (delta = 1) of `estimate` against `reference`, pose i with pose i.
 pub fn evaluate(reference: &[Pose], estimate: &[Pose], align: Align) -> Result<Metrics> {
     if reference.len() != estimate.len() {
-        return Err(Error::Invalid(format!("the reference has {} poses and the estimate {}: they must correspond one to one", reference.len(), estimate.len())));
+        return Err(Error::Invalid(format!(
+            "the reference has {} poses and the estimate {}: they must correspond one to one",
+            reference.len(),
+            estimate.len()
+        )));
     }
     if reference.len() < 2 {
-        return Err(Error::Invalid(format!("{} associated poses: at least 2 are needed", reference.len())));
+        return Err(Error::Invalid(format!(
+            "{} associated poses: at least 2 are needed",
+            reference.len()
+        )));
     }
     let x: Vec<DVec3> = estimate.iter().map(|p| p.t).collect();
     let y: Vec<DVec3> = reference.iter().map(|p| p.t).collect();
@@ -332,7 +433,11 @@ pub fn evaluate(reference: &[Pose], estimate: &[Pose], align: Align) -> Result<M
         Align::None => estimate.to_vec(),
         _ => estimate.iter().map(|p| alignment.apply(p)).collect(),
     };
-    let ate_errors: Vec<f64> = est.iter().zip(reference).map(|(e, r)| (e.t - r.t).length()).collect();
+    let ate_errors: Vec<f64> = est
+        .iter()
+        .zip(reference)
+        .map(|(e, r)| (e.t - r.t).length())
+        .collect();
     let (mut rpe_t, mut rpe_r) = (Vec::new(), Vec::new());
     for i in 0..est.len() - 1 {
         let q_rel = relative(&reference[i], &reference[i + 1]);
@@ -355,12 +460,21 @@ pub fn evaluate(reference: &[Pose], estimate: &[Pose], align: Align) -> Result<M
 
 /// Associates two trajectory files (by timestamp when both are TUM, else one to one) and
 /// evaluates; `origins` name the files in errors.
-pub fn evaluate_files(reference: &TrajectoryFile, estimate: &TrajectoryFile, align: Align, max_diff: f64, origins: (&str, &str)) -> Result<Metrics> {
+pub fn evaluate_files(
+    reference: &TrajectoryFile,
+    estimate: &TrajectoryFile,
+    align: Align,
+    max_diff: f64,
+    origins: (&str, &str),
+) -> Result<Metrics> {
     match (&reference.stamps, &estimate.stamps) {
         (Some(rs), Some(es)) => {
             let (ir, ie) = associate(rs, es, max_diff);
             if ir.is_empty() {
-                return Err(Error::Invalid(format!("no timestamps of {} and {} are within {max_diff} s of each other", origins.0, origins.1)));
+                return Err(Error::Invalid(format!(
+                    "no timestamps of {} and {} are within {max_diff} s of each other",
+                    origins.0, origins.1
+                )));
             }
             let r: Vec<Pose> = ir.iter().map(|&i| reference.poses[i]).collect();
             let e: Vec<Pose> = ie.iter().map(|&i| estimate.poses[i]).collect();
@@ -378,7 +492,13 @@ pub fn evaluate_files(reference: &TrajectoryFile, estimate: &TrajectoryFile, ali
             }
             evaluate(&reference.poses, &estimate.poses, align)
         }
-        _ => Err(Error::Invalid(format!("{} is {} and {} is {}: both must have timestamps (TUM) or neither (KITTI)", origins.0, reference.format.name(), origins.1, estimate.format.name()))),
+        _ => Err(Error::Invalid(format!(
+            "{} is {} and {} is {}: both must have timestamps (TUM) or neither (KITTI)",
+            origins.0,
+            reference.format.name(),
+            origins.1,
+            estimate.format.name()
+        ))),
     }
 }
 
@@ -402,18 +522,38 @@ mod tests {
         for a in mats {
             let (u, d, v) = svd3(a);
             assert!(d[0] >= d[1] && d[1] >= d[2] && d[2] >= 0.0);
-            assert!(close(u * DMat3::from_diagonal(DVec3::from_array(d)) * v.transpose(), a, 1e-14), "{a}");
-            assert!(close(u.transpose() * u, DMat3::IDENTITY, 1e-14) && close(v.transpose() * v, DMat3::IDENTITY, 1e-14));
+            assert!(
+                close(
+                    u * DMat3::from_diagonal(DVec3::from_array(d)) * v.transpose(),
+                    a,
+                    1e-14
+                ),
+                "{a}"
+            );
+            assert!(
+                close(u.transpose() * u, DMat3::IDENTITY, 1e-14)
+                    && close(v.transpose() * v, DMat3::IDENTITY, 1e-14)
+            );
         }
     }
 
     #[test]
     fn umeyama_recovers_a_similarity_and_refuses_a_line() {
-        let x: Vec<DVec3> = (0..10).map(|i| DVec3::new(i as f64, (i * i) as f64 * 0.1, (i as f64).sin())).collect();
-        let truth = Sim3 { r: rodrigues(DVec3::new(0.2, 0.5, -0.3)), t: DVec3::new(1.0, -2.0, 3.0), c: 2.5 };
+        let x: Vec<DVec3> = (0..10)
+            .map(|i| DVec3::new(i as f64, (i * i) as f64 * 0.1, (i as f64).sin()))
+            .collect();
+        let truth = Sim3 {
+            r: rodrigues(DVec3::new(0.2, 0.5, -0.3)),
+            t: DVec3::new(1.0, -2.0, 3.0),
+            c: 2.5,
+        };
         let y: Vec<DVec3> = x.iter().map(|p| truth.apply_point(*p)).collect();
         let s = umeyama(&x, &y, true).unwrap();
-        assert!(close(s.r, truth.r, 1e-12) && (s.t - truth.t).length() < 1e-11 && (s.c - 2.5).abs() < 1e-12);
+        assert!(
+            close(s.r, truth.r, 1e-12)
+                && (s.t - truth.t).length() < 1e-11
+                && (s.c - 2.5).abs() < 1e-12
+        );
         // A mirrored copy needs the reflection guard: the result is a rotation.
         let mirrored: Vec<DVec3> = y.iter().map(|p| DVec3::new(p.x, p.y, -p.z)).collect();
         let s = umeyama(&x, &mirrored, true).unwrap();
@@ -433,8 +573,16 @@ mod tests {
 
     #[test]
     fn rotation_angle_of_exact_and_noisy_rotations() {
-        for r in [DVec3::new(0.001, -0.002, 0.0005), DVec3::new(1.0, 2.0, -0.5), DVec3::new(0.0, 3.1, 0.0), DVec3::ZERO] {
-            assert!((rotation_angle(rodrigues(r)) - r.length()).abs() < 1e-12, "{r}");
+        for r in [
+            DVec3::new(0.001, -0.002, 0.0005),
+            DVec3::new(1.0, 2.0, -0.5),
+            DVec3::new(0.0, 3.1, 0.0),
+            DVec3::ZERO,
+        ] {
+            assert!(
+                (rotation_angle(rodrigues(r)) - r.length()).abs() < 1e-12,
+                "{r}"
+            );
         }
     }
 }

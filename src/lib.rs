@@ -32,7 +32,7 @@ pub mod synth;
 pub mod weights;
 
 pub use engine::{Engine, Odometry};
+pub use error::{Error, Result};
 pub use geometry::{Intrinsics, Pose, Trajectory};
 pub use model::sampler::{InitialSamples, Motion, SamplerConfig};
-pub use error::{Error, Result};
 pub use weights::Weights;

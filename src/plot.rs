@@ -39,7 +39,11 @@ pub struct PlotInput<'a> {
 pub fn trajectory_png(input: &PlotInput) -> Result<Vec<u8>> {
     let img = render(input);
     let mut bytes = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png).map_err(|e| Error::Invalid(format!("cannot encode the trajectory plot: {e}")))?;
+    img.write_to(
+        &mut std::io::Cursor::new(&mut bytes),
+        image::ImageFormat::Png,
+    )
+    .map_err(|e| Error::Invalid(format!("cannot encode the trajectory plot: {e}")))?;
     Ok(bytes)
 }
 
@@ -47,12 +51,19 @@ pub fn trajectory_png(input: &PlotInput) -> Result<Vec<u8>> {
 /// there is one).
 fn view_axes(points: &[DVec3]) -> (usize, usize) {
     let spread = |k: usize| {
-        let (lo, hi) = points.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| (lo.min(p[k]), hi.max(p[k])));
+        let (lo, hi) = points
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+                (lo.min(p[k]), hi.max(p[k]))
+            });
         hi - lo
     };
     let s = [spread(0), spread(1), spread(2)];
     // Ties (e.g. a straight line) prefer dropping y: the camera frame's down axis.
-    let drop = [1usize, 0, 2].into_iter().min_by(|&a, &b| s[a].total_cmp(&s[b])).unwrap_or(1);
+    let drop = [1usize, 0, 2]
+        .into_iter()
+        .min_by(|&a, &b| s[a].total_cmp(&s[b]))
+        .unwrap_or(1);
     match drop {
         0 => (2, 1),
         1 => (0, 2),
@@ -61,8 +72,14 @@ fn view_axes(points: &[DVec3]) -> (usize, usize) {
 }
 
 pub fn render(input: &PlotInput) -> RgbImage {
-    let mut c = Canvas { img: RgbImage::from_pixel(W, H, Rgb(WHITE)) };
-    let basis: Vec<DVec3> = input.ground_truth.filter(|g| !g.is_empty()).unwrap_or(input.estimate).to_vec();
+    let mut c = Canvas {
+        img: RgbImage::from_pixel(W, H, Rgb(WHITE)),
+    };
+    let basis: Vec<DVec3> = input
+        .ground_truth
+        .filter(|g| !g.is_empty())
+        .unwrap_or(input.estimate)
+        .to_vec();
     let (ax, ay) = view_axes(&basis);
     let names = ["x", "y", "z"];
     let proj = |p: &DVec3| [p[ax], p[ay]];
@@ -72,7 +89,15 @@ pub fn render(input: &PlotInput) -> RgbImage {
         .estimate
         .iter()
         .zip(input.covariances)
-        .map(|(p, s)| (proj(p), [[s.col(ax)[ax], s.col(ay)[ax]], [s.col(ax)[ay], s.col(ay)[ay]]]))
+        .map(|(p, s)| {
+            (
+                proj(p),
+                [
+                    [s.col(ax)[ax], s.col(ay)[ax]],
+                    [s.col(ax)[ay], s.col(ay)[ay]],
+                ],
+            )
+        })
         .filter(|(_, s)| s.iter().flatten().all(|v| v.is_finite()))
         .collect();
 
@@ -81,7 +106,12 @@ pub fn render(input: &PlotInput) -> RgbImage {
         c.text(note, 20, 36, 2, INK);
     }
     // Main panel: the top view, equal scale on both axes.
-    let panel = Rect { x0: 90.0, y0: 90.0, x1: 970.0, y1: 700.0 };
+    let panel = Rect {
+        x0: 90.0,
+        y0: 90.0,
+        x1: 970.0,
+        y1: 700.0,
+    };
     let mut pts: Vec<[f64; 2]> = gt.iter().chain(&est).copied().collect();
     for (m, s) in &ellipses {
         // Keep ellipses in view unless they dwarf the trajectory.
@@ -93,11 +123,19 @@ pub fn render(input: &PlotInput) -> RgbImage {
     }
     let traj_bounds = Bounds::of(gt.iter().chain(&est).copied());
     let mut b = Bounds::of(pts.iter().copied());
-    if b.span_x() > 3.0 * traj_bounds.span_x().max(traj_bounds.span_y()) || b.span_y() > 3.0 * traj_bounds.span_x().max(traj_bounds.span_y()) {
+    if b.span_x() > 3.0 * traj_bounds.span_x().max(traj_bounds.span_y())
+        || b.span_y() > 3.0 * traj_bounds.span_x().max(traj_bounds.span_y())
+    {
         b = traj_bounds;
     }
     let map = Map::equal(b.padded(0.05), panel);
-    c.axes(&map, panel, &format!("{} [{}]", names[ax], input.unit), &format!("{} [{}]", names[ay], input.unit), false);
+    c.axes(
+        &map,
+        panel,
+        &format!("{} [{}]", names[ax], input.unit),
+        &format!("{} [{}]", names[ay], input.unit),
+        false,
+    );
     let stride = (ellipses.len() / 40).max(1);
     for (i, (m, s)) in ellipses.iter().enumerate() {
         if i % stride == 0 || i + 1 == ellipses.len() {
@@ -119,12 +157,33 @@ pub fn render(input: &PlotInput) -> RgbImage {
     }
     entries.push((input.estimate_label.clone(), EST_COLOR, false));
     if !ellipses.is_empty() {
-        entries.push(("1-sigma position (propagated per-pair std)".to_string(), SIGMA_COLOR, true));
+        entries.push((
+            "1-sigma position (propagated per-pair std)".to_string(),
+            SIGMA_COLOR,
+            true,
+        ));
     }
-    let lw = entries.iter().map(|e| e.0.len() as f64 * 12.0).fold(0.0, f64::max) + 60.0;
+    let lw = entries
+        .iter()
+        .map(|e| e.0.len() as f64 * 12.0)
+        .fold(0.0, f64::max)
+        + 60.0;
     let (lx, ly) = (panel.x0 + 10.0, panel.y0 + 10.0);
-    c.fill_rect(lx, ly, lx + lw, ly + 12.0 + 22.0 * entries.len() as f64, WHITE, 0.85);
-    c.rect(lx, ly, lx + lw, ly + 12.0 + 22.0 * entries.len() as f64, [160, 160, 160]);
+    c.fill_rect(
+        lx,
+        ly,
+        lx + lw,
+        ly + 12.0 + 22.0 * entries.len() as f64,
+        WHITE,
+        0.85,
+    );
+    c.rect(
+        lx,
+        ly,
+        lx + lw,
+        ly + 12.0 + 22.0 * entries.len() as f64,
+        [160, 160, 160],
+    );
     for (i, (label, color, ring)) in entries.iter().enumerate() {
         let y = ly + 17.0 + 22.0 * i as f64;
         if *ring {
@@ -136,8 +195,18 @@ pub fn render(input: &PlotInput) -> RgbImage {
     }
 
     // Lower panel: per-pair translation std.
-    let lower = Rect { x0: 90.0, y0: 810.0, x1: 970.0, y1: 950.0 };
-    let series: Vec<[f64; 2]> = input.pair_std.iter().enumerate().map(|(i, s)| [i as f64, *s]).collect();
+    let lower = Rect {
+        x0: 90.0,
+        y0: 810.0,
+        x1: 970.0,
+        y1: 950.0,
+    };
+    let series: Vec<[f64; 2]> = input
+        .pair_std
+        .iter()
+        .enumerate()
+        .map(|(i, s)| [i as f64, *s])
+        .collect();
     let mut sb = Bounds::of(series.iter().copied().chain([[0.0, 0.0]]));
     if sb.y1 <= sb.y0 {
         sb.y1 = sb.y0 + 1.0;
@@ -147,7 +216,13 @@ pub fn render(input: &PlotInput) -> RgbImage {
     }
     sb.y1 += 0.05 * (sb.y1 - sb.y0);
     let smap = Map::stretch(sb, lower);
-    c.text("per-pair translation std (norm of the per-axis std)", lower.x0 as i32, lower.y0 as i32 - 46, 2, INK);
+    c.text(
+        "per-pair translation std (norm of the per-axis std)",
+        lower.x0 as i32,
+        lower.y0 as i32 - 46,
+        2,
+        INK,
+    );
     c.axes(&smap, lower, "pair", &format!("std [{}]", input.unit), true);
     if series.len() > 1 {
         c.polyline(&smap, &series, SIGMA_COLOR, 2.0, 1.0);
@@ -179,7 +254,12 @@ struct Bounds {
 
 impl Bounds {
     fn of(points: impl Iterator<Item = [f64; 2]>) -> Bounds {
-        let mut b = Bounds { x0: f64::INFINITY, y0: f64::INFINITY, x1: f64::NEG_INFINITY, y1: f64::NEG_INFINITY };
+        let mut b = Bounds {
+            x0: f64::INFINITY,
+            y0: f64::INFINITY,
+            x1: f64::NEG_INFINITY,
+            y1: f64::NEG_INFINITY,
+        };
         for p in points.filter(|p| p[0].is_finite() && p[1].is_finite()) {
             b.x0 = b.x0.min(p[0]);
             b.x1 = b.x1.max(p[0]);
@@ -187,7 +267,12 @@ impl Bounds {
             b.y1 = b.y1.max(p[1]);
         }
         if !b.x0.is_finite() {
-            b = Bounds { x0: -1.0, y0: -1.0, x1: 1.0, y1: 1.0 };
+            b = Bounds {
+                x0: -1.0,
+                y0: -1.0,
+                x1: 1.0,
+                y1: 1.0,
+            };
         }
         b
     }
@@ -200,7 +285,12 @@ impl Bounds {
     fn padded(&self, f: f64) -> Bounds {
         let s = self.span_x().max(self.span_y()).max(1e-9);
         let p = f * s;
-        Bounds { x0: self.x0 - p, y0: self.y0 - p, x1: self.x1 + p, y1: self.y1 + p }
+        Bounds {
+            x0: self.x0 - p,
+            y0: self.y0 - p,
+            x1: self.x1 + p,
+            y1: self.y1 + p,
+        }
     }
 }
 
@@ -219,12 +309,29 @@ impl Map {
         let s = ((r.x1 - r.x0) / b.span_x().max(1e-12)).min((r.y1 - r.y0) / b.span_y().max(1e-12));
         let (cx, cy) = ((b.x0 + b.x1) / 2.0, (b.y0 + b.y1) / 2.0);
         let (hx, hy) = ((r.x1 - r.x0) / (2.0 * s), (r.y1 - r.y0) / (2.0 * s));
-        let b = Bounds { x0: cx - hx, x1: cx + hx, y0: cy - hy, y1: cy + hy };
-        Map { sx: s, sy: s, ox: r.x0 - b.x0 * s, oy: r.y1 + b.y0 * s, b }
+        let b = Bounds {
+            x0: cx - hx,
+            x1: cx + hx,
+            y0: cy - hy,
+            y1: cy + hy,
+        };
+        Map {
+            sx: s,
+            sy: s,
+            ox: r.x0 - b.x0 * s,
+            oy: r.y1 + b.y0 * s,
+            b,
+        }
     }
     fn stretch(b: Bounds, r: Rect) -> Map {
         let (sx, sy) = ((r.x1 - r.x0) / b.span_x(), (r.y1 - r.y0) / b.span_y());
-        Map { sx, sy, ox: r.x0 - b.x0 * sx, oy: r.y1 + b.y0 * sy, b }
+        Map {
+            sx,
+            sy,
+            ox: r.x0 - b.x0 * sx,
+            oy: r.y1 + b.y0 * sy,
+            b,
+        }
     }
     fn to_px(&self, p: [f64; 2]) -> (f64, f64) {
         (self.ox + p[0] * self.sx, self.oy - p[1] * self.sy)
@@ -300,19 +407,39 @@ impl Canvas {
     }
 
     /// An anti-aliased segment of width `w`.
-    fn segment(&mut self, (x0, y0): (f64, f64), (x1, y1): (f64, f64), color: [u8; 3], w: f64, alpha: f64) {
-        if ![x0, y0, x1, y1].iter().all(|v| v.is_finite() && v.abs() < 1e6) {
+    fn segment(
+        &mut self,
+        (x0, y0): (f64, f64),
+        (x1, y1): (f64, f64),
+        color: [u8; 3],
+        w: f64,
+        alpha: f64,
+    ) {
+        if ![x0, y0, x1, y1]
+            .iter()
+            .all(|v| v.is_finite() && v.abs() < 1e6)
+        {
             return;
         }
         let r = w / 2.0 + 1.0;
-        let (minx, maxx) = ((x0.min(x1) - r).floor().max(0.0) as i64, (x0.max(x1) + r).ceil().min(W as f64) as i64);
-        let (miny, maxy) = ((y0.min(y1) - r).floor().max(0.0) as i64, (y0.max(y1) + r).ceil().min(H as f64) as i64);
+        let (minx, maxx) = (
+            (x0.min(x1) - r).floor().max(0.0) as i64,
+            (x0.max(x1) + r).ceil().min(W as f64) as i64,
+        );
+        let (miny, maxy) = (
+            (y0.min(y1) - r).floor().max(0.0) as i64,
+            (y0.max(y1) + r).ceil().min(H as f64) as i64,
+        );
         let (dx, dy) = (x1 - x0, y1 - y0);
         let len2 = dx * dx + dy * dy;
         for y in miny..maxy {
             for x in minx..maxx {
                 let (px, py) = (x as f64 + 0.5, y as f64 + 0.5);
-                let t = if len2 > 0.0 { (((px - x0) * dx + (py - y0) * dy) / len2).clamp(0.0, 1.0) } else { 0.0 };
+                let t = if len2 > 0.0 {
+                    (((px - x0) * dx + (py - y0) * dy) / len2).clamp(0.0, 1.0)
+                } else {
+                    0.0
+                };
                 let d = ((px - x0 - t * dx).powi(2) + (py - y0 - t * dy).powi(2)).sqrt();
                 let cover = (w / 2.0 + 0.5 - d).clamp(0.0, 1.0);
                 if cover > 0.0 {
@@ -351,7 +478,10 @@ impl Canvas {
             .map(|i| {
                 let t = std::f64::consts::TAU * i as f64 / n as f64;
                 let (u, v) = (r1 * t.cos(), r2 * t.sin());
-                [m[0] + u * th.cos() - v * th.sin(), m[1] + u * th.sin() + v * th.cos()]
+                [
+                    m[0] + u * th.cos() - v * th.sin(),
+                    m[1] + u * th.sin() + v * th.cos(),
+                ]
             })
             .collect();
         self.polyline(map, &pts, color, 1.2, alpha);
@@ -360,8 +490,17 @@ impl Canvas {
     fn ellipse_px(&mut self, cx: f64, cy: f64, rx: f64, ry: f64, color: [u8; 3], alpha: f64) {
         let n = 32;
         for i in 0..n {
-            let (t0, t1) = (std::f64::consts::TAU * i as f64 / n as f64, std::f64::consts::TAU * (i + 1) as f64 / n as f64);
-            self.segment((cx + rx * t0.cos(), cy + ry * t0.sin()), (cx + rx * t1.cos(), cy + ry * t1.sin()), color, 1.2, alpha);
+            let (t0, t1) = (
+                std::f64::consts::TAU * i as f64 / n as f64,
+                std::f64::consts::TAU * (i + 1) as f64 / n as f64,
+            );
+            self.segment(
+                (cx + rx * t0.cos(), cy + ry * t0.sin()),
+                (cx + rx * t1.cos(), cy + ry * t1.sin()),
+                color,
+                1.2,
+                alpha,
+            );
         }
     }
 
@@ -374,7 +513,12 @@ impl Canvas {
     }
 
     fn rect(&mut self, x0: f64, y0: f64, x1: f64, y1: f64, color: [u8; 3]) {
-        for (a, b, c, d) in [(x0, y0, x1, y0), (x1, y0, x1, y1), (x1, y1, x0, y1), (x0, y1, x0, y0)] {
+        for (a, b, c, d) in [
+            (x0, y0, x1, y0),
+            (x1, y0, x1, y1),
+            (x1, y1, x0, y1),
+            (x0, y1, x0, y0),
+        ] {
             self.segment((a, b), (c, d), color, 1.0, 1.0);
         }
     }
@@ -383,14 +527,23 @@ impl Canvas {
     fn text(&mut self, s: &str, x: i32, y: i32, scale: i32, color: [u8; 3]) {
         for (i, ch) in s.chars().enumerate() {
             let code = ch as u32;
-            let glyph = if (32..127).contains(&code) { FONT[(code - 32) as usize] } else { FONT[('?' as u32 - 32) as usize] };
+            let glyph = if (32..127).contains(&code) {
+                FONT[(code - 32) as usize]
+            } else {
+                FONT[('?' as u32 - 32) as usize]
+            };
             let gx = x + i as i32 * 6 * scale;
             for (row, bits) in glyph.iter().enumerate() {
                 for col in 0..5 {
                     if bits & (0x10 >> col) != 0 {
                         for dy in 0..scale {
                             for dx in 0..scale {
-                                self.blend((gx + col * scale + dx) as i64, (y + row as i32 * scale + dy) as i64, color, 1.0);
+                                self.blend(
+                                    (gx + col * scale + dx) as i64,
+                                    (y + row as i32 * scale + dy) as i64,
+                                    color,
+                                    1.0,
+                                );
                             }
                         }
                     }
@@ -407,25 +560,48 @@ impl Canvas {
     /// the tick labels, if any); `x_integer` keeps x ticks on whole numbers.
     fn axes(&mut self, map: &Map, r: Rect, xlabel: &str, ylabel: &str, x_integer: bool) {
         let b = map.b;
-        let (xs, sx, ex) = ticks(b.x0, b.x1, ((r.x1 - r.x0) / 110.0).clamp(2.0, 10.0), x_integer);
+        let (xs, sx, ex) = ticks(
+            b.x0,
+            b.x1,
+            ((r.x1 - r.x0) / 110.0).clamp(2.0, 10.0),
+            x_integer,
+        );
         let (ys, sy, ey) = ticks(b.y0, b.y1, ((r.y1 - r.y0) / 50.0).clamp(2.0, 10.0), false);
         for v in xs {
             let (px, _) = map.to_px([v, 0.0]);
             self.segment((px, r.y0), (px, r.y1), GRID, 1.0, 1.0);
             self.segment((px, r.y1), (px, r.y1 + 6.0), INK, 1.0, 1.0);
             let label = tick_label(v, sx, ex);
-            self.text(&label, px as i32 - Self::text_width(&label, 2) / 2, r.y1 as i32 + 10, 2, INK);
+            self.text(
+                &label,
+                px as i32 - Self::text_width(&label, 2) / 2,
+                r.y1 as i32 + 10,
+                2,
+                INK,
+            );
         }
         for v in ys {
             let (_, py) = map.to_px([0.0, v]);
             self.segment((r.x0, py), (r.x1, py), GRID, 1.0, 1.0);
             self.segment((r.x0 - 6.0, py), (r.x0, py), INK, 1.0, 1.0);
             let label = tick_label(v, sy, ey);
-            self.text(&label, r.x0 as i32 - 10 - Self::text_width(&label, 2), py as i32 - 7, 2, INK);
+            self.text(
+                &label,
+                r.x0 as i32 - 10 - Self::text_width(&label, 2),
+                py as i32 - 7,
+                2,
+                INK,
+            );
         }
         self.rect(r.x0, r.y0, r.x1, r.y1, INK);
         let xlabel = with_exp(xlabel, ex);
-        self.text(&xlabel, ((r.x0 + r.x1) / 2.0) as i32 - Self::text_width(&xlabel, 2) / 2, r.y1 as i32 + 30, 2, INK);
+        self.text(
+            &xlabel,
+            ((r.x0 + r.x1) / 2.0) as i32 - Self::text_width(&xlabel, 2) / 2,
+            r.y1 as i32 + 30,
+            2,
+            INK,
+        );
         self.text(&with_exp(ylabel, ey), 8, r.y0 as i32 - 22, 2, INK);
     }
 }

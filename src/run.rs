@@ -88,7 +88,12 @@ pub fn skipped_csv(skipped: &[Skipped]) -> String {
     }
     let mut out = String::from("frame,path,reason\n");
     for s in skipped {
-        out.push_str(&format!("{},{},{}\n", s.frame, field(&s.path.display().to_string()), field(&s.reason)));
+        out.push_str(&format!(
+            "{},{},{}\n",
+            s.frame,
+            field(&s.path.display().to_string()),
+            field(&s.reason)
+        ));
     }
     out
 }
@@ -104,13 +109,28 @@ fn reason(e: &Error) -> String {
 
 /// Lists the frames, camera and ground truth of a run, checking what can be checked without
 /// decoding images.
-pub fn load_sequence(source: &Source, intrinsics: Option<Intrinsics>, gt: &GroundTruthChoice, frames: FrameRange) -> Result<Sequence> {
+pub fn load_sequence(
+    source: &Source,
+    intrinsics: Option<Intrinsics>,
+    gt: &GroundTruthChoice,
+    frames: FrameRange,
+) -> Result<Sequence> {
     let mut seq = match source {
         Source::Images(dir) => {
-            let k = intrinsics.ok_or_else(|| Error::Invalid("--images needs the camera: --calib FILE or --intrinsics fx,fy,cx,cy".into()))?;
+            let k = intrinsics.ok_or_else(|| {
+                Error::Invalid(
+                    "--images needs the camera: --calib FILE or --intrinsics fx,fy,cx,cy".into(),
+                )
+            })?;
             dataset::images(dir, k, frames)?
         }
-        Source::Dataset(kind, path) => dataset::load(*kind, path, intrinsics, *gt == GroundTruthChoice::Dataset, frames)?,
+        Source::Dataset(kind, path) => dataset::load(
+            *kind,
+            path,
+            intrinsics,
+            *gt == GroundTruthChoice::Dataset,
+            frames,
+        )?,
     };
     match gt {
         GroundTruthChoice::Dataset => {}
@@ -118,7 +138,11 @@ pub fn load_sequence(source: &Source, intrinsics: Option<Intrinsics>, gt: &Groun
         GroundTruthChoice::File(p) => seq.gt = Some(dataset::ground_truth_file(p, &seq)?),
     }
     if seq.frames.len() < 2 {
-        return Err(Error::Invalid(format!("{}: {} frame(s): at least 2 are needed", seq.name, seq.frames.len())));
+        return Err(Error::Invalid(format!(
+            "{}: {} frame(s): at least 2 are needed",
+            seq.name,
+            seq.frames.len()
+        )));
     }
     Ok(seq)
 }
@@ -140,20 +164,28 @@ pub fn check_images(frames: &[Frame]) -> Result<(u32, u32)> {
             _ => {}
         }
     }
-    first.map(|(w, h, _)| (w, h)).ok_or_else(|| Error::Invalid("no frames".into()))
+    first
+        .map(|(w, h, _)| (w, h))
+        .ok_or_else(|| Error::Invalid("no frames".into()))
 }
 
 /// The size in the header of frame `i`.
 fn image_size(path: &Path, i: usize) -> Result<(u32, u32)> {
     if std::fs::metadata(path).is_ok_and(|m| m.len() == 0) {
-        return Err(Error::Image { path: path.to_path_buf(), msg: format!("frame {i}: empty file (0 bytes)") });
+        return Err(Error::Image {
+            path: path.to_path_buf(),
+            msg: format!("frame {i}: empty file (0 bytes)"),
+        });
     }
     image::ImageReader::open(path)
         .map_err(|e| Error::io(path, e))?
         .with_guessed_format()
         .map_err(|e| Error::io(path, e))?
         .into_dimensions()
-        .map_err(|e| Error::Image { path: path.to_path_buf(), msg: format!("frame {i}: cannot read the image header: {e}") })
+        .map_err(|e| Error::Image {
+            path: path.to_path_buf(),
+            msg: format!("frame {i}: cannot read the image header: {e}"),
+        })
 }
 
 /// [`check_images`] for `--skip-bad-frames`: frames whose header cannot be read, or whose size
@@ -172,12 +204,19 @@ pub fn check_images_skipping(frames: &[Frame], first: usize) -> Result<((u32, u3
             (Ok(d), Some((w, h, j))) if d != (w, h) => format!("frame {i} is {}x{}, but frame {j} is {w}x{h}: all images of a sequence must have one size", d.0, d.1),
             (Ok(_), Some(_)) => continue,
         };
-        skipped.push(Skipped { frame: first + i, path: f.path.clone(), reason: bad });
+        skipped.push(Skipped {
+            frame: first + i,
+            path: f.path.clone(),
+            reason: bad,
+        });
     }
     let good = frames.len() - skipped.len();
     match size {
         Some((w, h, _)) if good >= 2 => Ok(((w, h), skipped)),
-        _ => Err(Error::Invalid(format!("{good} of {} frames can be read: at least 2 are needed (with --skip-bad-frames)", frames.len()))),
+        _ => Err(Error::Invalid(format!(
+            "{good} of {} frames can be read: at least 2 are needed (with --skip-bad-frames)",
+            frames.len()
+        ))),
     }
 }
 
@@ -185,7 +224,10 @@ pub fn check_images_skipping(frames: &[Frame], first: usize) -> Result<((u32, u3
 /// decoder would fill the missing part with grey).
 pub fn load_frame(path: &Path) -> Result<Image> {
     let bytes = crate::io::read_file(path, crate::io::MAX_IMAGE_BYTES, "an image file")?;
-    decode_frame(&bytes).map_err(|msg| Error::Image { path: path.to_path_buf(), msg })
+    decode_frame(&bytes).map_err(|msg| Error::Image {
+        path: path.to_path_buf(),
+        msg,
+    })
 }
 
 /// [`load_frame`] on bytes: the error says why.
@@ -202,7 +244,10 @@ pub fn decode_frame(bytes: &[u8]) -> std::result::Result<Image, String> {
 fn at_frame(e: Error, i: usize, path: &Path) -> Error {
     match e {
         Error::Gpu(m) => Error::Gpu(format!("frame {i} ({}): {m}", path.display())),
-        Error::Image { path, msg } if !msg.starts_with("frame ") => Error::Image { path, msg: format!("frame {i}: {msg}") },
+        Error::Image { path, msg } if !msg.starts_with("frame ") => Error::Image {
+            path,
+            msg: format!("frame {i}: {msg}"),
+        },
         Error::Image { .. } | Error::Io { .. } => e,
         other => Error::Invalid(format!("frame {i} ({}): {other}", path.display())),
     }
@@ -220,27 +265,47 @@ pub struct ProgressBar {
 
 impl ProgressBar {
     pub fn new(total: usize) -> Self {
-        ProgressBar { total, first: None, enabled: std::io::stderr().is_terminal(), last: None }
+        ProgressBar {
+            total,
+            first: None,
+            enabled: std::io::stderr().is_terminal(),
+            last: None,
+        }
     }
 
     /// The line for `done` of `total` frames, `rate` frames per second when known.
     pub fn line(done: usize, total: usize, rate: Option<f64>) -> String {
         let width = 30;
-        let filled = (width * done).checked_div(total).unwrap_or(width).min(width);
+        let filled = (width * done)
+            .checked_div(total)
+            .unwrap_or(width)
+            .min(width);
         let (fps, eta) = match rate.filter(|r| *r > 0.0 && r.is_finite()) {
             Some(r) => {
                 let left = (total - done.min(total)) as f64 / r;
-                (format!("{r:.2} fps"), format!("{}:{:02} left", left as u64 / 60, left as u64 % 60))
+                (
+                    format!("{r:.2} fps"),
+                    format!("{}:{:02} left", left as u64 / 60, left as u64 % 60),
+                )
             }
             None => ("-- fps".into(), "--:-- left".into()),
         };
-        format!("[{}{}] {done}/{total} frames  {fps}  {eta}", "#".repeat(filled), ".".repeat(width - filled))
+        format!(
+            "[{}{}] {done}/{total} frames  {fps}  {eta}",
+            "#".repeat(filled),
+            ".".repeat(width - filled)
+        )
     }
 
     pub fn update(&mut self, done: usize) {
         let now = Instant::now();
         let (d0, t0) = *self.first.get_or_insert((done, now));
-        if !self.enabled || (done < self.total && self.last.is_some_and(|l| now.duration_since(l).as_millis() < 100)) {
+        if !self.enabled
+            || (done < self.total
+                && self
+                    .last
+                    .is_some_and(|l| now.duration_since(l).as_millis() < 100))
+        {
             return;
         }
         self.last = Some(now);
@@ -280,13 +345,26 @@ pub enum Event {
 /// Runs `posefm run`: loads and checks everything, streams the frames through the engine,
 /// writes the outputs into `opts.out`, reporting notes and progress through `events`.
 pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummary> {
-    let seq = load_sequence(&opts.source, opts.intrinsics, &opts.ground_truth, opts.frames)?;
+    let seq = load_sequence(
+        &opts.source,
+        opts.intrinsics,
+        &opts.ground_truth,
+        opts.frames,
+    )?;
     for n in &seq.notes {
         events(Event::Note(n.clone()));
     }
-    let (size, mut skipped) = if opts.skip_bad_frames { check_images_skipping(&seq.frames, seq.first)? } else { (check_images(&seq.frames)?, Vec::new()) };
+    let (size, mut skipped) = if opts.skip_bad_frames {
+        check_images_skipping(&seq.frames, seq.first)?
+    } else {
+        (check_images(&seq.frames)?, Vec::new())
+    };
     for s in &skipped {
-        events(Event::Note(format!("skipped {}: {}", s.path.display(), s.reason)));
+        events(Event::Note(format!(
+            "skipped {}: {}",
+            s.path.display(),
+            s.reason
+        )));
     }
     opts.sampler.validate()?;
     check_writable_dir(&opts.out, "output folder")?;
@@ -298,7 +376,11 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
     if weights.variant == Variant::FlowOnly {
         return Err(Error::Weights { path: opts.weights.clone(), msg: "holds only flowNet.*: `posefm run` needs PoseFM (poseNet.*) or TartanVO (flowPoseNet.*) weights".into() });
     }
-    let engine = Engine::new(Ctx::new(opts.adapter.as_deref())?, &weights, opts.sampler.clone())?;
+    let engine = Engine::new(
+        Ctx::new(opts.adapter.as_deref())?,
+        &weights,
+        opts.sampler.clone(),
+    )?;
     drop(weights);
     let device = engine.ctx.gpu.describe();
     let mut odometry = engine.odometry(seq.intrinsics);
@@ -310,7 +392,9 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
     let mut stopped: Option<Error> = None;
     let interrupted = || opts.stop.as_ref().is_some_and(|s| s.load(Ordering::SeqCst));
     let mut header_bad = vec![false; n];
-    skipped.iter().for_each(|s| header_bad[s.frame - seq.first] = true);
+    skipped
+        .iter()
+        .for_each(|s| header_bad[s.frame - seq.first] = true);
     for (i, frame) in seq.frames.iter().enumerate() {
         if header_bad[i] {
             continue;
@@ -321,14 +405,28 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
         }
         let img = match load_frame(&frame.path) {
             Ok(img) if (img.width, img.height) == size => Ok(img),
-            Ok(img) => Err(Error::Image { path: frame.path.clone(), msg: format!("frame {i} decodes to {}x{}, but its header says {}x{}", img.width, img.height, size.0, size.1) }),
+            Ok(img) => Err(Error::Image {
+                path: frame.path.clone(),
+                msg: format!(
+                    "frame {i} decodes to {}x{}, but its header says {}x{}",
+                    img.width, img.height, size.0, size.1
+                ),
+            }),
             Err(e) => Err(e),
         };
         let img = match img {
             Ok(img) => img,
             Err(e) if opts.skip_bad_frames => {
-                let s = Skipped { frame: seq.first + i, path: frame.path.clone(), reason: reason(&at_frame(e, i, &frame.path)) };
-                events(Event::Note(format!("skipped {}: {}", s.path.display(), s.reason)));
+                let s = Skipped {
+                    frame: seq.first + i,
+                    path: frame.path.clone(),
+                    reason: reason(&at_frame(e, i, &frame.path)),
+                };
+                events(Event::Note(format!(
+                    "skipped {}: {}",
+                    s.path.display(),
+                    s.reason
+                )));
                 skipped.push(s);
                 continue;
             }
@@ -343,7 +441,12 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
                 if let Some(m) = motion {
                     motions.push(m);
                     if opts.save_flow {
-                        let saved = odometry.last_flow().and_then(|flow| write_atomic(&flow_dir.join(format!("{:06}.flo", motions.len() - 1)), &flow.to_flo()));
+                        let saved = odometry.last_flow().and_then(|flow| {
+                            write_atomic(
+                                &flow_dir.join(format!("{:06}.flo", motions.len() - 1)),
+                                &flow.to_flo(),
+                            )
+                        });
                         if let Err(e) = saved {
                             stopped = Some(at_frame(e, i, &frame.path));
                             break;
@@ -356,7 +459,10 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
                 break;
             }
         }
-        events(Event::Progress { done: i + 1, total: n });
+        events(Event::Progress {
+            done: i + 1,
+            total: n,
+        });
     }
     let seconds = start.elapsed().as_secs_f64();
     skipped.sort_by_key(|s| s.frame);
@@ -368,15 +474,25 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
     // The outputs of the frames done, also when the run stopped early.
     let stop_error = |cause: Error, outputs: String| match cause {
         Error::Interrupted(_) => Error::Interrupted(outputs),
-        cause => Error::Stopped { cause: Box::new(cause), outputs },
+        cause => Error::Stopped {
+            cause: Box::new(cause),
+            outputs,
+        },
     };
     if motions.is_empty() {
-        let cause = stopped.unwrap_or_else(|| Error::Invalid("fewer than 2 frames could be read".into()));
-        return Err(stop_error(cause, "no pair of frames was finished: no outputs written".into()));
+        let cause =
+            stopped.unwrap_or_else(|| Error::Invalid("fewer than 2 frames could be read".into()));
+        return Err(stop_error(
+            cause,
+            "no pair of frames was finished: no outputs written".into(),
+        ));
     }
     let all = seq.timestamps();
     let timestamps = done.iter().map(|&i| all[i]).collect();
-    let gt = seq.gt.as_ref().map(|g| done.iter().map(|&i| g.poses[i]).collect());
+    let gt = seq
+        .gt
+        .as_ref()
+        .map(|g| done.iter().map(|&i| g.poses[i]).collect());
     let results = Results::from_parts(seq.name.clone(), timestamps, motions, gt)?;
     let written = (|| {
         let mut files = results.write(&opts.out)?;
@@ -408,12 +524,26 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
             return Err(stop_error(cause, outputs));
         }
         (Err(e), None) => return Err(e),
-        (Err(e), Some(cause)) => return Err(stop_error(cause, format!("the outputs could not be written either: {e}"))),
+        (Err(e), Some(cause)) => {
+            return Err(stop_error(
+                cause,
+                format!("the outputs could not be written either: {e}"),
+            ))
+        }
     };
     if let Some(e) = &results.metrics_error {
-        return Err(Error::Invalid(format!("{}: outputs written, but no metrics: {e}", opts.out.display())));
+        return Err(Error::Invalid(format!(
+            "{}: outputs written, but no metrics: {e}",
+            opts.out.display()
+        )));
     }
-    Ok(RunSummary { results, files, seconds, device, skipped })
+    Ok(RunSummary {
+        results,
+        files,
+        seconds,
+        device,
+        skipped,
+    })
 }
 
 /// Removes an output file an earlier run left that this run does not write.
@@ -444,19 +574,42 @@ pub struct Results {
 impl Results {
     /// From a sequence (timestamps, ground truth) and its motions (one per pair).
     pub fn new(seq: &Sequence, motions: Vec<Motion>) -> Result<Self> {
-        Self::from_parts(seq.name.clone(), seq.timestamps(), motions, seq.gt.as_ref().map(|g| g.poses.clone()))
+        Self::from_parts(
+            seq.name.clone(),
+            seq.timestamps(),
+            motions,
+            seq.gt.as_ref().map(|g| g.poses.clone()),
+        )
     }
 
-    pub fn from_parts(name: String, timestamps: Vec<f64>, motions: Vec<Motion>, ground_truth: Option<Vec<Pose>>) -> Result<Self> {
+    pub fn from_parts(
+        name: String,
+        timestamps: Vec<f64>,
+        motions: Vec<Motion>,
+        ground_truth: Option<Vec<Pose>>,
+    ) -> Result<Self> {
         if timestamps.len() != motions.len() + 1 {
-            return Err(Error::Invalid(format!("{} timestamps for {} motions: expected one more timestamp than motions", timestamps.len(), motions.len())));
+            return Err(Error::Invalid(format!(
+                "{} timestamps for {} motions: expected one more timestamp than motions",
+                timestamps.len(),
+                motions.len()
+            )));
         }
         if let Some(gt) = &ground_truth {
             if gt.len() != timestamps.len() {
-                return Err(Error::Invalid(format!("{} ground-truth poses for {} frames", gt.len(), timestamps.len())));
+                return Err(Error::Invalid(format!(
+                    "{} ground-truth poses for {} frames",
+                    gt.len(),
+                    timestamps.len()
+                )));
             }
         }
-        let scaled: Option<Vec<Motion>> = ground_truth.as_ref().map(|gt| gt.windows(2).zip(&motions).map(|(g, m)| m.scaled_to(g[0].inverse().compose(&g[1]).t.length())).collect());
+        let scaled: Option<Vec<Motion>> = ground_truth.as_ref().map(|gt| {
+            gt.windows(2)
+                .zip(&motions)
+                .map(|(g, m)| m.scaled_to(g[0].inverse().compose(&g[1]).t.length()))
+                .collect()
+        });
         let mut trajectory = Trajectory::new();
         for m in scaled.as_ref().unwrap_or(&motions) {
             trajectory.push(&m.mean);
@@ -469,7 +622,16 @@ impl Results {
             },
             None => (None, None),
         };
-        Ok(Results { name, timestamps, motions, scaled, poses, ground_truth, metrics, metrics_error })
+        Ok(Results {
+            name,
+            timestamps,
+            motions,
+            scaled,
+            poses,
+            ground_truth,
+            metrics,
+            metrics_error,
+        })
     }
 
     /// The motions the trajectory was composed from.
@@ -479,9 +641,16 @@ impl Results {
 
     /// `motions.csv`: per pair, the mean and std of the samples (NED, before scale alignment).
     pub fn motions_csv(&self) -> String {
-        let mut s = String::from("pair,t0,t1,tx,ty,tz,rx,ry,rz,std_tx,std_ty,std_tz,std_rx,std_ry,std_rz\n");
+        let mut s = String::from(
+            "pair,t0,t1,tx,ty,tz,rx,ry,rz,std_tx,std_ty,std_tz,std_rx,std_ry,std_rz\n",
+        );
         for (i, m) in self.motions.iter().enumerate() {
-            let vals: Vec<String> = [self.timestamps[i], self.timestamps[i + 1]].iter().chain(&m.mean).chain(&m.std).map(|v| fmt_f64(*v)).collect();
+            let vals: Vec<String> = [self.timestamps[i], self.timestamps[i + 1]]
+                .iter()
+                .chain(&m.mean)
+                .chain(&m.std)
+                .map(|v| fmt_f64(*v))
+                .collect();
             s.push_str(&format!("{i},{}\n", vals.join(",")));
         }
         s
@@ -517,18 +686,36 @@ impl Results {
     /// independent): with error state (rotation, position) in the world frame,
     /// d_theta' = d_theta + R_n d_r and d_p' = d_p - [R_n t_n]x d_theta + R_n d_t.
     pub fn position_covariances(&self) -> Vec<DMat3> {
-        let m = DMat3::from_cols(DVec3::new(0.0, 0.0, 1.0), DVec3::new(1.0, 0.0, 0.0), DVec3::new(0.0, 1.0, 0.0));
+        let m = DMat3::from_cols(
+            DVec3::new(0.0, 0.0, 1.0),
+            DVec3::new(1.0, 0.0, 0.0),
+            DVec3::new(0.0, 1.0, 0.0),
+        );
         let (mut a, mut b, mut c) = (DMat3::ZERO, DMat3::ZERO, DMat3::ZERO); // cov(theta), cov(theta, p), cov(p)
         let mut out = vec![c];
         for (motion, pose) in self.used_motions().iter().zip(&self.poses) {
             let r = pose.r;
             let t_cam = m * DVec3::new(motion.mean[0], motion.mean[1], motion.mean[2]);
-            let q_t = m * DMat3::from_diagonal(DVec3::new(motion.std[0], motion.std[1], motion.std[2]).powf(2.0)) * m.transpose();
-            let q_r = m * DMat3::from_diagonal(DVec3::new(motion.std[3], motion.std[4], motion.std[5]).powf(2.0)) * m.transpose();
+            let q_t =
+                m * DMat3::from_diagonal(
+                    DVec3::new(motion.std[0], motion.std[1], motion.std[2]).powf(2.0),
+                ) * m.transpose();
+            let q_r =
+                m * DMat3::from_diagonal(
+                    DVec3::new(motion.std[3], motion.std[4], motion.std[5]).powf(2.0),
+                ) * m.transpose();
             let av = r * t_cam;
-            let k = -DMat3::from_cols(DVec3::new(0.0, av.z, -av.y), DVec3::new(-av.z, 0.0, av.x), DVec3::new(av.y, -av.x, 0.0));
+            let k = -DMat3::from_cols(
+                DVec3::new(0.0, av.z, -av.y),
+                DVec3::new(-av.z, 0.0, av.x),
+                DVec3::new(av.y, -av.x, 0.0),
+            );
             let b_new = a * k.transpose() + b;
-            c = k * a * k.transpose() + k * b + b.transpose() * k.transpose() + c + r * q_t * r.transpose();
+            c = k * a * k.transpose()
+                + k * b
+                + b.transpose() * k.transpose()
+                + c
+                + r * q_t * r.transpose();
             b = b_new;
             a += r * q_r * r.transpose();
             out.push(c);
@@ -544,21 +731,48 @@ impl Results {
             Some(m) => {
                 let s = m.alignment;
                 let rot = s.r * s.c;
-                (self.poses.iter().map(|p| s.apply_point(p.t)).collect(), covs.iter().map(|c| rot * *c * rot.transpose()).collect())
+                (
+                    self.poses.iter().map(|p| s.apply_point(p.t)).collect(),
+                    covs.iter().map(|c| rot * *c * rot.transpose()).collect(),
+                )
             }
             None => (self.poses.iter().map(|p| p.t).collect(), covs),
         };
-        let gt: Option<Vec<DVec3>> = self.ground_truth.as_ref().map(|g| g.iter().map(|p| p.t).collect());
-        let pair_std: Vec<f64> = self.used_motions().iter().map(|m| (m.std[0].powi(2) + m.std[1].powi(2) + m.std[2].powi(2)).sqrt()).collect();
-        let note = self.metrics.as_ref().map(|m| format!("ATE rmse {:.4} m (Sim(3), scale {:.4})   RPE rmse {:.4} m, {:.4} deg", m.ate.rmse, m.alignment.c, m.rpe_trans.rmse, m.rpe_rot_deg.rmse));
+        let gt: Option<Vec<DVec3>> = self
+            .ground_truth
+            .as_ref()
+            .map(|g| g.iter().map(|p| p.t).collect());
+        let pair_std: Vec<f64> = self
+            .used_motions()
+            .iter()
+            .map(|m| (m.std[0].powi(2) + m.std[1].powi(2) + m.std[2].powi(2)).sqrt())
+            .collect();
+        let note = self.metrics.as_ref().map(|m| {
+            format!(
+                "ATE rmse {:.4} m (Sim(3), scale {:.4})   RPE rmse {:.4} m, {:.4} deg",
+                m.ate.rmse, m.alignment.c, m.rpe_trans.rmse, m.rpe_rot_deg.rmse
+            )
+        });
         let input = PlotInput {
-            title: format!("posefm: {} ({} frames), top view", self.name, self.timestamps.len()),
+            title: format!(
+                "posefm: {} ({} frames), top view",
+                self.name,
+                self.timestamps.len()
+            ),
             ground_truth: gt.as_deref(),
             estimate: &est,
-            estimate_label: if self.metrics.is_some() { "estimate (ground-truth scale, Sim(3)-aligned)".into() } else { "estimate".into() },
+            estimate_label: if self.metrics.is_some() {
+                "estimate (ground-truth scale, Sim(3)-aligned)".into()
+            } else {
+                "estimate".into()
+            },
             covariances: &covs,
             pair_std: &pair_std,
-            unit: if self.ground_truth.is_some() { "m".into() } else { "model units".into() },
+            unit: if self.ground_truth.is_some() {
+                "m".into()
+            } else {
+                "model units".into()
+            },
             note,
         };
         plot::trajectory_png(&input)
@@ -596,16 +810,28 @@ pub fn parse_samples_csv(text: &str, origin: &str) -> Result<Vec<Motion>> {
             continue;
         }
         let f: Vec<&str> = line.split(',').collect();
-        let bad = || Error::Invalid(format!("{origin}:{}: expected pair,sample,tx,ty,tz,rx,ry,rz", i + 1));
+        let bad = || {
+            Error::Invalid(format!(
+                "{origin}:{}: expected pair,sample,tx,ty,tz,rx,ry,rz",
+                i + 1
+            ))
+        };
         if f.len() != 8 {
             return Err(bad());
         }
         let pair: usize = f[0].parse().map_err(|_| bad())?;
-        let v: Vec<f64> = f[2..].iter().map(|s| s.parse::<f64>()).collect::<std::result::Result<_, _>>().map_err(|_| bad())?;
+        let v: Vec<f64> = f[2..]
+            .iter()
+            .map(|s| s.parse::<f64>())
+            .collect::<std::result::Result<_, _>>()
+            .map_err(|_| bad())?;
         if pair == pairs.len() {
             pairs.push(Vec::new());
         } else if pair + 1 != pairs.len() {
-            return Err(Error::Invalid(format!("{origin}:{}: pair {pair} out of order", i + 1)));
+            return Err(Error::Invalid(format!(
+                "{origin}:{}: pair {pair} out of order",
+                i + 1
+            )));
         }
         pairs[pair].push([v[0], v[1], v[2], v[3], v[4], v[5]]);
     }
@@ -617,12 +843,17 @@ mod tests {
     use super::*;
 
     fn motion(t: [f64; 3], r: [f64; 3]) -> Motion {
-        Motion::from_samples(vec![[t[0] * 0.9, t[1], t[2], r[0], r[1], r[2]], [t[0] * 1.1, t[1] + 0.01, t[2], r[0], r[1], r[2] + 0.001]])
+        Motion::from_samples(vec![
+            [t[0] * 0.9, t[1], t[2], r[0], r[1], r[2]],
+            [t[0] * 1.1, t[1] + 0.01, t[2], r[0], r[1], r[2] + 0.001],
+        ])
     }
 
     #[test]
     fn results_scale_alignment_and_files() {
-        let motions: Vec<Motion> = (0..5).map(|i| motion([1.0, 0.05 * i as f64, 0.0], [0.0, 0.0, 0.1])).collect();
+        let motions: Vec<Motion> = (0..5)
+            .map(|i| motion([1.0, 0.05 * i as f64, 0.0], [0.0, 0.0, 0.1]))
+            .collect();
         // Ground truth: the same path at twice the scale in the camera frame.
         let mut t = Trajectory::new();
         for m in &motions {
@@ -631,11 +862,20 @@ mod tests {
             t.push(&x);
         }
         let gt = t.camera();
-        let r = Results::from_parts("s".into(), (0..6).map(|i| i as f64 * 0.1).collect(), motions.clone(), Some(gt.clone())).unwrap();
+        let r = Results::from_parts(
+            "s".into(),
+            (0..6).map(|i| i as f64 * 0.1).collect(),
+            motions.clone(),
+            Some(gt.clone()),
+        )
+        .unwrap();
         let m = r.metrics.as_ref().unwrap();
         assert!(m.ate.rmse < 0.05, "{}", m.ate.rmse);
         for (g, p) in gt.windows(2).zip(r.poses.windows(2)) {
-            let (a, b) = (g[0].inverse().compose(&g[1]).t.length(), p[0].inverse().compose(&p[1]).t.length());
+            let (a, b) = (
+                g[0].inverse().compose(&g[1]).t.length(),
+                p[0].inverse().compose(&p[1]).t.length(),
+            );
             assert!((a - b).abs() < 0.05 * a, "{a} {b}");
         }
         let csv = r.motions_csv();
@@ -651,7 +891,13 @@ mod tests {
 
     #[test]
     fn progress_line() {
-        assert_eq!(ProgressBar::line(5, 10, Some(2.5)), "[###############...............] 5/10 frames  2.50 fps  0:02 left");
-        assert_eq!(ProgressBar::line(1, 10, None), "[###...........................] 1/10 frames  -- fps  --:-- left");
+        assert_eq!(
+            ProgressBar::line(5, 10, Some(2.5)),
+            "[###############...............] 5/10 frames  2.50 fps  0:02 left"
+        );
+        assert_eq!(
+            ProgressBar::line(1, 10, None),
+            "[###...........................] 1/10 frames  -- fps  --:-- left"
+        );
     }
 }

@@ -26,7 +26,9 @@ impl SplitMix64 {
 }
 
 fn fnv1a64(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, b| (h ^ *b as u64).wrapping_mul(0x100_0000_01b3))
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ *b as u64).wrapping_mul(0x100_0000_01b3)
+    })
 }
 
 /// Fan-in-scaled uniform values for one tensor: weights sqrt(gain / fan_in), biases 0.1.
@@ -41,7 +43,11 @@ pub fn synth_tensor(seed: u64, name: &str, shape: &[usize]) -> Vec<f32> {
             4 => shape[1] * shape[2] * shape[3],
             _ => shape[1],
         };
-        let gain = if name.ends_with(".0.weight") { 6.0 } else { 3.0 };
+        let gain = if name.ends_with(".0.weight") {
+            6.0
+        } else {
+            3.0
+        };
         (gain / fan_in as f64).sqrt() as f32
     };
     (0..n).map(|_| rng.uniform() * scale).collect()

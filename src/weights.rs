@@ -31,8 +31,16 @@ pub struct Weights {
 }
 
 impl Weights {
-    pub(crate) fn from_tensors(variant: Variant, tensors: HashMap<String, Tensor>, source: String) -> Self {
-        Weights { variant, source, tensors }
+    pub(crate) fn from_tensors(
+        variant: Variant,
+        tensors: HashMap<String, Tensor>,
+        source: String,
+    ) -> Self {
+        Weights {
+            variant,
+            source,
+            tensors,
+        }
     }
 
     /// Reads and validates a safetensors file.
@@ -45,15 +53,22 @@ impl Weights {
     pub fn parse(bytes: &[u8], path: &Path) -> Result<Self> {
         check_header(bytes, path)?;
         let st = SafeTensors::deserialize(bytes).map_err(|e| match e {
-            SafeTensorError::MetadataIncompleteBuffer => Error::weights(path, data_size_mismatch(bytes)),
+            SafeTensorError::MetadataIncompleteBuffer => {
+                Error::weights(path, data_size_mismatch(bytes))
+            }
             e => Error::weights(path, format!("not a valid safetensors file: {e}")),
         })?;
-        let metadata = SafeTensors::read_metadata(bytes).ok().and_then(|(_, m)| m.metadata().clone());
+        let metadata = SafeTensors::read_metadata(bytes)
+            .ok()
+            .and_then(|(_, m)| m.metadata().clone());
 
         let mut raw = HashMap::new();
         for (name, view) in st.iter() {
             let name = name.trim_start_matches("module.");
-            if !["flowNet.", "poseNet.", "flowPoseNet."].iter().any(|p| name.starts_with(p)) {
+            if !["flowNet.", "poseNet.", "flowPoseNet."]
+                .iter()
+                .any(|p| name.starts_with(p))
+            {
                 continue; // optimiser state or other networks: not ours to judge
             }
             raw.insert(name.to_string(), view);
@@ -71,32 +86,83 @@ impl Weights {
         let mut tensors = HashMap::with_capacity(expected.len());
         for (name, shape) in &expected {
             let view = raw.remove(name).ok_or_else(|| {
-                Error::weights(path, format!("missing tensor {name} (expected shape {shape:?}) for a {} checkpoint", variant.name()))
+                Error::weights(
+                    path,
+                    format!(
+                        "missing tensor {name} (expected shape {shape:?}) for a {} checkpoint",
+                        variant.name()
+                    ),
+                )
             })?;
             if view.shape() != shape.as_slice() {
-                return Err(Error::weights(path, format!("tensor {name} has shape {:?}, expected {shape:?}", view.shape())));
+                return Err(Error::weights(
+                    path,
+                    format!(
+                        "tensor {name} has shape {:?}, expected {shape:?}",
+                        view.shape()
+                    ),
+                ));
             }
-            let data = to_f32(view.dtype(), view.data())
-                .ok_or_else(|| Error::weights(path, format!("tensor {name} has dtype {:?}; F32, F16 and BF16 are accepted", view.dtype())))?;
+            let data = to_f32(view.dtype(), view.data()).ok_or_else(|| {
+                Error::weights(
+                    path,
+                    format!(
+                        "tensor {name} has dtype {:?}; F32, F16 and BF16 are accepted",
+                        view.dtype()
+                    ),
+                )
+            })?;
             if let Some(i) = data.iter().position(|v| !v.is_finite()) {
-                return Err(Error::weights(path, format!("tensor {name} holds a non-finite value ({}) at element {i}", data[i])));
+                return Err(Error::weights(
+                    path,
+                    format!(
+                        "tensor {name} holds a non-finite value ({}) at element {i}",
+                        data[i]
+                    ),
+                ));
             }
-            tensors.insert(name.clone(), Tensor { shape: shape.clone(), data });
+            tensors.insert(
+                name.clone(),
+                Tensor {
+                    shape: shape.clone(),
+                    data,
+                },
+            );
         }
         // deconv2 is in every published checkpoint but unused; anything else left over is a mismatch.
-        if let Some(extra) = raw.keys().filter(|k| !k.starts_with("flowNet.deconv2.")).min() {
-            return Err(Error::weights(path, format!("unexpected tensor {extra}: not part of the {} layout", variant.name())));
+        if let Some(extra) = raw
+            .keys()
+            .filter(|k| !k.starts_with("flowNet.deconv2."))
+            .min()
+        {
+            return Err(Error::weights(
+                path,
+                format!(
+                    "unexpected tensor {extra}: not part of the {} layout",
+                    variant.name()
+                ),
+            ));
         }
         let source = metadata
             .as_ref()
             .and_then(|m| m.get("source").cloned())
-            .unwrap_or_else(|| path.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default());
-        Ok(Weights { variant, source, tensors })
+            .unwrap_or_else(|| {
+                path.file_name()
+                    .map(|f| f.to_string_lossy().into_owned())
+                    .unwrap_or_default()
+            });
+        Ok(Weights {
+            variant,
+            source,
+            tensors,
+        })
     }
 
     /// A tensor by its published name (without `module.`).
     pub fn get(&self, name: &str) -> Result<&Tensor> {
-        self.tensors.get(name).ok_or_else(|| Error::Invalid(format!("weights have no tensor {name}")))
+        self.tensors
+            .get(name)
+            .ok_or_else(|| Error::Invalid(format!("weights have no tensor {name}")))
     }
 
     /// Names and shapes in published order.
@@ -117,8 +183,12 @@ impl Weights {
             .iter()
             .map(|n| {
                 let t = &self.tensors[*n];
-                let view = safetensors::tensor::TensorView::new(Dtype::F32, t.shape.clone(), bytemuck::cast_slice(&t.data))
-                    .map_err(|e| Error::weights(path, format!("tensor {n}: {e}")))?;
+                let view = safetensors::tensor::TensorView::new(
+                    Dtype::F32,
+                    t.shape.clone(),
+                    bytemuck::cast_slice(&t.data),
+                )
+                .map_err(|e| Error::weights(path, format!("tensor {n}: {e}")))?;
                 Ok((n.as_str(), view))
             })
             .collect::<Result<Vec<_>>>()?;
@@ -128,7 +198,8 @@ impl Weights {
             ("variant".to_string(), self.variant.name().to_string()),
             ("source".to_string(), self.source.clone()),
         ]);
-        let bytes = safetensors::serialize(views, Some(metadata)).map_err(|e| Error::weights(path, e.to_string()))?;
+        let bytes = safetensors::serialize(views, Some(metadata))
+            .map_err(|e| Error::weights(path, e.to_string()))?;
         crate::io::write_atomic(path, &bytes)
     }
 }
@@ -137,14 +208,31 @@ impl Weights {
 /// the error says which of the two is wrong.
 fn check_header(bytes: &[u8], path: &Path) -> Result<()> {
     if bytes.len() < 8 {
-        return Err(Error::weights(path, format!("file is {} bytes long, too short for a safetensors header", bytes.len())));
+        return Err(Error::weights(
+            path,
+            format!(
+                "file is {} bytes long, too short for a safetensors header",
+                bytes.len()
+            ),
+        ));
     }
     let n = u64::from_le_bytes(bytes[..8].try_into().expect("8 bytes"));
     if n > 100_000_000 {
-        return Err(Error::weights(path, format!("header size {n} bytes is absurd (limit 100 MB): not a safetensors file or corrupt")));
+        return Err(Error::weights(
+            path,
+            format!(
+                "header size {n} bytes is absurd (limit 100 MB): not a safetensors file or corrupt"
+            ),
+        ));
     }
     if n > bytes.len() as u64 - 8 {
-        return Err(Error::weights(path, format!("header size {n} bytes exceeds the file ({} bytes): truncated file", bytes.len())));
+        return Err(Error::weights(
+            path,
+            format!(
+                "header size {n} bytes exceeds the file ({} bytes): truncated file",
+                bytes.len()
+            ),
+        ));
     }
     Ok(())
 }
@@ -153,9 +241,17 @@ fn check_header(bytes: &[u8], path: &Path) -> Result<()> {
 fn data_size_mismatch(bytes: &[u8]) -> String {
     let n = u64::from_le_bytes(bytes[..8].try_into().expect("checked by check_header")) as usize;
     let have = bytes.len() - 8 - n;
-    let described = serde_json::from_slice::<serde_json::Value>(&bytes[8..8 + n]).ok().and_then(|v| {
-        v.as_object().map(|o| o.iter().filter(|(k, _)| *k != "__metadata__").filter_map(|(_, t)| t["data_offsets"][1].as_u64()).max().unwrap_or(0))
-    });
+    let described = serde_json::from_slice::<serde_json::Value>(&bytes[8..8 + n])
+        .ok()
+        .and_then(|v| {
+            v.as_object().map(|o| {
+                o.iter()
+                    .filter(|(k, _)| *k != "__metadata__")
+                    .filter_map(|(_, t)| t["data_offsets"][1].as_u64())
+                    .max()
+                    .unwrap_or(0)
+            })
+        });
     match described {
         Some(end) if (have as u64) < end => format!("truncated file: the header describes {end} bytes of tensor data, but only {have} follow it"),
         Some(end) => format!("{} bytes after the {end} bytes of tensor data the header describes: not a safetensors file or corrupt", have as u64 - end),
@@ -166,9 +262,15 @@ fn data_size_mismatch(bytes: &[u8]) -> String {
 fn to_f32(dtype: Dtype, data: &[u8]) -> Option<Vec<f32>> {
     let words = |n: usize| data.chunks_exact(n);
     Some(match dtype {
-        Dtype::F32 => words(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect(),
-        Dtype::F16 => words(2).map(|b| half::f16::from_le_bytes([b[0], b[1]]).to_f32()).collect(),
-        Dtype::BF16 => words(2).map(|b| half::bf16::from_le_bytes([b[0], b[1]]).to_f32()).collect(),
+        Dtype::F32 => words(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect(),
+        Dtype::F16 => words(2)
+            .map(|b| half::f16::from_le_bytes([b[0], b[1]]).to_f32())
+            .collect(),
+        Dtype::BF16 => words(2)
+            .map(|b| half::bf16::from_le_bytes([b[0], b[1]]).to_f32())
+            .collect(),
         _ => return None,
     })
 }

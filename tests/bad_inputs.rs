@@ -48,11 +48,21 @@ fn s(p: &Path) -> &str {
 
 /// Compares every row and reports all mismatches at once.
 fn check_table(rows: &[(&str, String, String)]) {
-    let bad: Vec<String> = rows.iter().filter(|(_, got, want)| got != want).map(|(name, got, want)| format!("{name}:\n   got: {got}\n  want: {want}")).collect();
+    let bad: Vec<String> = rows
+        .iter()
+        .filter(|(_, got, want)| got != want)
+        .map(|(name, got, want)| format!("{name}:\n   got: {got}\n  want: {want}"))
+        .collect();
     for (name, got, _) in rows {
         println!("{name:40} {got}");
     }
-    assert!(bad.is_empty(), "{} of {} rows differ:\n{}", bad.len(), rows.len(), bad.join("\n"));
+    assert!(
+        bad.is_empty(),
+        "{} of {} rows differ:\n{}",
+        bad.len(),
+        rows.len(),
+        bad.join("\n")
+    );
 }
 
 fn err<T: std::fmt::Debug, E: std::fmt::Display>(r: Result<T, E>) -> String {
@@ -66,8 +76,15 @@ fn err<T: std::fmt::Debug, E: std::fmt::Display>(r: Result<T, E>) -> String {
 
 /// A safetensors file holding `tensors` (name, dtype, shape, bytes).
 fn st_file(tensors: &[(String, Dtype, Vec<usize>, Vec<u8>)]) -> Vec<u8> {
-    let views: Vec<(String, safetensors::tensor::TensorView)> =
-        tensors.iter().map(|(n, d, s, b)| (n.clone(), safetensors::tensor::TensorView::new(*d, s.clone(), b).unwrap())).collect();
+    let views: Vec<(String, safetensors::tensor::TensorView)> = tensors
+        .iter()
+        .map(|(n, d, s, b)| {
+            (
+                n.clone(),
+                safetensors::tensor::TensorView::new(*d, s.clone(), b).unwrap(),
+            )
+        })
+        .collect();
     safetensors::serialize(views, None).unwrap()
 }
 
@@ -80,7 +97,12 @@ fn flow_tensors() -> Tensors {
         .into_iter()
         .map(|(name, shape)| {
             let data = synth::synth_tensor(1, &name, &shape);
-            (name, Dtype::F32, shape, bytemuck::cast_slice(&data).to_vec())
+            (
+                name,
+                Dtype::F32,
+                shape,
+                bytemuck::cast_slice(&data).to_vec(),
+            )
         })
         .collect()
 }
@@ -214,10 +236,21 @@ fn bad_weights_table() {
 #[test]
 fn bad_text_inputs_table() {
     let calib = |t: &str| err(calib::parse_calib(t, "calib.txt"));
-    let flo = |b: &[u8]| err(FlowField::from_flo(b, Path::new("f.flo")).map(|f| (f.width, f.height)));
+    let flo =
+        |b: &[u8]| err(FlowField::from_flo(b, Path::new("f.flo")).map(|f| (f.width, f.height)));
     let magic = 202021.25f32.to_le_bytes();
-    let flo_header = |w: i32, h: i32, extra: usize| [&magic[..], &w.to_le_bytes(), &h.to_le_bytes(), &vec![0u8; extra]].concat();
-    let focal = |fx: &str, fy: &str| format!("intrinsics fx={fx} fy={fy} cx=320 cy=240: focal lengths must be positive and all values finite");
+    let flo_header = |w: i32, h: i32, extra: usize| {
+        [
+            &magic[..],
+            &w.to_le_bytes(),
+            &h.to_le_bytes(),
+            &vec![0u8; extra],
+        ]
+        .concat()
+    };
+    let focal = |fx: &str, fy: &str| {
+        format!("intrinsics fx={fx} fy={fy} cx=320 cy=240: focal lengths must be positive and all values finite")
+    };
     let rows = vec![
         ("calib: zero focal length", calib("0 320 320 240\n"), format!("calib.txt:1: {}", focal("0", "320"))),
         ("calib: negative focal length", calib("# cam\n320 -320 320 240\n"), format!("calib.txt:2: {}", focal("320", "-320"))),
@@ -262,12 +295,15 @@ fn bad_text_inputs_table() {
 /// `img` encoded as PNG.
 fn png(img: image::DynamicImage) -> Vec<u8> {
     let mut b = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut b), image::ImageFormat::Png).unwrap();
+    img.write_to(&mut std::io::Cursor::new(&mut b), image::ImageFormat::Png)
+        .unwrap();
     b
 }
 
 fn rgb_pattern(w: u32, h: u32) -> image::RgbImage {
-    image::RgbImage::from_fn(w, h, |x, y| image::Rgb([(x * 7 + y) as u8, (y * 5 + 3 * x) as u8, (x * y) as u8]))
+    image::RgbImage::from_fn(w, h, |x, y| {
+        image::Rgb([(x * 7 + y) as u8, (y * 5 + 3 * x) as u8, (x * y) as u8])
+    })
 }
 
 /// Grayscale, 16-bit, alpha and palette images decode to the RGBA8 the preprocessing reads
@@ -285,30 +321,82 @@ fn unusual_images_are_converted_not_refused() {
     };
     let decode = |b: &[u8]| Image::decode(b).unwrap();
     let gray = image::GrayImage::from_fn(13, 7, |x, y| image::Luma([rgb.get_pixel(x, y)[0]]));
-    expect_rgb(&decode(&png(gray.clone().into())), &|x, y| [gray.get_pixel(x, y)[0]; 3], "grayscale 8-bit");
-    let gray16 = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_fn(13, 7, |x, y| image::Luma([rgb.get_pixel(x, y)[0] as u16 * 257 + 128]));
-    expect_rgb(&decode(&png(gray16.into())), &|x, y| [rgb.get_pixel(x, y)[0]; 3], "grayscale 16-bit");
-    let rgb16 = image::ImageBuffer::<image::Rgb<u16>, Vec<u16>>::from_fn(13, 7, |x, y| image::Rgb(rgb.get_pixel(x, y).0.map(|v| v as u16 * 257)));
-    expect_rgb(&decode(&png(rgb16.into())), &|x, y| rgb.get_pixel(x, y).0, "RGB 16-bit");
+    expect_rgb(
+        &decode(&png(gray.clone().into())),
+        &|x, y| [gray.get_pixel(x, y)[0]; 3],
+        "grayscale 8-bit",
+    );
+    let gray16 = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_fn(13, 7, |x, y| {
+        image::Luma([rgb.get_pixel(x, y)[0] as u16 * 257 + 128])
+    });
+    expect_rgb(
+        &decode(&png(gray16.into())),
+        &|x, y| [rgb.get_pixel(x, y)[0]; 3],
+        "grayscale 16-bit",
+    );
+    let rgb16 = image::ImageBuffer::<image::Rgb<u16>, Vec<u16>>::from_fn(13, 7, |x, y| {
+        image::Rgb(rgb.get_pixel(x, y).0.map(|v| v as u16 * 257))
+    });
+    expect_rgb(
+        &decode(&png(rgb16.into())),
+        &|x, y| rgb.get_pixel(x, y).0,
+        "RGB 16-bit",
+    );
     let rgba = image::RgbaImage::from_fn(13, 7, |x, y| {
         let p = rgb.get_pixel(x, y).0;
         image::Rgba([p[0], p[1], p[2], (x * 19) as u8])
     });
     let a = decode(&png(rgba.clone().into()));
-    expect_rgb(&a, &|x, y| rgb.get_pixel(x, y).0, "RGBA 8-bit (colour kept, not premultiplied)");
-    let rgba16 = image::ImageBuffer::<image::Rgba<u16>, Vec<u16>>::from_fn(13, 7, |x, y| image::Rgba(rgba.get_pixel(x, y).0.map(|v| v as u16 * 257)));
-    expect_rgb(&decode(&png(rgba16.into())), &|x, y| rgb.get_pixel(x, y).0, "RGBA 16-bit");
-    let la = image::GrayAlphaImage::from_fn(13, 7, |x, y| image::LumaA([gray.get_pixel(x, y)[0], 7]));
-    expect_rgb(&decode(&png(la.into())), &|x, y| [gray.get_pixel(x, y)[0]; 3], "grayscale + alpha");
-    for f in ["palette.png", "bw1.png", "gray.jpg", "cmyk.jpg", "rgb16.png", "rgba16.png", "progressive.jpg"] {
-        let img = Image::load(&common::repo(&format!("fuzz/corpus/image/{f}"))).unwrap_or_else(|e| panic!("{f}: {e}"));
+    expect_rgb(
+        &a,
+        &|x, y| rgb.get_pixel(x, y).0,
+        "RGBA 8-bit (colour kept, not premultiplied)",
+    );
+    let rgba16 = image::ImageBuffer::<image::Rgba<u16>, Vec<u16>>::from_fn(13, 7, |x, y| {
+        image::Rgba(rgba.get_pixel(x, y).0.map(|v| v as u16 * 257))
+    });
+    expect_rgb(
+        &decode(&png(rgba16.into())),
+        &|x, y| rgb.get_pixel(x, y).0,
+        "RGBA 16-bit",
+    );
+    let la =
+        image::GrayAlphaImage::from_fn(13, 7, |x, y| image::LumaA([gray.get_pixel(x, y)[0], 7]));
+    expect_rgb(
+        &decode(&png(la.into())),
+        &|x, y| [gray.get_pixel(x, y)[0]; 3],
+        "grayscale + alpha",
+    );
+    for f in [
+        "palette.png",
+        "bw1.png",
+        "gray.jpg",
+        "cmyk.jpg",
+        "rgb16.png",
+        "rgba16.png",
+        "progressive.jpg",
+    ] {
+        let img = Image::load(&common::repo(&format!("fuzz/corpus/image/{f}")))
+            .unwrap_or_else(|e| panic!("{f}: {e}"));
         assert_eq!(img.rgba.len(), 4 * (img.width * img.height) as usize, "{f}");
     }
 
     let rows = vec![
-        ("not an image", err(posefm::run::decode_frame(b"hello").map(|i| i.width)), "cannot decode image: The image format could not be determined".into()),
-        ("PNG signature only", err(posefm::run::decode_frame(b"\x89PNG\r\n\x1a\n").map(|i| i.width)), "cannot decode image: unexpected end of file".into()),
-        ("truncated JPEG", err(posefm::run::decode_frame(&[0xFF, 0xD8, 0xFF, 0xE0, 0, 0]).map(|i| i.width)), "truncated JPEG: no end-of-image marker".to_string()),
+        (
+            "not an image",
+            err(posefm::run::decode_frame(b"hello").map(|i| i.width)),
+            "cannot decode image: The image format could not be determined".into(),
+        ),
+        (
+            "PNG signature only",
+            err(posefm::run::decode_frame(b"\x89PNG\r\n\x1a\n").map(|i| i.width)),
+            "cannot decode image: unexpected end of file".into(),
+        ),
+        (
+            "truncated JPEG",
+            err(posefm::run::decode_frame(&[0xFF, 0xD8, 0xFF, 0xE0, 0, 0]).map(|i| i.width)),
+            "truncated JPEG: no end-of-image marker".to_string(),
+        ),
     ];
     check_table(&rows);
 }
@@ -352,9 +440,15 @@ fn posefm_env(args: &[&str], env: &[(&str, &str)]) -> Output {
 /// What the CLI printed on stderr, checked to be one `error:` line, exit code 1, no panic.
 fn cli_error(o: &Output) -> String {
     let err = String::from_utf8_lossy(&o.stderr).into_owned();
-    assert!(!err.contains("panicked") && o.status.code() != Some(101), "a panic: {err}");
+    assert!(
+        !err.contains("panicked") && o.status.code() != Some(101),
+        "a panic: {err}"
+    );
     assert_eq!(o.status.code(), Some(1), "exit code of: {err}");
-    assert!(err.starts_with("error: ") && err.ends_with('\n') && err.lines().count() == 1, "one line 'error: ...': {err:?}");
+    assert!(
+        err.starts_with("error: ") && err.ends_with('\n') && err.lines().count() == 1,
+        "one line 'error: ...': {err:?}"
+    );
     err.trim_end().to_string()
 }
 
@@ -378,26 +472,59 @@ fn bad_cli_inputs_table() {
     let out = tmp.path("out");
     let w = "/nonexistent/w.safetensors";
     let k = "--intrinsics=200,200,16,12";
-    let run = |extra: &[&str]| cli_error(&posefm(&[&["run", "--weights", w, "--images", s(&seq), "--out", s(&out)][..], extra].concat()));
-    let focal = |fx: &str| format!("intrinsics fx={fx} fy=200 cx=16 cy=12: focal lengths must be positive and all values finite");
+    let run = |extra: &[&str]| {
+        cli_error(&posefm(
+            &[
+                &["run", "--weights", w, "--images", s(&seq), "--out", s(&out)][..],
+                extra,
+            ]
+            .concat(),
+        ))
+    };
+    let focal = |fx: &str| {
+        format!("intrinsics fx={fx} fy=200 cx=16 cy=12: focal lengths must be positive and all values finite")
+    };
     let mut rows: Vec<(&str, String, String)> = Vec::new();
 
-    rows.push(("zero focal length", run(&["--intrinsics", "0,200,16,12"]), format!("error: --intrinsics '0,200,16,12': {}", focal("0"))));
-    rows.push(("negative focal length", run(&["--intrinsics", "-200,200,16,12"]), format!("error: --intrinsics '-200,200,16,12': {}", focal("-200"))));
+    rows.push((
+        "zero focal length",
+        run(&["--intrinsics", "0,200,16,12"]),
+        format!("error: --intrinsics '0,200,16,12': {}", focal("0")),
+    ));
+    rows.push((
+        "negative focal length",
+        run(&["--intrinsics", "-200,200,16,12"]),
+        format!("error: --intrinsics '-200,200,16,12': {}", focal("-200")),
+    ));
     let calib = tmp.path("calib.txt");
     std::fs::write(&calib, "-200 200 16 12\n").unwrap();
-    rows.push(("negative focal length (calib)", run(&["--calib", s(&calib)]), format!("error: {}:1: {}", s(&calib), focal("-200"))));
+    rows.push((
+        "negative focal length (calib)",
+        run(&["--calib", s(&calib)]),
+        format!("error: {}:1: {}", s(&calib), focal("-200")),
+    ));
 
     // A corrupt image in the middle of the sequence: found before the GPU starts.
     std::fs::write(&f[2], b"\x89PNG\r\n\x1a\ngarbage").unwrap();
     rows.push((
         "corrupt image in the middle",
         run(&[k]),
-        format!("error: {}: frame 2: cannot read the image header: unexpected end of file", s(&f[2])),
+        format!(
+            "error: {}: frame 2: cannot read the image header: unexpected end of file",
+            s(&f[2])
+        ),
     ));
     std::fs::write(&f[2], b"").unwrap();
-    rows.push(("empty image in the middle", run(&[k]), format!("error: {}: frame 2: empty file (0 bytes)", s(&f[2]))));
-    std::fs::write(&f[2], png(image::DynamicImage::ImageRgb8(rgb_pattern(30, 24)))).unwrap();
+    rows.push((
+        "empty image in the middle",
+        run(&[k]),
+        format!("error: {}: frame 2: empty file (0 bytes)", s(&f[2])),
+    ));
+    std::fs::write(
+        &f[2],
+        png(image::DynamicImage::ImageRgb8(rgb_pattern(30, 24))),
+    )
+    .unwrap();
     rows.push((
         "frames of different sizes",
         run(&[k]),
@@ -408,10 +535,35 @@ fn bad_cli_inputs_table() {
     // Output folders that cannot be written: found before the GPU starts.
     let file = tmp.path("a-file");
     std::fs::write(&file, "x").unwrap();
-    let bad_out = |o: &Path| cli_error(&posefm(&["run", "--weights", w, "--images", s(&seq), k, "--out", s(o)]));
-    rows.push(("output folder is a file", bad_out(&file), format!("error: {}: cannot be the output folder: it exists and is not a folder", s(&file))));
+    let bad_out = |o: &Path| {
+        cli_error(&posefm(&[
+            "run",
+            "--weights",
+            w,
+            "--images",
+            s(&seq),
+            k,
+            "--out",
+            s(o),
+        ]))
+    };
+    rows.push((
+        "output folder is a file",
+        bad_out(&file),
+        format!(
+            "error: {}: cannot be the output folder: it exists and is not a folder",
+            s(&file)
+        ),
+    ));
     let under = file.join("out");
-    rows.push(("output folder under a file", bad_out(&under), format!("error: {}: cannot create the output folder: Not a directory (os error 20)", s(&under))));
+    rows.push((
+        "output folder under a file",
+        bad_out(&under),
+        format!(
+            "error: {}: cannot create the output folder: Not a directory (os error 20)",
+            s(&under)
+        ),
+    ));
     if cfg!(target_os = "linux") {
         rows.push(("output folder in /proc", bad_out(Path::new("/proc/posefm-out")), "error: /proc/posefm-out: cannot create the output folder: No such file or directory (os error 2)".into()));
     }
@@ -421,20 +573,53 @@ fn bad_cli_inputs_table() {
     if std::fs::write(ro.join("probe"), "").is_ok() {
         println!("running as root: a read-only folder is writable, row left out");
     } else {
-        rows.push(("read-only output folder", bad_out(&ro), format!("error: {}: cannot write into the output folder: Permission denied (os error 13)", s(&ro))));
+        rows.push((
+            "read-only output folder",
+            bad_out(&ro),
+            format!(
+                "error: {}: cannot write into the output folder: Permission denied (os error 13)",
+                s(&ro)
+            ),
+        ));
     }
     let flo_out = file.join("ab.flo");
     rows.push((
         "flow --out under a file",
-        cli_error(&posefm(&["flow", "--weights", w, "--img1", s(&f[0]), "--img2", s(&f[1]), "--out", s(&flo_out)])),
-        format!("error: {}: cannot be the output folder: it exists and is not a folder", s(&file)),
+        cli_error(&posefm(&[
+            "flow",
+            "--weights",
+            w,
+            "--img1",
+            s(&f[0]),
+            "--img2",
+            s(&f[1]),
+            "--out",
+            s(&flo_out),
+        ])),
+        format!(
+            "error: {}: cannot be the output folder: it exists and is not a folder",
+            s(&file)
+        ),
     ));
 
     // Weights.
-    rows.push(("missing weights", run(&[k]), "error: /nonexistent/w.safetensors: No such file or directory (os error 2)".into()));
+    rows.push((
+        "missing weights",
+        run(&[k]),
+        "error: /nonexistent/w.safetensors: No such file or directory (os error 2)".into(),
+    ));
     rows.push((
         "weights file is a folder",
-        cli_error(&posefm(&["run", "--weights", s(&seq), "--images", s(&seq), k, "--out", s(&out)])),
+        cli_error(&posefm(&[
+            "run",
+            "--weights",
+            s(&seq),
+            "--images",
+            s(&seq),
+            k,
+            "--out",
+            s(&out),
+        ])),
         format!("error: {}: Is a directory (os error 21)", s(&seq)),
     ));
     let nan = tmp.path("nan.safetensors");
@@ -444,7 +629,10 @@ fn bad_cli_inputs_table() {
     rows.push((
         "NaN weights (inspect)",
         cli_error(&posefm(&["inspect", s(&nan)])),
-        format!("error: {}: tensor flowNet.conv1a.0.weight holds a non-finite value (NaN) at element 0", s(&nan)),
+        format!(
+            "error: {}: tensor flowNet.conv1a.0.weight holds a non-finite value (NaN) at element 0",
+            s(&nan)
+        ),
     ));
     rows.push((
         "flow-only weights (run)",
@@ -458,25 +646,74 @@ fn bad_cli_inputs_table() {
 
     // A pair of different sizes, found before the weights are read.
     let small = tmp.path("small.png");
-    std::fs::write(&small, png(image::DynamicImage::ImageLuma16(image::ImageBuffer::from_pixel(16, 12, image::Luma([999u16]))))).unwrap();
+    std::fs::write(
+        &small,
+        png(image::DynamicImage::ImageLuma16(
+            image::ImageBuffer::from_pixel(16, 12, image::Luma([999u16])),
+        )),
+    )
+    .unwrap();
     rows.push((
         "pair of different sizes (flow)",
-        cli_error(&posefm(&["flow", "--weights", w, "--img1", s(&f[0]), "--img2", s(&small), "--out", s(&tmp.path("ab.flo"))])),
-        format!("error: {} is 32x24 but {} is 16x12: the two images of a pair must have one size", s(&f[0]), s(&small)),
+        cli_error(&posefm(&[
+            "flow",
+            "--weights",
+            w,
+            "--img1",
+            s(&f[0]),
+            "--img2",
+            s(&small),
+            "--out",
+            s(&tmp.path("ab.flo")),
+        ])),
+        format!(
+            "error: {} is 32x24 but {} is 16x12: the two images of a pair must have one size",
+            s(&f[0]),
+            s(&small)
+        ),
     ));
 
     // Other values.
-    rows.push(("--samples 0", run(&[k, "--samples", "0"]), "error: samples = 0: must be between 1 and 4096".into()));
-    rows.push(("--steps 1", run(&[k, "--steps", "1"]), "error: steps (num_t) = 1: must be between 2 and 1000".into()));
-    rows.push(("--frames 3:1", run(&[k, "--frames", "3:1"]), "error: --frames 3:1: the sequence has frames 0..4".into()));
+    rows.push((
+        "--samples 0",
+        run(&[k, "--samples", "0"]),
+        "error: samples = 0: must be between 1 and 4096".into(),
+    ));
+    rows.push((
+        "--steps 1",
+        run(&[k, "--steps", "1"]),
+        "error: steps (num_t) = 1: must be between 2 and 1000".into(),
+    ));
+    rows.push((
+        "--frames 3:1",
+        run(&[k, "--frames", "3:1"]),
+        "error: --frames 3:1: the sequence has frames 0..4".into(),
+    ));
     let eval_ref = tmp.path("ref.tum");
     std::fs::write(&eval_ref, "0 0 0 0 0 0 0 1\n1 inf 0 0 0 0 0 1\n").unwrap();
     rows.push((
         "eval: infinite position",
-        cli_error(&posefm(&["eval", "--ref", s(&eval_ref), "--est", s(&eval_ref)])),
+        cli_error(&posefm(&[
+            "eval",
+            "--ref",
+            s(&eval_ref),
+            "--est",
+            s(&eval_ref),
+        ])),
         format!("error: {}:2: 'inf' is not a finite number", s(&eval_ref)),
     ));
-    rows.push(("eval: --max-diff -1", cli_error(&posefm(&["eval", "--ref", s(&eval_ref), "--est", s(&eval_ref), "--max-diff=-1"])), "error: --max-diff -1: must be a non-negative number of seconds".into()));
+    rows.push((
+        "eval: --max-diff -1",
+        cli_error(&posefm(&[
+            "eval",
+            "--ref",
+            s(&eval_ref),
+            "--est",
+            s(&eval_ref),
+            "--max-diff=-1",
+        ])),
+        "error: --max-diff -1: must be a non-negative number of seconds".into(),
+    ));
 
     // Files that never end, are too large, or are not text.
     let run_k = |extra: &[&str]| run(&[&[k][..], extra].concat());
@@ -491,18 +728,42 @@ fn bad_cli_inputs_table() {
         ));
     }
     let huge = tmp.path("huge.safetensors");
-    std::fs::File::create(&huge).unwrap().set_len(3 << 30).unwrap(); // sparse: no disk used
-    rows.push(("3 GiB weights file", cli_error(&posefm(&["inspect", s(&huge)])), format!("error: {}: 3221225472 bytes, more than the 2147483648 bytes a weights file may have", s(&huge))));
+    std::fs::File::create(&huge)
+        .unwrap()
+        .set_len(3 << 30)
+        .unwrap(); // sparse: no disk used
+    rows.push((
+        "3 GiB weights file",
+        cli_error(&posefm(&["inspect", s(&huge)])),
+        format!(
+            "error: {}: 3221225472 bytes, more than the 2147483648 bytes a weights file may have",
+            s(&huge)
+        ),
+    ));
     let latin1 = tmp.path("latin1.txt");
-    std::fs::write(&latin1, b"# Kalibrierung f\xfcr Kamera 1\n320 320 320 240\n").unwrap();
-    rows.push(("calibration not UTF-8", run(&["--calib", s(&latin1)]), format!("error: {}: not a text file (invalid UTF-8 at byte 16)", s(&latin1))));
+    std::fs::write(
+        &latin1,
+        b"# Kalibrierung f\xfcr Kamera 1\n320 320 320 240\n",
+    )
+    .unwrap();
+    rows.push((
+        "calibration not UTF-8",
+        run(&["--calib", s(&latin1)]),
+        format!(
+            "error: {}: not a text file (invalid UTF-8 at byte 16)",
+            s(&latin1)
+        ),
+    ));
 
     // Usage errors: one line and exit code 1 as well.
     rows.push(("unknown option", cli_error(&posefm(&["run", "--weights", w, "--bogus"])), "error: unexpected argument '--bogus' found (usage: posefm run --weights <FILE> --out <DIR>; see --help)".into()));
     rows.push(("invalid number", run(&[k, "--samples", "ten"]), "error: invalid value 'ten' for '--samples <M>': invalid digit found in string (see --help)".into()));
 
     check_table(&rows);
-    assert!(!out.exists() || std::fs::read_dir(&out).unwrap().next().is_none(), "nothing written on error");
+    assert!(
+        !out.exists() || std::fs::read_dir(&out).unwrap().next().is_none(),
+        "nothing written on error"
+    );
     set_mode(&ro, 0o755);
 }
 
@@ -526,7 +787,12 @@ fn closed_stdout_is_an_error_not_a_panic() {
     let tmp = TempDir::new("pipe");
     let w = tmp.path("flow.safetensors");
     std::fs::write(&w, st_file(&flow_tensors())).unwrap();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_posefm")).args(["inspect", s(&w)]).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_posefm"))
+        .args(["inspect", s(&w)])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
     drop(child.stdout.take()); // the reader goes away before posefm writes
     let o = child.wait_with_output().unwrap();
     assert_eq!(cli_error(&o), "error: stdout: Broken pipe (os error 32)");
@@ -543,20 +809,61 @@ fn missing_adapters_give_one_clear_line() {
     let w = tmp.path("w.safetensors");
     std::fs::write(&w, st_file(&flow_tensors())).unwrap();
     let flow = |extra: &[&str], env: &[(&str, &str)]| {
-        cli_error(&posefm_env(&[&["flow", "--weights", s(&w), "--img1", s(&f[0]), "--img2", s(&f[1]), "--out", s(&tmp.path("ab.flo"))][..], extra].concat(), env))
+        cli_error(&posefm_env(
+            &[
+                &[
+                    "flow",
+                    "--weights",
+                    s(&w),
+                    "--img1",
+                    s(&f[0]),
+                    "--img2",
+                    s(&f[1]),
+                    "--out",
+                    s(&tmp.path("ab.flo")),
+                ][..],
+                extra,
+            ]
+            .concat(),
+            env,
+        ))
     };
     let available = posefm::gpu::list_adapters().join(", ");
     assert!(!available.is_empty(), "these tests need an adapter");
-    let none = [("VK_ICD_FILENAMES", "/nonexistent/icd.json"), ("VK_DRIVER_FILES", "/nonexistent/icd.json"), ("WGPU_BACKEND", "vulkan")];
+    let none = [
+        ("VK_ICD_FILENAMES", "/nonexistent/icd.json"),
+        ("VK_DRIVER_FILES", "/nonexistent/icd.json"),
+        ("WGPU_BACKEND", "vulkan"),
+    ];
     let no_adapter = "error: no GPU adapter found (Vulkan, Metal or DX12); on Linux without a GPU install Mesa lavapipe: apt-get install mesa-vulkan-drivers";
     let mut rows = vec![
-        ("--adapter no-such-gpu", flow(&["--adapter", "no-such-gpu"], &[]), format!("error: no GPU adapter matches 'no-such-gpu'; available: {available}")),
-        ("POSEFM_ADAPTER=no-such-gpu", flow(&[], &[("POSEFM_ADAPTER", "no-such-gpu")]), format!("error: no GPU adapter matches 'no-such-gpu'; available: {available}")),
+        (
+            "--adapter no-such-gpu",
+            flow(&["--adapter", "no-such-gpu"], &[]),
+            format!("error: no GPU adapter matches 'no-such-gpu'; available: {available}"),
+        ),
+        (
+            "POSEFM_ADAPTER=no-such-gpu",
+            flow(&[], &[("POSEFM_ADAPTER", "no-such-gpu")]),
+            format!("error: no GPU adapter matches 'no-such-gpu'; available: {available}"),
+        ),
     ];
     if cfg!(target_os = "linux") {
-        rows.push(("no adapter at all (flow)", flow(&[], &none), no_adapter.to_string()));
-        rows.push(("no adapter at all (--adapter x)", flow(&["--adapter", "x"], &none), no_adapter.to_string()));
-        rows.push(("no adapter at all (adapters)", cli_error(&posefm_env(&["adapters"], &none)), no_adapter.to_string()));
+        rows.push((
+            "no adapter at all (flow)",
+            flow(&[], &none),
+            no_adapter.to_string(),
+        ));
+        rows.push((
+            "no adapter at all (--adapter x)",
+            flow(&["--adapter", "x"], &none),
+            no_adapter.to_string(),
+        ));
+        rows.push((
+            "no adapter at all (adapters)",
+            cli_error(&posefm_env(&["adapters"], &none)),
+            no_adapter.to_string(),
+        ));
     }
     check_table(&rows);
 }
@@ -564,7 +871,16 @@ fn missing_adapters_give_one_clear_line() {
 // ------------------------------------------------------------------------------ GPU
 
 fn gpu_engine() -> Engine {
-    Engine::new(common::ctx(), &synth::synth_weights(Variant::PoseFm, 7), SamplerConfig { samples: 2, num_t: 2, ..Default::default() }).unwrap()
+    Engine::new(
+        common::ctx(),
+        &synth::synth_weights(Variant::PoseFm, 7),
+        SamplerConfig {
+            samples: 2,
+            num_t: 2,
+            ..Default::default()
+        },
+    )
+    .unwrap()
 }
 
 /// Runs `f` on a thread and fails the test if it does not finish in `secs` (a hang).
@@ -573,7 +889,8 @@ fn within<T: Send + 'static>(secs: u64, what: &str, f: impl FnOnce() -> T + Send
     std::thread::spawn(move || {
         let _ = tx.send(f());
     });
-    rx.recv_timeout(std::time::Duration::from_secs(secs)).unwrap_or_else(|_| panic!("{what}: no answer within {secs} s (a hang)"))
+    rx.recv_timeout(std::time::Duration::from_secs(secs))
+        .unwrap_or_else(|_| panic!("{what}: no answer within {secs} s (a hang)"))
 }
 
 /// A pair of different sizes, an image beyond the adapter's buffer limits, a lost device: clear
@@ -583,24 +900,49 @@ fn gpu_device_trouble_gives_clear_errors() {
     let k = Intrinsics::new(320.0, 320.0, 320.0, 240.0).unwrap();
     let flow = vec![0.1f32; 2 * 112 * 160];
     let mut engine = gpu_engine();
-    let (a, b) = (Image::from_rgb8(64, 48, &vec![9; 64 * 48 * 3]).unwrap(), Image::from_rgb8(32, 24, &vec![9; 32 * 24 * 3]).unwrap());
-    assert_eq!(err(engine.estimate(&a, &b, &k)), "the two images differ in size: 64x48 and 32x24");
-    assert_eq!(err(engine.flow(&b, &a).map(|f| f.width)), "the two images differ in size: 32x24 and 64x48");
-    assert_eq!(err(engine.estimate_from_flow(&flow[1..], (640, 480), &k)), "flow: upload of 35839 values into a 2x112x160 tensor (expected 2x112x160)");
-    assert_eq!(err(engine.estimate_from_flow(&flow, (0, 480), &k)), "image of size 0x480");
+    let (a, b) = (
+        Image::from_rgb8(64, 48, &vec![9; 64 * 48 * 3]).unwrap(),
+        Image::from_rgb8(32, 24, &vec![9; 32 * 24 * 3]).unwrap(),
+    );
+    assert_eq!(
+        err(engine.estimate(&a, &b, &k)),
+        "the two images differ in size: 64x48 and 32x24"
+    );
+    assert_eq!(
+        err(engine.flow(&b, &a).map(|f| f.width)),
+        "the two images differ in size: 32x24 and 64x48"
+    );
+    assert_eq!(
+        err(engine.estimate_from_flow(&flow[1..], (640, 480), &k)),
+        "flow: upload of 35839 values into a 2x112x160 tensor (expected 2x112x160)"
+    );
+    assert_eq!(
+        err(engine.estimate_from_flow(&flow, (0, 480), &k)),
+        "image of size 0x480"
+    );
 
     // Beyond the limits: an image whose RGBA8 upload exceeds the largest storage buffer.
     let limits = &engine.ctx.gpu.limits;
-    let limit = limits.max_storage_buffer_binding_size.min(limits.max_buffer_size);
+    let limit = limits
+        .max_storage_buffer_binding_size
+        .min(limits.max_buffer_size);
     let side = ((limit / 4) as f64).sqrt() as u32 + 1;
     if side <= 12_000 {
-        let big = Image::from_rgb8(side, side, &vec![100; (3 * side as u64 * side as u64) as usize]).unwrap();
+        let big = Image::from_rgb8(
+            side,
+            side,
+            &vec![100; (3 * side as u64 * side as u64) as usize],
+        )
+        .unwrap();
         let bytes = 4 * side as u64 * side as u64;
         let want = format!("image {side}x{side} needs {bytes} bytes on the GPU (RGBA8), over the adapter's limit of {limit} bytes per storage buffer ({}); downscale the images", engine.ctx.gpu.info.name);
         assert_eq!(err(engine.estimate(&big, &big, &k)), want);
         drop(big);
         let m = engine.estimate_from_flow(&flow, (640, 480), &k).unwrap();
-        assert!(m.mean.iter().all(|v| v.is_finite()), "the engine still works after refusing the image");
+        assert!(
+            m.mean.iter().all(|v| v.is_finite()),
+            "the engine still works after refusing the image"
+        );
     } else {
         println!("the adapter's buffer limit ({limit} bytes) would need a {side}x{side} image: limit row left out");
     }
@@ -610,7 +952,11 @@ fn gpu_device_trouble_gives_clear_errors() {
         let mut engine = engine;
         engine.ctx.gpu.device.destroy();
         let first = err(engine.estimate_from_flow(&flow, (640, 480), &k));
-        assert!(first.starts_with("GPU error: device lost") && first.ends_with("; the GPU device is gone: build a new Ctx and Engine"), "{first}");
+        assert!(
+            first.starts_with("GPU error: device lost")
+                && first.ends_with("; the GPU device is gone: build a new Ctx and Engine"),
+            "{first}"
+        );
         assert_eq!(err(engine.estimate_from_flow(&flow, (640, 480), &k)), first);
         assert_eq!(err(engine.flow(&a, &a).map(|f| f.width)), first);
         assert_eq!(err(engine.last_flow().map(|f| f.width)), first);
@@ -618,7 +964,9 @@ fn gpu_device_trouble_gives_clear_errors() {
         engine
     });
     let mut odo = engine.odometry(k);
-    let e = within(60, "a stream on a lost device", move || err(odo.push(&Image::from_rgb8(64, 48, &vec![9; 64 * 48 * 3]).unwrap())));
+    let e = within(60, "a stream on a lost device", move || {
+        err(odo.push(&Image::from_rgb8(64, 48, &vec![9; 64 * 48 * 3]).unwrap()))
+    });
     assert!(e.starts_with("GPU error: device lost"), "{e}");
 }
 
@@ -626,20 +974,42 @@ fn gpu_device_trouble_gives_clear_errors() {
 #[test]
 fn gpu_cli_image_beyond_limits() {
     let ctx = common::ctx();
-    let limit = ctx.gpu.limits.max_storage_buffer_binding_size.min(ctx.gpu.limits.max_buffer_size);
+    let limit = ctx
+        .gpu
+        .limits
+        .max_storage_buffer_binding_size
+        .min(ctx.gpu.limits.max_buffer_size);
     let name = ctx.gpu.info.name.clone();
     drop(ctx);
     let side = ((limit / 4) as f64).sqrt() as u32 + 1;
     if side > 12_000 {
-        println!("the adapter's buffer limit ({limit} bytes) would need a {side}x{side} image: left out");
+        println!(
+            "the adapter's buffer limit ({limit} bytes) would need a {side}x{side} image: left out"
+        );
         return;
     }
     let tmp = TempDir::new("limits");
     let big = tmp.path("big.png");
-    std::fs::write(&big, png(image::DynamicImage::ImageLuma8(image::GrayImage::from_pixel(side, side, image::Luma([77]))))).unwrap();
+    std::fs::write(
+        &big,
+        png(image::DynamicImage::ImageLuma8(
+            image::GrayImage::from_pixel(side, side, image::Luma([77])),
+        )),
+    )
+    .unwrap();
     let w = tmp.path("w.safetensors");
     std::fs::write(&w, st_file(&flow_tensors())).unwrap();
-    let o = posefm(&["flow", "--weights", s(&w), "--img1", s(&big), "--img2", s(&big), "--out", s(&tmp.path("ab.flo"))]);
+    let o = posefm(&[
+        "flow",
+        "--weights",
+        s(&w),
+        "--img1",
+        s(&big),
+        "--img2",
+        s(&big),
+        "--out",
+        s(&tmp.path("ab.flo")),
+    ]);
     let bytes = 4 * side as u64 * side as u64;
     assert_eq!(
         cli_error(&o),
@@ -672,16 +1042,37 @@ fn gpu_preprocessing_of_converted_and_small_images() {
         let p = rgb.get_pixel(x, y).0;
         image::Rgba([p[0], p[1], p[2], (x * 3 + y) as u8])
     });
-    assert_eq!(prep(&Image::decode(&png(rgba.into())).unwrap()), base, "RGBA: alpha ignored");
-    let rgb16 = image::ImageBuffer::<image::Rgb<u16>, Vec<u16>>::from_fn(97, 61, |x, y| image::Rgb(rgb.get_pixel(x, y).0.map(|v| (v as u16 * 257).saturating_add(100))));
-    assert_eq!(prep(&Image::decode(&png(rgb16.into())).unwrap()), base, "RGB 16-bit");
+    assert_eq!(
+        prep(&Image::decode(&png(rgba.into())).unwrap()),
+        base,
+        "RGBA: alpha ignored"
+    );
+    let rgb16 = image::ImageBuffer::<image::Rgb<u16>, Vec<u16>>::from_fn(97, 61, |x, y| {
+        image::Rgb(
+            rgb.get_pixel(x, y)
+                .0
+                .map(|v| (v as u16 * 257).saturating_add(100)),
+        )
+    });
+    assert_eq!(
+        prep(&Image::decode(&png(rgb16.into())).unwrap()),
+        base,
+        "RGB 16-bit"
+    );
     let gray = image::GrayImage::from_fn(97, 61, |x, y| image::Luma([rgb.get_pixel(x, y)[1]]));
     let grey_rgb = image::RgbImage::from_fn(97, 61, |x, y| image::Rgb([rgb.get_pixel(x, y)[1]; 3]));
-    assert_eq!(prep(&Image::decode(&png(gray.into())).unwrap()), prep(&Image::decode(&png(grey_rgb.into())).unwrap()), "grayscale");
+    assert_eq!(
+        prep(&Image::decode(&png(gray.into())).unwrap()),
+        prep(&Image::decode(&png(grey_rgb.into())).unwrap()),
+        "grayscale"
+    );
 
     // The spec's enlargement (weights-format/reference.py, preprocess) in f64.
     let (w, h, s) = (97usize, 61usize, 448.0 / 61.0);
-    let (nw, nh) = ((w as f64 * s + 0.5).floor() as usize, (h as f64 * s + 0.5).floor() as usize);
+    let (nw, nh) = (
+        (w as f64 * s + 0.5).floor() as usize,
+        (h as f64 * s + 0.5).floor() as usize,
+    );
     let (x1, y1) = ((nw - 640) / 2, (nh - 448) / 2);
     let taps = |d: usize, n_in: usize| {
         let src = ((d as f64 + 0.5) / s - 0.5).clamp(0.0, (n_in - 1) as f64);
@@ -716,12 +1107,24 @@ fn skip_bad_frames_prescan_and_skipped_csv() {
     let f = frames(&dir);
     let extra = dir.join("frame4.png");
     std::fs::write(&f[0], b"GIF89a").unwrap();
-    std::fs::write(&f[2], png(image::DynamicImage::ImageRgb8(rgb_pattern(30, 24)))).unwrap();
+    std::fs::write(
+        &f[2],
+        png(image::DynamicImage::ImageRgb8(rgb_pattern(30, 24))),
+    )
+    .unwrap();
     std::fs::write(&extra, b"").unwrap();
-    let seq = posefm::io::dataset::images(&dir, Intrinsics::new(1.0, 1.0, 0.0, 0.0).unwrap(), Some((0, None))).unwrap();
+    let seq = posefm::io::dataset::images(
+        &dir,
+        Intrinsics::new(1.0, 1.0, 0.0, 0.0).unwrap(),
+        Some((0, None)),
+    )
+    .unwrap();
     let (size, skipped) = posefm::run::check_images_skipping(&seq.frames, 10).unwrap();
     assert_eq!(size, (32, 24), "the first readable frame sets the size");
-    let got: Vec<(usize, String)> = skipped.iter().map(|s| (s.frame, s.reason.clone())).collect();
+    let got: Vec<(usize, String)> = skipped
+        .iter()
+        .map(|s| (s.frame, s.reason.clone()))
+        .collect();
     assert_eq!(
         got,
         [
@@ -742,5 +1145,8 @@ fn skip_bad_frames_prescan_and_skipped_csv() {
     );
     std::fs::write(&f[1], b"").unwrap();
     std::fs::write(&f[3], b"").unwrap();
-    assert_eq!(err(posefm::run::check_images_skipping(&seq.frames, 0)), "1 of 5 frames can be read: at least 2 are needed (with --skip-bad-frames)");
+    assert_eq!(
+        err(posefm::run::check_images_skipping(&seq.frames, 0)),
+        "1 of 5 frames can be read: at least 2 are needed (with --skip-bad-frames)"
+    );
 }

@@ -40,7 +40,9 @@ fn write_frames(dir: &Path, w: u32, h: u32) -> Vec<PathBuf> {
         .map(|i| {
             let img = image::RgbImage::from_fn(w, h, |x, y| {
                 let (x, y) = (x as f32 + 2.5 * i as f32, y as f32 + 0.8 * i as f32);
-                let v = |a: f32, b: f32, c: f32| (128.0 + 60.0 * (a * x + b * y).sin() + 40.0 * (c * y - 0.05 * x).cos()) as u8;
+                let v = |a: f32, b: f32, c: f32| {
+                    (128.0 + 60.0 * (a * x + b * y).sin() + 40.0 * (c * y - 0.05 * x).cos()) as u8
+                };
                 image::Rgb([v(0.3, 0.1, 0.25), v(0.17, -0.2, 0.1), v(0.05, 0.33, 0.4)])
             });
             let p = dir.join(format!("frame{i}.png"));
@@ -51,7 +53,10 @@ fn write_frames(dir: &Path, w: u32, h: u32) -> Vec<PathBuf> {
 }
 
 fn posefm(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_posefm")).args(args).output().expect("posefm runs")
+    Command::new(env!("CARGO_BIN_EXE_posefm"))
+        .args(args)
+        .output()
+        .expect("posefm runs")
 }
 
 fn s(p: &Path) -> &str {
@@ -65,7 +70,11 @@ fn read(p: &Path) -> String {
 /// Largest |difference| of normalised samples (divided by pose_std).
 fn sample_diff(a: &Motion, b: &Motion) -> f64 {
     assert_eq!(a.samples.len(), b.samples.len());
-    a.samples.iter().zip(&b.samples).flat_map(|(x, y)| (0..6).map(move |k| ((x[k] - y[k]) / POSE_STD[k]).abs())).fold(0.0, f64::max)
+    a.samples
+        .iter()
+        .zip(&b.samples)
+        .flat_map(|(x, y)| (0..6).map(move |k| ((x[k] - y[k]) / POSE_STD[k]).abs()))
+        .fold(0.0, f64::max)
 }
 
 #[test]
@@ -108,9 +117,16 @@ fn run_writes_every_output_as_the_library_computes_it() {
     ]);
     let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
     assert!(o.status.success(), "posefm run failed: {stderr}");
-    println!("posefm run: {:.1} s\nstderr: {stderr}stdout: {}", t.elapsed().as_secs_f64(), String::from_utf8_lossy(&o.stdout));
+    println!(
+        "posefm run: {:.1} s\nstderr: {stderr}stdout: {}",
+        t.elapsed().as_secs_f64(),
+        String::from_utf8_lossy(&o.stdout)
+    );
     // No progress bar when stderr is not a terminal: one summary line only.
-    assert!(!stderr.contains('\r') && stderr.lines().count() == 1, "{stderr}");
+    assert!(
+        !stderr.contains('\r') && stderr.lines().count() == 1,
+        "{stderr}"
+    );
     assert!(String::from_utf8_lossy(&o.stdout).contains("ATE [m]: rmse"));
 
     // The samples as the CLI wrote them (exact: shortest round-trip numbers).
@@ -122,22 +138,44 @@ fn run_writes_every_output_as_the_library_computes_it() {
     // and 2 from the CLI's .flo files (the x0 stream of seed 11 is consumed in the same order).
     let t = std::time::Instant::now();
     let k = Intrinsics::new(200.0, 210.0, 80.0, 60.0).unwrap();
-    let config = SamplerConfig { samples: 4, num_t: 3, init: InitialSamples::Seed(11) };
+    let config = SamplerConfig {
+        samples: 4,
+        num_t: 3,
+        init: InitialSamples::Seed(11),
+    };
     let mut engine = Engine::new(common::ctx(), &weights, config).unwrap();
-    let (a, b) = (run::load_frame(&frames[0]).unwrap(), run::load_frame(&frames[1]).unwrap());
+    let (a, b) = (
+        run::load_frame(&frames[0]).unwrap(),
+        run::load_frame(&frames[1]).unwrap(),
+    );
     let m0 = engine.estimate(&a, &b, &k).unwrap();
     let flow0 = engine.last_flow().unwrap();
-    let flo0 = FlowField::from_flo(&std::fs::read(out.join("flow/000000.flo")).unwrap(), Path::new("000000.flo")).unwrap();
+    let flo0 = FlowField::from_flo(
+        &std::fs::read(out.join("flow/000000.flo")).unwrap(),
+        Path::new("000000.flo"),
+    )
+    .unwrap();
     let e = common::errors(&flo0.data, &flow0.data);
-    println!("pair 0 flow: max abs {:.2e} (max |flow| {:.2e})", e.max_abs, e.max_ref);
+    println!(
+        "pair 0 flow: max abs {:.2e} (max |flow| {:.2e})",
+        e.max_abs, e.max_ref
+    );
     assert_eq!((flo0.width, flo0.height), (160, 112));
     assert!(e.max_abs <= 1e-4 * e.max_ref.max(1.0));
     let d0 = sample_diff(&m0, &motions[0]);
     println!("pair 0 samples: max normalised diff {d0:.2e}");
     assert!(d0 <= 1e-4, "pair 0: {d0}");
     for (p, want) in motions.iter().enumerate().skip(1) {
-        let flo = FlowField::from_flo(&std::fs::read(out.join(format!("flow/{p:06}.flo"))).unwrap(), Path::new("x.flo")).unwrap();
-        let net: Vec<f32> = flo.data.iter().map(|v| v / posefm::engine::FLOW_SCALE).collect();
+        let flo = FlowField::from_flo(
+            &std::fs::read(out.join(format!("flow/{p:06}.flo"))).unwrap(),
+            Path::new("x.flo"),
+        )
+        .unwrap();
+        let net: Vec<f32> = flo
+            .data
+            .iter()
+            .map(|v| v / posefm::engine::FLOW_SCALE)
+            .collect();
         let m = engine.estimate_from_flow(&net, (160, 120), &k).unwrap();
         let d = sample_diff(&m, want);
         println!("pair {p} samples (from its .flo): max normalised diff {d:.2e}");
@@ -146,54 +184,111 @@ fn run_writes_every_output_as_the_library_computes_it() {
     println!("in-process engine: {:.1} s", t.elapsed().as_secs_f64());
 
     // Every file, recomputed by the library from the samples.
-    let seq = run::load_sequence(&Source::Images(tmp.0.join("images")), Some(k), &GroundTruthChoice::File(gt_path.clone()), None).unwrap();
+    let seq = run::load_sequence(
+        &Source::Images(tmp.0.join("images")),
+        Some(k),
+        &GroundTruthChoice::File(gt_path.clone()),
+        None,
+    )
+    .unwrap();
     assert_eq!(seq.timestamps(), [0.0, 1.0, 2.0, 3.0]);
     let results = Results::new(&seq, motions.clone()).unwrap();
     assert_eq!(read(&out.join("samples.csv")), results.samples_csv());
     assert_eq!(read(&out.join("motions.csv")), results.motions_csv());
     assert_eq!(read(&out.join("trajectory.tum")), results.trajectory_tum());
-    assert_eq!(read(&out.join("trajectory.kitti")), results.trajectory_kitti());
-    assert_eq!(read(&out.join("metrics.json")), results.metrics_json().unwrap());
-    assert_eq!(std::fs::read(out.join("trajectory.png")).unwrap(), results.plot_png().unwrap());
+    assert_eq!(
+        read(&out.join("trajectory.kitti")),
+        results.trajectory_kitti()
+    );
+    assert_eq!(
+        read(&out.join("metrics.json")),
+        results.metrics_json().unwrap()
+    );
+    assert_eq!(
+        std::fs::read(out.join("trajectory.png")).unwrap(),
+        results.plot_png().unwrap()
+    );
     let png = image::open(out.join("trajectory.png")).unwrap();
     assert_eq!((png.width(), png.height()), (1000, 1000));
 
     // Their content: motions.csv holds the raw means and stds; the trajectory is composed from
     // the ground-truth-scaled motions, so every step has the ground-truth length.
     let csv = read(&out.join("motions.csv"));
-    let row: Vec<f64> = csv.lines().nth(2).unwrap().split(',').map(|v| v.parse().unwrap()).collect();
+    let row: Vec<f64> = csv
+        .lines()
+        .nth(2)
+        .unwrap()
+        .split(',')
+        .map(|v| v.parse().unwrap())
+        .collect();
     assert_eq!(row[..3], [1.0, 1.0, 2.0]);
     assert_eq!(row[3..9], motions[1].mean);
     assert_eq!(row[9..15], motions[1].std);
-    let est = trajectory::read(&out.join("trajectory.kitti"), None).unwrap().poses;
+    let est = trajectory::read(&out.join("trajectory.kitti"), None)
+        .unwrap()
+        .poses;
     for i in 0..3 {
-        let (g, e) = (gt[i].inverse().compose(&gt[i + 1]).t.length(), est[i].inverse().compose(&est[i + 1]).t.length());
+        let (g, e) = (
+            gt[i].inverse().compose(&gt[i + 1]).t.length(),
+            est[i].inverse().compose(&est[i + 1]).t.length(),
+        );
         let mean_dir = Motion::from_samples(motions[i].scaled_to(g).samples).mean;
         let want = (mean_dir[0].powi(2) + mean_dir[1].powi(2) + mean_dir[2].powi(2)).sqrt();
         assert!((e - want).abs() < 1e-9, "step {i}: {e} vs {want}");
     }
     // metrics.json is what `posefm eval` says about the written files.
-    let o = posefm(&["eval", "--ref", s(&gt_path), "--est", s(&out.join("trajectory.kitti")), "--json"]);
+    let o = posefm(&[
+        "eval",
+        "--ref",
+        s(&gt_path),
+        "--est",
+        s(&out.join("trajectory.kitti")),
+        "--json",
+    ]);
     assert!(o.status.success());
     let eval: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    let metrics: serde_json::Value = serde_json::from_str(&read(&out.join("metrics.json"))).unwrap();
+    let metrics: serde_json::Value =
+        serde_json::from_str(&read(&out.join("metrics.json"))).unwrap();
     for key in ["rmse", "mean", "median", "max", "std"] {
-        let (a, b) = (eval["ate"][key].as_f64().unwrap(), metrics["ate"][key].as_f64().unwrap());
-        assert!((a - b).abs() <= 1e-9 * b.abs().max(1e-9), "ate.{key}: {a} vs {b}");
+        let (a, b) = (
+            eval["ate"][key].as_f64().unwrap(),
+            metrics["ate"][key].as_f64().unwrap(),
+        );
+        assert!(
+            (a - b).abs() <= 1e-9 * b.abs().max(1e-9),
+            "ate.{key}: {a} vs {b}"
+        );
     }
     assert_eq!(eval["pairs"], 4);
     let tum = trajectory::read(&out.join("trajectory.tum"), None).unwrap();
     assert_eq!(tum.stamps.unwrap(), [0.0, 1.0, 2.0, 3.0]);
-    let mut files: Vec<String> = std::fs::read_dir(&out).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    let mut files: Vec<String> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
     files.sort();
-    assert_eq!(files, ["flow", "metrics.json", "motions.csv", "samples.csv", "trajectory.kitti", "trajectory.png", "trajectory.tum"]);
+    assert_eq!(
+        files,
+        [
+            "flow",
+            "metrics.json",
+            "motions.csv",
+            "samples.csv",
+            "trajectory.kitti",
+            "trajectory.png",
+            "trajectory.tum"
+        ]
+    );
 }
 
 /// One `error: ...` line and exit code 1.
 fn fails(o: &Output, needles: &[&str]) {
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{err}");
-    assert!(err.starts_with("error: ") && err.lines().count() == 1, "{err}");
+    assert!(
+        err.starts_with("error: ") && err.lines().count() == 1,
+        "{err}"
+    );
     for n in needles {
         assert!(err.contains(n), "'{n}' not in: {err}");
     }
@@ -204,28 +299,160 @@ fn run_input_errors_name_the_file_line_or_frame() {
     let tmp = TempDir::new("errors");
     let images = tmp.0.join("images");
     let frames = write_frames(&images, 32, 24);
-    let (img, out, w) = (s(&images), tmp.0.join("out"), "/nonexistent/weights.safetensors");
+    let (img, out, w) = (
+        s(&images),
+        tmp.0.join("out"),
+        "/nonexistent/weights.safetensors",
+    );
     let calib = tmp.0.join("calib.txt");
     std::fs::write(&calib, "200 200 16\n").unwrap();
-    fails(&posefm(&["run", "--weights", w, "--images", img, "--calib", s(&calib), "--out", s(&out)]), &["calib.txt:1", "got 3"]);
-    fails(&posefm(&["run", "--weights", w, "--images", img, "--out", s(&out)]), &["--calib", "--intrinsics"]);
-    fails(&posefm(&["run", "--weights", w, "--images", img, "--intrinsics", "200,200,x,12", "--out", s(&out)]), &["'x'"]);
-    fails(&posefm(&["run", "--weights", w, "--dataset", "kitty", img, "--out", s(&out)]), &["kitty", "kitti, tum, tartanair or euroc"]);
+    fails(
+        &posefm(&[
+            "run",
+            "--weights",
+            w,
+            "--images",
+            img,
+            "--calib",
+            s(&calib),
+            "--out",
+            s(&out),
+        ]),
+        &["calib.txt:1", "got 3"],
+    );
+    fails(
+        &posefm(&["run", "--weights", w, "--images", img, "--out", s(&out)]),
+        &["--calib", "--intrinsics"],
+    );
+    fails(
+        &posefm(&[
+            "run",
+            "--weights",
+            w,
+            "--images",
+            img,
+            "--intrinsics",
+            "200,200,x,12",
+            "--out",
+            s(&out),
+        ]),
+        &["'x'"],
+    );
+    fails(
+        &posefm(&[
+            "run",
+            "--weights",
+            w,
+            "--dataset",
+            "kitty",
+            img,
+            "--out",
+            s(&out),
+        ]),
+        &["kitty", "kitti, tum, tartanair or euroc"],
+    );
     // A frame of another size, a truncated frame, a missing weights file.
     let k = ["--intrinsics", "200,200,16,12"];
     image::RgbImage::new(30, 24).save(&frames[2]).unwrap();
-    fails(&posefm(&[&["run", "--weights", w, "--images", img, "--out", s(&out)][..], &k].concat()), &["frame2.png", "frame 2 is 30x24", "frame0.png", "32x24"]);
+    fails(
+        &posefm(
+            &[
+                &["run", "--weights", w, "--images", img, "--out", s(&out)][..],
+                &k,
+            ]
+            .concat(),
+        ),
+        &["frame2.png", "frame 2 is 30x24", "frame0.png", "32x24"],
+    );
     std::fs::write(&frames[2], b"\x89PNG\r\n\x1a\n").unwrap();
-    fails(&posefm(&[&["run", "--weights", w, "--images", img, "--out", s(&out)][..], &k].concat()), &["frame2.png"]);
+    fails(
+        &posefm(
+            &[
+                &["run", "--weights", w, "--images", img, "--out", s(&out)][..],
+                &k,
+            ]
+            .concat(),
+        ),
+        &["frame2.png"],
+    );
     std::fs::copy(&frames[1], &frames[2]).unwrap();
-    fails(&posefm(&[&["run", "--weights", w, "--images", img, "--out", s(&out)][..], &k].concat()), &["/nonexistent/weights.safetensors"]);
+    fails(
+        &posefm(
+            &[
+                &["run", "--weights", w, "--images", img, "--out", s(&out)][..],
+                &k,
+            ]
+            .concat(),
+        ),
+        &["/nonexistent/weights.safetensors"],
+    );
     // Ground truth that does not cover the frames.
     let gt = tmp.0.join("gt.tum");
     std::fs::write(&gt, "0 0 0 0 0 0 0 1\n1 0 0 1 0 0 0 1\n").unwrap();
-    fails(&posefm(&[&["run", "--weights", w, "--images", img, "--out", s(&out), "--gt", s(&gt)][..], &k].concat()), &["gt.tum", "does not cover frame 2", "frame2.png"]);
-    fails(&posefm(&[&["run", "--weights", w, "--images", img, "--out", s(&out), "--frames", "2:x"][..], &k].concat()), &["--frames '2:x'"]);
+    fails(
+        &posefm(
+            &[
+                &[
+                    "run",
+                    "--weights",
+                    w,
+                    "--images",
+                    img,
+                    "--out",
+                    s(&out),
+                    "--gt",
+                    s(&gt),
+                ][..],
+                &k,
+            ]
+            .concat(),
+        ),
+        &["gt.tum", "does not cover frame 2", "frame2.png"],
+    );
+    fails(
+        &posefm(
+            &[
+                &[
+                    "run",
+                    "--weights",
+                    w,
+                    "--images",
+                    img,
+                    "--out",
+                    s(&out),
+                    "--frames",
+                    "2:x",
+                ][..],
+                &k,
+            ]
+            .concat(),
+        ),
+        &["--frames '2:x'"],
+    );
     let x0 = tmp.0.join("x0.txt");
     std::fs::write(&x0, "1 2 3 4 5 6\n1 2 3\n").unwrap();
-    fails(&posefm(&[&["run", "--weights", w, "--images", img, "--out", s(&out), "--x0", s(&x0)][..], &k].concat()), &["x0.txt:2"]);
-    assert!(!out.exists() || std::fs::read_dir(&out).unwrap().next().is_none(), "nothing written on error");
+    fails(
+        &posefm(
+            &[
+                &[
+                    "run",
+                    "--weights",
+                    w,
+                    "--images",
+                    img,
+                    "--out",
+                    s(&out),
+                    "--x0",
+                    s(&x0),
+                ][..],
+                &k,
+            ]
+            .concat(),
+        ),
+        &["x0.txt:2"],
+    );
+    assert!(
+        !out.exists() || std::fs::read_dir(&out).unwrap().next().is_none(),
+        "nothing written on error"
+    );
 }

@@ -11,7 +11,9 @@ use posefm::run::{self, GroundTruthChoice, Source};
 use posefm::Intrinsics;
 
 fn fixture(p: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/datasets").join(p)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/datasets")
+        .join(p)
 }
 
 /// A scratch copy of a fixture tree, removed on drop.
@@ -20,7 +22,11 @@ struct Scratch(PathBuf);
 impl Scratch {
     fn copy(name: &str) -> Scratch {
         static N: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
-        let dir = std::env::temp_dir().join(format!("posefm-ds-{}-{}", std::process::id(), N.fetch_add(1, std::sync::atomic::Ordering::SeqCst)));
+        let dir = std::env::temp_dir().join(format!(
+            "posefm-ds-{}-{}",
+            std::process::id(),
+            N.fetch_add(1, std::sync::atomic::Ordering::SeqCst)
+        ));
         copy_tree(&fixture(name), &dir.join(name));
         Scratch(dir)
     }
@@ -61,31 +67,58 @@ fn close(a: &Pose, b: &Pose) -> bool {
 }
 
 fn names(seq: &Sequence) -> Vec<String> {
-    seq.frames.iter().map(|f| f.path.file_name().unwrap().to_string_lossy().into_owned()).collect()
+    seq.frames
+        .iter()
+        .map(|f| f.path.file_name().unwrap().to_string_lossy().into_owned())
+        .collect()
 }
 
 #[test]
 fn kitti_sequence() {
     let seq = load(DatasetKind::Kitti, &fixture("kitti/dataset/sequences/00")).unwrap();
     assert_eq!(seq.name, "00");
-    assert_eq!(names(&seq), ["000000.png", "000001.png", "000002.png", "000003.png"]);
+    assert_eq!(
+        names(&seq),
+        ["000000.png", "000001.png", "000002.png", "000003.png"]
+    );
     assert_eq!(seq.timestamps(), [0.0, 0.1036602, 0.207323, 0.3109843]);
     let k = seq.intrinsics;
-    assert_eq!((k.fx, k.fy, k.cx, k.cy, k.is_distorted()), (718.856, 718.856, 607.1928, 185.2157, false));
+    assert_eq!(
+        (k.fx, k.fy, k.cx, k.cy, k.is_distorted()),
+        (718.856, 718.856, 607.1928, 185.2157, false)
+    );
     let gt = seq.gt.as_ref().expect("poses/00.txt");
     assert!(gt.source.ends_with("dataset/poses/00.txt"));
-    let file = trajectory::read(&fixture("kitti/dataset/poses/00.txt"), Some(TrajFormat::Kitti)).unwrap();
+    let file = trajectory::read(
+        &fixture("kitti/dataset/poses/00.txt"),
+        Some(TrajFormat::Kitti),
+    )
+    .unwrap();
     assert_eq!(gt.poses, file.poses);
     assert!((gt.poses[3].t - DVec3::new(-0.1406429, -0.08515762, 2.574964)).length() < 1e-12);
 
     // Frames 1..3 only: timestamps and ground truth follow.
-    let part = dataset::load(DatasetKind::Kitti, &fixture("kitti/dataset/sequences/00"), None, true, Some((1, Some(3)))).unwrap();
+    let part = dataset::load(
+        DatasetKind::Kitti,
+        &fixture("kitti/dataset/sequences/00"),
+        None,
+        true,
+        Some((1, Some(3))),
+    )
+    .unwrap();
     assert_eq!((part.first, part.total, part.frames.len()), (1, 4, 2));
     assert_eq!(part.timestamps(), [0.1036602, 0.207323]);
     assert_eq!(part.gt.unwrap().poses, file.poses[1..3]);
     // An override camera wins; without ground truth when asked.
     let k = Intrinsics::new(500.0, 500.0, 600.0, 180.0).unwrap();
-    let s = dataset::load(DatasetKind::Kitti, &fixture("kitti/dataset/sequences/00"), Some(k), false, None).unwrap();
+    let s = dataset::load(
+        DatasetKind::Kitti,
+        &fixture("kitti/dataset/sequences/00"),
+        Some(k),
+        false,
+        None,
+    )
+    .unwrap();
     assert_eq!((s.intrinsics, s.gt), (k, None));
 }
 
@@ -93,24 +126,44 @@ fn kitti_sequence() {
 fn kitti_errors() {
     let s = Scratch::copy("kitti");
     let seq = s.path("kitti/dataset/sequences/00");
-    std::fs::write(s.path("kitti/dataset/poses/00.txt"), "1 0 0 0 0 1 0 0 0 0 1 0\n").unwrap();
+    std::fs::write(
+        s.path("kitti/dataset/poses/00.txt"),
+        "1 0 0 0 0 1 0 0 0 0 1 0\n",
+    )
+    .unwrap();
     let e = err(load(DatasetKind::Kitti, &seq));
-    assert!(e.contains("00.txt") && e.contains("1 poses for 4 images"), "{e}");
+    assert!(
+        e.contains("00.txt") && e.contains("1 poses for 4 images"),
+        "{e}"
+    );
     std::fs::remove_file(s.path("kitti/dataset/poses/00.txt")).unwrap();
     assert!(load(DatasetKind::Kitti, &seq).unwrap().gt.is_none());
 
     std::fs::write(seq.join("times.txt"), "0.0\n0.1\n0.2\n").unwrap();
     let e = err(load(DatasetKind::Kitti, &seq));
-    assert!(e.contains("times.txt") && e.contains("3 timestamps for 4 images"), "{e}");
+    assert!(
+        e.contains("times.txt") && e.contains("3 timestamps for 4 images"),
+        "{e}"
+    );
     std::fs::write(seq.join("times.txt"), "0.0\n0.1\nabc\n0.3\n").unwrap();
     let e = err(load(DatasetKind::Kitti, &seq));
     assert!(e.contains("times.txt:3") && e.contains("'abc'"), "{e}");
     std::fs::remove_file(seq.join("times.txt")).unwrap();
-    assert_eq!(load(DatasetKind::Kitti, &seq).unwrap().timestamps(), [0.0, 1.0, 2.0, 3.0]);
+    assert_eq!(
+        load(DatasetKind::Kitti, &seq).unwrap().timestamps(),
+        [0.0, 1.0, 2.0, 3.0]
+    );
 
-    std::fs::write(seq.join("calib.txt"), "P0: 1 0 0 0 0 1 0 0 0 0 1 0\nP2: 7.18e+02 0 6.07e+02 0 0 7.18e+02 1.85e+02\n").unwrap();
+    std::fs::write(
+        seq.join("calib.txt"),
+        "P0: 1 0 0 0 0 1 0 0 0 0 1 0\nP2: 7.18e+02 0 6.07e+02 0 0 7.18e+02 1.85e+02\n",
+    )
+    .unwrap();
     let e = err(load(DatasetKind::Kitti, &seq));
-    assert!(e.contains("calib.txt:2") && e.contains("P2 needs 12 values"), "{e}");
+    assert!(
+        e.contains("calib.txt:2") && e.contains("P2 needs 12 values"),
+        "{e}"
+    );
     std::fs::remove_file(seq.join("calib.txt")).unwrap();
     let e = err(load(DatasetKind::Kitti, &seq));
     assert!(e.contains("calib.txt") && e.contains("missing"), "{e}");
@@ -121,14 +174,25 @@ fn tum_sequence() {
     let root = fixture("tum/rgbd_dataset_freiburg1_xyz");
     let seq = load(DatasetKind::Tum, &root).unwrap();
     assert_eq!(names(&seq)[0], "1305031102.175304.png");
-    assert_eq!(seq.timestamps(), [1305031102.175304, 1305031102.211214, 1305031102.243211, 1305031102.275326]);
+    assert_eq!(
+        seq.timestamps(),
+        [
+            1305031102.175304,
+            1305031102.211214,
+            1305031102.243211,
+            1305031102.275326
+        ]
+    );
     let k = seq.intrinsics;
     assert_eq!((k.fx, k.fy, k.cx, k.cy), (517.3, 516.5, 318.6, 255.3));
     assert_eq!(k.distortion, [0.2624, -0.9531, -0.0054, 0.0026, 1.1633]);
     // Frame 1 (t = .211214) takes the nearest ground-truth line, t = .2160 (4.8 ms away, not .2060).
     let gt = trajectory::read(&root.join("groundtruth.txt"), None).unwrap();
     let stamps = gt.stamps.as_ref().unwrap();
-    let j = stamps.iter().position(|s| (s - 1305031102.2160).abs() < 1e-6).unwrap();
+    let j = stamps
+        .iter()
+        .position(|s| (s - 1305031102.2160).abs() < 1e-6)
+        .unwrap();
     assert!(close(&seq.gt.as_ref().unwrap().poses[1], &gt.poses[j]));
     // TUM quaternions are normalised (4 decimals are not quite unit).
     let r = seq.gt.unwrap().poses[0].r;
@@ -142,26 +206,65 @@ fn tum_errors() {
     // Missing image: names rgb.txt and its line.
     std::fs::remove_file(root.join("rgb/1305031102.243211.png")).unwrap();
     let e = err(load(DatasetKind::Tum, &root));
-    assert!(e.contains("rgb.txt:6") && e.contains("1305031102.243211.png does not exist"), "{e}");
-    copy_tree(&fixture("tum/rgbd_dataset_freiburg1_xyz/rgb"), &root.join("rgb"));
+    assert!(
+        e.contains("rgb.txt:6") && e.contains("1305031102.243211.png does not exist"),
+        "{e}"
+    );
+    copy_tree(
+        &fixture("tum/rgbd_dataset_freiburg1_xyz/rgb"),
+        &root.join("rgb"),
+    );
     // Ground truth that stops early: names the frame.
     let gt = std::fs::read_to_string(root.join("groundtruth.txt")).unwrap();
     let short: String = gt.lines().take(3 + 9).map(|l| format!("{l}\n")).collect();
     std::fs::write(root.join("groundtruth.txt"), short).unwrap();
     let e = err(load(DatasetKind::Tum, &root));
-    assert!(e.contains("groundtruth.txt") && e.contains("does not cover frame 3") && e.contains("1305031102.275326.png"), "{e}");
+    assert!(
+        e.contains("groundtruth.txt")
+            && e.contains("does not cover frame 3")
+            && e.contains("1305031102.275326.png"),
+        "{e}"
+    );
     // ... fine when only the covered frames are chosen, or without ground truth.
-    assert_eq!(dataset::load(DatasetKind::Tum, &root, None, true, Some((0, Some(3)))).unwrap().gt.unwrap().poses.len(), 3);
-    assert!(dataset::load(DatasetKind::Tum, &root, None, false, None).unwrap().gt.is_none());
-    std::fs::write(root.join("groundtruth.txt"), gt.replace("1305031102.1860 ", "1305031102.1860 0.5 ")).unwrap();
+    assert_eq!(
+        dataset::load(DatasetKind::Tum, &root, None, true, Some((0, Some(3))))
+            .unwrap()
+            .gt
+            .unwrap()
+            .poses
+            .len(),
+        3
+    );
+    assert!(dataset::load(DatasetKind::Tum, &root, None, false, None)
+        .unwrap()
+        .gt
+        .is_none());
+    std::fs::write(
+        root.join("groundtruth.txt"),
+        gt.replace("1305031102.1860 ", "1305031102.1860 0.5 "),
+    )
+    .unwrap();
     let e = err(load(DatasetKind::Tum, &root));
-    assert!(e.contains("groundtruth.txt:6") && e.contains("8 values"), "{e}");
+    assert!(
+        e.contains("groundtruth.txt:6") && e.contains("8 values"),
+        "{e}"
+    );
     // A folder name that does not say which camera.
     let other = s.path("tum/office");
     std::fs::rename(&root, &other).unwrap();
     let e = err(load(DatasetKind::Tum, &other));
-    assert!(e.contains("freiburg1, 2 or 3") && e.contains("--calib"), "{e}");
-    assert!(dataset::load(DatasetKind::Tum, &other, Some(Intrinsics::new(525.0, 525.0, 319.5, 239.5).unwrap()), false, None).is_ok());
+    assert!(
+        e.contains("freiburg1, 2 or 3") && e.contains("--calib"),
+        "{e}"
+    );
+    assert!(dataset::load(
+        DatasetKind::Tum,
+        &other,
+        Some(Intrinsics::new(525.0, 525.0, 319.5, 239.5).unwrap()),
+        false,
+        None
+    )
+    .is_ok());
 }
 
 #[test]
@@ -169,25 +272,51 @@ fn tartanair_sequence() {
     let root = fixture("tartanair/abandonedfactory/Easy/P000");
     let seq = load(DatasetKind::TartanAir, &root).unwrap();
     assert_eq!(seq.name, "P000");
-    assert_eq!(names(&seq), ["000000_left.png", "000001_left.png", "000002_left.png", "000003_left.png"]);
+    assert_eq!(
+        names(&seq),
+        [
+            "000000_left.png",
+            "000001_left.png",
+            "000002_left.png",
+            "000003_left.png"
+        ]
+    );
     assert_eq!(seq.timestamps(), [0.0, 1.0, 2.0, 3.0]);
     let k = seq.intrinsics;
     assert_eq!((k.fx, k.fy, k.cx, k.cy), (320.0, 320.0, 320.0, 240.0));
     // NED poses become camera poses: NED forward (x) is camera z, NED right (y) is camera x.
     let gt = seq.gt.unwrap();
     let p2 = gt.poses[2];
-    assert!((p2.t - DVec3::new(0.2, -0.04, 0.8)).length() < 1e-12, "{}", p2.t);
-    let ned = pose_from_tum(&[0.8, 0.2, -0.04], &[0.0, 0.0, (0.05f64).sin(), (0.05f64).cos()]).unwrap();
+    assert!(
+        (p2.t - DVec3::new(0.2, -0.04, 0.8)).length() < 1e-12,
+        "{}",
+        p2.t
+    );
+    let ned = pose_from_tum(
+        &[0.8, 0.2, -0.04],
+        &[0.0, 0.0, (0.05f64).sin(), (0.05f64).cos()],
+    )
+    .unwrap();
     assert!(close(&p2, &ned.ned_to_camera()));
     // A yaw in NED (about down) is a rotation about camera y (down).
     let want = posefm::geometry::rodrigues(DVec3::new(0.0, 0.1, 0.0));
-    assert!((p2.r - want).to_cols_array().iter().all(|v| v.abs() < 1e-12));
+    assert!((p2.r - want)
+        .to_cols_array()
+        .iter()
+        .all(|v| v.abs() < 1e-12));
 
     let s = Scratch::copy("tartanair");
     let root = s.path("tartanair/abandonedfactory/Easy/P000");
-    std::fs::write(root.join("pose_left.txt"), "0 0 0 0 0 0 1\n0 0 0 0 0 0 1\n0 0 0 0 0 0 1\n").unwrap();
+    std::fs::write(
+        root.join("pose_left.txt"),
+        "0 0 0 0 0 0 1\n0 0 0 0 0 0 1\n0 0 0 0 0 0 1\n",
+    )
+    .unwrap();
     let e = err(load(DatasetKind::TartanAir, &root));
-    assert!(e.contains("pose_left.txt") && e.contains("3 poses for 4 images"), "{e}");
+    assert!(
+        e.contains("pose_left.txt") && e.contains("3 poses for 4 images"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -199,86 +328,214 @@ fn euroc_sequence() {
     let t = seq.timestamps();
     assert!((t[0] - 1403636580.8385556).abs() < 1e-6 && (t[1] - t[0] - 0.05).abs() < 1e-6);
     let k = seq.intrinsics;
-    assert_eq!((k.fx, k.fy, k.cx, k.cy), (458.654, 457.296, 367.215, 248.375));
-    assert_eq!(k.distortion, [-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05, 0.0]);
+    assert_eq!(
+        (k.fx, k.fy, k.cx, k.cy),
+        (458.654, 457.296, 367.215, 248.375)
+    );
+    assert_eq!(
+        k.distortion,
+        [-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05, 0.0]
+    );
     // Ground truth: body pose at the nearest stamp (frame 0 = row 3, t0) times T_BS.
     let gt = seq.gt.unwrap();
-    let body = pose_from_tum(&[4.688319 + 0.008, -1.786938, 0.783338 + 0.002], &[-0.153029, -0.827383, -0.082152, 0.534108]).unwrap();
+    let body = pose_from_tum(
+        &[4.688319 + 0.008, -1.786938, 0.783338 + 0.002],
+        &[-0.153029, -0.827383, -0.082152, 0.534108],
+    )
+    .unwrap();
     let r = DMat3::from_cols(
         DVec3::new(0.0148655429818, 0.999557249008, -0.0257744366974),
         DVec3::new(-0.999880929698, 0.0149672133247, 0.00375618835797),
         DVec3::new(0.00414029679422, 0.025715529948, 0.999660727178),
     );
-    let t_bs = Pose { r, t: DVec3::new(-0.0216401454975, -0.064676986768, 0.00981073058949) };
+    let t_bs = Pose {
+        r,
+        t: DVec3::new(-0.0216401454975, -0.064676986768, 0.00981073058949),
+    };
     assert!(close(&gt.poses[0], &body.compose(&t_bs)));
     // Also found from the mav0 folder itself.
-    assert_eq!(load(DatasetKind::Euroc, &root.join("mav0")).unwrap().frames.len(), 4);
+    assert_eq!(
+        load(DatasetKind::Euroc, &root.join("mav0"))
+            .unwrap()
+            .frames
+            .len(),
+        4
+    );
 
     let s = Scratch::copy("euroc");
     let cam0 = s.path("euroc/MH_01_easy/mav0/cam0");
     let yaml = std::fs::read_to_string(cam0.join("sensor.yaml")).unwrap();
-    std::fs::write(cam0.join("sensor.yaml"), yaml.replace("intrinsics: [458.654, 457.296, 367.215, 248.375]", "intrinsics: [458.654, 457.296, 367.215]")).unwrap();
+    std::fs::write(
+        cam0.join("sensor.yaml"),
+        yaml.replace(
+            "intrinsics: [458.654, 457.296, 367.215, 248.375]",
+            "intrinsics: [458.654, 457.296, 367.215]",
+        ),
+    )
+    .unwrap();
     let e = err(load(DatasetKind::Euroc, &s.path("euroc/MH_01_easy")));
-    assert!(e.contains("sensor.yaml:18") && e.contains("4 values"), "{e}");
+    assert!(
+        e.contains("sensor.yaml:18") && e.contains("4 values"),
+        "{e}"
+    );
     std::fs::write(cam0.join("sensor.yaml"), &yaml).unwrap();
     let csv = std::fs::read_to_string(cam0.join("data.csv")).unwrap();
-    std::fs::write(cam0.join("data.csv"), csv.replace("1403636580938555648,1403636580938555648.png", "1403636580938555648,missing.png")).unwrap();
+    std::fs::write(
+        cam0.join("data.csv"),
+        csv.replace(
+            "1403636580938555648,1403636580938555648.png",
+            "1403636580938555648,missing.png",
+        ),
+    )
+    .unwrap();
     let e = err(load(DatasetKind::Euroc, &s.path("euroc/MH_01_easy")));
-    assert!(e.contains("data.csv:4") && e.contains("missing.png does not exist"), "{e}");
+    assert!(
+        e.contains("data.csv:4") && e.contains("missing.png does not exist"),
+        "{e}"
+    );
 }
 
 #[test]
 fn image_folders_ground_truth_files_and_image_checks() {
     let s = Scratch::copy("kitti");
     let dir = s.path("kitti/dataset/sequences/00/image_2");
-    for (from, to) in [("000000.png", "f10.png"), ("000001.png", "f9.png"), ("000002.png", "f100.png"), ("000003.png", "f0.PNG")] {
+    for (from, to) in [
+        ("000000.png", "f10.png"),
+        ("000001.png", "f9.png"),
+        ("000002.png", "f100.png"),
+        ("000003.png", "f0.PNG"),
+    ] {
         std::fs::rename(dir.join(from), dir.join(to)).unwrap();
     }
     std::fs::write(dir.join("notes.txt"), "not an image").unwrap();
     let k = Intrinsics::new(100.0, 100.0, 4.0, 4.0).unwrap();
-    let seq = run::load_sequence(&Source::Images(dir.clone()), Some(k), &GroundTruthChoice::Dataset, None).unwrap();
+    let seq = run::load_sequence(
+        &Source::Images(dir.clone()),
+        Some(k),
+        &GroundTruthChoice::Dataset,
+        None,
+    )
+    .unwrap();
     assert_eq!(names(&seq), ["f0.PNG", "f9.png", "f10.png", "f100.png"]);
     assert_eq!(run::check_images(&seq.frames).unwrap(), (8, 8));
-    let e = run::load_sequence(&Source::Images(dir.clone()), None, &GroundTruthChoice::Dataset, None).unwrap_err().to_string();
+    let e = run::load_sequence(
+        &Source::Images(dir.clone()),
+        None,
+        &GroundTruthChoice::Dataset,
+        None,
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("--calib") && e.contains("--intrinsics"), "{e}");
 
     // --gt FILE: TUM stamps against frame indices; KITTI needs one pose per frame.
     let tum = s.path("gt.tum");
-    std::fs::write(&tum, "0 0 0 0 0 0 0 1\n1 1 0 0 0 0 0 1\n2 2 0 0 0 0 0 1\n3.005 3 0 0 0 0 0 1\n").unwrap();
-    let seq = run::load_sequence(&Source::Images(dir.clone()), Some(k), &GroundTruthChoice::File(tum.clone()), None).unwrap();
+    std::fs::write(
+        &tum,
+        "0 0 0 0 0 0 0 1\n1 1 0 0 0 0 0 1\n2 2 0 0 0 0 0 1\n3.005 3 0 0 0 0 0 1\n",
+    )
+    .unwrap();
+    let seq = run::load_sequence(
+        &Source::Images(dir.clone()),
+        Some(k),
+        &GroundTruthChoice::File(tum.clone()),
+        None,
+    )
+    .unwrap();
     assert_eq!(seq.gt.unwrap().poses[3].t.x, 3.0);
-    std::fs::write(&tum, "0 0 0 0 0 0 0 1\n1 1 0 0 0 0 0 1\n2 2 0 0 0 0 0 1\n3.5 3 0 0 0 0 0 1\n").unwrap();
-    let e = run::load_sequence(&Source::Images(dir.clone()), Some(k), &GroundTruthChoice::File(tum.clone()), None).unwrap_err().to_string();
-    assert!(e.contains("gt.tum") && e.contains("does not cover frame 3") && e.contains("f100.png"), "{e}");
+    std::fs::write(
+        &tum,
+        "0 0 0 0 0 0 0 1\n1 1 0 0 0 0 0 1\n2 2 0 0 0 0 0 1\n3.5 3 0 0 0 0 0 1\n",
+    )
+    .unwrap();
+    let e = run::load_sequence(
+        &Source::Images(dir.clone()),
+        Some(k),
+        &GroundTruthChoice::File(tum.clone()),
+        None,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("gt.tum") && e.contains("does not cover frame 3") && e.contains("f100.png"),
+        "{e}"
+    );
     let kitti = s.path("gt.kitti");
     std::fs::write(&kitti, "1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 1 0 1 0 0 0 0 1 0\n").unwrap();
-    let e = run::load_sequence(&Source::Images(dir.clone()), Some(k), &GroundTruthChoice::File(kitti), None).unwrap_err().to_string();
-    assert!(e.contains("gt.kitti") && e.contains("2 poses for 4 images"), "{e}");
-    let e = run::load_sequence(&Source::Images(dir.clone()), Some(k), &GroundTruthChoice::Dataset, Some((3, Some(9)))).unwrap_err().to_string();
+    let e = run::load_sequence(
+        &Source::Images(dir.clone()),
+        Some(k),
+        &GroundTruthChoice::File(kitti),
+        None,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("gt.kitti") && e.contains("2 poses for 4 images"),
+        "{e}"
+    );
+    let e = run::load_sequence(
+        &Source::Images(dir.clone()),
+        Some(k),
+        &GroundTruthChoice::Dataset,
+        Some((3, Some(9))),
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("--frames 3:9") && e.contains("0..4"), "{e}");
 
     // A frame of another size, a file that is not an image, a truncated PNG and JPEG.
     image::RgbImage::new(8, 6).save(dir.join("f9.png")).unwrap();
-    let e = run::check_images(&seq_frames(&dir, k)).unwrap_err().to_string();
-    assert!(e.contains("f9.png") && e.contains("frame 1 is 8x6") && e.contains("f0.PNG") && e.contains("8x8"), "{e}");
+    let e = run::check_images(&seq_frames(&dir, k))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("f9.png")
+            && e.contains("frame 1 is 8x6")
+            && e.contains("f0.PNG")
+            && e.contains("8x8"),
+        "{e}"
+    );
     std::fs::write(dir.join("f9.png"), b"definitely not a png").unwrap();
-    let e = run::check_images(&seq_frames(&dir, k)).unwrap_err().to_string();
+    let e = run::check_images(&seq_frames(&dir, k))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("f9.png") && e.contains("frame 1"), "{e}");
     let png = std::fs::read(dir.join("f10.png")).unwrap();
     std::fs::write(dir.join("cut.png"), &png[..png.len() / 2]).unwrap();
-    let e = run::load_frame(&dir.join("cut.png")).unwrap_err().to_string();
+    let e = run::load_frame(&dir.join("cut.png"))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("cut.png"), "{e}");
     let mut jpg = Vec::new();
-    image::DynamicImage::ImageRgb8(image::RgbImage::from_fn(64, 48, |x, y| image::Rgb([x as u8 * 4, y as u8 * 5, 90])))
-        .write_to(&mut std::io::Cursor::new(&mut jpg), image::ImageFormat::Jpeg)
-        .unwrap();
+    image::DynamicImage::ImageRgb8(image::RgbImage::from_fn(64, 48, |x, y| {
+        image::Rgb([x as u8 * 4, y as u8 * 5, 90])
+    }))
+    .write_to(
+        &mut std::io::Cursor::new(&mut jpg),
+        image::ImageFormat::Jpeg,
+    )
+    .unwrap();
     std::fs::write(dir.join("ok.jpg"), &jpg).unwrap();
     assert_eq!(run::load_frame(&dir.join("ok.jpg")).unwrap().width, 64);
     std::fs::write(dir.join("cut.jpg"), &jpg[..jpg.len() * 2 / 3]).unwrap();
-    let e = run::load_frame(&dir.join("cut.jpg")).unwrap_err().to_string();
+    let e = run::load_frame(&dir.join("cut.jpg"))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("cut.jpg") && e.contains("truncated"), "{e}");
 }
 
 fn seq_frames(dir: &Path, k: Intrinsics) -> Vec<dataset::Frame> {
-    dataset::images(dir, k, None).unwrap().frames.into_iter().filter(|f| f.path.file_name().unwrap().to_string_lossy().starts_with('f')).collect()
+    dataset::images(dir, k, None)
+        .unwrap()
+        .frames
+        .into_iter()
+        .filter(|f| {
+            f.path
+                .file_name()
+                .unwrap()
+                .to_string_lossy()
+                .starts_with('f')
+        })
+        .collect()
 }

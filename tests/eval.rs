@@ -11,7 +11,9 @@ use posefm::io::trajectory;
 const TOL: f64 = 1e-6;
 
 fn fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/eval").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/eval")
+        .join(name)
 }
 
 fn expected(name: &str) -> serde_json::Value {
@@ -27,20 +29,47 @@ fn rel(got: f64, want: f64) -> f64 {
 fn compare(label: &str, got: &Metrics, want: &serde_json::Value, worst: &mut Vec<(String, f64)>) {
     let mut check = |metric: &str, g: f64, w: f64| {
         let r = rel(g, w);
-        assert!(r <= TOL, "{label} {metric}: posefm {g:.17e} evo {w:.17e} (rel {r:.2e})");
+        assert!(
+            r <= TOL,
+            "{label} {metric}: posefm {g:.17e} evo {w:.17e} (rel {r:.2e})"
+        );
         match worst.iter_mut().find(|(m, _)| m == metric) {
             Some((_, v)) => *v = v.max(r),
             None => worst.push((metric.to_string(), r)),
         }
     };
-    let stats = |s: &Stats| [("rmse", s.rmse), ("mean", s.mean), ("median", s.median), ("max", s.max), ("std", s.std)];
-    for (group, s) in [("ate", &got.ate), ("rpe_trans", &got.rpe_trans), ("rpe_rot_deg", &got.rpe_rot_deg)] {
+    let stats = |s: &Stats| {
+        [
+            ("rmse", s.rmse),
+            ("mean", s.mean),
+            ("median", s.median),
+            ("max", s.max),
+            ("std", s.std),
+        ]
+    };
+    for (group, s) in [
+        ("ate", &got.ate),
+        ("rpe_trans", &got.rpe_trans),
+        ("rpe_rot_deg", &got.rpe_rot_deg),
+    ] {
         for (k, v) in stats(s) {
-            check(&format!("{group}.{k}"), v, want[group][k].as_f64().expect("number"));
+            check(
+                &format!("{group}.{k}"),
+                v,
+                want[group][k].as_f64().expect("number"),
+            );
         }
     }
-    check("scale", got.alignment.c, want["scale"].as_f64().expect("scale"));
-    assert_eq!(got.pairs as u64, want["pairs"].as_u64().expect("pairs"), "{label}: associated poses");
+    check(
+        "scale",
+        got.alignment.c,
+        want["scale"].as_f64().expect("scale"),
+    );
+    assert_eq!(
+        got.pairs as u64,
+        want["pairs"].as_u64().expect("pairs"),
+        "{label}: associated poses"
+    );
 }
 
 #[test]
@@ -48,12 +77,25 @@ fn metrics_agree_with_evo() {
     let mut worst = Vec::new();
     for name in ["tum", "kitti", "planar"] {
         let want = expected(name);
-        let (r, e) = (fixture(want["ref"].as_str().unwrap()), fixture(want["est"].as_str().unwrap()));
+        let (r, e) = (
+            fixture(want["ref"].as_str().unwrap()),
+            fixture(want["est"].as_str().unwrap()),
+        );
         let reference = trajectory::read(&r, None).unwrap();
         let estimate = trajectory::read(&e, None).unwrap();
-        for (align, key) in [(Align::Sim3, "sim3"), (Align::Se3, "se3"), (Align::None, "none")] {
-            let got = evaluate_files(&reference, &estimate, align, MAX_DIFF, ("ref", "est")).unwrap();
-            compare(&format!("{name} {key}"), &got, &want["results"][key], &mut worst);
+        for (align, key) in [
+            (Align::Sim3, "sim3"),
+            (Align::Se3, "se3"),
+            (Align::None, "none"),
+        ] {
+            let got =
+                evaluate_files(&reference, &estimate, align, MAX_DIFF, ("ref", "est")).unwrap();
+            compare(
+                &format!("{name} {key}"),
+                &got,
+                &want["results"][key],
+                &mut worst,
+            );
         }
     }
     println!("largest relative difference to evo, per metric (all fixtures and alignments):");
@@ -68,7 +110,10 @@ fn planar_fixture_needs_the_reflection_guard() {
     let reference = trajectory::read(&fixture("planar_ref.txt"), None).unwrap();
     let estimate = trajectory::read(&fixture("planar_est.txt"), None).unwrap();
     let got = evaluate_files(&reference, &estimate, Align::Sim3, MAX_DIFF, ("r", "e")).unwrap();
-    assert!((got.alignment.r.determinant() - 1.0).abs() < 1e-12, "a rotation, not a reflection");
+    assert!(
+        (got.alignment.r.determinant() - 1.0).abs() < 1e-12,
+        "a rotation, not a reflection"
+    );
     let ate = want["results"]["sim3"]["ate"]["rmse"].as_f64().unwrap();
     assert!(rel(got.ate.rmse, ate) <= TOL);
 }
@@ -84,23 +129,59 @@ fn cli_eval_prints_the_json_and_text() {
         .args(["--format", "tum", "--align", "sim3", "--json"])
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let w = &want["results"]["sim3"];
     for k in ["rmse", "mean", "median", "max", "std"] {
-        assert!(rel(json["ate"][k].as_f64().unwrap(), w["ate"][k].as_f64().unwrap()) <= TOL, "ate.{k}");
+        assert!(
+            rel(
+                json["ate"][k].as_f64().unwrap(),
+                w["ate"][k].as_f64().unwrap()
+            ) <= TOL,
+            "ate.{k}"
+        );
     }
-    assert!(rel(json["rpe"]["trans_rmse"].as_f64().unwrap(), w["rpe_trans"]["rmse"].as_f64().unwrap()) <= TOL);
-    assert!(rel(json["rpe"]["rot_rmse_deg"].as_f64().unwrap(), w["rpe_rot_deg"]["rmse"].as_f64().unwrap()) <= TOL);
-    assert!(rel(json["scale"].as_f64().unwrap(), w["scale"].as_f64().unwrap()) <= TOL);
+    assert!(
+        rel(
+            json["rpe"]["trans_rmse"].as_f64().unwrap(),
+            w["rpe_trans"]["rmse"].as_f64().unwrap()
+        ) <= TOL
+    );
+    assert!(
+        rel(
+            json["rpe"]["rot_rmse_deg"].as_f64().unwrap(),
+            w["rpe_rot_deg"]["rmse"].as_f64().unwrap()
+        ) <= TOL
+    );
+    assert!(
+        rel(
+            json["scale"].as_f64().unwrap(),
+            w["scale"].as_f64().unwrap()
+        ) <= TOL
+    );
     assert_eq!(json["pairs"], w["pairs"]);
     let keys: Vec<&String> = json.as_object().unwrap().keys().collect();
     assert_eq!(keys, ["ate", "pairs", "rpe", "scale"]);
 
     // Text output, format detected (KITTI: 12 values per line).
-    let out = Command::new(env!("CARGO_BIN_EXE_posefm")).args(["eval", "--ref"]).arg(fixture("kitti_ref.txt")).arg("--est").arg(fixture("kitti_est.txt")).output().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_posefm"))
+        .args(["eval", "--ref"])
+        .arg(fixture("kitti_ref.txt"))
+        .arg("--est")
+        .arg(fixture("kitti_est.txt"))
+        .output()
+        .unwrap();
     let text = String::from_utf8(out.stdout).unwrap();
-    assert!(out.status.success() && text.contains("associated poses: 200") && text.contains("ATE [m]: rmse"), "{text}");
+    assert!(
+        out.status.success()
+            && text.contains("associated poses: 200")
+            && text.contains("ATE [m]: rmse"),
+        "{text}"
+    );
 }
 
 #[test]
@@ -109,18 +190,39 @@ fn cli_eval_errors_name_the_file_and_line() {
     std::fs::create_dir_all(&dir).unwrap();
     let bad = dir.join("bad.txt");
     std::fs::write(&bad, "0 0 0 0 0 0 0 1\n0.1 0 0 0 0 0 1\n").unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_posefm")).args(["eval", "--ref"]).arg(fixture("tum_ref.txt")).arg("--est").arg(&bad).output().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_posefm"))
+        .args(["eval", "--ref"])
+        .arg(fixture("tum_ref.txt"))
+        .arg("--est")
+        .arg(&bad)
+        .output()
+        .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1));
-    assert!(err.starts_with("error: ") && err.contains("bad.txt:2") && err.lines().count() == 1, "{err}");
+    assert!(
+        err.starts_with("error: ") && err.contains("bad.txt:2") && err.lines().count() == 1,
+        "{err}"
+    );
     // TUM against KITTI cannot be associated.
-    let out = Command::new(env!("CARGO_BIN_EXE_posefm")).args(["eval", "--ref"]).arg(fixture("tum_ref.txt")).arg("--est").arg(fixture("kitti_est.txt")).output().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_posefm"))
+        .args(["eval", "--ref"])
+        .arg(fixture("tum_ref.txt"))
+        .arg("--est")
+        .arg(fixture("kitti_est.txt"))
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("both must have timestamps"));
     // Stamps that never meet.
     let far = dir.join("far.txt");
     std::fs::write(&far, "5 0 0 0 0 0 0 1\n6 1 0 0 0 0 0 1\n").unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_posefm")).args(["eval", "--ref"]).arg(fixture("tum_ref.txt")).arg("--est").arg(&far).output().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_posefm"))
+        .args(["eval", "--ref"])
+        .arg(fixture("tum_ref.txt"))
+        .arg("--est")
+        .arg(&far)
+        .output()
+        .unwrap();
     assert!(String::from_utf8_lossy(&out.stderr).contains("within 0.01 s"));
     std::fs::remove_dir_all(&dir).ok();
 }

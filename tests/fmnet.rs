@@ -20,21 +20,33 @@ fn k() -> Intrinsics {
 }
 
 fn rows(data: &[f32]) -> Vec<[f32; 6]> {
-    data.chunks_exact(6).map(|c| [c[0], c[1], c[2], c[3], c[4], c[5]]).collect()
+    data.chunks_exact(6)
+        .map(|c| [c[0], c[1], c[2], c[3], c[4], c[5]])
+        .collect()
 }
 
 fn given_x0(g: &Golden) -> SamplerConfig {
-    SamplerConfig { samples: 10, num_t: 5, init: InitialSamples::Given(rows(&g["x0"].1)) }
+    SamplerConfig {
+        samples: 10,
+        num_t: 5,
+        init: InitialSamples::Given(rows(&g["x0"].1)),
+    }
 }
 
 /// Samples divided back by pose_std, flattened.
 fn normalised(m: &Motion) -> Vec<f32> {
-    m.samples.iter().flat_map(|s| (0..6).map(move |k| (s[k] / POSE_STD[k]) as f32)).collect()
+    m.samples
+        .iter()
+        .flat_map(|s| (0..6).map(move |k| (s[k] / POSE_STD[k]) as f32))
+        .collect()
 }
 
 fn report(name: &str, got: &[f32], want: &[f32]) -> f32 {
     let e = errors(got, want);
-    println!("{name}: max abs {:.3e}  max|ref| {:.3e}  max rel {:.3e}", e.max_abs, e.max_ref, e.max_rel);
+    println!(
+        "{name}: max abs {:.3e}  max|ref| {:.3e}  max rel {:.3e}",
+        e.max_abs, e.max_ref, e.max_rel
+    );
     e.max_abs
 }
 
@@ -51,15 +63,34 @@ fn encoder_and_ode_from_flow_match_reference() {
     let g = golden("tests/golden/fmnet.safetensors");
     let weights = synth::synth_weights(Variant::PoseFm, 7);
     let mut engine = Engine::new(ctx(), &weights, given_x0(&g)).unwrap();
-    let motion = engine.estimate_from_flow(&g["flow"].1, (640, 480), &k()).unwrap();
+    let motion = engine
+        .estimate_from_flow(&g["flow"].1, (640, 480), &k())
+        .unwrap();
     let features = engine.features().unwrap().read(&engine.ctx.gpu).unwrap();
     let e = errors(&features, &g["features"].1);
-    println!("features: max abs {:.3e}  max|ref| {:.3e}", e.max_abs, e.max_ref);
+    println!(
+        "features: max abs {:.3e}  max|ref| {:.3e}",
+        e.max_abs, e.max_ref
+    );
     assert!(e.max_abs <= 1e-4 * e.max_ref, "encoder features");
-    assert!(report("samples (normalised)", &normalised(&motion), &g["samples"].1) <= 1e-4);
-    assert!(report("samples vs published loop", &normalised(&motion), &g["samples_loop"].1) <= 1e-4);
+    assert!(
+        report(
+            "samples (normalised)",
+            &normalised(&motion),
+            &g["samples"].1
+        ) <= 1e-4
+    );
+    assert!(
+        report(
+            "samples vs published loop",
+            &normalised(&motion),
+            &g["samples_loop"].1
+        ) <= 1e-4
+    );
     // The same x0 again gives the same numbers: the plan has no hidden state.
-    let again = engine.estimate_from_flow(&g["flow"].1, (640, 480), &k()).unwrap();
+    let again = engine
+        .estimate_from_flow(&g["flow"].1, (640, 480), &k())
+        .unwrap();
     assert_eq!(again, motion);
 }
 
@@ -73,11 +104,22 @@ fn vector_field_evaluations_match_reference() {
     features.write(&ctx.gpu, &g["features"].1).unwrap();
     let taus = &g["tau"].1;
     let s = SamplerBuffers::new(&ctx, taus.len() as u32).unwrap();
-    ctx.gpu.queue.write_buffer(&s.state, 0, bytemuck::cast_slice(&g["x"].1));
+    ctx.gpu
+        .queue
+        .write_buffer(&s.state, 0, bytemuck::cast_slice(&g["x"].1));
     let mut plan = Plan::default();
-    vf.record_eval(&ctx, &mut plan, &features, &s, taus).unwrap();
+    vf.record_eval(&ctx, &mut plan, &features, &s, taus)
+        .unwrap();
     plan.run(&ctx.gpu).unwrap();
-    let state = GpuTensor { buf: s.state.clone(), off: 0, c: 2 * 6 * s.m, h: 1, w: 1 }.read(&ctx.gpu).unwrap();
+    let state = GpuTensor {
+        buf: s.state.clone(),
+        off: 0,
+        c: 2 * 6 * s.m,
+        h: 1,
+        w: 1,
+    }
+    .read(&ctx.gpu)
+    .unwrap();
     assert!(report("u(x, tau)", &state[6 * s.m as usize..], &g["u"].1) <= 1e-4);
 }
 
@@ -87,13 +129,23 @@ fn tartanvo_regression_matches_reference() {
     let weights = synth::synth_weights(Variant::TartanVo, 7);
     let mut engine = Engine::new(ctx(), &weights, SamplerConfig::default()).unwrap();
     assert_eq!(engine.variant(), Variant::TartanVo);
-    let motion = engine.estimate_from_flow(&g["flow"].1, (640, 480), &k()).unwrap();
+    let motion = engine
+        .estimate_from_flow(&g["flow"].1, (640, 480), &k())
+        .unwrap();
     let features = engine.features().unwrap().read(&engine.ctx.gpu).unwrap();
     let e = errors(&features, &g["tartanvo_features"].1);
-    assert!(e.max_abs <= 1e-4 * e.max_ref, "tartanvo features {:.3e}", e.max_abs);
+    assert!(
+        e.max_abs <= 1e-4 * e.max_ref,
+        "tartanvo features {:.3e}",
+        e.max_abs
+    );
     assert_eq!(motion.samples.len(), 1);
     assert_eq!(motion.std, [0.0; 6]);
-    let err = report("tartanvo motion (normalised)", &normalised(&motion), &g["tartanvo_motion"].1);
+    let err = report(
+        "tartanvo motion (normalised)",
+        &normalised(&motion),
+        &g["tartanvo_motion"].1,
+    );
     assert!(err <= 1e-4 * e.max_ref.max(1.0), "regression output");
 }
 
@@ -101,11 +153,28 @@ fn tartanvo_regression_matches_reference() {
 fn same_seed_gives_bit_identical_samples() {
     let g = golden("tests/golden/fmnet.safetensors");
     let weights = synth::synth_weights(Variant::PoseFm, 7);
-    let config = SamplerConfig { samples: 10, num_t: 5, init: InitialSamples::Seed(42) };
-    let run = || Engine::new(ctx(), &weights, config.clone()).unwrap().estimate_from_flow(&g["flow"].1, (640, 480), &k()).unwrap();
+    let config = SamplerConfig {
+        samples: 10,
+        num_t: 5,
+        init: InitialSamples::Seed(42),
+    };
+    let run = || {
+        Engine::new(ctx(), &weights, config.clone())
+            .unwrap()
+            .estimate_from_flow(&g["flow"].1, (640, 480), &k())
+            .unwrap()
+    };
     let (a, b) = (run(), run());
-    assert!(a.samples.iter().flatten().zip(b.samples.iter().flatten()).all(|(x, y)| x.to_bits() == y.to_bits()));
-    assert!(a.std.iter().all(|s| *s > 0.0), "random x0 spread the samples");
+    assert!(a
+        .samples
+        .iter()
+        .flatten()
+        .zip(b.samples.iter().flatten())
+        .all(|(x, y)| x.to_bits() == y.to_bits()));
+    assert!(
+        a.std.iter().all(|s| *s > 0.0),
+        "random x0 spread the samples"
+    );
 }
 
 /// Images -> flow -> encoder -> ODE in one submission, and the stream that reuses the previous
@@ -126,5 +195,8 @@ fn full_pipeline_and_stream_match_reference() {
     assert!(report("stream vs pair", &normalised(&streamed), &normalised(&pair)) <= 1e-6);
     let back = odo.push(&a).unwrap().unwrap();
     assert_eq!(odo.trajectory().ned().len(), 3);
-    assert_ne!(back.mean, streamed.mean, "the reverse pair is a different motion");
+    assert_ne!(
+        back.mean, streamed.mean,
+        "the reverse pair is a different motion"
+    );
 }

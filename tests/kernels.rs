@@ -17,14 +17,20 @@ const SENTINEL: f32 = -1234.5;
 type Golden = std::collections::HashMap<String, (Vec<usize>, Vec<f32>)>;
 
 fn tensor(g: &Golden, name: &str) -> Tensor {
-    let (shape, data) = g.get(name).unwrap_or_else(|| panic!("golden has no {name}"));
-    Tensor { shape: shape.clone(), data: data.clone() }
+    let (shape, data) = g
+        .get(name)
+        .unwrap_or_else(|| panic!("golden has no {name}"));
+    Tensor {
+        shape: shape.clone(),
+        data: data.clone(),
+    }
 }
 
 /// A view of `c` channels at channel 2 of a wider buffer filled with the sentinel.
 fn embedded(ctx: &Ctx, c: u32, h: u32, w: u32, data: Option<&[f32]>) -> GpuTensor {
     let full = GpuTensor::new(&ctx.gpu, "test", c + 5, h, w).unwrap();
-    full.write(&ctx.gpu, &vec![SENTINEL; full.len() as usize]).unwrap();
+    full.write(&ctx.gpu, &vec![SENTINEL; full.len() as usize])
+        .unwrap();
     let view = full.channels(2, c);
     if let Some(d) = data {
         view.write(&ctx.gpu, d).unwrap();
@@ -34,22 +40,37 @@ fn embedded(ctx: &Ctx, c: u32, h: u32, w: u32, data: Option<&[f32]>) -> GpuTenso
 
 /// Reads the whole buffer behind a view and checks that nothing outside the view changed.
 fn read_checked(ctx: &Ctx, view: &GpuTensor, name: &str) -> Vec<f32> {
-    let full = GpuTensor { off: 0, c: view.c + 5, ..view.clone() };
+    let full = GpuTensor {
+        off: 0,
+        c: view.c + 5,
+        ..view.clone()
+    };
     let all = full.read(&ctx.gpu).unwrap();
     let (a, b) = (view.off as usize, (view.off + view.len()) as usize);
-    assert!(all[..a].iter().chain(&all[b..]).all(|v| *v == SENTINEL), "{name}: wrote outside its channel range");
+    assert!(
+        all[..a].iter().chain(&all[b..]).all(|v| *v == SENTINEL),
+        "{name}: wrote outside its channel range"
+    );
     all[a..b].to_vec()
 }
 
 fn u(case: &Value, key: &str) -> u32 {
-    case[key].as_u64().unwrap_or_else(|| panic!("case {case} lacks {key}")) as u32
+    case[key]
+        .as_u64()
+        .unwrap_or_else(|| panic!("case {case} lacks {key}")) as u32
 }
 
 fn check(name: &str, got: &[f32], want: &[f32], failures: &mut Vec<String>) {
     let e = errors(got, want);
-    println!("{name:10} max abs {:.3e}  max|ref| {:.3e}  max rel {:.3e}", e.max_abs, e.max_ref, e.max_rel);
+    println!(
+        "{name:10} max abs {:.3e}  max|ref| {:.3e}  max rel {:.3e}",
+        e.max_abs, e.max_ref, e.max_rel
+    );
     if e.max_abs > TOL * e.max_ref.max(1e-30) {
-        failures.push(format!("{name}: max abs error {:.3e} at {} (got {}, want {})", e.max_abs, e.worst, got[e.worst], want[e.worst]));
+        failures.push(format!(
+            "{name}: max abs error {:.3e} at {} (got {}, want {})",
+            e.max_abs, e.worst, got[e.worst], want[e.worst]
+        ));
     }
 }
 
@@ -64,35 +85,92 @@ fn run_case(ctx: &Ctx, g: &Golden, case: &Value, failures: &mut Vec<String>) {
                 "relu" => Act::Relu,
                 _ => Act::None,
             };
-            let cw = ConvWeights::new(ctx, name, &tensor(g, &key("weight")), &tensor(g, &key("bias")), u(case, "stride"), u(case, "pad"), u(case, "dil"), act).unwrap();
+            let cw = ConvWeights::new(
+                ctx,
+                name,
+                &tensor(g, &key("weight")),
+                &tensor(g, &key("bias")),
+                u(case, "stride"),
+                u(case, "pad"),
+                u(case, "dil"),
+                act,
+            )
+            .unwrap();
             let input = tensor(g, &key("input"));
-            let x = embedded(ctx, u(case, "in_c"), u(case, "h"), u(case, "w"), Some(&input.data));
+            let x = embedded(
+                ctx,
+                u(case, "in_c"),
+                u(case, "h"),
+                u(case, "w"),
+                Some(&input.data),
+            );
             let want = tensor(g, &key("output"));
-            let (oc, oh, ow) = (want.shape[0] as u32, want.shape[1] as u32, want.shape[2] as u32);
+            let (oc, oh, ow) = (
+                want.shape[0] as u32,
+                want.shape[1] as u32,
+                want.shape[2] as u32,
+            );
             let out = embedded(ctx, oc, oh, ow, None);
-            let fast = matches!(ops::conv::kernel_for(&cw, &x, &out, None), Kernel::ConvVec4 { .. });
-            assert_eq!(fast, ["conv_i", "conv_j", "conv_k", "conv_l", "conv_m"].contains(&name), "{name}: kernel choice");
+            let fast = matches!(
+                ops::conv::kernel_for(&cw, &x, &out, None),
+                Kernel::ConvVec4 { .. }
+            );
+            assert_eq!(
+                fast,
+                ["conv_i", "conv_j", "conv_k", "conv_l", "conv_m"].contains(&name),
+                "{name}: kernel choice"
+            );
             ops::conv(ctx, &mut plan, name, &cw, &x, &out, None).unwrap();
             plan.run(&ctx.gpu).unwrap();
             check(name, &read_checked(ctx, &out, name), &want.data, failures);
             if act == Act::None {
                 // Fused residual add: out = conv + res, here with res = a ramp.
-                let res: Vec<f32> = (0..want.data.len()).map(|i| (i % 7) as f32 * 0.25 - 0.5).collect();
+                let res: Vec<f32> = (0..want.data.len())
+                    .map(|i| (i % 7) as f32 * 0.25 - 0.5)
+                    .collect();
                 let r = embedded(ctx, oc, oh, ow, Some(&res));
                 let mut plan = Plan::default();
                 ops::conv(ctx, &mut plan, name, &cw, &x, &out, Some(&r)).unwrap();
                 plan.run(&ctx.gpu).unwrap();
                 let expect: Vec<f32> = want.data.iter().zip(&res).map(|(a, b)| a + b).collect();
-                check(&format!("{name}+res"), &read_checked(ctx, &out, name), &expect, failures);
+                check(
+                    &format!("{name}+res"),
+                    &read_checked(ctx, &out, name),
+                    &expect,
+                    failures,
+                );
             }
         }
         "deconv" => {
-            let dw = DeconvWeights::new(ctx, name, &tensor(g, &key("weight")), &tensor(g, &key("bias"))).unwrap();
-            let x = embedded(ctx, u(case, "in_c"), u(case, "h"), u(case, "w"), Some(&tensor(g, &key("input")).data));
-            let out = embedded(ctx, u(case, "out_c"), 2 * u(case, "h"), 2 * u(case, "w"), None);
+            let dw = DeconvWeights::new(
+                ctx,
+                name,
+                &tensor(g, &key("weight")),
+                &tensor(g, &key("bias")),
+            )
+            .unwrap();
+            let x = embedded(
+                ctx,
+                u(case, "in_c"),
+                u(case, "h"),
+                u(case, "w"),
+                Some(&tensor(g, &key("input")).data),
+            );
+            let out = embedded(
+                ctx,
+                u(case, "out_c"),
+                2 * u(case, "h"),
+                2 * u(case, "w"),
+                None,
+            );
             ops::deconv(ctx, &mut plan, name, &dw, &x, &out).unwrap();
             plan.run(&ctx.gpu).unwrap();
-            check(name, &read_checked(ctx, &out, name), &tensor(g, &key("output")).data, failures);
+            check(
+                name,
+                &read_checked(ctx, &out, name),
+                &tensor(g, &key("output")).data,
+                failures,
+            );
         }
         "corr" => {
             let (c, h, w) = (u(case, "c"), u(case, "h"), u(case, "w"));
@@ -101,25 +179,50 @@ fn run_case(ctx: &Ctx, g: &Golden, case: &Value, failures: &mut Vec<String>) {
             let out = embedded(ctx, 81, h, w, None);
             ops::corr(ctx, &mut plan, name, &a, &b, &out).unwrap();
             plan.run(&ctx.gpu).unwrap();
-            check(name, &read_checked(ctx, &out, name), &tensor(g, &key("output")).data, failures);
+            check(
+                name,
+                &read_checked(ctx, &out, name),
+                &tensor(g, &key("output")).data,
+                failures,
+            );
         }
         "warp" => {
             let (c, h, w) = (u(case, "c"), u(case, "h"), u(case, "w"));
             let x = embedded(ctx, c, h, w, Some(&tensor(g, &key("input")).data));
             // The flow is stored at half its value and warped with scale 2, as the decoder does.
-            let half: Vec<f32> = tensor(g, &key("flow")).data.iter().map(|v| v * 0.5).collect();
+            let half: Vec<f32> = tensor(g, &key("flow"))
+                .data
+                .iter()
+                .map(|v| v * 0.5)
+                .collect();
             let f = embedded(ctx, 2, h, w, Some(&half));
             let out = embedded(ctx, c, h, w, None);
             ops::warp(ctx, &mut plan, name, &x, &f, 2.0, &out).unwrap();
             plan.run(&ctx.gpu).unwrap();
-            check(name, &read_checked(ctx, &out, name), &tensor(g, &key("output")).data, failures);
+            check(
+                name,
+                &read_checked(ctx, &out, name),
+                &tensor(g, &key("output")).data,
+                failures,
+            );
         }
         "preprocess" => {
             let (h, w, th, tw) = (u(case, "h"), u(case, "w"), u(case, "th"), u(case, "tw"));
             let crop = Crop::new(w, h, tw, th).unwrap();
-            assert_eq!((crop.x1, crop.y1), (u(case, "x1"), u(case, "y1")), "{name}: crop corner");
-            assert!((crop.scale - case["s"].as_f64().unwrap()).abs() < 1e-12, "{name}: scale");
-            let rgb: Vec<u8> = tensor(g, &key("image")).data.iter().map(|v| *v as u8).collect();
+            assert_eq!(
+                (crop.x1, crop.y1),
+                (u(case, "x1"), u(case, "y1")),
+                "{name}: crop corner"
+            );
+            assert!(
+                (crop.scale - case["s"].as_f64().unwrap()).abs() < 1e-12,
+                "{name}: scale"
+            );
+            let rgb: Vec<u8> = tensor(g, &key("image"))
+                .data
+                .iter()
+                .map(|v| *v as u8)
+                .collect();
             let img = posefm::io::image::Image::from_rgb8(w, h, &rgb).unwrap();
             let up = ImageUpload::new(&ctx.gpu, w, h).unwrap();
             up.write(&ctx.gpu, &img.rgba).unwrap();
@@ -127,11 +230,19 @@ fn run_case(ctx: &Ctx, g: &Golden, case: &Value, failures: &mut Vec<String>) {
             let camera = case.get("k").map(|k| {
                 let v = |a: &Value, i: usize| a[i].as_f64().unwrap();
                 let d = &case["dist"];
-                posefm::Intrinsics::new(v(k, 0), v(k, 1), v(k, 2), v(k, 3)).unwrap().with_distortion([0, 1, 2, 3, 4].map(|i| v(d, i))).unwrap()
+                posefm::Intrinsics::new(v(k, 0), v(k, 1), v(k, 2), v(k, 3))
+                    .unwrap()
+                    .with_distortion([0, 1, 2, 3, 4].map(|i| v(d, i)))
+                    .unwrap()
             });
             ops::preprocess(ctx, &mut plan, name, &up, &crop, camera.as_ref(), &out).unwrap();
             plan.run(&ctx.gpu).unwrap();
-            check(name, &read_checked(ctx, &out, name), &tensor(g, &key("output")).data, failures);
+            check(
+                name,
+                &read_checked(ctx, &out, name),
+                &tensor(g, &key("output")).data,
+                failures,
+            );
         }
         op => panic!("unknown op {op}"),
     }
@@ -142,13 +253,24 @@ fn kernels_match_pytorch_reference() {
     let ctx = ctx();
     println!("adapter: {}", ctx.gpu.describe());
     let g = golden("tests/golden/kernels.safetensors");
-    let cases: Vec<Value> = serde_json::from_str(&std::fs::read_to_string(common::repo("tests/golden/kernels.json")).unwrap()).unwrap();
+    let cases: Vec<Value> = serde_json::from_str(
+        &std::fs::read_to_string(common::repo("tests/golden/kernels.json")).unwrap(),
+    )
+    .unwrap();
     let mut failures = Vec::new();
     for op in ["conv", "deconv", "corr", "warp", "preprocess"] {
-        assert!(cases.iter().any(|c| c["op"] == op), "no {op} case in the goldens");
+        assert!(
+            cases.iter().any(|c| c["op"] == op),
+            "no {op} case in the goldens"
+        );
     }
     for case in &cases {
         run_case(&ctx, &g, case, &mut failures);
     }
-    assert!(failures.is_empty(), "{} cases over tolerance:\n{}", failures.len(), failures.join("\n"));
+    assert!(
+        failures.is_empty(),
+        "{} cases over tolerance:\n{}",
+        failures.len(),
+        failures.join("\n")
+    );
 }

@@ -51,15 +51,27 @@ impl Sample {
 
 /// Prints the table header; returns the row printer.
 fn header() -> impl Fn(usize, &Sample, u64) {
-    println!("{:>6} {:>12} {:>8} {:>11} {:>9} {:>14} {:>10}", "pairs", "allocated", "buffers", "bind groups", "pipelines", "buffer memory", "VmRSS kB");
-    |n, s, rss| println!("{n:>6} {:>12} {:>8} {:>11} {:>9} {:>14} {rss:>10}", s.allocated, s.buffers, s.bind_groups, s.pipelines, s.buffer_memory)
+    println!(
+        "{:>6} {:>12} {:>8} {:>11} {:>9} {:>14} {:>10}",
+        "pairs", "allocated", "buffers", "bind groups", "pipelines", "buffer memory", "VmRSS kB"
+    );
+    |n, s, rss| {
+        println!(
+            "{n:>6} {:>12} {:>8} {:>11} {:>9} {:>14} {rss:>10}",
+            s.allocated, s.buffers, s.bind_groups, s.pipelines, s.buffer_memory
+        )
+    }
 }
 
 /// VmRSS of this process in kB (0 where /proc is missing).
 fn rss_kb() -> u64 {
     std::fs::read_to_string("/proc/self/status")
         .ok()
-        .and_then(|s| s.lines().find(|l| l.starts_with("VmRSS:")).and_then(|l| l.split_whitespace().nth(1)?.parse().ok()))
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmRSS:"))
+                .and_then(|l| l.split_whitespace().nth(1)?.parse().ok())
+        })
         .unwrap_or(0)
 }
 
@@ -88,9 +100,18 @@ fn weights() -> Weights {
 /// is allocated).
 fn camera(i: usize) -> ((u32, u32), Intrinsics) {
     match i % 3 {
-        0 => ((640, 480), Intrinsics::new(320.0, 320.0, 320.0, 240.0).unwrap()),
-        1 => ((1241, 376), Intrinsics::new(718.856, 718.856, 607.19, 185.22).unwrap()),
-        _ => ((320, 240), Intrinsics::new(260.0, 262.0, 161.0, 119.5).unwrap()),
+        0 => (
+            (640, 480),
+            Intrinsics::new(320.0, 320.0, 320.0, 240.0).unwrap(),
+        ),
+        1 => (
+            (1241, 376),
+            Intrinsics::new(718.856, 718.856, 607.19, 185.22).unwrap(),
+        ),
+        _ => (
+            (320, 240),
+            Intrinsics::new(260.0, 262.0, 161.0, 119.5).unwrap(),
+        ),
     }
 }
 
@@ -102,15 +123,23 @@ fn flow_path_run(pairs: usize, warmup: usize, every: usize, rss_slack_mb: f64) {
     let flows: Vec<Vec<f32>> = (0..16).map(flow).collect();
     let run = |i: usize, engine: &mut Engine| {
         let (size, k) = camera(i);
-        let m = engine.estimate_from_flow(&flows[i % flows.len()], size, &k).unwrap();
-        assert!(m.mean.iter().chain(&m.std).all(|v| v.is_finite()), "pair {i}");
+        let m = engine
+            .estimate_from_flow(&flows[i % flows.len()], size, &k)
+            .unwrap();
+        assert!(
+            m.mean.iter().chain(&m.std).all(|v| v.is_finite()),
+            "pair {i}"
+        );
         m
     };
     for i in 0..warmup {
         run(i, &mut engine);
     }
     let (start, rss0, t0) = (Sample::of(&engine), rss_kb(), std::time::Instant::now());
-    println!("flow-conditioned path, {} (m = 10, num_t = 5)", engine.ctx.gpu.describe());
+    println!(
+        "flow-conditioned path, {} (m = 10, num_t = 5)",
+        engine.ctx.gpu.describe()
+    );
     let row = header();
     row(0, &start, rss0);
     let mut peak_rss = rss0;
@@ -133,9 +162,15 @@ fn flow_path_run(pairs: usize, warmup: usize, every: usize, rss_slack_mb: f64) {
         rss1 as f64 / 1024.0,
         peak_rss as f64 / 1024.0
     );
-    assert_eq!(end, start, "GPU memory and object counts after {pairs} pairs");
+    assert_eq!(
+        end, start,
+        "GPU memory and object counts after {pairs} pairs"
+    );
     let growth = (rss1 as f64 - rss0 as f64) / 1024.0;
-    assert!(growth <= rss_slack_mb, "VmRSS grew by {growth:.1} MB over {pairs} pairs");
+    assert!(
+        growth <= rss_slack_mb,
+        "VmRSS grew by {growth:.1} MB over {pairs} pairs"
+    );
 }
 
 #[test]
@@ -153,11 +188,19 @@ fn flow_path_memory_stays_flat_1000_pairs() {
 fn frame_png(i: usize) -> Vec<u8> {
     let img = image::RgbImage::from_fn(640, 480, |x, y| {
         let (x, y) = (x as f32 + 1.5 * i as f32, y as f32 + 0.4 * i as f32);
-        let v = |a: f32, b: f32, c: f32| (128.0 + 60.0 * (a * x + b * y).sin() + 40.0 * (c * y - 0.05 * x).cos()) as u8;
-        image::Rgb([v(0.11, 0.05, 0.09), v(0.07, -0.08, 0.04), v(0.02, 0.13, 0.15)])
+        let v = |a: f32, b: f32, c: f32| {
+            (128.0 + 60.0 * (a * x + b * y).sin() + 40.0 * (c * y - 0.05 * x).cos()) as u8
+        };
+        image::Rgb([
+            v(0.11, 0.05, 0.09),
+            v(0.07, -0.08, 0.04),
+            v(0.02, 0.13, 0.15),
+        ])
     });
     let mut b = Vec::new();
-    image::DynamicImage::ImageRgb8(img).write_to(&mut std::io::Cursor::new(&mut b), image::ImageFormat::Png).unwrap();
+    image::DynamicImage::ImageRgb8(img)
+        .write_to(&mut std::io::Cursor::new(&mut b), image::ImageFormat::Png)
+        .unwrap();
     b
 }
 
@@ -168,7 +211,10 @@ fn frame_png(i: usize) -> Vec<u8> {
 #[ignore = "about 10-20 minutes on lavapipe; run by hand (see the file's doc)"]
 fn full_pipeline_memory_stays_flat_50_pairs() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let pairs = std::env::var("POSEFM_LONG_PAIRS").ok().and_then(|v| v.parse().ok()).unwrap_or(50usize);
+    let pairs = std::env::var("POSEFM_LONG_PAIRS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(50usize);
     let engine = Engine::new(common::ctx(), &weights(), SamplerConfig::default()).unwrap();
     let frames: Vec<Vec<u8>> = (0..8).map(frame_png).collect();
     let mut odo = engine.odometry(Intrinsics::new(320.0, 320.0, 320.0, 240.0).unwrap());
@@ -184,8 +230,15 @@ fn full_pipeline_memory_stays_flat_50_pairs() {
     for i in 0..3 {
         push(i, &mut odo);
     }
-    let (start, rss0, t0) = (Sample::of(odo.engine()), rss_kb(), std::time::Instant::now());
-    println!("full pipeline, {} (640x480 frames, m = 10, num_t = 5)", odo.engine().ctx.gpu.describe());
+    let (start, rss0, t0) = (
+        Sample::of(odo.engine()),
+        rss_kb(),
+        std::time::Instant::now(),
+    );
+    println!(
+        "full pipeline, {} (640x480 frames, m = 10, num_t = 5)",
+        odo.engine().ctx.gpu.describe()
+    );
     let row = header();
     row(0, &start, rss0);
     let mut peak_rss = rss0;
@@ -208,10 +261,20 @@ fn full_pipeline_memory_stays_flat_50_pairs() {
         rss1 as f64 / 1024.0,
         peak_rss as f64 / 1024.0
     );
-    assert_eq!(odo.trajectory().ned().len(), pairs + 3, "one pose per frame pushed");
-    assert_eq!(end, start, "GPU memory and object counts after {pairs} pairs");
+    assert_eq!(
+        odo.trajectory().ned().len(),
+        pairs + 3,
+        "one pose per frame pushed"
+    );
+    assert_eq!(
+        end, start,
+        "GPU memory and object counts after {pairs} pairs"
+    );
     let growth = (rss1 as f64 - rss0 as f64) / 1024.0;
-    assert!(growth <= 16.0, "VmRSS grew by {growth:.1} MB over {pairs} pairs");
+    assert!(
+        growth <= 16.0,
+        "VmRSS grew by {growth:.1} MB over {pairs} pairs"
+    );
 }
 
 /// Motions of `flows` through one engine of its own.
@@ -231,7 +294,11 @@ fn motions_of(weights: &Weights, config: &SamplerConfig, pairs: usize) -> Vec<Mo
 fn two_engines_on_two_threads_match_one() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let w = weights();
-    let config = SamplerConfig { samples: 6, num_t: 4, init: InitialSamples::Seed(9) };
+    let config = SamplerConfig {
+        samples: 6,
+        num_t: 4,
+        init: InitialSamples::Seed(9),
+    };
     let pairs = 6;
     let alone = motions_of(&w, &config, pairs);
     let (a, b) = std::thread::scope(|s| {
@@ -239,9 +306,16 @@ fn two_engines_on_two_threads_match_one() {
         let b = s.spawn(|| motions_of(&w, &config, pairs));
         (a.join().unwrap(), b.join().unwrap())
     });
-    let bits = |ms: &[Motion]| ms.iter().flat_map(|m| m.samples.iter().flatten().map(|v| v.to_bits())).collect::<Vec<u64>>();
+    let bits = |ms: &[Motion]| {
+        ms.iter()
+            .flat_map(|m| m.samples.iter().flatten().map(|v| v.to_bits()))
+            .collect::<Vec<u64>>()
+    };
     assert_eq!(bits(&a), bits(&alone), "thread A");
     assert_eq!(bits(&b), bits(&alone), "thread B");
     assert!(alone.windows(2).all(|w| w[0] != w[1]), "pairs differ");
-    println!("{pairs} pairs on two threads at once: bit-identical to one engine ({} samples each)", pairs * 6);
+    println!(
+        "{pairs} pairs on two threads at once: bit-identical to one engine ({} samples each)",
+        pairs * 6
+    );
 }

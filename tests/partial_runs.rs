@@ -47,7 +47,9 @@ fn write_frames(dir: &Path, n: usize) -> Vec<PathBuf> {
         .map(|i| {
             let img = image::RgbImage::from_fn(160, 120, |x, y| {
                 let (x, y) = (x as f32 + 2.5 * i as f32, y as f32 + 0.8 * i as f32);
-                let v = |a: f32, b: f32, c: f32| (128.0 + 60.0 * (a * x + b * y).sin() + 40.0 * (c * y - 0.05 * x).cos()) as u8;
+                let v = |a: f32, b: f32, c: f32| {
+                    (128.0 + 60.0 * (a * x + b * y).sin() + 40.0 * (c * y - 0.05 * x).cos()) as u8
+                };
                 image::Rgb([v(0.3, 0.1, 0.25), v(0.17, -0.2, 0.1), v(0.05, 0.33, 0.4)])
             });
             let p = dir.join(format!("frame{i}.png"));
@@ -71,40 +73,84 @@ fn weights(dir: &Path) -> PathBuf {
 
 /// The common options: cheap sampling (m = 2, num_t = 2), flow saved per pair.
 fn args<'a>(w: &'a Path, images: &'a Path, out: &'a Path) -> Vec<&'a str> {
-    vec!["run", "--weights", s(w), "--images", s(images), "--intrinsics", "200,210,80,60", "--out", s(out), "--samples", "2", "--steps", "2", "--seed", "5", "--save-flow"]
+    vec![
+        "run",
+        "--weights",
+        s(w),
+        "--images",
+        s(images),
+        "--intrinsics",
+        "200,210,80,60",
+        "--out",
+        s(out),
+        "--samples",
+        "2",
+        "--steps",
+        "2",
+        "--seed",
+        "5",
+        "--save-flow",
+    ]
 }
 
 /// The outputs in `out` are complete for `frames` (indices, the timestamps of an image folder)
 /// and agree with the library's results recomputed from samples.csv; no temporary file is left.
 fn check_outputs(out: &Path, frames: &[usize]) {
     let motions = run::parse_samples_csv(&read(&out.join("samples.csv")), "samples.csv").unwrap();
-    assert_eq!(motions.len(), frames.len() - 1, "one motion per pair of frames done");
-    assert!(motions.iter().all(|m| m.samples.len() == 2 && m.mean.iter().all(|v| v.is_finite())));
+    assert_eq!(
+        motions.len(),
+        frames.len() - 1,
+        "one motion per pair of frames done"
+    );
+    assert!(motions
+        .iter()
+        .all(|m| m.samples.len() == 2 && m.mean.iter().all(|v| v.is_finite())));
     let stamps: Vec<f64> = frames.iter().map(|&i| i as f64).collect();
     let results = Results::from_parts("images".into(), stamps.clone(), motions, None).unwrap();
     assert_eq!(read(&out.join("samples.csv")), results.samples_csv());
     assert_eq!(read(&out.join("motions.csv")), results.motions_csv());
     assert_eq!(read(&out.join("trajectory.tum")), results.trajectory_tum());
-    assert_eq!(read(&out.join("trajectory.kitti")), results.trajectory_kitti());
-    assert_eq!(std::fs::read(out.join("trajectory.png")).unwrap(), results.plot_png().unwrap());
-    assert_eq!(trajectory::read(&out.join("trajectory.tum"), None).unwrap().stamps.unwrap(), stamps);
+    assert_eq!(
+        read(&out.join("trajectory.kitti")),
+        results.trajectory_kitti()
+    );
+    assert_eq!(
+        std::fs::read(out.join("trajectory.png")).unwrap(),
+        results.plot_png().unwrap()
+    );
+    assert_eq!(
+        trajectory::read(&out.join("trajectory.tum"), None)
+            .unwrap()
+            .stamps
+            .unwrap(),
+        stamps
+    );
     for p in 0..frames.len() - 1 {
         let flo = std::fs::read(out.join(format!("flow/{p:06}.flo"))).unwrap();
         assert_eq!(flo.len(), 12 + 8 * 112 * 160, "flow of pair {p}");
     }
-    assert!(!out.join(format!("flow/{:06}.flo", frames.len() - 1)).exists());
+    assert!(!out
+        .join(format!("flow/{:06}.flo", frames.len() - 1))
+        .exists());
     assert!(!out.join("metrics.json").exists());
     for dir in [out.to_path_buf(), out.join("flow")] {
         for e in std::fs::read_dir(&dir).unwrap() {
             let name = e.unwrap().file_name().to_string_lossy().into_owned();
-            assert!(!name.starts_with('.'), "temporary file left in {}: {name}", dir.display());
+            assert!(
+                !name.starts_with('.'),
+                "temporary file left in {}: {name}",
+                dir.display()
+            );
         }
     }
 }
 
 fn stderr_of(o: &Output) -> String {
     let err = String::from_utf8_lossy(&o.stderr).into_owned();
-    assert!(!err.contains("panicked") && o.status.code() != Some(101), "a panic: {err}");
+    assert!(
+        !err.contains("panicked") && o.status.code() != Some(101),
+        "a panic: {err}"
+    );
     err
 }
 
@@ -120,19 +166,34 @@ fn run_stopping_on_a_bad_frame_writes_the_frames_done() {
     let out = tmp.0.join("out");
     // Files of an earlier, longer run: replaced or removed, never left to contradict this one.
     std::fs::create_dir_all(out.join("flow")).unwrap();
-    for stale in ["metrics.json", "skipped.csv", "flow/000001.flo", "flow/000002.flo", "trajectory.tum"] {
+    for stale in [
+        "metrics.json",
+        "skipped.csv",
+        "flow/000001.flo",
+        "flow/000002.flo",
+        "trajectory.tum",
+    ] {
         std::fs::write(out.join(stale), "stale").unwrap();
     }
     let t = Instant::now();
-    let o = Command::new(env!("CARGO_BIN_EXE_posefm")).args(args(&w, &images, &out)).output().unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_posefm"))
+        .args(args(&w, &images, &out))
+        .output()
+        .unwrap();
     let err = stderr_of(&o);
     println!("{:.1} s: {err}", t.elapsed().as_secs_f64());
     assert_eq!(o.status.code(), Some(1), "{err}");
     let line = err.trim_end();
     assert_eq!(err.lines().count(), 1, "{err}");
     let prefix = format!("error: {}: frame 2: cannot decode image: ", s(&f[2]));
-    let suffix = format!("; the outputs of the 2 frames finished (1 pair, frames 0 to 1) were written to {}", s(&out));
-    assert!(line.starts_with(&prefix) && line.ends_with(&suffix), "{line}");
+    let suffix = format!(
+        "; the outputs of the 2 frames finished (1 pair, frames 0 to 1) were written to {}",
+        s(&out)
+    );
+    assert!(
+        line.starts_with(&prefix) && line.ends_with(&suffix),
+        "{line}"
+    );
     check_outputs(&out, &[0, 1]);
     assert!(!out.join("skipped.csv").exists() && !out.join("flow/000002.flo").exists());
 }
@@ -154,28 +215,61 @@ fn skip_bad_frames_then_interrupt() {
     let t = Instant::now();
     let mut a = args(&w, &images, &out);
     a.push("--skip-bad-frames");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_posefm")).args(&a).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_posefm"))
+        .args(&a)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
     // Pair 1 is frames 1 -> 3 (frame 2 skipped): once its flow is written, interrupt.
     let second_pair = out.join("flow/000001.flo");
     while !second_pair.exists() {
-        assert!(child.try_wait().unwrap().is_none(), "posefm ended before pair 1: {}", stderr_of(&child.wait_with_output().unwrap()));
-        assert!(t.elapsed() < Duration::from_secs(600), "no second pair after 10 minutes");
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "posefm ended before pair 1: {}",
+            stderr_of(&child.wait_with_output().unwrap())
+        );
+        assert!(
+            t.elapsed() < Duration::from_secs(600),
+            "no second pair after 10 minutes"
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
     let sent = t.elapsed().as_secs_f64();
-    let kill = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
+    let kill = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
     assert!(kill.success());
     let o = child.wait_with_output().unwrap();
     let err = stderr_of(&o);
-    println!("SIGINT at {sent:.1} s, exit at {:.1} s:\n{err}", t.elapsed().as_secs_f64());
+    println!(
+        "SIGINT at {sent:.1} s, exit at {:.1} s:\n{err}",
+        t.elapsed().as_secs_f64()
+    );
     assert_eq!(o.status.code(), Some(130), "{err}");
     let lines: Vec<&str> = err.lines().filter(|l| !l.is_empty()).collect();
     let skip4 = format!("note: skipped {}: frame 4: cannot read the image header: Format error decoding Png: Invalid PNG signature.", s(&f[4]));
     assert_eq!(lines[0], skip4);
-    assert!(lines[1].starts_with(&format!("note: skipped {}: frame 2: cannot decode image: ", s(&f[2]))), "{}", lines[1]);
-    assert!(lines[2].starts_with("note: interrupted: finishing the current frame"), "{}", lines[2]);
+    assert!(
+        lines[1].starts_with(&format!(
+            "note: skipped {}: frame 2: cannot decode image: ",
+            s(&f[2])
+        )),
+        "{}",
+        lines[1]
+    );
+    assert!(
+        lines[2].starts_with("note: interrupted: finishing the current frame"),
+        "{}",
+        lines[2]
+    );
     // The interrupt lands before frame 5 starts, or while it is processed: 2 or 3 pairs done.
-    let done: &[usize] = if out.join("flow/000002.flo").exists() { &[0, 1, 3, 5] } else { &[0, 1, 3] };
+    let done: &[usize] = if out.join("flow/000002.flo").exists() {
+        &[0, 1, 3, 5]
+    } else {
+        &[0, 1, 3]
+    };
     let last = format!(
         "error: interrupted: the outputs of the {} frames finished ({} pairs, frames 0 to {}) were written to {}",
         done.len(),
@@ -188,10 +282,18 @@ fn skip_bad_frames_then_interrupt() {
     let skipped = read(&out.join("skipped.csv"));
     let rows: Vec<&str> = skipped.lines().collect();
     assert_eq!(rows[0], "frame,path,reason");
-    assert!(rows[1].starts_with(&format!("2,{},\"frame 2: cannot decode image: ", s(&f[2]))) || rows[1].starts_with(&format!("2,{},frame 2: cannot decode image: ", s(&f[2]))), "{}", rows[1]);
+    assert!(
+        rows[1].starts_with(&format!("2,{},\"frame 2: cannot decode image: ", s(&f[2])))
+            || rows[1].starts_with(&format!("2,{},frame 2: cannot decode image: ", s(&f[2]))),
+        "{}",
+        rows[1]
+    );
     assert_eq!(rows[2], format!("4,{},frame 4: cannot read the image header: Format error decoding Png: Invalid PNG signature.", s(&f[4])));
     assert_eq!(rows.len(), 3);
     // The gap is visible: pair 1 goes from frame 1 to frame 3.
     let motions = read(&out.join("motions.csv"));
-    assert!(motions.lines().nth(2).unwrap().starts_with("1,1,3,"), "{motions}");
+    assert!(
+        motions.lines().nth(2).unwrap().starts_with("1,1,3,"),
+        "{motions}"
+    );
 }

@@ -11,16 +11,30 @@ fn every_shader_validates() {
         .filter(|n| n.ends_with(".wgsl"))
         .collect();
     on_disk.sort();
-    let mut loaded: Vec<String> = Kernel::ALL.iter().map(|k| k.source().0.to_string()).collect();
+    let mut loaded: Vec<String> = Kernel::ALL
+        .iter()
+        .map(|k| k.source().0.to_string())
+        .collect();
     loaded.sort();
     loaded.dedup();
-    assert_eq!(on_disk, loaded, "every .wgsl file under shaders/ is a kernel the library loads");
+    assert_eq!(
+        on_disk, loaded,
+        "every .wgsl file under shaders/ is a kernel the library loads"
+    );
     for kernel in Kernel::ALL {
         let (name, src) = kernel.source();
-        let module = naga::front::wgsl::parse_str(src).unwrap_or_else(|e| panic!("{name}: {}", e.emit_to_string(src)));
-        naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::empty())
-            .validate(&module)
-            .unwrap_or_else(|e| panic!("{name}: {e:?}"));
-        assert!(module.entry_points.iter().any(|e| e.name == kernel.entry()), "{name} has entry point {}", kernel.entry());
+        let module = naga::front::wgsl::parse_str(src)
+            .unwrap_or_else(|e| panic!("{name}: {}", e.emit_to_string(src)));
+        naga::valid::Validator::new(
+            naga::valid::ValidationFlags::all(),
+            naga::valid::Capabilities::empty(),
+        )
+        .validate(&module)
+        .unwrap_or_else(|e| panic!("{name}: {e:?}"));
+        assert!(
+            module.entry_points.iter().any(|e| e.name == kernel.entry()),
+            "{name} has entry point {}",
+            kernel.entry()
+        );
     }
 }

@@ -13,7 +13,12 @@ use safetensors::Dtype;
 fn file(tensors: &[(String, Dtype, Vec<usize>, Vec<u8>)]) -> Vec<u8> {
     let views: Vec<(String, safetensors::tensor::TensorView)> = tensors
         .iter()
-        .map(|(n, d, s, b)| (n.clone(), safetensors::tensor::TensorView::new(*d, s.clone(), b).unwrap()))
+        .map(|(n, d, s, b)| {
+            (
+                n.clone(),
+                safetensors::tensor::TensorView::new(*d, s.clone(), b).unwrap(),
+            )
+        })
         .collect();
     safetensors::serialize(views, None).unwrap()
 }
@@ -24,13 +29,20 @@ fn flow_tensors() -> Vec<(String, Dtype, Vec<usize>, Vec<u8>)> {
         .into_iter()
         .map(|(name, shape)| {
             let data = synth::synth_tensor(1, &name, &shape);
-            (name, Dtype::F32, shape, bytemuck::cast_slice(&data).to_vec())
+            (
+                name,
+                Dtype::F32,
+                shape,
+                bytemuck::cast_slice(&data).to_vec(),
+            )
         })
         .collect()
 }
 
 fn err(bytes: &[u8]) -> String {
-    Weights::parse(bytes, Path::new("w.safetensors")).unwrap_err().to_string()
+    Weights::parse(bytes, Path::new("w.safetensors"))
+        .unwrap_err()
+        .to_string()
 }
 
 #[test]
@@ -43,8 +55,14 @@ fn valid_files_load_in_every_dtype_and_with_module_prefix() {
             .map(|(n, _, s, b)| {
                 let vals: &[f32] = bytemuck::cast_slice(&b);
                 let bytes: Vec<u8> = match dtype {
-                    Dtype::F16 => vals.iter().flat_map(|v| half::f16::from_f32(*v).to_le_bytes()).collect(),
-                    _ => vals.iter().flat_map(|v| half::bf16::from_f32(*v).to_le_bytes()).collect(),
+                    Dtype::F16 => vals
+                        .iter()
+                        .flat_map(|v| half::f16::from_f32(*v).to_le_bytes())
+                        .collect(),
+                    _ => vals
+                        .iter()
+                        .flat_map(|v| half::bf16::from_f32(*v).to_le_bytes())
+                        .collect(),
                 };
                 (format!("module.{n}"), dtype, s, bytes)
             })
@@ -52,7 +70,12 @@ fn valid_files_load_in_every_dtype_and_with_module_prefix() {
         let w = Weights::parse(&file(&t), Path::new("w")).unwrap();
         let orig = synth::synth_tensor(1, "flowNet.conv1a.0.weight", &[16, 3, 3, 3]);
         let got = &w.get("flowNet.conv1a.0.weight").unwrap().data;
-        assert!(got.iter().zip(&orig).all(|(a, b)| (a - b).abs() <= 1e-2 * b.abs().max(1e-3)), "{dtype:?} converted");
+        assert!(
+            got.iter()
+                .zip(&orig)
+                .all(|(a, b)| (a - b).abs() <= 1e-2 * b.abs().max(1e-3)),
+            "{dtype:?} converted"
+        );
     }
 }
 
@@ -85,10 +108,21 @@ fn corrupt_and_mismatched_files_name_the_problem() {
     assert!(err(&file(&nan)).contains("flowNet.conv1aa.0.weight holds a non-finite value"));
 
     let mut extra = flow_tensors();
-    extra.push(("flowNet.conv7.0.weight".into(), Dtype::F32, vec![1], vec![0; 4]));
+    extra.push((
+        "flowNet.conv7.0.weight".into(),
+        Dtype::F32,
+        vec![1],
+        vec![0; 4],
+    ));
     assert!(err(&file(&extra)).contains("unexpected tensor flowNet.conv7.0.weight"));
 
-    assert!(err(&file(&[("other.weight".into(), Dtype::F32, vec![1], vec![0; 4])])).contains("not a PoseFM or TartanVO"));
+    assert!(err(&file(&[(
+        "other.weight".into(),
+        Dtype::F32,
+        vec![1],
+        vec![0; 4]
+    )]))
+    .contains("not a PoseFM or TartanVO"));
 }
 
 #[test]
@@ -96,12 +130,17 @@ fn synthetic_weights_round_trip_through_a_file() {
     let dir = std::env::temp_dir().join(format!("posefm-weights-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("tartanvo.safetensors");
-    synth::synth_weights(Variant::TartanVo, 3).save(&path).unwrap();
+    synth::synth_weights(Variant::TartanVo, 3)
+        .save(&path)
+        .unwrap();
     let w = Weights::load(&path).unwrap();
     assert_eq!(w.variant, Variant::TartanVo);
     assert_eq!(w.source, "synthetic seed 3");
     let name = "flowPoseNet.voflow_rot.2.weight";
-    assert_eq!(w.get(name).unwrap().data, synth::synth_tensor(3, name, &[3, 32]));
+    assert_eq!(
+        w.get(name).unwrap().data,
+        synth::synth_tensor(3, name, &[3, 32])
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -111,19 +150,35 @@ fn cli_reports_bad_weights_in_one_line_with_exit_code_1() {
     std::fs::create_dir_all(&dir).unwrap();
     let cases: HashMap<&str, Vec<u8>> = HashMap::from([
         ("empty.safetensors", vec![]),
-        ("truncated.safetensors", file(&flow_tensors())[..4096].to_vec()),
-        ("garbage.safetensors", b"this is not a weights file at all".to_vec()),
+        (
+            "truncated.safetensors",
+            file(&flow_tensors())[..4096].to_vec(),
+        ),
+        (
+            "garbage.safetensors",
+            b"this is not a weights file at all".to_vec(),
+        ),
     ]);
     for (name, bytes) in &cases {
         let path = dir.join(name);
         std::fs::write(&path, bytes).unwrap();
-        let out = Command::new(env!("CARGO_BIN_EXE_posefm")).arg("inspect").arg(&path).output().unwrap();
+        let out = Command::new(env!("CARGO_BIN_EXE_posefm"))
+            .arg("inspect")
+            .arg(&path)
+            .output()
+            .unwrap();
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(1), "{name}: {stderr}");
         assert_eq!(stderr.lines().count(), 1, "{name}: one line, got {stderr}");
-        assert!(stderr.starts_with("error: ") && stderr.contains(name), "{name}: {stderr}");
+        assert!(
+            stderr.starts_with("error: ") && stderr.contains(name),
+            "{name}: {stderr}"
+        );
     }
-    let out = Command::new(env!("CARGO_BIN_EXE_posefm")).args(["inspect", "/nonexistent/w.safetensors"]).output().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_posefm"))
+        .args(["inspect", "/nonexistent/w.safetensors"])
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(1));
     std::fs::remove_dir_all(&dir).unwrap();
 }

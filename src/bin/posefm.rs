@@ -20,7 +20,11 @@ use posefm::run::{Event, GroundTruthChoice, ProgressBar, RunOptions, Source};
 use posefm::{synth, Engine, Error, InitialSamples, Result, SamplerConfig, Weights};
 
 #[derive(Parser)]
-#[command(name = "posefm", version, about = "PoseFM / TartanVO visual odometry on the GPU (wgpu + WGSL)")]
+#[command(
+    name = "posefm",
+    version,
+    about = "PoseFM / TartanVO visual odometry on the GPU (wgpu + WGSL)"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -165,7 +169,12 @@ struct RunArgs {
     out: PathBuf,
     /// Folder of .png/.jpg/.jpeg images, taken in natural order (img2 before img10); other
     /// files are ignored. Needs --calib or --intrinsics.
-    #[arg(long, value_name = "DIR", conflicts_with = "dataset", required_unless_present = "dataset")]
+    #[arg(
+        long,
+        value_name = "DIR",
+        conflicts_with = "dataset",
+        required_unless_present = "dataset"
+    )]
     images: Option<PathBuf>,
     /// A dataset in its published layout. KIND: kitti (PATH = dataset/sequences/NN: image_2/,
     /// calib.txt P2, times.txt; ground truth dataset/poses/NN.txt), tum (rgb.txt, groundtruth.txt;
@@ -273,7 +282,12 @@ enum SynthVariant {
 fn main() -> ExitCode {
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
-        Err(e) if !e.use_stderr() || e.kind() == clap::error::ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => e.exit(), // --help, --version, bare `posefm`
+        Err(e)
+            if !e.use_stderr()
+                || e.kind() == clap::error::ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand =>
+        {
+            e.exit()
+        } // --help, --version, bare `posefm`
         Err(e) => {
             eprintln!("error: {}", one_line_usage_error(&e.render().to_string()));
             return ExitCode::FAILURE;
@@ -291,7 +305,11 @@ fn main() -> ExitCode {
 /// clap's usage error (message, tips, usage, each a paragraph) as one line.
 fn one_line_usage_error(rendered: &str) -> String {
     let (mut msg, mut rest) = (String::new(), Vec::new());
-    for block in rendered.split("\n\n").map(str::trim).filter(|b| !b.is_empty()) {
+    for block in rendered
+        .split("\n\n")
+        .map(str::trim)
+        .filter(|b| !b.is_empty())
+    {
         if let Some(m) = block.strip_prefix("error:") {
             let mut lines = m.lines().map(str::trim).filter(|l| !l.is_empty());
             msg = lines.next().unwrap_or("").to_string();
@@ -312,24 +330,59 @@ fn one_line_usage_error(rendered: &str) -> String {
 /// Writes to stdout; a closed pipe (`posefm inspect w | head`) is an error, not a panic.
 fn out(text: &str) -> Result<()> {
     let mut stdout = std::io::stdout().lock();
-    stdout.write_all(text.as_bytes()).and_then(|_| stdout.flush()).map_err(|e| Error::io(Path::new("stdout"), e))
+    stdout
+        .write_all(text.as_bytes())
+        .and_then(|_| stdout.flush())
+        .map_err(|e| Error::io(Path::new("stdout"), e))
 }
 
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Flow { weights, img1, img2, out, png, gpu } => cmd_flow(weights, img1, img2, out, png, gpu),
+        Command::Flow {
+            weights,
+            img1,
+            img2,
+            out,
+            png,
+            gpu,
+        } => cmd_flow(weights, img1, img2, out, png, gpu),
         Command::Run(args) => cmd_run(args),
         Command::Eval(args) => cmd_eval(args),
-        Command::Bench { weights, frames, warmup, samples, steps, json, profile, gpu } => {
-            cmd_bench(posefm::bench::BenchOptions { weights, frames, warmup, samples, num_t: steps, adapter: gpu.adapter }, json, profile)
-        }
+        Command::Bench {
+            weights,
+            frames,
+            warmup,
+            samples,
+            steps,
+            json,
+            profile,
+            gpu,
+        } => cmd_bench(
+            posefm::bench::BenchOptions {
+                weights,
+                frames,
+                warmup,
+                samples,
+                num_t: steps,
+                adapter: gpu.adapter,
+            },
+            json,
+            profile,
+        ),
         Command::Inspect { weights } => cmd_inspect(weights),
         Command::SynthWeights { seed, variant, out } => cmd_synth_weights(seed, variant, out),
         Command::Adapters => cmd_adapters(),
     }
 }
 
-fn cmd_flow(weights: PathBuf, img1: PathBuf, img2: PathBuf, out: PathBuf, png: Option<PathBuf>, gpu: GpuArgs) -> Result<()> {
+fn cmd_flow(
+    weights: PathBuf,
+    img1: PathBuf,
+    img2: PathBuf,
+    out: PathBuf,
+    png: Option<PathBuf>,
+    gpu: GpuArgs,
+) -> Result<()> {
     // Everything that can be checked is checked before the GPU work.
     let (a, b) = (Image::load(&img1)?, Image::load(&img2)?);
     if (a.width, a.height) != (b.width, b.height) {
@@ -344,28 +397,60 @@ fn cmd_flow(weights: PathBuf, img1: PathBuf, img2: PathBuf, out: PathBuf, png: O
         )));
     }
     for p in std::iter::once(&out).chain(&png) {
-        let dir = p.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        let dir = p
+            .parent()
+            .filter(|d| !d.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
         posefm::io::check_writable_dir(dir, "output folder")?;
     }
     let weights = Weights::load(&weights)?;
-    let mut engine = Engine::new(Ctx::new(gpu.adapter.as_deref())?, &weights, SamplerConfig::default())?;
+    let mut engine = Engine::new(
+        Ctx::new(gpu.adapter.as_deref())?,
+        &weights,
+        SamplerConfig::default(),
+    )?;
     let flow = engine.flow(&a, &b)?;
     posefm::io::write_atomic(&out, &flow.to_flo())?;
     if let Some(png) = png {
         let mut bytes = Vec::new();
-        flow.to_color().write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png).map_err(|e| posefm::Error::Invalid(format!("{}: cannot encode PNG: {e}", png.display())))?;
+        flow.to_color()
+            .write_to(
+                &mut std::io::Cursor::new(&mut bytes),
+                image::ImageFormat::Png,
+            )
+            .map_err(|e| {
+                posefm::Error::Invalid(format!("{}: cannot encode PNG: {e}", png.display()))
+            })?;
         posefm::io::write_atomic(&png, &bytes)?;
     }
-    eprintln!("wrote {} ({}x{} flow) on {}", out.display(), flow.width, flow.height, engine.ctx.gpu.describe());
+    eprintln!(
+        "wrote {} ({}x{} flow) on {}",
+        out.display(),
+        flow.width,
+        flow.height,
+        engine.ctx.gpu.describe()
+    );
     Ok(())
 }
 
 /// `START:END`, `START:`, `:END` (END exclusive).
 fn parse_frames(s: &str) -> Result<(usize, Option<usize>)> {
-    let bad = || Error::Invalid(format!("--frames '{s}': expected START:END, START: or :END with frame indices"));
+    let bad = || {
+        Error::Invalid(format!(
+            "--frames '{s}': expected START:END, START: or :END with frame indices"
+        ))
+    };
     let (a, b) = s.split_once(':').ok_or_else(bad)?;
-    let start = if a.trim().is_empty() { 0 } else { a.trim().parse().map_err(|_| bad())? };
-    let end = if b.trim().is_empty() { None } else { Some(b.trim().parse().map_err(|_| bad())?) };
+    let start = if a.trim().is_empty() {
+        0
+    } else {
+        a.trim().parse().map_err(|_| bad())?
+    };
+    let end = if b.trim().is_empty() {
+        None
+    } else {
+        Some(b.trim().parse().map_err(|_| bad())?)
+    };
     Ok((start, end))
 }
 
@@ -395,11 +480,19 @@ fn cmd_run(args: RunArgs) -> Result<()> {
                 "tum" => DatasetKind::Tum,
                 "tartanair" => DatasetKind::TartanAir,
                 "euroc" => DatasetKind::Euroc,
-                other => return Err(Error::Invalid(format!("--dataset '{other}': expected kitti, tum, tartanair or euroc"))),
+                other => {
+                    return Err(Error::Invalid(format!(
+                        "--dataset '{other}': expected kitti, tum, tartanair or euroc"
+                    )))
+                }
             };
             Source::Dataset(kind, PathBuf::from(&d[1]))
         }
-        (None, None) => return Err(Error::Invalid("give --images DIR or --dataset KIND PATH".into())),
+        (None, None) => {
+            return Err(Error::Invalid(
+                "give --images DIR or --dataset KIND PATH".into(),
+            ))
+        }
     };
     let intrinsics = match (&args.calib, &args.intrinsics) {
         (Some(f), _) => Some(calib::load_calib(f)?),
@@ -415,7 +508,11 @@ fn cmd_run(args: RunArgs) -> Result<()> {
     };
     let samples = match (&init, args.samples) {
         (InitialSamples::Given(x0), Some(m)) if x0.len() != m => {
-            return Err(Error::Invalid(format!("--samples {m} but {} holds {} initial samples", args.x0.as_deref().unwrap_or_else(|| "".as_ref()).display(), x0.len())));
+            return Err(Error::Invalid(format!(
+                "--samples {m} but {} holds {} initial samples",
+                args.x0.as_deref().unwrap_or_else(|| "".as_ref()).display(),
+                x0.len()
+            )));
         }
         (InitialSamples::Given(x0), _) => x0.len(),
         (_, Some(m)) => m,
@@ -431,7 +528,11 @@ fn cmd_run(args: RunArgs) -> Result<()> {
         intrinsics,
         weights: args.weights,
         out: args.out,
-        sampler: SamplerConfig { samples, num_t: args.steps, init },
+        sampler: SamplerConfig {
+            samples,
+            num_t: args.steps,
+            init,
+        },
         ground_truth,
         frames: args.frames.as_deref().map(parse_frames).transpose()?,
         adapter: args.gpu.adapter,
@@ -442,7 +543,9 @@ fn cmd_run(args: RunArgs) -> Result<()> {
     let mut bar: Option<ProgressBar> = None;
     let result = posefm::run::run(&opts, &mut |event| match event {
         Event::Note(n) => eprintln!("note: {n}"),
-        Event::Progress { done, total } => bar.get_or_insert_with(|| ProgressBar::new(total)).update(done),
+        Event::Progress { done, total } => bar
+            .get_or_insert_with(|| ProgressBar::new(total))
+            .update(done),
     });
     if let Some(b) = &mut bar {
         b.finish();
@@ -457,10 +560,22 @@ fn cmd_run(args: RunArgs) -> Result<()> {
         summary.seconds,
         frames as f64 / summary.seconds.max(1e-9),
         summary.device,
-        summary.files.iter().map(|p| p.file_name().unwrap_or_default().to_string_lossy().into_owned()).collect::<Vec<_>>().join(", ")
+        summary
+            .files
+            .iter()
+            .map(|p| p
+                .file_name()
+                .unwrap_or_default()
+                .to_string_lossy()
+                .into_owned())
+            .collect::<Vec<_>>()
+            .join(", ")
     );
     if !summary.skipped.is_empty() {
-        eprintln!("note: {} frame(s) skipped, listed in skipped.csv", summary.skipped.len());
+        eprintln!(
+            "note: {} frame(s) skipped, listed in skipped.csv",
+            summary.skipped.len()
+        );
     }
     if let Some(m) = &r.metrics {
         out(&m.summary(Align::Sim3))?;
@@ -479,11 +594,17 @@ fn cmd_eval(args: EvalArgs) -> Result<()> {
         AlignArg::None => Align::None,
     };
     if !(args.max_diff >= 0.0 && args.max_diff.is_finite()) {
-        return Err(Error::Invalid(format!("--max-diff {}: must be a non-negative number of seconds", args.max_diff)));
+        return Err(Error::Invalid(format!(
+            "--max-diff {}: must be a non-negative number of seconds",
+            args.max_diff
+        )));
     }
     let reference = trajectory::read(&args.reference, format)?;
     let estimate = trajectory::read(&args.est, format)?;
-    let (r, e) = (args.reference.display().to_string(), args.est.display().to_string());
+    let (r, e) = (
+        args.reference.display().to_string(),
+        args.est.display().to_string(),
+    );
     let metrics = eval::evaluate_files(&reference, &estimate, align, args.max_diff, (&r, &e))?;
     if args.json {
         out(&format!("{}\n", metrics.json(false)))?;
@@ -513,7 +634,14 @@ fn cmd_inspect(weights: PathBuf) -> Result<()> {
     for (name, shape) in w.list() {
         text.push_str(&format!("{name}\t{shape:?}\n"));
     }
-    text.push_str(&format!("# {}: {} checkpoint, {} tensors, {} parameters, source: {}\n", weights.display(), w.variant.name(), w.list().len(), w.parameter_count(), w.source));
+    text.push_str(&format!(
+        "# {}: {} checkpoint, {} tensors, {} parameters, source: {}\n",
+        weights.display(),
+        w.variant.name(),
+        w.list().len(),
+        w.parameter_count(),
+        w.source
+    ));
     out(&text)?;
     Ok(())
 }
@@ -524,7 +652,11 @@ fn cmd_synth_weights(seed: u64, variant: SynthVariant, out: PathBuf) -> Result<(
         SynthVariant::Tartanvo => Variant::TartanVo,
     };
     synth::synth_weights(variant, seed).save(&out)?;
-    eprintln!("wrote {} ({} weights, seed {seed})", out.display(), variant.name());
+    eprintln!(
+        "wrote {} ({} weights, seed {seed})",
+        out.display(),
+        variant.name()
+    );
     Ok(())
 }
 
@@ -533,7 +665,10 @@ fn cmd_adapters() -> Result<()> {
     if adapters.is_empty() {
         return Err(posefm::Error::NoAdapter);
     }
-    out(&adapters.iter().map(|a| format!("{a}\n")).collect::<String>())?;
+    out(&adapters
+        .iter()
+        .map(|a| format!("{a}\n"))
+        .collect::<String>())?;
     eprintln!("(choose one with --adapter NAME or {ADAPTER_ENV}=NAME)");
     Ok(())
 }

@@ -30,8 +30,11 @@ impl Gpu {
     }
 
     async fn open(name: Option<&str>) -> Result<Self> {
-        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
-        let wanted = name.map(str::to_string).or_else(|| std::env::var(ADAPTER_ENV).ok().filter(|s| !s.is_empty()));
+        let instance =
+            wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+        let wanted = name
+            .map(str::to_string)
+            .or_else(|| std::env::var(ADAPTER_ENV).ok().filter(|s| !s.is_empty()));
         let adapter = match wanted {
             Some(wanted) => {
                 let adapters = instance.enumerate_adapters(wgpu::Backends::all()).await;
@@ -43,7 +46,10 @@ impl Gpu {
                 adapters
                     .into_iter()
                     .find(|a| a.get_info().name.to_lowercase().contains(&needle))
-                    .ok_or_else(|| Error::AdapterNotFound { wanted, available: names.join(", ") })?
+                    .ok_or_else(|| Error::AdapterNotFound {
+                        wanted,
+                        available: names.join(", "),
+                    })?
             }
             None => instance
                 .request_adapter(&wgpu::RequestAdapterOptions {
@@ -66,7 +72,10 @@ impl Gpu {
                 trace: wgpu::Trace::Off,
             })
             .await
-            .map_err(|e| Error::Device { adapter: info.name.clone(), reason: e.to_string() })?;
+            .map_err(|e| Error::Device {
+                adapter: info.name.clone(),
+                reason: e.to_string(),
+            })?;
 
         let errors = Arc::new(Mutex::new(Vec::new()));
         let sink = errors.clone();
@@ -81,12 +90,23 @@ impl Gpu {
                 v.push(format!("device lost ({reason:?}): {msg}"));
             }
         });
-        Ok(Gpu { device, queue, info, limits, features, errors, allocated: AtomicU64::new(0) })
+        Ok(Gpu {
+            device,
+            queue,
+            info,
+            limits,
+            features,
+            errors,
+            allocated: AtomicU64::new(0),
+        })
     }
 
     /// "name (backend, type)", as shown by `posefm --help` examples and errors.
     pub fn describe(&self) -> String {
-        format!("{} ({:?}, {:?})", self.info.name, self.info.backend, self.info.device_type)
+        format!(
+            "{} ({:?}, {:?})",
+            self.info.name, self.info.backend, self.info.device_type
+        )
     }
 
     /// Creates a long-lived buffer and counts it in [`Gpu::allocated_bytes`].
@@ -97,7 +117,8 @@ impl Gpu {
 
     /// Creates and fills a long-lived buffer, counted like [`Gpu::buffer`].
     pub fn buffer_init(&self, desc: &wgpu::util::BufferInitDescriptor<'_>) -> wgpu::Buffer {
-        self.allocated.fetch_add(desc.contents.len() as u64, Ordering::Relaxed);
+        self.allocated
+            .fetch_add(desc.contents.len() as u64, Ordering::Relaxed);
         self.device.create_buffer_init(desc)
     }
 
@@ -108,7 +129,10 @@ impl Gpu {
 
     /// Returns the first GPU error recorded since the last check.
     pub fn check(&self) -> Result<()> {
-        let mut v = self.errors.lock().map_err(|_| Error::Gpu("error log poisoned".into()))?;
+        let mut v = self
+            .errors
+            .lock()
+            .map_err(|_| Error::Gpu("error log poisoned".into()))?;
         if v.is_empty() {
             Ok(())
         } else {
@@ -134,6 +158,10 @@ fn describe(a: &wgpu::Adapter) -> String {
 
 /// Names of all adapters wgpu can see, for `posefm adapters` and error messages.
 pub fn list_adapters() -> Vec<String> {
-    let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
-    pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all())).iter().map(describe).collect()
+    let instance =
+        wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+    pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()))
+        .iter()
+        .map(describe)
+        .collect()
 }

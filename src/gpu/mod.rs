@@ -19,6 +19,9 @@ pub struct Ctx {
 impl Ctx {
     /// Opens a GPU (see [`Gpu::new`] for how `adapter` is matched).
     pub fn new(adapter: Option<&str>) -> crate::Result<Self> {
-        Ok(Ctx { gpu: Gpu::new(adapter)?, pipelines: Pipelines::default() })
+        Ok(Ctx {
+            gpu: Gpu::new(adapter)?,
+            pipelines: Pipelines::default(),
+        })
     }
 }

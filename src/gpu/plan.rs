@@ -13,7 +13,9 @@ use crate::error::{Error, Result};
 pub enum Kernel {
     Conv,
     /// The stride-1 3x3 fast path, specialised for a dilation.
-    ConvVec4 { dil: u32 },
+    ConvVec4 {
+        dil: u32,
+    },
     Deconv,
     Corr,
     Warp,
@@ -42,13 +44,21 @@ impl Kernel {
     pub fn source(self) -> (&'static str, &'static str) {
         match self {
             Kernel::Conv => ("conv.wgsl", include_str!("../../shaders/conv.wgsl")),
-            Kernel::ConvVec4 { .. } => ("conv_vec4.wgsl", include_str!("../../shaders/conv_vec4.wgsl")),
+            Kernel::ConvVec4 { .. } => (
+                "conv_vec4.wgsl",
+                include_str!("../../shaders/conv_vec4.wgsl"),
+            ),
             Kernel::Deconv => ("deconv.wgsl", include_str!("../../shaders/deconv.wgsl")),
             Kernel::Corr => ("corr.wgsl", include_str!("../../shaders/corr.wgsl")),
             Kernel::Warp => ("warp.wgsl", include_str!("../../shaders/warp.wgsl")),
-            Kernel::Preprocess => ("preprocess.wgsl", include_str!("../../shaders/preprocess.wgsl")),
+            Kernel::Preprocess => (
+                "preprocess.wgsl",
+                include_str!("../../shaders/preprocess.wgsl"),
+            ),
             Kernel::Copy => ("copy.wgsl", include_str!("../../shaders/copy.wgsl")),
-            Kernel::Linear | Kernel::Embed | Kernel::HeadStep => ("mlp.wgsl", include_str!("../../shaders/mlp.wgsl")),
+            Kernel::Linear | Kernel::Embed | Kernel::HeadStep => {
+                ("mlp.wgsl", include_str!("../../shaders/mlp.wgsl"))
+            }
         }
     }
 
@@ -79,25 +89,36 @@ pub struct Pipelines {
 
 impl Pipelines {
     pub fn get(&self, gpu: &Gpu, kernel: Kernel) -> Result<Arc<wgpu::ComputePipeline>> {
-        let mut cache = self.cache.lock().map_err(|_| Error::Gpu("pipeline cache poisoned".into()))?;
+        let mut cache = self
+            .cache
+            .lock()
+            .map_err(|_| Error::Gpu("pipeline cache poisoned".into()))?;
         if let Some(p) = cache.get(&kernel) {
             return Ok(p.clone());
         }
         let (name, src) = kernel.source();
         let constants = kernel.constants();
-        let module = gpu.device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some(name),
-            source: wgpu::ShaderSource::Wgsl(src.into()),
-        });
-        let pipeline = Arc::new(gpu.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some(name),
-            layout: None,
-            module: &module,
-            entry_point: Some(kernel.entry()),
-            compilation_options: wgpu::PipelineCompilationOptions { constants: &constants, ..Default::default() },
-            cache: None,
-        }));
-        gpu.check().map_err(|e| Error::Gpu(format!("{name}: {e}")))?;
+        let module = gpu
+            .device
+            .create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(name),
+                source: wgpu::ShaderSource::Wgsl(src.into()),
+            });
+        let pipeline = Arc::new(gpu.device.create_compute_pipeline(
+            &wgpu::ComputePipelineDescriptor {
+                label: Some(name),
+                layout: None,
+                module: &module,
+                entry_point: Some(kernel.entry()),
+                compilation_options: wgpu::PipelineCompilationOptions {
+                    constants: &constants,
+                    ..Default::default()
+                },
+                cache: None,
+            },
+        ));
+        gpu.check()
+            .map_err(|e| Error::Gpu(format!("{name}: {e}")))?;
         cache.insert(kernel, pipeline.clone());
         Ok(pipeline)
     }
@@ -133,24 +154,41 @@ impl Plan {
         let pipeline = pipelines.get(gpu, kernel)?;
         let max = gpu.limits.max_compute_workgroups_per_dimension;
         if groups.iter().any(|g| *g > max) {
-            return Err(Error::Gpu(format!("{label}: dispatch {groups:?} exceeds the adapter's {max} workgroups per dimension")));
+            return Err(Error::Gpu(format!(
+                "{label}: dispatch {groups:?} exceeds the adapter's {max} workgroups per dimension"
+            )));
         }
         let uniform = gpu.buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some(&label),
             contents: params,
             usage: wgpu::BufferUsages::UNIFORM,
         });
-        let mut entries = vec![wgpu::BindGroupEntry { binding: 0, resource: uniform.as_entire_binding() }];
+        let mut entries = vec![wgpu::BindGroupEntry {
+            binding: 0,
+            resource: uniform.as_entire_binding(),
+        }];
         entries.extend(
-            buffers.iter().enumerate().map(|(i, b)| wgpu::BindGroupEntry { binding: i as u32 + 1, resource: b.as_entire_binding() }),
+            buffers
+                .iter()
+                .enumerate()
+                .map(|(i, b)| wgpu::BindGroupEntry {
+                    binding: i as u32 + 1,
+                    resource: b.as_entire_binding(),
+                }),
         );
         let bind_group = gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some(&label),
             layout: &pipeline.get_bind_group_layout(0),
             entries: &entries,
         });
-        gpu.check().map_err(|e| Error::Gpu(format!("{label}: {e}")))?;
-        self.dispatches.push(Dispatch { label, pipeline, bind_group, groups });
+        gpu.check()
+            .map_err(|e| Error::Gpu(format!("{label}: {e}")))?;
+        self.dispatches.push(Dispatch {
+            label,
+            pipeline,
+            bind_group,
+            groups,
+        });
         Ok(())
     }
 
@@ -175,7 +213,10 @@ impl Plan {
     pub fn run(&self, gpu: &Gpu) -> Result<()> {
         let mut enc = gpu.device.create_command_encoder(&Default::default());
         {
-            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("posefm"), timestamp_writes: None });
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("posefm"),
+                timestamp_writes: None,
+            });
             self.record(&mut pass);
         }
         gpu.queue.submit([enc.finish()]);
@@ -185,10 +226,14 @@ impl Plan {
     /// Runs every dispatch in a pass of its own with timestamps: (label, ms) per dispatch.
     /// For profiling only: the passes serialise what one pass would overlap.
     pub fn profile(&self, gpu: &Gpu) -> Result<Vec<(String, f64)>> {
-        let mut timer = super::Timer::new(gpu, self.dispatches.len() as u32).ok_or_else(|| Error::Gpu("the adapter has no timestamp queries".into()))?;
+        let mut timer = super::Timer::new(gpu, self.dispatches.len() as u32)
+            .ok_or_else(|| Error::Gpu("the adapter has no timestamp queries".into()))?;
         let mut enc = gpu.device.create_command_encoder(&Default::default());
         for d in &self.dispatches {
-            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(&d.label), timestamp_writes: timer.pass(&d.label) });
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some(&d.label),
+                timestamp_writes: timer.pass(&d.label),
+            });
             pass.set_pipeline(&d.pipeline);
             pass.set_bind_group(0, &d.bind_group, &[]);
             pass.dispatch_workgroups(d.groups[0], d.groups[1], d.groups[2]);

@@ -27,16 +27,32 @@ impl GpuTensor {
         let buf = gpu.buffer(&wgpu::BufferDescriptor {
             label: Some(label),
             size: bytes.max(4),
-            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
+            usage: wgpu::BufferUsages::STORAGE
+                | wgpu::BufferUsages::COPY_SRC
+                | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        Ok(GpuTensor { buf: Arc::new(buf), off: 0, c, h, w })
+        Ok(GpuTensor {
+            buf: Arc::new(buf),
+            off: 0,
+            c,
+            h,
+            w,
+        })
     }
 
     /// Channels `start..start + count` of this tensor.
     pub fn channels(&self, start: u32, count: u32) -> Self {
-        assert!(start + count <= self.c, "channel view {start}+{count} beyond {} channels", self.c);
-        GpuTensor { off: self.off + start * self.plane(), c: count, ..self.clone() }
+        assert!(
+            start + count <= self.c,
+            "channel view {start}+{count} beyond {} channels",
+            self.c
+        );
+        GpuTensor {
+            off: self.off + start * self.plane(),
+            c: count,
+            ..self.clone()
+        }
     }
 
     pub fn plane(&self) -> u32 {
@@ -54,9 +70,16 @@ impl GpuTensor {
     /// Uploads `data` (exactly `len()` values) into this view.
     pub fn write(&self, gpu: &Gpu, data: &[f32]) -> Result<()> {
         if data.len() != self.len() as usize {
-            return Err(Error::Invalid(format!("upload of {} values into a {}x{}x{} tensor", data.len(), self.c, self.h, self.w)));
+            return Err(Error::Invalid(format!(
+                "upload of {} values into a {}x{}x{} tensor",
+                data.len(),
+                self.c,
+                self.h,
+                self.w
+            )));
         }
-        gpu.queue.write_buffer(&self.buf, self.off as u64 * 4, bytemuck::cast_slice(data));
+        gpu.queue
+            .write_buffer(&self.buf, self.off as u64 * 4, bytemuck::cast_slice(data));
         Ok(())
     }
 
@@ -80,7 +103,10 @@ impl GpuTensor {
         rx.recv()
             .map_err(|_| Error::Gpu("readback was never answered".into()))?
             .map_err(|e| Error::Gpu(format!("readback failed: {e}")))?;
-        let view = staging.slice(..).get_mapped_range().map_err(|e| Error::Gpu(format!("readback mapping failed: {e}")))?;
+        let view = staging
+            .slice(..)
+            .get_mapped_range()
+            .map_err(|e| Error::Gpu(format!("readback mapping failed: {e}")))?;
         let out = bytemuck::cast_slice(&view[..bytes as usize]).to_vec();
         drop(view);
         staging.unmap();
@@ -90,7 +116,11 @@ impl GpuTensor {
 
 /// A read-only storage buffer holding `data` (weights, biases).
 pub fn constant_buffer(gpu: &Gpu, label: &str, data: &[f32]) -> Arc<wgpu::Buffer> {
-    let contents: &[u8] = if data.is_empty() { &[0; 4] } else { bytemuck::cast_slice(data) };
+    let contents: &[u8] = if data.is_empty() {
+        &[0; 4]
+    } else {
+        bytemuck::cast_slice(data)
+    };
     Arc::new(gpu.buffer_init(&wgpu::util::BufferInitDescriptor {
         label: Some(label),
         contents,

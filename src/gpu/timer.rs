@@ -20,7 +20,11 @@ impl Timer {
             return None;
         }
         let capacity = 2 * passes;
-        let set = gpu.device.create_query_set(&wgpu::QuerySetDescriptor { label: Some("timestamps"), ty: wgpu::QueryType::Timestamp, count: capacity });
+        let set = gpu.device.create_query_set(&wgpu::QuerySetDescriptor {
+            label: Some("timestamps"),
+            ty: wgpu::QueryType::Timestamp,
+            count: capacity,
+        });
         let size = 8 * capacity as u64;
         let resolve = gpu.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("timestamps resolve"),
@@ -34,7 +38,14 @@ impl Timer {
             usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        Some(Timer { set, resolve, readback, capacity, labels: Vec::new(), period_ns: gpu.queue.get_timestamp_period() as f64 })
+        Some(Timer {
+            set,
+            resolve,
+            readback,
+            capacity,
+            labels: Vec::new(),
+            period_ns: gpu.queue.get_timestamp_period() as f64,
+        })
     }
 
     /// Timestamp writes for the next pass, named `label`; None when full.
@@ -44,7 +55,11 @@ impl Timer {
             return None;
         }
         self.labels.push(label.to_string());
-        Some(wgpu::ComputePassTimestampWrites { query_set: &self.set, beginning_of_pass_write_index: Some(i), end_of_pass_write_index: Some(i + 1) })
+        Some(wgpu::ComputePassTimestampWrites {
+            query_set: &self.set,
+            beginning_of_pass_write_index: Some(i),
+            end_of_pass_write_index: Some(i + 1),
+        })
     }
 
     /// Resolves this submission's queries; call after the last timed pass.
@@ -63,13 +78,21 @@ impl Timer {
             return Ok(Vec::new());
         }
         let (tx, rx) = std::sync::mpsc::channel();
-        self.readback.slice(..8 * n as u64).map_async(wgpu::MapMode::Read, move |r| {
-            let _ = tx.send(r);
-        });
+        self.readback
+            .slice(..8 * n as u64)
+            .map_async(wgpu::MapMode::Read, move |r| {
+                let _ = tx.send(r);
+            });
         gpu.wait()?;
-        rx.recv().map_err(|_| Error::Gpu("timestamp readback never answered".into()))?.map_err(|e| Error::Gpu(format!("timestamp readback: {e}")))?;
+        rx.recv()
+            .map_err(|_| Error::Gpu("timestamp readback never answered".into()))?
+            .map_err(|e| Error::Gpu(format!("timestamp readback: {e}")))?;
         let ticks: Vec<u64> = {
-            let view = self.readback.slice(..8 * n as u64).get_mapped_range().map_err(|e| Error::Gpu(format!("timestamp mapping: {e}")))?;
+            let view = self
+                .readback
+                .slice(..8 * n as u64)
+                .get_mapped_range()
+                .map_err(|e| Error::Gpu(format!("timestamp mapping: {e}")))?;
             bytemuck::cast_slice(&view).to_vec()
         };
         self.readback.unmap();
@@ -77,7 +100,12 @@ impl Timer {
             .labels
             .drain(..)
             .enumerate()
-            .map(|(i, l)| (l, ticks[2 * i + 1].saturating_sub(ticks[2 * i]) as f64 * self.period_ns / 1e6))
+            .map(|(i, l)| {
+                (
+                    l,
+                    ticks[2 * i + 1].saturating_sub(ticks[2 * i]) as f64 * self.period_ns / 1e6,
+                )
+            })
             .collect();
         Ok(out)
     }

@@ -13,14 +13,19 @@ use crate::io::trajectory::{data_lines, numbers};
 /// Intrinsics from `fx fy cx cy [k1 k2 p1 p2 [k3]]` values (4, 8 or 9 numbers).
 pub fn from_values(v: &[f64], origin: &str) -> Result<Intrinsics> {
     if ![4, 8, 9].contains(&v.len()) {
-        return Err(Error::Invalid(format!("{origin}: expected fx fy cx cy [k1 k2 p1 p2 [k3]] (4, 8 or 9 numbers), got {}", v.len())));
+        return Err(Error::Invalid(format!(
+            "{origin}: expected fx fy cx cy [k1 k2 p1 p2 [k3]] (4, 8 or 9 numbers), got {}",
+            v.len()
+        )));
     }
-    let k = Intrinsics::new(v[0], v[1], v[2], v[3]).map_err(|e| Error::Invalid(format!("{origin}: {e}")))?;
+    let k = Intrinsics::new(v[0], v[1], v[2], v[3])
+        .map_err(|e| Error::Invalid(format!("{origin}: {e}")))?;
     if v.len() == 4 {
         return Ok(k);
     }
     let k3 = v.get(8).copied().unwrap_or(0.0);
-    k.with_distortion([v[4], v[5], v[6], v[7], k3]).map_err(|e| Error::Invalid(format!("{origin}: {e}")))
+    k.with_distortion([v[4], v[5], v[6], v[7], k3])
+        .map_err(|e| Error::Invalid(format!("{origin}: {e}")))
 }
 
 /// Parses a calibration file of one line `fx fy cx cy [k1 k2 p1 p2 [k3]]` (the format of DPVO
@@ -29,7 +34,9 @@ pub fn parse_calib(text: &str, origin: &str) -> Result<Intrinsics> {
     let text = text.replace(',', " ");
     let mut lines = data_lines(&text);
     let Some((line, fields)) = lines.next() else {
-        return Err(Error::Invalid(format!("{origin}: no calibration line (expected fx fy cx cy [k1 k2 p1 p2 [k3]])")));
+        return Err(Error::Invalid(format!(
+            "{origin}: no calibration line (expected fx fy cx cy [k1 k2 p1 p2 [k3]])"
+        )));
     };
     if let Some((extra, _)) = lines.next() {
         return Err(Error::Invalid(format!("{origin}:{extra}: a calibration file holds one line (fx fy cx cy [k1 k2 p1 p2 [k3]]); this is a second one")));
@@ -46,8 +53,18 @@ pub fn load_calib(path: &Path) -> Result<Intrinsics> {
 
 /// Parses `--intrinsics fx,fy,cx,cy[,k1,k2,p1,p2[,k3]]`.
 pub fn parse_intrinsics_arg(s: &str) -> Result<Intrinsics> {
-    let v: Result<Vec<f64>> =
-        s.split(',').map(|f| f.trim().parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| Error::Invalid(format!("--intrinsics '{s}': '{f}' is not a finite number")))).collect();
+    let v: Result<Vec<f64>> = s
+        .split(',')
+        .map(|f| {
+            f.trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| {
+                    Error::Invalid(format!("--intrinsics '{s}': '{f}' is not a finite number"))
+                })
+        })
+        .collect();
     from_values(&v?, &format!("--intrinsics '{s}'"))
 }
 
@@ -59,11 +76,17 @@ pub fn parse_kitti_p2(text: &str, origin: &str) -> Result<Intrinsics> {
         }
         let v = numbers(&fields[1..], origin, line)?;
         if v.len() != 12 {
-            return Err(Error::Invalid(format!("{origin}:{line}: P2 needs 12 values (3x4 projection matrix), got {}", v.len())));
+            return Err(Error::Invalid(format!(
+                "{origin}:{line}: P2 needs 12 values (3x4 projection matrix), got {}",
+                v.len()
+            )));
         }
-        return Intrinsics::new(v[0], v[5], v[2], v[6]).map_err(|e| Error::Invalid(format!("{origin}:{line}: {e}")));
+        return Intrinsics::new(v[0], v[5], v[2], v[6])
+            .map_err(|e| Error::Invalid(format!("{origin}:{line}: {e}")));
     }
-    Err(Error::Invalid(format!("{origin}: no 'P2:' line (the left colour camera of KITTI odometry)")))
+    Err(Error::Invalid(format!(
+        "{origin}: no 'P2:' line (the left colour camera of KITTI odometry)"
+    )))
 }
 
 /// What EuRoC's cam0/sensor.yaml says about the camera.
@@ -77,7 +100,12 @@ pub struct EurocCamera {
 
 /// The numbers of a YAML flow list `key: [a, b, ...]` (possibly over several lines) at or after
 /// byte `from`; returns the 1-based line of the key too.
-fn yaml_list(text: &str, key: &str, from: usize, origin: &str) -> Result<Option<(usize, Vec<f64>)>> {
+fn yaml_list(
+    text: &str,
+    key: &str,
+    from: usize,
+    origin: &str,
+) -> Result<Option<(usize, Vec<f64>)>> {
     let lines: Vec<(usize, &str)> = text
         .split_inclusive('\n')
         .scan(0usize, |offset, l| {
@@ -91,20 +119,40 @@ fn yaml_list(text: &str, key: &str, from: usize, origin: &str) -> Result<Option<
             continue;
         }
         let code = line.split('#').next().unwrap_or("").trim();
-        let Some(rest) = code.strip_prefix(key).and_then(|r| r.trim_start().strip_prefix(':')) else { continue };
+        let Some(rest) = code
+            .strip_prefix(key)
+            .and_then(|r| r.trim_start().strip_prefix(':'))
+        else {
+            continue;
+        };
         let mut body = rest.trim().to_string();
         let mut more = lines[i + 1..].iter();
         while !body.contains(']') {
             match more.next() {
                 Some((_, l)) => body.push_str(l.split('#').next().unwrap_or("")),
-                None => return Err(Error::Invalid(format!("{origin}:{}: '{key}' list is not closed with ']'", i + 1))),
+                None => {
+                    return Err(Error::Invalid(format!(
+                        "{origin}:{}: '{key}' list is not closed with ']'",
+                        i + 1
+                    )))
+                }
             }
         }
-        let inner = body.trim().strip_prefix('[').and_then(|b| b.split(']').next());
+        let inner = body
+            .trim()
+            .strip_prefix('[')
+            .and_then(|b| b.split(']').next());
         let Some(inner) = inner else {
-            return Err(Error::Invalid(format!("{origin}:{}: expected '{key}: [ ... ]'", i + 1)));
+            return Err(Error::Invalid(format!(
+                "{origin}:{}: expected '{key}: [ ... ]'",
+                i + 1
+            )));
         };
-        let fields: Vec<&str> = inner.split(',').map(str::trim).filter(|f| !f.is_empty()).collect();
+        let fields: Vec<&str> = inner
+            .split(',')
+            .map(str::trim)
+            .filter(|f| !f.is_empty())
+            .collect();
         return Ok(Some((i + 1, numbers(&fields, origin, i + 1)?)));
     }
     Ok(None)
@@ -113,7 +161,9 @@ fn yaml_list(text: &str, key: &str, from: usize, origin: &str) -> Result<Option<
 fn yaml_scalar<'a>(text: &'a str, key: &str) -> Option<&'a str> {
     text.lines().find_map(|l| {
         let code = l.split('#').next().unwrap_or("").trim();
-        code.strip_prefix(key).and_then(|r| r.trim_start().strip_prefix(':')).map(|v| v.trim())
+        code.strip_prefix(key)
+            .and_then(|r| r.trim_start().strip_prefix(':'))
+            .map(|v| v.trim())
     })
 }
 
@@ -124,44 +174,81 @@ pub fn parse_euroc_sensor(text: &str, origin: &str) -> Result<EurocCamera> {
     let need = |key: &str| Error::Invalid(format!("{origin}: no '{key}: [...]' entry"));
     let (line, k) = yaml_list(text, "intrinsics", 0, origin)?.ok_or_else(|| need("intrinsics"))?;
     if k.len() != 4 {
-        return Err(Error::Invalid(format!("{origin}:{line}: intrinsics needs 4 values (fu, fv, cu, cv), got {}", k.len())));
+        return Err(Error::Invalid(format!(
+            "{origin}:{line}: intrinsics needs 4 values (fu, fv, cu, cv), got {}",
+            k.len()
+        )));
     }
-    let mut intrinsics = Intrinsics::new(k[0], k[1], k[2], k[3]).map_err(|e| Error::Invalid(format!("{origin}:{line}: {e}")))?;
+    let mut intrinsics = Intrinsics::new(k[0], k[1], k[2], k[3])
+        .map_err(|e| Error::Invalid(format!("{origin}:{line}: {e}")))?;
     if let Some(model) = yaml_scalar(text, "camera_model") {
         if model != "pinhole" {
-            return Err(Error::Invalid(format!("{origin}: camera_model '{model}' is not supported (only pinhole)")));
+            return Err(Error::Invalid(format!(
+                "{origin}: camera_model '{model}' is not supported (only pinhole)"
+            )));
         }
     }
     if let Some((line, d)) = yaml_list(text, "distortion_coefficients", 0, origin)? {
         let model = yaml_scalar(text, "distortion_model").unwrap_or("radial-tangential");
         if model != "radial-tangential" && model != "radtan" {
-            return Err(Error::Invalid(format!("{origin}: distortion_model '{model}' is not supported (only radial-tangential)")));
+            return Err(Error::Invalid(format!(
+                "{origin}: distortion_model '{model}' is not supported (only radial-tangential)"
+            )));
         }
         if d.len() != 4 && d.len() != 5 {
             return Err(Error::Invalid(format!("{origin}:{line}: distortion_coefficients needs 4 or 5 values (k1, k2, p1, p2[, k3]), got {}", d.len())));
         }
-        intrinsics = intrinsics.with_distortion([d[0], d[1], d[2], d[3], d.get(4).copied().unwrap_or(0.0)]).map_err(|e| Error::Invalid(format!("{origin}:{line}: {e}")))?;
+        intrinsics = intrinsics
+            .with_distortion([d[0], d[1], d[2], d[3], d.get(4).copied().unwrap_or(0.0)])
+            .map_err(|e| Error::Invalid(format!("{origin}:{line}: {e}")))?;
     }
-    let tbs_at = text.find("T_BS").ok_or_else(|| Error::Invalid(format!("{origin}: no 'T_BS' entry (camera pose in the body frame)")))?;
+    let tbs_at = text.find("T_BS").ok_or_else(|| {
+        Error::Invalid(format!(
+            "{origin}: no 'T_BS' entry (camera pose in the body frame)"
+        ))
+    })?;
     let (line, m) = yaml_list(text, "data", tbs_at, origin)?.ok_or_else(|| need("T_BS data"))?;
     if m.len() != 16 {
-        return Err(Error::Invalid(format!("{origin}:{line}: T_BS data needs 16 values (4x4, row-major), got {}", m.len())));
+        return Err(Error::Invalid(format!(
+            "{origin}:{line}: T_BS data needs 16 values (4x4, row-major), got {}",
+            m.len()
+        )));
     }
-    let r = DMat3::from_cols(DVec3::new(m[0], m[4], m[8]), DVec3::new(m[1], m[5], m[9]), DVec3::new(m[2], m[6], m[10]));
-    let t_bs = Pose { r, t: DVec3::new(m[3], m[7], m[11]) };
-    let resolution = yaml_list(text, "resolution", 0, origin)?.and_then(|(_, v)| (v.len() == 2).then(|| (v[0] as u32, v[1] as u32)));
-    Ok(EurocCamera { intrinsics, t_bs, resolution })
+    let r = DMat3::from_cols(
+        DVec3::new(m[0], m[4], m[8]),
+        DVec3::new(m[1], m[5], m[9]),
+        DVec3::new(m[2], m[6], m[10]),
+    );
+    let t_bs = Pose {
+        r,
+        t: DVec3::new(m[3], m[7], m[11]),
+    };
+    let resolution = yaml_list(text, "resolution", 0, origin)?
+        .and_then(|(_, v)| (v.len() == 2).then(|| (v[0] as u32, v[1] as u32)));
+    Ok(EurocCamera {
+        intrinsics,
+        t_bs,
+        resolution,
+    })
 }
 
 /// The published RGB calibration of the TUM-RGBD Freiburg 1, 2 and 3 cameras (k1 k2 p1 p2 k3).
 pub fn tum_camera(freiburg: u8) -> Option<Intrinsics> {
     let (k, d) = match freiburg {
-        1 => ([517.3, 516.5, 318.6, 255.3], [0.2624, -0.9531, -0.0054, 0.0026, 1.1633]),
-        2 => ([520.9, 521.0, 325.1, 249.7], [0.2312, -0.7849, -0.0033, -0.0001, 0.9172]),
+        1 => (
+            [517.3, 516.5, 318.6, 255.3],
+            [0.2624, -0.9531, -0.0054, 0.0026, 1.1633],
+        ),
+        2 => (
+            [520.9, 521.0, 325.1, 249.7],
+            [0.2312, -0.7849, -0.0033, -0.0001, 0.9172],
+        ),
         3 => ([535.4, 539.2, 320.1, 247.6], [0.0; 5]),
         _ => return None,
     };
-    Intrinsics::new(k[0], k[1], k[2], k[3]).and_then(|i| i.with_distortion(d)).ok()
+    Intrinsics::new(k[0], k[1], k[2], k[3])
+        .and_then(|i| i.with_distortion(d))
+        .ok()
 }
 
 /// Which Freiburg camera a TUM-RGBD folder name refers to (`rgbd_dataset_freiburg1_desk`,
@@ -169,7 +256,11 @@ pub fn tum_camera(freiburg: u8) -> Option<Intrinsics> {
 pub fn tum_freiburg_from_name(name: &str) -> Option<u8> {
     let name = name.to_lowercase();
     for n in 1..=3u8 {
-        if name.contains(&format!("freiburg{n}")) || name.split(|c: char| !c.is_ascii_alphanumeric()).any(|t| t == format!("fr{n}")) {
+        if name.contains(&format!("freiburg{n}"))
+            || name
+                .split(|c: char| !c.is_ascii_alphanumeric())
+                .any(|t| t == format!("fr{n}"))
+        {
             return Some(n);
         }
     }
@@ -178,7 +269,13 @@ pub fn tum_freiburg_from_name(name: &str) -> Option<u8> {
 
 /// TartanAir's pinhole camera: fx = fy = 320, cx = 320, cy = 240 (640 x 480 images).
 pub fn tartanair_camera() -> Intrinsics {
-    Intrinsics { fx: 320.0, fy: 320.0, cx: 320.0, cy: 240.0, distortion: [0.0; 5] }
+    Intrinsics {
+        fx: 320.0,
+        fy: 320.0,
+        cx: 320.0,
+        cy: 240.0,
+        distortion: [0.0; 5],
+    }
 }
 
 #[cfg(test)]
@@ -189,34 +286,68 @@ mod tests {
     fn calib_lines() {
         let k = parse_calib("320 320 320 240\n", "c.txt").unwrap();
         assert_eq!((k.fx, k.cy, k.is_distorted()), (320.0, 240.0, false));
-        let k = parse_calib("# tum1\n517.3 516.5 318.6 255.3 0.2624 -0.9531 -0.0054 0.0026 1.1633", "c.txt").unwrap();
+        let k = parse_calib(
+            "# tum1\n517.3 516.5 318.6 255.3 0.2624 -0.9531 -0.0054 0.0026 1.1633",
+            "c.txt",
+        )
+        .unwrap();
         assert_eq!(k.distortion, [0.2624, -0.9531, -0.0054, 0.0026, 1.1633]);
-        assert_eq!(parse_calib("1,2,3,4,0.1,0.2,0.3,0.4", "c").unwrap().distortion, [0.1, 0.2, 0.3, 0.4, 0.0]);
-        let e = parse_calib("\n320 320 abc 240\n", "c.txt").unwrap_err().to_string();
+        assert_eq!(
+            parse_calib("1,2,3,4,0.1,0.2,0.3,0.4", "c")
+                .unwrap()
+                .distortion,
+            [0.1, 0.2, 0.3, 0.4, 0.0]
+        );
+        let e = parse_calib("\n320 320 abc 240\n", "c.txt")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("c.txt:2") && e.contains("'abc'"), "{e}");
-        let e = parse_calib("320 320 320\n", "c.txt").unwrap_err().to_string();
+        let e = parse_calib("320 320 320\n", "c.txt")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("c.txt:1") && e.contains("got 3"), "{e}");
-        assert!(parse_calib("320 320 320 240\n1 2 3 4\n", "c.txt").unwrap_err().to_string().contains("c.txt:2"));
+        assert!(parse_calib("320 320 320 240\n1 2 3 4\n", "c.txt")
+            .unwrap_err()
+            .to_string()
+            .contains("c.txt:2"));
         assert!(parse_calib("0 320 320 240", "c").is_err());
-        assert_eq!(parse_intrinsics_arg("718.856,718.856,607.1928,185.2157").unwrap().cx, 607.1928);
-        assert!(parse_intrinsics_arg("1,2,x,4").unwrap_err().to_string().contains("'x'"));
+        assert_eq!(
+            parse_intrinsics_arg("718.856,718.856,607.1928,185.2157")
+                .unwrap()
+                .cx,
+            607.1928
+        );
+        assert!(parse_intrinsics_arg("1,2,x,4")
+            .unwrap_err()
+            .to_string()
+            .contains("'x'"));
     }
 
     #[test]
     fn euroc_yaml_with_crlf_and_errors() {
         let yaml = "T_BS:\r\n  cols: 4\r\n  data: [1, 0, 0, 0.5,\r\n    0, 1, 0, 0, 0, 0, 1, 0,\r\n    0, 0, 0, 1]\r\nintrinsics: [458.654, 457.296, 367.215, 248.375] # fu\r\ndistortion_coefficients: [-0.28, 0.07, 0.0002, 1.7e-05]\r\n";
         let c = parse_euroc_sensor(yaml, "s.yaml").unwrap();
-        assert_eq!((c.intrinsics.fx, c.t_bs.t.x, c.intrinsics.distortion[3]), (458.654, 0.5, 1.7e-05));
-        let e = parse_euroc_sensor(&yaml.replace("[1, 0, 0, 0.5,", "[1, 0, 0, 0.5"), "s.yaml").unwrap_err().to_string();
+        assert_eq!(
+            (c.intrinsics.fx, c.t_bs.t.x, c.intrinsics.distortion[3]),
+            (458.654, 0.5, 1.7e-05)
+        );
+        let e = parse_euroc_sensor(&yaml.replace("[1, 0, 0, 0.5,", "[1, 0, 0, 0.5"), "s.yaml")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("s.yaml:3"), "{e}");
-        let e = parse_euroc_sensor(&yaml.replace("367.215", "x"), "s.yaml").unwrap_err().to_string();
+        let e = parse_euroc_sensor(&yaml.replace("367.215", "x"), "s.yaml")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("s.yaml:6") && e.contains("'x'"), "{e}");
         assert!(parse_euroc_sensor("intrinsics: [1, 2, 3, 4]\ndistortion_model: equidistant\ndistortion_coefficients: [0, 0, 0, 0]\n", "s").is_err());
     }
 
     #[test]
     fn tum_names() {
-        assert_eq!(tum_freiburg_from_name("rgbd_dataset_freiburg1_desk"), Some(1));
+        assert_eq!(
+            tum_freiburg_from_name("rgbd_dataset_freiburg1_desk"),
+            Some(1)
+        );
         assert_eq!(tum_freiburg_from_name("fr3_office"), Some(3));
         assert_eq!(tum_freiburg_from_name("office"), None);
         assert_eq!(tum_camera(2).unwrap().fx, 520.9);

@@ -72,7 +72,11 @@ pub struct Sequence {
 impl Sequence {
     /// Timestamps of the frames: the dataset's, else the frame index in the whole sequence.
     pub fn timestamps(&self) -> Vec<f64> {
-        self.frames.iter().enumerate().map(|(i, f)| f.timestamp.unwrap_or((self.first + i) as f64)).collect()
+        self.frames
+            .iter()
+            .enumerate()
+            .map(|(i, f)| f.timestamp.unwrap_or((self.first + i) as f64))
+            .collect()
     }
 }
 
@@ -82,10 +86,14 @@ pub type FrameRange = Option<(usize, Option<usize>)>;
 /// Applies a range: (selected frames, index of the first, total).
 fn apply_range(frames: Vec<Frame>, range: FrameRange) -> Result<(Vec<Frame>, usize, usize)> {
     let n = frames.len();
-    let Some((start, end)) = range else { return Ok((frames, 0, n)) };
+    let Some((start, end)) = range else {
+        return Ok((frames, 0, n));
+    };
     let end = end.unwrap_or(n);
     if start >= end || end > n {
-        return Err(Error::Invalid(format!("--frames {start}:{end}: the sequence has frames 0..{n}")));
+        return Err(Error::Invalid(format!(
+            "--frames {start}:{end}: the sequence has frames 0..{n}"
+        )));
     }
     Ok((frames[start..end].to_vec(), start, n))
 }
@@ -93,9 +101,19 @@ fn apply_range(frames: Vec<Frame>, range: FrameRange) -> Result<(Vec<Frame>, usi
 /// Loads a dataset; `intrinsics` overrides the dataset's camera; `with_gt` reads the ground
 /// truth when the dataset has one; `range` selects frames (the ground truth only needs to cover
 /// those).
-pub fn load(kind: DatasetKind, path: &Path, intrinsics: Option<Intrinsics>, with_gt: bool, range: FrameRange) -> Result<Sequence> {
+pub fn load(
+    kind: DatasetKind,
+    path: &Path,
+    intrinsics: Option<Intrinsics>,
+    with_gt: bool,
+    range: FrameRange,
+) -> Result<Sequence> {
     if !path.is_dir() {
-        return Err(Error::Invalid(format!("{}: not a folder (expected a {} sequence)", path.display(), kind.name())));
+        return Err(Error::Invalid(format!(
+            "{}: not a folder (expected a {} sequence)",
+            path.display(),
+            kind.name()
+        )));
     }
     match kind {
         DatasetKind::Kitti => kitti(path, intrinsics, with_gt, range),
@@ -108,7 +126,9 @@ pub fn load(kind: DatasetKind, path: &Path, intrinsics: Option<Intrinsics>, with
 /// Folder name, for the sequence name.
 fn folder_name(path: &Path) -> String {
     let abs = std::fs::canonicalize(path).unwrap_or_else(|_| path.to_path_buf());
-    abs.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| path.display().to_string())
+    abs.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| path.display().to_string())
 }
 
 fn read_text(path: &Path) -> Result<String> {
@@ -147,7 +167,9 @@ pub fn natural_cmp(a: &str, b: &str) -> Ordering {
 }
 
 fn is_image(path: &Path) -> bool {
-    path.extension().and_then(|e| e.to_str()).is_some_and(|e| ["png", "jpg", "jpeg"].contains(&e.to_ascii_lowercase().as_str()))
+    path.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| ["png", "jpg", "jpeg"].contains(&e.to_ascii_lowercase().as_str()))
 }
 
 /// The PNG and JPEG files of a folder (extensions png, jpg, jpeg in any case), in natural
@@ -170,35 +192,76 @@ fn image_folder_noting(dir: &Path, notes: &mut Vec<String>) -> Result<Vec<Frame>
         }
     }
     if paths.is_empty() {
-        return Err(Error::Invalid(format!("{}: no .png or .jpg images", dir.display())));
+        return Err(Error::Invalid(format!(
+            "{}: no .png or .jpg images",
+            dir.display()
+        )));
     }
     if !others.is_empty() {
         others.sort_by(|a, b| natural_cmp(a, b));
-        let shown = others.iter().take(3).cloned().collect::<Vec<_>>().join(", ");
-        let more = if others.len() > 3 { format!(" and {} more", others.len() - 3) } else { String::new() };
-        notes.push(format!("{}: {} file(s) that are not .png/.jpg left out: {shown}{more}", dir.display(), others.len()));
+        let shown = others
+            .iter()
+            .take(3)
+            .cloned()
+            .collect::<Vec<_>>()
+            .join(", ");
+        let more = if others.len() > 3 {
+            format!(" and {} more", others.len() - 3)
+        } else {
+            String::new()
+        };
+        notes.push(format!(
+            "{}: {} file(s) that are not .png/.jpg left out: {shown}{more}",
+            dir.display(),
+            others.len()
+        ));
     }
-    paths.sort_by(|a, b| natural_cmp(&a.file_name().unwrap_or_default().to_string_lossy(), &b.file_name().unwrap_or_default().to_string_lossy()));
-    Ok(paths.into_iter().map(|path| Frame { path, timestamp: None }).collect())
+    paths.sort_by(|a, b| {
+        natural_cmp(
+            &a.file_name().unwrap_or_default().to_string_lossy(),
+            &b.file_name().unwrap_or_default().to_string_lossy(),
+        )
+    });
+    Ok(paths
+        .into_iter()
+        .map(|path| Frame {
+            path,
+            timestamp: None,
+        })
+        .collect())
 }
 
 /// A folder of images with a given camera; no timestamps, no ground truth.
 pub fn images(dir: &Path, intrinsics: Intrinsics, range: FrameRange) -> Result<Sequence> {
     let mut notes = Vec::new();
     let (frames, first, total) = apply_range(image_folder_noting(dir, &mut notes)?, range)?;
-    Ok(Sequence { name: folder_name(dir), frames, first, total, intrinsics, gt: None, notes })
+    Ok(Sequence {
+        name: folder_name(dir),
+        frames,
+        first,
+        total,
+        intrinsics,
+        gt: None,
+        notes,
+    })
 }
 
 fn require_file(path: &Path, what: &str) -> Result<()> {
     if path.is_file() {
         Ok(())
     } else {
-        Err(Error::Invalid(format!("{}: missing ({what})", path.display())))
+        Err(Error::Invalid(format!(
+            "{}: missing ({what})",
+            path.display()
+        )))
     }
 }
 
 fn count_mismatch(source: &Path, poses: usize, frames: usize) -> Error {
-    Error::Invalid(format!("{}: {poses} poses for {frames} images: the ground truth must have one pose per image", source.display()))
+    Error::Invalid(format!(
+        "{}: {poses} poses for {frames} images: the ground truth must have one pose per image",
+        source.display()
+    ))
 }
 
 /// KITTI's times.txt: one timestamp (seconds) per line.
@@ -206,7 +269,10 @@ pub fn parse_kitti_times(text: &str, origin: &str) -> Result<Vec<f64>> {
     let mut stamps = Vec::new();
     for (line, fields) in data_lines(text) {
         if fields.len() != 1 {
-            return Err(Error::Invalid(format!("{origin}:{line}: expected one timestamp, got {} values", fields.len())));
+            return Err(Error::Invalid(format!(
+                "{origin}:{line}: expected one timestamp, got {} values",
+                fields.len()
+            )));
         }
         stamps.push(numbers(&fields, origin, line)?[0]);
     }
@@ -221,9 +287,16 @@ pub fn parse_tum_list(text: &str, origin: &str) -> Result<Vec<ListEntry>> {
     let mut out = Vec::new();
     for (line, fields) in data_lines(text) {
         if fields.len() != 2 {
-            return Err(Error::Invalid(format!("{origin}:{line}: expected 'timestamp filename', got {} values", fields.len())));
+            return Err(Error::Invalid(format!(
+                "{origin}:{line}: expected 'timestamp filename', got {} values",
+                fields.len()
+            )));
         }
-        out.push((line, numbers(&fields[..1], origin, line)?[0], fields[1].to_string()));
+        out.push((
+            line,
+            numbers(&fields[..1], origin, line)?[0],
+            fields[1].to_string(),
+        ));
     }
     Ok(out)
 }
@@ -234,10 +307,14 @@ pub fn parse_tartanair_poses(text: &str, origin: &str) -> Result<Vec<Pose>> {
     let mut poses = Vec::new();
     for (line, fields) in data_lines(text) {
         if fields.len() != 7 {
-            return Err(Error::Invalid(format!("{origin}:{line}: expected 7 values (tx ty tz qx qy qz qw), got {}", fields.len())));
+            return Err(Error::Invalid(format!(
+                "{origin}:{line}: expected 7 values (tx ty tz qx qy qz qw), got {}",
+                fields.len()
+            )));
         }
         let v = numbers(&fields, origin, line)?;
-        let p = trajectory::pose_from_tum(&[v[0], v[1], v[2]], &[v[3], v[4], v[5], v[6]]).ok_or_else(|| Error::Invalid(format!("{origin}:{line}: the quaternion is zero")))?;
+        let p = trajectory::pose_from_tum(&[v[0], v[1], v[2]], &[v[3], v[4], v[5], v[6]])
+            .ok_or_else(|| Error::Invalid(format!("{origin}:{line}: the quaternion is zero")))?;
         poses.push(p.ned_to_camera());
     }
     Ok(poses)
@@ -248,7 +325,10 @@ pub fn parse_euroc_list(text: &str, origin: &str) -> Result<Vec<ListEntry>> {
     let mut out = Vec::new();
     for (line, ts, rest) in euroc_rows(text) {
         if rest.len() != 1 {
-            return Err(Error::Invalid(format!("{origin}:{line}: expected 'timestamp,filename', got {} values", rest.len() + 1)));
+            return Err(Error::Invalid(format!(
+                "{origin}:{line}: expected 'timestamp,filename', got {} values",
+                rest.len() + 1
+            )));
         }
         out.push((line, euroc_seconds(ts, origin, line)?, rest[0].to_string()));
     }
@@ -257,14 +337,19 @@ pub fn parse_euroc_list(text: &str, origin: &str) -> Result<Vec<ListEntry>> {
 
 /// EuRoC's state_groundtruth_estimate0/data.csv (`timestamp [ns], p_x, p_y, p_z, q_w, q_x,
 /// q_y, q_z, ...` body poses), moved to the camera with `t_bs`: (seconds, camera poses).
-pub fn parse_euroc_groundtruth(text: &str, origin: &str, t_bs: &Pose) -> Result<(Vec<f64>, Vec<Pose>)> {
+pub fn parse_euroc_groundtruth(
+    text: &str,
+    origin: &str,
+    t_bs: &Pose,
+) -> Result<(Vec<f64>, Vec<Pose>)> {
     let (mut stamps, mut poses) = (Vec::new(), Vec::new());
     for (line, ts, rest) in euroc_rows(text) {
         if rest.len() < 7 {
             return Err(Error::Invalid(format!("{origin}:{line}: expected timestamp, p_x, p_y, p_z, q_w, q_x, q_y, q_z, ...; got {} values", rest.len() + 1)));
         }
         let v = numbers(&rest[..7], origin, line)?;
-        let body = trajectory::pose_from_tum(&[v[0], v[1], v[2]], &[v[4], v[5], v[6], v[3]]).ok_or_else(|| Error::Invalid(format!("{origin}:{line}: the quaternion is zero")))?;
+        let body = trajectory::pose_from_tum(&[v[0], v[1], v[2]], &[v[4], v[5], v[6], v[3]])
+            .ok_or_else(|| Error::Invalid(format!("{origin}:{line}: the quaternion is zero")))?;
         stamps.push(euroc_seconds(ts, origin, line)?);
         poses.push(body.compose(t_bs));
     }
@@ -272,7 +357,12 @@ pub fn parse_euroc_groundtruth(text: &str, origin: &str, t_bs: &Pose) -> Result<
 }
 
 /// KITTI odometry: `path` is `dataset/sequences/NN`.
-pub fn kitti(path: &Path, intrinsics: Option<Intrinsics>, with_gt: bool, range: FrameRange) -> Result<Sequence> {
+pub fn kitti(
+    path: &Path,
+    intrinsics: Option<Intrinsics>,
+    with_gt: bool,
+    range: FrameRange,
+) -> Result<Sequence> {
     let name = folder_name(path);
     let mut notes = Vec::new();
     let mut frames = image_folder_noting(&path.join("image_2"), &mut notes)?;
@@ -280,7 +370,10 @@ pub fn kitti(path: &Path, intrinsics: Option<Intrinsics>, with_gt: bool, range: 
         Some(k) => k,
         None => {
             let calib = path.join("calib.txt");
-            require_file(&calib, "KITTI calibration with the P2 line; or pass --calib / --intrinsics")?;
+            require_file(
+                &calib,
+                "KITTI calibration with the P2 line; or pass --calib / --intrinsics",
+            )?;
             calib::parse_kitti_p2(&read_text(&calib)?, &calib.display().to_string())?
         }
     };
@@ -289,29 +382,56 @@ pub fn kitti(path: &Path, intrinsics: Option<Intrinsics>, with_gt: bool, range: 
         let origin = times.display().to_string();
         let stamps = parse_kitti_times(&read_text(&times)?, &origin)?;
         if stamps.len() != frames.len() {
-            return Err(Error::Invalid(format!("{origin}: {} timestamps for {} images in image_2", stamps.len(), frames.len())));
+            return Err(Error::Invalid(format!(
+                "{origin}: {} timestamps for {} images in image_2",
+                stamps.len(),
+                frames.len()
+            )));
         }
-        frames.iter_mut().zip(stamps).for_each(|(f, s)| f.timestamp = Some(s));
+        frames
+            .iter_mut()
+            .zip(stamps)
+            .for_each(|(f, s)| f.timestamp = Some(s));
     }
     let (frames, first, total) = apply_range(frames, range)?;
-    let poses = path.parent().and_then(Path::parent).map(|d| d.join("poses").join(format!("{name}.txt")));
+    let poses = path
+        .parent()
+        .and_then(Path::parent)
+        .map(|d| d.join("poses").join(format!("{name}.txt")));
     let gt = match poses {
         Some(p) if with_gt && p.is_file() => {
             let t = trajectory::read(&p, Some(TrajFormat::Kitti))?;
             if t.poses.len() != total {
                 return Err(count_mismatch(&p, t.poses.len(), total));
             }
-            Some(GroundTruth { source: p, poses: t.poses[first..first + frames.len()].to_vec() })
+            Some(GroundTruth {
+                source: p,
+                poses: t.poses[first..first + frames.len()].to_vec(),
+            })
         }
         _ => None,
     };
-    Ok(Sequence { name, frames, first, total, intrinsics, gt, notes })
+    Ok(Sequence {
+        name,
+        frames,
+        first,
+        total,
+        intrinsics,
+        gt,
+        notes,
+    })
 }
 
 /// For each frame the pose with the nearest stamp within [`MAX_DIFF`] (frames without a
 /// timestamp use their index in the whole sequence, `first + i`); an error names the first
 /// frame not covered.
-pub fn associate_frames(frames: &[Frame], first: usize, stamps: &[f64], poses: &[Pose], source: &Path) -> Result<Vec<Pose>> {
+pub fn associate_frames(
+    frames: &[Frame],
+    first: usize,
+    stamps: &[f64],
+    poses: &[Pose],
+    source: &Path,
+) -> Result<Vec<Pose>> {
     let mut order: Vec<usize> = (0..stamps.len()).collect();
     order.sort_by(|&a, &b| stamps[a].total_cmp(&stamps[b]));
     let sorted: Vec<f64> = order.iter().map(|&i| stamps[i]).collect();
@@ -320,7 +440,10 @@ pub fn associate_frames(frames: &[Frame], first: usize, stamps: &[f64], poses: &
         let i = first + k;
         let t = f.timestamp.unwrap_or(i as f64);
         let j = sorted.partition_point(|&s| s < t);
-        let best = [j.checked_sub(1), (j < sorted.len()).then_some(j)].into_iter().flatten().min_by(|&a, &b| (sorted[a] - t).abs().total_cmp(&(sorted[b] - t).abs()));
+        let best = [j.checked_sub(1), (j < sorted.len()).then_some(j)]
+            .into_iter()
+            .flatten()
+            .min_by(|&a, &b| (sorted[a] - t).abs().total_cmp(&(sorted[b] - t).abs()));
         let Some(best) = best else {
             return Err(Error::Invalid(format!("{}: no poses", source.display())));
         };
@@ -339,7 +462,12 @@ pub fn associate_frames(frames: &[Frame], first: usize, stamps: &[f64], poses: &
 
 /// TUM-RGBD: `path` holds `rgb.txt` (`timestamp rgb/NAME.png` lines), the images, and
 /// optionally `groundtruth.txt` (TUM format), associated by nearest timestamp (0.01 s).
-pub fn tum(path: &Path, intrinsics: Option<Intrinsics>, with_gt: bool, range: FrameRange) -> Result<Sequence> {
+pub fn tum(
+    path: &Path,
+    intrinsics: Option<Intrinsics>,
+    with_gt: bool,
+    range: FrameRange,
+) -> Result<Sequence> {
     let name = folder_name(path);
     let intrinsics = match intrinsics {
         Some(k) => k,
@@ -356,9 +484,15 @@ pub fn tum(path: &Path, intrinsics: Option<Intrinsics>, with_gt: bool, range: Fr
     for (line, t, file) in parse_tum_list(&read_text(&list)?, &origin)? {
         let image = path.join(file);
         if !image.is_file() {
-            return Err(Error::Invalid(format!("{origin}:{line}: image {} does not exist", image.display())));
+            return Err(Error::Invalid(format!(
+                "{origin}:{line}: image {} does not exist",
+                image.display()
+            )));
         }
-        frames.push(Frame { path: image, timestamp: Some(t) });
+        frames.push(Frame {
+            path: image,
+            timestamp: Some(t),
+        });
     }
     if frames.is_empty() {
         return Err(Error::Invalid(format!("{origin}: no images listed")));
@@ -368,32 +502,63 @@ pub fn tum(path: &Path, intrinsics: Option<Intrinsics>, with_gt: bool, range: Fr
     let gt = if with_gt && gt_path.is_file() {
         let t = trajectory::read(&gt_path, Some(TrajFormat::Tum))?;
         let stamps = t.stamps.unwrap_or_default();
-        Some(GroundTruth { poses: associate_frames(&frames, first, &stamps, &t.poses, &gt_path)?, source: gt_path })
+        Some(GroundTruth {
+            poses: associate_frames(&frames, first, &stamps, &t.poses, &gt_path)?,
+            source: gt_path,
+        })
     } else {
         None
     };
-    Ok(Sequence { name, frames, first, total, intrinsics, gt, notes: Vec::new() })
+    Ok(Sequence {
+        name,
+        frames,
+        first,
+        total,
+        intrinsics,
+        gt,
+        notes: Vec::new(),
+    })
 }
 
 /// TartanAir trajectory folder (e.g. `abandonedfactory/Easy/P000`): `image_left/*.png` and
 /// optionally `pose_left.txt` (`tx ty tz qx qy qz qw` per image, NED), converted to the camera
 /// frame as P_cam = M P_ned M^-1.
-pub fn tartanair(path: &Path, intrinsics: Option<Intrinsics>, with_gt: bool, range: FrameRange) -> Result<Sequence> {
+pub fn tartanair(
+    path: &Path,
+    intrinsics: Option<Intrinsics>,
+    with_gt: bool,
+    range: FrameRange,
+) -> Result<Sequence> {
     let name = folder_name(path);
     let mut notes = Vec::new();
-    let (frames, first, total) = apply_range(image_folder_noting(&path.join("image_left"), &mut notes)?, range)?;
+    let (frames, first, total) = apply_range(
+        image_folder_noting(&path.join("image_left"), &mut notes)?,
+        range,
+    )?;
     let intrinsics = intrinsics.unwrap_or_else(calib::tartanair_camera);
     let pose_file = path.join("pose_left.txt");
     let gt = if with_gt && pose_file.is_file() {
-        let poses = parse_tartanair_poses(&read_text(&pose_file)?, &pose_file.display().to_string())?;
+        let poses =
+            parse_tartanair_poses(&read_text(&pose_file)?, &pose_file.display().to_string())?;
         if poses.len() != total {
             return Err(count_mismatch(&pose_file, poses.len(), total));
         }
-        Some(GroundTruth { source: pose_file, poses: poses[first..first + frames.len()].to_vec() })
+        Some(GroundTruth {
+            source: pose_file,
+            poses: poses[first..first + frames.len()].to_vec(),
+        })
     } else {
         None
     };
-    Ok(Sequence { name, frames, first, total, intrinsics, gt, notes })
+    Ok(Sequence {
+        name,
+        frames,
+        first,
+        total,
+        intrinsics,
+        gt,
+        notes,
+    })
 }
 
 /// `timestamp [ns], ...` CSV rows of EuRoC: (line, seconds, the other fields).
@@ -410,16 +575,33 @@ fn euroc_rows(text: &str) -> impl Iterator<Item = (usize, &str, Vec<&str>)> {
 }
 
 fn euroc_seconds(ts: &str, origin: &str, line: usize) -> Result<f64> {
-    let ns: u64 = ts.parse().map_err(|_| Error::Invalid(format!("{origin}:{line}: '{ts}' is not a timestamp in nanoseconds")))?;
+    let ns: u64 = ts.parse().map_err(|_| {
+        Error::Invalid(format!(
+            "{origin}:{line}: '{ts}' is not a timestamp in nanoseconds"
+        ))
+    })?;
     Ok((ns / 1_000_000_000) as f64 + (ns % 1_000_000_000) as f64 * 1e-9)
 }
 
 /// EuRoC MAV in the ASL layout: `path` is the sequence folder holding `mav0` (or `mav0`
 /// itself). Frames from `cam0/data.csv`, camera from `cam0/sensor.yaml`; ground truth from
 /// `state_groundtruth_estimate0/data.csv` (body poses, moved to cam0 with T_BS).
-pub fn euroc(path: &Path, intrinsics: Option<Intrinsics>, with_gt: bool, range: FrameRange) -> Result<Sequence> {
-    let mav0 = if path.join("mav0").is_dir() { path.join("mav0") } else { path.to_path_buf() };
-    let name = folder_name(if mav0 == path { mav0.parent().unwrap_or(path) } else { path });
+pub fn euroc(
+    path: &Path,
+    intrinsics: Option<Intrinsics>,
+    with_gt: bool,
+    range: FrameRange,
+) -> Result<Sequence> {
+    let mav0 = if path.join("mav0").is_dir() {
+        path.join("mav0")
+    } else {
+        path.to_path_buf()
+    };
+    let name = folder_name(if mav0 == path {
+        mav0.parent().unwrap_or(path)
+    } else {
+        path
+    });
     let cam0 = mav0.join("cam0");
     let list = cam0.join("data.csv");
     require_file(&list, "EuRoC image list mav0/cam0/data.csv")?;
@@ -431,9 +613,15 @@ pub fn euroc(path: &Path, intrinsics: Option<Intrinsics>, with_gt: bool, range: 
     for (line, t, file) in parse_euroc_list(&read_text(&list)?, &origin)? {
         let image = cam0.join("data").join(file);
         if !image.is_file() {
-            return Err(Error::Invalid(format!("{origin}:{line}: image {} does not exist", image.display())));
+            return Err(Error::Invalid(format!(
+                "{origin}:{line}: image {} does not exist",
+                image.display()
+            )));
         }
-        frames.push(Frame { path: image, timestamp: Some(t) });
+        frames.push(Frame {
+            path: image,
+            timestamp: Some(t),
+        });
     }
     if frames.is_empty() {
         return Err(Error::Invalid(format!("{origin}: no images listed")));
@@ -441,12 +629,27 @@ pub fn euroc(path: &Path, intrinsics: Option<Intrinsics>, with_gt: bool, range: 
     let (frames, first, total) = apply_range(frames, range)?;
     let gt_path = mav0.join("state_groundtruth_estimate0").join("data.csv");
     let gt = if with_gt && gt_path.is_file() {
-        let (stamps, poses) = parse_euroc_groundtruth(&read_text(&gt_path)?, &gt_path.display().to_string(), &camera.t_bs)?;
-        Some(GroundTruth { poses: associate_frames(&frames, first, &stamps, &poses, &gt_path)?, source: gt_path })
+        let (stamps, poses) = parse_euroc_groundtruth(
+            &read_text(&gt_path)?,
+            &gt_path.display().to_string(),
+            &camera.t_bs,
+        )?;
+        Some(GroundTruth {
+            poses: associate_frames(&frames, first, &stamps, &poses, &gt_path)?,
+            source: gt_path,
+        })
     } else {
         None
     };
-    Ok(Sequence { name, frames, first, total, intrinsics: intrinsics.unwrap_or(camera.intrinsics), gt, notes: Vec::new() })
+    Ok(Sequence {
+        name,
+        frames,
+        first,
+        total,
+        intrinsics: intrinsics.unwrap_or(camera.intrinsics),
+        gt,
+        notes: Vec::new(),
+    })
 }
 
 /// Ground truth for `seq` from a trajectory file: a TUM file is associated by timestamp (the
@@ -456,10 +659,15 @@ pub fn ground_truth_file(path: &Path, seq: &Sequence) -> Result<GroundTruth> {
     let t = trajectory::read(path, None)?;
     let poses = match &t.stamps {
         Some(stamps) => associate_frames(&seq.frames, seq.first, stamps, &t.poses, path)?,
-        None if t.poses.len() == seq.total => t.poses[seq.first..seq.first + seq.frames.len()].to_vec(),
+        None if t.poses.len() == seq.total => {
+            t.poses[seq.first..seq.first + seq.frames.len()].to_vec()
+        }
         None => return Err(count_mismatch(path, t.poses.len(), seq.total)),
     };
-    Ok(GroundTruth { source: path.to_path_buf(), poses })
+    Ok(GroundTruth {
+        source: path.to_path_buf(),
+        poses,
+    })
 }
 
 #[cfg(test)]
@@ -470,7 +678,10 @@ mod tests {
     fn natural_order() {
         let mut v = vec!["img10.png", "img2.png", "img1.png", "a.png", "img02.png"];
         v.sort_by(|a, b| natural_cmp(a, b));
-        assert_eq!(v, ["a.png", "img1.png", "img02.png", "img2.png", "img10.png"]);
+        assert_eq!(
+            v,
+            ["a.png", "img1.png", "img02.png", "img2.png", "img10.png"]
+        );
         let mut z = vec!["000010.png", "000002.png", "000001.png"];
         z.sort_by(|a, b| natural_cmp(a, b));
         assert_eq!(z, ["000001.png", "000002.png", "000010.png"]);

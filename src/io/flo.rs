@@ -45,7 +45,8 @@ impl FlowField {
     /// Parses .flo bytes; `path` only names the file in errors.
     pub fn from_flo(bytes: &[u8], path: &Path) -> Result<Self> {
         let bad = |msg: String| Error::Invalid(format!("{}: {msg}", path.display()));
-        if bytes.len() < 12 || f32::from_le_bytes(bytes[0..4].try_into().expect("4 bytes")) != MAGIC {
+        if bytes.len() < 12 || f32::from_le_bytes(bytes[0..4].try_into().expect("4 bytes")) != MAGIC
+        {
             return Err(bad("not a Middlebury .flo file (missing PIEH magic)".into()));
         }
         let w = i32::from_le_bytes(bytes[4..8].try_into().expect("4 bytes"));
@@ -59,23 +60,35 @@ impl FlowField {
         let n = w as u64 * h as u64;
         let want = 12 + 8 * n;
         if bytes.len() as u64 != want {
-            return Err(bad(format!("{} bytes, expected {want} for {w}x{h}", bytes.len())));
+            return Err(bad(format!(
+                "{} bytes, expected {want} for {w}x{h}",
+                bytes.len()
+            )));
         }
         let n = n as usize;
-        let vals: Vec<f32> = bytes[12..].chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+        let vals: Vec<f32> = bytes[12..]
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect();
         let mut data = vec![0.0; 2 * n];
         for i in 0..n {
             data[i] = vals[2 * i];
             data[n + i] = vals[2 * i + 1];
         }
-        Ok(FlowField { width: w, height: h, data })
+        Ok(FlowField {
+            width: w,
+            height: h,
+            data,
+        })
     }
 
     /// Colour-coded picture (Baker et al. colour wheel, saturation by magnitude / max magnitude).
     pub fn to_color(&self) -> image::RgbImage {
         let wheel = color_wheel();
         let n = self.pixels();
-        let max_rad = (0..n).map(|i| self.data[i].hypot(self.data[n + i])).fold(1e-6f32, f32::max);
+        let max_rad = (0..n)
+            .map(|i| self.data[i].hypot(self.data[n + i]))
+            .fold(1e-6f32, f32::max);
         image::RgbImage::from_fn(self.width, self.height, |x, y| {
             let (u, v) = self.at(x, y);
             let (u, v) = (u / max_rad, v / max_rad);
@@ -87,7 +100,11 @@ impl FlowField {
             let f = fk - k0 as f32;
             let px = std::array::from_fn(|c| {
                 let col = ((1.0 - f) * wheel[k0][c] + f * wheel[k1][c]) / 255.0;
-                let col = if rad <= 1.0 { 1.0 - rad * (1.0 - col) } else { col * 0.75 };
+                let col = if rad <= 1.0 {
+                    1.0 - rad * (1.0 - col)
+                } else {
+                    col * 0.75
+                };
                 (255.0 * col).round().clamp(0.0, 255.0) as u8
             });
             image::Rgb(px)
@@ -96,7 +113,14 @@ impl FlowField {
 }
 
 fn color_wheel() -> Vec<[f32; 3]> {
-    let segments = [(15, [255., 0., 0.], [0., 1., 0.]), (6, [255., 255., 0.], [-1., 0., 0.]), (4, [0., 255., 0.], [0., 0., 1.]), (11, [0., 255., 255.], [0., -1., 0.]), (13, [0., 0., 255.], [1., 0., 0.]), (6, [255., 0., 255.], [0., 0., -1.])];
+    let segments = [
+        (15, [255., 0., 0.], [0., 1., 0.]),
+        (6, [255., 255., 0.], [-1., 0., 0.]),
+        (4, [0., 255., 0.], [0., 0., 1.]),
+        (11, [0., 255., 255.], [0., -1., 0.]),
+        (13, [0., 0., 255.], [1., 0., 0.]),
+        (6, [255., 0., 255.], [0., 0., -1.]),
+    ];
     let mut wheel = Vec::new();
     for (n, start, step) in segments {
         for i in 0..n {

@@ -16,26 +16,44 @@ impl Image {
     /// Decodes a PNG or JPEG file.
     pub fn load(path: &Path) -> Result<Self> {
         let bytes = crate::io::read_file(path, crate::io::MAX_IMAGE_BYTES, "an image file")?;
-        Self::decode(&bytes).map_err(|msg| Error::Image { path: path.to_path_buf(), msg })
+        Self::decode(&bytes).map_err(|msg| Error::Image {
+            path: path.to_path_buf(),
+            msg,
+        })
     }
 
     /// Decodes image bytes; the error says why.
     pub fn decode(bytes: &[u8]) -> std::result::Result<Self, String> {
-        let img = image::load_from_memory(bytes).map_err(|e| format!("cannot decode image: {e}"))?;
+        let img =
+            image::load_from_memory(bytes).map_err(|e| format!("cannot decode image: {e}"))?;
         let rgba = img.to_rgba8();
         let (width, height) = rgba.dimensions();
         if width == 0 || height == 0 {
             return Err("image has no pixels".into());
         }
-        Ok(Image { width, height, rgba: rgba.into_raw() })
+        Ok(Image {
+            width,
+            height,
+            rgba: rgba.into_raw(),
+        })
     }
 
     /// Wraps RGB8 pixels (e.g. from a camera driver).
     pub fn from_rgb8(width: u32, height: u32, rgb: &[u8]) -> Result<Self> {
         if rgb.len() as u64 != 3 * width as u64 * height as u64 || width == 0 || height == 0 {
-            return Err(Error::Invalid(format!("{} bytes are not a {width}x{height} RGB image", rgb.len())));
+            return Err(Error::Invalid(format!(
+                "{} bytes are not a {width}x{height} RGB image",
+                rgb.len()
+            )));
         }
-        let rgba = rgb.chunks_exact(3).flat_map(|p| [p[0], p[1], p[2], 255]).collect();
-        Ok(Image { width, height, rgba })
+        let rgba = rgb
+            .chunks_exact(3)
+            .flat_map(|p| [p[0], p[1], p[2], 255])
+            .collect();
+        Ok(Image {
+            width,
+            height,
+            rgba,
+        })
     }
 }

@@ -27,10 +27,20 @@ pub fn read_file(path: &Path, limit: u64, what: &str) -> Result<Vec<u8>> {
     let f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
     let meta = f.metadata().map_err(|e| Error::io(path, e))?;
     if meta.is_file() && meta.len() > limit {
-        return Err(Error::Invalid(format!("{}: {} bytes, more than the {limit} bytes {what} may have", path.display(), meta.len())));
+        return Err(Error::Invalid(format!(
+            "{}: {} bytes, more than the {limit} bytes {what} may have",
+            path.display(),
+            meta.len()
+        )));
     }
-    let mut bytes = Vec::with_capacity(if meta.is_file() { meta.len() as usize } else { 0 });
-    f.take(limit + 1).read_to_end(&mut bytes).map_err(|e| Error::io(path, e))?;
+    let mut bytes = Vec::with_capacity(if meta.is_file() {
+        meta.len() as usize
+    } else {
+        0
+    });
+    f.take(limit + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| Error::io(path, e))?;
     if bytes.len() as u64 > limit {
         return Err(Error::Invalid(format!("{}: more than the {limit} bytes {what} may have (not a regular file; read up to the limit)", path.display())));
     }
@@ -39,8 +49,13 @@ pub fn read_file(path: &Path, limit: u64, what: &str) -> Result<Vec<u8>> {
 
 /// [`read_file`] of a UTF-8 text file (at most [`MAX_TEXT_BYTES`]).
 pub fn read_text(path: &Path) -> Result<String> {
-    String::from_utf8(read_file(path, MAX_TEXT_BYTES, "a text file")?)
-        .map_err(|e| Error::Invalid(format!("{}: not a text file (invalid UTF-8 at byte {})", path.display(), e.utf8_error().valid_up_to())))
+    String::from_utf8(read_file(path, MAX_TEXT_BYTES, "a text file")?).map_err(|e| {
+        Error::Invalid(format!(
+            "{}: not a text file (invalid UTF-8 at byte {})",
+            path.display(),
+            e.utf8_error().valid_up_to()
+        ))
+    })
 }
 
 /// Writes `bytes` to `path` through a temporary file in the same folder, flushed to disk, and a
@@ -48,9 +63,19 @@ pub fn read_text(path: &Path) -> Result<String> {
 /// and an existing file survives a failed write. Safe to call from several threads.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     static SERIAL: AtomicU64 = AtomicU64::new(0);
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let name = path.file_name().ok_or_else(|| Error::Invalid(format!("{}: not a file path", path.display())))?;
-    let tmp = dir.join(format!(".{}.{}-{}.tmp", name.to_string_lossy(), std::process::id(), SERIAL.fetch_add(1, Ordering::Relaxed)));
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path
+        .file_name()
+        .ok_or_else(|| Error::Invalid(format!("{}: not a file path", path.display())))?;
+    let tmp = dir.join(format!(
+        ".{}.{}-{}.tmp",
+        name.to_string_lossy(),
+        std::process::id(),
+        SERIAL.fetch_add(1, Ordering::Relaxed)
+    ));
     let result = (|| {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(bytes)?;
@@ -74,9 +99,20 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 /// whose results would go there.
 pub fn check_writable_dir(dir: &Path, what: &str) -> Result<()> {
     if dir.exists() && !dir.is_dir() {
-        return Err(Error::Invalid(format!("{}: cannot be the {what}: it exists and is not a folder", dir.display())));
+        return Err(Error::Invalid(format!(
+            "{}: cannot be the {what}: it exists and is not a folder",
+            dir.display()
+        )));
     }
-    std::fs::create_dir_all(dir).map_err(|e| Error::Invalid(format!("{}: cannot create the {what}: {e}", dir.display())))?;
+    std::fs::create_dir_all(dir)
+        .map_err(|e| Error::Invalid(format!("{}: cannot create the {what}: {e}", dir.display())))?;
     let probe = dir.join(format!(".posefm-write-test-{}", std::process::id()));
-    std::fs::write(&probe, b"").and_then(|_| std::fs::remove_file(&probe)).map_err(|e| Error::Invalid(format!("{}: cannot write into the {what}: {e}", dir.display())))
+    std::fs::write(&probe, b"")
+        .and_then(|_| std::fs::remove_file(&probe))
+        .map_err(|e| {
+            Error::Invalid(format!(
+                "{}: cannot write into the {what}: {e}",
+                dir.display()
+            ))
+        })
 }

@@ -58,7 +58,9 @@ pub(crate) fn numbers(fields: &[&str], origin: &str, line: usize) -> Result<Vec<
         .iter()
         .map(|f| match f.parse::<f64>() {
             Ok(v) if v.is_finite() => Ok(v),
-            _ => Err(Error::Invalid(format!("{origin}:{line}: '{f}' is not a finite number"))),
+            _ => Err(Error::Invalid(format!(
+                "{origin}:{line}: '{f}' is not a finite number"
+            ))),
         })
         .collect()
 }
@@ -95,17 +97,25 @@ pub fn parse_tum(text: &str, origin: &str) -> Result<TrajectoryFile> {
     let (mut stamps, mut poses) = (Vec::new(), Vec::new());
     for (line, fields) in data_lines(text) {
         if fields.len() != 8 {
-            return Err(Error::Invalid(format!("{origin}:{line}: expected 8 values (timestamp tx ty tz qx qy qz qw), got {}", fields.len())));
+            return Err(Error::Invalid(format!(
+                "{origin}:{line}: expected 8 values (timestamp tx ty tz qx qy qz qw), got {}",
+                fields.len()
+            )));
         }
         let v = numbers(&fields, origin, line)?;
-        let pose = pose_from_tum(&[v[1], v[2], v[3]], &[v[4], v[5], v[6], v[7]]).ok_or_else(|| Error::Invalid(format!("{origin}:{line}: the quaternion is zero")))?;
+        let pose = pose_from_tum(&[v[1], v[2], v[3]], &[v[4], v[5], v[6], v[7]])
+            .ok_or_else(|| Error::Invalid(format!("{origin}:{line}: the quaternion is zero")))?;
         stamps.push(v[0]);
         poses.push(pose);
     }
     if poses.is_empty() {
         return Err(Error::Invalid(format!("{origin}: no poses")));
     }
-    Ok(TrajectoryFile { format: TrajFormat::Tum, stamps: Some(stamps), poses })
+    Ok(TrajectoryFile {
+        format: TrajFormat::Tum,
+        stamps: Some(stamps),
+        poses,
+    })
 }
 
 /// Parses a KITTI pose file (12 values of [R | t] per line, row-major). The rotation is taken
@@ -114,7 +124,10 @@ pub fn parse_kitti(text: &str, origin: &str) -> Result<TrajectoryFile> {
     let mut poses = Vec::new();
     for (line, fields) in data_lines(text) {
         if fields.len() != 12 {
-            return Err(Error::Invalid(format!("{origin}:{line}: expected 12 values (3x4 matrix, row-major), got {}", fields.len())));
+            return Err(Error::Invalid(format!(
+                "{origin}:{line}: expected 12 values (3x4 matrix, row-major), got {}",
+                fields.len()
+            )));
         }
         let v = numbers(&fields, origin, line)?;
         poses.push(pose_from_rows(&v));
@@ -122,19 +135,33 @@ pub fn parse_kitti(text: &str, origin: &str) -> Result<TrajectoryFile> {
     if poses.is_empty() {
         return Err(Error::Invalid(format!("{origin}: no poses")));
     }
-    Ok(TrajectoryFile { format: TrajFormat::Kitti, stamps: None, poses })
+    Ok(TrajectoryFile {
+        format: TrajFormat::Kitti,
+        stamps: None,
+        poses,
+    })
 }
 
 /// A pose from 12 row-major values of [R | t].
 pub fn pose_from_rows(v: &[f64]) -> Pose {
-    let r = DMat3::from_cols(DVec3::new(v[0], v[4], v[8]), DVec3::new(v[1], v[5], v[9]), DVec3::new(v[2], v[6], v[10]));
-    Pose { r, t: DVec3::new(v[3], v[7], v[11]) }
+    let r = DMat3::from_cols(
+        DVec3::new(v[0], v[4], v[8]),
+        DVec3::new(v[1], v[5], v[9]),
+        DVec3::new(v[2], v[6], v[10]),
+    );
+    Pose {
+        r,
+        t: DVec3::new(v[3], v[7], v[11]),
+    }
 }
 
 /// A pose from a position and a quaternion (x, y, z, w), normalised as evo does
 /// (transformations.quaternion_matrix). None for a zero quaternion.
 pub fn pose_from_tum(t: &[f64; 3], q: &[f64; 4]) -> Option<Pose> {
-    Some(Pose { r: quat_to_mat(q[3], q[0], q[1], q[2])?, t: DVec3::from_array(*t) })
+    Some(Pose {
+        r: quat_to_mat(q[3], q[0], q[1], q[2])?,
+        t: DVec3::from_array(*t),
+    })
 }
 
 /// Rotation matrix of the quaternion w + xi + yj + zk (any norm but zero).
@@ -145,8 +172,16 @@ pub fn quat_to_mat(w: f64, x: f64, y: f64, z: f64) -> Option<DMat3> {
     }
     let s = (2.0 / n).sqrt();
     let (w, x, y, z) = (w * s, x * s, y * s, z * s);
-    let rows = [[1.0 - y * y - z * z, x * y - z * w, x * z + y * w], [x * y + z * w, 1.0 - x * x - z * z, y * z - x * w], [x * z - y * w, y * z + x * w, 1.0 - x * x - y * y]];
-    Some(DMat3::from_cols(DVec3::new(rows[0][0], rows[1][0], rows[2][0]), DVec3::new(rows[0][1], rows[1][1], rows[2][1]), DVec3::new(rows[0][2], rows[1][2], rows[2][2])))
+    let rows = [
+        [1.0 - y * y - z * z, x * y - z * w, x * z + y * w],
+        [x * y + z * w, 1.0 - x * x - z * z, y * z - x * w],
+        [x * z - y * w, y * z + x * w, 1.0 - x * x - y * y],
+    ];
+    Some(DMat3::from_cols(
+        DVec3::new(rows[0][0], rows[1][0], rows[2][0]),
+        DVec3::new(rows[0][1], rows[1][1], rows[2][1]),
+        DVec3::new(rows[0][2], rows[1][2], rows[2][2]),
+    ))
 }
 
 /// The shortest text that reads back to `v` (exponent notation for very small or large values).
@@ -165,7 +200,13 @@ pub fn tum_string(stamps: &[f64], poses: &[Pose]) -> String {
     for (s, p) in stamps.iter().zip(poses) {
         let q = p.quaternion();
         let vals = [*s, p.t.x, p.t.y, p.t.z, q.x, q.y, q.z, q.w];
-        out.push_str(&vals.iter().map(|v| fmt_f64(*v)).collect::<Vec<_>>().join(" "));
+        out.push_str(
+            &vals
+                .iter()
+                .map(|v| fmt_f64(*v))
+                .collect::<Vec<_>>()
+                .join(" "),
+        );
         out.push('\n');
     }
     out
@@ -176,8 +217,17 @@ pub fn kitti_string(poses: &[Pose]) -> String {
     let mut out = String::new();
     for p in poses {
         let (r, t) = (p.r, p.t);
-        let vals = [r.x_axis.x, r.y_axis.x, r.z_axis.x, t.x, r.x_axis.y, r.y_axis.y, r.z_axis.y, t.y, r.x_axis.z, r.y_axis.z, r.z_axis.z, t.z];
-        out.push_str(&vals.iter().map(|v| fmt_f64(*v)).collect::<Vec<_>>().join(" "));
+        let vals = [
+            r.x_axis.x, r.y_axis.x, r.z_axis.x, t.x, r.x_axis.y, r.y_axis.y, r.z_axis.y, t.y,
+            r.x_axis.z, r.y_axis.z, r.z_axis.z, t.z,
+        ];
+        out.push_str(
+            &vals
+                .iter()
+                .map(|v| fmt_f64(*v))
+                .collect::<Vec<_>>()
+                .join(" "),
+        );
         out.push('\n');
     }
     out
@@ -195,7 +245,9 @@ mod tests {
             traj.push(&[0.3 * i as f64, 0.01, -0.02, 0.01 * i as f64, -0.02, 0.03]);
         }
         poses.extend(traj.camera());
-        let stamps: Vec<f64> = (0..poses.len()).map(|i| 1305031102.175304 + 0.033 * i as f64).collect();
+        let stamps: Vec<f64> = (0..poses.len())
+            .map(|i| 1305031102.175304 + 0.033 * i as f64)
+            .collect();
         let k = parse_kitti(&kitti_string(&poses), "k").unwrap();
         assert_eq!(k.poses, poses);
         let t = parse_tum(&tum_string(&stamps, &poses), "t").unwrap();
@@ -210,14 +262,26 @@ mod tests {
 
     #[test]
     fn errors_name_file_and_line() {
-        let e = parse_tum("# c\n0 0 0 0 0 0 0 1\n1 0 0 0 0 0 1\n", "a.txt").unwrap_err().to_string();
+        let e = parse_tum("# c\n0 0 0 0 0 0 0 1\n1 0 0 0 0 0 1\n", "a.txt")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("a.txt:3") && e.contains("8 values"), "{e}");
-        let e = parse_tum("0 0 0 0 0 0 0 0\n", "a.txt").unwrap_err().to_string();
+        let e = parse_tum("0 0 0 0 0 0 0 0\n", "a.txt")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("a.txt:1") && e.contains("zero"), "{e}");
-        let e = parse_kitti("1 0 0 0 0 1 0 0 0 0 1 x\n", "k.txt").unwrap_err().to_string();
+        let e = parse_kitti("1 0 0 0 0 1 0 0 0 0 1 x\n", "k.txt")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("k.txt:1") && e.contains("'x'"), "{e}");
         assert!(parse_kitti("\n# nothing\n", "k.txt").is_err());
-        assert_eq!(detect_format("# x\n1 2 3 4 5 6 7 8\n"), Some(TrajFormat::Tum));
-        assert_eq!(detect_format("1 0 0 0 0 1 0 0 0 0 1 0"), Some(TrajFormat::Kitti));
+        assert_eq!(
+            detect_format("# x\n1 2 3 4 5 6 7 8\n"),
+            Some(TrajFormat::Tum)
+        );
+        assert_eq!(
+            detect_format("1 0 0 0 0 1 0 0 0 0 1 0"),
+            Some(TrajFormat::Kitti)
+        );
     }
 }

@@ -11,7 +11,15 @@ pub const CORR_CHANNELS: usize = 81;
 /// Feature-pyramid channels at levels 1..=6.
 pub const PYRAMID_CHANNELS: [usize; 6] = [16, 32, 64, 96, 128, 196];
 /// Context network (dc_conv1..7): output channels and dilations.
-pub const CONTEXT: [(usize, usize); 7] = [(128, 1), (128, 2), (128, 4), (96, 8), (64, 16), (32, 1), (2, 1)];
+pub const CONTEXT: [(usize, usize); 7] = [
+    (128, 1),
+    (128, 2),
+    (128, 4),
+    (96, 8),
+    (64, 16),
+    (32, 1),
+    (2, 1),
+];
 /// FMNet residual layers: (blocks, channels).
 pub const FMNET_LAYERS: [(usize, usize); 5] = [(3, 64), (4, 128), (6, 128), (7, 256), (3, 256)];
 /// Width of the flattened encoder features and of every embedding.
@@ -29,7 +37,11 @@ pub fn decoder_input(level: usize) -> usize {
 /// The three pyramid convolutions of `level` (1..=6): (name, in, out, stride).
 pub fn pyramid_convs(level: usize) -> [(String, usize, usize, usize); 3] {
     let out = PYRAMID_CHANNELS[level - 1];
-    let inp = if level == 1 { 3 } else { PYRAMID_CHANNELS[level - 2] };
+    let inp = if level == 1 {
+        3
+    } else {
+        PYRAMID_CHANNELS[level - 2]
+    };
     if level == 6 {
         [
             ("conv6aa".into(), inp, out, 2),
@@ -97,7 +109,13 @@ fn flow_tensors() -> Vec<(String, Vec<usize>)> {
     for level in (2..=6).rev() {
         let mut width = decoder_input(level);
         for (j, out) in DENSE_WIDTHS.iter().enumerate() {
-            conv(&mut t, &format!("flowNet.conv{level}_{j}.0"), *out, width, 3);
+            conv(
+                &mut t,
+                &format!("flowNet.conv{level}_{j}.0"),
+                *out,
+                width,
+                3,
+            );
             width += out;
         }
         conv(&mut t, &format!("flowNet.predict_flow{level}"), 2, width, 3);
@@ -105,13 +123,20 @@ fn flow_tensors() -> Vec<(String, Vec<usize>)> {
         t.push((format!("flowNet.deconv{level}.weight"), vec![2, 2, 4, 4]));
         t.push((format!("flowNet.deconv{level}.bias"), vec![2]));
         if level > 2 {
-            t.push((format!("flowNet.upfeat{level}.weight"), vec![width, 2, 4, 4]));
+            t.push((
+                format!("flowNet.upfeat{level}.weight"),
+                vec![width, 2, 4, 4],
+            ));
             t.push((format!("flowNet.upfeat{level}.bias"), vec![2]));
         }
     }
     let mut inp = decoder_input(2) + DENSE_ADDED;
     for (i, (out, _)) in CONTEXT.iter().enumerate() {
-        let name = if i < 6 { format!("flowNet.dc_conv{}.0", i + 1) } else { "flowNet.dc_conv7".into() };
+        let name = if i < 6 {
+            format!("flowNet.dc_conv{}.0", i + 1)
+        } else {
+            "flowNet.dc_conv7".into()
+        };
         conv(&mut t, &name, *out, inp, 3);
         inp = *out;
     }
@@ -139,9 +164,24 @@ fn pose_tensors(prefix: &str, embedding: bool) -> Vec<(String, Vec<usize>)> {
     if embedding {
         linear(&mut t, &format!("{prefix}.noise_emb"), FEATURE_DIM, 6);
         linear(&mut t, &format!("{prefix}.time_emb"), FEATURE_DIM, 1);
-        linear(&mut t, &format!("{prefix}.emb_map.0.0"), FEATURE_DIM, 3 * FEATURE_DIM);
-        linear(&mut t, &format!("{prefix}.emb_map.1.0"), FEATURE_DIM, FEATURE_DIM);
-        linear(&mut t, &format!("{prefix}.emb_map.2.0"), FEATURE_DIM, FEATURE_DIM);
+        linear(
+            &mut t,
+            &format!("{prefix}.emb_map.0.0"),
+            FEATURE_DIM,
+            3 * FEATURE_DIM,
+        );
+        linear(
+            &mut t,
+            &format!("{prefix}.emb_map.1.0"),
+            FEATURE_DIM,
+            FEATURE_DIM,
+        );
+        linear(
+            &mut t,
+            &format!("{prefix}.emb_map.2.0"),
+            FEATURE_DIM,
+            FEATURE_DIM,
+        );
     }
     for head in ["voflow_trans", "voflow_rot"] {
         linear(&mut t, &format!("{prefix}.{head}.0.0"), 128, FEATURE_DIM);

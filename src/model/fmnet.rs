@@ -23,14 +23,39 @@ pub struct Encoder {
     blocks: Vec<Block>,
 }
 
-fn conv(ctx: &Ctx, w: &Weights, name: &str, stride: u32, pad: u32, act: Act) -> Result<ConvWeights> {
-    ConvWeights::new(ctx, name, w.get(&format!("{name}.weight"))?, w.get(&format!("{name}.bias"))?, stride, pad, 1, act)
+fn conv(
+    ctx: &Ctx,
+    w: &Weights,
+    name: &str,
+    stride: u32,
+    pad: u32,
+    act: Act,
+) -> Result<ConvWeights> {
+    ConvWeights::new(
+        ctx,
+        name,
+        w.get(&format!("{name}.weight"))?,
+        w.get(&format!("{name}.bias"))?,
+        stride,
+        pad,
+        1,
+        act,
+    )
 }
 
 impl Encoder {
     pub fn new(ctx: &Ctx, w: &Weights, prefix: &str) -> Result<Self> {
         let first = (0..3)
-            .map(|i| conv(ctx, w, &format!("{prefix}.firstconv.{i}.0"), if i == 0 { 2 } else { 1 }, 1, Act::Relu))
+            .map(|i| {
+                conv(
+                    ctx,
+                    w,
+                    &format!("{prefix}.firstconv.{i}.0"),
+                    if i == 0 { 2 } else { 1 },
+                    1,
+                    Act::Relu,
+                )
+            })
             .collect::<Result<Vec<_>>>()?;
         let mut blocks = Vec::new();
         for (l, (n, _)) in FMNET_LAYERS.iter().enumerate() {
@@ -41,7 +66,18 @@ impl Encoder {
                     conv1: conv(ctx, w, &format!("{name}.conv1.0"), stride, 1, Act::Relu)?,
                     // ReLU after the residual add, fused into conv2.
                     conv2: conv(ctx, w, &format!("{name}.conv2"), 1, 1, Act::Relu)?,
-                    downsample: if b == 0 { Some(conv(ctx, w, &format!("{name}.downsample"), 2, 0, Act::None)?) } else { None },
+                    downsample: if b == 0 {
+                        Some(conv(
+                            ctx,
+                            w,
+                            &format!("{name}.downsample"),
+                            2,
+                            0,
+                            Act::None,
+                        )?)
+                    } else {
+                        None
+                    },
                 });
             }
         }
@@ -52,19 +88,51 @@ impl Encoder {
     pub fn record(&self, ctx: &Ctx, plan: &mut Plan, bufs: &EncoderBuffers) -> Result<()> {
         let mut x = bufs.input.clone();
         for (i, cw) in self.first.iter().enumerate() {
-            ops::conv(ctx, plan, &format!("encoder.firstconv{i}"), cw, &x, &bufs.first[i], None)?;
+            ops::conv(
+                ctx,
+                plan,
+                &format!("encoder.firstconv{i}"),
+                cw,
+                &x,
+                &bufs.first[i],
+                None,
+            )?;
             x = bufs.first[i].clone();
         }
         for (i, (block, t)) in self.blocks.iter().zip(&bufs.blocks).enumerate() {
-            ops::conv(ctx, plan, &format!("encoder.block{i}.conv1"), &block.conv1, &x, &t.hidden, None)?;
+            ops::conv(
+                ctx,
+                plan,
+                &format!("encoder.block{i}.conv1"),
+                &block.conv1,
+                &x,
+                &t.hidden,
+                None,
+            )?;
             let shortcut = match (&block.downsample, &t.shortcut) {
                 (Some(d), Some(s)) => {
-                    ops::conv(ctx, plan, &format!("encoder.block{i}.downsample"), d, &x, s, None)?;
+                    ops::conv(
+                        ctx,
+                        plan,
+                        &format!("encoder.block{i}.downsample"),
+                        d,
+                        &x,
+                        s,
+                        None,
+                    )?;
                     s.clone()
                 }
                 _ => x.clone(),
             };
-            ops::conv(ctx, plan, &format!("encoder.block{i}.conv2"), &block.conv2, &t.hidden, &t.out, Some(&shortcut))?;
+            ops::conv(
+                ctx,
+                plan,
+                &format!("encoder.block{i}.conv2"),
+                &block.conv2,
+                &t.hidden,
+                &t.out,
+                Some(&shortcut),
+            )?;
             x = t.out.clone();
         }
         Ok(())
@@ -105,20 +173,37 @@ impl EncoderBuffers {
     pub fn new(ctx: &Ctx, input: GpuTensor) -> Result<Self> {
         let gpu = &ctx.gpu;
         let (mut h, mut w) = (input.h.div_ceil(2), input.w.div_ceil(2));
-        let first = (0..3).map(|i| GpuTensor::new(gpu, &format!("firstconv{i}"), 32, h, w)).collect::<Result<Vec<_>>>()?;
+        let first = (0..3)
+            .map(|i| GpuTensor::new(gpu, &format!("firstconv{i}"), 32, h, w))
+            .collect::<Result<Vec<_>>>()?;
         let mut blocks = Vec::new();
         for (l, (n, c)) in FMNET_LAYERS.iter().enumerate() {
             (h, w) = (h.div_ceil(2), w.div_ceil(2));
             for b in 0..*n {
-                let t = |s: &str| GpuTensor::new(gpu, &format!("layer{}.{b}.{s}", l + 1), *c as u32, h, w);
-                blocks.push(BlockBuffers { hidden: t("hidden")?, shortcut: if b == 0 { Some(t("shortcut")?) } else { None }, out: t("out")? });
+                let t = |s: &str| {
+                    GpuTensor::new(gpu, &format!("layer{}.{b}.{s}", l + 1), *c as u32, h, w)
+                };
+                blocks.push(BlockBuffers {
+                    hidden: t("hidden")?,
+                    shortcut: if b == 0 { Some(t("shortcut")?) } else { None },
+                    out: t("out")?,
+                });
             }
         }
         let features = &blocks.last().expect("FMNet has blocks").out;
         if features.len() as usize != FEATURE_DIM {
-            return Err(Error::Invalid(format!("encoder input {}x{} gives {} features, the heads need {FEATURE_DIM}", input.h, input.w, features.len())));
+            return Err(Error::Invalid(format!(
+                "encoder input {}x{} gives {} features, the heads need {FEATURE_DIM}",
+                input.h,
+                input.w,
+                features.len()
+            )));
         }
-        Ok(EncoderBuffers { input, first, blocks })
+        Ok(EncoderBuffers {
+            input,
+            first,
+            blocks,
+        })
     }
 
     /// The flattened (C, H, W) features, 1536 values.
@@ -140,14 +225,24 @@ impl Heads {
         wt.extend_from_slice(&g("voflow_rot.0.0.weight")?.data);
         let mut bt = g("voflow_trans.0.0.bias")?.data.clone();
         bt.extend_from_slice(&g("voflow_rot.0.0.bias")?.data);
-        let first = LinearWeights::new(ctx, &format!("{prefix}.heads.0"), &wt, &bt, FEATURE_DIM, true)?;
+        let first = LinearWeights::new(
+            ctx,
+            &format!("{prefix}.heads.0"),
+            &wt,
+            &bt,
+            FEATURE_DIM,
+            true,
+        )?;
         let tail = mlp::pack_head_tail(
             (g("voflow_trans.1.0.weight")?, g("voflow_trans.1.0.bias")?),
             (g("voflow_rot.1.0.weight")?, g("voflow_rot.1.0.bias")?),
             (g("voflow_trans.2.weight")?, g("voflow_trans.2.bias")?),
             (g("voflow_rot.2.weight")?, g("voflow_rot.2.bias")?),
         )?;
-        Ok(Heads { first, tail: constant_buffer(&ctx.gpu, &format!("{prefix}.heads.tail"), &tail) })
+        Ok(Heads {
+            first,
+            tail: constant_buffer(&ctx.gpu, &format!("{prefix}.heads.tail"), &tail),
+        })
     }
 }
 
@@ -167,8 +262,14 @@ impl VectorField {
         let d = FEATURE_DIM;
         let w0 = &w.get("poseNet.emb_map.0.0.weight")?.data;
         let b0 = &w.get("poseNet.emb_map.0.0.bias")?.data;
-        let (wt, bt) = (&w.get("poseNet.time_emb.weight")?.data, &w.get("poseNet.time_emb.bias")?.data);
-        let (wn, bn) = (&w.get("poseNet.noise_emb.weight")?.data, &w.get("poseNet.noise_emb.bias")?.data);
+        let (wt, bt) = (
+            &w.get("poseNet.time_emb.weight")?.data,
+            &w.get("poseNet.time_emb.bias")?.data,
+        );
+        let (wn, bn) = (
+            &w.get("poseNet.noise_emb.weight")?.data,
+            &w.get("poseNet.noise_emb.bias")?.data,
+        );
         let mut wf = Vec::with_capacity(d * d);
         let mut bias = vec![0f32; d];
         let mut ac = vec![0f32; d * 7];
@@ -176,7 +277,12 @@ impl VectorField {
             let row = &w0[o * 3 * d..(o + 1) * 3 * d];
             wf.extend_from_slice(&row[..d]);
             let (rt, rn) = (&row[d..2 * d], &row[2 * d..]);
-            let dot = |a: &[f32], b: &dyn Fn(usize) -> f32| a.iter().enumerate().map(|(j, v)| *v as f64 * b(j) as f64).sum::<f64>();
+            let dot = |a: &[f32], b: &dyn Fn(usize) -> f32| {
+                a.iter()
+                    .enumerate()
+                    .map(|(j, v)| *v as f64 * b(j) as f64)
+                    .sum::<f64>()
+            };
             bias[o] = (b0[o] as f64 + dot(rt, &|j| bt[j]) + dot(rn, &|j| bn[j])) as f32;
             ac[o * 7] = dot(rt, &|j| wt[j]) as f32;
             for k in 0..6 {
@@ -185,10 +291,23 @@ impl VectorField {
         }
         let lin = |i: usize| {
             let n = format!("poseNet.emb_map.{i}.0");
-            LinearWeights::from_tensors(ctx, &n, w.get(&format!("{n}.weight"))?, w.get(&format!("{n}.bias"))?, true)
+            LinearWeights::from_tensors(
+                ctx,
+                &n,
+                w.get(&format!("{n}.weight"))?,
+                w.get(&format!("{n}.bias"))?,
+                true,
+            )
         };
         Ok(VectorField {
-            feature_part: LinearWeights::new(ctx, "poseNet.emb_map.0.features", &wf, &bias, d, false)?,
+            feature_part: LinearWeights::new(
+                ctx,
+                "poseNet.emb_map.0.features",
+                &wf,
+                &bias,
+                d,
+                false,
+            )?,
             time_noise: constant_buffer(&ctx.gpu, "poseNet.emb_map.0.time_noise", &ac),
             emb: [lin(1)?, lin(2)?],
             heads: Heads::new(ctx, w, "poseNet")?,
@@ -203,7 +322,9 @@ pub struct Regression {
 
 impl Regression {
     pub fn new(ctx: &Ctx, w: &Weights) -> Result<Self> {
-        Ok(Regression { heads: Heads::new(ctx, w, "flowPoseNet")? })
+        Ok(Regression {
+            heads: Heads::new(ctx, w, "flowPoseNet")?,
+        })
     }
 }
 
@@ -220,9 +341,13 @@ pub struct SamplerBuffers {
 impl SamplerBuffers {
     pub fn new(ctx: &Ctx, m: u32) -> Result<Self> {
         if m == 0 {
-            return Err(Error::Invalid("the number of samples must be at least 1".into()));
+            return Err(Error::Invalid(
+                "the number of samples must be at least 1".into(),
+            ));
         }
-        let buf = |label: &str, n: u32| -> Result<Arc<wgpu::Buffer>> { Ok(GpuTensor::new(&ctx.gpu, label, n, 1, 1)?.buf) };
+        let buf = |label: &str, n: u32| -> Result<Arc<wgpu::Buffer>> {
+            Ok(GpuTensor::new(&ctx.gpu, label, n, 1, 1)?.buf)
+        };
         let d = FEATURE_DIM as u32;
         Ok(SamplerBuffers {
             m,
@@ -242,47 +367,207 @@ pub fn time_grid(num_t: usize) -> Vec<(f64, f64)> {
 
 impl VectorField {
     /// Records the feature part and `num_t - 1` midpoint steps (2 evaluations each) for all samples.
-    pub fn record_sampler(&self, ctx: &Ctx, plan: &mut Plan, features: &GpuTensor, s: &SamplerBuffers, num_t: usize) -> Result<()> {
+    pub fn record_sampler(
+        &self,
+        ctx: &Ctx,
+        plan: &mut Plan,
+        features: &GpuTensor,
+        s: &SamplerBuffers,
+        num_t: usize,
+    ) -> Result<()> {
         if num_t < 2 {
-            return Err(Error::Invalid(format!("the time grid needs at least 2 points (num_t = {num_t})")));
+            return Err(Error::Invalid(format!(
+                "the time grid needs at least 2 points (num_t = {num_t})"
+            )));
         }
         let d = FEATURE_DIM as u32;
-        let rows = |buf: &Arc<wgpu::Buffer>, stride: u32| Rows { buf: buf.clone(), off: 0, stride };
-        let f = Rows { buf: features.buf.clone(), off: features.off, stride: d };
-        mlp::linear(ctx, plan, "vf.feature_part", &self.feature_part, &f, &rows(&s.feature_part, d), 1)?;
+        let rows = |buf: &Arc<wgpu::Buffer>, stride: u32| Rows {
+            buf: buf.clone(),
+            off: 0,
+            stride,
+        };
+        let f = Rows {
+            buf: features.buf.clone(),
+            off: features.off,
+            stride: d,
+        };
+        mlp::linear(
+            ctx,
+            plan,
+            "vf.feature_part",
+            &self.feature_part,
+            &f,
+            &rows(&s.feature_part, d),
+            1,
+        )?;
         let (x, x_mid) = (0, 6 * s.m);
         for (k, (tau, h)) in time_grid(num_t).into_iter().enumerate() {
             for (half, x_in, t, mode) in [
-                (0, x, tau, StepMode::Update { base: x, target: x_mid, coef: (h / 2.0) as f32 }),
-                (1, x_mid, tau + h / 2.0, StepMode::Update { base: x, target: x, coef: h as f32 }),
+                (
+                    0,
+                    x,
+                    tau,
+                    StepMode::Update {
+                        base: x,
+                        target: x_mid,
+                        coef: (h / 2.0) as f32,
+                    },
+                ),
+                (
+                    1,
+                    x_mid,
+                    tau + h / 2.0,
+                    StepMode::Update {
+                        base: x,
+                        target: x,
+                        coef: h as f32,
+                    },
+                ),
             ] {
                 let l = |n: &str| format!("vf.step{k}.{half}.{n}");
-                mlp::embed(ctx, plan, &l("emb_map0"), &s.state, x_in, &s.feature_part, &self.time_noise, &s.hidden[0], d, s.m, t as f32)?;
-                mlp::linear(ctx, plan, &l("emb_map1"), &self.emb[0], &rows(&s.hidden[0], d), &rows(&s.hidden[1], d), s.m)?;
-                mlp::linear(ctx, plan, &l("emb_map2"), &self.emb[1], &rows(&s.hidden[1], d), &rows(&s.hidden[0], d), s.m)?;
-                mlp::linear(ctx, plan, &l("heads0"), &self.heads.first, &rows(&s.hidden[0], d), &rows(&s.head_hidden, 256), s.m)?;
-                mlp::head_step(ctx, plan, &l("heads_step"), &s.head_hidden, &self.heads.tail, &s.state, s.m, mode)?;
+                mlp::embed(
+                    ctx,
+                    plan,
+                    &l("emb_map0"),
+                    &s.state,
+                    x_in,
+                    &s.feature_part,
+                    &self.time_noise,
+                    &s.hidden[0],
+                    d,
+                    s.m,
+                    t as f32,
+                )?;
+                mlp::linear(
+                    ctx,
+                    plan,
+                    &l("emb_map1"),
+                    &self.emb[0],
+                    &rows(&s.hidden[0], d),
+                    &rows(&s.hidden[1], d),
+                    s.m,
+                )?;
+                mlp::linear(
+                    ctx,
+                    plan,
+                    &l("emb_map2"),
+                    &self.emb[1],
+                    &rows(&s.hidden[1], d),
+                    &rows(&s.hidden[0], d),
+                    s.m,
+                )?;
+                mlp::linear(
+                    ctx,
+                    plan,
+                    &l("heads0"),
+                    &self.heads.first,
+                    &rows(&s.hidden[0], d),
+                    &rows(&s.head_hidden, 256),
+                    s.m,
+                )?;
+                mlp::head_step(
+                    ctx,
+                    plan,
+                    &l("heads_step"),
+                    &s.head_hidden,
+                    &self.heads.tail,
+                    &s.state,
+                    s.m,
+                    mode,
+                )?;
             }
         }
         Ok(())
     }
 
     /// Records one evaluation u(f, x, tau) for the m states in x (for tests): u lands in x_mid.
-    pub fn record_eval(&self, ctx: &Ctx, plan: &mut Plan, features: &GpuTensor, s: &SamplerBuffers, taus: &[f32]) -> Result<()> {
+    pub fn record_eval(
+        &self,
+        ctx: &Ctx,
+        plan: &mut Plan,
+        features: &GpuTensor,
+        s: &SamplerBuffers,
+        taus: &[f32],
+    ) -> Result<()> {
         let d = FEATURE_DIM as u32;
-        let rows = |buf: &Arc<wgpu::Buffer>, stride: u32| Rows { buf: buf.clone(), off: 0, stride };
-        let f = Rows { buf: features.buf.clone(), off: features.off, stride: d };
-        mlp::linear(ctx, plan, "vf.feature_part", &self.feature_part, &f, &rows(&s.feature_part, d), 1)?;
+        let rows = |buf: &Arc<wgpu::Buffer>, stride: u32| Rows {
+            buf: buf.clone(),
+            off: 0,
+            stride,
+        };
+        let f = Rows {
+            buf: features.buf.clone(),
+            off: features.off,
+            stride: d,
+        };
+        mlp::linear(
+            ctx,
+            plan,
+            "vf.feature_part",
+            &self.feature_part,
+            &f,
+            &rows(&s.feature_part, d),
+            1,
+        )?;
         // One sample at a time, since tau is per dispatch.
         for (i, tau) in taus.iter().enumerate() {
             let i = i as u32;
-            let one = |buf: &Arc<wgpu::Buffer>, stride: u32| Rows { buf: buf.clone(), off: i * stride, stride };
-            mlp::embed(ctx, plan, "vf.eval.emb_map0", &s.state, 6 * i, &s.feature_part, &self.time_noise, &s.hidden[0], d, 1, *tau)?;
-            mlp::linear(ctx, plan, "vf.eval.emb_map1", &self.emb[0], &rows(&s.hidden[0], d), &one(&s.hidden[1], d), 1)?;
-            mlp::linear(ctx, plan, "vf.eval.emb_map2", &self.emb[1], &one(&s.hidden[1], d), &one(&s.hidden[0], d), 1)?;
-            mlp::linear(ctx, plan, "vf.eval.heads0", &self.heads.first, &one(&s.hidden[0], d), &one(&s.head_hidden, 256), 1)?;
+            let one = |buf: &Arc<wgpu::Buffer>, stride: u32| Rows {
+                buf: buf.clone(),
+                off: i * stride,
+                stride,
+            };
+            mlp::embed(
+                ctx,
+                plan,
+                "vf.eval.emb_map0",
+                &s.state,
+                6 * i,
+                &s.feature_part,
+                &self.time_noise,
+                &s.hidden[0],
+                d,
+                1,
+                *tau,
+            )?;
+            mlp::linear(
+                ctx,
+                plan,
+                "vf.eval.emb_map1",
+                &self.emb[0],
+                &rows(&s.hidden[0], d),
+                &one(&s.hidden[1], d),
+                1,
+            )?;
+            mlp::linear(
+                ctx,
+                plan,
+                "vf.eval.emb_map2",
+                &self.emb[1],
+                &one(&s.hidden[1], d),
+                &one(&s.hidden[0], d),
+                1,
+            )?;
+            mlp::linear(
+                ctx,
+                plan,
+                "vf.eval.heads0",
+                &self.heads.first,
+                &one(&s.hidden[0], d),
+                &one(&s.head_hidden, 256),
+                1,
+            )?;
         }
-        mlp::head_step(ctx, plan, "vf.eval.heads_step", &s.head_hidden, &self.heads.tail, &s.state, s.m, StepMode::Output { target: 6 * s.m })
+        mlp::head_step(
+            ctx,
+            plan,
+            "vf.eval.heads_step",
+            &s.head_hidden,
+            &self.heads.tail,
+            &s.state,
+            s.m,
+            StepMode::Output { target: 6 * s.m },
+        )
     }
 
     /// Multiply-accumulates of the sampler per pair (feature part + 2 (num_t - 1) evaluations of m samples).
@@ -295,10 +580,33 @@ impl VectorField {
 
 impl Regression {
     /// Records heads(f) into state[0..6].
-    pub fn record(&self, ctx: &Ctx, plan: &mut Plan, features: &GpuTensor, s: &SamplerBuffers) -> Result<()> {
-        let f = Rows { buf: features.buf.clone(), off: features.off, stride: FEATURE_DIM as u32 };
-        let h = Rows { buf: s.head_hidden.clone(), off: 0, stride: 256 };
+    pub fn record(
+        &self,
+        ctx: &Ctx,
+        plan: &mut Plan,
+        features: &GpuTensor,
+        s: &SamplerBuffers,
+    ) -> Result<()> {
+        let f = Rows {
+            buf: features.buf.clone(),
+            off: features.off,
+            stride: FEATURE_DIM as u32,
+        };
+        let h = Rows {
+            buf: s.head_hidden.clone(),
+            off: 0,
+            stride: 256,
+        };
         mlp::linear(ctx, plan, "regression.heads0", &self.heads.first, &f, &h, 1)?;
-        mlp::head_step(ctx, plan, "regression.heads_step", &s.head_hidden, &self.heads.tail, &s.state, 1, StepMode::Output { target: 0 })
+        mlp::head_step(
+            ctx,
+            plan,
+            "regression.heads_step",
+            &s.head_hidden,
+            &self.heads.tail,
+            &s.state,
+            1,
+            StepMode::Output { target: 0 },
+        )
     }
 }

@@ -4,7 +4,9 @@
 
 use crate::error::Result;
 use crate::gpu::{Ctx, GpuTensor, Plan};
-use crate::model::arch::{self, CONTEXT, CORR_CHANNELS, DENSE_ADDED, DENSE_WIDTHS, PYRAMID_CHANNELS};
+use crate::model::arch::{
+    self, CONTEXT, CORR_CHANNELS, DENSE_ADDED, DENSE_WIDTHS, PYRAMID_CHANNELS,
+};
 use crate::ops::{self, Act, ConvWeights, DeconvWeights};
 use crate::weights::Weights;
 
@@ -26,12 +28,34 @@ pub struct FlowNet {
     context: Vec<ConvWeights>,
 }
 
-fn conv(ctx: &Ctx, w: &Weights, name: &str, stride: u32, pad: u32, dil: u32, act: Act) -> Result<ConvWeights> {
-    ConvWeights::new(ctx, name, w.get(&format!("{name}.weight"))?, w.get(&format!("{name}.bias"))?, stride, pad, dil, act)
+fn conv(
+    ctx: &Ctx,
+    w: &Weights,
+    name: &str,
+    stride: u32,
+    pad: u32,
+    dil: u32,
+    act: Act,
+) -> Result<ConvWeights> {
+    ConvWeights::new(
+        ctx,
+        name,
+        w.get(&format!("{name}.weight"))?,
+        w.get(&format!("{name}.bias"))?,
+        stride,
+        pad,
+        dil,
+        act,
+    )
 }
 
 fn deconv(ctx: &Ctx, w: &Weights, name: &str) -> Result<DeconvWeights> {
-    DeconvWeights::new(ctx, name, w.get(&format!("{name}.weight"))?, w.get(&format!("{name}.bias"))?)
+    DeconvWeights::new(
+        ctx,
+        name,
+        w.get(&format!("{name}.weight"))?,
+        w.get(&format!("{name}.bias"))?,
+    )
 }
 
 impl FlowNet {
@@ -40,7 +64,17 @@ impl FlowNet {
             .map(|level| {
                 arch::pyramid_convs(level)
                     .iter()
-                    .map(|(name, _, _, stride)| conv(ctx, w, &format!("flowNet.{name}.0"), *stride as u32, 1, 1, Act::Leaky))
+                    .map(|(name, _, _, stride)| {
+                        conv(
+                            ctx,
+                            w,
+                            &format!("flowNet.{name}.0"),
+                            *stride as u32,
+                            1,
+                            1,
+                            Act::Leaky,
+                        )
+                    })
                     .collect::<Result<Vec<_>>>()
             })
             .collect::<Result<Vec<_>>>()?;
@@ -49,11 +83,32 @@ impl FlowNet {
             .map(|level| {
                 Ok(Decoder {
                     dense: (0..DENSE_WIDTHS.len())
-                        .map(|j| conv(ctx, w, &format!("flowNet.conv{level}_{j}.0"), 1, 1, 1, Act::Leaky))
+                        .map(|j| {
+                            conv(
+                                ctx,
+                                w,
+                                &format!("flowNet.conv{level}_{j}.0"),
+                                1,
+                                1,
+                                1,
+                                Act::Leaky,
+                            )
+                        })
                         .collect::<Result<Vec<_>>>()?,
-                    predict: conv(ctx, w, &format!("flowNet.predict_flow{level}"), 1, 1, 1, Act::None)?,
+                    predict: conv(
+                        ctx,
+                        w,
+                        &format!("flowNet.predict_flow{level}"),
+                        1,
+                        1,
+                        1,
+                        Act::None,
+                    )?,
                     up: if level > 2 {
-                        Some((deconv(ctx, w, &format!("flowNet.deconv{level}"))?, deconv(ctx, w, &format!("flowNet.upfeat{level}"))?))
+                        Some((
+                            deconv(ctx, w, &format!("flowNet.deconv{level}"))?,
+                            deconv(ctx, w, &format!("flowNet.upfeat{level}"))?,
+                        ))
                     } else {
                         None
                     },
@@ -64,22 +119,63 @@ impl FlowNet {
             .iter()
             .enumerate()
             .map(|(i, (_, dil))| {
-                let (name, act) = if i < 6 { (format!("flowNet.dc_conv{}.0", i + 1), Act::Leaky) } else { ("flowNet.dc_conv7".into(), Act::None) };
+                let (name, act) = if i < 6 {
+                    (format!("flowNet.dc_conv{}.0", i + 1), Act::Leaky)
+                } else {
+                    ("flowNet.dc_conv7".into(), Act::None)
+                };
                 conv(ctx, w, &name, 1, *dil as u32, *dil as u32, act)
             })
             .collect::<Result<Vec<_>>>()?;
-        Ok(FlowNet { pyramid, decoders, context })
+        Ok(FlowNet {
+            pyramid,
+            decoders,
+            context,
+        })
     }
 
     /// Records the feature pyramid of `bufs.input[img]` into `bufs.pyramid[img]`.
-    pub fn record_pyramid(&self, ctx: &Ctx, plan: &mut Plan, bufs: &FlowBuffers, img: usize) -> Result<()> {
+    pub fn record_pyramid(
+        &self,
+        ctx: &Ctx,
+        plan: &mut Plan,
+        bufs: &FlowBuffers,
+        img: usize,
+    ) -> Result<()> {
         let mut x = bufs.input[img].clone();
         for (l, convs) in self.pyramid.iter().enumerate() {
             let out = &bufs.pyramid[img][l];
-            let (a, aa) = (bufs.scratch[0].view(out.c, out.h, out.w), bufs.scratch[1].view(out.c, out.h, out.w));
-            ops::conv(ctx, plan, &format!("pyramid{}.{img}a", l + 1), &convs[0], &x, &a, None)?;
-            ops::conv(ctx, plan, &format!("pyramid{}.{img}aa", l + 1), &convs[1], &a, &aa, None)?;
-            ops::conv(ctx, plan, &format!("pyramid{}.{img}b", l + 1), &convs[2], &aa, out, None)?;
+            let (a, aa) = (
+                bufs.scratch[0].view(out.c, out.h, out.w),
+                bufs.scratch[1].view(out.c, out.h, out.w),
+            );
+            ops::conv(
+                ctx,
+                plan,
+                &format!("pyramid{}.{img}a", l + 1),
+                &convs[0],
+                &x,
+                &a,
+                None,
+            )?;
+            ops::conv(
+                ctx,
+                plan,
+                &format!("pyramid{}.{img}aa", l + 1),
+                &convs[1],
+                &a,
+                &aa,
+                None,
+            )?;
+            ops::conv(
+                ctx,
+                plan,
+                &format!("pyramid{}.{img}b", l + 1),
+                &convs[2],
+                &aa,
+                out,
+                None,
+            )?;
             x = out.clone();
         }
         Ok(())
@@ -87,10 +183,19 @@ impl FlowNet {
 
     /// Records the coarse-to-fine decoder and context network to `bufs.flow`, with
     /// `bufs.pyramid[first]` as the first image (so a stream can reuse the last frame's pyramid).
-    pub fn record_decoder(&self, ctx: &Ctx, plan: &mut Plan, bufs: &FlowBuffers, first: usize) -> Result<()> {
+    pub fn record_decoder(
+        &self,
+        ctx: &Ctx,
+        plan: &mut Plan,
+        bufs: &FlowBuffers,
+        first: usize,
+    ) -> Result<()> {
         for (i, dec) in self.decoders.iter().enumerate() {
             let level = 6 - i;
-            let (c1, c2) = (&bufs.pyramid[first][level - 1], &bufs.pyramid[1 - first][level - 1]);
+            let (c1, c2) = (
+                &bufs.pyramid[first][level - 1],
+                &bufs.pyramid[1 - first][level - 1],
+            );
             let dense = &bufs.dense[i];
             let x0 = DENSE_ADDED as u32;
             let corr = dense.channels(x0, CORR_CHANNELS as u32);
@@ -98,26 +203,66 @@ impl FlowNet {
             if level == 6 {
                 ops::corr(ctx, plan, &label("corr"), c1, c2, &corr)?;
             } else {
-                let k = WARP_SCALE.iter().find(|(l, _)| *l == level).map(|(_, k)| *k).unwrap_or(1.0);
+                let k = WARP_SCALE
+                    .iter()
+                    .find(|(l, _)| *l == level)
+                    .map(|(_, k)| *k)
+                    .unwrap_or(1.0);
                 let up_flow = dense.channels(x0 + CORR_CHANNELS as u32 + c1.c, 2);
                 let warped = bufs.scratch[0].view(c2.c, c2.h, c2.w);
                 ops::warp(ctx, plan, &label("warp"), c2, &up_flow, k, &warped)?;
                 ops::corr(ctx, plan, &label("corr"), c1, &warped, &corr)?;
-                ops::copy(ctx, plan, &label("c1"), c1, &dense.channels(x0 + CORR_CHANNELS as u32, c1.c))?;
+                ops::copy(
+                    ctx,
+                    plan,
+                    &label("c1"),
+                    c1,
+                    &dense.channels(x0 + CORR_CHANNELS as u32, c1.c),
+                )?;
             }
             let mut start = x0;
             for (j, cw) in dec.dense.iter().enumerate() {
                 let input = dense.channels(start, dense.c - start);
                 start -= DENSE_WIDTHS[j] as u32;
-                ops::conv(ctx, plan, &label(&format!("conv{j}")), cw, &input, &dense.channels(start, DENSE_WIDTHS[j] as u32), None)?;
+                ops::conv(
+                    ctx,
+                    plan,
+                    &label(&format!("conv{j}")),
+                    cw,
+                    &input,
+                    &dense.channels(start, DENSE_WIDTHS[j] as u32),
+                    None,
+                )?;
             }
-            ops::conv(ctx, plan, &label("predict"), &dec.predict, dense, &bufs.flows[i], None)?;
+            ops::conv(
+                ctx,
+                plan,
+                &label("predict"),
+                &dec.predict,
+                dense,
+                &bufs.flows[i],
+                None,
+            )?;
             if let Some((de, up)) = &dec.up {
                 let next = &bufs.dense[i + 1];
                 let c_next = PYRAMID_CHANNELS[level - 2] as u32;
                 let base = x0 + CORR_CHANNELS as u32 + c_next;
-                ops::deconv(ctx, plan, &label("deconv"), de, &bufs.flows[i], &next.channels(base, 2))?;
-                ops::deconv(ctx, plan, &label("upfeat"), up, dense, &next.channels(base + 2, 2))?;
+                ops::deconv(
+                    ctx,
+                    plan,
+                    &label("deconv"),
+                    de,
+                    &bufs.flows[i],
+                    &next.channels(base, 2),
+                )?;
+                ops::deconv(
+                    ctx,
+                    plan,
+                    &label("upfeat"),
+                    up,
+                    dense,
+                    &next.channels(base + 2, 2),
+                )?;
             }
         }
         let mut x = bufs.dense[4].clone();
@@ -153,9 +298,19 @@ impl FlowNet {
         let mut total = 2 * self.pyramid_macs(h, w);
         for (i, dec) in self.decoders.iter().enumerate() {
             let (dh, dw) = (h >> (6 - i), w >> (6 - i));
-            total += dec.dense.iter().chain([&dec.predict]).map(|c| c.macs(dh, dw)).sum::<u64>();
+            total += dec
+                .dense
+                .iter()
+                .chain([&dec.predict])
+                .map(|c| c.macs(dh, dw))
+                .sum::<u64>();
         }
-        total + self.context.iter().map(|c| c.macs(h / 4, w / 4)).sum::<u64>()
+        total
+            + self
+                .context
+                .iter()
+                .map(|c| c.macs(h / 4, w / 4))
+                .sum::<u64>()
     }
 }
 
@@ -164,7 +319,12 @@ pub struct Scratch(GpuTensor);
 
 impl Scratch {
     fn view(&self, c: u32, h: u32, w: u32) -> GpuTensor {
-        GpuTensor { c, h, w, ..self.0.clone() }
+        GpuTensor {
+            c,
+            h,
+            w,
+            ..self.0.clone()
+        }
     }
 }
 
@@ -189,27 +349,62 @@ impl FlowBuffers {
     /// `h` and `w` must be multiples of 64 (six halvings).
     pub fn new(ctx: &Ctx, h: u32, w: u32) -> Result<Self> {
         if h % 64 != 0 || w % 64 != 0 || h == 0 || w == 0 {
-            return Err(crate::Error::Invalid(format!("flow network size {w}x{h} must be a positive multiple of 64")));
+            return Err(crate::Error::Invalid(format!(
+                "flow network size {w}x{h} must be a positive multiple of 64"
+            )));
         }
         let gpu = &ctx.gpu;
-        let input = [GpuTensor::new(gpu, "input0", 3, h, w)?, GpuTensor::new(gpu, "input1", 3, h, w)?];
+        let input = [
+            GpuTensor::new(gpu, "input0", 3, h, w)?,
+            GpuTensor::new(gpu, "input1", 3, h, w)?,
+        ];
         let level = |l: usize| (h >> l, w >> l);
         let pyr = |img: usize| {
             (1..=6)
-                .map(|l| GpuTensor::new(gpu, &format!("pyramid{l}.{img}"), PYRAMID_CHANNELS[l - 1] as u32, level(l).0, level(l).1))
+                .map(|l| {
+                    GpuTensor::new(
+                        gpu,
+                        &format!("pyramid{l}.{img}"),
+                        PYRAMID_CHANNELS[l - 1] as u32,
+                        level(l).0,
+                        level(l).1,
+                    )
+                })
                 .collect::<Result<Vec<_>>>()
         };
         let pyramid = [pyr(0)?, pyr(1)?];
         let dense = (2..=6)
             .rev()
-            .map(|l| GpuTensor::new(gpu, &format!("dense{l}"), (arch::decoder_input(l) + DENSE_ADDED) as u32, level(l).0, level(l).1))
+            .map(|l| {
+                GpuTensor::new(
+                    gpu,
+                    &format!("dense{l}"),
+                    (arch::decoder_input(l) + DENSE_ADDED) as u32,
+                    level(l).0,
+                    level(l).1,
+                )
+            })
             .collect::<Result<Vec<_>>>()?;
-        let flows = (2..=6).rev().map(|l| GpuTensor::new(gpu, &format!("flow{l}"), 2, level(l).0, level(l).1)).collect::<Result<Vec<_>>>()?;
+        let flows = (2..=6)
+            .rev()
+            .map(|l| GpuTensor::new(gpu, &format!("flow{l}"), 2, level(l).0, level(l).1))
+            .collect::<Result<Vec<_>>>()?;
         let pose_input = GpuTensor::new(gpu, "flow+intrinsics", 4, h / 4, w / 4)?;
         let flow = pose_input.channels(0, 2);
         // Largest intermediate: level-1 features (16 x h/2 x w/2) or context activations (128 x h/4 x w/4).
         let scratch_len = (16 * level(1).0 * level(1).1).max(128 * level(2).0 * level(2).1);
-        let scratch = [Scratch(GpuTensor::new(gpu, "scratch0", scratch_len, 1, 1)?), Scratch(GpuTensor::new(gpu, "scratch1", scratch_len, 1, 1)?)];
-        Ok(FlowBuffers { input, pyramid, dense, flows, flow, pose_input, scratch })
+        let scratch = [
+            Scratch(GpuTensor::new(gpu, "scratch0", scratch_len, 1, 1)?),
+            Scratch(GpuTensor::new(gpu, "scratch1", scratch_len, 1, 1)?),
+        ];
+        Ok(FlowBuffers {
+            input,
+            pyramid,
+            dense,
+            flows,
+            flow,
+            pose_input,
+            scratch,
+        })
     }
 }

@@ -18,7 +18,11 @@ pub struct SamplerConfig {
 
 impl Default for SamplerConfig {
     fn default() -> Self {
-        SamplerConfig { samples: 10, num_t: 5, init: InitialSamples::Seed(0) }
+        SamplerConfig {
+            samples: 10,
+            num_t: 5,
+            init: InitialSamples::Seed(0),
+        }
     }
 }
 
@@ -34,14 +38,24 @@ pub enum InitialSamples {
 impl SamplerConfig {
     pub fn validate(&self) -> Result<()> {
         if self.samples == 0 || self.samples > 4096 {
-            return Err(Error::Invalid(format!("samples = {}: must be between 1 and 4096", self.samples)));
+            return Err(Error::Invalid(format!(
+                "samples = {}: must be between 1 and 4096",
+                self.samples
+            )));
         }
         if self.num_t < 2 || self.num_t > 1000 {
-            return Err(Error::Invalid(format!("steps (num_t) = {}: must be between 2 and 1000", self.num_t)));
+            return Err(Error::Invalid(format!(
+                "steps (num_t) = {}: must be between 2 and 1000",
+                self.num_t
+            )));
         }
         if let InitialSamples::Given(x0) = &self.init {
             if x0.len() != self.samples {
-                return Err(Error::Invalid(format!("{} initial samples given for {} samples", x0.len(), self.samples)));
+                return Err(Error::Invalid(format!(
+                    "{} initial samples given for {} samples",
+                    x0.len(),
+                    self.samples
+                )));
             }
         }
         Ok(())
@@ -59,7 +73,10 @@ pub struct X0Generator {
 
 impl X0Generator {
     pub fn new(seed: u64) -> Self {
-        X0Generator { state: seed, spare: None }
+        X0Generator {
+            state: seed,
+            spare: None,
+        }
     }
 
     fn next_u64(&mut self) -> u64 {
@@ -90,7 +107,11 @@ impl X0Generator {
         let sign = if q[0] < 0.0 { -1.0 } else { 1.0 };
         q.iter_mut().for_each(|v| *v *= sign / n);
         let s = (q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
-        let k = if s > 0.0 { 2.0 * s.atan2(q[0]) / s } else { 0.0 };
+        let k = if s > 0.0 {
+            2.0 * s.atan2(q[0]) / s
+        } else {
+            0.0
+        };
         [t[0], t[1], t[2], q[1] * k, q[2] * k, q[3] * k].map(|v| v as f32)
     }
 
@@ -111,13 +132,24 @@ pub struct Motion {
 impl Motion {
     /// From normalised network outputs (before pose_std).
     pub fn from_normalised(raw: &[[f32; 6]]) -> Self {
-        Self::from_samples(raw.iter().map(|s| std::array::from_fn(|k| s[k] as f64 * POSE_STD[k])).collect())
+        Self::from_samples(
+            raw.iter()
+                .map(|s| std::array::from_fn(|k| s[k] as f64 * POSE_STD[k]))
+                .collect(),
+        )
     }
 
     pub fn from_samples(samples: Vec<[f64; 6]>) -> Self {
         let n = samples.len().max(1) as f64;
         let mean: [f64; 6] = std::array::from_fn(|k| samples.iter().map(|s| s[k]).sum::<f64>() / n);
-        let std = std::array::from_fn(|k| (samples.iter().map(|s| (s[k] - mean[k]).powi(2)).sum::<f64>() / n).sqrt());
+        let std = std::array::from_fn(|k| {
+            (samples
+                .iter()
+                .map(|s| (s[k] - mean[k]).powi(2))
+                .sum::<f64>()
+                / n)
+                .sqrt()
+        });
         Motion { samples, mean, std }
     }
 
@@ -146,11 +178,22 @@ pub fn parse_x0(text: &str, origin: &str) -> Result<Vec<[f32; 6]>> {
         if line.is_empty() {
             continue;
         }
-        let vals: Vec<&str> = line.split(|c: char| c == ',' || c.is_whitespace()).filter(|s| !s.is_empty()).collect();
-        let nums: Option<Vec<f32>> = vals.iter().map(|v| v.parse::<f32>().ok().filter(|x| x.is_finite())).collect();
+        let vals: Vec<&str> = line
+            .split(|c: char| c == ',' || c.is_whitespace())
+            .filter(|s| !s.is_empty())
+            .collect();
+        let nums: Option<Vec<f32>> = vals
+            .iter()
+            .map(|v| v.parse::<f32>().ok().filter(|x| x.is_finite()))
+            .collect();
         match nums {
             Some(n) if n.len() == 6 => rows.push([n[0], n[1], n[2], n[3], n[4], n[5]]),
-            _ => return Err(Error::Invalid(format!("{origin}:{}: expected 6 finite numbers (tx ty tz rx ry rz), got '{line}'", i + 1))),
+            _ => {
+                return Err(Error::Invalid(format!(
+                    "{origin}:{}: expected 6 finite numbers (tx ty tz rx ry rz), got '{line}'",
+                    i + 1
+                )))
+            }
         }
     }
     if rows.is_empty() {
@@ -168,26 +211,45 @@ mod tests {
         let s = X0Generator::new(1).samples(20000);
         let mean_t: f64 = s.iter().map(|x| x[0] as f64).sum::<f64>() / s.len() as f64;
         let var_t: f64 = s.iter().map(|x| (x[0] as f64).powi(2)).sum::<f64>() / s.len() as f64;
-        assert!(mean_t.abs() < 0.03 && (var_t - 1.0).abs() < 0.05, "{mean_t} {var_t}");
+        assert!(
+            mean_t.abs() < 0.03 && (var_t - 1.0).abs() < 0.05,
+            "{mean_t} {var_t}"
+        );
         // Uniform rotations: angle density (1 - cos a) / pi, mean angle pi/2 + 2/pi.
-        let angles: Vec<f64> = s.iter().map(|x| ((x[3] as f64).powi(2) + (x[4] as f64).powi(2) + (x[5] as f64).powi(2)).sqrt()).collect();
+        let angles: Vec<f64> = s
+            .iter()
+            .map(|x| ((x[3] as f64).powi(2) + (x[4] as f64).powi(2) + (x[5] as f64).powi(2)).sqrt())
+            .collect();
         assert!(angles.iter().all(|a| *a <= std::f64::consts::PI + 1e-6));
         let mean_a = angles.iter().sum::<f64>() / angles.len() as f64;
-        assert!((mean_a - (std::f64::consts::FRAC_PI_2 + 2.0 / std::f64::consts::PI)).abs() < 0.02, "{mean_a}");
+        assert!(
+            (mean_a - (std::f64::consts::FRAC_PI_2 + 2.0 / std::f64::consts::PI)).abs() < 0.02,
+            "{mean_a}"
+        );
         assert_eq!(X0Generator::new(1).samples(3), s[..3].to_vec());
     }
 
     #[test]
     fn x0_files_parse_or_name_the_line() {
-        assert_eq!(parse_x0("# x0\n1 2 3 4 5 6\n0,0,0,0,0,0.5\n", "f").unwrap().len(), 2);
-        let e = parse_x0("1 2 3 4 5 6\n1 2 3\n", "x0.txt").unwrap_err().to_string();
+        assert_eq!(
+            parse_x0("# x0\n1 2 3 4 5 6\n0,0,0,0,0,0.5\n", "f")
+                .unwrap()
+                .len(),
+            2
+        );
+        let e = parse_x0("1 2 3 4 5 6\n1 2 3\n", "x0.txt")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("x0.txt:2"), "{e}");
         assert!(parse_x0("1 2 3 4 5 nan\n", "f").is_err());
     }
 
     #[test]
     fn scale_alignment_sets_every_sample_norm() {
-        let m = Motion::from_samples(vec![[3.0, 0.0, 4.0, 0.1, 0.0, 0.0], [0.0, 1.0, 0.0, 0.3, 0.0, 0.0]]);
+        let m = Motion::from_samples(vec![
+            [3.0, 0.0, 4.0, 0.1, 0.0, 0.0],
+            [0.0, 1.0, 0.0, 0.3, 0.0, 0.0],
+        ]);
         let s = m.scaled_to(2.0);
         assert!((s.samples[0][0] - 1.2).abs() < 1e-15 && (s.samples[0][2] - 1.6).abs() < 1e-15);
         assert_eq!(s.samples[1][..3], [0.0, 2.0, 0.0]);

@@ -51,12 +51,27 @@ struct Params {
 
 impl ConvWeights {
     /// `weight` is PyTorch (out, in, k, k), `bias` (out,).
-    pub fn new(ctx: &Ctx, name: &str, weight: &Tensor, bias: &Tensor, stride: u32, pad: u32, dil: u32, act: Act) -> Result<Self> {
+    pub fn new(
+        ctx: &Ctx,
+        name: &str,
+        weight: &Tensor,
+        bias: &Tensor,
+        stride: u32,
+        pad: u32,
+        dil: u32,
+        act: Act,
+    ) -> Result<Self> {
         let [out_c, in_c, k, k2] = weight.shape[..] else {
-            return Err(Error::Invalid(format!("{name}: weight shape {:?} is not 4-D", weight.shape)));
+            return Err(Error::Invalid(format!(
+                "{name}: weight shape {:?} is not 4-D",
+                weight.shape
+            )));
         };
         if k != k2 || bias.shape != [out_c] || stride == 0 || dil == 0 {
-            return Err(Error::Invalid(format!("{name}: unsupported conv weight {:?} / bias {:?}", weight.shape, bias.shape)));
+            return Err(Error::Invalid(format!(
+                "{name}: unsupported conv weight {:?} / bias {:?}",
+                weight.shape, bias.shape
+            )));
         }
         let ocp = out_c.div_ceil(8) * 8;
         let mut w = vec![0f32; in_c * k * k * ocp];
@@ -86,9 +101,14 @@ impl ConvWeights {
     pub fn out_size(&self, h: u32, w: u32) -> Result<(u32, u32)> {
         let span = self.dil * (self.k - 1) + 1;
         if h + 2 * self.pad < span || w + 2 * self.pad < span {
-            return Err(Error::Invalid(format!("input {h}x{w} is smaller than the {span}x{span} kernel span")));
+            return Err(Error::Invalid(format!(
+                "input {h}x{w} is smaller than the {span}x{span} kernel span"
+            )));
         }
-        Ok(((h + 2 * self.pad - span) / self.stride + 1, (w + 2 * self.pad - span) / self.stride + 1))
+        Ok((
+            (h + 2 * self.pad - span) / self.stride + 1,
+            (w + 2 * self.pad - span) / self.stride + 1,
+        ))
     }
 
     /// Multiply-accumulates for one `h x w` input (for GFLOP/s figures).
@@ -115,7 +135,12 @@ struct Vec4Params {
 
 /// The kernel a convolution runs on: conv_vec4.wgsl for stride-1 3x3 "same" convs on widths and
 /// views aligned to 4 and even heights, conv.wgsl otherwise.
-pub fn kernel_for(cw: &ConvWeights, input: &GpuTensor, out: &GpuTensor, residual: Option<&GpuTensor>) -> Kernel {
+pub fn kernel_for(
+    cw: &ConvWeights,
+    input: &GpuTensor,
+    out: &GpuTensor,
+    residual: Option<&GpuTensor>,
+) -> Kernel {
     if vec4_path(cw, input, out, residual) {
         Kernel::ConvVec4 { dil: cw.dil }
     } else {
@@ -123,7 +148,12 @@ pub fn kernel_for(cw: &ConvWeights, input: &GpuTensor, out: &GpuTensor, residual
     }
 }
 
-fn vec4_path(cw: &ConvWeights, input: &GpuTensor, out: &GpuTensor, residual: Option<&GpuTensor>) -> bool {
+fn vec4_path(
+    cw: &ConvWeights,
+    input: &GpuTensor,
+    out: &GpuTensor,
+    residual: Option<&GpuTensor>,
+) -> bool {
     cw.k == 3
         && cw.stride == 1
         && cw.pad == cw.dil
@@ -135,8 +165,18 @@ fn vec4_path(cw: &ConvWeights, input: &GpuTensor, out: &GpuTensor, residual: Opt
 }
 
 /// out = act(conv(input) + bias [+ residual]).
-pub fn conv(ctx: &Ctx, plan: &mut Plan, label: &str, cw: &ConvWeights, input: &GpuTensor, out: &GpuTensor, residual: Option<&GpuTensor>) -> Result<()> {
-    let (oh, ow) = cw.out_size(input.h, input.w).map_err(|e| Error::Invalid(format!("{label}: {e}")))?;
+pub fn conv(
+    ctx: &Ctx,
+    plan: &mut Plan,
+    label: &str,
+    cw: &ConvWeights,
+    input: &GpuTensor,
+    out: &GpuTensor,
+    residual: Option<&GpuTensor>,
+) -> Result<()> {
+    let (oh, ow) = cw
+        .out_size(input.h, input.w)
+        .map_err(|e| Error::Invalid(format!("{label}: {e}")))?;
     expect_shape(label, "input", input, cw.in_c, input.h, input.w)?;
     expect_shape(label, "output", out, cw.out_c, oh, ow)?;
     if let Some(r) = residual {

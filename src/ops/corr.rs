@@ -18,14 +18,39 @@ struct CorrParams {
 }
 
 /// out (81 x h x w) = LeakyReLU(corr(a, b) / C), displacements up to 4.
-pub fn corr(ctx: &Ctx, plan: &mut Plan, label: &str, a: &GpuTensor, b: &GpuTensor, out: &GpuTensor) -> Result<()> {
+pub fn corr(
+    ctx: &Ctx,
+    plan: &mut Plan,
+    label: &str,
+    a: &GpuTensor,
+    b: &GpuTensor,
+    out: &GpuTensor,
+) -> Result<()> {
     expect_shape(label, "second features", b, a.c, a.h, a.w)?;
     expect_shape(label, "output", out, CORR_CHANNELS as u32, a.h, a.w)?;
     if a.c == 0 {
-        return Err(Error::Invalid(format!("{label}: correlation of zero channels")));
+        return Err(Error::Invalid(format!(
+            "{label}: correlation of zero channels"
+        )));
     }
-    let params = CorrParams { c: a.c, h: a.h, w: a.w, a_off: a.off, b_off: b.off, out_off: out.off, _pad: [0; 2] };
-    plan.push(&ctx.gpu, &ctx.pipelines, Kernel::Corr, label, bytemuck::bytes_of(&params), &[&a.buf, &b.buf, &out.buf], [a.plane().div_ceil(64), 9, 1])
+    let params = CorrParams {
+        c: a.c,
+        h: a.h,
+        w: a.w,
+        a_off: a.off,
+        b_off: b.off,
+        out_off: out.off,
+        _pad: [0; 2],
+    };
+    plan.push(
+        &ctx.gpu,
+        &ctx.pipelines,
+        Kernel::Corr,
+        label,
+        bytemuck::bytes_of(&params),
+        &[&a.buf, &b.buf, &out.buf],
+        [a.plane().div_ceil(64), 9, 1],
+    )
 }
 
 #[repr(C)]
@@ -38,8 +63,27 @@ struct CopyParams {
 }
 
 /// dst = src (same shape, different buffers).
-pub fn copy(ctx: &Ctx, plan: &mut Plan, label: &str, src: &GpuTensor, dst: &GpuTensor) -> Result<()> {
+pub fn copy(
+    ctx: &Ctx,
+    plan: &mut Plan,
+    label: &str,
+    src: &GpuTensor,
+    dst: &GpuTensor,
+) -> Result<()> {
     expect_shape(label, "destination", dst, src.c, src.h, src.w)?;
-    let params = CopyParams { n: src.len(), src_off: src.off, dst_off: dst.off, _pad: 0 };
-    plan.push(&ctx.gpu, &ctx.pipelines, Kernel::Copy, label, bytemuck::bytes_of(&params), &[&src.buf, &dst.buf], groups_1d(src.len()))
+    let params = CopyParams {
+        n: src.len(),
+        src_off: src.off,
+        dst_off: dst.off,
+        _pad: 0,
+    };
+    plan.push(
+        &ctx.gpu,
+        &ctx.pipelines,
+        Kernel::Copy,
+        label,
+        bytemuck::bytes_of(&params),
+        &[&src.buf, &dst.buf],
+        groups_1d(src.len()),
+    )
 }

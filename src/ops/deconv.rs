@@ -30,10 +30,16 @@ struct Params {
 impl DeconvWeights {
     pub fn new(ctx: &Ctx, name: &str, weight: &Tensor, bias: &Tensor) -> Result<Self> {
         let [in_c, out_c, 4, 4] = weight.shape[..] else {
-            return Err(Error::Invalid(format!("{name}: deconv weight shape {:?} is not (in, out, 4, 4)", weight.shape)));
+            return Err(Error::Invalid(format!(
+                "{name}: deconv weight shape {:?} is not (in, out, 4, 4)",
+                weight.shape
+            )));
         };
         if bias.shape != [out_c] {
-            return Err(Error::Invalid(format!("{name}: bias shape {:?}, expected [{out_c}]", bias.shape)));
+            return Err(Error::Invalid(format!(
+                "{name}: bias shape {:?}, expected [{out_c}]",
+                bias.shape
+            )));
         }
         Ok(DeconvWeights {
             w: constant_buffer(&ctx.gpu, name, &weight.data),
@@ -45,9 +51,32 @@ impl DeconvWeights {
 }
 
 /// out (out_c x 2h x 2w) = deconv(input (in_c x h x w)).
-pub fn deconv(ctx: &Ctx, plan: &mut Plan, label: &str, dw: &DeconvWeights, input: &GpuTensor, out: &GpuTensor) -> Result<()> {
+pub fn deconv(
+    ctx: &Ctx,
+    plan: &mut Plan,
+    label: &str,
+    dw: &DeconvWeights,
+    input: &GpuTensor,
+    out: &GpuTensor,
+) -> Result<()> {
     expect_shape(label, "input", input, dw.in_c, input.h, input.w)?;
     expect_shape(label, "output", out, dw.out_c, 2 * input.h, 2 * input.w)?;
-    let params = Params { in_c: dw.in_c, in_h: input.h, in_w: input.w, in_off: input.off, out_c: dw.out_c, out_off: out.off, _pad: [0; 2] };
-    plan.push(&ctx.gpu, &ctx.pipelines, Kernel::Deconv, label, bytemuck::bytes_of(&params), &[&input.buf, &dw.w, &dw.b, &out.buf], groups_1d(out.len()))
+    let params = Params {
+        in_c: dw.in_c,
+        in_h: input.h,
+        in_w: input.w,
+        in_off: input.off,
+        out_c: dw.out_c,
+        out_off: out.off,
+        _pad: [0; 2],
+    };
+    plan.push(
+        &ctx.gpu,
+        &ctx.pipelines,
+        Kernel::Deconv,
+        label,
+        bytemuck::bytes_of(&params),
+        &[&input.buf, &dw.w, &dw.b, &out.buf],
+        groups_1d(out.len()),
+    )
 }

@@ -18,16 +18,44 @@ pub struct LinearWeights {
 
 impl LinearWeights {
     /// `weight` is PyTorch (out, in) row-major.
-    pub fn new(ctx: &Ctx, name: &str, weight: &[f32], bias: &[f32], in_n: usize, relu: bool) -> Result<Self> {
+    pub fn new(
+        ctx: &Ctx,
+        name: &str,
+        weight: &[f32],
+        bias: &[f32],
+        in_n: usize,
+        relu: bool,
+    ) -> Result<Self> {
         let out_n = bias.len();
         if in_n % 4 != 0 || weight.len() != out_n * in_n {
-            return Err(Error::Invalid(format!("{name}: linear layer {out_n}x{in_n} (input width must be a multiple of 4)")));
+            return Err(Error::Invalid(format!(
+                "{name}: linear layer {out_n}x{in_n} (input width must be a multiple of 4)"
+            )));
         }
-        Ok(LinearWeights { w: constant_buffer(&ctx.gpu, name, weight), b: constant_buffer(&ctx.gpu, name, bias), in_n: in_n as u32, out_n: out_n as u32, relu })
+        Ok(LinearWeights {
+            w: constant_buffer(&ctx.gpu, name, weight),
+            b: constant_buffer(&ctx.gpu, name, bias),
+            in_n: in_n as u32,
+            out_n: out_n as u32,
+            relu,
+        })
     }
 
-    pub fn from_tensors(ctx: &Ctx, name: &str, weight: &Tensor, bias: &Tensor, relu: bool) -> Result<Self> {
-        Self::new(ctx, name, &weight.data, &bias.data, weight.shape.get(1).copied().unwrap_or(0), relu)
+    pub fn from_tensors(
+        ctx: &Ctx,
+        name: &str,
+        weight: &Tensor,
+        bias: &Tensor,
+        relu: bool,
+    ) -> Result<Self> {
+        Self::new(
+            ctx,
+            name,
+            &weight.data,
+            &bias.data,
+            weight.shape.get(1).copied().unwrap_or(0),
+            relu,
+        )
     }
 }
 
@@ -53,9 +81,19 @@ struct LinearParams {
 }
 
 /// y[s] = act(W x[s] + b) for `m` samples.
-pub fn linear(ctx: &Ctx, plan: &mut Plan, label: &str, l: &LinearWeights, x: &Rows, y: &Rows, m: u32) -> Result<()> {
+pub fn linear(
+    ctx: &Ctx,
+    plan: &mut Plan,
+    label: &str,
+    l: &LinearWeights,
+    x: &Rows,
+    y: &Rows,
+    m: u32,
+) -> Result<()> {
     if x.off % 4 != 0 || x.stride % 4 != 0 {
-        return Err(Error::Invalid(format!("{label}: input rows must be vec4-aligned")));
+        return Err(Error::Invalid(format!(
+            "{label}: input rows must be vec4-aligned"
+        )));
     }
     let params = LinearParams {
         in4: l.in_n / 4,
@@ -67,7 +105,15 @@ pub fn linear(ctx: &Ctx, plan: &mut Plan, label: &str, l: &LinearWeights, x: &Ro
         y_off: y.off,
         y_stride: y.stride,
     };
-    plan.push(&ctx.gpu, &ctx.pipelines, Kernel::Linear, label, bytemuck::bytes_of(&params), &[&x.buf, &l.w, &l.b, &y.buf], [l.out_n.div_ceil(64), m.div_ceil(4), 1])
+    plan.push(
+        &ctx.gpu,
+        &ctx.pipelines,
+        Kernel::Linear,
+        label,
+        bytemuck::bytes_of(&params),
+        &[&x.buf, &l.w, &l.b, &y.buf],
+        [l.out_n.div_ceil(64), m.div_ceil(4), 1],
+    )
 }
 
 #[repr(C)]
@@ -81,9 +127,34 @@ struct EmbedParams {
 
 /// h[s, o] = relu(g[o] + tau a[o] + c[o] . x[s]); `ac` holds [a, c0..c5] per output.
 #[allow(clippy::too_many_arguments)]
-pub fn embed(ctx: &Ctx, plan: &mut Plan, label: &str, state: &wgpu::Buffer, x_off: u32, g: &wgpu::Buffer, ac: &wgpu::Buffer, h: &wgpu::Buffer, out_n: u32, m: u32, tau: f32) -> Result<()> {
-    let params = EmbedParams { out_n, m, x_off, tau };
-    plan.push(&ctx.gpu, &ctx.pipelines, Kernel::Embed, label, bytemuck::bytes_of(&params), &[state, g, ac, h], [out_n.div_ceil(64), m, 1])
+pub fn embed(
+    ctx: &Ctx,
+    plan: &mut Plan,
+    label: &str,
+    state: &wgpu::Buffer,
+    x_off: u32,
+    g: &wgpu::Buffer,
+    ac: &wgpu::Buffer,
+    h: &wgpu::Buffer,
+    out_n: u32,
+    m: u32,
+    tau: f32,
+) -> Result<()> {
+    let params = EmbedParams {
+        out_n,
+        m,
+        x_off,
+        tau,
+    };
+    plan.push(
+        &ctx.gpu,
+        &ctx.pipelines,
+        Kernel::Embed,
+        label,
+        bytemuck::bytes_of(&params),
+        &[state, g, ac, h],
+        [out_n.div_ceil(64), m, 1],
+    )
 }
 
 #[repr(C)]
@@ -108,22 +179,69 @@ pub enum StepMode {
 
 /// Heads' layers 2 and 3 (trans and rot, packed by [`pack_head_tail`]) from the 256-wide hidden
 /// rows `h1`, fused with the ODE update, one workgroup per sample.
-pub fn head_step(ctx: &Ctx, plan: &mut Plan, label: &str, h1: &wgpu::Buffer, tail: &wgpu::Buffer, state: &wgpu::Buffer, m: u32, mode: StepMode) -> Result<()> {
+pub fn head_step(
+    ctx: &Ctx,
+    plan: &mut Plan,
+    label: &str,
+    h1: &wgpu::Buffer,
+    tail: &wgpu::Buffer,
+    state: &wgpu::Buffer,
+    m: u32,
+    mode: StepMode,
+) -> Result<()> {
     let params = match mode {
-        StepMode::Output { target } => StepParams { m, base_off: 0, target_off: target, output_mode: 1, coef: 0.0, _pad: [0; 3] },
-        StepMode::Update { base, target, coef } => StepParams { m, base_off: base, target_off: target, output_mode: 0, coef, _pad: [0; 3] },
+        StepMode::Output { target } => StepParams {
+            m,
+            base_off: 0,
+            target_off: target,
+            output_mode: 1,
+            coef: 0.0,
+            _pad: [0; 3],
+        },
+        StepMode::Update { base, target, coef } => StepParams {
+            m,
+            base_off: base,
+            target_off: target,
+            output_mode: 0,
+            coef,
+            _pad: [0; 3],
+        },
     };
-    plan.push(&ctx.gpu, &ctx.pipelines, Kernel::HeadStep, label, bytemuck::bytes_of(&params), &[h1, tail, state], [m, 1, 1])
+    plan.push(
+        &ctx.gpu,
+        &ctx.pipelines,
+        Kernel::HeadStep,
+        label,
+        bytemuck::bytes_of(&params),
+        &[h1, tail, state],
+        [m, 1, 1],
+    )
 }
 
 /// Packs the heads' last two layers in the order shaders/mlp.wgsl reads them.
-pub fn pack_head_tail(t1: (&Tensor, &Tensor), r1: (&Tensor, &Tensor), t2: (&Tensor, &Tensor), r2: (&Tensor, &Tensor)) -> Result<Vec<f32>> {
-    let shapes = [(t1.0, [32, 128]), (r1.0, [32, 128]), (t2.0, [3, 32]), (r2.0, [3, 32])];
+pub fn pack_head_tail(
+    t1: (&Tensor, &Tensor),
+    r1: (&Tensor, &Tensor),
+    t2: (&Tensor, &Tensor),
+    r2: (&Tensor, &Tensor),
+) -> Result<Vec<f32>> {
+    let shapes = [
+        (t1.0, [32, 128]),
+        (r1.0, [32, 128]),
+        (t2.0, [3, 32]),
+        (r2.0, [3, 32]),
+    ];
     if let Some((t, want)) = shapes.iter().find(|(t, want)| t.shape != want) {
-        return Err(Error::Invalid(format!("head layer of shape {:?}, expected {want:?}", t.shape)));
+        return Err(Error::Invalid(format!(
+            "head layer of shape {:?}, expected {want:?}",
+            t.shape
+        )));
     }
     let mut v = Vec::with_capacity(8454);
-    for part in [&t1.0.data, &r1.0.data, &t1.1.data, &r1.1.data, &t2.0.data, &r2.0.data, &t2.1.data, &r2.1.data] {
+    for part in [
+        &t1.0.data, &r1.0.data, &t1.1.data, &r1.1.data, &t2.0.data, &r2.0.data, &t2.1.data,
+        &r2.1.data,
+    ] {
         v.extend_from_slice(part);
     }
     Ok(v)

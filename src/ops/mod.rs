@@ -18,9 +18,19 @@ use crate::error::{Error, Result};
 use crate::gpu::GpuTensor;
 
 /// Fails with a message naming `label` unless `t` is `c x h x w`.
-pub(crate) fn expect_shape(label: &str, what: &str, t: &GpuTensor, c: u32, h: u32, w: u32) -> Result<()> {
+pub(crate) fn expect_shape(
+    label: &str,
+    what: &str,
+    t: &GpuTensor,
+    c: u32,
+    h: u32,
+    w: u32,
+) -> Result<()> {
     if (t.c, t.h, t.w) != (c, h, w) {
-        return Err(Error::Invalid(format!("{label}: {what} is {}x{}x{}, expected {c}x{h}x{w}", t.c, t.h, t.w)));
+        return Err(Error::Invalid(format!(
+            "{label}: {what} is {}x{}x{}, expected {c}x{h}x{w}",
+            t.c, t.h, t.w
+        )));
     }
     Ok(())
 }

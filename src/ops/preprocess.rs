@@ -31,17 +31,37 @@ impl Crop {
             return Err(Error::Invalid(format!("image of size {src_w}x{src_h}")));
         }
         // s = max(out_h / src_h, out_w / src_w), compared exactly in integers.
-        let (num, den) = if out_h as u64 * src_w as u64 >= out_w as u64 * src_h as u64 { (out_h, src_h) } else { (out_w, src_w) };
+        let (num, den) = if out_h as u64 * src_w as u64 >= out_w as u64 * src_h as u64 {
+            (out_h, src_h)
+        } else {
+            (out_w, src_w)
+        };
         let (scale, ew, eh) = if num > den {
             let s = f64::max(out_h as f64 / src_h as f64, out_w as f64 / src_w as f64);
-            (s, (src_w as f64 * s + 0.5).floor() as u32, (src_h as f64 * s + 0.5).floor() as u32)
+            (
+                s,
+                (src_w as f64 * s + 0.5).floor() as u32,
+                (src_h as f64 * s + 0.5).floor() as u32,
+            )
         } else {
             (1.0, src_w, src_h)
         };
         if ew < out_w || eh < out_h {
-            return Err(Error::Invalid(format!("image {src_w}x{src_h} enlarged to {ew}x{eh} does not cover {out_w}x{out_h}")));
+            return Err(Error::Invalid(format!(
+                "image {src_w}x{src_h} enlarged to {ew}x{eh} does not cover {out_w}x{out_h}"
+            )));
         }
-        Ok(Crop { src_w, src_h, out_w, out_h, num, den, scale, x1: (ew - out_w) / 2, y1: (eh - out_h) / 2 })
+        Ok(Crop {
+            src_w,
+            src_h,
+            out_w,
+            out_h,
+            num,
+            den,
+            scale,
+            x1: (ew - out_w) / 2,
+            y1: (eh - out_h) / 2,
+        })
     }
 
     /// Intrinsics (fx, fy, cx, cy) of the original image, expressed in the enlarged image.
@@ -61,7 +81,9 @@ impl ImageUpload {
     pub fn new(gpu: &Gpu, w: u32, h: u32) -> Result<Self> {
         let bytes = 4 * w as u64 * h as u64;
         if bytes == 0 || bytes > gpu.limits.max_storage_buffer_binding_size as u64 {
-            return Err(Error::Invalid(format!("image {w}x{h} does not fit the adapter's storage binding limit")));
+            return Err(Error::Invalid(format!(
+                "image {w}x{h} does not fit the adapter's storage binding limit"
+            )));
         }
         let buf = gpu.buffer(&wgpu::BufferDescriptor {
             label: Some("image"),
@@ -69,13 +91,22 @@ impl ImageUpload {
             usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        Ok(ImageUpload { buf: Arc::new(buf), w, h })
+        Ok(ImageUpload {
+            buf: Arc::new(buf),
+            w,
+            h,
+        })
     }
 
     /// Uploads RGBA8 pixels, row-major.
     pub fn write(&self, gpu: &Gpu, rgba: &[u8]) -> Result<()> {
         if rgba.len() as u64 != 4 * self.w as u64 * self.h as u64 {
-            return Err(Error::Invalid(format!("{} bytes given for a {}x{} RGBA image", rgba.len(), self.w, self.h)));
+            return Err(Error::Invalid(format!(
+                "{} bytes given for a {}x{} RGBA image",
+                rgba.len(),
+                self.w,
+                self.h
+            )));
         }
         gpu.queue.write_buffer(&self.buf, 0, rgba);
         Ok(())
@@ -104,9 +135,20 @@ struct Params {
 
 /// out (3 x out_h x out_w) = crop(enlarge(img)) in BGR / 255, undistorted first when `camera`
 /// has distortion coefficients (intrinsics in pixels of the original image).
-pub fn preprocess(ctx: &Ctx, plan: &mut Plan, label: &str, img: &ImageUpload, crop: &Crop, camera: Option<&Intrinsics>, out: &GpuTensor) -> Result<()> {
+pub fn preprocess(
+    ctx: &Ctx,
+    plan: &mut Plan,
+    label: &str,
+    img: &ImageUpload,
+    crop: &Crop,
+    camera: Option<&Intrinsics>,
+    out: &GpuTensor,
+) -> Result<()> {
     if (img.w, img.h) != (crop.src_w, crop.src_h) {
-        return Err(Error::Invalid(format!("{label}: image is {}x{}, crop was planned for {}x{}", img.w, img.h, crop.src_w, crop.src_h)));
+        return Err(Error::Invalid(format!(
+            "{label}: image is {}x{}, crop was planned for {}x{}",
+            img.w, img.h, crop.src_w, crop.src_h
+        )));
     }
     expect_shape(label, "output", out, 3, crop.out_h, crop.out_w)?;
     let params = Params {
@@ -128,5 +170,13 @@ pub fn preprocess(ctx: &Ctx, plan: &mut Plan, label: &str, img: &ImageUpload, cr
         }),
         _pad1: [0; 3],
     };
-    plan.push(&ctx.gpu, &ctx.pipelines, Kernel::Preprocess, label, bytemuck::bytes_of(&params), &[&img.buf, &out.buf], groups_1d(crop.out_w * crop.out_h))
+    plan.push(
+        &ctx.gpu,
+        &ctx.pipelines,
+        Kernel::Preprocess,
+        label,
+        bytemuck::bytes_of(&params),
+        &[&img.buf, &out.buf],
+        groups_1d(crop.out_w * crop.out_h),
+    )
 }

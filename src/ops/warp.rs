@@ -18,9 +18,34 @@ struct Params {
 }
 
 /// out = warp(src, scale * flow); `flow` is 2 x h x w in pixels (channel 0 = x).
-pub fn warp(ctx: &Ctx, plan: &mut Plan, label: &str, src: &GpuTensor, flow: &GpuTensor, scale: f32, out: &GpuTensor) -> Result<()> {
+pub fn warp(
+    ctx: &Ctx,
+    plan: &mut Plan,
+    label: &str,
+    src: &GpuTensor,
+    flow: &GpuTensor,
+    scale: f32,
+    out: &GpuTensor,
+) -> Result<()> {
     expect_shape(label, "flow", flow, 2, src.h, src.w)?;
     expect_shape(label, "output", out, src.c, src.h, src.w)?;
-    let params = Params { c: src.c, h: src.h, w: src.w, src_off: src.off, flow_off: flow.off, out_off: out.off, scale, _pad: 0 };
-    plan.push(&ctx.gpu, &ctx.pipelines, Kernel::Warp, label, bytemuck::bytes_of(&params), &[&src.buf, &flow.buf, &out.buf], [src.plane().div_ceil(64), 1, 1])
+    let params = Params {
+        c: src.c,
+        h: src.h,
+        w: src.w,
+        src_off: src.off,
+        flow_off: flow.off,
+        out_off: out.off,
+        scale,
+        _pad: 0,
+    };
+    plan.push(
+        &ctx.gpu,
+        &ctx.pipelines,
+        Kernel::Warp,
+        label,
+        bytemuck::bytes_of(&params),
+        &[&src.buf, &flow.buf, &out.buf],
+        [src.plane().div_ceil(64), 1, 1],
+    )
 }

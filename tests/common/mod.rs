@@ -12,12 +12,18 @@ pub fn repo(path: &str) -> PathBuf {
 
 /// All tensors of a golden safetensors file as (shape, f32 values).
 pub fn golden(path: &str) -> HashMap<String, (Vec<usize>, Vec<f32>)> {
-    let bytes = std::fs::read(repo(path)).unwrap_or_else(|e| panic!("{path}: {e} (regenerate with python3 weights-format/gen_goldens.py)"));
+    let bytes = std::fs::read(repo(path)).unwrap_or_else(|e| {
+        panic!("{path}: {e} (regenerate with python3 weights-format/gen_goldens.py)")
+    });
     let st = safetensors::SafeTensors::deserialize(&bytes).expect("golden file parses");
     st.iter()
         .map(|(name, v)| {
             assert_eq!(v.dtype(), safetensors::Dtype::F32, "{name}");
-            let data = v.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+            let data = v
+                .data()
+                .chunks_exact(4)
+                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                .collect();
             (name.to_string(), (v.shape().to_vec(), data))
         })
         .collect()
@@ -25,7 +31,9 @@ pub fn golden(path: &str) -> HashMap<String, (Vec<usize>, Vec<f32>)> {
 
 /// The GPU context of the tests; the tests need an adapter (CI installs lavapipe).
 pub fn ctx() -> Ctx {
-    Ctx::new(None).unwrap_or_else(|e| panic!("GPU tests need a Vulkan/Metal/DX12 adapter (bash .ci/install-lavapipe): {e}"))
+    Ctx::new(None).unwrap_or_else(|e| {
+        panic!("GPU tests need a Vulkan/Metal/DX12 adapter (bash .ci/install-lavapipe): {e}")
+    })
 }
 
 /// Max abs error, max |reference|, and max relative error (|d| / max(|ref|, 1e-3 max|ref|)).
@@ -40,7 +48,12 @@ pub fn errors(got: &[f32], want: &[f32]) -> Errors {
     assert_eq!(got.len(), want.len(), "lengths differ");
     let max_ref = want.iter().fold(0f32, |m, v| m.max(v.abs()));
     let floor = (1e-3 * max_ref).max(f32::MIN_POSITIVE);
-    let mut e = Errors { max_abs: 0.0, max_ref, max_rel: 0.0, worst: 0 };
+    let mut e = Errors {
+        max_abs: 0.0,
+        max_ref,
+        max_rel: 0.0,
+        worst: 0,
+    };
     for (i, (g, w)) in got.iter().zip(want).enumerate() {
         let d = (g - w).abs();
         assert!(d.is_finite(), "non-finite result {g} at {i}");
