@@ -4,6 +4,8 @@
 
 mod common;
 
+use common::TempDir;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -14,23 +16,6 @@ use posefm::model::sampler::POSE_STD;
 use posefm::model::Variant;
 use posefm::run::{self, GroundTruthChoice, Results, Source};
 use posefm::{synth, Engine, InitialSamples, Intrinsics, Motion, SamplerConfig};
-
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn new(tag: &str) -> TempDir {
-        let p = std::env::temp_dir().join(format!("posefm-cli-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&p);
-        std::fs::create_dir_all(&p).unwrap();
-        TempDir(p)
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 /// Four textured frames, each shifted by a few pixels, `w x h` (smaller than 640x480: the
 /// engine enlarges them).
@@ -79,7 +64,7 @@ fn sample_diff(a: &Motion, b: &Motion) -> f64 {
 
 #[test]
 fn run_writes_every_output_as_the_library_computes_it() {
-    let tmp = TempDir::new("e2e");
+    let tmp = TempDir::new("cli", "e2e");
     let frames = write_frames(&tmp.0.join("images"), 160, 120);
     let weights = synth::synth_weights(Variant::PoseFm, 7);
     let wpath = tmp.0.join("w.safetensors");
@@ -296,7 +281,7 @@ fn fails(o: &Output, needles: &[&str]) {
 
 #[test]
 fn run_input_errors_name_the_file_line_or_frame() {
-    let tmp = TempDir::new("errors");
+    let tmp = TempDir::new("cli", "errors");
     let images = tmp.0.join("images");
     let frames = write_frames(&images, 32, 24);
     let (img, out, w) = (

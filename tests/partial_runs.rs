@@ -6,6 +6,8 @@
 
 mod common;
 
+use common::TempDir;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
@@ -14,23 +16,6 @@ use posefm::io::trajectory;
 use posefm::model::Variant;
 use posefm::run::{self, Results};
 use posefm::synth;
-
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn new(tag: &str) -> TempDir {
-        let p = std::env::temp_dir().join(format!("posefm-partial-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&p);
-        std::fs::create_dir_all(&p).unwrap();
-        TempDir(p)
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
@@ -158,7 +143,7 @@ fn stderr_of(o: &Output) -> String {
 /// frame; the outputs of the frames before it are written, the exit code is 1.
 #[test]
 fn run_stopping_on_a_bad_frame_writes_the_frames_done() {
-    let tmp = TempDir::new("stop");
+    let tmp = TempDir::new("partial", "stop");
     let images = tmp.0.join("images");
     let f = write_frames(&images, 4);
     truncate(&f[2]);
@@ -205,7 +190,7 @@ fn run_stopping_on_a_bad_frame_writes_the_frames_done() {
 #[cfg(unix)]
 #[test]
 fn skip_bad_frames_then_interrupt() {
-    let tmp = TempDir::new("skip");
+    let tmp = TempDir::new("partial", "skip");
     let images = tmp.0.join("images");
     let f = write_frames(&images, 8);
     truncate(&f[2]);

@@ -65,3 +65,21 @@ pub fn errors(got: &[f32], want: &[f32]) -> Errors {
     }
     e
 }
+
+/// A fresh folder under the system temp dir, removed when dropped.
+pub struct TempDir(pub PathBuf);
+
+impl TempDir {
+    pub fn new(prefix: &str, tag: &str) -> TempDir {
+        let p = std::env::temp_dir().join(format!("posefm-{prefix}-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&p);
+        std::fs::create_dir_all(&p).unwrap();
+        TempDir(p)
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
