@@ -111,13 +111,25 @@ fn run_case(ctx: &Ctx, g: &Golden, case: &Value, failures: &mut Vec<String>) {
                 want.shape[2] as u32,
             );
             let out = embedded(ctx, oc, oh, ow, None);
+            let kernel = ops::conv::kernel_for(ctx, &cw, &x, &out, None);
             let fast = matches!(
-                ops::conv::kernel_for(&cw, &x, &out, None),
-                Kernel::ConvVec4 { .. }
+                kernel,
+                Kernel::ConvVec4 { .. } | Kernel::ConvVec4Subgroup { .. }
             );
             assert_eq!(
+                matches!(kernel, Kernel::ConvVec4Subgroup { .. }),
+                fast && ctx.gpu.conv_subgroup,
+                "{name}: kernel variant"
+            );
+            let name = &if matches!(kernel, Kernel::ConvVec4Subgroup { .. }) {
+                format!("{name}/sg")
+            } else {
+                name.to_string()
+            };
+            assert_eq!(
                 fast,
-                ["conv_i", "conv_j", "conv_k", "conv_l", "conv_m"].contains(&name),
+                ["conv_i", "conv_j", "conv_k", "conv_l", "conv_m", "conv_n", "conv_o", "conv_p"]
+                    .contains(&&name[..6]),
                 "{name}: kernel choice"
             );
             ops::conv(ctx, &mut plan, name, &cw, &x, &out, None).unwrap();
@@ -250,7 +262,7 @@ fn run_case(ctx: &Ctx, g: &Golden, case: &Value, failures: &mut Vec<String>) {
 
 #[test]
 fn kernels_match_pytorch_reference() {
-    let ctx = ctx();
+    let mut ctx = ctx();
     println!("adapter: {}", ctx.gpu.describe());
     let g = golden("tests/golden/kernels.safetensors");
     let cases: Vec<Value> = serde_json::from_str(
@@ -266,6 +278,13 @@ fn kernels_match_pytorch_reference() {
     }
     for case in &cases {
         run_case(&ctx, &g, case, &mut failures);
+    }
+    // On adapters where the convs take the subgroup variant, check the portable kernel too.
+    if ctx.gpu.conv_subgroup {
+        ctx.gpu.conv_subgroup = false;
+        for case in cases.iter().filter(|c| c["op"] == "conv") {
+            run_case(&ctx, &g, case, &mut failures);
+        }
     }
     assert!(
         failures.is_empty(),

@@ -25,11 +25,15 @@ fn every_shader_validates() {
         let (name, src) = kernel.source();
         let module = naga::front::wgsl::parse_str(src)
             .unwrap_or_else(|e| panic!("{name}: {}", e.emit_to_string(src)));
-        naga::valid::Validator::new(
-            naga::valid::ValidationFlags::all(),
-            naga::valid::Capabilities::empty(),
-        )
-        .validate(&module)
+        // Only the subgroup conv variant may need more than core WGSL.
+        let caps = match kernel {
+            Kernel::ConvVec4Subgroup { .. } => naga::valid::Capabilities::SUBGROUP,
+            _ => naga::valid::Capabilities::empty(),
+        };
+        naga::valid::Validator::new(naga::valid::ValidationFlags::all(), caps)
+            .subgroup_stages(naga::valid::ShaderStages::COMPUTE)
+            .subgroup_operations(naga::valid::SubgroupOperationSet::all())
+            .validate(&module)
         .unwrap_or_else(|e| panic!("{name}: {e:?}"));
         assert!(
             module.entry_points.iter().any(|e| e.name == kernel.entry()),

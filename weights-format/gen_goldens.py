@@ -44,6 +44,10 @@ CONV_VEC4_CASES = [
     ("conv_k", 6, 10, 8, 12, 3, 1, 4, 4, "relu"),
     ("conv_l", 5, 7, 6, 8, 3, 1, 8, 8, "none"),
     ("conv_m", 7, 17, 4, 20, 3, 1, 16, 16, "leaky"),
+    # Dilations 2 and 3 with heights that let a tile's two rows share input rows (n, p) or not (o).
+    ("conv_n", 11, 10, 8, 12, 3, 1, 2, 2, "leaky"),
+    ("conv_o", 9, 12, 10, 16, 3, 1, 3, 3, "none"),
+    ("conv_p", 6, 9, 12, 8, 3, 1, 3, 3, "relu"),
 ]
 DECONV_CASES = [("deconv_a", 2, 2, 7, 10), ("deconv_b", 37, 2, 5, 6), ("deconv_c", 5, 3, 4, 9)]
 CORR_CASES = [("corr_a", 3, 7, 9), ("corr_b", 13, 12, 15), ("corr_c", 1, 3, 4)]

@@ -18,6 +18,10 @@ pub struct Gpu {
     pub info: wgpu::AdapterInfo,
     pub limits: wgpu::Limits,
     pub features: wgpu::Features,
+    /// Whether the 3x3 fast-path convolutions fetch each weight once per subgroup and broadcast
+    /// it (shaders/conv_vec4_sg.wgsl). Set on CPU adapters with subgroups of at least 8 lanes,
+    /// where it pays; clear it (or set `POSEFM_CONV_SUBGROUP=0`) to run the portable kernel.
+    pub conv_subgroup: bool,
     errors: Arc<Mutex<Vec<String>>>,
     allocated: AtomicU64,
 }
@@ -61,7 +65,7 @@ impl Gpu {
         };
         let info = adapter.get_info();
         let limits = adapter.limits();
-        let features = adapter.features() & wgpu::Features::TIMESTAMP_QUERY;
+        let features = adapter.features() & (wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SUBGROUP);
         let (device, queue) = adapter
             .request_device(&wgpu::DeviceDescriptor {
                 label: Some("posefm"),
@@ -90,12 +94,17 @@ impl Gpu {
                 v.push(format!("device lost ({reason:?}): {msg}"));
             }
         });
+        let conv_subgroup = features.contains(wgpu::Features::SUBGROUP)
+            && info.subgroup_min_size >= 8
+            && info.device_type == wgpu::DeviceType::Cpu
+            && std::env::var("POSEFM_CONV_SUBGROUP").map_or(true, |v| v != "0");
         Ok(Gpu {
             device,
             queue,
             info,
             limits,
             features,
+            conv_subgroup,
             errors,
             allocated: AtomicU64::new(0),
         })

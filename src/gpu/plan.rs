@@ -16,6 +16,12 @@ pub enum Kernel {
     ConvVec4 {
         dil: u32,
     },
+    /// The same on adapters with subgroups of at least 8 lanes (chosen on CPU adapters).
+    ConvVec4Subgroup {
+        dil: u32,
+        /// Row offset of a tile's second output row (see the shader).
+        pair: u32,
+    },
     Deconv,
     Corr,
     Warp,
@@ -27,9 +33,10 @@ pub enum Kernel {
 }
 
 impl Kernel {
-    pub const ALL: [Kernel; 10] = [
+    pub const ALL: [Kernel; 11] = [
         Kernel::Conv,
         Kernel::ConvVec4 { dil: 1 },
+        Kernel::ConvVec4Subgroup { dil: 1, pair: 1 },
         Kernel::Deconv,
         Kernel::Corr,
         Kernel::Warp,
@@ -47,6 +54,10 @@ impl Kernel {
             Kernel::ConvVec4 { .. } => (
                 "conv_vec4.wgsl",
                 include_str!("../../shaders/conv_vec4.wgsl"),
+            ),
+            Kernel::ConvVec4Subgroup { .. } => (
+                "conv_vec4_sg.wgsl",
+                include_str!("../../shaders/conv_vec4_sg.wgsl"),
             ),
             Kernel::Deconv => ("deconv.wgsl", include_str!("../../shaders/deconv.wgsl")),
             Kernel::Corr => ("corr.wgsl", include_str!("../../shaders/corr.wgsl")),
@@ -76,6 +87,9 @@ impl Kernel {
     pub fn constants(self) -> Vec<(&'static str, f64)> {
         match self {
             Kernel::ConvVec4 { dil } => vec![("DIL", dil as f64)],
+            Kernel::ConvVec4Subgroup { dil, pair } => {
+                vec![("DIL", dil as f64), ("PAIR", pair as f64)]
+            }
             _ => vec![],
         }
     }

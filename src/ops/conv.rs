@@ -133,18 +133,23 @@ struct Vec4Params {
     _pad: [u32; 3],
 }
 
-/// The kernel a convolution runs on: conv_vec4.wgsl for stride-1 3x3 "same" convs on widths and
-/// views aligned to 4 and even heights, conv.wgsl otherwise.
+/// The kernel a convolution runs on: conv_vec4.wgsl (or its subgroup variant, see
+/// [`crate::gpu::Gpu::conv_subgroup`]) for stride-1 3x3 "same" convs on widths and views aligned
+/// to 4 and even heights, conv.wgsl otherwise.
 pub fn kernel_for(
+    ctx: &Ctx,
     cw: &ConvWeights,
     input: &GpuTensor,
     out: &GpuTensor,
     residual: Option<&GpuTensor>,
 ) -> Kernel {
-    if vec4_path(cw, input, out, residual) {
-        Kernel::ConvVec4 { dil: cw.dil }
-    } else {
-        Kernel::Conv
+    match vec4_path(cw, input, out, residual) {
+        true if ctx.gpu.conv_subgroup => Kernel::ConvVec4Subgroup {
+            dil: cw.dil,
+            pair: if input.h % (2 * cw.dil) == 0 { cw.dil } else { 1 },
+        },
+        true => Kernel::ConvVec4 { dil: cw.dil },
+        false => Kernel::Conv,
     }
 }
 
@@ -157,6 +162,7 @@ fn vec4_path(
     cw.k == 3
         && cw.stride == 1
         && cw.pad == cw.dil
+        && (cw.dil < 4 || cw.dil % 4 == 0)
         && input.w % 4 == 0
         && input.h % 2 == 0
         && input.off % 4 == 0
@@ -184,7 +190,8 @@ pub fn conv(
     }
     let res_buf = residual.map_or(&out.buf, |r| &r.buf);
     let res_off = residual.map_or(u32::MAX, |r| r.off);
-    if vec4_path(cw, input, out, residual) {
+    let kernel = kernel_for(ctx, cw, input, out, residual);
+    if kernel != Kernel::Conv {
         let params = Vec4Params {
             in_c: cw.in_c,
             h: input.h,
@@ -201,7 +208,7 @@ pub fn conv(
         return plan.push(
             &ctx.gpu,
             &ctx.pipelines,
-            Kernel::ConvVec4 { dil: cw.dil },
+            kernel,
             label,
             bytemuck::bytes_of(&params),
             &[&input.buf, &cw.w, &cw.b, res_buf, &out.buf],

@@ -1,0 +1,176 @@
+// conv_vec4.wgsl for adapters with subgroups of at least 8 lanes, chosen on CPU adapters
+// (lavapipe): the same tile (2 rows x 4 pixels x 8 output channels per invocation), with two
+// changes to the loads, which dominate there.
+//
+// Why: inside a loop, lavapipe fetches every storage-buffer component lane by lane (about ten
+// instructions per lane), even when the address is the same for all lanes. So each lane fetches
+// a different one of the 8 output channels' weights of a tap, and subgroupBroadcast hands them
+// to every lane (a register shuffle): 1 fetch instead of 8. The input row is fetched as the
+// centre vec4 plus only the neighbouring components the taps use, not three whole vec4s.
+
+override DIL: u32 = 1u;
+// A tile's two output rows are y and y + PAIR. With PAIR == DIL (possible when the height is a
+// multiple of 2 * DIL) they share two of their three input rows, so 4 rows are fetched, not 6.
+override PAIR: u32 = 1u;
+
+struct Params {
+    in_c: u32, h: u32, w4: u32, in_off4: u32,   // input view: channels, rows, width / 4, offset / 4
+    out_c: u32, out_off: u32, act: u32, oc_vec4: u32,
+    res_off: u32, pad0: u32, pad1: u32, pad2: u32,
+}
+
+@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(1) var<storage, read_write> src: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> wts: array<f32>;
+@group(0) @binding(3) var<storage, read> bias: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read_write> res: array<f32>;
+@group(0) @binding(5) var<storage, read_write> dst: array<f32>;
+
+const NO_RESIDUAL: u32 = 0xffffffffu;
+
+// vec4 number x4 of a row (in units of 4 pixels), zero outside the row.
+fn load4(row: u32, x4: i32) -> vec4<f32> {
+    let inside = x4 >= 0 && x4 < i32(p.w4);
+    let v = src[row + u32(clamp(x4, 0, i32(p.w4) - 1))];
+    return select(vec4<f32>(0.0), v, inside);
+}
+
+// The taps at x - DIL, x, x + DIL for the 4 pixels of vec4 x4, fetching only the components
+// used (zero outside the row).
+fn taps(row: u32, x4: i32) -> array<vec4<f32>, 3> {
+    if (DIL % 4u == 0u) {
+        let s = i32(DIL / 4u);
+        return array<vec4<f32>, 3>(load4(row, x4 - s), load4(row, x4), load4(row, x4 + s));
+    }
+    let c = load4(row, x4);
+    let l = u32(max(x4 - 1, 0));
+    let r = u32(min(x4 + 1, i32(p.w4) - 1));
+    let has_l = x4 > 0;
+    let has_r = x4 + 1 < i32(p.w4);
+    if (DIL == 1u) {
+        let aw = select(0.0, src[row + l].w, has_l);
+        let bx = select(0.0, src[row + r].x, has_r);
+        return array<vec4<f32>, 3>(vec4<f32>(aw, c.x, c.y, c.z), c, vec4<f32>(c.y, c.z, c.w, bx));
+    }
+    if (DIL == 2u) {
+        let az = select(0.0, src[row + l].z, has_l);
+        let aw = select(0.0, src[row + l].w, has_l);
+        let bx = select(0.0, src[row + r].x, has_r);
+        let by = select(0.0, src[row + r].y, has_r);
+        return array<vec4<f32>, 3>(vec4<f32>(az, aw, c.x, c.y), c, vec4<f32>(c.z, c.w, bx, by));
+    }
+    // DIL == 3
+    let a = select(vec3<f32>(0.0), vec3<f32>(src[row + l].y, src[row + l].z, src[row + l].w), has_l);
+    let b = select(vec3<f32>(0.0), vec3<f32>(src[row + r].x, src[row + r].y, src[row + r].z), has_r);
+    return array<vec4<f32>, 3>(vec4<f32>(a.x, a.y, a.z, c.x), c, vec4<f32>(c.w, b.x, b.y, b.z));
+}
+
+fn activate(v: vec4<f32>) -> vec4<f32> {
+    if (p.act == 1u) {
+        return select(0.1 * v, v, v > vec4<f32>(0.0));
+    }
+    if (p.act == 2u) {
+        return max(v, vec4<f32>(0.0));
+    }
+    return v;
+}
+
+fn store(acc: vec4<f32>, oc: u32, pix: u32, b: f32, valid: bool) {
+    if (oc >= p.out_c || !valid) {
+        return;
+    }
+    let i = oc * p.h * p.w4 * 4u + pix;
+    var v = acc + b;
+    if (p.res_off != NO_RESIDUAL) {
+        let r = p.res_off + i;
+        v += vec4<f32>(res[r], res[r + 1u], res[r + 2u], res[r + 3u]);
+    }
+    v = activate(v);
+    let o = p.out_off + i;
+    dst[o] = v.x;
+    dst[o + 1u] = v.y;
+    dst[o + 2u] = v.z;
+    dst[o + 3u] = v.w;
+}
+
+// The three taps of input row iy (zero outside the image).
+fn row_taps(base: u32, iy: i32, x4: i32) -> array<vec4<f32>, 3> {
+    let t = taps(base + u32(clamp(iy, 0, i32(p.h) - 1)) * p.w4, x4);
+    if (iy < 0 || iy >= i32(p.h)) {
+        return array<vec4<f32>, 3>(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
+    }
+    return t;
+}
+
+// acc[j] += taps[kx] * weight(ky, kx) of output channel 8 og + j, for the three kx of row ky;
+// lane j of the subgroup holds that channel's 9 weights in w.
+fn accumulate(acc: ptr<function, array<vec4<f32>, 8>>, t: array<vec4<f32>, 3>, w: array<f32, 9>, ky: u32) {
+    for (var kx = 0u; kx < 3u; kx++) {
+        let q = w[ky * 3u + kx];
+        let u = t[kx];
+        (*acc)[0] = fma(u, vec4<f32>(subgroupBroadcast(q, 0u)), (*acc)[0]);
+        (*acc)[1] = fma(u, vec4<f32>(subgroupBroadcast(q, 1u)), (*acc)[1]);
+        (*acc)[2] = fma(u, vec4<f32>(subgroupBroadcast(q, 2u)), (*acc)[2]);
+        (*acc)[3] = fma(u, vec4<f32>(subgroupBroadcast(q, 3u)), (*acc)[3]);
+        (*acc)[4] = fma(u, vec4<f32>(subgroupBroadcast(q, 4u)), (*acc)[4]);
+        (*acc)[5] = fma(u, vec4<f32>(subgroupBroadcast(q, 5u)), (*acc)[5]);
+        (*acc)[6] = fma(u, vec4<f32>(subgroupBroadcast(q, 6u)), (*acc)[6]);
+        (*acc)[7] = fma(u, vec4<f32>(subgroupBroadcast(q, 7u)), (*acc)[7]);
+    }
+}
+
+@compute @workgroup_size(64)
+fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
+    // No early return: invocations past the end compute a clamped tile and skip only the store,
+    // so control flow stays uniform and uniform loads stay cheap on CPU adapters.
+    let tiles = (p.h / 2u) * p.w4;
+    let tile = lid + 64u * (wid.y + wid.z * nwg.y);
+    let valid = tile < tiles;
+    let t_c = min(tile, tiles - 1u);
+    let pair = t_c / p.w4;
+    let y = (pair / PAIR) * 2u * PAIR + pair % PAIR;
+    let x4 = i32(t_c % p.w4);
+    let og = wid.x;
+    let ocp = p.oc_vec4 * 4u;
+    let slot = og * 8u + (lane & 7u);  // the output channel whose weights this lane fetches
+    var a = array<vec4<f32>, 8>();  // row y
+    var b = array<vec4<f32>, 8>();  // row y + PAIR
+    let plane4 = p.h * p.w4;
+    let d = i32(DIL);
+    for (var ic = 0u; ic < p.in_c; ic++) {
+        let base = p.in_off4 + ic * plane4;
+        let wi = ic * 9u * ocp + slot;
+        let w = array<f32, 9>(wts[wi], wts[wi + ocp], wts[wi + 2u * ocp], wts[wi + 3u * ocp], wts[wi + 4u * ocp],
+                              wts[wi + 5u * ocp], wts[wi + 6u * ocp], wts[wi + 7u * ocp], wts[wi + 8u * ocp]);
+        let iy = i32(y) - d;
+        if (PAIR == DIL) {
+            // Input row r feeds row y through ky = r and row y + DIL through ky = r - 1.
+            let t0 = row_taps(base, iy, x4);
+            accumulate(&a, t0, w, 0u);
+            let t1 = row_taps(base, iy + d, x4);
+            accumulate(&a, t1, w, 1u);
+            accumulate(&b, t1, w, 0u);
+            let t2 = row_taps(base, iy + 2 * d, x4);
+            accumulate(&a, t2, w, 2u);
+            accumulate(&b, t2, w, 1u);
+            let t3 = row_taps(base, iy + 3 * d, x4);
+            accumulate(&b, t3, w, 2u);
+        } else {
+            for (var ky = 0u; ky < 3u; ky++) {
+                let ry = iy + i32(ky) * d;
+                accumulate(&a, row_taps(base, ry, x4), w, ky);
+                accumulate(&b, row_taps(base, ry + i32(PAIR), x4), w, ky);
+            }
+        }
+    }
+    let oc = og * 8u;
+    let pa = y * p.w4 * 4u + u32(x4) * 4u;
+    let pb = pa + PAIR * p.w4 * 4u;
+    let bl = bias[og * 2u];
+    let bh = bias[og * 2u + 1u];
+    let bs = array<f32, 8>(bl.x, bl.y, bl.z, bl.w, bh.x, bh.y, bh.z, bh.w);
+    for (var j = 0u; j < 8u; j++) {
+        store(a[j], oc + j, pa, bs[j], valid);
+        store(b[j], oc + j, pb, bs[j], valid);
+    }
+}
