@@ -3,12 +3,15 @@
 // path for the stride-1 3x3 convs. Each invocation computes 8 output channels x 8 adjacent
 // output pixels of one row; the output-channel group comes from the workgroup id, so the weight
 // loads are uniform (one scalar load each on CPU adapters). Weights are re-laid out at load to
-// [ic][ky][kx][oc], oc padded to a multiple of 8, so the 8 channels are two vec4 loads.
+// [ic][ky][kx][oc], oc padded to a multiple of 8, so the 8 channels are two vec4 loads (one when
+// HALF: f16 pairs of channels in each u32).
 //
 // Tensors are views into larger buffers (`*_off` in elements), so a dense block writes its new
 // channels straight into the slice of its concatenation buffer. All activation bindings are
 // read_write because input, residual and output may be the same buffer (wgpu forbids mixing
 // read-only and writable bindings of one buffer in a dispatch).
+
+override HALF: bool = false;
 
 struct Params {
     in_c: u32, in_h: u32, in_w: u32, in_off: u32,
@@ -22,12 +25,23 @@ struct Params {
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read_write> src: array<f32>;
-@group(0) @binding(2) var<storage, read> wts: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> wts: array<vec4<u32>>;  // f32 bits, or f16 pairs
 @group(0) @binding(3) var<storage, read> bias: array<vec4<f32>>;
 @group(0) @binding(4) var<storage, read_write> res: array<f32>;
 @group(0) @binding(5) var<storage, read_write> dst: array<f32>;
 
 const NO_RESIDUAL: u32 = 0xffffffffu;
+
+// The weights of output channels 8 og .. 8 og + 7 at weight row `row` = (ic * k + ky) * k + kx.
+fn weights8(row: u32, og: u32) -> array<vec4<f32>, 2> {
+    if (HALF) {
+        let q = wts[row * (p.oc_vec4 / 2u) + og];
+        return array<vec4<f32>, 2>(vec4<f32>(unpack2x16float(q.x), unpack2x16float(q.y)),
+                                   vec4<f32>(unpack2x16float(q.z), unpack2x16float(q.w)));
+    }
+    let i = row * p.oc_vec4 + og * 2u;
+    return array<vec4<f32>, 2>(bitcast<vec4<f32>>(wts[i]), bitcast<vec4<f32>>(wts[i + 1u]));
+}
 
 fn load(row: u32, ix: i32) -> f32 {
     if (ix >= 0 && ix < i32(p.in_w)) {
@@ -94,9 +108,9 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
             }
             let row = base + u32(iy) * p.in_w;
             for (var kx = 0u; kx < p.ksize; kx++) {
-                let wi = ((ic * p.ksize + ky) * p.ksize + kx) * p.oc_vec4 + og * 2u;
-                let w0 = wts[wi + 0u];
-                let w1 = wts[wi + 1u];
+                let w8 = weights8((ic * p.ksize + ky) * p.ksize + kx, og);
+                let w0 = w8[0];
+                let w1 = w8[1];
                 let ix = ix0 + i32(kx * p.dil);
                 let v0 = load(row, ix + 0 * s);
                 let v1 = load(row, ix + 1 * s);

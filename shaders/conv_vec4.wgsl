@@ -10,6 +10,7 @@
 // broadcast. Dilation is a pipeline constant so the tap recombination folds away.
 
 override DIL: u32 = 1u;
+override HALF: bool = false;  // weights as f16 pairs of output channels in each u32
 
 struct Params {
     in_c: u32, h: u32, w4: u32, in_off4: u32,   // input view: channels, rows, width / 4, offset / 4
@@ -19,12 +20,23 @@ struct Params {
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read_write> src: array<vec4<f32>>;
-@group(0) @binding(2) var<storage, read> wts: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> wts: array<vec4<u32>>;  // f32 bits, or f16 pairs
 @group(0) @binding(3) var<storage, read> bias: array<vec4<f32>>;
 @group(0) @binding(4) var<storage, read_write> res: array<f32>;
 @group(0) @binding(5) var<storage, read_write> dst: array<f32>;
 
 const NO_RESIDUAL: u32 = 0xffffffffu;
+
+// The weights of output channels 8 og .. 8 og + 7 at weight row `row` = (ic * 3 + ky) * 3 + kx.
+fn weights8(row: u32, og: u32) -> array<vec4<f32>, 2> {
+    if (HALF) {
+        let q = wts[row * (p.oc_vec4 / 2u) + og];
+        return array<vec4<f32>, 2>(vec4<f32>(unpack2x16float(q.x), unpack2x16float(q.y)),
+                                   vec4<f32>(unpack2x16float(q.z), unpack2x16float(q.w)));
+    }
+    let i = row * p.oc_vec4 + og * 2u;
+    return array<vec4<f32>, 2>(bitcast<vec4<f32>>(wts[i]), bitcast<vec4<f32>>(wts[i + 1u]));
+}
 
 // vec4 number x4 of a row (in units of 4 pixels), zero outside the row.
 fn load4(row: u32, x4: i32) -> vec4<f32> {
@@ -110,10 +122,10 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
             let iy = i32(y) + (i32(ky) - 1) * i32(DIL);
             let ta = row_taps(base, iy, x4);
             let tb = row_taps(base, iy + 1, x4);
-            let wi = (ic * 9u + ky * 3u) * p.oc_vec4 + og * 2u;
             for (var kx = 0u; kx < 3u; kx++) {
-                let lo = wts[wi + kx * p.oc_vec4];
-                let hi = wts[wi + kx * p.oc_vec4 + 1u];
+                let w8 = weights8(ic * 9u + ky * 3u + kx, og);
+                let lo = w8[0];
+                let hi = w8[1];
                 let u = ta[kx];
                 let v = tb[kx];
                 a0 = fma(u, vec4<f32>(lo.x), a0); a1 = fma(u, vec4<f32>(lo.y), a1); a2 = fma(u, vec4<f32>(lo.z), a2); a3 = fma(u, vec4<f32>(lo.w), a3);

@@ -12,6 +12,7 @@ override DIL: u32 = 1u;
 // A tile's two output rows are y and y + PAIR. With PAIR == DIL (possible when the height is a
 // multiple of 2 * DIL) they share two of their three input rows, so 4 rows are fetched, not 6.
 override PAIR: u32 = 1u;
+override HALF: bool = false;  // weights as f16 pairs of output channels in each u32
 
 struct Params {
     in_c: u32, h: u32, w4: u32, in_off4: u32,   // input view: channels, rows, width / 4, offset / 4
@@ -21,12 +22,21 @@ struct Params {
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read_write> src: array<vec4<f32>>;
-@group(0) @binding(2) var<storage, read> wts: array<f32>;
+@group(0) @binding(2) var<storage, read> wts: array<u32>;  // f32 bits, or f16 pairs
 @group(0) @binding(3) var<storage, read> bias: array<vec4<f32>>;
 @group(0) @binding(4) var<storage, read_write> res: array<f32>;
 @group(0) @binding(5) var<storage, read_write> dst: array<f32>;
 
 const NO_RESIDUAL: u32 = 0xffffffffu;
+
+// The weight of output channel `oc` at weight row `row` = ic * 9 + tap; `ocp` = padded channels.
+fn weight(row: u32, oc: u32, ocp: u32) -> f32 {
+    if (HALF) {
+        let v = unpack2x16float(wts[(row * ocp + oc) / 2u]);
+        return select(v.x, v.y, (oc & 1u) == 1u);
+    }
+    return bitcast<f32>(wts[row * ocp + oc]);
+}
 
 // vec4 number x4 of a row (in units of 4 pixels), zero outside the row.
 fn load4(row: u32, x4: i32) -> vec4<f32> {
@@ -139,9 +149,10 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
     let d = i32(DIL);
     for (var ic = 0u; ic < p.in_c; ic++) {
         let base = p.in_off4 + ic * plane4;
-        let wi = ic * 9u * ocp + slot;
-        let w = array<f32, 9>(wts[wi], wts[wi + ocp], wts[wi + 2u * ocp], wts[wi + 3u * ocp], wts[wi + 4u * ocp],
-                              wts[wi + 5u * ocp], wts[wi + 6u * ocp], wts[wi + 7u * ocp], wts[wi + 8u * ocp]);
+        let r = ic * 9u;
+        let w = array<f32, 9>(weight(r, slot, ocp), weight(r + 1u, slot, ocp), weight(r + 2u, slot, ocp),
+                              weight(r + 3u, slot, ocp), weight(r + 4u, slot, ocp), weight(r + 5u, slot, ocp),
+                              weight(r + 6u, slot, ocp), weight(r + 7u, slot, ocp), weight(r + 8u, slot, ocp));
         let iy = i32(y) - d;
         if (PAIR == DIL) {
             // Input row r feeds row y through ky = r and row y + DIL through ky = r - 1.

@@ -23,6 +23,8 @@ pub struct BenchOptions {
     pub samples: usize,
     pub num_t: usize,
     pub adapter: Option<String>,
+    /// Convolution weights stored as f16 ([`Ctx::half_weights`]).
+    pub half_weights: bool,
 }
 
 impl Default for BenchOptions {
@@ -34,6 +36,7 @@ impl Default for BenchOptions {
             samples: 10,
             num_t: 5,
             adapter: None,
+            half_weights: false,
         }
     }
 }
@@ -43,6 +46,8 @@ impl Default for BenchOptions {
 pub struct BenchReport {
     pub adapter: String,
     pub variant: &'static str,
+    /// "f32" or "f16": how the convolution weights are stored.
+    pub conv_weights: &'static str,
     pub frames: usize,
     pub samples: usize,
     pub num_t: usize,
@@ -74,7 +79,7 @@ impl BenchReport {
             .map(|(k, v)| format!("\"{k}\":{v:.3}"))
             .collect();
         format!(
-            "{{\"adapter\":{},\"fps\":{:.5},\"ms\":{{{},\"total\":{:.3}}},\"gflops\":{:.3},\"gpu_mem_mb\":{:.1},\"samples\":{},\"steps\":{},\"frames\":{},\"variant\":\"{}\"}}",
+            "{{\"adapter\":{},\"fps\":{:.5},\"ms\":{{{},\"total\":{:.3}}},\"gflops\":{:.3},\"gpu_mem_mb\":{:.1},\"samples\":{},\"steps\":{},\"frames\":{},\"variant\":\"{}\",\"conv_weights\":\"{}\"}}",
             json_string(&self.adapter),
             self.fps,
             stages.join(","),
@@ -84,15 +89,16 @@ impl BenchReport {
             self.samples,
             self.num_t,
             self.frames,
-            self.variant
+            self.variant,
+            self.conv_weights
         )
     }
 
     /// A human-readable table.
     pub fn table(&self) -> String {
         let mut out = format!(
-            "adapter {}\n{} weights, m = {}, num_t = {}, {} timed frames (median)\n\n{:<12}{:>12}{:>12}\n",
-            self.adapter, self.variant, self.samples, self.num_t, self.frames, "stage", "ms", "GFLOP/s"
+            "adapter {}\n{} weights ({} conv weights), m = {}, num_t = {}, {} timed frames (median)\n\n{:<12}{:>12}{:>12}\n",
+            self.adapter, self.variant, self.conv_weights, self.samples, self.num_t, self.frames, "stage", "ms", "GFLOP/s"
         );
         for (name, ms) in &self.stages {
             let macs = self
@@ -172,7 +178,9 @@ fn engine(opts: &BenchOptions) -> Result<Engine> {
         num_t: opts.num_t,
         init: InitialSamples::Seed(0),
     };
-    Engine::new(Ctx::new(opts.adapter.as_deref())?, &weights, config)
+    let mut ctx = Ctx::new(opts.adapter.as_deref())?;
+    ctx.half_weights = opts.half_weights;
+    Engine::new(ctx, &weights, config)
 }
 
 /// Times every dispatch of one pair on its own (`posefm bench --profile`): the slowest
@@ -277,6 +285,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     Ok(BenchReport {
         adapter,
         variant,
+        conv_weights: if opts.half_weights { "f16" } else { "f32" },
         frames: opts.frames,
         samples: opts.samples,
         num_t: opts.num_t,

@@ -58,6 +58,8 @@ pub struct RunOptions {
     /// Frames `start..end` only.
     pub frames: FrameRange,
     pub adapter: Option<String>,
+    /// Convolution weights stored as f16 ([`Ctx::half_weights`]).
+    pub half_weights: bool,
     pub save_flow: bool,
     /// Leave out frames that cannot be read or decoded, or that have another size than the
     /// first readable frame, instead of stopping; each is listed in `skipped.csv`, and the
@@ -376,11 +378,9 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
     if weights.variant == Variant::FlowOnly {
         return Err(Error::Weights { path: opts.weights.clone(), msg: "holds only flowNet.*: `posefm run` needs PoseFM (poseNet.*) or TartanVO (flowPoseNet.*) weights".into() });
     }
-    let engine = Engine::new(
-        Ctx::new(opts.adapter.as_deref())?,
-        &weights,
-        opts.sampler.clone(),
-    )?;
+    let mut ctx = Ctx::new(opts.adapter.as_deref())?;
+    ctx.half_weights = opts.half_weights;
+    let engine = Engine::new(ctx, &weights, opts.sampler.clone())?;
     drop(weights);
     let device = engine.ctx.gpu.describe();
     let mut odometry = engine.odometry(seq.intrinsics);

@@ -200,3 +200,29 @@ fn full_pipeline_and_stream_match_reference() {
         "the reverse pair is a different motion"
     );
 }
+
+/// With f16-stored conv weights the whole pipeline stays near the float64 reference; the errors
+/// printed here are the accuracy cost of `--half-weights`.
+#[test]
+fn half_weights_stay_near_reference() {
+    let g = golden("tests/golden/fmnet.safetensors");
+    let flow_golden = golden("tests/golden/flow_448x640.safetensors");
+    let weights = synth::synth_weights(Variant::PoseFm, 7);
+    let a = Image::load(&repo("tests/data/frame0.png")).unwrap();
+    let b = Image::load(&repo("tests/data/frame1.png")).unwrap();
+    let mut ctx = ctx();
+    ctx.half_weights = true;
+    let mut engine = Engine::new(ctx, &weights, given_x0(&g)).unwrap();
+    let pair = engine.estimate(&a, &b, &k()).unwrap();
+    let flow = engine.flow_buffers().flow.read(&engine.ctx.gpu).unwrap();
+    let flow_err = report("f16 weights: flow (flow/20)", &flow, &flow_golden["flow"].1);
+    let err = report(
+        "f16 weights: samples from images",
+        &normalised(&pair),
+        &g["samples"].1,
+    );
+    assert!(
+        flow_err <= 5e-3 && err <= 2e-2,
+        "flow {flow_err:.3e}, samples {err:.3e}"
+    );
+}

@@ -11,6 +11,8 @@ use posefm::weights::Tensor;
 use serde_json::Value;
 
 const TOL: f32 = 1e-5;
+/// Convs with f16-stored weights (f16 rounds to 2^-11 relative; the sums average it down).
+const TOL_HALF_WEIGHTS: f32 = 1e-3;
 /// Marks channels outside a view, to prove kernels write only their channel range.
 const SENTINEL: f32 = -1234.5;
 
@@ -61,12 +63,16 @@ fn u(case: &Value, key: &str) -> u32 {
 }
 
 fn check(name: &str, got: &[f32], want: &[f32], failures: &mut Vec<String>) {
+    check_tol(name, got, want, TOL, failures)
+}
+
+fn check_tol(name: &str, got: &[f32], want: &[f32], tol: f32, failures: &mut Vec<String>) {
     let e = errors(got, want);
     println!(
         "{name:10} max abs {:.3e}  max|ref| {:.3e}  max rel {:.3e}",
         e.max_abs, e.max_ref, e.max_rel
     );
-    if e.max_abs > TOL * e.max_ref.max(1e-30) {
+    if e.max_abs > tol * e.max_ref.max(1e-30) {
         failures.push(format!(
             "{name}: max abs error {:.3e} at {} (got {}, want {})",
             e.max_abs, e.worst, got[e.worst], want[e.worst]
@@ -121,10 +127,17 @@ fn run_case(ctx: &Ctx, g: &Golden, case: &Value, failures: &mut Vec<String>) {
                 fast && ctx.gpu.conv_subgroup,
                 "{name}: kernel variant"
             );
-            let name = &if matches!(kernel, Kernel::ConvVec4Subgroup { .. }) {
-                format!("{name}/sg")
+            let variant = if matches!(kernel, Kernel::ConvVec4Subgroup { .. }) {
+                "/sg"
             } else {
-                name.to_string()
+                ""
+            };
+            let precision = if ctx.half_weights { "/f16w" } else { "" };
+            let name = &format!("{name}{variant}{precision}");
+            let tol = if ctx.half_weights {
+                TOL_HALF_WEIGHTS
+            } else {
+                TOL
             };
             assert_eq!(
                 fast,
@@ -134,7 +147,13 @@ fn run_case(ctx: &Ctx, g: &Golden, case: &Value, failures: &mut Vec<String>) {
             );
             ops::conv(ctx, &mut plan, name, &cw, &x, &out, None).unwrap();
             plan.run(&ctx.gpu).unwrap();
-            check(name, &read_checked(ctx, &out, name), &want.data, failures);
+            check_tol(
+                name,
+                &read_checked(ctx, &out, name),
+                &want.data,
+                tol,
+                failures,
+            );
             if act == Act::None {
                 // Fused residual add: out = conv + res, here with res = a ramp.
                 let res: Vec<f32> = (0..want.data.len())
@@ -145,10 +164,11 @@ fn run_case(ctx: &Ctx, g: &Golden, case: &Value, failures: &mut Vec<String>) {
                 ops::conv(ctx, &mut plan, name, &cw, &x, &out, Some(&r)).unwrap();
                 plan.run(&ctx.gpu).unwrap();
                 let expect: Vec<f32> = want.data.iter().zip(&res).map(|(a, b)| a + b).collect();
-                check(
+                check_tol(
                     &format!("{name}+res"),
                     &read_checked(ctx, &out, name),
                     &expect,
+                    tol,
                     failures,
                 );
             }
@@ -279,11 +299,20 @@ fn kernels_match_pytorch_reference() {
     for case in &cases {
         run_case(&ctx, &g, case, &mut failures);
     }
-    // On adapters where the convs take the subgroup variant, check the portable kernel too.
-    if ctx.gpu.conv_subgroup {
-        ctx.gpu.conv_subgroup = false;
-        for case in cases.iter().filter(|c| c["op"] == "conv") {
-            run_case(&ctx, &g, case, &mut failures);
+    // Every conv kernel variant the adapter can run, with f32 and f16-stored weights: the
+    // subgroup variant where it is the default, and the portable kernels.
+    let variants = if ctx.gpu.conv_subgroup {
+        vec![(true, false), (false, false), (true, true), (false, true)]
+    } else {
+        vec![(false, true)]
+    };
+    for (subgroup, half) in variants {
+        ctx.gpu.conv_subgroup = subgroup;
+        ctx.half_weights = half;
+        if (subgroup, half) != (true, false) {
+            for case in cases.iter().filter(|c| c["op"] == "conv") {
+                run_case(&ctx, &g, case, &mut failures);
+            }
         }
     }
     assert!(

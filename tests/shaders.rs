@@ -25,16 +25,17 @@ fn every_shader_validates() {
         let (name, src) = kernel.source();
         let module = naga::front::wgsl::parse_str(src)
             .unwrap_or_else(|e| panic!("{name}: {}", e.emit_to_string(src)));
-        // Only the subgroup conv variant may need more than core WGSL.
+        // Core WGSL (unpack2x16float included); subgroups only in the subgroup conv variant.
+        let core = naga::valid::Capabilities::SHADER_FLOAT16_IN_FLOAT32;
         let caps = match kernel {
-            Kernel::ConvVec4Subgroup { .. } => naga::valid::Capabilities::SUBGROUP,
-            _ => naga::valid::Capabilities::empty(),
+            Kernel::ConvVec4Subgroup { .. } => core | naga::valid::Capabilities::SUBGROUP,
+            _ => core,
         };
         naga::valid::Validator::new(naga::valid::ValidationFlags::all(), caps)
             .subgroup_stages(naga::valid::ShaderStages::COMPUTE)
             .subgroup_operations(naga::valid::SubgroupOperationSet::all())
             .validate(&module)
-        .unwrap_or_else(|e| panic!("{name}: {e:?}"));
+            .unwrap_or_else(|e| panic!("{name}: {e:?}"));
         assert!(
             module.entry_points.iter().any(|e| e.name == kernel.entry()),
             "{name} has entry point {}",

@@ -271,6 +271,19 @@ struct GpuArgs {
     /// variable POSEFM_ADAPTER, else the high-performance adapter. See `posefm adapters`.
     #[arg(long, value_name = "NAME")]
     adapter: Option<String>,
+    /// Store the convolution weights as f16 (arithmetic stays f32): half their memory. On
+    /// the synthetic test weights the flow moves by at most 1e-3 (in flow/20 units) and the
+    /// samples by 2e-4 of their range; no faster on lavapipe (see README).
+    #[arg(long)]
+    half_weights: bool,
+}
+
+impl GpuArgs {
+    fn ctx(&self) -> Result<Ctx> {
+        let mut ctx = Ctx::new(self.adapter.as_deref())?;
+        ctx.half_weights = self.half_weights;
+        Ok(ctx)
+    }
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -365,6 +378,7 @@ fn run(cli: Cli) -> Result<()> {
                 samples,
                 num_t: steps,
                 adapter: gpu.adapter,
+                half_weights: gpu.half_weights,
             },
             json,
             profile,
@@ -404,11 +418,7 @@ fn cmd_flow(
         posefm::io::check_writable_dir(dir, "output folder")?;
     }
     let weights = Weights::load(&weights)?;
-    let mut engine = Engine::new(
-        Ctx::new(gpu.adapter.as_deref())?,
-        &weights,
-        SamplerConfig::default(),
-    )?;
+    let mut engine = Engine::new(gpu.ctx()?, &weights, SamplerConfig::default())?;
     let flow = engine.flow(&a, &b)?;
     posefm::io::write_atomic(&out, &flow.to_flo())?;
     if let Some(png) = png {
@@ -536,6 +546,7 @@ fn cmd_run(args: RunArgs) -> Result<()> {
         ground_truth,
         frames: args.frames.as_deref().map(parse_frames).transpose()?,
         adapter: args.gpu.adapter,
+        half_weights: args.gpu.half_weights,
         save_flow: args.save_flow,
         skip_bad_frames: args.skip_bad_frames,
         stop: Some(interrupt_flag()?),

@@ -14,6 +14,9 @@ pub use timer::Timer;
 pub struct Ctx {
     pub gpu: Gpu,
     pub pipelines: Pipelines,
+    /// Store convolution weights as packed f16 (arithmetic stays f32). Read when layers are
+    /// built: set it before [`crate::Engine::new`].
+    pub half_weights: bool,
 }
 
 impl Ctx {
@@ -22,6 +25,7 @@ impl Ctx {
         Ok(Ctx {
             gpu: Gpu::new(adapter)?,
             pipelines: Pipelines::default(),
+            half_weights: false,
         })
     }
 }

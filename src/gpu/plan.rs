@@ -11,16 +11,21 @@ use crate::error::{Error, Result};
 /// The kernels: an entry point of a .wgsl file under shaders/, with its pipeline constants.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Kernel {
-    Conv,
+    /// `half`: the weights are packed f16 pairs (every conv kernel).
+    Conv {
+        half: bool,
+    },
     /// The stride-1 3x3 fast path, specialised for a dilation.
     ConvVec4 {
         dil: u32,
+        half: bool,
     },
     /// The same on adapters with subgroups of at least 8 lanes (chosen on CPU adapters).
     ConvVec4Subgroup {
         dil: u32,
         /// Row offset of a tile's second output row (see the shader).
         pair: u32,
+        half: bool,
     },
     Deconv,
     Corr,
@@ -34,9 +39,16 @@ pub enum Kernel {
 
 impl Kernel {
     pub const ALL: [Kernel; 11] = [
-        Kernel::Conv,
-        Kernel::ConvVec4 { dil: 1 },
-        Kernel::ConvVec4Subgroup { dil: 1, pair: 1 },
+        Kernel::Conv { half: false },
+        Kernel::ConvVec4 {
+            dil: 1,
+            half: false,
+        },
+        Kernel::ConvVec4Subgroup {
+            dil: 1,
+            pair: 1,
+            half: false,
+        },
         Kernel::Deconv,
         Kernel::Corr,
         Kernel::Warp,
@@ -50,7 +62,7 @@ impl Kernel {
     /// (file name, WGSL source) of this kernel family.
     pub fn source(self) -> (&'static str, &'static str) {
         match self {
-            Kernel::Conv => ("conv.wgsl", include_str!("../../shaders/conv.wgsl")),
+            Kernel::Conv { .. } => ("conv.wgsl", include_str!("../../shaders/conv.wgsl")),
             Kernel::ConvVec4 { .. } => (
                 "conv_vec4.wgsl",
                 include_str!("../../shaders/conv_vec4.wgsl"),
@@ -86,10 +98,15 @@ impl Kernel {
     /// Values of the file's `override` constants for this kernel.
     pub fn constants(self) -> Vec<(&'static str, f64)> {
         match self {
-            Kernel::ConvVec4 { dil } => vec![("DIL", dil as f64)],
-            Kernel::ConvVec4Subgroup { dil, pair } => {
-                vec![("DIL", dil as f64), ("PAIR", pair as f64)]
+            Kernel::Conv { half } => vec![("HALF", half as u8 as f64)],
+            Kernel::ConvVec4 { dil, half } => {
+                vec![("DIL", dil as f64), ("HALF", half as u8 as f64)]
             }
+            Kernel::ConvVec4Subgroup { dil, pair, half } => vec![
+                ("DIL", dil as f64),
+                ("PAIR", pair as f64),
+                ("HALF", half as u8 as f64),
+            ],
             _ => vec![],
         }
     }

@@ -115,7 +115,7 @@ impl GpuTensor {
 }
 
 /// A read-only storage buffer holding `data` (weights, biases).
-pub fn constant_buffer(gpu: &Gpu, label: &str, data: &[f32]) -> Arc<wgpu::Buffer> {
+pub fn constant_buffer<T: bytemuck::Pod>(gpu: &Gpu, label: &str, data: &[T]) -> Arc<wgpu::Buffer> {
     let contents: &[u8] = if data.is_empty() {
         &[0; 4]
     } else {

@@ -15,9 +15,11 @@ pub enum Act {
     Relu = 2,
 }
 
-/// A convolution layer on the GPU: weights re-laid out to [ic][ky][kx][oc padded to 8].
+/// A convolution layer on the GPU: weights re-laid out to [ic][ky][kx][oc padded to 8], as f32
+/// or (with [`Ctx::half_weights`]) as f16 pairs of neighbouring output channels in a u32.
 pub struct ConvWeights {
     w: Arc<wgpu::Buffer>,
+    pub half: bool,
     b: Arc<wgpu::Buffer>,
     pub in_c: u32,
     pub out_c: u32,
@@ -82,10 +84,23 @@ impl ConvWeights {
                 }
             }
         }
+        let w = if ctx.half_weights {
+            let packed: Vec<u32> = w
+                .chunks_exact(2)
+                .map(|p| {
+                    let h = |v: f32| half::f16::from_f32(v).to_bits() as u32;
+                    h(p[0]) | h(p[1]) << 16
+                })
+                .collect();
+            constant_buffer(&ctx.gpu, name, &packed)
+        } else {
+            constant_buffer(&ctx.gpu, name, &w)
+        };
         let mut b = bias.data.clone();
         b.resize(ocp, 0.0);
         Ok(ConvWeights {
-            w: constant_buffer(&ctx.gpu, name, &w),
+            w,
+            half: ctx.half_weights,
             b: constant_buffer(&ctx.gpu, name, &b),
             in_c: in_c as u32,
             out_c: out_c as u32,
@@ -146,10 +161,18 @@ pub fn kernel_for(
     match vec4_path(cw, input, out, residual) {
         true if ctx.gpu.conv_subgroup => Kernel::ConvVec4Subgroup {
             dil: cw.dil,
-            pair: if input.h % (2 * cw.dil) == 0 { cw.dil } else { 1 },
+            pair: if input.h.is_multiple_of(2 * cw.dil) {
+                cw.dil
+            } else {
+                1
+            },
+            half: cw.half,
         },
-        true => Kernel::ConvVec4 { dil: cw.dil },
-        false => Kernel::Conv,
+        true => Kernel::ConvVec4 {
+            dil: cw.dil,
+            half: cw.half,
+        },
+        false => Kernel::Conv { half: cw.half },
     }
 }
 
@@ -162,12 +185,12 @@ fn vec4_path(
     cw.k == 3
         && cw.stride == 1
         && cw.pad == cw.dil
-        && (cw.dil < 4 || cw.dil % 4 == 0)
-        && input.w % 4 == 0
-        && input.h % 2 == 0
-        && input.off % 4 == 0
-        && out.off % 4 == 0
-        && residual.is_none_or(|r| r.off % 4 == 0)
+        && (cw.dil < 4 || cw.dil.is_multiple_of(4))
+        && input.w.is_multiple_of(4)
+        && input.h.is_multiple_of(2)
+        && input.off.is_multiple_of(4)
+        && out.off.is_multiple_of(4)
+        && residual.is_none_or(|r| r.off.is_multiple_of(4))
 }
 
 /// out = act(conv(input) + bias [+ residual]).
@@ -191,7 +214,7 @@ pub fn conv(
     let res_buf = residual.map_or(&out.buf, |r| &r.buf);
     let res_off = residual.map_or(u32::MAX, |r| r.off);
     let kernel = kernel_for(ctx, cw, input, out, residual);
-    if kernel != Kernel::Conv {
+    if kernel != (Kernel::Conv { half: cw.half }) {
         let params = Vec4Params {
             in_c: cw.in_c,
             h: input.h,
@@ -238,7 +261,7 @@ pub fn conv(
     plan.push(
         &ctx.gpu,
         &ctx.pipelines,
-        Kernel::Conv,
+        kernel,
         label,
         bytemuck::bytes_of(&params),
         &[&input.buf, &cw.w, &cw.b, res_buf, &out.buf],
