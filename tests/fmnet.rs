@@ -97,30 +97,44 @@ fn encoder_and_ode_from_flow_match_reference() {
 #[test]
 fn vector_field_evaluations_match_reference() {
     let g = golden("tests/golden/fmnet.safetensors");
-    let ctx = ctx();
+    let mut ctx = ctx();
     let weights = synth::synth_weights(Variant::PoseFm, 7);
-    let vf = VectorField::new(&ctx, &weights).unwrap();
-    let features = GpuTensor::new(&ctx.gpu, "features", 1536, 1, 1).unwrap();
-    features.write(&ctx.gpu, &g["features"].1).unwrap();
-    let taus = &g["tau"].1;
-    let s = SamplerBuffers::new(&ctx, taus.len() as u32).unwrap();
-    ctx.gpu
-        .queue
-        .write_buffer(&s.state, 0, bytemuck::cast_slice(&g["x"].1));
-    let mut plan = Plan::default();
-    vf.record_eval(&ctx, &mut plan, &features, &s, taus)
+    // The linear layers' subgroup variant where the adapter takes it, and the portable kernel.
+    let variants = if ctx.gpu.subgroup_kernels {
+        vec![true, false]
+    } else {
+        vec![false]
+    };
+    for subgroup in variants {
+        ctx.gpu.subgroup_kernels = subgroup;
+        let vf = VectorField::new(&ctx, &weights).unwrap();
+        let features = GpuTensor::new(&ctx.gpu, "features", 1536, 1, 1).unwrap();
+        features.write(&ctx.gpu, &g["features"].1).unwrap();
+        let taus = &g["tau"].1;
+        let s = SamplerBuffers::new(&ctx, taus.len() as u32).unwrap();
+        ctx.gpu
+            .queue
+            .write_buffer(&s.state, 0, bytemuck::cast_slice(&g["x"].1));
+        let mut plan = Plan::default();
+        vf.record_eval(&ctx, &mut plan, &features, &s, taus)
+            .unwrap();
+        plan.run(&ctx.gpu).unwrap();
+        let state = GpuTensor {
+            buf: s.state.clone(),
+            off: 0,
+            c: 2 * 6 * s.m,
+            h: 1,
+            w: 1,
+        }
+        .read(&ctx.gpu)
         .unwrap();
-    plan.run(&ctx.gpu).unwrap();
-    let state = GpuTensor {
-        buf: s.state.clone(),
-        off: 0,
-        c: 2 * 6 * s.m,
-        h: 1,
-        w: 1,
+        let name = if subgroup {
+            "u(x, tau) /sg"
+        } else {
+            "u(x, tau)"
+        };
+        assert!(report(name, &state[6 * s.m as usize..], &g["u"].1) <= 1e-4);
     }
-    .read(&ctx.gpu)
-    .unwrap();
-    assert!(report("u(x, tau)", &state[6 * s.m as usize..], &g["u"].1) <= 1e-4);
 }
 
 #[test]

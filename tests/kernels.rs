@@ -124,7 +124,7 @@ fn run_case(ctx: &Ctx, g: &Golden, case: &Value, failures: &mut Vec<String>) {
             );
             assert_eq!(
                 matches!(kernel, Kernel::ConvVec4Subgroup { .. }),
-                fast && ctx.gpu.conv_subgroup,
+                fast && ctx.gpu.subgroup_kernels,
                 "{name}: kernel variant"
             );
             let variant = if matches!(kernel, Kernel::ConvVec4Subgroup { .. }) {
@@ -301,13 +301,13 @@ fn kernels_match_pytorch_reference() {
     }
     // Every conv kernel variant the adapter can run, with f32 and f16-stored weights: the
     // subgroup variant where it is the default, and the portable kernels.
-    let variants = if ctx.gpu.conv_subgroup {
+    let variants = if ctx.gpu.subgroup_kernels {
         vec![(true, false), (false, false), (true, true), (false, true)]
     } else {
         vec![(false, true)]
     };
     for (subgroup, half) in variants {
-        ctx.gpu.conv_subgroup = subgroup;
+        ctx.gpu.subgroup_kernels = subgroup;
         ctx.half_weights = half;
         if (subgroup, half) != (true, false) {
             for case in cases.iter().filter(|c| c["op"] == "conv") {

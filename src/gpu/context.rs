@@ -18,10 +18,11 @@ pub struct Gpu {
     pub info: wgpu::AdapterInfo,
     pub limits: wgpu::Limits,
     pub features: wgpu::Features,
-    /// Whether the 3x3 fast-path convolutions fetch each weight once per subgroup and broadcast
-    /// it (shaders/conv_vec4_sg.wgsl). Set on CPU adapters with subgroups of at least 8 lanes,
-    /// where it pays; clear it (or set `POSEFM_CONV_SUBGROUP=0`) to run the portable kernel.
-    pub conv_subgroup: bool,
+    /// Whether the 3x3 fast-path convolutions and the linear layers run their subgroup variants
+    /// (shaders/conv_vec4_sg.wgsl, linear_sg.wgsl), which fetch each value once per subgroup and
+    /// broadcast it. Set on CPU adapters with subgroups of at least 8 lanes, where it pays; clear
+    /// it (or set `POSEFM_SUBGROUP_KERNELS=0`) before building layers to run the portable kernels.
+    pub subgroup_kernels: bool,
     errors: Arc<Mutex<Vec<String>>>,
     allocated: AtomicU64,
 }
@@ -95,17 +96,17 @@ impl Gpu {
                 v.push(format!("device lost ({reason:?}): {msg}"));
             }
         });
-        let conv_subgroup = features.contains(wgpu::Features::SUBGROUP)
+        let subgroup_kernels = features.contains(wgpu::Features::SUBGROUP)
             && info.subgroup_min_size >= 8
             && info.device_type == wgpu::DeviceType::Cpu
-            && std::env::var("POSEFM_CONV_SUBGROUP").map_or(true, |v| v != "0");
+            && std::env::var("POSEFM_SUBGROUP_KERNELS").map_or(true, |v| v != "0");
         Ok(Gpu {
             device,
             queue,
             info,
             limits,
             features,
-            conv_subgroup,
+            subgroup_kernels,
             errors,
             allocated: AtomicU64::new(0),
         })

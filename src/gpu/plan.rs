@@ -33,12 +33,14 @@ pub enum Kernel {
     Preprocess,
     Copy,
     Linear,
+    /// `linear` on adapters with subgroups of at least 8 lanes (chosen on CPU adapters).
+    LinearSubgroup,
     Embed,
     HeadStep,
 }
 
 impl Kernel {
-    pub const ALL: [Kernel; 11] = [
+    pub const ALL: [Kernel; 12] = [
         Kernel::Conv { half: false },
         Kernel::ConvVec4 {
             dil: 1,
@@ -55,6 +57,7 @@ impl Kernel {
         Kernel::Preprocess,
         Kernel::Copy,
         Kernel::Linear,
+        Kernel::LinearSubgroup,
         Kernel::Embed,
         Kernel::HeadStep,
     ];
@@ -79,6 +82,10 @@ impl Kernel {
                 include_str!("../../shaders/preprocess.wgsl"),
             ),
             Kernel::Copy => ("copy.wgsl", include_str!("../../shaders/copy.wgsl")),
+            Kernel::LinearSubgroup => (
+                "linear_sg.wgsl",
+                include_str!("../../shaders/linear_sg.wgsl"),
+            ),
             Kernel::Linear | Kernel::Embed | Kernel::HeadStep => {
                 ("mlp.wgsl", include_str!("../../shaders/mlp.wgsl"))
             }

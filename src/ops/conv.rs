@@ -149,7 +149,7 @@ struct Vec4Params {
 }
 
 /// The kernel a convolution runs on: conv_vec4.wgsl (or its subgroup variant, see
-/// [`crate::gpu::Gpu::conv_subgroup`]) for stride-1 3x3 "same" convs on widths and views aligned
+/// [`crate::gpu::Gpu::subgroup_kernels`]) for stride-1 3x3 "same" convs on widths and views aligned
 /// to 4 and even heights, conv.wgsl otherwise.
 pub fn kernel_for(
     ctx: &Ctx,
@@ -159,7 +159,7 @@ pub fn kernel_for(
     residual: Option<&GpuTensor>,
 ) -> Kernel {
     match vec4_path(cw, input, out, residual) {
-        true if ctx.gpu.conv_subgroup => Kernel::ConvVec4Subgroup {
+        true if ctx.gpu.subgroup_kernels => Kernel::ConvVec4Subgroup {
             dil: cw.dil,
             pair: if input.h.is_multiple_of(2 * cw.dil) {
                 cw.dil

@@ -8,8 +8,11 @@ use crate::gpu::{constant_buffer, Ctx, Kernel, Plan};
 use crate::weights::Tensor;
 
 /// A Linear layer with optional ReLU; widths must be multiples of 4 (true of every layer here).
+/// The weights stay (out, in) row-major for mlp.wgsl, or with [`crate::gpu::Gpu::subgroup_kernels`]
+/// are laid out [in / 4][out][4] for linear_sg.wgsl.
 pub struct LinearWeights {
     w: Arc<wgpu::Buffer>,
+    subgroup: bool,
     b: Arc<wgpu::Buffer>,
     pub in_n: u32,
     pub out_n: u32,
@@ -32,8 +35,21 @@ impl LinearWeights {
                 "{name}: linear layer {out_n}x{in_n} (input width must be a multiple of 4)"
             )));
         }
+        let subgroup = ctx.gpu.subgroup_kernels;
+        let w = if subgroup {
+            let mut t = vec![0f32; weight.len()];
+            for o in 0..out_n {
+                for i in 0..in_n {
+                    t[((i / 4) * out_n + o) * 4 + i % 4] = weight[o * in_n + i];
+                }
+            }
+            constant_buffer(&ctx.gpu, name, &t)
+        } else {
+            constant_buffer(&ctx.gpu, name, weight)
+        };
         Ok(LinearWeights {
-            w: constant_buffer(&ctx.gpu, name, weight),
+            w,
+            subgroup,
             b: constant_buffer(&ctx.gpu, name, bias),
             in_n: in_n as u32,
             out_n: out_n as u32,
@@ -105,14 +121,19 @@ pub fn linear(
         y_off: y.off,
         y_stride: y.stride,
     };
+    let (kernel, samples_per_invocation) = if l.subgroup {
+        (Kernel::LinearSubgroup, 8)
+    } else {
+        (Kernel::Linear, 4)
+    };
     plan.push(
         &ctx.gpu,
         &ctx.pipelines,
-        Kernel::Linear,
+        kernel,
         label,
         bytemuck::bytes_of(&params),
         &[&x.buf, &l.w, &l.b, &y.buf],
-        [l.out_n.div_ceil(64), m.div_ceil(4), 1],
+        [l.out_n.div_ceil(64), m.div_ceil(samples_per_invocation), 1],
     )
 }
 
