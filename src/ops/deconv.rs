@@ -77,6 +77,6 @@ pub fn deconv(
         label,
         bytemuck::bytes_of(&params),
         &[&input.buf, &dw.w, &dw.b, &out.buf],
-        groups_1d(out.len()),
+        groups_1d(dw.out_c.div_ceil(2) * input.h * input.w),
     )
 }
