@@ -2,7 +2,7 @@
 // add and activation): the general path (strided convs, odd widths). conv_vec4.wgsl is the fast
 // path for the stride-1 3x3 convs. Each invocation computes 8 output channels x 8 adjacent
 // output pixels of one row; the output-channel group comes from the workgroup id, so the weight
-// loads are uniform (one scalar load each on CPU adapters). Weights are re-laid out at load to
+// loads are the same for the whole workgroup. Weights are re-laid out at load to
 // [ic][ky][kx][oc], oc padded to a multiple of 8, so the 8 channels are two vec4 loads (one when
 // HALF: f16 pairs of channels in each u32).
 //

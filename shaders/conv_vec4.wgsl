@@ -3,11 +3,12 @@
 // but level 6). Each invocation computes 2 rows x 4 adjacent pixels (one vec4) x 8 output
 // channels, so every weight broadcast feeds 8 pixels.
 //
-// Why this shape: on CPU adapters (lavapipe) a load whose address differs between invocations
-// costs a loop over the SIMD lanes, while a uniform load is one scalar load. Loading the input
-// row as whole vec4s makes one such loop fetch 4 pixels, and the three taps of a row are
-// recombined from at most three vec4s for free; the weights (uniform per workgroup) are
-// broadcast. Dilation is a pipeline constant so the tap recombination folds away.
+// Why this shape: on CPU adapters (lavapipe) a storage-buffer load costs a loop over the SIMD
+// lanes (inside a loop even at an address uniform over the workgroup). Loading the input row as
+// whole vec4s makes one such loop fetch 4 pixels, and the three taps of a row are recombined
+// from at most three vec4s for free; each weight vec4 feeds 8 pixels. Dilation is a pipeline
+// constant so the tap recombination folds away. conv_vec4_sg.wgsl is the variant CPU adapters
+// take.
 
 override DIL: u32 = 1u;
 override HALF: bool = false;  // weights as f16 pairs of output channels in each u32
@@ -103,14 +104,14 @@ fn row_taps(base: u32, iy: i32, x4: i32) -> array<vec4<f32>, 3> {
 @compute @workgroup_size(64)
 fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     // No early return: invocations past the end compute a clamped tile and skip only the store,
-    // so control flow stays uniform and uniform loads stay cheap on CPU adapters.
+    // so control flow stays uniform.
     let tiles = (p.h / 2u) * p.w4;
     let tile = lid + 64u * (wid.y + wid.z * nwg.y);
     let valid = tile < tiles;
     let t_c = min(tile, tiles - 1u);
     let y = 2u * (t_c / p.w4);
     let x4 = i32(t_c % p.w4);
-    let og = wid.x;  // workgroup-uniform: weight loads are uniform
+    let og = wid.x;  // the same for the workgroup, so are its weight loads
     var a0 = vec4<f32>(0.0); var a1 = vec4<f32>(0.0); var a2 = vec4<f32>(0.0); var a3 = vec4<f32>(0.0);
     var a4 = vec4<f32>(0.0); var a5 = vec4<f32>(0.0); var a6 = vec4<f32>(0.0); var a7 = vec4<f32>(0.0);
     var b0 = vec4<f32>(0.0); var b1 = vec4<f32>(0.0); var b2 = vec4<f32>(0.0); var b3 = vec4<f32>(0.0);

@@ -1,6 +1,6 @@
 // conv_vec4.wgsl for adapters with subgroups of at least 8 lanes, chosen on CPU adapters
-// (lavapipe): the same tile (2 rows x 4 pixels x 8 output channels per invocation), with two
-// changes to the loads, which dominate there.
+// (lavapipe): the same tile (2 rows x 4 pixels x 8 output channels per invocation), with three
+// changes to the loads, which dominate there (the third is PAIR below).
 //
 // Why: inside a loop, lavapipe fetches every storage-buffer component lane by lane (about ten
 // instructions per lane), even when the address is the same for all lanes. So each lane fetches
@@ -132,7 +132,7 @@ fn accumulate(acc: ptr<function, array<vec4<f32>, 8>>, t: array<vec4<f32>, 3>, w
 @compute @workgroup_size(64)
 fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
     // No early return: invocations past the end compute a clamped tile and skip only the store,
-    // so control flow stays uniform and uniform loads stay cheap on CPU adapters.
+    // so every lane takes part in the broadcasts.
     let tiles = (p.h / 2u) * p.w4;
     let tile = lid + 64u * (wid.y + wid.z * nwg.y);
     let valid = tile < tiles;

@@ -1,9 +1,9 @@
 // mlp.wgsl's `linear` for adapters with subgroups of at least 8 lanes, chosen on CPU adapters:
 //   y[s, o] = act(b[o] + sum_i w[o, i] x[s, i])
-// Each invocation computes one output neuron for 8 samples. The 8 lanes of a subgroup are 8
+// Each invocation computes one output neuron for 8 samples. The lanes of a subgroup are
 // neighbouring neurons: each fetches its own weights (laid out [in / 4][out][4] so the lanes'
-// vec4s are adjacent) and the input row of one of the 8 samples, which subgroupBroadcast hands
-// to the others. On lavapipe a fetch inside a loop costs about ten instructions per lane and
+// vec4s are adjacent), and lanes 0..7 fetch the input rows of the 8 samples (wider subgroups
+// repeat them), which subgroupBroadcast hands to the others. On lavapipe a fetch inside a loop costs about ten instructions per lane and
 // component, so this is 2 vec4 fetches per 4 inputs and 8 samples instead of 10 in mlp.wgsl.
 
 struct LinearParams {

@@ -5,7 +5,7 @@ mod common;
 
 use common::{ctx, errors, golden, repo};
 use posefm::engine::intrinsics_layer;
-use posefm::gpu::{GpuTensor, Plan};
+use posefm::gpu::{subgroups_of_8, GpuTensor, Plan};
 use posefm::io::image::Image;
 use posefm::model::fmnet::{SamplerBuffers, VectorField};
 use posefm::model::sampler::POSE_STD;
@@ -99,8 +99,8 @@ fn vector_field_evaluations_match_reference() {
     let g = golden("tests/golden/fmnet.safetensors");
     let mut ctx = ctx();
     let weights = synth::synth_weights(Variant::PoseFm, 7);
-    // The linear layers' subgroup variant where the adapter takes it, and the portable kernel.
-    let variants = if ctx.gpu.subgroup_kernels {
+    // The linear layers' subgroup variant wherever subgroups allow it, and the portable kernel.
+    let variants = if subgroups_of_8(ctx.gpu.features, &ctx.gpu.info) {
         vec![true, false]
     } else {
         vec![false]
@@ -235,8 +235,9 @@ fn half_weights_stay_near_reference() {
         &normalised(&pair),
         &g["samples"].1,
     );
+    // Above f32 rounding (so the weights really are f16), within 2x of the documented figures.
     assert!(
-        flow_err <= 5e-3 && err <= 2e-2,
+        flow_err > 1e-5 && flow_err <= 2e-3 && err <= 1e-2,
         "flow {flow_err:.3e}, samples {err:.3e}"
     );
 }

@@ -1,11 +1,11 @@
 //! Every kernel against the PyTorch reference (float64) at small awkward shapes:
 //! tests/golden/kernels.{json,safetensors} from weights-format/gen_goldens.py.
-//! Tolerance: max abs error <= 1e-5 x max|reference| per case.
+//! Tolerance: max abs error <= 1e-5 x max|reference| per case (1e-3 with f16-stored weights).
 
 mod common;
 
 use common::{ctx, errors, golden};
-use posefm::gpu::{Ctx, GpuTensor, Kernel, Plan};
+use posefm::gpu::{subgroups_of_8, Ctx, GpuTensor, Kernel, Plan};
 use posefm::ops::{self, Act, ConvWeights, Crop, DeconvWeights, ImageUpload};
 use posefm::weights::Tensor;
 use serde_json::Value;
@@ -118,6 +118,18 @@ fn run_case(ctx: &Ctx, g: &Golden, case: &Value, failures: &mut Vec<String>) {
             );
             let out = embedded(ctx, oc, oh, ow, None);
             let kernel = ops::conv::kernel_for(ctx, &cw, &x, &out, None);
+            let (Kernel::Conv { half }
+            | Kernel::ConvVec4 { half, .. }
+            | Kernel::ConvVec4Subgroup { half, .. }) = kernel
+            else {
+                panic!("{name}: {kernel:?} is not a conv kernel");
+            };
+            assert_eq!(half, ctx.half_weights, "{name}: weight precision");
+            if let Kernel::ConvVec4Subgroup { dil, pair, .. } = kernel {
+                // Rows share input rows exactly when the height is a multiple of 2 x dilation.
+                let shared = ["conv_i", "conv_k", "conv_n", "conv_p"].contains(&name);
+                assert_eq!(pair, if shared { dil } else { 1 }, "{name}: row pairing");
+            }
             let fast = matches!(
                 kernel,
                 Kernel::ConvVec4 { .. } | Kernel::ConvVec4Subgroup { .. }
@@ -300,8 +312,10 @@ fn kernels_match_pytorch_reference() {
         run_case(&ctx, &g, case, &mut failures);
     }
     // Every conv kernel variant the adapter can run, with f32 and f16-stored weights: the
-    // subgroup variant where it is the default, and the portable kernels.
-    let variants = if ctx.gpu.subgroup_kernels {
+    // subgroup variant wherever subgroups allow it (the default only on CPU adapters), and the
+    // portable kernels.
+    let default = ctx.gpu.subgroup_kernels;
+    let variants = if subgroups_of_8(ctx.gpu.features, &ctx.gpu.info) {
         vec![(true, false), (false, false), (true, true), (false, true)]
     } else {
         vec![(false, true)]
@@ -309,7 +323,7 @@ fn kernels_match_pytorch_reference() {
     for (subgroup, half) in variants {
         ctx.gpu.subgroup_kernels = subgroup;
         ctx.half_weights = half;
-        if (subgroup, half) != (true, false) {
+        if (subgroup, half) != (default, false) {
             for case in cases.iter().filter(|c| c["op"] == "conv") {
                 run_case(&ctx, &g, case, &mut failures);
             }

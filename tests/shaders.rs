@@ -25,7 +25,7 @@ fn every_shader_validates() {
         let (name, src) = kernel.source();
         let module = naga::front::wgsl::parse_str(src)
             .unwrap_or_else(|e| panic!("{name}: {}", e.emit_to_string(src)));
-        // Core WGSL (unpack2x16float included); subgroups only in the subgroup conv variant.
+        // Core WGSL (unpack2x16float included); subgroups only in the subgroup variants.
         let core = naga::valid::Capabilities::SHADER_FLOAT16_IN_FLOAT32;
         let caps = match kernel {
             Kernel::ConvVec4Subgroup { .. } | Kernel::LinearSubgroup => {

@@ -21,7 +21,8 @@ pub struct Gpu {
     /// Whether the 3x3 fast-path convolutions and the linear layers run their subgroup variants
     /// (shaders/conv_vec4_sg.wgsl, linear_sg.wgsl), which fetch each value once per subgroup and
     /// broadcast it. Set on CPU adapters with subgroups of at least 8 lanes, where it pays; clear
-    /// it (or set `POSEFM_SUBGROUP_KERNELS=0`) before building layers to run the portable kernels.
+    /// it (or set `POSEFM_SUBGROUP_KERNELS=0`) before building layers and plans (`Engine::new`)
+    /// to run the portable kernels.
     pub subgroup_kernels: bool,
     errors: Arc<Mutex<Vec<String>>>,
     allocated: AtomicU64,
@@ -96,8 +97,10 @@ impl Gpu {
                 v.push(format!("device lost ({reason:?}): {msg}"));
             }
         });
-        let subgroup_kernels = features.contains(wgpu::Features::SUBGROUP)
-            && info.subgroup_min_size >= 8
+        // Only CPU adapters: there the variants pay, and lavapipe always fills its subgroups
+        // (Vulkan does not promise full subgroups unless asked, and the kernels broadcast from
+        // lanes 0..7).
+        let subgroup_kernels = subgroups_of_8(features, &info)
             && info.device_type == wgpu::DeviceType::Cpu
             && std::env::var("POSEFM_SUBGROUP_KERNELS").map_or(true, |v| v != "0");
         Ok(Gpu {
@@ -175,4 +178,10 @@ pub fn list_adapters() -> Vec<String> {
         .iter()
         .map(describe)
         .collect()
+}
+
+/// Whether the adapter can run the subgroup kernel variants: subgroup operations with at least 8
+/// lanes.
+pub fn subgroups_of_8(features: wgpu::Features, info: &wgpu::AdapterInfo) -> bool {
+    features.contains(wgpu::Features::SUBGROUP) && info.subgroup_min_size >= 8
 }

@@ -5,7 +5,7 @@ mod plan;
 mod tensor;
 mod timer;
 
-pub use context::{list_adapters, Gpu, ADAPTER_ENV};
+pub use context::{list_adapters, subgroups_of_8, Gpu, ADAPTER_ENV};
 pub use plan::{groups_1d, Kernel, Pipelines, Plan};
 pub use tensor::{constant_buffer, GpuTensor};
 pub use timer::Timer;
