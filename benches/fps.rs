@@ -1,4 +1,5 @@
-//! `cargo bench --bench fps [-- --frames N --samples M --steps N --weights W --adapter NAME --json]`:
+//! `cargo bench --bench fps [-- --frames N --samples M --steps N --weights W --adapter NAME
+//! --half-weights --json]`:
 //! the same benchmark as `posefm bench`.
 
 use posefm::bench::{run, BenchOptions};
@@ -19,6 +20,7 @@ fn main() {
             "--steps" => opts.num_t = parse(&value("--steps")),
             "--weights" => opts.weights = Some(value("--weights").into()),
             "--adapter" => opts.adapter = Some(value("--adapter")),
+            "--half-weights" => opts.half_weights = true,
             "--json" => json = true,
             "--bench" => {} // passed by cargo
             other => fail(&format!("unknown argument {other}")),
