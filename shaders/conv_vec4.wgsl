@@ -8,25 +8,9 @@
 // whole vec4s makes one such loop fetch 4 pixels, and the three taps of a row are recombined
 // from at most three vec4s for free; each weight vec4 feeds 8 pixels. Dilation is a pipeline
 // constant so the tap recombination folds away. conv_vec4_sg.wgsl is the variant CPU adapters
-// take.
+// take. conv_vec4_common.wgsl is prepended.
 
-override DIL: u32 = 1u;
-override HALF: bool = false;  // weights as f16 pairs of output channels in each u32
-
-struct Params {
-    in_c: u32, h: u32, w4: u32, in_off4: u32,   // input view: channels, rows, width / 4, offset / 4
-    out_c: u32, out_off: u32, act: u32, oc_vec4: u32,
-    res_off: u32, pad0: u32, pad1: u32, pad2: u32,
-}
-
-@group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(1) var<storage, read_write> src: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> wts: array<vec4<u32>>;  // f32 bits, or f16 pairs
-@group(0) @binding(3) var<storage, read> bias: array<vec4<f32>>;
-@group(0) @binding(4) var<storage, read_write> res: array<f32>;
-@group(0) @binding(5) var<storage, read_write> dst: array<f32>;
-
-const NO_RESIDUAL: u32 = 0xffffffffu;
 
 // The weights of output channels 8 og .. 8 og + 7 at weight row `row` = (ic * 3 + ky) * 3 + kx.
 fn weights8(row: u32, og: u32) -> array<vec4<f32>, 2> {
@@ -37,13 +21,6 @@ fn weights8(row: u32, og: u32) -> array<vec4<f32>, 2> {
     }
     let i = row * p.oc_vec4 + og * 2u;
     return array<vec4<f32>, 2>(bitcast<vec4<f32>>(wts[i]), bitcast<vec4<f32>>(wts[i + 1u]));
-}
-
-// vec4 number x4 of a row (in units of 4 pixels), zero outside the row.
-fn load4(row: u32, x4: i32) -> vec4<f32> {
-    let inside = x4 >= 0 && x4 < i32(p.w4);
-    let v = src[row + u32(clamp(x4, 0, i32(p.w4) - 1))];
-    return select(vec4<f32>(0.0), v, inside);
 }
 
 // The taps at x - DIL, x, x + DIL for the 4 pixels of vec4 x4.
@@ -62,43 +39,6 @@ fn taps(row: u32, x4: i32) -> array<vec4<f32>, 3> {
         return array<vec4<f32>, 3>(vec4<f32>(a.z, a.w, c.x, c.y), c, vec4<f32>(c.z, c.w, b.x, b.y));
     }
     return array<vec4<f32>, 3>(vec4<f32>(a.y, a.z, a.w, c.x), c, vec4<f32>(c.w, b.x, b.y, b.z));
-}
-
-fn activate(v: vec4<f32>) -> vec4<f32> {
-    if (p.act == 1u) {
-        return select(0.1 * v, v, v > vec4<f32>(0.0));
-    }
-    if (p.act == 2u) {
-        return max(v, vec4<f32>(0.0));
-    }
-    return v;
-}
-
-fn store(acc: vec4<f32>, oc: u32, pix: u32, b: f32, valid: bool) {
-    if (oc >= p.out_c || !valid) {
-        return;
-    }
-    let i = oc * p.h * p.w4 * 4u + pix;
-    var v = acc + b;
-    if (p.res_off != NO_RESIDUAL) {
-        let r = p.res_off + i;
-        v += vec4<f32>(res[r], res[r + 1u], res[r + 2u], res[r + 3u]);
-    }
-    v = activate(v);
-    let o = p.out_off + i;
-    dst[o] = v.x;
-    dst[o + 1u] = v.y;
-    dst[o + 2u] = v.z;
-    dst[o + 3u] = v.w;
-}
-
-// The three taps of input row iy (zero outside the image).
-fn row_taps(base: u32, iy: i32, x4: i32) -> array<vec4<f32>, 3> {
-    let t = taps(base + u32(clamp(iy, 0, i32(p.h) - 1)) * p.w4, x4);
-    if (iy < 0 || iy >= i32(p.h)) {
-        return array<vec4<f32>, 3>(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
-    }
-    return t;
 }
 
 @compute @workgroup_size(64)

@@ -3,25 +3,11 @@
 // Each invocation computes one output neuron for 8 samples. The lanes of a subgroup are
 // neighbouring neurons: each fetches its own weights (laid out [in / 4][out][4] so the lanes'
 // vec4s are adjacent), and lanes 0..7 fetch the input rows of the 8 samples (wider subgroups
-// repeat them), which subgroupBroadcast hands to the others. On lavapipe a fetch inside a loop costs about ten instructions per lane and
-// component, so this is 2 vec4 fetches per 4 inputs and 8 samples instead of 10 in mlp.wgsl.
+// repeat them), which subgroupBroadcast hands to the others. On lavapipe a fetch inside a loop
+// costs about ten instructions per lane and component, so this is 2 vec4 fetches per 4 inputs
+// and 8 samples instead of 10 in mlp.wgsl.
 
-struct LinearParams {
-    in4: u32,       // input width / 4
-    out_n: u32,
-    m: u32,         // samples
-    act: u32,       // 0 none, 2 ReLU
-    x_off4: u32,    // offsets and sample strides in vec4 (x) and floats (y)
-    x_stride4: u32,
-    y_off: u32,
-    y_stride: u32,
-}
-
-@group(0) @binding(0) var<uniform> lp: LinearParams;
-@group(0) @binding(1) var<storage, read> lin_x: array<vec4<f32>>;
-@group(0) @binding(2) var<storage, read> lin_w: array<vec4<f32>>;  // [in / 4][out][4]
-@group(0) @binding(3) var<storage, read> lin_b: array<f32>;
-@group(0) @binding(4) var<storage, read_write> lin_y: array<f32>;
+// linear_common.wgsl (parameters, bindings, store) is prepended.
 
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
@@ -49,11 +35,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocat
     for (var j = 0u; j < 8u; j++) {
         let s = s0 + j;
         if (s < lp.m) {
-            var v = acc[j] + lin_b[o];
-            if (lp.act == 2u) {
-                v = max(v, 0.0);
-            }
-            lin_y[lp.y_off + s * lp.y_stride + o] = v;
+            store_linear(o, s, acc[j]);
         }
     }
 }

@@ -6,22 +6,7 @@
 //              update target = base + coef * u (or u itself when coef is NaN-free "output" mode).
 // Widths are multiples of 4 so rows load as vec4.
 
-struct LinearParams {
-    in4: u32,       // input width / 4
-    out_n: u32,
-    m: u32,         // samples
-    act: u32,       // 0 none, 2 ReLU
-    x_off4: u32,    // offsets and sample strides in vec4 (x) and floats (y)
-    x_stride4: u32,
-    y_off: u32,
-    y_stride: u32,
-}
-
-@group(0) @binding(0) var<uniform> lp: LinearParams;
-@group(0) @binding(1) var<storage, read> lin_x: array<vec4<f32>>;
-@group(0) @binding(2) var<storage, read> lin_w: array<vec4<f32>>;
-@group(0) @binding(3) var<storage, read> lin_b: array<f32>;
-@group(0) @binding(4) var<storage, read_write> lin_y: array<f32>;
+// linear_common.wgsl (parameters, bindings, store) is prepended.
 
 // One output neuron for 4 samples per invocation: each weight row is read ceil(m / 4) times.
 @compute @workgroup_size(64)
@@ -45,11 +30,7 @@ fn linear(@builtin(global_invocation_id) gid: vec3<u32>) {
     for (var j = 0u; j < 4u; j++) {
         let s = s0 + j;
         if (s < lp.m) {
-            var v = acc[j] + lin_b[o];
-            if (lp.act == 2u) {
-                v = max(v, 0.0);
-            }
-            lin_y[lp.y_off + s * lp.y_stride + o] = v;
+            store_linear(o, s, acc[j]);
         }
     }
 }

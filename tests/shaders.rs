@@ -13,18 +13,18 @@ fn every_shader_validates() {
     on_disk.sort();
     let mut loaded: Vec<String> = Kernel::ALL
         .iter()
-        .map(|k| k.source().0.to_string())
+        .flat_map(|k| k.files().iter().map(|(name, _)| name.to_string()))
         .collect();
     loaded.sort();
     loaded.dedup();
     assert_eq!(
         on_disk, loaded,
-        "every .wgsl file under shaders/ is a kernel the library loads"
+        "every .wgsl file under shaders/ is part of a kernel the library loads"
     );
     for kernel in Kernel::ALL {
         let (name, src) = kernel.source();
-        let module = naga::front::wgsl::parse_str(src)
-            .unwrap_or_else(|e| panic!("{name}: {}", e.emit_to_string(src)));
+        let module = naga::front::wgsl::parse_str(&src)
+            .unwrap_or_else(|e| panic!("{name}: {}", e.emit_to_string(&src)));
         // Core WGSL (unpack2x16float included); subgroups only in the subgroup variants.
         let core = naga::valid::Capabilities::SHADER_FLOAT16_IN_FLOAT32;
         let caps = match kernel {

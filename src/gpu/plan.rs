@@ -62,34 +62,37 @@ impl Kernel {
         Kernel::HeadStep,
     ];
 
-    /// (file name, WGSL source) of this kernel family.
-    pub fn source(self) -> (&'static str, &'static str) {
+    /// The .wgsl files (name, text) this kernel's module is made of, in order: a shared
+    /// declarations file first where a family has one, then the kernel's own file.
+    pub fn files(self) -> &'static [(&'static str, &'static str)] {
+        macro_rules! wgsl {
+            ($name:literal) => {
+                ($name, include_str!(concat!("../../shaders/", $name)))
+            };
+        }
+        const CONV_VEC4_COMMON: (&str, &str) = wgsl!("conv_vec4_common.wgsl");
+        const LINEAR_COMMON: (&str, &str) = wgsl!("linear_common.wgsl");
         match self {
-            Kernel::Conv { .. } => ("conv.wgsl", include_str!("../../shaders/conv.wgsl")),
-            Kernel::ConvVec4 { .. } => (
-                "conv_vec4.wgsl",
-                include_str!("../../shaders/conv_vec4.wgsl"),
-            ),
-            Kernel::ConvVec4Subgroup { .. } => (
-                "conv_vec4_sg.wgsl",
-                include_str!("../../shaders/conv_vec4_sg.wgsl"),
-            ),
-            Kernel::Deconv => ("deconv.wgsl", include_str!("../../shaders/deconv.wgsl")),
-            Kernel::Corr => ("corr.wgsl", include_str!("../../shaders/corr.wgsl")),
-            Kernel::Warp => ("warp.wgsl", include_str!("../../shaders/warp.wgsl")),
-            Kernel::Preprocess => (
-                "preprocess.wgsl",
-                include_str!("../../shaders/preprocess.wgsl"),
-            ),
-            Kernel::Copy => ("copy.wgsl", include_str!("../../shaders/copy.wgsl")),
-            Kernel::LinearSubgroup => (
-                "linear_sg.wgsl",
-                include_str!("../../shaders/linear_sg.wgsl"),
-            ),
+            Kernel::Conv { .. } => &[wgsl!("conv.wgsl")],
+            Kernel::ConvVec4 { .. } => &[CONV_VEC4_COMMON, wgsl!("conv_vec4.wgsl")],
+            Kernel::ConvVec4Subgroup { .. } => &[CONV_VEC4_COMMON, wgsl!("conv_vec4_sg.wgsl")],
+            Kernel::Deconv => &[wgsl!("deconv.wgsl")],
+            Kernel::Corr => &[wgsl!("corr.wgsl")],
+            Kernel::Warp => &[wgsl!("warp.wgsl")],
+            Kernel::Preprocess => &[wgsl!("preprocess.wgsl")],
+            Kernel::Copy => &[wgsl!("copy.wgsl")],
+            Kernel::LinearSubgroup => &[LINEAR_COMMON, wgsl!("linear_sg.wgsl")],
             Kernel::Linear | Kernel::Embed | Kernel::HeadStep => {
-                ("mlp.wgsl", include_str!("../../shaders/mlp.wgsl"))
+                &[LINEAR_COMMON, wgsl!("mlp.wgsl")]
             }
         }
+    }
+
+    /// (name of the kernel's own file, WGSL source of its whole module).
+    pub fn source(self) -> (&'static str, String) {
+        let files = self.files();
+        let name = files[files.len() - 1].0;
+        (name, files.iter().map(|(_, text)| *text).collect())
     }
 
     /// Entry point of this kernel in its file.

@@ -214,7 +214,7 @@ pub fn conv(
     let res_buf = residual.map_or(&out.buf, |r| &r.buf);
     let res_off = residual.map_or(u32::MAX, |r| r.off);
     let kernel = kernel_for(ctx, cw, input, out, residual);
-    if kernel != (Kernel::Conv { half: cw.half }) {
+    if !matches!(kernel, Kernel::Conv { .. }) {
         let params = Vec4Params {
             in_c: cw.in_c,
             h: input.h,
