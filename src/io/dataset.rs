@@ -282,6 +282,29 @@ pub fn parse_kitti_times(text: &str, origin: &str) -> Result<Vec<f64>> {
 /// An image list entry: (1-based line, timestamp in seconds, file name as written).
 pub type ListEntry = (usize, f64, String);
 
+/// The frames of a timestamped image list whose files are relative to `dir`: every listed image
+/// must exist, and the list must not be empty. `origin` names the list in errors.
+fn listed_frames(entries: Vec<ListEntry>, dir: &Path, origin: &str) -> Result<Vec<Frame>> {
+    let mut frames = Vec::new();
+    for (line, t, file) in entries {
+        let image = dir.join(file);
+        if !image.is_file() {
+            return Err(Error::Invalid(format!(
+                "{origin}:{line}: image {} does not exist",
+                image.display()
+            )));
+        }
+        frames.push(Frame {
+            path: image,
+            timestamp: Some(t),
+        });
+    }
+    if frames.is_empty() {
+        return Err(Error::Invalid(format!("{origin}: no images listed")));
+    }
+    Ok(frames)
+}
+
 /// TUM-RGBD's rgb.txt: `timestamp rgb/NAME.png` lines.
 pub fn parse_tum_list(text: &str, origin: &str) -> Result<Vec<ListEntry>> {
     let mut out = Vec::new();
@@ -480,23 +503,7 @@ pub fn tum(
     let list = path.join("rgb.txt");
     require_file(&list, "TUM-RGBD image list")?;
     let origin = list.display().to_string();
-    let mut frames = Vec::new();
-    for (line, t, file) in parse_tum_list(&read_text(&list)?, &origin)? {
-        let image = path.join(file);
-        if !image.is_file() {
-            return Err(Error::Invalid(format!(
-                "{origin}:{line}: image {} does not exist",
-                image.display()
-            )));
-        }
-        frames.push(Frame {
-            path: image,
-            timestamp: Some(t),
-        });
-    }
-    if frames.is_empty() {
-        return Err(Error::Invalid(format!("{origin}: no images listed")));
-    }
+    let frames = listed_frames(parse_tum_list(&read_text(&list)?, &origin)?, path, &origin)?;
     let (frames, first, total) = apply_range(frames, range)?;
     let gt_path = path.join("groundtruth.txt");
     let gt = if with_gt && gt_path.is_file() {
@@ -609,23 +616,8 @@ pub fn euroc(
     require_file(&yaml, "EuRoC camera calibration mav0/cam0/sensor.yaml")?;
     let camera = calib::parse_euroc_sensor(&read_text(&yaml)?, &yaml.display().to_string())?;
     let origin = list.display().to_string();
-    let mut frames = Vec::new();
-    for (line, t, file) in parse_euroc_list(&read_text(&list)?, &origin)? {
-        let image = cam0.join("data").join(file);
-        if !image.is_file() {
-            return Err(Error::Invalid(format!(
-                "{origin}:{line}: image {} does not exist",
-                image.display()
-            )));
-        }
-        frames.push(Frame {
-            path: image,
-            timestamp: Some(t),
-        });
-    }
-    if frames.is_empty() {
-        return Err(Error::Invalid(format!("{origin}: no images listed")));
-    }
+    let entries = parse_euroc_list(&read_text(&list)?, &origin)?;
+    let frames = listed_frames(entries, &cam0.join("data"), &origin)?;
     let (frames, first, total) = apply_range(frames, range)?;
     let gt_path = mav0.join("state_groundtruth_estimate0").join("data.csv");
     let gt = if with_gt && gt_path.is_file() {

@@ -366,6 +366,37 @@ pub fn time_grid(num_t: usize) -> Vec<(f64, f64)> {
 }
 
 impl VectorField {
+    /// Records W0_f f + b0', the part of emb_map.0 that depends only on the features (once per
+    /// pair; every evaluation adds the sample's and the time's part).
+    fn record_feature_part(
+        &self,
+        ctx: &Ctx,
+        plan: &mut Plan,
+        features: &GpuTensor,
+        s: &SamplerBuffers,
+    ) -> Result<()> {
+        let d = FEATURE_DIM as u32;
+        let f = Rows {
+            buf: features.buf.clone(),
+            off: features.off,
+            stride: d,
+        };
+        let out = Rows {
+            buf: s.feature_part.clone(),
+            off: 0,
+            stride: d,
+        };
+        mlp::linear(
+            ctx,
+            plan,
+            "vf.feature_part",
+            &self.feature_part,
+            &f,
+            &out,
+            1,
+        )
+    }
+
     /// Records the feature part and `num_t - 1` midpoint steps (2 evaluations each) for all samples.
     pub fn record_sampler(
         &self,
@@ -386,20 +417,7 @@ impl VectorField {
             off: 0,
             stride,
         };
-        let f = Rows {
-            buf: features.buf.clone(),
-            off: features.off,
-            stride: d,
-        };
-        mlp::linear(
-            ctx,
-            plan,
-            "vf.feature_part",
-            &self.feature_part,
-            &f,
-            &rows(&s.feature_part, d),
-            1,
-        )?;
+        self.record_feature_part(ctx, plan, features, s)?;
         let (x, x_mid) = (0, 6 * s.m);
         for (k, (tau, h)) in time_grid(num_t).into_iter().enumerate() {
             for (half, x_in, t, mode) in [
@@ -495,20 +513,7 @@ impl VectorField {
             off: 0,
             stride,
         };
-        let f = Rows {
-            buf: features.buf.clone(),
-            off: features.off,
-            stride: d,
-        };
-        mlp::linear(
-            ctx,
-            plan,
-            "vf.feature_part",
-            &self.feature_part,
-            &f,
-            &rows(&s.feature_part, d),
-            1,
-        )?;
+        self.record_feature_part(ctx, plan, features, s)?;
         // One sample at a time, since tau is per dispatch.
         for (i, tau) in taus.iter().enumerate() {
             let i = i as u32;
