@@ -23,6 +23,7 @@ pub struct Encoder {
     blocks: Vec<Block>,
 }
 
+/// FMNet's convolutions all have dilation 1.
 fn conv(
     ctx: &Ctx,
     w: &Weights,
@@ -31,16 +32,7 @@ fn conv(
     pad: u32,
     act: Act,
 ) -> Result<ConvWeights> {
-    ConvWeights::new(
-        ctx,
-        name,
-        w.get(&format!("{name}.weight"))?,
-        w.get(&format!("{name}.bias"))?,
-        stride,
-        pad,
-        1,
-        act,
-    )
+    ConvWeights::load(ctx, w, name, stride, pad, 1, act)
 }
 
 impl Encoder {

@@ -28,27 +28,6 @@ pub struct FlowNet {
     context: Vec<ConvWeights>,
 }
 
-fn conv(
-    ctx: &Ctx,
-    w: &Weights,
-    name: &str,
-    stride: u32,
-    pad: u32,
-    dil: u32,
-    act: Act,
-) -> Result<ConvWeights> {
-    ConvWeights::new(
-        ctx,
-        name,
-        w.get(&format!("{name}.weight"))?,
-        w.get(&format!("{name}.bias"))?,
-        stride,
-        pad,
-        dil,
-        act,
-    )
-}
-
 fn deconv(ctx: &Ctx, w: &Weights, name: &str) -> Result<DeconvWeights> {
     DeconvWeights::new(
         ctx,
@@ -65,7 +44,7 @@ impl FlowNet {
                 arch::pyramid_convs(level)
                     .iter()
                     .map(|(name, _, _, stride)| {
-                        conv(
+                        ConvWeights::load(
                             ctx,
                             w,
                             &format!("flowNet.{name}.0"),
@@ -84,7 +63,7 @@ impl FlowNet {
                 Ok(Decoder {
                     dense: (0..DENSE_WIDTHS.len())
                         .map(|j| {
-                            conv(
+                            ConvWeights::load(
                                 ctx,
                                 w,
                                 &format!("flowNet.conv{level}_{j}.0"),
@@ -95,7 +74,7 @@ impl FlowNet {
                             )
                         })
                         .collect::<Result<Vec<_>>>()?,
-                    predict: conv(
+                    predict: ConvWeights::load(
                         ctx,
                         w,
                         &format!("flowNet.predict_flow{level}"),
@@ -124,7 +103,7 @@ impl FlowNet {
                 } else {
                     ("flowNet.dc_conv7".into(), Act::None)
                 };
-                conv(ctx, w, &name, 1, *dil as u32, *dil as u32, act)
+                ConvWeights::load(ctx, w, &name, 1, *dil as u32, *dil as u32, act)
             })
             .collect::<Result<Vec<_>>>()?;
         Ok(FlowNet {

@@ -5,7 +5,7 @@ use std::sync::Arc;
 use super::expect_shape;
 use crate::error::{Error, Result};
 use crate::gpu::{constant_buffer, Ctx, GpuTensor, Kernel, Plan};
-use crate::weights::Tensor;
+use crate::weights::{Tensor, Weights};
 
 /// Activation fused after bias (and residual).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -110,6 +110,21 @@ impl ConvWeights {
             dil,
             act,
         })
+    }
+
+    /// The layer `name` of a checkpoint (`name.weight`, `name.bias`).
+    pub fn load(
+        ctx: &Ctx,
+        w: &Weights,
+        name: &str,
+        stride: u32,
+        pad: u32,
+        dil: u32,
+        act: Act,
+    ) -> Result<Self> {
+        let weight = w.get(&format!("{name}.weight"))?;
+        let bias = w.get(&format!("{name}.bias"))?;
+        Self::new(ctx, name, weight, bias, stride, pad, dil, act)
     }
 
     /// Output height and width for an `h x w` input.
