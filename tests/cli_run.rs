@@ -338,104 +338,30 @@ fn run_input_errors_name_the_file_line_or_frame() {
     );
     // A frame of another size, a truncated frame, a missing weights file.
     let k = ["--intrinsics", "200,200,16,12"];
+    let run = |extra: &[&str]| {
+        let base = ["run", "--weights", w, "--images", img, "--out", s(&out)];
+        posefm(&[&base[..], &k, extra].concat())
+    };
     image::RgbImage::new(30, 24).save(&frames[2]).unwrap();
     fails(
-        &posefm(
-            &[
-                &["run", "--weights", w, "--images", img, "--out", s(&out)][..],
-                &k,
-            ]
-            .concat(),
-        ),
+        &run(&[]),
         &["frame2.png", "frame 2 is 30x24", "frame0.png", "32x24"],
     );
     std::fs::write(&frames[2], b"\x89PNG\r\n\x1a\n").unwrap();
-    fails(
-        &posefm(
-            &[
-                &["run", "--weights", w, "--images", img, "--out", s(&out)][..],
-                &k,
-            ]
-            .concat(),
-        ),
-        &["frame2.png"],
-    );
+    fails(&run(&[]), &["frame2.png"]);
     std::fs::copy(&frames[1], &frames[2]).unwrap();
-    fails(
-        &posefm(
-            &[
-                &["run", "--weights", w, "--images", img, "--out", s(&out)][..],
-                &k,
-            ]
-            .concat(),
-        ),
-        &["/nonexistent/weights.safetensors"],
-    );
+    fails(&run(&[]), &["/nonexistent/weights.safetensors"]);
     // Ground truth that does not cover the frames.
     let gt = tmp.0.join("gt.tum");
     std::fs::write(&gt, "0 0 0 0 0 0 0 1\n1 0 0 1 0 0 0 1\n").unwrap();
     fails(
-        &posefm(
-            &[
-                &[
-                    "run",
-                    "--weights",
-                    w,
-                    "--images",
-                    img,
-                    "--out",
-                    s(&out),
-                    "--gt",
-                    s(&gt),
-                ][..],
-                &k,
-            ]
-            .concat(),
-        ),
+        &run(&["--gt", s(&gt)]),
         &["gt.tum", "does not cover frame 2", "frame2.png"],
     );
-    fails(
-        &posefm(
-            &[
-                &[
-                    "run",
-                    "--weights",
-                    w,
-                    "--images",
-                    img,
-                    "--out",
-                    s(&out),
-                    "--frames",
-                    "2:x",
-                ][..],
-                &k,
-            ]
-            .concat(),
-        ),
-        &["--frames '2:x'"],
-    );
+    fails(&run(&["--frames", "2:x"]), &["--frames '2:x'"]);
     let x0 = tmp.0.join("x0.txt");
     std::fs::write(&x0, "1 2 3 4 5 6\n1 2 3\n").unwrap();
-    fails(
-        &posefm(
-            &[
-                &[
-                    "run",
-                    "--weights",
-                    w,
-                    "--images",
-                    img,
-                    "--out",
-                    s(&out),
-                    "--x0",
-                    s(&x0),
-                ][..],
-                &k,
-            ]
-            .concat(),
-        ),
-        &["x0.txt:2"],
-    );
+    fails(&run(&["--x0", s(&x0)]), &["x0.txt:2"]);
     assert!(
         !out.exists() || std::fs::read_dir(&out).unwrap().next().is_none(),
         "nothing written on error"
