@@ -9,6 +9,8 @@
 
 mod common;
 
+use common::{flow_tensors, st_file, Tensors};
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 
@@ -73,39 +75,6 @@ fn err<T: std::fmt::Debug, E: std::fmt::Display>(r: Result<T, E>) -> String {
 }
 
 // ------------------------------------------------------------------------------ weights
-
-/// A safetensors file holding `tensors` (name, dtype, shape, bytes).
-fn st_file(tensors: &[(String, Dtype, Vec<usize>, Vec<u8>)]) -> Vec<u8> {
-    let views: Vec<(String, safetensors::tensor::TensorView)> = tensors
-        .iter()
-        .map(|(n, d, s, b)| {
-            (
-                n.clone(),
-                safetensors::tensor::TensorView::new(*d, s.clone(), b).unwrap(),
-            )
-        })
-        .collect();
-    safetensors::serialize(views, None).unwrap()
-}
-
-/// (name, dtype, shape, bytes) of the tensors of a file.
-type Tensors = Vec<(String, Dtype, Vec<usize>, Vec<u8>)>;
-
-/// All flowNet tensors of synthetic weights, F32.
-fn flow_tensors() -> Tensors {
-    posefm::model::arch::tensors(Variant::FlowOnly)
-        .into_iter()
-        .map(|(name, shape)| {
-            let data = synth::synth_tensor(1, &name, &shape);
-            (
-                name,
-                Dtype::F32,
-                shape,
-                bytemuck::cast_slice(&data).to_vec(),
-            )
-        })
-        .collect()
-}
 
 /// A file of 8 + `n` header bytes claiming a header of `claim` bytes.
 fn header_claiming(claim: u64, n: usize) -> Vec<u8> {

@@ -1,6 +1,10 @@
 //! Weights validation: every corrupt or mismatched file is refused with an error naming the
 //! problem, before any GPU work, and the CLI turns it into one line and exit code 1.
 
+mod common;
+
+use common::{flow_tensors, st_file};
+
 use std::collections::HashMap;
 use std::path::Path;
 use std::process::Command;
@@ -8,36 +12,6 @@ use std::process::Command;
 use posefm::model::Variant;
 use posefm::{synth, Weights};
 use safetensors::Dtype;
-
-/// A safetensors file holding `tensors` (name, dtype, shape, bytes).
-fn file(tensors: &[(String, Dtype, Vec<usize>, Vec<u8>)]) -> Vec<u8> {
-    let views: Vec<(String, safetensors::tensor::TensorView)> = tensors
-        .iter()
-        .map(|(n, d, s, b)| {
-            (
-                n.clone(),
-                safetensors::tensor::TensorView::new(*d, s.clone(), b).unwrap(),
-            )
-        })
-        .collect();
-    safetensors::serialize(views, None).unwrap()
-}
-
-/// All flowNet tensors of synthetic weights, F32.
-fn flow_tensors() -> Vec<(String, Dtype, Vec<usize>, Vec<u8>)> {
-    posefm::model::arch::tensors(Variant::FlowOnly)
-        .into_iter()
-        .map(|(name, shape)| {
-            let data = synth::synth_tensor(1, &name, &shape);
-            (
-                name,
-                Dtype::F32,
-                shape,
-                bytemuck::cast_slice(&data).to_vec(),
-            )
-        })
-        .collect()
-}
 
 fn err(bytes: &[u8]) -> String {
     Weights::parse(bytes, Path::new("w.safetensors"))
@@ -47,7 +21,7 @@ fn err(bytes: &[u8]) -> String {
 
 #[test]
 fn valid_files_load_in_every_dtype_and_with_module_prefix() {
-    let w = Weights::parse(&file(&flow_tensors()), Path::new("w")).unwrap();
+    let w = Weights::parse(&st_file(&flow_tensors()), Path::new("w")).unwrap();
     assert_eq!(w.variant, Variant::FlowOnly);
     for dtype in [Dtype::F16, Dtype::BF16] {
         let t: Vec<_> = flow_tensors()
@@ -67,7 +41,7 @@ fn valid_files_load_in_every_dtype_and_with_module_prefix() {
                 (format!("module.{n}"), dtype, s, bytes)
             })
             .collect();
-        let w = Weights::parse(&file(&t), Path::new("w")).unwrap();
+        let w = Weights::parse(&st_file(&t), Path::new("w")).unwrap();
         let orig = synth::synth_tensor(1, "flowNet.conv1a.0.weight", &[16, 3, 3, 3]);
         let got = &w.get("flowNet.conv1a.0.weight").unwrap().data;
         assert!(
@@ -81,7 +55,7 @@ fn valid_files_load_in_every_dtype_and_with_module_prefix() {
 
 #[test]
 fn corrupt_and_mismatched_files_name_the_problem() {
-    let good = file(&flow_tensors());
+    let good = st_file(&flow_tensors());
     assert!(err(&good[..5]).contains("too short"));
     assert!(err(&good[..good.len() / 2]).contains("w.safetensors"));
     let mut absurd = good.clone();
@@ -93,19 +67,19 @@ fn corrupt_and_mismatched_files_name_the_problem() {
 
     let mut missing = flow_tensors();
     missing.retain(|t| t.0 != "flowNet.conv3b.0.bias");
-    assert!(err(&file(&missing)).contains("missing tensor flowNet.conv3b.0.bias"));
+    assert!(err(&st_file(&missing)).contains("missing tensor flowNet.conv3b.0.bias"));
 
     let mut shape = flow_tensors();
     shape[0].2 = vec![16, 3, 9];
-    assert!(err(&file(&shape)).contains("flowNet.conv1a.0.weight has shape [16, 3, 9]"));
+    assert!(err(&st_file(&shape)).contains("flowNet.conv1a.0.weight has shape [16, 3, 9]"));
 
     let mut dtype = flow_tensors();
     dtype[1].1 = Dtype::I32;
-    assert!(err(&file(&dtype)).contains("flowNet.conv1a.0.bias has dtype I32"));
+    assert!(err(&st_file(&dtype)).contains("flowNet.conv1a.0.bias has dtype I32"));
 
     let mut nan = flow_tensors();
     nan[2].3[0..4].copy_from_slice(&f32::NAN.to_le_bytes());
-    assert!(err(&file(&nan)).contains("flowNet.conv1aa.0.weight holds a non-finite value"));
+    assert!(err(&st_file(&nan)).contains("flowNet.conv1aa.0.weight holds a non-finite value"));
 
     let mut extra = flow_tensors();
     extra.push((
@@ -114,9 +88,9 @@ fn corrupt_and_mismatched_files_name_the_problem() {
         vec![1],
         vec![0; 4],
     ));
-    assert!(err(&file(&extra)).contains("unexpected tensor flowNet.conv7.0.weight"));
+    assert!(err(&st_file(&extra)).contains("unexpected tensor flowNet.conv7.0.weight"));
 
-    assert!(err(&file(&[(
+    assert!(err(&st_file(&[(
         "other.weight".into(),
         Dtype::F32,
         vec![1],
@@ -152,7 +126,7 @@ fn cli_reports_bad_weights_in_one_line_with_exit_code_1() {
         ("empty.safetensors", vec![]),
         (
             "truncated.safetensors",
-            file(&flow_tensors())[..4096].to_vec(),
+            st_file(&flow_tensors())[..4096].to_vec(),
         ),
         (
             "garbage.safetensors",

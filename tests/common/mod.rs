@@ -83,3 +83,36 @@ impl Drop for TempDir {
         let _ = std::fs::remove_dir_all(&self.0);
     }
 }
+
+/// (name, dtype, shape, bytes) of the tensors of a safetensors file.
+pub type Tensors = Vec<(String, safetensors::Dtype, Vec<usize>, Vec<u8>)>;
+
+/// A safetensors file holding `tensors`.
+pub fn st_file(tensors: &[(String, safetensors::Dtype, Vec<usize>, Vec<u8>)]) -> Vec<u8> {
+    let views: Vec<(String, safetensors::tensor::TensorView)> = tensors
+        .iter()
+        .map(|(n, d, s, b)| {
+            (
+                n.clone(),
+                safetensors::tensor::TensorView::new(*d, s.clone(), b).unwrap(),
+            )
+        })
+        .collect();
+    safetensors::serialize(views, None).unwrap()
+}
+
+/// All flowNet tensors of synthetic weights (seed 1), F32.
+pub fn flow_tensors() -> Tensors {
+    posefm::model::arch::tensors(posefm::model::Variant::FlowOnly)
+        .into_iter()
+        .map(|(name, shape)| {
+            let data = posefm::synth::synth_tensor(1, &name, &shape);
+            (
+                name,
+                safetensors::Dtype::F32,
+                shape,
+                bytemuck::cast_slice(&data).to_vec(),
+            )
+        })
+        .collect()
+}
