@@ -25,23 +25,13 @@ struct Params {
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read_write> src: array<f32>;
-@group(0) @binding(2) var<storage, read> wts: array<vec4<u32>>;  // f32 bits, or f16 pairs
 @group(0) @binding(3) var<storage, read> bias: array<vec4<f32>>;
 @group(0) @binding(4) var<storage, read_write> res: array<f32>;
 @group(0) @binding(5) var<storage, read_write> dst: array<f32>;
 
 const NO_RESIDUAL: u32 = 0xffffffffu;
 
-// The weights of output channels 8 og .. 8 og + 7 at weight row `row` = (ic * k + ky) * k + kx.
-fn weights8(row: u32, og: u32) -> array<vec4<f32>, 2> {
-    if (HALF) {
-        let q = wts[row * (p.oc_vec4 / 2u) + og];
-        return array<vec4<f32>, 2>(vec4<f32>(unpack2x16float(q.x), unpack2x16float(q.y)),
-                                   vec4<f32>(unpack2x16float(q.z), unpack2x16float(q.w)));
-    }
-    let i = row * p.oc_vec4 + og * 2u;
-    return array<vec4<f32>, 2>(bitcast<vec4<f32>>(wts[i]), bitcast<vec4<f32>>(wts[i + 1u]));
-}
+// conv_weights8.wgsl (the weights binding and weights8) is prepended.
 
 fn load(row: u32, ix: i32) -> f32 {
     if (ix >= 0 && ix < i32(p.in_w)) {

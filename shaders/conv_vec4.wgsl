@@ -8,20 +8,8 @@
 // whole vec4s makes one such loop fetch 4 pixels, and the three taps of a row are recombined
 // from at most three vec4s for free; each weight vec4 feeds 8 pixels. Dilation is a pipeline
 // constant so the tap recombination folds away. conv_vec4_sg.wgsl is the variant CPU adapters
-// take. conv_vec4_common.wgsl is prepended.
-
-@group(0) @binding(2) var<storage, read> wts: array<vec4<u32>>;  // f32 bits, or f16 pairs
-
-// The weights of output channels 8 og .. 8 og + 7 at weight row `row` = (ic * 3 + ky) * 3 + kx.
-fn weights8(row: u32, og: u32) -> array<vec4<f32>, 2> {
-    if (HALF) {
-        let q = wts[row * (p.oc_vec4 / 2u) + og];
-        return array<vec4<f32>, 2>(vec4<f32>(unpack2x16float(q.x), unpack2x16float(q.y)),
-                                   vec4<f32>(unpack2x16float(q.z), unpack2x16float(q.w)));
-    }
-    let i = row * p.oc_vec4 + og * 2u;
-    return array<vec4<f32>, 2>(bitcast<vec4<f32>>(wts[i]), bitcast<vec4<f32>>(wts[i + 1u]));
-}
+// take. conv_vec4_common.wgsl and conv_weights8.wgsl (the weights binding and weights8) are
+// prepended.
 
 // The taps at x - DIL, x, x + DIL for the 4 pixels of vec4 x4.
 fn taps(row: u32, x4: i32) -> array<vec4<f32>, 3> {

@@ -62,8 +62,8 @@ impl Kernel {
         Kernel::HeadStep,
     ];
 
-    /// The .wgsl files (name, text) this kernel's module is made of, in order: a shared
-    /// declarations file first where a family has one, then the kernel's own file.
+    /// The .wgsl files (name, text) this kernel's module is made of, in order: shared
+    /// declarations first where kernels share them, then the kernel's own file.
     pub fn files(self) -> &'static [(&'static str, &'static str)] {
         macro_rules! wgsl {
             ($name:literal) => {
@@ -71,10 +71,11 @@ impl Kernel {
             };
         }
         const CONV_VEC4_COMMON: (&str, &str) = wgsl!("conv_vec4_common.wgsl");
+        const CONV_WEIGHTS8: (&str, &str) = wgsl!("conv_weights8.wgsl");
         const LINEAR_COMMON: (&str, &str) = wgsl!("linear_common.wgsl");
         match self {
-            Kernel::Conv { .. } => &[wgsl!("conv.wgsl")],
-            Kernel::ConvVec4 { .. } => &[CONV_VEC4_COMMON, wgsl!("conv_vec4.wgsl")],
+            Kernel::Conv { .. } => &[CONV_WEIGHTS8, wgsl!("conv.wgsl")],
+            Kernel::ConvVec4 { .. } => &[CONV_VEC4_COMMON, CONV_WEIGHTS8, wgsl!("conv_vec4.wgsl")],
             Kernel::ConvVec4Subgroup { .. } => &[CONV_VEC4_COMMON, wgsl!("conv_vec4_sg.wgsl")],
             Kernel::Deconv => &[wgsl!("deconv.wgsl")],
             Kernel::Corr => &[wgsl!("corr.wgsl")],
