@@ -117,7 +117,7 @@ fn run_case(ctx: &Ctx, g: &Golden, case: &Value, failures: &mut Vec<String>) {
                 want.shape[2] as u32,
             );
             let out = embedded(ctx, oc, oh, ow, None);
-            let kernel = ops::conv::kernel_for(ctx, &cw, &x, &out, None);
+            let kernel = ops::conv::kernel_for(&cw, &x, &out, None);
             let (Kernel::Conv { half }
             | Kernel::ConvVec4 { half, .. }
             | Kernel::ConvVec4Subgroup { half, .. }) = kernel

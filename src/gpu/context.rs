@@ -21,8 +21,8 @@ pub struct Gpu {
     /// Whether the 3x3 fast-path convolutions and the linear layers run their subgroup variants
     /// (shaders/conv_vec4_sg.wgsl, linear_sg.wgsl), which fetch each value once per subgroup and
     /// broadcast it. Set on CPU adapters with subgroups of at least 8 lanes, where it pays; clear
-    /// it (or set `POSEFM_SUBGROUP_KERNELS=0`) before building layers and plans (`Engine::new`)
-    /// to run the portable kernels.
+    /// it (or set `POSEFM_SUBGROUP_KERNELS=0`) before building layers (`Engine::new`) to run the
+    /// portable kernels: each layer keeps the choice it was built with.
     pub subgroup_kernels: bool,
     errors: Arc<Mutex<Vec<String>>>,
     allocated: AtomicU64,

@@ -20,6 +20,9 @@ pub enum Act {
 pub struct ConvWeights {
     w: Arc<wgpu::Buffer>,
     pub half: bool,
+    /// Whether the 3x3 fast path takes its subgroup variant ([`crate::gpu::Gpu::subgroup_kernels`]
+    /// when the layer was built).
+    pub subgroup: bool,
     b: Arc<wgpu::Buffer>,
     pub in_c: u32,
     pub out_c: u32,
@@ -101,6 +104,7 @@ impl ConvWeights {
         Ok(ConvWeights {
             w,
             half: ctx.half_weights,
+            subgroup: ctx.gpu.subgroup_kernels,
             b: constant_buffer(&ctx.gpu, name, &b),
             in_c: in_c as u32,
             out_c: out_c as u32,
@@ -163,18 +167,17 @@ struct Vec4Params {
     _pad: [u32; 3],
 }
 
-/// The kernel a convolution runs on: conv_vec4.wgsl (or its subgroup variant, see
-/// [`crate::gpu::Gpu::subgroup_kernels`]) for stride-1 3x3 "same" convs on widths and views aligned
-/// to 4 and even heights, conv.wgsl otherwise.
+/// The kernel a convolution runs on: conv_vec4.wgsl (or its subgroup variant when the layer
+/// was built for it) for stride-1 3x3 "same" convs on widths and views aligned to 4 and even
+/// heights, conv.wgsl otherwise.
 pub fn kernel_for(
-    ctx: &Ctx,
     cw: &ConvWeights,
     input: &GpuTensor,
     out: &GpuTensor,
     residual: Option<&GpuTensor>,
 ) -> Kernel {
     match vec4_path(cw, input, out, residual) {
-        true if ctx.gpu.subgroup_kernels => Kernel::ConvVec4Subgroup {
+        true if cw.subgroup => Kernel::ConvVec4Subgroup {
             dil: cw.dil,
             pair: if input.h.is_multiple_of(2 * cw.dil) {
                 cw.dil
@@ -228,7 +231,7 @@ pub fn conv(
     }
     let res_buf = residual.map_or(&out.buf, |r| &r.buf);
     let res_off = residual.map_or(u32::MAX, |r| r.off);
-    let kernel = kernel_for(ctx, cw, input, out, residual);
+    let kernel = kernel_for(cw, input, out, residual);
     if !matches!(kernel, Kernel::Conv { .. }) {
         let params = Vec4Params {
             in_c: cw.in_c,
