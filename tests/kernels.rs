@@ -6,7 +6,7 @@ mod common;
 
 use common::{ctx, errors, golden};
 use posefm::gpu::{subgroups_of_8, Ctx, GpuTensor, Kernel, Plan};
-use posefm::ops::{self, Act, ConvWeights, Crop, DeconvWeights, ImageUpload};
+use posefm::ops::{self, winograd, Act, ConvWeights, Crop, DeconvWeights, ImageUpload};
 use posefm::weights::Tensor;
 use serde_json::Value;
 
@@ -78,6 +78,34 @@ fn check_tol(name: &str, got: &[f32], want: &[f32], tol: f32, failures: &mut Vec
             e.max_abs, e.worst, got[e.worst], want[e.worst]
         ));
     }
+}
+
+/// A Winograd convolution of `x` into `out`, with the tiles at channel 2 of a wider workspace
+/// view. Cases over 30 channels bind 4 positions per dispatch (as if the binding limit were
+/// smaller), as the level-2 decoder has to.
+fn winograd_conv(
+    ctx: &Ctx,
+    cw: &ConvWeights,
+    x: &GpuTensor,
+    out: &GpuTensor,
+    res: Option<&GpuTensor>,
+) {
+    let (c, h, w, d) = (x.c + 3, x.h, x.w, cw.dil);
+    let ws = winograd::Workspace::new(
+        &ctx.gpu,
+        winograd::tile_values(c, h, w, d),
+        winograd::product_values(cw.out_c, h, w, d),
+    )
+    .unwrap();
+    let mut tiles = ws.tiles(c, h, w, d).unwrap().channels(2, x.c);
+    if x.c > 30 {
+        let slab = tiles.slab_bytes();
+        tiles = tiles.with_max_binding(4 * slab);
+    }
+    let mut plan = Plan::default();
+    winograd::transform_input(ctx, &mut plan, "tiles", x, &tiles).unwrap();
+    winograd::conv(ctx, &mut plan, "winograd", cw, &tiles, &ws, out, res).unwrap();
+    plan.run(&ctx.gpu).unwrap();
 }
 
 fn run_case(ctx: &Ctx, g: &Golden, case: &Value, failures: &mut Vec<String>) {
@@ -166,23 +194,44 @@ fn run_case(ctx: &Ctx, g: &Golden, case: &Value, failures: &mut Vec<String>) {
                 tol,
                 failures,
             );
-            if act == Act::None {
-                // Fused residual add: out = conv + res, here with res = a ramp.
-                let res: Vec<f32> = (0..want.data.len())
-                    .map(|i| (i % 7) as f32 * 0.25 - 0.5)
-                    .collect();
-                let r = embedded(ctx, oc, oh, ow, Some(&res));
+            // Fused residual add (out = conv + res, here with res = a ramp) where the model
+            // uses it, after a layer without activation.
+            let res: Vec<f32> = (0..want.data.len())
+                .map(|i| (i % 7) as f32 * 0.25 - 0.5)
+                .collect();
+            let with_res: Vec<f32> = want.data.iter().zip(&res).map(|(a, b)| a + b).collect();
+            let r = (act == Act::None).then(|| embedded(ctx, oc, oh, ow, Some(&res)));
+            if let Some(r) = &r {
                 let mut plan = Plan::default();
-                ops::conv(ctx, &mut plan, name, &cw, &x, &out, Some(&r)).unwrap();
+                ops::conv(ctx, &mut plan, name, &cw, &x, &out, Some(r)).unwrap();
                 plan.run(&ctx.gpu).unwrap();
-                let expect: Vec<f32> = want.data.iter().zip(&res).map(|(a, b)| a + b).collect();
                 check_tol(
                     &format!("{name}+res"),
                     &read_checked(ctx, &out, name),
-                    &expect,
+                    &with_res,
                     tol,
                     failures,
                 );
+            }
+            let eligible = winograd::eligible(cw.k, cw.stride, cw.pad, cw.dil);
+            assert_eq!(
+                cw.has_winograd(),
+                ctx.winograd && eligible,
+                "{name}: Winograd weights"
+            );
+            if cw.has_winograd() && ctx.gpu.subgroup_kernels {
+                let name = &format!("{}/winograd{precision}", &name[..6]);
+                for residual in [None].into_iter().chain(r.as_ref().map(Some)) {
+                    let out = embedded(ctx, oc, oh, ow, None);
+                    winograd_conv(ctx, &cw, &x, &out, residual);
+                    let name = &format!("{name}{}", if residual.is_some() { "+res" } else { "" });
+                    let expect = if residual.is_some() {
+                        &with_res
+                    } else {
+                        &want.data
+                    };
+                    check_tol(name, &read_checked(ctx, &out, name), expect, tol, failures);
+                }
             }
         }
         "deconv" => {

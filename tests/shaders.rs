@@ -28,9 +28,9 @@ fn every_shader_validates() {
         // Core WGSL (unpack2x16float included); subgroups only in the subgroup variants.
         let core = naga::valid::Capabilities::SHADER_FLOAT16_IN_FLOAT32;
         let caps = match kernel {
-            Kernel::ConvVec4Subgroup { .. } | Kernel::LinearSubgroup => {
-                core | naga::valid::Capabilities::SUBGROUP
-            }
+            Kernel::ConvVec4Subgroup { .. }
+            | Kernel::LinearSubgroup
+            | Kernel::WinogradGemm { .. } => core | naga::valid::Capabilities::SUBGROUP,
             _ => core,
         };
         naga::valid::Validator::new(naga::valid::ValidationFlags::all(), caps)

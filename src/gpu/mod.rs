@@ -17,15 +17,24 @@ pub struct Ctx {
     /// Store convolution weights as packed f16 (arithmetic stays f32). Read when layers are
     /// built: set it before [`crate::Engine::new`].
     pub half_weights: bool,
+    /// Build 3x3 stride-1 layers with Winograd weights too, and run the flow decoder's
+    /// convolutions as Winograd convolutions (ops::winograd). Set on adapters that take the
+    /// subgroup kernels ([`Gpu::subgroup_kernels`]) unless `POSEFM_WINOGRAD=0`; read when
+    /// layers and buffers are built.
+    pub winograd: bool,
 }
 
 impl Ctx {
     /// Opens a GPU (see [`Gpu::new`] for how `adapter` is matched).
     pub fn new(adapter: Option<&str>) -> crate::Result<Self> {
+        let gpu = Gpu::new(adapter)?;
+        let winograd =
+            gpu.subgroup_kernels && std::env::var("POSEFM_WINOGRAD").map_or(true, |v| v != "0");
         Ok(Ctx {
-            gpu: Gpu::new(adapter)?,
+            gpu,
             pipelines: Pipelines::default(),
             half_weights: false,
+            winograd,
         })
     }
 }

@@ -37,10 +37,16 @@ pub enum Kernel {
     LinearSubgroup,
     Embed,
     HeadStep,
+    /// The stages of a Winograd convolution (ops::winograd); the product needs subgroups.
+    WinogradInput,
+    WinogradGemm {
+        half: bool,
+    },
+    WinogradOutput,
 }
 
 impl Kernel {
-    pub const ALL: [Kernel; 12] = [
+    pub const ALL: [Kernel; 15] = [
         Kernel::Conv { half: false },
         Kernel::ConvVec4 {
             dil: 1,
@@ -60,6 +66,9 @@ impl Kernel {
         Kernel::LinearSubgroup,
         Kernel::Embed,
         Kernel::HeadStep,
+        Kernel::WinogradInput,
+        Kernel::WinogradGemm { half: false },
+        Kernel::WinogradOutput,
     ];
 
     /// The .wgsl files (name, text) this kernel's module is made of, in order: shared
@@ -83,6 +92,9 @@ impl Kernel {
             Kernel::Preprocess => &[wgsl!("preprocess.wgsl")],
             Kernel::Copy => &[wgsl!("copy.wgsl")],
             Kernel::LinearSubgroup => &[LINEAR_COMMON, wgsl!("linear_sg.wgsl")],
+            Kernel::WinogradInput => &[wgsl!("winograd_input.wgsl")],
+            Kernel::WinogradGemm { .. } => &[wgsl!("winograd_gemm.wgsl")],
+            Kernel::WinogradOutput => &[wgsl!("winograd_output.wgsl")],
             Kernel::Linear | Kernel::Embed | Kernel::HeadStep => {
                 &[LINEAR_COMMON, wgsl!("mlp.wgsl")]
             }
@@ -109,7 +121,9 @@ impl Kernel {
     /// Values of the file's `override` constants for this kernel.
     pub fn constants(self) -> Vec<(&'static str, f64)> {
         match self {
-            Kernel::Conv { half } => vec![("HALF", half as u8 as f64)],
+            Kernel::Conv { half } | Kernel::WinogradGemm { half } => {
+                vec![("HALF", half as u8 as f64)]
+            }
             Kernel::ConvVec4 { dil, half } => {
                 vec![("DIL", dil as f64), ("HALF", half as u8 as f64)]
             }
@@ -182,6 +196,7 @@ pub struct Plan {
 impl Plan {
     /// Adds a dispatch of `kernel`: binding 0 is a uniform holding `params`, bindings 1.. are
     /// `buffers` in order.
+    #[allow(clippy::too_many_arguments)]
     pub fn push(
         &mut self,
         gpu: &Gpu,
@@ -190,6 +205,25 @@ impl Plan {
         label: impl Into<String>,
         params: &[u8],
         buffers: &[&wgpu::Buffer],
+        groups: [u32; 3],
+    ) -> Result<()> {
+        let bindings: Vec<_> = buffers
+            .iter()
+            .map(|b| b.as_entire_buffer_binding())
+            .collect();
+        self.push_ranges(gpu, pipelines, kernel, label, params, &bindings, groups)
+    }
+
+    /// [`Plan::push`] with byte ranges of buffers, for buffers larger than one binding may be.
+    #[allow(clippy::too_many_arguments)]
+    pub fn push_ranges(
+        &mut self,
+        gpu: &Gpu,
+        pipelines: &Pipelines,
+        kernel: Kernel,
+        label: impl Into<String>,
+        params: &[u8],
+        buffers: &[wgpu::BufferBinding<'_>],
         groups: [u32; 3],
     ) -> Result<()> {
         let label = label.into();
@@ -215,7 +249,7 @@ impl Plan {
                 .enumerate()
                 .map(|(i, b)| wgpu::BindGroupEntry {
                     binding: i as u32 + 1,
-                    resource: b.as_entire_binding(),
+                    resource: wgpu::BindingResource::Buffer(b.clone()),
                 }),
         );
         let bind_group = gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {

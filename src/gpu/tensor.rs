@@ -20,7 +20,7 @@ impl GpuTensor {
     /// A new zeroed tensor with its own buffer.
     pub fn new(gpu: &Gpu, label: &str, c: u32, h: u32, w: u32) -> Result<Self> {
         let bytes = 4 * c as u64 * h as u64 * w as u64;
-        let max = gpu.limits.max_storage_buffer_binding_size as u64;
+        let max = gpu.limits.max_storage_buffer_binding_size;
         if bytes > max {
             return Err(Error::Gpu(format!("tensor {label} ({c}x{h}x{w}) needs {bytes} bytes, over the adapter's {max}-byte storage binding limit")));
         }

@@ -7,7 +7,7 @@ use crate::gpu::{Ctx, GpuTensor, Plan};
 use crate::model::arch::{
     self, CONTEXT, CORR_CHANNELS, DENSE_ADDED, DENSE_WIDTHS, PYRAMID_CHANNELS,
 };
-use crate::ops::{self, Act, ConvWeights, DeconvWeights};
+use crate::ops::{self, winograd, Act, ConvWeights, DeconvWeights};
 use crate::weights::Weights;
 
 /// Scale of the upsampled flow (flow/20 units at the coarser level) when warping at levels 5..2.
@@ -162,6 +162,8 @@ impl FlowNet {
 
     /// Records the coarse-to-fine decoder and context network to `bufs.flow`, with
     /// `bufs.pyramid[first]` as the first image (so a stream can reuse the last frame's pyramid).
+    /// With [`FlowBuffers::winograd`] the convolutions are Winograd convolutions, and each new
+    /// channel of a dense buffer is transformed into tiles once, when written.
     pub fn record_decoder(
         &self,
         ctx: &Ctx,
@@ -169,6 +171,8 @@ impl FlowNet {
         bufs: &FlowBuffers,
         first: usize,
     ) -> Result<()> {
+        let ws = bufs.winograd.as_ref();
+        let mut tiles = None;
         for (i, dec) in self.decoders.iter().enumerate() {
             let level = 6 - i;
             let (c1, c2) = (
@@ -176,9 +180,38 @@ impl FlowNet {
                 &bufs.pyramid[1 - first][level - 1],
             );
             let dense = &bufs.dense[i];
+            tiles = ws
+                .map(|ws| ws.tiles(dense.c, dense.h, dense.w, 1))
+                .transpose()?;
+            let label = |s: &str| format!("decoder{level}.{s}");
+            // Channels start.. of the dense buffer written: transform them for the next convs.
+            let written = |plan: &mut Plan, start: u32, count: u32| match &tiles {
+                Some(t) => winograd::transform_input(
+                    ctx,
+                    plan,
+                    &label("tiles"),
+                    &dense.channels(start, count),
+                    &t.channels(start, count),
+                ),
+                None => Ok(()),
+            };
+            // conv of channels start.. of the dense buffer.
+            let conv =
+                |plan: &mut Plan, name: &str, cw: &ConvWeights, start: u32, out: &GpuTensor| {
+                    let count = dense.c - start;
+                    match (&tiles, ws) {
+                        (Some(t), Some(ws)) => {
+                            let input = t.channels(start, count);
+                            winograd::conv(ctx, plan, &label(name), cw, &input, ws, out, None)
+                        }
+                        _ => {
+                            let input = dense.channels(start, count);
+                            ops::conv(ctx, plan, &label(name), cw, &input, out, None)
+                        }
+                    }
+                };
             let x0 = DENSE_ADDED as u32;
             let corr = dense.channels(x0, CORR_CHANNELS as u32);
-            let label = |s: &str| format!("decoder{level}.{s}");
             if level == 6 {
                 ops::corr(ctx, plan, &label("corr"), c1, c2, &corr)?;
             } else {
@@ -199,29 +232,21 @@ impl FlowNet {
                     &dense.channels(x0 + CORR_CHANNELS as u32, c1.c),
                 )?;
             }
+            written(plan, x0, dense.c - x0)?;
             let mut start = x0;
             for (j, cw) in dec.dense.iter().enumerate() {
-                let input = dense.channels(start, dense.c - start);
-                start -= DENSE_WIDTHS[j] as u32;
-                ops::conv(
-                    ctx,
+                let width = DENSE_WIDTHS[j] as u32;
+                conv(
                     plan,
-                    &label(&format!("conv{j}")),
+                    &format!("conv{j}"),
                     cw,
-                    &input,
-                    &dense.channels(start, DENSE_WIDTHS[j] as u32),
-                    None,
+                    start,
+                    &dense.channels(start - width, width),
                 )?;
+                start -= width;
+                written(plan, start, width)?;
             }
-            ops::conv(
-                ctx,
-                plan,
-                &label("predict"),
-                &dec.predict,
-                dense,
-                &bufs.flows[i],
-                None,
-            )?;
+            conv(plan, "predict", &dec.predict, 0, &bufs.flows[i])?;
             if let Some((de, up)) = &dec.up {
                 let next = &bufs.dense[i + 1];
                 let c_next = PYRAMID_CHANNELS[level - 2] as u32;
@@ -244,14 +269,35 @@ impl FlowNet {
                 )?;
             }
         }
+        // The context network, from level 2's dense buffer (and its tiles, at dilation 1).
         let mut x = bufs.dense[4].clone();
         for (i, cw) in self.context.iter().enumerate() {
             let label = format!("context.dc_conv{}", i + 1);
-            if i + 1 == self.context.len() {
-                return ops::conv(ctx, plan, &label, cw, &x, &bufs.flow, Some(&bufs.flows[4]));
+            let last = i + 1 == self.context.len();
+            let (out, res) = match last {
+                true => (bufs.flow.clone(), Some(&bufs.flows[4])),
+                false => (bufs.scratch[i % 2].view(cw.out_c, x.h, x.w), None),
+            };
+            match (ws, &tiles) {
+                (Some(ws), Some(dense_tiles)) => {
+                    let t = match i {
+                        0 => dense_tiles.clone(),
+                        _ => {
+                            let t = ws.tiles(x.c, x.h, x.w, cw.dil)?;
+                            winograd::transform_input(
+                                ctx,
+                                plan,
+                                &format!("{label}.tiles"),
+                                &x,
+                                &t,
+                            )?;
+                            t
+                        }
+                    };
+                    winograd::conv(ctx, plan, &label, cw, &t, ws, &out, res)?;
+                }
+                _ => ops::conv(ctx, plan, &label, cw, &x, &out, res)?,
             }
-            let out = bufs.scratch[i % 2].view(cw.out_c, x.h, x.w);
-            ops::conv(ctx, plan, &label, cw, &x, &out, None)?;
             x = out;
         }
         Ok(())
@@ -322,12 +368,14 @@ pub struct FlowBuffers {
     /// FMNet input, concat(flow, intrinsics layer) at 1/4 resolution: the flow is written in place.
     pub pose_input: GpuTensor,
     scratch: [Scratch; 2],
+    /// Tiles and products of the decoder's Winograd convolutions, with [`Ctx::winograd`].
+    pub winograd: Option<winograd::Workspace>,
 }
 
 impl FlowBuffers {
     /// `h` and `w` must be multiples of 64 (six halvings).
     pub fn new(ctx: &Ctx, h: u32, w: u32) -> Result<Self> {
-        if h % 64 != 0 || w % 64 != 0 || h == 0 || w == 0 {
+        if !h.is_multiple_of(64) || !w.is_multiple_of(64) || h == 0 || w == 0 {
             return Err(crate::Error::Invalid(format!(
                 "flow network size {w}x{h} must be a positive multiple of 64"
             )));
@@ -376,6 +424,10 @@ impl FlowBuffers {
             Scratch(GpuTensor::new(gpu, "scratch0", scratch_len, 1, 1)?),
             Scratch(GpuTensor::new(gpu, "scratch1", scratch_len, 1, 1)?),
         ];
+        let winograd = ctx
+            .winograd
+            .then(|| winograd_workspace(ctx, &dense))
+            .transpose()?;
         Ok(FlowBuffers {
             input,
             pyramid,
@@ -384,6 +436,28 @@ impl FlowBuffers {
             flow,
             pose_input,
             scratch,
+            winograd,
         })
     }
+}
+
+/// A Winograd workspace for the largest tiles and products of the decoder levels (dense
+/// buffers at dilation 1) and the context network (at level 2).
+fn winograd_workspace(ctx: &Ctx, dense: &[GpuTensor]) -> Result<winograd::Workspace> {
+    let mut tiles = 0;
+    let mut products = 0;
+    for d in dense {
+        tiles = tiles.max(winograd::tile_values(d.c, d.h, d.w, 1));
+        let widest = DENSE_WIDTHS.iter().max().copied().unwrap_or(0) as u32;
+        products = products.max(winograd::product_values(widest, d.h, d.w, 1));
+    }
+    let level2 = &dense[dense.len() - 1];
+    let (h, w) = (level2.h, level2.w);
+    let mut in_c = level2.c;
+    for (out_c, dil) in CONTEXT {
+        tiles = tiles.max(winograd::tile_values(in_c, h, w, dil as u32));
+        products = products.max(winograd::product_values(out_c as u32, h, w, dil as u32));
+        in_c = out_c as u32;
+    }
+    winograd::Workspace::new(&ctx.gpu, tiles, products)
 }

@@ -19,11 +19,14 @@ pub enum Act {
 /// or (with [`Ctx::half_weights`]) as f16 pairs of neighbouring output channels in a u32.
 pub struct ConvWeights {
     w: Arc<wgpu::Buffer>,
+    /// The Winograd-transformed weights U (same precision), for [`super::winograd::conv`]:
+    /// built with [`Ctx::winograd`] for 3x3 stride-1 layers.
+    pub(crate) winograd: Option<Arc<wgpu::Buffer>>,
     pub half: bool,
     /// Whether the 3x3 fast path takes its subgroup variant ([`crate::gpu::Gpu::subgroup_kernels`]
     /// when the layer was built).
     pub subgroup: bool,
-    b: Arc<wgpu::Buffer>,
+    pub(crate) b: Arc<wgpu::Buffer>,
     pub in_c: u32,
     pub out_c: u32,
     pub k: u32,
@@ -56,6 +59,7 @@ struct Params {
 
 impl ConvWeights {
     /// `weight` is PyTorch (out, in, k, k), `bias` (out,).
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
         ctx: &Ctx,
         name: &str,
@@ -87,22 +91,14 @@ impl ConvWeights {
                 }
             }
         }
-        let w = if ctx.half_weights {
-            let packed: Vec<u32> = w
-                .chunks_exact(2)
-                .map(|p| {
-                    let h = |v: f32| half::f16::from_f32(v).to_bits() as u32;
-                    h(p[0]) | h(p[1]) << 16
-                })
-                .collect();
-            constant_buffer(&ctx.gpu, name, &packed)
-        } else {
-            constant_buffer(&ctx.gpu, name, &w)
-        };
+        let w = upload(ctx, name, &w);
+        let winograd = (ctx.winograd && super::winograd::eligible(k as u32, stride, pad, dil))
+            .then(|| upload(ctx, name, &super::winograd::transform_weights(weight, ocp)));
         let mut b = bias.data.clone();
         b.resize(ocp, 0.0);
         Ok(ConvWeights {
             w,
+            winograd,
             half: ctx.half_weights,
             subgroup: ctx.gpu.subgroup_kernels,
             b: constant_buffer(&ctx.gpu, name, &b),
@@ -131,6 +127,11 @@ impl ConvWeights {
         Self::new(ctx, name, weight, bias, stride, pad, dil, act)
     }
 
+    /// Whether the layer has Winograd weights, for [`super::winograd::conv`].
+    pub fn has_winograd(&self) -> bool {
+        self.winograd.is_some()
+    }
+
     /// Output height and width for an `h x w` input.
     pub fn out_size(&self, h: u32, w: u32) -> Result<(u32, u32)> {
         let span = self.dil * (self.k - 1) + 1;
@@ -149,6 +150,23 @@ impl ConvWeights {
     pub fn macs(&self, h: u32, w: u32) -> u64 {
         let (oh, ow) = self.out_size(h, w).unwrap_or((0, 0));
         oh as u64 * ow as u64 * self.out_c as u64 * self.in_c as u64 * (self.k * self.k) as u64
+    }
+}
+
+/// Uploads weights whose fastest index is the output channel (padded to 8): as f32, or with
+/// [`Ctx::half_weights`] as f16 pairs of neighbouring output channels in a u32.
+fn upload(ctx: &Ctx, name: &str, w: &[f32]) -> Arc<wgpu::Buffer> {
+    if ctx.half_weights {
+        let packed: Vec<u32> = w
+            .chunks_exact(2)
+            .map(|p| {
+                let h = |v: f32| half::f16::from_f32(v).to_bits() as u32;
+                h(p[0]) | h(p[1]) << 16
+            })
+            .collect();
+        constant_buffer(&ctx.gpu, name, &packed)
+    } else {
+        constant_buffer(&ctx.gpu, name, w)
     }
 }
 

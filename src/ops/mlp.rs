@@ -30,7 +30,7 @@ impl LinearWeights {
         relu: bool,
     ) -> Result<Self> {
         let out_n = bias.len();
-        if in_n % 4 != 0 || weight.len() != out_n * in_n {
+        if !in_n.is_multiple_of(4) || weight.len() != out_n * in_n {
             return Err(Error::Invalid(format!(
                 "{name}: linear layer {out_n}x{in_n} (input width must be a multiple of 4)"
             )));
@@ -106,7 +106,7 @@ pub fn linear(
     y: &Rows,
     m: u32,
 ) -> Result<()> {
-    if x.off % 4 != 0 || x.stride % 4 != 0 {
+    if !x.off.is_multiple_of(4) || !x.stride.is_multiple_of(4) {
         return Err(Error::Invalid(format!(
             "{label}: input rows must be vec4-aligned"
         )));
@@ -200,6 +200,7 @@ pub enum StepMode {
 
 /// Heads' layers 2 and 3 (trans and rot, packed by [`pack_head_tail`]) from the 256-wide hidden
 /// rows `h1`, fused with the ODE update, one workgroup per sample.
+#[allow(clippy::too_many_arguments)]
 pub fn head_step(
     ctx: &Ctx,
     plan: &mut Plan,

@@ -7,6 +7,7 @@ pub mod deconv;
 pub mod mlp;
 pub mod preprocess;
 pub mod warp;
+pub mod winograd;
 
 pub use conv::{conv, Act, ConvWeights};
 pub use corr::{copy, corr};

@@ -80,7 +80,7 @@ pub struct ImageUpload {
 impl ImageUpload {
     pub fn new(gpu: &Gpu, w: u32, h: u32) -> Result<Self> {
         let bytes = 4 * w as u64 * h as u64;
-        if bytes == 0 || bytes > gpu.limits.max_storage_buffer_binding_size as u64 {
+        if bytes == 0 || bytes > gpu.limits.max_storage_buffer_binding_size {
             return Err(Error::Invalid(format!(
                 "image {w}x{h} does not fit the adapter's storage binding limit"
             )));
