@@ -38,10 +38,13 @@ fn weight(row: u32, oc: u32) -> f32 {
 
 @compute @workgroup_size(64)
 fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
-    // No early return: invocations past the end compute clamped tiles and skip only the store,
-    // so every lane takes part in the broadcasts.
+    // Invocations past the end compute clamped tiles and skip only the store, so every lane
+    // takes part in the broadcasts; only subgroups wholly past the end return at once.
     let pairs = p.t4 / 2u;
     let idx = lid + 64u * wid.y;
+    if (subgroupAll(idx >= pairs)) {
+        return;
+    }
     let t = min(idx, pairs - 1u) * 2u;
     let og = wid.x;
     let pos = p.pos0 + wid.z;

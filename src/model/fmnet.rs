@@ -8,7 +8,7 @@ use crate::error::{Error, Result};
 use crate::gpu::{constant_buffer, Ctx, GpuTensor, Plan};
 use crate::model::arch::{FEATURE_DIM, FMNET_LAYERS};
 use crate::ops::mlp::{self, LinearWeights, Rows, StepMode};
-use crate::ops::{self, Act, ConvWeights};
+use crate::ops::{self, winograd, Act, ConvWeights};
 use crate::weights::Weights;
 
 struct Block {
@@ -77,30 +77,19 @@ impl Encoder {
     }
 
     /// Records the encoder from `bufs.input` to `bufs.features`.
+    /// Stride-1 convs run as Winograd convolutions where they pay, with
+    /// [`EncoderBuffers::winograd`] (see [`winograd::conv_activation`]).
     pub fn record(&self, ctx: &Ctx, plan: &mut Plan, bufs: &EncoderBuffers) -> Result<()> {
+        let ws = bufs.winograd.as_ref();
         let mut x = bufs.input.clone();
         for (i, cw) in self.first.iter().enumerate() {
-            ops::conv(
-                ctx,
-                plan,
-                &format!("encoder.firstconv{i}"),
-                cw,
-                &x,
-                &bufs.first[i],
-                None,
-            )?;
+            let label = format!("encoder.firstconv{i}");
+            winograd::conv_activation(ctx, plan, &label, cw, &x, ws, &bufs.first[i], None)?;
             x = bufs.first[i].clone();
         }
         for (i, (block, t)) in self.blocks.iter().zip(&bufs.blocks).enumerate() {
-            ops::conv(
-                ctx,
-                plan,
-                &format!("encoder.block{i}.conv1"),
-                &block.conv1,
-                &x,
-                &t.hidden,
-                None,
-            )?;
+            let label = format!("encoder.block{i}.conv1");
+            winograd::conv_activation(ctx, plan, &label, &block.conv1, &x, ws, &t.hidden, None)?;
             let shortcut = match (&block.downsample, &t.shortcut) {
                 (Some(d), Some(s)) => {
                     ops::conv(
@@ -116,15 +105,9 @@ impl Encoder {
                 }
                 _ => x.clone(),
             };
-            ops::conv(
-                ctx,
-                plan,
-                &format!("encoder.block{i}.conv2"),
-                &block.conv2,
-                &t.hidden,
-                &t.out,
-                Some(&shortcut),
-            )?;
+            let label = format!("encoder.block{i}.conv2");
+            let (cw, res) = (&block.conv2, Some(&shortcut));
+            winograd::conv_activation(ctx, plan, &label, cw, &t.hidden, ws, &t.out, res)?;
             x = t.out.clone();
         }
         Ok(())
@@ -159,6 +142,8 @@ pub struct EncoderBuffers {
     pub input: GpuTensor,
     first: Vec<GpuTensor>,
     blocks: Vec<BlockBuffers>,
+    /// Tiles and products of the Winograd convolutions, with [`Ctx::winograd`].
+    pub winograd: Option<winograd::Workspace>,
 }
 
 impl EncoderBuffers {
@@ -191,10 +176,25 @@ impl EncoderBuffers {
                 features.len()
             )));
         }
+        // Tiles and products of the largest stride-1 conv: those of firstconv 1 and 2 and of
+        // the blocks' inputs (channels equal outputs except at a block's first, strided conv).
+        let winograd = ctx
+            .winograd
+            .then(|| {
+                let sizes = first.iter().chain(blocks.iter().map(|b| &b.hidden));
+                let tiles = sizes
+                    .clone()
+                    .map(|t| winograd::tile_values(t.c, t.h, t.w, 1));
+                let products = sizes.map(|t| winograd::product_values(t.c, t.h, t.w, 1));
+                let (tiles, products) = (tiles.max(), products.max());
+                winograd::Workspace::new(gpu, tiles.unwrap_or(0), products.unwrap_or(0))
+            })
+            .transpose()?;
         Ok(EncoderBuffers {
             input,
             first,
             blocks,
+            winograd,
         })
     }
 

@@ -113,7 +113,9 @@ impl FlowNet {
         })
     }
 
-    /// Records the feature pyramid of `bufs.input[img]` into `bufs.pyramid[img]`.
+    /// Records the feature pyramid of `bufs.input[img]` into `bufs.pyramid[img]`: per level a
+    /// stride-2 conv, then two stride-1 convs (from level 2 on, Winograd convolutions with
+    /// [`FlowBuffers::winograd`], see [`winograd::conv_activation`]).
     pub fn record_pyramid(
         &self,
         ctx: &Ctx,
@@ -128,33 +130,14 @@ impl FlowNet {
                 bufs.scratch[0].view(out.c, out.h, out.w),
                 bufs.scratch[1].view(out.c, out.h, out.w),
             );
-            ops::conv(
-                ctx,
-                plan,
-                &format!("pyramid{}.{img}a", l + 1),
-                &convs[0],
-                &x,
-                &a,
-                None,
-            )?;
-            ops::conv(
-                ctx,
-                plan,
-                &format!("pyramid{}.{img}aa", l + 1),
-                &convs[1],
-                &a,
-                &aa,
-                None,
-            )?;
-            ops::conv(
-                ctx,
-                plan,
-                &format!("pyramid{}.{img}b", l + 1),
-                &convs[2],
-                &aa,
-                out,
-                None,
-            )?;
+            let label = |s: &str| format!("pyramid{}.{img}{s}", l + 1);
+            ops::conv(ctx, plan, &label("a"), &convs[0], &x, &a, None)?;
+            for (cw, input, output, name) in
+                [(&convs[1], &a, &aa, "aa"), (&convs[2], &aa, out, "b")]
+            {
+                let ws = bufs.winograd.as_ref();
+                winograd::conv_activation(ctx, plan, &label(name), cw, input, ws, output, None)?;
+            }
             x = out.clone();
         }
         Ok(())
@@ -279,24 +262,10 @@ impl FlowNet {
                 false => (bufs.scratch[i % 2].view(cw.out_c, x.h, x.w), None),
             };
             match (ws, &tiles) {
-                (Some(ws), Some(dense_tiles)) => {
-                    let t = match i {
-                        0 => dense_tiles.clone(),
-                        _ => {
-                            let t = ws.tiles(x.c, x.h, x.w, cw.dil)?;
-                            winograd::transform_input(
-                                ctx,
-                                plan,
-                                &format!("{label}.tiles"),
-                                &x,
-                                &t,
-                            )?;
-                            t
-                        }
-                    };
-                    winograd::conv(ctx, plan, &label, cw, &t, ws, &out, res)?;
+                (Some(w), Some(dense_tiles)) if i == 0 => {
+                    winograd::conv(ctx, plan, &label, cw, dense_tiles, w, &out, res)?
                 }
-                _ => ops::conv(ctx, plan, &label, cw, &x, &out, res)?,
+                _ => winograd::conv_activation(ctx, plan, &label, cw, &x, ws, &out, res)?,
             }
             x = out;
         }
@@ -426,7 +395,7 @@ impl FlowBuffers {
         ];
         let winograd = ctx
             .winograd
-            .then(|| winograd_workspace(ctx, &dense))
+            .then(|| winograd_workspace(ctx, &pyramid[0], &dense))
             .transpose()?;
         Ok(FlowBuffers {
             input,
@@ -441,11 +410,19 @@ impl FlowBuffers {
     }
 }
 
-/// A Winograd workspace for the largest tiles and products of the decoder levels (dense
-/// buffers at dilation 1) and the context network (at level 2).
-fn winograd_workspace(ctx: &Ctx, dense: &[GpuTensor]) -> Result<winograd::Workspace> {
+/// A Winograd workspace for the largest tiles and products of the pyramid's stride-1 convs,
+/// the decoder levels (dense buffers at dilation 1) and the context network (at level 2).
+fn winograd_workspace(
+    ctx: &Ctx,
+    pyramid: &[GpuTensor],
+    dense: &[GpuTensor],
+) -> Result<winograd::Workspace> {
     let mut tiles = 0;
     let mut products = 0;
+    for p in &pyramid[1..] {
+        tiles = tiles.max(winograd::tile_values(p.c, p.h, p.w, 1));
+        products = products.max(winograd::product_values(p.c, p.h, p.w, 1));
+    }
     for d in dense {
         tiles = tiles.max(winograd::tile_values(d.c, d.h, d.w, 1));
         let widest = DENSE_WIDTHS.iter().max().copied().unwrap_or(0) as u32;

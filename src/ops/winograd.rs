@@ -395,3 +395,35 @@ pub fn conv(
         groups_1d(cw.out_c * t_pad),
     )
 }
+
+/// Whether a Winograd convolution beats the direct kernels for a layer with Winograd weights on
+/// this input. Measured on lavapipe (`cargo bench --bench conv_variants`): from 64 input
+/// channels on it is 1.5-2.9x faster; at 32 channels about even and at 16 0.8x (the transforms
+/// cost more than they save); below 64 pixels 0.6-0.8x (tiles are padded to 64 per channel).
+pub fn pays(cw: &ConvWeights, input: &GpuTensor) -> bool {
+    cw.has_winograd() && cw.in_c >= 64 && input.plane() >= 64
+}
+
+/// out = act(conv(input) + bias [+ residual]) of an activation that no other convolution
+/// reads: with a workspace, and where it pays, [`transform_input`] into the start of `ws` then
+/// [`conv`]; otherwise the direct kernels ([`super::conv()`]). See [`pays`].
+#[allow(clippy::too_many_arguments)]
+pub fn conv_activation(
+    ctx: &Ctx,
+    plan: &mut Plan,
+    label: &str,
+    cw: &ConvWeights,
+    input: &GpuTensor,
+    ws: Option<&Workspace>,
+    out: &GpuTensor,
+    residual: Option<&GpuTensor>,
+) -> Result<()> {
+    match ws {
+        Some(ws) if pays(cw, input) => {
+            let tiles = ws.tiles(input.c, input.h, input.w, cw.dil)?;
+            transform_input(ctx, plan, &format!("{label}.tiles"), input, &tiles)?;
+            conv(ctx, plan, label, cw, &tiles, ws, out, residual)
+        }
+        _ => super::conv(ctx, plan, label, cw, input, out, residual),
+    }
+}
