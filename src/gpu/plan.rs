@@ -39,8 +39,10 @@ pub enum Kernel {
     HeadStep,
     /// The stages of a Winograd convolution (ops::winograd); the product needs subgroups.
     WinogradInput,
+    /// `wide`: 16 output channels per invocation, else 8 (layers of up to 8 channels).
     WinogradGemm {
         half: bool,
+        wide: bool,
     },
     WinogradOutput,
 }
@@ -67,7 +69,10 @@ impl Kernel {
         Kernel::Embed,
         Kernel::HeadStep,
         Kernel::WinogradInput,
-        Kernel::WinogradGemm { half: false },
+        Kernel::WinogradGemm {
+            half: false,
+            wide: true,
+        },
         Kernel::WinogradOutput,
     ];
 
@@ -121,8 +126,9 @@ impl Kernel {
     /// Values of the file's `override` constants for this kernel.
     pub fn constants(self) -> Vec<(&'static str, f64)> {
         match self {
-            Kernel::Conv { half } | Kernel::WinogradGemm { half } => {
-                vec![("HALF", half as u8 as f64)]
+            Kernel::Conv { half } => vec![("HALF", half as u8 as f64)],
+            Kernel::WinogradGemm { half, wide } => {
+                vec![("HALF", half as u8 as f64), ("WIDE", wide as u8 as f64)]
             }
             Kernel::ConvVec4 { dil, half } => {
                 vec![("DIL", dil as f64), ("HALF", half as u8 as f64)]

@@ -93,7 +93,7 @@ impl ConvWeights {
         }
         let w = upload(ctx, name, &w);
         let winograd = (ctx.winograd && super::winograd::eligible(k as u32, stride, pad, dil))
-            .then(|| upload(ctx, name, &super::winograd::transform_weights(weight, ocp)));
+            .then(|| upload(ctx, name, &super::winograd::transform_weights(weight)));
         let mut b = bias.data.clone();
         b.resize(ocp, 0.0);
         Ok(ConvWeights {

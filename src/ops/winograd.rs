@@ -6,7 +6,7 @@
 //! (built at load, see [`ConvWeights`]) into products M, and turns M into output pixels. A
 //! dense block transforms each new channel once, since later convolutions read it again.
 //!
-//! Layouts: U[pos][ic][oc padded to 8], V[pos][channel][tile], M[pos][oc padded to 8][tile],
+//! Layouts: U[pos][ic][oc padded to 16], V[pos][channel][tile], M[pos][oc padded to 16][tile],
 //! pos = 4 row + column of the 4x4 transform, tiles padded to 64 per channel. V is split by
 //! position into slabs, and a dispatch binds as many slabs as one binding can hold.
 
@@ -25,9 +25,14 @@ pub fn eligible(k: u32, stride: u32, pad: u32, dil: u32) -> bool {
     k == 3 && stride == 1 && pad == dil && dil > 0
 }
 
+/// Output channels padded to the product kernel's 16 per invocation.
+fn padded(out_c: u32) -> u32 {
+    out_c.div_ceil(16) * 16
+}
+
 /// U = G g G^T of every (output, input) channel pair of a PyTorch (out, in, 3, 3) weight,
-/// laid out [pos][ic][oc padded to `ocp`], computed in f64.
-pub(crate) fn transform_weights(weight: &Tensor, ocp: usize) -> Vec<f32> {
+/// laid out [pos][ic][oc padded to 16], computed in f64.
+pub(crate) fn transform_weights(weight: &Tensor) -> Vec<f32> {
     const G: [[f64; 3]; 4] = [
         [1.0, 0.0, 0.0],
         [0.5, 0.5, 0.5],
@@ -37,6 +42,7 @@ pub(crate) fn transform_weights(weight: &Tensor, ocp: usize) -> Vec<f32> {
     let [out_c, in_c, ..] = weight.shape[..] else {
         unreachable!("checked by ConvWeights::new")
     };
+    let ocp = padded(out_c as u32) as usize;
     let mut u = vec![0f32; POSITIONS as usize * in_c * ocp];
     for o in 0..out_c {
         for i in 0..in_c {
@@ -76,7 +82,7 @@ pub fn tile_values(c: u32, h: u32, w: u32, dil: u32) -> u64 {
 
 /// Values of the products of a convolution to `out_c` channels at `h x w`, dilation `dil`.
 pub fn product_values(out_c: u32, h: u32, w: u32, dil: u32) -> u64 {
-    POSITIONS as u64 * out_c.div_ceil(8) as u64 * 8 * tiles(h, w, dil).0 as u64
+    POSITIONS as u64 * padded(out_c) as u64 * tiles(h, w, dil).0 as u64
 }
 
 /// Storage for the Winograd stages of a plan, sized for its largest convolution: the
@@ -345,8 +351,13 @@ pub fn conv(
         )));
     }
     let (t_pad, tiles_x) = tiles(h, w, cw.dil);
-    let oc_pad = cw.out_c.div_ceil(8) * 8;
-    let kernel = Kernel::WinogradGemm { half: cw.half };
+    let oc_pad = padded(cw.out_c);
+    let wide = cw.out_c > 8;
+    let kernel = Kernel::WinogradGemm {
+        half: cw.half,
+        wide,
+    };
+    let channel_groups = if wide { oc_pad / 16 } else { 1 };
     for (pos0, pos_n, binding) in input.groups(label, POSITIONS)? {
         let params = GemmParams {
             in_c: cw.in_c,
@@ -368,7 +379,7 @@ pub fn conv(
                 u.as_entire_buffer_binding(),
                 ws.products.as_entire_buffer_binding(),
             ],
-            [oc_pad / 8, (t_pad / 8).div_ceil(64), pos_n],
+            [channel_groups, (t_pad / 4).div_ceil(64), pos_n],
         )?;
     }
     let params = OutputParams {
