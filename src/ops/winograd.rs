@@ -407,12 +407,12 @@ pub fn conv(
     )
 }
 
-/// Whether a Winograd convolution beats the direct kernels for a layer with Winograd weights on
-/// this input. Measured on lavapipe (`cargo bench --bench conv_variants`): from 64 input
+/// Whether a Winograd convolution beats the direct kernels for a 3x3 stride-1 layer of `in_c`
+/// input channels on an input of `pixels` pixels. Measured on lavapipe (`cargo bench --bench conv_variants`): from 64 input
 /// channels on it is 1.5-2.9x faster; at 32 channels about even and at 16 0.8x (the transforms
 /// cost more than they save); below 64 pixels 0.6-0.8x (tiles are padded to 64 per channel).
-pub fn pays(cw: &ConvWeights, input: &GpuTensor) -> bool {
-    cw.has_winograd() && cw.in_c >= 64 && input.plane() >= 64
+pub fn pays(in_c: u32, pixels: u32) -> bool {
+    in_c >= 64 && pixels >= 64
 }
 
 /// out = act(conv(input) + bias [+ residual]) of an activation that no other convolution
@@ -430,7 +430,7 @@ pub fn conv_activation(
     residual: Option<&GpuTensor>,
 ) -> Result<()> {
     match ws {
-        Some(ws) if pays(cw, input) => {
+        Some(ws) if cw.has_winograd() && pays(cw.in_c, input.plane()) => {
             let tiles = ws.tiles(input.c, input.h, input.w, cw.dil)?;
             transform_input(ctx, plan, &format!("{label}.tiles"), input, &tiles)?;
             conv(ctx, plan, label, cw, &tiles, ws, out, residual)
