@@ -11,7 +11,7 @@ struct InputParams {
     src_off: u32,  // first value of the first source channel
     v_c: u32,      // channels of the V buffer: a position's slab is v_c * t_pad values
     v_off: u32,    // channel of V the first source channel goes to
-    t_pad: u32,    // tiles per channel, padded to 64
+    t_pad: u32,    // tiles per channel, padded (ops::winograd)
     tiles_x: u32,
     dil: u32,
     pos0: u32,     // positions stored by this dispatch: pos_n from pos0 on into v_a, the

@@ -123,7 +123,7 @@ impl Engine {
                 1,
             ),
         };
-        let encoder = Encoder::new(ctx, weights, prefix, &self.flow_bufs.pose_input)?;
+        let encoder = Encoder::new(ctx, weights, prefix)?;
         let enc_bufs = EncoderBuffers::new(ctx, self.flow_bufs.pose_input.clone())?;
         let sampler = SamplerBuffers::new(ctx, m)?;
         let mut encoder_plan = Plan::default();

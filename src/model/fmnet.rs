@@ -23,56 +23,50 @@ pub struct Encoder {
     blocks: Vec<Block>,
 }
 
-/// A conv of FMNet (dilation 1) whose output has `pixels` pixels: the Winograd weights are
-/// kept only where a Winograd convolution pays ([`winograd::pays`]), to spare the memory of
-/// the 256-channel layers at 4x5 and 2x3.
+/// FMNet's convolutions all have dilation 1.
 fn conv(
     ctx: &Ctx,
     w: &Weights,
     name: &str,
-    (stride, pad, act): (u32, u32, Act),
-    pixels: u32,
+    stride: u32,
+    pad: u32,
+    act: Act,
 ) -> Result<ConvWeights> {
-    let weight = w.get(&format!("{name}.weight"))?;
-    let bias = w.get(&format!("{name}.bias"))?;
-    let in_c = weight.shape.get(1).copied().unwrap_or(0) as u32;
-    match winograd::pays(in_c, pixels) {
-        true => ConvWeights::new(ctx, name, weight, bias, stride, pad, 1, act),
-        false => ConvWeights::new_direct(ctx, name, weight, bias, stride, pad, 1, act),
-    }
+    ConvWeights::load(ctx, w, name, stride, pad, 1, act)
 }
 
 impl Encoder {
-    /// The encoder for `input` (4 x 112 x 160 in the model).
-    pub fn new(ctx: &Ctx, w: &Weights, prefix: &str, input: &GpuTensor) -> Result<Self> {
-        let (mut h, mut w_) = (input.h.div_ceil(2), input.w.div_ceil(2));
+    pub fn new(ctx: &Ctx, w: &Weights, prefix: &str) -> Result<Self> {
         let first = (0..3)
             .map(|i| {
-                let stride = if i == 0 { 2 } else { 1 };
-                let name = format!("{prefix}.firstconv.{i}.0");
-                conv(ctx, w, &name, (stride, 1, Act::Relu), h * w_)
+                conv(
+                    ctx,
+                    w,
+                    &format!("{prefix}.firstconv.{i}.0"),
+                    if i == 0 { 2 } else { 1 },
+                    1,
+                    Act::Relu,
+                )
             })
             .collect::<Result<Vec<_>>>()?;
         let mut blocks = Vec::new();
         for (l, (n, _)) in FMNET_LAYERS.iter().enumerate() {
-            (h, w_) = (h.div_ceil(2), w_.div_ceil(2));
             for b in 0..*n {
                 let name = format!("{prefix}.layer{}.{b}", l + 1);
                 let stride = if b == 0 { 2 } else { 1 };
-                let px = h * w_;
                 blocks.push(Block {
-                    conv1: conv(
-                        ctx,
-                        w,
-                        &format!("{name}.conv1.0"),
-                        (stride, 1, Act::Relu),
-                        px,
-                    )?,
+                    conv1: conv(ctx, w, &format!("{name}.conv1.0"), stride, 1, Act::Relu)?,
                     // ReLU after the residual add, fused into conv2.
-                    conv2: conv(ctx, w, &format!("{name}.conv2"), (1, 1, Act::Relu), px)?,
+                    conv2: conv(ctx, w, &format!("{name}.conv2"), 1, 1, Act::Relu)?,
                     downsample: if b == 0 {
-                        let name = format!("{name}.downsample");
-                        Some(conv(ctx, w, &name, (2, 0, Act::None), px)?)
+                        Some(conv(
+                            ctx,
+                            w,
+                            &format!("{name}.downsample"),
+                            2,
+                            0,
+                            Act::None,
+                        )?)
                     } else {
                         None
                     },

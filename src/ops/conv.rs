@@ -58,8 +58,7 @@ struct Params {
 }
 
 impl ConvWeights {
-    /// `weight` is PyTorch (out, in, k, k), `bias` (out,). With [`Ctx::winograd`], a 3x3
-    /// stride-1 layer gets Winograd weights too.
+    /// `weight` is PyTorch (out, in, k, k), `bias` (out,).
     #[allow(clippy::too_many_arguments)]
     pub fn new(
         ctx: &Ctx,
@@ -70,40 +69,6 @@ impl ConvWeights {
         pad: u32,
         dil: u32,
         act: Act,
-    ) -> Result<Self> {
-        let winograd = ctx.winograd
-            && super::winograd::eligible(
-                weight.shape.get(2).copied().unwrap_or(0) as u32,
-                stride,
-                pad,
-                dil,
-            );
-        Self::build(ctx, name, weight, bias, (stride, pad, dil, act), winograd)
-    }
-
-    /// [`ConvWeights::new`] without Winograd weights, for a layer that always runs the direct
-    /// kernels.
-    #[allow(clippy::too_many_arguments)]
-    pub fn new_direct(
-        ctx: &Ctx,
-        name: &str,
-        weight: &Tensor,
-        bias: &Tensor,
-        stride: u32,
-        pad: u32,
-        dil: u32,
-        act: Act,
-    ) -> Result<Self> {
-        Self::build(ctx, name, weight, bias, (stride, pad, dil, act), false)
-    }
-
-    fn build(
-        ctx: &Ctx,
-        name: &str,
-        weight: &Tensor,
-        bias: &Tensor,
-        (stride, pad, dil, act): (u32, u32, u32, Act),
-        winograd: bool,
     ) -> Result<Self> {
         let [out_c, in_c, k, k2] = weight.shape[..] else {
             return Err(Error::Invalid(format!(
@@ -127,8 +92,8 @@ impl ConvWeights {
             }
         }
         let w = upload(ctx, name, &w);
-        let winograd =
-            winograd.then(|| upload(ctx, name, &super::winograd::transform_weights(weight)));
+        let winograd = (ctx.winograd && super::winograd::eligible(k as u32, stride, pad, dil))
+            .then(|| upload(ctx, name, &super::winograd::transform_weights(weight)));
         let mut b = bias.data.clone();
         b.resize(ocp, 0.0);
         Ok(ConvWeights {

@@ -7,7 +7,7 @@
 //! dense block transforms each new channel once, since later convolutions read it again.
 //!
 //! Layouts: U[pos][ic][oc padded to 16], V[pos][channel][tile], M[pos][oc padded to 16][tile],
-//! pos = 4 row + column of the 4x4 transform, tiles padded to 64 per channel. V is split by
+//! pos = 4 row + column of the 4x4 transform, tiles padded to 64 per channel (8 when fewer). V is split by
 //! position into slabs, and a dispatch binds as many slabs as one binding can hold.
 
 use std::sync::Arc;
@@ -69,10 +69,14 @@ fn tiles_along(n: u32, dil: u32) -> u32 {
     dil * n.div_ceil(2 * dil)
 }
 
-/// Tiles of an `h x w` image at dilation `dil`, padded to 64: (padded count, tiles per row).
+/// Tiles of an `h x w` image at dilation `dil`, padded: (padded count, tiles per row). Counts
+/// from 64 on pad to a multiple of 64, smaller ones to a multiple of 8: groups of 8 position
+/// slabs then start at multiples of 256 bytes, as binding offsets must.
 fn tiles(h: u32, w: u32, dil: u32) -> (u32, u32) {
     let x = tiles_along(w, dil);
-    ((tiles_along(h, dil) * x).div_ceil(64) * 64, x)
+    let n = tiles_along(h, dil) * x;
+    let unit = if n >= 64 { 64 } else { 8 };
+    (n.div_ceil(unit) * unit, x)
 }
 
 /// Values of the transformed tiles of a `c x h x w` input at dilation `dil`.
@@ -89,6 +93,7 @@ pub fn product_values(out_c: u32, h: u32, w: u32, dil: u32) -> u64 {
 /// transformed tiles (V) and the products (M). Views of it are the inputs of [`conv`].
 pub struct Workspace {
     max_binding: u64,
+    align: u64,
     tiles: Arc<wgpu::Buffer>,
     tile_len: u64,
     products: Arc<wgpu::Buffer>,
@@ -124,6 +129,7 @@ impl Workspace {
         }
         Ok(Workspace {
             max_binding: max,
+            align: gpu.limits.min_storage_buffer_offset_alignment as u64,
             tiles: storage(gpu, "winograd tiles", tile_len)?,
             tile_len,
             products: storage(gpu, "winograd products", product_len)?,
@@ -144,6 +150,7 @@ impl Workspace {
         Ok(TileTensor {
             buf: self.tiles.clone(),
             max_binding: self.max_binding,
+            align: self.align,
             c_total: c,
             off: 0,
             c,
@@ -160,6 +167,8 @@ pub struct TileTensor {
     buf: Arc<wgpu::Buffer>,
     /// Bytes one dispatch binds at most (the adapter's storage binding limit).
     max_binding: u64,
+    /// The adapter's storage binding offset alignment.
+    align: u64,
     c_total: u32,
     pub off: u32,
     pub c: u32,
@@ -210,6 +219,12 @@ impl TileTensor {
         let mut n = most;
         while n as u64 * slab > max {
             n /= 2;
+        }
+        if n < POSITIONS && !(n as u64 * slab).is_multiple_of(self.align) {
+            return Err(Error::Gpu(format!(
+                "{label}: groups of {n} Winograd tile slabs of {slab} bytes do not start at the adapter's {}-byte binding alignment",
+                self.align
+            )));
         }
         Ok((0..POSITIONS / n)
             .map(|g| {
@@ -408,11 +423,11 @@ pub fn conv(
 }
 
 /// Whether a Winograd convolution beats the direct kernels for a 3x3 stride-1 layer of `in_c`
-/// input channels on an input of `pixels` pixels. Measured on lavapipe (`cargo bench --bench conv_variants`): from 64 input
-/// channels on it is 1.5-2.9x faster; at 32 channels about even and at 16 0.8x (the transforms
-/// cost more than they save); below 64 pixels 0.6-0.8x (tiles are padded to 64 per channel).
-pub fn pays(in_c: u32, pixels: u32) -> bool {
-    in_c >= 64 && pixels >= 64
+/// input channels. Measured on lavapipe (`cargo bench --bench conv_variants`): from 64 input
+/// channels on it is 1.2-3.0x faster, at every size the model has (2x3 to 112x160 pixels); at
+/// 32 channels 0.9-1.1x and at 16 0.65x (the transforms cost more than they save).
+pub fn pays(in_c: u32) -> bool {
+    in_c >= 64
 }
 
 /// out = act(conv(input) + bias [+ residual]) of an activation that no other convolution
@@ -430,7 +445,7 @@ pub fn conv_activation(
     residual: Option<&GpuTensor>,
 ) -> Result<()> {
     match ws {
-        Some(ws) if cw.has_winograd() && pays(cw.in_c, input.plane()) => {
+        Some(ws) if cw.has_winograd() && pays(cw.in_c) => {
             let tiles = ws.tiles(input.c, input.h, input.w, cw.dil)?;
             transform_input(ctx, plan, &format!("{label}.tiles"), input, &tiles)?;
             conv(ctx, plan, label, cw, &tiles, ws, out, residual)
