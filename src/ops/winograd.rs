@@ -295,7 +295,7 @@ pub fn transform_input(
             label,
             bytemuck::bytes_of(&params),
             &[src.buf.as_entire_buffer_binding(), a.clone(), b.clone()],
-            groups_1d(dst.c * t_pad),
+            groups_1d(dst.c * t_pad / 4),
         )?;
     }
     Ok(())
