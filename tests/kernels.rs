@@ -256,6 +256,11 @@ fn run_case(ctx: &Ctx, g: &Golden, case: &Value, failures: &mut Vec<String>) {
                 2 * u(case, "w"),
                 None,
             );
+            assert_eq!(
+                dw.subgroup, ctx.gpu.subgroup_kernels,
+                "{name}: kernel variant"
+            );
+            let name = &format!("{name}{}", if dw.subgroup { "/sg" } else { "" });
             ops::deconv(ctx, &mut plan, name, &dw, &x, &out).unwrap();
             plan.run(&ctx.gpu).unwrap();
             check(
@@ -360,9 +365,9 @@ fn kernels_match_pytorch_reference() {
     for case in &cases {
         run_case(&ctx, &g, case, &mut failures);
     }
-    // Every conv kernel variant the adapter can run, with f32 and f16-stored weights: the
-    // subgroup variant wherever subgroups allow it (the default only on CPU adapters), and the
-    // portable kernels.
+    // Every conv and deconv kernel variant the adapter can run, convs with f32 and f16-stored
+    // weights: the subgroup variant wherever subgroups allow it (the default only on CPU
+    // adapters), and the portable kernels.
     let default = ctx.gpu.subgroup_kernels;
     let variants = if subgroups_of_8(ctx.gpu.features, &ctx.gpu.info) {
         vec![(true, false), (false, false), (true, true), (false, true)]
@@ -373,7 +378,13 @@ fn kernels_match_pytorch_reference() {
         ctx.gpu.subgroup_kernels = subgroup;
         ctx.half_weights = half;
         if (subgroup, half) != (default, false) {
-            for case in cases.iter().filter(|c| c["op"] == "conv") {
+            // Deconv weights stay f32: its variants differ by subgroups only.
+            let ops = if half {
+                &["conv"][..]
+            } else {
+                &["conv", "deconv"][..]
+            };
+            for case in cases.iter().filter(|c| ops.iter().any(|op| c["op"] == *op)) {
                 run_case(&ctx, &g, case, &mut failures);
             }
         }

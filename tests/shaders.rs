@@ -30,7 +30,8 @@ fn every_shader_validates() {
         let caps = match kernel {
             Kernel::ConvVec4Subgroup { .. }
             | Kernel::LinearSubgroup
-            | Kernel::WinogradGemm { .. } => core | naga::valid::Capabilities::SUBGROUP,
+            | Kernel::WinogradGemm { .. }
+            | Kernel::DeconvSubgroup => core | naga::valid::Capabilities::SUBGROUP,
             _ => core,
         };
         naga::valid::Validator::new(naga::valid::ValidationFlags::all(), caps)

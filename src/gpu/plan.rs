@@ -28,6 +28,8 @@ pub enum Kernel {
         half: bool,
     },
     Deconv,
+    /// `deconv` on adapters with subgroups of at least 8 lanes (chosen on CPU adapters).
+    DeconvSubgroup,
     Corr,
     Warp,
     Preprocess,
@@ -48,7 +50,7 @@ pub enum Kernel {
 }
 
 impl Kernel {
-    pub const ALL: [Kernel; 15] = [
+    pub const ALL: [Kernel; 16] = [
         Kernel::Conv { half: false },
         Kernel::ConvVec4 {
             dil: 1,
@@ -60,6 +62,7 @@ impl Kernel {
             half: false,
         },
         Kernel::Deconv,
+        Kernel::DeconvSubgroup,
         Kernel::Corr,
         Kernel::Warp,
         Kernel::Preprocess,
@@ -87,11 +90,13 @@ impl Kernel {
         const CONV_VEC4_COMMON: (&str, &str) = wgsl!("conv_vec4_common.wgsl");
         const CONV_WEIGHTS8: (&str, &str) = wgsl!("conv_weights8.wgsl");
         const LINEAR_COMMON: (&str, &str) = wgsl!("linear_common.wgsl");
+        const DECONV_COMMON: (&str, &str) = wgsl!("deconv_common.wgsl");
         match self {
             Kernel::Conv { .. } => &[CONV_WEIGHTS8, wgsl!("conv.wgsl")],
             Kernel::ConvVec4 { .. } => &[CONV_VEC4_COMMON, CONV_WEIGHTS8, wgsl!("conv_vec4.wgsl")],
             Kernel::ConvVec4Subgroup { .. } => &[CONV_VEC4_COMMON, wgsl!("conv_vec4_sg.wgsl")],
-            Kernel::Deconv => &[wgsl!("deconv.wgsl")],
+            Kernel::Deconv => &[DECONV_COMMON, wgsl!("deconv.wgsl")],
+            Kernel::DeconvSubgroup => &[DECONV_COMMON, wgsl!("deconv_sg.wgsl")],
             Kernel::Corr => &[wgsl!("corr.wgsl")],
             Kernel::Warp => &[wgsl!("warp.wgsl")],
             Kernel::Preprocess => &[wgsl!("preprocess.wgsl")],

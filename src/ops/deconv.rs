@@ -1,4 +1,4 @@
-//! Transposed convolution 4x4, stride 2, padding 1 (shaders/deconv.wgsl).
+//! Transposed convolution 4x4, stride 2, padding 1 (shaders/deconv.wgsl, deconv_sg.wgsl).
 
 use std::sync::Arc;
 
@@ -11,6 +11,8 @@ use crate::weights::Tensor;
 pub struct DeconvWeights {
     w: Arc<wgpu::Buffer>,
     b: Arc<wgpu::Buffer>,
+    /// Whether it runs deconv_sg.wgsl ([`crate::gpu::Gpu::subgroup_kernels`] when built).
+    pub subgroup: bool,
     pub in_c: u32,
     pub out_c: u32,
 }
@@ -44,6 +46,7 @@ impl DeconvWeights {
         Ok(DeconvWeights {
             w: constant_buffer(&ctx.gpu, name, &weight.data),
             b: constant_buffer(&ctx.gpu, name, &bias.data),
+            subgroup: ctx.gpu.subgroup_kernels,
             in_c: in_c as u32,
             out_c: out_c as u32,
         })
@@ -70,13 +73,19 @@ pub fn deconv(
         out_off: out.off,
         _pad: [0; 2],
     };
+    let pairs = dw.out_c.div_ceil(2);
+    let pixels = input.h * input.w;
+    let (kernel, groups) = match dw.subgroup {
+        true => (Kernel::DeconvSubgroup, [pairs, pixels.div_ceil(64), 1]),
+        false => (Kernel::Deconv, groups_1d(pairs * pixels)),
+    };
     plan.push(
         &ctx.gpu,
         &ctx.pipelines,
-        Kernel::Deconv,
+        kernel,
         label,
         bytemuck::bytes_of(&params),
         &[&input.buf, &dw.w, &dw.b, &out.buf],
-        groups_1d(dw.out_c.div_ceil(2) * input.h * input.w),
+        groups,
     )
 }
