@@ -48,6 +48,10 @@ pub struct BenchReport {
     pub variant: &'static str,
     /// "f32" or "f16": how the convolution weights are stored.
     pub conv_weights: &'static str,
+    /// The convolution kernels: "winograd" (CPU adapters: Winograd where it pays, subgroup
+    /// kernels elsewhere), "subgroup" (`POSEFM_WINOGRAD=0`) or "portable" (GPUs, or
+    /// `POSEFM_SUBGROUP_KERNELS=0`).
+    pub conv_kernels: &'static str,
     pub frames: usize,
     pub samples: usize,
     pub num_t: usize,
@@ -79,7 +83,7 @@ impl BenchReport {
             .map(|(k, v)| format!("\"{k}\":{v:.3}"))
             .collect();
         format!(
-            "{{\"adapter\":{},\"fps\":{:.5},\"ms\":{{{},\"total\":{:.3}}},\"gflops\":{:.3},\"gpu_mem_mb\":{:.1},\"samples\":{},\"steps\":{},\"frames\":{},\"variant\":\"{}\",\"conv_weights\":\"{}\"}}",
+            "{{\"adapter\":{},\"fps\":{:.5},\"ms\":{{{},\"total\":{:.3}}},\"gflops\":{:.3},\"gpu_mem_mb\":{:.1},\"samples\":{},\"steps\":{},\"frames\":{},\"variant\":\"{}\",\"conv_weights\":\"{}\",\"conv_kernels\":\"{}\"}}",
             json_string(&self.adapter),
             self.fps,
             stages.join(","),
@@ -90,15 +94,16 @@ impl BenchReport {
             self.num_t,
             self.frames,
             self.variant,
-            self.conv_weights
+            self.conv_weights,
+            self.conv_kernels
         )
     }
 
     /// A human-readable table.
     pub fn table(&self) -> String {
         let mut out = format!(
-            "adapter {}\n{} weights ({} conv weights), m = {}, num_t = {}, {} timed frames (median)\n\n{:<12}{:>12}{:>12}\n",
-            self.adapter, self.variant, self.conv_weights, self.samples, self.num_t, self.frames, "stage", "ms", "GFLOP/s"
+            "adapter {}\n{} weights ({} conv weights, {} conv kernels), m = {}, num_t = {}, {} timed frames (median)\n\n{:<12}{:>12}{:>12}\n",
+            self.adapter, self.variant, self.conv_weights, self.conv_kernels, self.samples, self.num_t, self.frames, "stage", "ms", "GFLOP/s"
         );
         for (name, ms) in &self.stages {
             let macs = self
@@ -243,6 +248,11 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     let (flow_macs, encoder_macs, head_macs) = engine.macs();
     let pyramid_macs = engine.pyramid_macs();
     let variant = engine.variant().name();
+    let conv_kernels = match (engine.ctx.winograd, engine.ctx.gpu.subgroup_kernels) {
+        (true, _) => "winograd",
+        (false, true) => "subgroup",
+        (false, false) => "portable",
+    };
     let gpu_mem_mb = engine.ctx.gpu.allocated_bytes() as f64 / (1 << 20) as f64;
     let mut odo = engine.odometry(Intrinsics::new(320.0, 320.0, 320.0, 240.0)?);
     let (w, h) = (640, 480);
@@ -286,6 +296,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
         adapter,
         variant,
         conv_weights: if opts.half_weights { "f16" } else { "f32" },
+        conv_kernels,
         frames: opts.frames,
         samples: opts.samples,
         num_t: opts.num_t,

@@ -367,3 +367,32 @@ fn run_input_errors_name_the_file_line_or_frame() {
         "nothing written on error"
     );
 }
+
+#[test]
+fn bench_json_has_the_documented_fields() {
+    let o = posefm(&["bench", "--frames", "1", "--warmup", "1", "--json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("one JSON object");
+    assert!(v["adapter"].is_string());
+    assert!(v["fps"].as_f64().is_some_and(|f| f > 0.0));
+    for stage in [
+        "upload",
+        "preprocess",
+        "pyramid",
+        "decoder",
+        "encoder",
+        "sampler",
+        "readback",
+    ] {
+        assert!(v["ms"][stage].as_f64().is_some(), "ms.{stage} in {v}");
+    }
+    let total = v["ms"]["total"].as_f64().unwrap();
+    assert!(
+        (1000.0 / total - v["fps"].as_f64().unwrap()).abs() < 1e-3,
+        "fps is 1000 / total"
+    );
+    assert!(v["gflops"].as_f64().is_some_and(|g| g > 0.0));
+    assert!(v["gpu_mem_mb"].as_f64().is_some_and(|m| m > 100.0));
+    assert_eq!(v["conv_weights"], "f32");
+    assert!(["winograd", "subgroup", "portable"].contains(&v["conv_kernels"].as_str().unwrap()));
+}

@@ -115,6 +115,11 @@ enum Command {
     /// encoder, sampler (GPU timestamps where the adapter has them) and readback (CPU), with
     /// end-to-end ms, frames per second, GFLOP/s and the GPU memory allocated.
     /// `cargo bench --bench fps` runs the same code.
+    ///
+    /// GFLOP/s count the multiply-adds of direct convolutions. On CPU adapters (lavapipe) the
+    /// kernels broadcast weights between subgroup lanes and most 3x3 convolutions run as Winograd
+    /// convolutions (fewer multiplies); to compare, POSEFM_WINOGRAD=0 runs them directly and
+    /// POSEFM_SUBGROUP_KERNELS=0 runs the portable kernels GPUs use.
     Bench {
         /// Weights file (.safetensors); default: synthetic weights.
         #[arg(long, value_name = "FILE")]
