@@ -81,8 +81,8 @@ fn check_tol(name: &str, got: &[f32], want: &[f32], tol: f32, failures: &mut Vec
 }
 
 /// A Winograd convolution of `x` into `out`, with the tiles at channel 2 of a wider workspace
-/// view. Cases over 30 channels bind 4 positions per dispatch (as if the binding limit were
-/// smaller), as the level-2 decoder has to.
+/// view. Cases over 30 channels bind fewer positions per dispatch (as if the binding limit were
+/// smaller): 4 where the slabs' offsets allow it, else 8, as the level-2 decoder binds.
 fn winograd_conv(
     ctx: &Ctx,
     cw: &ConvWeights,
@@ -100,7 +100,13 @@ fn winograd_conv(
     let mut tiles = ws.tiles(c, h, w, d).unwrap().channels(2, x.c);
     if x.c > 30 {
         let slab = tiles.slab_bytes();
-        tiles = tiles.with_max_binding(4 * slab);
+        let align = ctx.gpu.limits.min_storage_buffer_offset_alignment as u64;
+        let n = if (4 * slab).is_multiple_of(align) {
+            4
+        } else {
+            8
+        };
+        tiles = tiles.with_max_binding(n * slab);
     }
     let mut plan = Plan::default();
     winograd::transform_input(ctx, &mut plan, "tiles", x, &tiles).unwrap();

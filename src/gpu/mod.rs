@@ -17,8 +17,8 @@ pub struct Ctx {
     /// Store convolution weights as packed f16 (arithmetic stays f32). Read when layers are
     /// built: set it before [`crate::Engine::new`].
     pub half_weights: bool,
-    /// Build 3x3 stride-1 layers with Winograd weights too, and run the flow decoder's
-    /// convolutions as Winograd convolutions (ops::winograd). Set on adapters that take the
+    /// Build 3x3 stride-1 layers with Winograd weights too, and run those convolutions as
+    /// Winograd convolutions where they pay (ops::winograd). Set on adapters that take the
     /// subgroup kernels ([`Gpu::subgroup_kernels`]) unless `POSEFM_WINOGRAD=0`; read when
     /// layers and buffers are built.
     pub winograd: bool,

@@ -176,12 +176,14 @@ impl EncoderBuffers {
                 features.len()
             )));
         }
-        // Tiles and products of the largest stride-1 conv: those of firstconv 1 and 2 and of
-        // the blocks' inputs (channels equal outputs except at a block's first, strided conv).
+        // Tiles and products of the largest stride-1 conv that runs as a Winograd convolution,
+        // among firstconv 1 and 2 and the blocks' convs (their inputs' channels equal their
+        // outputs', except at a block's first, strided conv).
         let winograd = ctx
             .winograd
             .then(|| {
                 let sizes = first.iter().chain(blocks.iter().map(|b| &b.hidden));
+                let sizes = sizes.filter(|t| winograd::pays(t.c));
                 let tiles = sizes
                     .clone()
                     .map(|t| winograd::tile_values(t.c, t.h, t.w, 1));

@@ -114,8 +114,8 @@ impl FlowNet {
     }
 
     /// Records the feature pyramid of `bufs.input[img]` into `bufs.pyramid[img]`: per level a
-    /// stride-2 conv, then two stride-1 convs (from level 2 on, Winograd convolutions with
-    /// [`FlowBuffers::winograd`], see [`winograd::conv_activation`]).
+    /// stride-2 conv, then two stride-1 convs (with [`FlowBuffers::winograd`], Winograd
+    /// convolutions where they pay, from level 3 on: see [`winograd::conv_activation`]).
     pub fn record_pyramid(
         &self,
         ctx: &Ctx,
@@ -419,7 +419,7 @@ fn winograd_workspace(
 ) -> Result<winograd::Workspace> {
     let mut tiles = 0;
     let mut products = 0;
-    for p in &pyramid[1..] {
+    for p in pyramid.iter().filter(|p| winograd::pays(p.c)) {
         tiles = tiles.max(winograd::tile_values(p.c, p.h, p.w, 1));
         products = products.max(winograd::product_values(p.c, p.h, p.w, 1));
     }

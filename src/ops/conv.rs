@@ -20,7 +20,8 @@ pub enum Act {
 pub struct ConvWeights {
     w: Arc<wgpu::Buffer>,
     /// The Winograd-transformed weights U (same precision), for [`super::winograd::conv`]:
-    /// built with [`Ctx::winograd`] for 3x3 stride-1 layers.
+    /// built with [`Ctx::winograd`] for every 3x3 stride-1 layer, so any of them can run it (the
+    /// kernel goldens do); the model runs it only where [`super::winograd::pays`].
     pub(crate) winograd: Option<Arc<wgpu::Buffer>>,
     pub half: bool,
     /// Whether the 3x3 fast path takes its subgroup variant ([`crate::gpu::Gpu::subgroup_kernels`]

@@ -1,5 +1,6 @@
-//! Winograd F(2x2, 3x3) convolution (shaders/winograd_*.wgsl), the decoder's convolutions on
-//! CPU adapters: 16 multiplies per 2x2 output tile and input channel instead of 36.
+//! Winograd F(2x2, 3x3) convolution (shaders/winograd_*.wgsl), the 3x3 stride-1 convolutions
+//! of 64 or more input channels on CPU adapters (decoder, context network, pyramid levels 3-6,
+//! encoder): 16 multiplies per 2x2 output tile and input channel instead of 36.
 //!
 //! Three stages: [`transform_input`] turns activations into transformed tiles V (a
 //! [`TileTensor`]), [`conv`] multiplies them with the transformed weights U of a layer
@@ -170,11 +171,11 @@ pub struct TileTensor {
     /// The adapter's storage binding offset alignment.
     align: u64,
     c_total: u32,
-    pub off: u32,
-    pub c: u32,
-    pub h: u32,
-    pub w: u32,
-    pub dil: u32,
+    pub(crate) off: u32,
+    pub(crate) c: u32,
+    pub(crate) h: u32,
+    pub(crate) w: u32,
+    pub(crate) dil: u32,
 }
 
 impl TileTensor {
@@ -271,9 +272,7 @@ pub fn transform_input(
     // 8 positions are more than one binding holds.
     let groups = dst.groups(label, POSITIONS / 2)?;
     for pair in groups.chunks_exact(2) {
-        let [(pos0, pos_n, a), (_, _, b)] = pair else {
-            unreachable!("16 positions split into a power of two of groups")
-        };
+        let ((pos0, pos_n, a), (_, _, b)) = (&pair[0], &pair[1]);
         let params = InputParams {
             c: dst.c,
             h: dst.h,
