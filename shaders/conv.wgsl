@@ -29,25 +29,14 @@ struct Params {
 @group(0) @binding(4) var<storage, read_write> res: array<f32>;
 @group(0) @binding(5) var<storage, read_write> dst: array<f32>;
 
-const NO_RESIDUAL: u32 = 0xffffffffu;
-
-// conv_weights8.wgsl (the weights binding and weights8) is prepended.
+// epilogue.wgsl (activation) and conv_weights8.wgsl (the weights binding and weights8) are
+// prepended.
 
 fn load(row: u32, ix: i32) -> f32 {
     if (ix >= 0 && ix < i32(p.in_w)) {
         return src[row + u32(ix)];
     }
     return 0.0;
-}
-
-fn activate(v: f32) -> f32 {
-    if (p.act == 1u) {
-        return select(0.1 * v, v, v > 0.0);
-    }
-    if (p.act == 2u) {
-        return max(v, 0.0);
-    }
-    return v;
 }
 
 fn store(acc: vec4<f32>, oc0: u32, oy: u32, ox: u32, b: vec4<f32>) {

@@ -1,5 +1,6 @@
 // Declarations shared by conv_vec4.wgsl and conv_vec4_sg.wgsl (prepended to each): parameters,
-// bindings but the weights (whose type differs), and the row loads, activation and stores.
+// bindings but the weights (whose type differs), and the row loads and stores (epilogue.wgsl,
+// the activation, is prepended before it).
 // Each variant defines `taps(row, x4)`, its weight fetch and `main`.
 
 override DIL: u32 = 1u;
@@ -17,23 +18,11 @@ struct Params {
 @group(0) @binding(4) var<storage, read_write> res: array<f32>;
 @group(0) @binding(5) var<storage, read_write> dst: array<f32>;
 
-const NO_RESIDUAL: u32 = 0xffffffffu;
-
 // vec4 number x4 of a row (in units of 4 pixels), zero outside the row.
 fn load4(row: u32, x4: i32) -> vec4<f32> {
     let inside = x4 >= 0 && x4 < i32(p.w4);
     let v = src[row + u32(clamp(x4, 0, i32(p.w4) - 1))];
     return select(vec4<f32>(0.0), v, inside);
-}
-
-fn activate(v: vec4<f32>) -> vec4<f32> {
-    if (p.act == 1u) {
-        return select(0.1 * v, v, v > vec4<f32>(0.0));
-    }
-    if (p.act == 2u) {
-        return max(v, vec4<f32>(0.0));
-    }
-    return v;
 }
 
 fn store(acc: vec4<f32>, oc: u32, pix: u32, b: f32, valid: bool) {
@@ -46,7 +35,7 @@ fn store(acc: vec4<f32>, oc: u32, pix: u32, b: f32, valid: bool) {
         let r = p.res_off + i;
         v += vec4<f32>(res[r], res[r + 1u], res[r + 2u], res[r + 3u]);
     }
-    v = activate(v);
+    v = activate4(v);
     let o = p.out_off + i;
     dst[o] = v.x;
     dst[o + 1u] = v.y;

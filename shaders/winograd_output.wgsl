@@ -1,6 +1,7 @@
 // Output transform of Winograd F(2x2, 3x3) convolution (see winograd_gemm.wgsl): for each
 // output channel and tile, the 4x4 products M become the 2x2 outputs Y = A^T M A, plus bias
-// (and a residual), then the activation. Tiles as in winograd_input.wgsl.
+// (and a residual), then the activation. Tiles as in winograd_input.wgsl. epilogue.wgsl
+// (activation) is prepended.
 
 struct OutputParams {
     out_c: u32,
@@ -22,18 +23,6 @@ struct OutputParams {
 @group(0) @binding(2) var<storage, read> bias: array<f32>;
 @group(0) @binding(3) var<storage, read_write> res: array<f32>;
 @group(0) @binding(4) var<storage, read_write> dst: array<f32>;
-
-const NO_RESIDUAL: u32 = 0xffffffffu;
-
-fn activate(v: f32) -> f32 {
-    if (p.act == 1u) {
-        return select(0.1 * v, v, v > 0.0);
-    }
-    if (p.act == 2u) {
-        return max(v, 0.0);
-    }
-    return v;
-}
 
 fn store(y: u32, x: u32, plane: u32, v: f32) {
     if (y >= p.h || x >= p.w) {

@@ -91,10 +91,18 @@ impl Kernel {
         const CONV_WEIGHTS8: (&str, &str) = wgsl!("conv_weights8.wgsl");
         const LINEAR_COMMON: (&str, &str) = wgsl!("linear_common.wgsl");
         const DECONV_COMMON: (&str, &str) = wgsl!("deconv_common.wgsl");
+        const EPILOGUE: (&str, &str) = wgsl!("epilogue.wgsl");
         match self {
-            Kernel::Conv { .. } => &[CONV_WEIGHTS8, wgsl!("conv.wgsl")],
-            Kernel::ConvVec4 { .. } => &[CONV_VEC4_COMMON, CONV_WEIGHTS8, wgsl!("conv_vec4.wgsl")],
-            Kernel::ConvVec4Subgroup { .. } => &[CONV_VEC4_COMMON, wgsl!("conv_vec4_sg.wgsl")],
+            Kernel::Conv { .. } => &[EPILOGUE, CONV_WEIGHTS8, wgsl!("conv.wgsl")],
+            Kernel::ConvVec4 { .. } => &[
+                EPILOGUE,
+                CONV_VEC4_COMMON,
+                CONV_WEIGHTS8,
+                wgsl!("conv_vec4.wgsl"),
+            ],
+            Kernel::ConvVec4Subgroup { .. } => {
+                &[EPILOGUE, CONV_VEC4_COMMON, wgsl!("conv_vec4_sg.wgsl")]
+            }
             Kernel::Deconv => &[DECONV_COMMON, wgsl!("deconv.wgsl")],
             Kernel::DeconvSubgroup => &[DECONV_COMMON, wgsl!("deconv_sg.wgsl")],
             Kernel::Corr => &[wgsl!("corr.wgsl")],
@@ -104,7 +112,7 @@ impl Kernel {
             Kernel::LinearSubgroup => &[LINEAR_COMMON, wgsl!("linear_sg.wgsl")],
             Kernel::WinogradInput => &[wgsl!("winograd_input.wgsl")],
             Kernel::WinogradGemm { .. } => &[wgsl!("winograd_gemm.wgsl")],
-            Kernel::WinogradOutput => &[wgsl!("winograd_output.wgsl")],
+            Kernel::WinogradOutput => &[EPILOGUE, wgsl!("winograd_output.wgsl")],
             Kernel::Linear | Kernel::Embed | Kernel::HeadStep => {
                 &[LINEAR_COMMON, wgsl!("mlp.wgsl")]
             }
