@@ -278,7 +278,7 @@ struct GpuArgs {
     adapter: Option<String>,
     /// Store the convolution weights as f16 (arithmetic stays f32): half their memory. On
     /// the synthetic test weights the flow moves by at most 1e-3 (in flow/20 units) and the
-    /// samples by 2e-4 of their range; no faster on lavapipe (see README).
+    /// samples by 5e-4 of their range; no faster on lavapipe (see README).
     #[arg(long)]
     half_weights: bool,
 }
