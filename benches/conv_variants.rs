@@ -48,11 +48,7 @@ fn main() -> posefm::Result<()> {
         let x = GpuTensor::new(&ctx.gpu, "x", ic as u32, h, w)?;
         x.write(&ctx.gpu, &ramp(ic * (h * w) as usize, 13, 0.1))?;
         let y = GpuTensor::new(&ctx.gpu, "y", oc as u32, h, w)?;
-        let (tiles, products) = (
-            winograd::tile_values(ic as u32, h, w, dil),
-            winograd::product_values(oc as u32, h, w, dil),
-        );
-        let ws = winograd::Workspace::new(&ctx.gpu, tiles, products)?;
+        let ws = winograd::Workspace::new(&ctx.gpu, [(ic as u32, oc as u32, h, w, dil)])?;
         let (mut direct, mut wino) = (Plan::default(), Plan::default());
         for _ in 0..REPS {
             ops::conv(&ctx, &mut direct, "direct", &cw, &x, &y, None)?;

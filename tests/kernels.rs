@@ -91,12 +91,7 @@ fn winograd_conv(
     res: Option<&GpuTensor>,
 ) {
     let (c, h, w, d) = (x.c + 3, x.h, x.w, cw.dil);
-    let ws = winograd::Workspace::new(
-        &ctx.gpu,
-        winograd::tile_values(c, h, w, d),
-        winograd::product_values(cw.out_c, h, w, d),
-    )
-    .unwrap();
+    let ws = winograd::Workspace::new(&ctx.gpu, [(c, cw.out_c, h, w, d)]).unwrap();
     let mut tiles = ws.tiles(c, h, w, d).unwrap().channels(2, x.c);
     if x.c > 30 {
         let slab = tiles.slab_bytes();

@@ -183,13 +183,8 @@ impl EncoderBuffers {
             .winograd
             .then(|| {
                 let sizes = first.iter().chain(blocks.iter().map(|b| &b.hidden));
-                let sizes = sizes.filter(|t| winograd::pays(t.c));
-                let tiles = sizes
-                    .clone()
-                    .map(|t| winograd::tile_values(t.c, t.h, t.w, 1));
-                let products = sizes.map(|t| winograd::product_values(t.c, t.h, t.w, 1));
-                let (tiles, products) = (tiles.max(), products.max());
-                winograd::Workspace::new(gpu, tiles.unwrap_or(0), products.unwrap_or(0))
+                let convs = sizes.filter(|t| winograd::pays(t.c));
+                winograd::Workspace::new(gpu, convs.map(|t| (t.c, t.c, t.h, t.w, 1)))
             })
             .transpose()?;
         Ok(EncoderBuffers {

@@ -163,13 +163,15 @@ impl FlowNet {
                 &bufs.pyramid[1 - first][level - 1],
             );
             let dense = &bufs.dense[i];
-            tiles = ws
-                .map(|ws| ws.tiles(dense.c, dense.h, dense.w, 1))
-                .transpose()?;
+            // The dense buffer's tiles, with the workspace they live in.
+            tiles = match ws {
+                Some(ws) => Some((ws.tiles(dense.c, dense.h, dense.w, 1)?, ws)),
+                None => None,
+            };
             let label = |s: &str| format!("decoder{level}.{s}");
             // Channels start.. of the dense buffer written: transform them for the next convs.
             let written = |plan: &mut Plan, start: u32, count: u32| match &tiles {
-                Some(t) => winograd::transform_input(
+                Some((t, _)) => winograd::transform_input(
                     ctx,
                     plan,
                     &label("tiles"),
@@ -182,12 +184,12 @@ impl FlowNet {
             let conv =
                 |plan: &mut Plan, name: &str, cw: &ConvWeights, start: u32, out: &GpuTensor| {
                     let count = dense.c - start;
-                    match (&tiles, ws) {
-                        (Some(t), Some(ws)) => {
+                    match &tiles {
+                        Some((t, ws)) => {
                             let input = t.channels(start, count);
                             winograd::conv(ctx, plan, &label(name), cw, &input, ws, out, None)
                         }
-                        _ => {
+                        None => {
                             let input = dense.channels(start, count);
                             ops::conv(ctx, plan, &label(name), cw, &input, out, None)
                         }
@@ -261,8 +263,8 @@ impl FlowNet {
                 true => (bufs.flow.clone(), Some(&bufs.flows[4])),
                 false => (bufs.scratch[i % 2].view(cw.out_c, x.h, x.w), None),
             };
-            match (ws, &tiles) {
-                (Some(w), Some(dense_tiles)) if i == 0 => {
+            match &tiles {
+                Some((dense_tiles, w)) if i == 0 => {
                     winograd::conv(ctx, plan, &label, cw, dense_tiles, w, &out, res)?
                 }
                 _ => winograd::conv_activation(ctx, plan, &label, cw, &x, ws, &out, res)?,
@@ -410,31 +412,21 @@ impl FlowBuffers {
     }
 }
 
-/// A Winograd workspace for the largest tiles and products of the pyramid's stride-1 convs,
-/// the decoder levels (dense buffers at dilation 1) and the context network (at level 2).
+/// A Winograd workspace for the pyramid's stride-1 convs that use it, the decoder levels (each
+/// conv reads at most the whole dense buffer at dilation 1) and the context network (level 2).
 fn winograd_workspace(
     ctx: &Ctx,
     pyramid: &[GpuTensor],
     dense: &[GpuTensor],
 ) -> Result<winograd::Workspace> {
-    let mut tiles = 0;
-    let mut products = 0;
-    for p in pyramid.iter().filter(|p| winograd::pays(p.c)) {
-        tiles = tiles.max(winograd::tile_values(p.c, p.h, p.w, 1));
-        products = products.max(winograd::product_values(p.c, p.h, p.w, 1));
-    }
-    for d in dense {
-        tiles = tiles.max(winograd::tile_values(d.c, d.h, d.w, 1));
-        let widest = DENSE_WIDTHS.iter().max().copied().unwrap_or(0) as u32;
-        products = products.max(winograd::product_values(widest, d.h, d.w, 1));
-    }
+    let widest = DENSE_WIDTHS.iter().max().copied().unwrap_or(0) as u32;
+    let pyramid = pyramid.iter().filter(|p| winograd::pays(p.c));
+    let pyramid = pyramid.map(|p| (p.c, p.c, p.h, p.w, 1));
+    let decoder = dense.iter().map(|d| (d.c, widest, d.h, d.w, 1));
     let level2 = &dense[dense.len() - 1];
-    let (h, w) = (level2.h, level2.w);
-    let mut in_c = level2.c;
-    for (out_c, dil) in CONTEXT {
-        tiles = tiles.max(winograd::tile_values(in_c, h, w, dil as u32));
-        products = products.max(winograd::product_values(out_c as u32, h, w, dil as u32));
-        in_c = out_c as u32;
-    }
-    winograd::Workspace::new(&ctx.gpu, tiles, products)
+    let in_c = std::iter::once(level2.c).chain(CONTEXT.iter().map(|(c, _)| *c as u32));
+    let context = in_c
+        .zip(CONTEXT)
+        .map(|(i, (o, dil))| (i, o as u32, level2.h, level2.w, dil as u32));
+    winograd::Workspace::new(&ctx.gpu, pyramid.chain(decoder).chain(context))
 }

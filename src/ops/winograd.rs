@@ -8,8 +8,8 @@
 //! dense block transforms each new channel once, since later convolutions read it again.
 //!
 //! Layouts: U[pos][ic][oc padded to 16], V[pos][channel][tile], M[pos][oc padded to 16][tile],
-//! pos = 4 row + column of the 4x4 transform, tiles padded to 64 per channel (8 when fewer). V is split by
-//! position into slabs, and a dispatch binds as many slabs as one binding can hold.
+//! pos = 4 row + column of the 4x4 transform, tiles padded to 64 per channel (8 when fewer).
+//! V is split by position into slabs, and a dispatch binds as many slabs as one binding holds.
 
 use std::sync::Arc;
 
@@ -81,14 +81,18 @@ fn tiles(h: u32, w: u32, dil: u32) -> (u32, u32) {
 }
 
 /// Values of the transformed tiles of a `c x h x w` input at dilation `dil`.
-pub fn tile_values(c: u32, h: u32, w: u32, dil: u32) -> u64 {
+fn tile_values(c: u32, h: u32, w: u32, dil: u32) -> u64 {
     POSITIONS as u64 * c as u64 * tiles(h, w, dil).0 as u64
 }
 
 /// Values of the products of a convolution to `out_c` channels at `h x w`, dilation `dil`.
-pub fn product_values(out_c: u32, h: u32, w: u32, dil: u32) -> u64 {
+fn product_values(out_c: u32, h: u32, w: u32, dil: u32) -> u64 {
     POSITIONS as u64 * padded(out_c) as u64 * tiles(h, w, dil).0 as u64
 }
+
+/// The shape of a Winograd convolution, for sizing a [`Workspace`]: input channels, output
+/// channels, height, width, dilation.
+pub type ConvShape = (u32, u32, u32, u32, u32);
 
 /// Storage for the Winograd stages of a plan, sized for its largest convolution: the
 /// transformed tiles (V) and the products (M). Views of it are the inputs of [`conv`].
@@ -118,9 +122,13 @@ fn storage(gpu: &Gpu, label: &str, values: u64) -> Result<Arc<wgpu::Buffer>> {
 }
 
 impl Workspace {
-    /// A workspace holding `tile_len` transformed-tile values and `product_len` products
-    /// (from [`tile_values`] and [`product_values`]).
-    pub fn new(gpu: &Gpu, tile_len: u64, product_len: u64) -> Result<Self> {
+    /// A workspace large enough for each of the convolutions `convs`, one at a time.
+    pub fn new(gpu: &Gpu, convs: impl IntoIterator<Item = ConvShape>) -> Result<Self> {
+        let (mut tile_len, mut product_len) = (0, 0);
+        for (in_c, out_c, h, w, dil) in convs {
+            tile_len = tile_len.max(tile_values(in_c, h, w, dil));
+            product_len = product_len.max(product_values(out_c, h, w, dil));
+        }
         let max = gpu.limits.max_storage_buffer_binding_size;
         if 4 * product_len > max {
             return Err(Error::Gpu(format!(
