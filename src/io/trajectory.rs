@@ -194,20 +194,20 @@ pub fn fmt_f64(v: f64) -> String {
     }
 }
 
+/// Appends `vals` as one line of round-trip numbers separated by spaces.
+fn push_line(out: &mut String, vals: &[f64]) {
+    let line: Vec<String> = vals.iter().map(|v| fmt_f64(*v)).collect();
+    out.push_str(&line.join(" "));
+    out.push('\n');
+}
+
 /// A TUM trajectory: one `timestamp tx ty tz qx qy qz qw` line per pose.
 pub fn tum_string(stamps: &[f64], poses: &[Pose]) -> String {
     let mut out = String::new();
     for (s, p) in stamps.iter().zip(poses) {
         let q = p.quaternion();
         let vals = [*s, p.t.x, p.t.y, p.t.z, q.x, q.y, q.z, q.w];
-        out.push_str(
-            &vals
-                .iter()
-                .map(|v| fmt_f64(*v))
-                .collect::<Vec<_>>()
-                .join(" "),
-        );
-        out.push('\n');
+        push_line(&mut out, &vals);
     }
     out
 }
@@ -221,14 +221,7 @@ pub fn kitti_string(poses: &[Pose]) -> String {
             r.x_axis.x, r.y_axis.x, r.z_axis.x, t.x, r.x_axis.y, r.y_axis.y, r.z_axis.y, t.y,
             r.x_axis.z, r.y_axis.z, r.z_axis.z, t.z,
         ];
-        out.push_str(
-            &vals
-                .iter()
-                .map(|v| fmt_f64(*v))
-                .collect::<Vec<_>>()
-                .join(" "),
-        );
-        out.push('\n');
+        push_line(&mut out, &vals);
     }
     out
 }
