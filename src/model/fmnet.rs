@@ -386,6 +386,21 @@ impl VectorField {
         )
     }
 
+    /// emb_map1, emb_map2 and the heads' first layer for `n` samples, from the rows `x` through
+    /// `h1` and `h0` to `head`; `label` names each layer.
+    fn record_hidden_layers(
+        &self,
+        ctx: &Ctx,
+        plan: &mut Plan,
+        label: impl Fn(&str) -> String,
+        [x, h1, h0, head]: [&Rows; 4],
+        n: u32,
+    ) -> Result<()> {
+        mlp::linear(ctx, plan, &label("emb_map1"), &self.emb[0], x, h1, n)?;
+        mlp::linear(ctx, plan, &label("emb_map2"), &self.emb[1], h1, h0, n)?;
+        mlp::linear(ctx, plan, &label("heads0"), &self.heads.first, h0, head, n)
+    }
+
     /// Records the feature part and `num_t - 1` midpoint steps (2 evaluations each) for all samples.
     pub fn record_sampler(
         &self,
@@ -445,33 +460,9 @@ impl VectorField {
                     s.m,
                     t as f32,
                 )?;
-                mlp::linear(
-                    ctx,
-                    plan,
-                    &l("emb_map1"),
-                    &self.emb[0],
-                    &rows(&s.hidden[0], d),
-                    &rows(&s.hidden[1], d),
-                    s.m,
-                )?;
-                mlp::linear(
-                    ctx,
-                    plan,
-                    &l("emb_map2"),
-                    &self.emb[1],
-                    &rows(&s.hidden[1], d),
-                    &rows(&s.hidden[0], d),
-                    s.m,
-                )?;
-                mlp::linear(
-                    ctx,
-                    plan,
-                    &l("heads0"),
-                    &self.heads.first,
-                    &rows(&s.hidden[0], d),
-                    &rows(&s.head_hidden, 256),
-                    s.m,
-                )?;
+                let (h0, h1) = (rows(&s.hidden[0], d), rows(&s.hidden[1], d));
+                let head = rows(&s.head_hidden, 256);
+                self.record_hidden_layers(ctx, plan, l, [&h0, &h1, &h0, &head], s.m)?;
                 mlp::head_step(
                     ctx,
                     plan,
@@ -524,33 +515,15 @@ impl VectorField {
                 1,
                 *tau,
             )?;
-            mlp::linear(
-                ctx,
-                plan,
-                "vf.eval.emb_map1",
-                &self.emb[0],
-                &rows(&s.hidden[0], d),
-                &one(&s.hidden[1], d),
-                1,
-            )?;
-            mlp::linear(
-                ctx,
-                plan,
-                "vf.eval.emb_map2",
-                &self.emb[1],
-                &one(&s.hidden[1], d),
-                &one(&s.hidden[0], d),
-                1,
-            )?;
-            mlp::linear(
-                ctx,
-                plan,
-                "vf.eval.heads0",
-                &self.heads.first,
-                &one(&s.hidden[0], d),
-                &one(&s.head_hidden, 256),
-                1,
-            )?;
+            // emb_map0 wrote its one row at row 0; the later layers keep sample i at row i.
+            let (x, h1, h0) = (
+                rows(&s.hidden[0], d),
+                one(&s.hidden[1], d),
+                one(&s.hidden[0], d),
+            );
+            let head = one(&s.head_hidden, 256);
+            let l = |n: &str| format!("vf.eval.{n}");
+            self.record_hidden_layers(ctx, plan, l, [&x, &h1, &h0, &head], 1)?;
         }
         mlp::head_step(
             ctx,
