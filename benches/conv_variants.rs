@@ -2,11 +2,11 @@
 //! the same input, for the model's 3x3 stride-1 shapes (the measurements behind
 //! `posefm::ops::winograd::pays`). Each variant runs 20 times in one submission; the best of 3
 //! submissions is reported. Needs an adapter with the Winograd path (a CPU adapter such as
-//! lavapipe: `Ctx::winograd`).
+//! lavapipe: `Context::winograd`).
 
 use std::time::Instant;
 
-use posefm::gpu::{Ctx, GpuTensor, Plan};
+use posefm::gpu::{Context, GpuTensor, Plan};
 use posefm::ops::{self, winograd, Act, ConvWeights};
 use posefm::weights::Tensor;
 
@@ -28,10 +28,10 @@ const SHAPES: [(usize, usize, u32, u32, u32); 12] = [
 const REPS: usize = 20;
 
 fn main() -> posefm::Result<()> {
-    let ctx = Ctx::new(None)?;
+    let ctx = Context::new(None)?;
     println!("adapter {}", ctx.gpu.describe());
     if !ctx.winograd {
-        println!("this adapter runs no Winograd convolutions (Ctx::winograd is off)");
+        println!("this adapter runs no Winograd convolutions (Context::winograd is off)");
         return Ok(());
     }
     for (ic, oc, h, w, dil) in SHAPES {

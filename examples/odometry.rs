@@ -7,13 +7,13 @@
 //! meaningless but every stage runs; with real weights and a sequence it prints each motion.
 
 use posefm::io::image::Image;
-use posefm::{gpu::Ctx, model::Variant, synth, Engine, Intrinsics, SamplerConfig, Weights};
+use posefm::{gpu::Context, model::ModelKind, synth, Engine, Intrinsics, SamplerConfig, Weights};
 
 fn main() -> posefm::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let weights = match args.first() {
         Some(path) => Weights::load(path.as_ref())?,
-        None => synth::synth_weights(Variant::PoseFm, 7),
+        None => synth::synth_weights(ModelKind::PoseFm, 7),
     };
     let frames: Vec<String> = if args.len() > 1 {
         args[1..].to_vec()
@@ -22,10 +22,10 @@ fn main() -> posefm::Result<()> {
             .map(String::from)
             .to_vec()
     };
-    let engine = Engine::new(Ctx::new(None)?, &weights, SamplerConfig::default())?;
+    let engine = Engine::new(Context::new(None)?, &weights, SamplerConfig::default())?;
     println!(
         "{} weights on {}",
-        engine.variant().name(),
+        engine.model().name(),
         engine.ctx.gpu.describe()
     );
     // TartanAir's camera; use your own calibration here.

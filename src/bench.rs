@@ -6,10 +6,10 @@ use std::time::Instant;
 
 use crate::engine::STAGES;
 use crate::error::Result;
-use crate::gpu::Ctx;
+use crate::gpu::Context;
 use crate::io::image::Image;
 use crate::model::sampler::{InitialSamples, SamplerConfig};
-use crate::model::Variant;
+use crate::model::ModelKind;
 use crate::{synth, Engine, Intrinsics, Weights};
 
 /// What to run.
@@ -23,7 +23,7 @@ pub struct BenchOptions {
     pub samples: usize,
     pub num_t: usize,
     pub adapter: Option<String>,
-    /// Convolution weights stored as f16 ([`Ctx::half_weights`]).
+    /// Convolution weights stored as f16 ([`Context::half_weights`]).
     pub half_weights: bool,
 }
 
@@ -176,14 +176,14 @@ fn median(mut v: Vec<f64>) -> f64 {
 fn engine(opts: &BenchOptions) -> Result<Engine> {
     let weights = match &opts.weights {
         Some(p) => Weights::load(p)?,
-        None => synth::synth_weights(Variant::PoseFm, 7),
+        None => synth::synth_weights(ModelKind::PoseFm, 7),
     };
     let config = SamplerConfig {
         samples: opts.samples,
         num_t: opts.num_t,
         init: InitialSamples::Seed(0),
     };
-    let mut ctx = Ctx::new(opts.adapter.as_deref())?;
+    let mut ctx = Context::new(opts.adapter.as_deref())?;
     ctx.half_weights = opts.half_weights;
     Engine::new(ctx, &weights, config)
 }
@@ -247,7 +247,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     let adapter = engine.ctx.gpu.describe();
     let (flow_macs, encoder_macs, head_macs) = engine.macs();
     let pyramid_macs = engine.pyramid_macs();
-    let variant = engine.variant().name();
+    let variant = engine.model().name();
     let conv_kernels = match (engine.ctx.winograd, engine.ctx.gpu.subgroup_kernels) {
         (true, _) => "winograd",
         (false, true) => "subgroup",

@@ -5,12 +5,12 @@
 
 use crate::error::{Error, Result};
 use crate::geometry::{Intrinsics, Trajectory};
-use crate::gpu::{Ctx, GpuTensor, Plan, Timer};
+use crate::gpu::{Context, GpuTensor, Plan, Timer};
 use crate::io::flo::FlowField;
 use crate::io::image::Image;
 use crate::model::fmnet::{Encoder, EncoderBuffers, Regression, SamplerBuffers, VectorField};
 use crate::model::sampler::{InitialSamples, Motion, SamplerConfig, X0Generator};
-use crate::model::{FlowBuffers, FlowNet, Variant};
+use crate::model::{FlowBuffers, FlowNet, ModelKind};
 use crate::ops::{self, Crop, ImageUpload};
 use crate::weights::Weights;
 
@@ -35,7 +35,7 @@ enum Head {
 }
 
 /// FMNet and its plan (encoder + sampler or regression heads).
-struct Pose {
+struct PoseStage {
     encoder: Encoder,
     enc_bufs: EncoderBuffers,
     head: Head,
@@ -47,15 +47,15 @@ struct Pose {
 
 /// PoseFM (or TartanVO) on the GPU: weights, buffers and plans, built once.
 pub struct Engine {
-    pub ctx: Ctx,
-    variant: Variant,
+    pub ctx: Context,
+    model: ModelKind,
     flow_net: FlowNet,
     flow_bufs: FlowBuffers,
     pyramid_plans: [Plan; 2],
     /// `decoder_plans[first]` decodes with pyramid `first` as the first image.
     decoder_plans: [Plan; 2],
     prep: Option<Prep>,
-    pose: Option<Pose>,
+    pose: Option<PoseStage>,
     config: SamplerConfig,
     x0: X0Generator,
     intrinsics_written: Option<(Crop, Intrinsics)>,
@@ -71,10 +71,10 @@ pub struct Engine {
 pub const STAGES: [&str; 5] = ["preprocess", "pyramid", "decoder", "encoder", "sampler"];
 
 impl Engine {
-    /// Builds everything for `weights` on `ctx`. The variant is detected from the weights:
+    /// Builds everything for `weights` on `ctx`. The model kind is detected from the weights:
     /// PoseFM samples the vector field, TartanVO regresses one motion, flow-only weights run
     /// only [`Engine::flow`].
-    pub fn new(ctx: Ctx, weights: &Weights, config: SamplerConfig) -> Result<Self> {
+    pub fn new(ctx: Context, weights: &Weights, config: SamplerConfig) -> Result<Self> {
         config.validate()?;
         let flow_net = FlowNet::new(&ctx, weights)?;
         let flow_bufs = FlowBuffers::new(&ctx, NET_H, NET_W)?;
@@ -90,7 +90,7 @@ impl Engine {
         });
         let mut engine = Engine {
             ctx,
-            variant: weights.variant,
+            model: weights.model,
             flow_net,
             flow_bufs,
             pyramid_plans,
@@ -108,16 +108,16 @@ impl Engine {
         Ok(engine)
     }
 
-    fn build_pose(&self, weights: &Weights) -> Result<Option<Pose>> {
+    fn build_pose(&self, weights: &Weights) -> Result<Option<PoseStage>> {
         let ctx = &self.ctx;
-        let (prefix, head, m) = match self.variant {
-            Variant::FlowOnly => return Ok(None),
-            Variant::PoseFm => (
+        let (prefix, head, m) = match self.model {
+            ModelKind::FlowOnly => return Ok(None),
+            ModelKind::PoseFm => (
                 "poseNet",
                 Head::FlowMatching(VectorField::new(ctx, weights)?),
                 self.config.samples as u32,
             ),
-            Variant::TartanVo => (
+            ModelKind::TartanVo => (
                 "flowPoseNet",
                 Head::Regression(Regression::new(ctx, weights)?),
                 1,
@@ -145,7 +145,7 @@ impl Engine {
             usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        Ok(Some(Pose {
+        Ok(Some(PoseStage {
             encoder,
             enc_bufs,
             head,
@@ -156,8 +156,8 @@ impl Engine {
         }))
     }
 
-    pub fn variant(&self) -> Variant {
-        self.variant
+    pub fn model(&self) -> ModelKind {
+        self.model
     }
 
     pub fn config(&self) -> &SamplerConfig {
@@ -284,7 +284,7 @@ impl Engine {
         if let Err(Error::Gpu(m)) = &r {
             if m.contains("device lost") && self.lost.is_none() {
                 self.lost = Some(format!(
-                    "{}; the GPU device is gone: build a new Ctx and Engine",
+                    "{}; the GPU device is gone: build a new Context and Engine",
                     m.trim_end().trim_end_matches(':')
                 ));
                 return Err(Error::Gpu(self.lost.clone().unwrap_or_default()));

@@ -6,10 +6,10 @@
 //! ([`model::fmnet`]) -> [`Motion`] (samples, mean, std) -> [`geometry::Trajectory`].
 //!
 //! ```no_run
-//! use posefm::{Engine, Intrinsics, SamplerConfig, Weights, gpu::Ctx, io::image::Image};
+//! use posefm::{Engine, Intrinsics, SamplerConfig, Weights, gpu::Context, io::image::Image};
 //! # fn main() -> posefm::Result<()> {
 //! let weights = Weights::load("posefm.safetensors".as_ref())?;
-//! let mut engine = Engine::new(Ctx::new(None)?, &weights, SamplerConfig::default())?;
+//! let mut engine = Engine::new(Context::new(None)?, &weights, SamplerConfig::default())?;
 //! let k = Intrinsics::new(320.0, 320.0, 320.0, 240.0)?;
 //! let (a, b) = (Image::load("a.png".as_ref())?, Image::load("b.png".as_ref())?);
 //! let motion = engine.estimate(&a, &b, &k)?;

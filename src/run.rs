@@ -15,13 +15,13 @@ use glam::{DMat3, DVec3};
 use crate::error::{Error, Result};
 use crate::eval::{self, Align, Metrics};
 use crate::geometry::{Intrinsics, Pose, Trajectory};
-use crate::gpu::Ctx;
+use crate::gpu::Context;
 use crate::io::dataset::{self, DatasetKind, Frame, FrameRange, Sequence};
 use crate::io::image::Image;
 use crate::io::trajectory::{fmt_f64, kitti_string, tum_string};
 use crate::io::{check_writable_dir, write_atomic};
 use crate::model::sampler::{Motion, SamplerConfig};
-use crate::model::Variant;
+use crate::model::ModelKind;
 use crate::plot::{self, PlotInput};
 use crate::{Engine, Weights};
 
@@ -58,7 +58,7 @@ pub struct RunOptions {
     /// Frames `start..end` only.
     pub frames: FrameRange,
     pub adapter: Option<String>,
-    /// Convolution weights stored as f16 ([`Ctx::half_weights`]).
+    /// Convolution weights stored as f16 ([`Context::half_weights`]).
     pub half_weights: bool,
     pub save_flow: bool,
     /// Leave out frames that cannot be read or decoded, or that have another size than the
@@ -375,10 +375,10 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
         check_writable_dir(&flow_dir, "flow folder")?;
     }
     let weights = Weights::load(&opts.weights)?;
-    if weights.variant == Variant::FlowOnly {
+    if weights.model == ModelKind::FlowOnly {
         return Err(Error::Weights { path: opts.weights.clone(), msg: "holds only flowNet.*: `posefm run` needs PoseFM (poseNet.*) or TartanVO (flowPoseNet.*) weights".into() });
     }
-    let mut ctx = Ctx::new(opts.adapter.as_deref())?;
+    let mut ctx = Context::new(opts.adapter.as_deref())?;
     ctx.half_weights = opts.half_weights;
     let engine = Engine::new(ctx, &weights, opts.sampler.clone())?;
     drop(weights);

@@ -4,7 +4,7 @@
 //! in weights-format/synth.py; the goldens are computed by the PyTorch reference from the Python
 //! copy, so a divergence here fails the golden tests.
 
-use crate::model::arch::{self, Variant};
+use crate::model::arch::{self, ModelKind};
 use crate::weights::{Tensor, Weights};
 
 /// splitmix64, one stream per tensor.
@@ -54,7 +54,7 @@ pub fn synth_tensor(seed: u64, name: &str, shape: &[usize]) -> Vec<f32> {
 }
 
 /// All tensors of `variant` for `seed`.
-pub fn synth_weights(variant: Variant, seed: u64) -> Weights {
+pub fn synth_weights(variant: ModelKind, seed: u64) -> Weights {
     let tensors = arch::tensors(variant)
         .into_iter()
         .map(|(name, shape)| {

@@ -9,7 +9,7 @@ use std::path::Path;
 use safetensors::{Dtype, SafeTensorError, SafeTensors};
 
 use crate::error::{Error, Result};
-use crate::model::arch::{self, Variant};
+use crate::model::arch::{self, ModelKind};
 
 /// Version of our file layout, written as metadata key `format_version`.
 pub const FORMAT_VERSION: &str = "1";
@@ -21,10 +21,10 @@ pub struct Tensor {
     pub data: Vec<f32>,
 }
 
-/// A validated set of weights for one published variant.
+/// A validated set of weights for one published model.
 #[derive(Debug)]
 pub struct Weights {
-    pub variant: Variant,
+    pub model: ModelKind,
     /// Where the weights came from (metadata `source`, or the file name).
     pub source: String,
     tensors: HashMap<String, Tensor>,
@@ -32,12 +32,12 @@ pub struct Weights {
 
 impl Weights {
     pub(crate) fn from_tensors(
-        variant: Variant,
+        model: ModelKind,
         tensors: HashMap<String, Tensor>,
         source: String,
     ) -> Self {
         Weights {
-            variant,
+            model,
             source,
             tensors,
         }
@@ -76,9 +76,9 @@ impl Weights {
         let has = |prefix: &str| raw.keys().any(|k| k.starts_with(prefix));
         let variant = match (has("poseNet."), has("flowPoseNet.")) {
             (true, true) => return Err(Error::weights(path, "holds both poseNet.* and flowPoseNet.* tensors")),
-            (true, false) => Variant::PoseFm,
-            (false, true) => Variant::TartanVo,
-            (false, false) if has("flowNet.") => Variant::FlowOnly,
+            (true, false) => ModelKind::PoseFm,
+            (false, true) => ModelKind::TartanVo,
+            (false, false) if has("flowNet.") => ModelKind::FlowOnly,
             _ => return Err(Error::weights(path, "no flowNet.*, poseNet.* or flowPoseNet.* tensors: not a PoseFM or TartanVO checkpoint")),
         };
 
@@ -152,7 +152,7 @@ impl Weights {
                     .unwrap_or_default()
             });
         Ok(Weights {
-            variant,
+            model: variant,
             source,
             tensors,
         })
@@ -167,7 +167,7 @@ impl Weights {
 
     /// Names and shapes in published order.
     pub fn list(&self) -> Vec<(String, Vec<usize>)> {
-        arch::tensors(self.variant)
+        arch::tensors(self.model)
     }
 
     /// Number of parameters.
@@ -195,7 +195,7 @@ impl Weights {
         let metadata = HashMap::from([
             ("format".to_string(), "posefm-weights".to_string()),
             ("format_version".to_string(), FORMAT_VERSION.to_string()),
-            ("variant".to_string(), self.variant.name().to_string()),
+            ("variant".to_string(), self.model.name().to_string()),
             ("source".to_string(), self.source.clone()),
         ]);
         let bytes = safetensors::serialize(views, Some(metadata))

@@ -18,7 +18,7 @@ use posefm::io::flo::FlowField;
 use posefm::io::image::Image;
 use posefm::io::{calib, trajectory};
 use posefm::model::sampler::parse_x0;
-use posefm::model::Variant;
+use posefm::model::ModelKind;
 use posefm::ops::Crop;
 use posefm::{synth, Engine, Intrinsics, SamplerConfig, Weights};
 use safetensors::Dtype;
@@ -84,7 +84,7 @@ fn header_claiming(claim: u64, n: usize) -> Vec<u8> {
 }
 
 fn parse(bytes: &[u8]) -> String {
-    err(Weights::parse(bytes, Path::new("w.safetensors")).map(|w| w.variant))
+    err(Weights::parse(bytes, Path::new("w.safetensors")).map(|w| w.model))
 }
 
 #[test]
@@ -842,7 +842,7 @@ fn missing_adapters_give_one_clear_line() {
 fn gpu_engine() -> Engine {
     Engine::new(
         common::ctx(),
-        &synth::synth_weights(Variant::PoseFm, 7),
+        &synth::synth_weights(ModelKind::PoseFm, 7),
         SamplerConfig {
             samples: 2,
             num_t: 2,
@@ -923,7 +923,7 @@ fn gpu_device_trouble_gives_clear_errors() {
         let first = err(engine.estimate_from_flow(&flow, (640, 480), &k));
         assert!(
             first.starts_with("GPU error: device lost")
-                && first.ends_with("; the GPU device is gone: build a new Ctx and Engine"),
+                && first.ends_with("; the GPU device is gone: build a new Context and Engine"),
             "{first}"
         );
         assert_eq!(err(engine.estimate_from_flow(&flow, (640, 480), &k)), first);

@@ -13,7 +13,7 @@ use posefm::geometry::Pose;
 use posefm::io::flo::FlowField;
 use posefm::io::trajectory;
 use posefm::model::sampler::POSE_STD;
-use posefm::model::Variant;
+use posefm::model::ModelKind;
 use posefm::run::{self, GroundTruthChoice, Results, Source};
 use posefm::{synth, Engine, InitialSamples, Intrinsics, Motion, SamplerConfig};
 
@@ -66,7 +66,7 @@ fn sample_diff(a: &Motion, b: &Motion) -> f64 {
 fn run_writes_every_output_as_the_library_computes_it() {
     let tmp = TempDir::new("cli", "e2e");
     let frames = write_frames(&tmp.0.join("images"), 160, 120);
-    let weights = synth::synth_weights(Variant::PoseFm, 7);
+    let weights = synth::synth_weights(ModelKind::PoseFm, 7);
     let wpath = tmp.0.join("w.safetensors");
     weights.save(&wpath).unwrap();
     std::fs::write(tmp.0.join("calib.txt"), "# fx fy cx cy\n200 210 80 60\n").unwrap();

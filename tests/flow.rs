@@ -6,12 +6,12 @@ mod common;
 
 use common::{ctx, errors, golden, repo};
 use posefm::io::image::Image;
-use posefm::model::Variant;
+use posefm::model::ModelKind;
 use posefm::{Engine, SamplerConfig};
 
 #[test]
 fn flow_network_matches_pytorch_reference() {
-    let weights = posefm::synth::synth_weights(Variant::PoseFm, 7);
+    let weights = posefm::synth::synth_weights(ModelKind::PoseFm, 7);
     let mut engine = Engine::new(ctx(), &weights, SamplerConfig::default()).unwrap();
     let a = Image::load(&repo("tests/data/frame0.png")).unwrap();
     let b = Image::load(&repo("tests/data/frame1.png")).unwrap();

@@ -9,7 +9,7 @@ use posefm::gpu::{subgroups_of_8, GpuTensor, Plan};
 use posefm::io::image::Image;
 use posefm::model::fmnet::{SamplerBuffers, VectorField};
 use posefm::model::sampler::POSE_STD;
-use posefm::model::Variant;
+use posefm::model::ModelKind;
 use posefm::ops::Crop;
 use posefm::{synth, Engine, InitialSamples, Intrinsics, Motion, SamplerConfig};
 
@@ -61,7 +61,7 @@ fn intrinsics_layer_matches_reference() {
 #[test]
 fn encoder_and_ode_from_flow_match_reference() {
     let g = golden("tests/golden/fmnet.safetensors");
-    let weights = synth::synth_weights(Variant::PoseFm, 7);
+    let weights = synth::synth_weights(ModelKind::PoseFm, 7);
     let mut engine = Engine::new(ctx(), &weights, given_x0(&g)).unwrap();
     let motion = engine
         .estimate_from_flow(&g["flow"].1, (640, 480), &k())
@@ -98,7 +98,7 @@ fn encoder_and_ode_from_flow_match_reference() {
 fn vector_field_evaluations_match_reference() {
     let g = golden("tests/golden/fmnet.safetensors");
     let mut ctx = ctx();
-    let weights = synth::synth_weights(Variant::PoseFm, 7);
+    let weights = synth::synth_weights(ModelKind::PoseFm, 7);
     // The linear layers' subgroup variant wherever subgroups allow it, and the portable kernel.
     let variants = if subgroups_of_8(ctx.gpu.features, &ctx.gpu.info) {
         vec![true, false]
@@ -140,9 +140,9 @@ fn vector_field_evaluations_match_reference() {
 #[test]
 fn tartanvo_regression_matches_reference() {
     let g = golden("tests/golden/fmnet.safetensors");
-    let weights = synth::synth_weights(Variant::TartanVo, 7);
+    let weights = synth::synth_weights(ModelKind::TartanVo, 7);
     let mut engine = Engine::new(ctx(), &weights, SamplerConfig::default()).unwrap();
-    assert_eq!(engine.variant(), Variant::TartanVo);
+    assert_eq!(engine.model(), ModelKind::TartanVo);
     let motion = engine
         .estimate_from_flow(&g["flow"].1, (640, 480), &k())
         .unwrap();
@@ -166,7 +166,7 @@ fn tartanvo_regression_matches_reference() {
 #[test]
 fn same_seed_gives_bit_identical_samples() {
     let g = golden("tests/golden/fmnet.safetensors");
-    let weights = synth::synth_weights(Variant::PoseFm, 7);
+    let weights = synth::synth_weights(ModelKind::PoseFm, 7);
     let config = SamplerConfig {
         samples: 10,
         num_t: 5,
@@ -196,7 +196,7 @@ fn same_seed_gives_bit_identical_samples() {
 #[test]
 fn full_pipeline_and_stream_match_reference() {
     let g = golden("tests/golden/fmnet.safetensors");
-    let weights = synth::synth_weights(Variant::PoseFm, 7);
+    let weights = synth::synth_weights(ModelKind::PoseFm, 7);
     let a = Image::load(&repo("tests/data/frame0.png")).unwrap();
     let b = Image::load(&repo("tests/data/frame1.png")).unwrap();
     let mut engine = Engine::new(ctx(), &weights, given_x0(&g)).unwrap();
@@ -221,7 +221,7 @@ fn full_pipeline_and_stream_match_reference() {
 fn half_weights_stay_near_reference() {
     let g = golden("tests/golden/fmnet.safetensors");
     let flow_golden = golden("tests/golden/flow_448x640.safetensors");
-    let weights = synth::synth_weights(Variant::PoseFm, 7);
+    let weights = synth::synth_weights(ModelKind::PoseFm, 7);
     let a = Image::load(&repo("tests/data/frame0.png")).unwrap();
     let b = Image::load(&repo("tests/data/frame1.png")).unwrap();
     let mut ctx = ctx();

@@ -5,7 +5,7 @@
 mod common;
 
 use common::{ctx, errors, golden};
-use posefm::gpu::{subgroups_of_8, Ctx, GpuTensor, Kernel, Plan};
+use posefm::gpu::{subgroups_of_8, Context, GpuTensor, Kernel, Plan};
 use posefm::ops::{self, winograd, Act, ConvWeights, Crop, DeconvWeights, ImageUpload};
 use posefm::weights::Tensor;
 use serde_json::Value;
@@ -29,7 +29,7 @@ fn tensor(g: &Golden, name: &str) -> Tensor {
 }
 
 /// A view of `c` channels at channel 2 of a wider buffer filled with the sentinel.
-fn embedded(ctx: &Ctx, c: u32, h: u32, w: u32, data: Option<&[f32]>) -> GpuTensor {
+fn embedded(ctx: &Context, c: u32, h: u32, w: u32, data: Option<&[f32]>) -> GpuTensor {
     let full = GpuTensor::new(&ctx.gpu, "test", c + 5, h, w).unwrap();
     full.write(&ctx.gpu, &vec![SENTINEL; full.len() as usize])
         .unwrap();
@@ -41,7 +41,7 @@ fn embedded(ctx: &Ctx, c: u32, h: u32, w: u32, data: Option<&[f32]>) -> GpuTenso
 }
 
 /// Reads the whole buffer behind a view and checks that nothing outside the view changed.
-fn read_checked(ctx: &Ctx, view: &GpuTensor, name: &str) -> Vec<f32> {
+fn read_checked(ctx: &Context, view: &GpuTensor, name: &str) -> Vec<f32> {
     let full = GpuTensor {
         off: 0,
         c: view.c + 5,
@@ -84,7 +84,7 @@ fn check_tol(name: &str, got: &[f32], want: &[f32], tol: f32, failures: &mut Vec
 /// view. Cases over 30 channels bind fewer positions per dispatch (as if the binding limit were
 /// smaller): 4 where the slabs' offsets allow it, else 8, as the level-2 decoder binds.
 fn winograd_conv(
-    ctx: &Ctx,
+    ctx: &Context,
     cw: &ConvWeights,
     x: &GpuTensor,
     out: &GpuTensor,
@@ -109,7 +109,7 @@ fn winograd_conv(
     plan.run(&ctx.gpu).unwrap();
 }
 
-fn run_case(ctx: &Ctx, g: &Golden, case: &Value, failures: &mut Vec<String>) {
+fn run_case(ctx: &Context, g: &Golden, case: &Value, failures: &mut Vec<String>) {
     let name = case["name"].as_str().unwrap();
     let key = |role: &str| format!("{name}.{role}");
     let mut plan = Plan::default();

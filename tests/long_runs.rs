@@ -17,7 +17,7 @@ mod common;
 use std::sync::Mutex;
 
 use posefm::io::image::Image;
-use posefm::model::Variant;
+use posefm::model::ModelKind;
 use posefm::{synth, Engine, InitialSamples, Intrinsics, Motion, SamplerConfig, Weights};
 
 /// Process memory is shared by the tests of this file: they run one at a time.
@@ -93,7 +93,7 @@ fn flow(i: usize) -> Vec<f32> {
 }
 
 fn weights() -> Weights {
-    synth::synth_weights(Variant::PoseFm, 7)
+    synth::synth_weights(ModelKind::PoseFm, 7)
 }
 
 /// Cameras and image sizes change between pairs (the intrinsics layer is rewritten, nothing

@@ -13,7 +13,7 @@ use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use posefm::io::trajectory;
-use posefm::model::Variant;
+use posefm::model::ModelKind;
 use posefm::run::{self, Results};
 use posefm::synth;
 
@@ -52,7 +52,7 @@ fn truncate(p: &Path) {
 
 fn weights(dir: &Path) -> PathBuf {
     let w = dir.join("w.safetensors");
-    synth::synth_weights(Variant::PoseFm, 7).save(&w).unwrap();
+    synth::synth_weights(ModelKind::PoseFm, 7).save(&w).unwrap();
     w
 }
 

@@ -9,7 +9,7 @@ use std::collections::HashMap;
 use std::path::Path;
 use std::process::Command;
 
-use posefm::model::Variant;
+use posefm::model::ModelKind;
 use posefm::{synth, Weights};
 use safetensors::Dtype;
 
@@ -22,7 +22,7 @@ fn err(bytes: &[u8]) -> String {
 #[test]
 fn valid_files_load_in_every_dtype_and_with_module_prefix() {
     let w = Weights::parse(&st_file(&flow_tensors()), Path::new("w")).unwrap();
-    assert_eq!(w.variant, Variant::FlowOnly);
+    assert_eq!(w.model, ModelKind::FlowOnly);
     for dtype in [Dtype::F16, Dtype::BF16] {
         let t: Vec<_> = flow_tensors()
             .into_iter()
@@ -104,11 +104,11 @@ fn synthetic_weights_round_trip_through_a_file() {
     let dir = std::env::temp_dir().join(format!("posefm-weights-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("tartanvo.safetensors");
-    synth::synth_weights(Variant::TartanVo, 3)
+    synth::synth_weights(ModelKind::TartanVo, 3)
         .save(&path)
         .unwrap();
     let w = Weights::load(&path).unwrap();
-    assert_eq!(w.variant, Variant::TartanVo);
+    assert_eq!(w.model, ModelKind::TartanVo);
     assert_eq!(w.source, "synthetic seed 3");
     let name = "flowPoseNet.voflow_rot.2.weight";
     assert_eq!(

@@ -9,13 +9,13 @@ use std::sync::Arc;
 
 use clap::{Parser, Subcommand, ValueEnum};
 use posefm::eval::{self, Align};
-use posefm::gpu::{list_adapters, Ctx, ADAPTER_ENV};
+use posefm::gpu::{list_adapters, Context, ADAPTER_ENV};
 use posefm::io::calib;
 use posefm::io::dataset::DatasetKind;
 use posefm::io::image::Image;
 use posefm::io::trajectory::{self, TrajFormat};
 use posefm::model::sampler::parse_x0;
-use posefm::model::Variant;
+use posefm::model::ModelKind;
 use posefm::run::{Event, GroundTruthChoice, ProgressBar, RunOptions, Source};
 use posefm::{synth, Engine, Error, InitialSamples, Result, SamplerConfig, Weights};
 
@@ -284,8 +284,8 @@ struct GpuArgs {
 }
 
 impl GpuArgs {
-    fn ctx(&self) -> Result<Ctx> {
-        let mut ctx = Ctx::new(self.adapter.as_deref())?;
+    fn ctx(&self) -> Result<Context> {
+        let mut ctx = Context::new(self.adapter.as_deref())?;
         ctx.half_weights = self.half_weights;
         Ok(ctx)
     }
@@ -653,7 +653,7 @@ fn cmd_inspect(weights: PathBuf) -> Result<()> {
     text.push_str(&format!(
         "# {}: {} checkpoint, {} tensors, {} parameters, source: {}\n",
         weights.display(),
-        w.variant.name(),
+        w.model.name(),
         w.list().len(),
         w.parameter_count(),
         w.source
@@ -664,8 +664,8 @@ fn cmd_inspect(weights: PathBuf) -> Result<()> {
 
 fn cmd_synth_weights(seed: u64, variant: SynthVariant, out: PathBuf) -> Result<()> {
     let variant = match variant {
-        SynthVariant::Posefm => Variant::PoseFm,
-        SynthVariant::Tartanvo => Variant::TartanVo,
+        SynthVariant::Posefm => ModelKind::PoseFm,
+        SynthVariant::Tartanvo => ModelKind::TartanVo,
     };
     synth::synth_weights(variant, seed).save(&out)?;
     eprintln!(

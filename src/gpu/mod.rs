@@ -11,7 +11,7 @@ pub use tensor::{constant_buffer, GpuTensor};
 pub use timer::Timer;
 
 /// A device plus its compiled pipelines: what every op needs.
-pub struct Ctx {
+pub struct Context {
     pub gpu: Gpu,
     pub pipelines: Pipelines,
     /// Store convolution weights as packed f16 (arithmetic stays f32). Read when layers are
@@ -24,13 +24,13 @@ pub struct Ctx {
     pub winograd: bool,
 }
 
-impl Ctx {
+impl Context {
     /// Opens a GPU (see [`Gpu::new`] for how `adapter` is matched).
     pub fn new(adapter: Option<&str>) -> crate::Result<Self> {
         let gpu = Gpu::new(adapter)?;
         let winograd =
             gpu.subgroup_kernels && std::env::var("POSEFM_WINOGRAD").map_or(true, |v| v != "0");
-        Ok(Ctx {
+        Ok(Context {
             gpu,
             pipelines: Pipelines::default(),
             half_weights: false,

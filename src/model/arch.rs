@@ -59,7 +59,7 @@ pub fn pyramid_convs(level: usize) -> [(String, usize, usize, usize); 3] {
 
 /// Which published network a weights file holds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Variant {
+pub enum ModelKind {
     /// PoseFM: `flowNet.*` and the flow-matching vector field `poseNet.*`.
     PoseFm,
     /// TartanVO: `flowNet.*` and the regression head `flowPoseNet.*`.
@@ -68,23 +68,23 @@ pub enum Variant {
     FlowOnly,
 }
 
-impl Variant {
+impl ModelKind {
     pub fn name(self) -> &'static str {
         match self {
-            Variant::PoseFm => "posefm",
-            Variant::TartanVo => "tartanvo",
-            Variant::FlowOnly => "flow",
+            ModelKind::PoseFm => "posefm",
+            ModelKind::TartanVo => "tartanvo",
+            ModelKind::FlowOnly => "flow",
         }
     }
 }
 
 /// (name, shape) of every tensor of `variant`, in the order of the published state dict.
-pub fn tensors(variant: Variant) -> Vec<(String, Vec<usize>)> {
+pub fn tensors(variant: ModelKind) -> Vec<(String, Vec<usize>)> {
     let mut t = flow_tensors();
     match variant {
-        Variant::PoseFm => t.extend(pose_tensors("poseNet", true)),
-        Variant::TartanVo => t.extend(pose_tensors("flowPoseNet", false)),
-        Variant::FlowOnly => {}
+        ModelKind::PoseFm => t.extend(pose_tensors("poseNet", true)),
+        ModelKind::TartanVo => t.extend(pose_tensors("flowPoseNet", false)),
+        ModelKind::FlowOnly => {}
     }
     t
 }
@@ -213,7 +213,7 @@ mod tests {
                 (name.to_string(), dims)
             })
             .collect();
-        let ours = tensors(Variant::PoseFm);
+        let ours = tensors(ModelKind::PoseFm);
         assert_eq!(ours.len(), published.len());
         for (a, b) in ours.iter().zip(&published) {
             assert_eq!(a, b);

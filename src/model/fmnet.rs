@@ -5,7 +5,7 @@
 use std::sync::Arc;
 
 use crate::error::{Error, Result};
-use crate::gpu::{constant_buffer, Ctx, GpuTensor, Plan};
+use crate::gpu::{constant_buffer, Context, GpuTensor, Plan};
 use crate::model::arch::{FEATURE_DIM, FMNET_LAYERS};
 use crate::ops::mlp::{self, LinearWeights, Rows, StepMode};
 use crate::ops::{self, winograd, Act, ConvWeights};
@@ -25,7 +25,7 @@ pub struct Encoder {
 
 /// FMNet's convolutions all have dilation 1.
 fn conv(
-    ctx: &Ctx,
+    ctx: &Context,
     w: &Weights,
     name: &str,
     stride: u32,
@@ -36,7 +36,7 @@ fn conv(
 }
 
 impl Encoder {
-    pub fn new(ctx: &Ctx, w: &Weights, prefix: &str) -> Result<Self> {
+    pub fn new(ctx: &Context, w: &Weights, prefix: &str) -> Result<Self> {
         let first = (0..3)
             .map(|i| {
                 conv(
@@ -79,7 +79,7 @@ impl Encoder {
     /// Records the encoder from `bufs.input` to `bufs.features`.
     /// Stride-1 convs run as Winograd convolutions where they pay, with
     /// [`EncoderBuffers::winograd`] (see [`winograd::conv_activation`]).
-    pub fn record(&self, ctx: &Ctx, plan: &mut Plan, bufs: &EncoderBuffers) -> Result<()> {
+    pub fn record(&self, ctx: &Context, plan: &mut Plan, bufs: &EncoderBuffers) -> Result<()> {
         let ws = bufs.winograd.as_ref();
         let mut x = bufs.input.clone();
         for (i, cw) in self.first.iter().enumerate() {
@@ -142,12 +142,12 @@ pub struct EncoderBuffers {
     pub input: GpuTensor,
     first: Vec<GpuTensor>,
     blocks: Vec<BlockBuffers>,
-    /// Tiles and products of the Winograd convolutions, with [`Ctx::winograd`].
+    /// Tiles and products of the Winograd convolutions, with [`Context::winograd`].
     pub winograd: Option<winograd::Workspace>,
 }
 
 impl EncoderBuffers {
-    pub fn new(ctx: &Ctx, input: GpuTensor) -> Result<Self> {
+    pub fn new(ctx: &Context, input: GpuTensor) -> Result<Self> {
         let gpu = &ctx.gpu;
         let (mut h, mut w) = (input.h.div_ceil(2), input.w.div_ceil(2));
         let first = (0..3)
@@ -208,7 +208,7 @@ struct Heads {
 }
 
 impl Heads {
-    fn new(ctx: &Ctx, w: &Weights, prefix: &str) -> Result<Self> {
+    fn new(ctx: &Context, w: &Weights, prefix: &str) -> Result<Self> {
         let g = |n: &str| w.get(&format!("{prefix}.{n}"));
         let mut wt = g("voflow_trans.0.0.weight")?.data.clone();
         wt.extend_from_slice(&g("voflow_rot.0.0.weight")?.data);
@@ -247,7 +247,7 @@ pub struct VectorField {
 }
 
 impl VectorField {
-    pub fn new(ctx: &Ctx, w: &Weights) -> Result<Self> {
+    pub fn new(ctx: &Context, w: &Weights) -> Result<Self> {
         let d = FEATURE_DIM;
         let w0 = &w.get("poseNet.emb_map.0.0.weight")?.data;
         let b0 = &w.get("poseNet.emb_map.0.0.bias")?.data;
@@ -310,7 +310,7 @@ pub struct Regression {
 }
 
 impl Regression {
-    pub fn new(ctx: &Ctx, w: &Weights) -> Result<Self> {
+    pub fn new(ctx: &Context, w: &Weights) -> Result<Self> {
         Ok(Regression {
             heads: Heads::new(ctx, w, "flowPoseNet")?,
         })
@@ -328,7 +328,7 @@ pub struct SamplerBuffers {
 }
 
 impl SamplerBuffers {
-    pub fn new(ctx: &Ctx, m: u32) -> Result<Self> {
+    pub fn new(ctx: &Context, m: u32) -> Result<Self> {
         if m == 0 {
             return Err(Error::Invalid(
                 "the number of samples must be at least 1".into(),
@@ -359,7 +359,7 @@ impl VectorField {
     /// pair; every evaluation adds the sample's and the time's part).
     fn record_feature_part(
         &self,
-        ctx: &Ctx,
+        ctx: &Context,
         plan: &mut Plan,
         features: &GpuTensor,
         s: &SamplerBuffers,
@@ -390,7 +390,7 @@ impl VectorField {
     /// `h1` and `h0` to `head`; `label` names each layer.
     fn record_hidden_layers(
         &self,
-        ctx: &Ctx,
+        ctx: &Context,
         plan: &mut Plan,
         label: impl Fn(&str) -> String,
         [x, h1, h0, head]: [&Rows; 4],
@@ -404,7 +404,7 @@ impl VectorField {
     /// Records the feature part and `num_t - 1` midpoint steps (2 evaluations each) for all samples.
     pub fn record_sampler(
         &self,
-        ctx: &Ctx,
+        ctx: &Context,
         plan: &mut Plan,
         features: &GpuTensor,
         s: &SamplerBuffers,
@@ -481,7 +481,7 @@ impl VectorField {
     /// Records one evaluation u(f, x, tau) for the m states in x (for tests): u lands in x_mid.
     pub fn record_eval(
         &self,
-        ctx: &Ctx,
+        ctx: &Context,
         plan: &mut Plan,
         features: &GpuTensor,
         s: &SamplerBuffers,
@@ -549,7 +549,7 @@ impl Regression {
     /// Records heads(f) into state[0..6].
     pub fn record(
         &self,
-        ctx: &Ctx,
+        ctx: &Context,
         plan: &mut Plan,
         features: &GpuTensor,
         s: &SamplerBuffers,

@@ -3,7 +3,7 @@
 pub mod arch;
 pub mod pwc;
 
-pub use arch::Variant;
+pub use arch::ModelKind;
 pub use pwc::{FlowBuffers, FlowNet};
 pub mod fmnet;
 pub mod sampler;

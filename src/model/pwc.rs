@@ -3,7 +3,7 @@
 //! per-level concatenation buffers laid out [conv4 | conv3 | conv2 | conv1 | conv0 | x0].
 
 use crate::error::Result;
-use crate::gpu::{Ctx, GpuTensor, Plan};
+use crate::gpu::{Context, GpuTensor, Plan};
 use crate::model::arch::{
     self, CONTEXT, CORR_CHANNELS, DENSE_ADDED, DENSE_WIDTHS, PYRAMID_CHANNELS,
 };
@@ -28,7 +28,7 @@ pub struct FlowNet {
     context: Vec<ConvWeights>,
 }
 
-fn deconv(ctx: &Ctx, w: &Weights, name: &str) -> Result<DeconvWeights> {
+fn deconv(ctx: &Context, w: &Weights, name: &str) -> Result<DeconvWeights> {
     DeconvWeights::new(
         ctx,
         name,
@@ -38,7 +38,7 @@ fn deconv(ctx: &Ctx, w: &Weights, name: &str) -> Result<DeconvWeights> {
 }
 
 impl FlowNet {
-    pub fn new(ctx: &Ctx, w: &Weights) -> Result<Self> {
+    pub fn new(ctx: &Context, w: &Weights) -> Result<Self> {
         let pyramid = (1..=6)
             .map(|level| {
                 arch::pyramid_convs(level)
@@ -118,7 +118,7 @@ impl FlowNet {
     /// convolutions where they pay, from level 3 on: see [`winograd::conv_activation`]).
     pub fn record_pyramid(
         &self,
-        ctx: &Ctx,
+        ctx: &Context,
         plan: &mut Plan,
         bufs: &FlowBuffers,
         img: usize,
@@ -149,7 +149,7 @@ impl FlowNet {
     /// channel of a dense buffer is transformed into tiles once, when written.
     pub fn record_decoder(
         &self,
-        ctx: &Ctx,
+        ctx: &Context,
         plan: &mut Plan,
         bufs: &FlowBuffers,
         first: usize,
@@ -339,13 +339,13 @@ pub struct FlowBuffers {
     /// FMNet input, concat(flow, intrinsics layer) at 1/4 resolution: the flow is written in place.
     pub pose_input: GpuTensor,
     scratch: [Scratch; 2],
-    /// Tiles and products of the decoder's Winograd convolutions, with [`Ctx::winograd`].
+    /// Tiles and products of the decoder's Winograd convolutions, with [`Context::winograd`].
     pub winograd: Option<winograd::Workspace>,
 }
 
 impl FlowBuffers {
     /// `h` and `w` must be multiples of 64 (six halvings).
-    pub fn new(ctx: &Ctx, h: u32, w: u32) -> Result<Self> {
+    pub fn new(ctx: &Context, h: u32, w: u32) -> Result<Self> {
         if !h.is_multiple_of(64) || !w.is_multiple_of(64) || h == 0 || w == 0 {
             return Err(crate::Error::Invalid(format!(
                 "flow network size {w}x{h} must be a positive multiple of 64"
@@ -415,7 +415,7 @@ impl FlowBuffers {
 /// A Winograd workspace for the pyramid's stride-1 convs that use it, the decoder levels (each
 /// conv reads at most the whole dense buffer at dilation 1) and the context network (level 2).
 fn winograd_workspace(
-    ctx: &Ctx,
+    ctx: &Context,
     pyramid: &[GpuTensor],
     dense: &[GpuTensor],
 ) -> Result<winograd::Workspace> {

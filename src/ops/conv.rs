@@ -4,7 +4,7 @@ use std::sync::Arc;
 
 use super::expect_shape;
 use crate::error::{Error, Result};
-use crate::gpu::{constant_buffer, Ctx, GpuTensor, Kernel, Plan};
+use crate::gpu::{constant_buffer, Context, GpuTensor, Kernel, Plan};
 use crate::weights::{Tensor, Weights};
 
 /// Activation fused after bias (and residual).
@@ -16,11 +16,11 @@ pub enum Act {
 }
 
 /// A convolution layer on the GPU: weights re-laid out to [ic][ky][kx][oc padded to 8], as f32
-/// or (with [`Ctx::half_weights`]) as f16 pairs of neighbouring output channels in a u32.
+/// or (with [`Context::half_weights`]) as f16 pairs of neighbouring output channels in a u32.
 pub struct ConvWeights {
     w: Arc<wgpu::Buffer>,
     /// The Winograd-transformed weights U (same precision), for [`super::winograd::conv`]:
-    /// built with [`Ctx::winograd`] for every 3x3 stride-1 layer, so any of them can run it (the
+    /// built with [`Context::winograd`] for every 3x3 stride-1 layer, so any of them can run it (the
     /// kernel goldens do); the model runs it only where [`super::winograd::pays`].
     pub(crate) winograd: Option<Arc<wgpu::Buffer>>,
     pub half: bool,
@@ -62,7 +62,7 @@ impl ConvWeights {
     /// `weight` is PyTorch (out, in, k, k), `bias` (out,).
     #[allow(clippy::too_many_arguments)]
     pub fn new(
-        ctx: &Ctx,
+        ctx: &Context,
         name: &str,
         weight: &Tensor,
         bias: &Tensor,
@@ -115,7 +115,7 @@ impl ConvWeights {
 
     /// The layer `name` of a checkpoint (`name.weight`, `name.bias`).
     pub fn load(
-        ctx: &Ctx,
+        ctx: &Context,
         w: &Weights,
         name: &str,
         stride: u32,
@@ -155,8 +155,8 @@ impl ConvWeights {
 }
 
 /// Uploads weights whose fastest index is the output channel (padded to 8): as f32, or with
-/// [`Ctx::half_weights`] as f16 pairs of neighbouring output channels in a u32.
-fn upload(ctx: &Ctx, name: &str, w: &[f32]) -> Arc<wgpu::Buffer> {
+/// [`Context::half_weights`] as f16 pairs of neighbouring output channels in a u32.
+fn upload(ctx: &Context, name: &str, w: &[f32]) -> Arc<wgpu::Buffer> {
     if ctx.half_weights {
         let packed: Vec<u32> = w
             .chunks_exact(2)
@@ -232,7 +232,7 @@ fn vec4_path(
 
 /// out = act(conv(input) + bias [+ residual]).
 pub fn conv(
-    ctx: &Ctx,
+    ctx: &Context,
     plan: &mut Plan,
     label: &str,
     cw: &ConvWeights,

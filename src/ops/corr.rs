@@ -2,7 +2,7 @@
 
 use super::expect_shape;
 use crate::error::{Error, Result};
-use crate::gpu::{groups_1d, Ctx, GpuTensor, Kernel, Plan};
+use crate::gpu::{groups_1d, Context, GpuTensor, Kernel, Plan};
 use crate::model::arch::CORR_CHANNELS;
 
 #[repr(C)]
@@ -19,7 +19,7 @@ struct CorrParams {
 
 /// out (81 x h x w) = LeakyReLU(corr(a, b) / C), displacements up to 4.
 pub fn corr(
-    ctx: &Ctx,
+    ctx: &Context,
     plan: &mut Plan,
     label: &str,
     a: &GpuTensor,
@@ -64,7 +64,7 @@ struct CopyParams {
 
 /// dst = src (same shape, different buffers).
 pub fn copy(
-    ctx: &Ctx,
+    ctx: &Context,
     plan: &mut Plan,
     label: &str,
     src: &GpuTensor,

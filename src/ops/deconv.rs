@@ -4,7 +4,7 @@ use std::sync::Arc;
 
 use super::expect_shape;
 use crate::error::{Error, Result};
-use crate::gpu::{constant_buffer, groups_1d, Ctx, GpuTensor, Kernel, Plan};
+use crate::gpu::{constant_buffer, groups_1d, Context, GpuTensor, Kernel, Plan};
 use crate::weights::Tensor;
 
 /// A ConvTranspose2d(k=4, s=2, p=1) layer; weights stay in PyTorch (in, out, 4, 4) layout.
@@ -30,7 +30,7 @@ struct Params {
 }
 
 impl DeconvWeights {
-    pub fn new(ctx: &Ctx, name: &str, weight: &Tensor, bias: &Tensor) -> Result<Self> {
+    pub fn new(ctx: &Context, name: &str, weight: &Tensor, bias: &Tensor) -> Result<Self> {
         let [in_c, out_c, 4, 4] = weight.shape[..] else {
             return Err(Error::Invalid(format!(
                 "{name}: deconv weight shape {:?} is not (in, out, 4, 4)",
@@ -55,7 +55,7 @@ impl DeconvWeights {
 
 /// out (out_c x 2h x 2w) = deconv(input (in_c x h x w)).
 pub fn deconv(
-    ctx: &Ctx,
+    ctx: &Context,
     plan: &mut Plan,
     label: &str,
     dw: &DeconvWeights,

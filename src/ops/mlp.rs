@@ -4,7 +4,7 @@
 use std::sync::Arc;
 
 use crate::error::{Error, Result};
-use crate::gpu::{constant_buffer, Ctx, Kernel, Plan};
+use crate::gpu::{constant_buffer, Context, Kernel, Plan};
 use crate::weights::Tensor;
 
 /// A Linear layer with optional ReLU; widths must be multiples of 4 (true of every layer here).
@@ -22,7 +22,7 @@ pub struct LinearWeights {
 impl LinearWeights {
     /// `weight` is PyTorch (out, in) row-major.
     pub fn new(
-        ctx: &Ctx,
+        ctx: &Context,
         name: &str,
         weight: &[f32],
         bias: &[f32],
@@ -58,7 +58,7 @@ impl LinearWeights {
     }
 
     pub fn from_tensors(
-        ctx: &Ctx,
+        ctx: &Context,
         name: &str,
         weight: &Tensor,
         bias: &Tensor,
@@ -98,7 +98,7 @@ struct LinearParams {
 
 /// y[s] = act(W x[s] + b) for `m` samples.
 pub fn linear(
-    ctx: &Ctx,
+    ctx: &Context,
     plan: &mut Plan,
     label: &str,
     l: &LinearWeights,
@@ -149,7 +149,7 @@ struct EmbedParams {
 /// h[s, o] = relu(g[o] + tau a[o] + c[o] . x[s]); `ac` holds [a, c0..c5] per output.
 #[allow(clippy::too_many_arguments)]
 pub fn embed(
-    ctx: &Ctx,
+    ctx: &Context,
     plan: &mut Plan,
     label: &str,
     state: &wgpu::Buffer,
@@ -202,7 +202,7 @@ pub enum StepMode {
 /// rows `h1`, fused with the ODE update, one workgroup per sample.
 #[allow(clippy::too_many_arguments)]
 pub fn head_step(
-    ctx: &Ctx,
+    ctx: &Context,
     plan: &mut Plan,
     label: &str,
     h1: &wgpu::Buffer,

@@ -6,7 +6,7 @@ use std::sync::Arc;
 use super::expect_shape;
 use crate::error::{Error, Result};
 use crate::geometry::Intrinsics;
-use crate::gpu::{groups_1d, Ctx, Gpu, GpuTensor, Kernel, Plan};
+use crate::gpu::{groups_1d, Context, Gpu, GpuTensor, Kernel, Plan};
 
 /// Where the network's window sits in an image: enlargement s = num / den (when > 1) and the
 /// top-left corner (x1, y1) of the crop in the enlarged image.
@@ -136,7 +136,7 @@ struct Params {
 /// out (3 x out_h x out_w) = crop(enlarge(img)) in BGR / 255, undistorted first when `camera`
 /// has distortion coefficients (intrinsics in pixels of the original image).
 pub fn preprocess(
-    ctx: &Ctx,
+    ctx: &Context,
     plan: &mut Plan,
     label: &str,
     img: &ImageUpload,

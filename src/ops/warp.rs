@@ -2,7 +2,7 @@
 
 use super::expect_shape;
 use crate::error::Result;
-use crate::gpu::{Ctx, GpuTensor, Kernel, Plan};
+use crate::gpu::{Context, GpuTensor, Kernel, Plan};
 
 #[repr(C)]
 #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
@@ -19,7 +19,7 @@ struct Params {
 
 /// out = warp(src, scale * flow); `flow` is 2 x h x w in pixels (channel 0 = x).
 pub fn warp(
-    ctx: &Ctx,
+    ctx: &Context,
     plan: &mut Plan,
     label: &str,
     src: &GpuTensor,

@@ -15,7 +15,7 @@ use std::sync::Arc;
 
 use super::{expect_shape, ConvWeights};
 use crate::error::{Error, Result};
-use crate::gpu::{groups_1d, Ctx, Gpu, GpuTensor, Kernel, Plan};
+use crate::gpu::{groups_1d, Context, Gpu, GpuTensor, Kernel, Plan};
 use crate::weights::Tensor;
 
 /// Positions of the 4x4 transform.
@@ -268,7 +268,7 @@ struct InputParams {
 
 /// V = transformed tiles of `src` (same channels, size) into `dst`.
 pub fn transform_input(
-    ctx: &Ctx,
+    ctx: &Context,
     plan: &mut Plan,
     label: &str,
     src: &GpuTensor,
@@ -340,7 +340,7 @@ struct OutputParams {
 /// products in `ws`. The layer must have been built with Winograd weights.
 #[allow(clippy::too_many_arguments)]
 pub fn conv(
-    ctx: &Ctx,
+    ctx: &Context,
     plan: &mut Plan,
     label: &str,
     cw: &ConvWeights,
@@ -351,7 +351,7 @@ pub fn conv(
 ) -> Result<()> {
     let Some(u) = &cw.winograd else {
         return Err(Error::Invalid(format!(
-            "{label}: the layer has no Winograd weights (built without Ctx::winograd, or not a 3x3 stride-1 conv)"
+            "{label}: the layer has no Winograd weights (built without Context::winograd, or not a 3x3 stride-1 conv)"
         )));
     };
     if input.c != cw.in_c || input.dil != cw.dil {
@@ -442,7 +442,7 @@ pub fn pays(in_c: u32) -> bool {
 /// [`conv`]; otherwise the direct kernels ([`super::conv()`]). See [`pays`].
 #[allow(clippy::too_many_arguments)]
 pub fn conv_activation(
-    ctx: &Ctx,
+    ctx: &Context,
     plan: &mut Plan,
     label: &str,
     cw: &ConvWeights,

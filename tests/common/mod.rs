@@ -4,7 +4,7 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use posefm::gpu::Ctx;
+use posefm::gpu::Context;
 
 pub fn repo(path: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(path)
@@ -30,8 +30,8 @@ pub fn golden(path: &str) -> HashMap<String, (Vec<usize>, Vec<f32>)> {
 }
 
 /// The GPU context of the tests; the tests need an adapter (CI installs lavapipe).
-pub fn ctx() -> Ctx {
-    Ctx::new(None).unwrap_or_else(|e| {
+pub fn ctx() -> Context {
+    Context::new(None).unwrap_or_else(|e| {
         panic!("GPU tests need a Vulkan/Metal/DX12 adapter (bash .ci/install-lavapipe): {e}")
     })
 }
@@ -103,7 +103,7 @@ pub fn st_file(tensors: &[(String, safetensors::Dtype, Vec<usize>, Vec<u8>)]) ->
 
 /// All flowNet tensors of synthetic weights (seed 1), F32.
 pub fn flow_tensors() -> Tensors {
-    posefm::model::arch::tensors(posefm::model::Variant::FlowOnly)
+    posefm::model::arch::tensors(posefm::model::ModelKind::FlowOnly)
         .into_iter()
         .map(|(name, shape)| {
             let data = posefm::synth::synth_tensor(1, &name, &shape);
