@@ -1,13 +1,14 @@
-//! `cargo bench --bench conv_variants`: direct against Winograd convolution, the same layer on
-//! the same input, for the model's 3x3 stride-1 shapes (the measurements behind
-//! `posefm::ops::winograd::pays`). Each variant runs 20 times in one submission; the best of 3
-//! submissions is reported. Needs an adapter with the Winograd path (a CPU adapter such as
-//! lavapipe: `Context::winograd`).
+//! `cargo bench --bench conv_variants`: the direct subgroup kernel against Winograd convolution,
+//! the same layer on the same input, for the model's 3x3 stride-1 shapes (the measurements
+//! behind `posefm::ops::conv::WINOGRAD_MIN_IN_CHANNELS`). Each variant runs 20 times in one
+//! submission; the best of 3 submissions is reported. Needs an adapter that runs the cpu kernel
+//! set (subgroups of at least 8 lanes, such as lavapipe).
 
 use std::time::Instant;
 
-use posefm::gpu::{Context, GpuTensor, Plan};
-use posefm::ops::{self, winograd, Act, ConvWeights};
+use posefm::gpu::{Context, GpuTensor, KernelSet, Plan};
+use posefm::ops::conv::ConvAlgorithm;
+use posefm::ops::{Act, Conv, ConvInput, ConvSpec, InputKind, Workspace};
 use posefm::weights::Tensor;
 
 /// (in_c, out_c, h, w, dilation): pyramid levels 1-6, encoder layers, a context conv.
@@ -30,8 +31,8 @@ const REPS: usize = 20;
 fn main() -> posefm::Result<()> {
     let ctx = Context::new(None)?;
     println!("adapter {}", ctx.gpu.describe());
-    if !ctx.winograd {
-        println!("this adapter runs no Winograd convolutions (Context::winograd is off)");
+    if !KernelSet::Cpu.runs_on(ctx.profile()) {
+        println!("this adapter cannot run the cpu kernel set (subgroups of at least 8 lanes)");
         return Ok(());
     }
     for (ic, oc, h, w, dil) in SHAPES {
@@ -44,17 +45,31 @@ fn main() -> posefm::Result<()> {
             shape: vec![oc],
             data: vec![0.1; oc],
         };
-        let cw = ConvWeights::new(&ctx, "conv", &weight, &bias, 1, dil, dil, Act::Leaky)?;
+        let spec = ConvSpec {
+            in_c: ic as u32,
+            out_c: oc as u32,
+            k: 3,
+            stride: 1,
+            pad: dil,
+            dil,
+            act: Act::Leaky,
+            h,
+            w,
+            input: InputKind::Activation,
+        };
+        let layer = |algorithm| Conv::with_algorithm(&ctx, "conv", &weight, &bias, spec, algorithm);
+        let shared_rows = h.is_multiple_of(2 * dil);
+        let direct_conv = layer(ConvAlgorithm::Vec4Subgroup { shared_rows })?;
+        let wino_conv = layer(ConvAlgorithm::Winograd)?;
         let x = GpuTensor::new(&ctx.gpu, "x", ic as u32, h, w)?;
         x.write(&ctx.gpu, &ramp(ic * (h * w) as usize, 13, 0.1))?;
         let y = GpuTensor::new(&ctx.gpu, "y", oc as u32, h, w)?;
-        let ws = winograd::Workspace::new(&ctx.gpu, [(ic as u32, oc as u32, h, w, dil)])?;
+        let ws = Workspace::new(&ctx.gpu, wino_conv.workspace())?;
+        let input = ConvInput::Activation(&x, &ws);
         let (mut direct, mut wino) = (Plan::default(), Plan::default());
         for _ in 0..REPS {
-            ops::conv(&ctx, &mut direct, "direct", &cw, &x, &y, None)?;
-            let t = ws.tiles(ic as u32, h, w, dil)?;
-            winograd::transform_input(&ctx, &mut wino, "tiles", &x, &t)?;
-            winograd::conv(&ctx, &mut wino, "winograd", &cw, &t, &ws, &y, None)?;
+            direct_conv.record(&ctx, &mut direct, "direct", input, &y, None)?;
+            wino_conv.record(&ctx, &mut wino, "winograd", input, &y, None)?;
         }
         direct.run(&ctx.gpu)?; // compiles the pipelines
         wino.run(&ctx.gpu)?;

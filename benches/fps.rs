@@ -1,11 +1,16 @@
 //! `cargo bench --bench fps [-- --frames N --samples M --steps N --weights W --adapter NAME
-//! --half-weights --json]`:
-//! the same benchmark as `posefm bench`.
+//! --kernels SET --no-winograd --half-weights --json]`:
+//! the same benchmark as `posefm bench`, with the same POSEFM_* variables.
 
 use posefm::bench::{run, BenchOptions};
+use posefm::gpu;
 
 fn main() {
-    let mut opts = BenchOptions::default();
+    let mut opts = BenchOptions {
+        gpu: gpu::Options::from_vars(|name| std::env::var(name).ok())
+            .unwrap_or_else(|e| fail(&e.to_string())),
+        ..BenchOptions::default()
+    };
     let mut json = false;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
@@ -19,8 +24,13 @@ fn main() {
             "--samples" => opts.samples = parse(&value("--samples")),
             "--steps" => opts.num_t = parse(&value("--steps")),
             "--weights" => opts.weights = Some(value("--weights").into()),
-            "--adapter" => opts.adapter = Some(value("--adapter")),
-            "--half-weights" => opts.half_weights = true,
+            "--adapter" => opts.gpu.adapter = Some(value("--adapter")),
+            "--kernels" => {
+                opts.gpu.kernels =
+                    gpu::parse_kernels(&value("--kernels")).unwrap_or_else(|e| fail(&e.to_string()))
+            }
+            "--no-winograd" => opts.gpu.winograd = false,
+            "--half-weights" => opts.gpu.half_weights = true,
             "--json" => json = true,
             "--bench" => {} // passed by cargo
             other => fail(&format!("unknown argument {other}")),

@@ -11,6 +11,8 @@
 // read_write because input, residual and output may be the same buffer (wgpu forbids mixing
 // read-only and writable bindings of one buffer in a dispatch).
 
+override WG: u32 = 64u;  // invocations per workgroup (Kernel::workgroup_size)
+
 override HALF: bool = false;
 
 struct Params {
@@ -57,9 +59,9 @@ fn store(acc: vec4<f32>, oc0: u32, oy: u32, ox: u32, b: vec4<f32>) {
     }
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let tile = lid + 64u * (wid.y + wid.z * nwg.y);
+    let tile = lid + WG * (wid.y + wid.z * nwg.y);
     let oy = tile / p.x_tiles;
     if (oy >= p.out_h) {
         return;

@@ -11,6 +11,8 @@
 // take. conv_vec4_common.wgsl and conv_weights8.wgsl (the weights binding and weights8) are
 // prepended.
 
+override WG: u32 = 64u;  // invocations per workgroup (Kernel::workgroup_size)
+
 // The taps at x - DIL, x, x + DIL for the 4 pixels of vec4 x4.
 fn taps(row: u32, x4: i32) -> array<vec4<f32>, 3> {
     if (DIL % 4u == 0u) {
@@ -29,12 +31,12 @@ fn taps(row: u32, x4: i32) -> array<vec4<f32>, 3> {
     return array<vec4<f32>, 3>(vec4<f32>(a.y, a.z, a.w, c.x), c, vec4<f32>(c.w, b.x, b.y, b.z));
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     // No early return: invocations past the end compute a clamped tile and skip only the store,
     // so control flow stays uniform.
     let tiles = (p.h / 2u) * p.w4;
-    let tile = lid + 64u * (wid.y + wid.z * nwg.y);
+    let tile = lid + WG * (wid.y + wid.z * nwg.y);
     let valid = tile < tiles;
     let t_c = min(tile, tiles - 1u);
     let y = 2u * (t_c / p.w4);

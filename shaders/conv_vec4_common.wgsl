@@ -9,7 +9,7 @@ override HALF: bool = false;  // weights as f16 pairs of output channels in each
 struct Params {
     in_c: u32, h: u32, w4: u32, in_off4: u32,   // input view: channels, rows, width / 4, offset / 4
     out_c: u32, out_off: u32, act: u32, oc_vec4: u32,
-    res_off: u32, pad0: u32, pad1: u32, pad2: u32,
+    res_off: u32,
 }
 
 @group(0) @binding(0) var<uniform> p: Params;

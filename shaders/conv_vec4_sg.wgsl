@@ -1,6 +1,6 @@
 // conv_vec4.wgsl for adapters with subgroups of at least 8 lanes, chosen on CPU adapters
 // (lavapipe): the same tile (2 rows x 4 pixels x 8 output channels per invocation), with three
-// changes to the loads, which dominate there (the third is PAIR below).
+// changes to the loads, which dominate there (the third is SECOND_ROW below).
 //
 // Why: inside a loop, lavapipe fetches every storage-buffer component lane by lane (about ten
 // instructions per lane), even when the address is the same for all lanes. So each lane fetches
@@ -9,9 +9,11 @@
 // centre vec4 plus only the neighbouring components the taps use, not three whole vec4s.
 // conv_vec4_common.wgsl is prepended.
 
-// A tile's two output rows are y and y + PAIR. With PAIR == DIL (possible when the height is a
+override WG: u32 = 64u;  // invocations per workgroup (Kernel::workgroup_size)
+
+// A tile's two output rows are y and y + SECOND_ROW. With SECOND_ROW == DIL (possible when the height is a
 // multiple of 2 * DIL) they share two of their three input rows, so 4 rows are fetched, not 6.
-override PAIR: u32 = 1u;
+override SECOND_ROW: u32 = 1u;
 
 @group(0) @binding(2) var<storage, read> wts: array<u32>;  // f32 bits, or f16 pairs
 
@@ -71,22 +73,22 @@ fn accumulate(acc: ptr<function, array<vec4<f32>, 8>>, t: array<vec4<f32>, 3>, w
     }
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
     // No early return: invocations past the end compute a clamped tile and skip only the store,
     // so every lane takes part in the broadcasts.
     let tiles = (p.h / 2u) * p.w4;
-    let tile = lid + 64u * (wid.y + wid.z * nwg.y);
+    let tile = lid + WG * (wid.y + wid.z * nwg.y);
     let valid = tile < tiles;
     let t_c = min(tile, tiles - 1u);
-    let pair = t_c / p.w4;
-    let y = (pair / PAIR) * 2u * PAIR + pair % PAIR;
+    let row_pair = t_c / p.w4;
+    let y = (row_pair / SECOND_ROW) * 2u * SECOND_ROW + row_pair % SECOND_ROW;
     let x4 = i32(t_c % p.w4);
     let og = wid.x;
     let ocp = p.oc_vec4 * 4u;
     let slot = og * 8u + (lane & 7u);  // the output channel whose weights this lane fetches
     var a = array<vec4<f32>, 8>();  // row y
-    var b = array<vec4<f32>, 8>();  // row y + PAIR
+    var b = array<vec4<f32>, 8>();  // row y + SECOND_ROW
     let plane4 = p.h * p.w4;
     let d = i32(DIL);
     for (var ic = 0u; ic < p.in_c; ic++) {
@@ -96,7 +98,7 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
                               weight(r + 3u, slot, ocp), weight(r + 4u, slot, ocp), weight(r + 5u, slot, ocp),
                               weight(r + 6u, slot, ocp), weight(r + 7u, slot, ocp), weight(r + 8u, slot, ocp));
         let iy = i32(y) - d;
-        if (PAIR == DIL) {
+        if (SECOND_ROW == DIL) {
             // Input row r feeds row y through ky = r and row y + DIL through ky = r - 1.
             let t0 = row_taps(base, iy, x4);
             accumulate(&a, t0, w, 0u);
@@ -112,13 +114,13 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
             for (var ky = 0u; ky < 3u; ky++) {
                 let ry = iy + i32(ky) * d;
                 accumulate(&a, row_taps(base, ry, x4), w, ky);
-                accumulate(&b, row_taps(base, ry + i32(PAIR), x4), w, ky);
+                accumulate(&b, row_taps(base, ry + i32(SECOND_ROW), x4), w, ky);
             }
         }
     }
     let oc = og * 8u;
     let pa = y * p.w4 * 4u + u32(x4) * 4u;
-    let pb = pa + PAIR * p.w4 * 4u;
+    let pb = pa + SECOND_ROW * p.w4 * 4u;
     let bl = bias[og * 2u];
     let bh = bias[og * 2u + 1u];
     let bs = array<f32, 8>(bl.x, bl.y, bl.z, bl.w, bh.x, bh.y, bh.z, bh.w);

@@ -2,17 +2,11 @@
 // LeakyReLU_0.1((1/C) sum_c a[c, y, x] b[c, y + dy, x + dx]), zero where b is sampled outside.
 // One invocation per (pixel, dy) accumulates the 9 dx values of that row of displacements.
 
-struct Params {
-    c: u32, h: u32, w: u32, a_off: u32,
-    b_off: u32, out_off: u32, _pad0: u32, _pad1: u32,
-}
+override WG: u32 = 64u;  // invocations per workgroup (Kernel::workgroup_size)
 
-@group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(1) var<storage, read> a: array<f32>;
-@group(0) @binding(2) var<storage, read> b: array<f32>;
-@group(0) @binding(3) var<storage, read_write> dst: array<f32>;
+// plane_common.wgsl (parameters and bindings) is prepended.
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let plane = p.h * p.w;
     let pix = gid.x;
@@ -26,12 +20,12 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     var acc: array<f32, 9>;
     if (yy >= 0 && yy < i32(p.h)) {
         for (var c = 0u; c < p.c; c++) {
-            let av = a[p.a_off + c * plane + pix];
-            let row = p.b_off + c * plane + u32(yy) * p.w;
+            let av = first[p.first_off + c * plane + pix];
+            let row = p.second_off + c * plane + u32(yy) * p.w;
             for (var d = 0; d < 9; d++) {
                 let xx = x + d - 4;
                 if (xx >= 0 && xx < i32(p.w)) {
-                    acc[d] += av * b[row + u32(xx)];
+                    acc[d] += av * second[row + u32(xx)];
                 }
             }
         }

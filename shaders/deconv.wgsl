@@ -6,6 +6,8 @@
 // and 8 weight-row fetches for 32 multiply-adds (fetches dominate on CPU adapters).
 // Weights stay in PyTorch layout (in, out, 4, 4): one vec4 per (i, o, ky) holds the 4 kx.
 
+override WG: u32 = 64u;  // invocations per workgroup (Kernel::workgroup_size)
+
 // deconv_common.wgsl is prepended.
 
 fn weight_rows(i: u32, o: u32) -> array<vec4<f32>, 4> {
@@ -13,9 +15,9 @@ fn weight_rows(i: u32, o: u32) -> array<vec4<f32>, 4> {
     return array<vec4<f32>, 4>(wts[q], wts[q + 1u], wts[q + 2u], wts[q + 3u]);
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let idx = gid.x + gid.y * nwg.x * 64u;
+    let idx = gid.x + gid.y * nwg.x * WG;
     let pixels = p.in_h * p.in_w;
     let pairs = (p.out_c + 1u) / 2u;
     if (idx >= pairs * pixels) {

@@ -3,7 +3,7 @@
 
 struct Params {
     in_c: u32, in_h: u32, in_w: u32, in_off: u32,
-    out_c: u32, out_off: u32, _pad0: u32, _pad1: u32,
+    out_c: u32, out_off: u32,
 }
 
 @group(0) @binding(0) var<uniform> p: Params;

@@ -5,12 +5,14 @@
 // a fetch in a loop goes lane by lane). The channel pair comes from the workgroup, so all lanes
 // of a subgroup share it. deconv_common.wgsl is prepended.
 
-@compute @workgroup_size(64)
+override WG: u32 = 64u;  // invocations per workgroup (Kernel::workgroup_size)
+
+@compute @workgroup_size(WG)
 fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
     // Invocations past the last pixel compute a clamped one and skip only the store, so every
     // lane takes part in the broadcasts; only subgroups wholly past the end return at once.
     let pixels = p.in_h * p.in_w;
-    let idx = lid + 64u * wid.y;
+    let idx = lid + WG * wid.y;
     if (subgroupAll(idx >= pixels)) {
         return;
     }

@@ -7,9 +7,11 @@
 // costs about ten instructions per lane and component, so this is 2 vec4 fetches per 4 inputs
 // and 8 samples instead of 10 in mlp.wgsl.
 
+override WG: u32 = 64u;  // invocations per workgroup (Kernel::workgroup_size)
+
 // linear_common.wgsl (parameters, bindings, store) is prepended.
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
     // No early return: every lane takes part in the broadcasts; lanes past the end compute a
     // clamped neuron and store nothing.

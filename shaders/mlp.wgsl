@@ -6,10 +6,12 @@
 //              update target = base + coef * u (or u itself when coef is NaN-free "output" mode).
 // Widths are multiples of 4 so rows load as vec4.
 
+override WG: u32 = 64u;  // invocations per workgroup (Kernel::workgroup_size)
+
 // linear_common.wgsl (parameters, bindings, store) is prepended.
 
 // One output neuron for 4 samples per invocation: each weight row is read ceil(m / 4) times.
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn linear(@builtin(global_invocation_id) gid: vec3<u32>) {
     let o = gid.x;
     if (o >= lp.out_n) {
@@ -48,7 +50,7 @@ struct EmbedParams {
 @group(0) @binding(3) var<storage, read> emb_ac: array<f32>;  // out_n x 7: [a, c0..c5]
 @group(0) @binding(4) var<storage, read_write> emb_h: array<f32>;
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn embed(@builtin(global_invocation_id) gid: vec3<u32>) {
     let o = gid.x;
     let s = gid.y;
@@ -68,9 +70,6 @@ struct StepParams {
     target_off: u32,  // where base + coef * u (or u) is written
     output_mode: u32, // 1: write u itself (regression); 0: midpoint update
     coef: f32,
-    _pad0: u32,
-    _pad1: u32,
-    _pad2: u32,
 }
 
 // Packed tail weights: w2t (32x128), w2r (32x128), b2t (32), b2r (32), w3t (3x32), w3r (3x32), b3t (3), b3r (3).
@@ -89,7 +88,7 @@ const B3R: u32 = 8451u;
 
 var<workgroup> hidden: array<f32, 64>;
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn head_step(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t: u32) {
     let s = wid.x;
     // Second head layer: 32 trans rows then 32 rot rows, ReLU.

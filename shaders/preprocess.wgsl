@@ -8,13 +8,15 @@
 // With distortion (OpenCV's radial-tangential model, same camera matrix), the network pixel's
 // undistorted position is pushed through the model and the source sampled there, zero outside.
 
+override WG: u32 = 64u;  // invocations per workgroup (Kernel::workgroup_size)
+
 struct Params {
     src_w: u32, src_h: u32, x1: u32, y1: u32,
     out_w: u32, out_h: u32, num: u32, den: u32,
-    enlarge: u32, out_off: u32, distort: u32, _pad0: u32,
+    enlarge: u32, out_off: u32, distort: u32,
     fx: f32, fy: f32, cx: f32, cy: f32,
     k1: f32, k2: f32, p1: f32, p2: f32,
-    k3: f32, _pad1: u32, _pad2: u32, _pad3: u32,
+    k3: f32,
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
@@ -68,9 +70,9 @@ fn sample_zero(sx: f32, sy: f32) -> vec3<f32> {
     return acc;
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let idx = gid.x + gid.y * nwg.x * 64u;
+    let idx = gid.x + gid.y * nwg.x * WG;
     let plane = p.out_w * p.out_h;
     if (idx >= plane) {
         return;

@@ -2,25 +2,19 @@
 // centres at integers, zero outside; the whole pixel is zeroed unless the same sample of an
 // all-ones image (the sum of in-image corner weights) is >= 0.9999.
 
-struct Params {
-    c: u32, h: u32, w: u32, src_off: u32,
-    flow_off: u32, out_off: u32, scale: f32, _pad0: u32,
-}
+override WG: u32 = 64u;  // invocations per workgroup (Kernel::workgroup_size)
 
-@group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(1) var<storage, read> src: array<f32>;
-@group(0) @binding(2) var<storage, read> flow: array<f32>;
-@group(0) @binding(3) var<storage, read_write> dst: array<f32>;
+// plane_common.wgsl (parameters and bindings) is prepended.
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let plane = p.h * p.w;
     let pix = gid.x;
     if (pix >= plane) {
         return;
     }
-    let sx = f32(pix % p.w) + p.scale * flow[p.flow_off + pix];
-    let sy = f32(pix / p.w) + p.scale * flow[p.flow_off + plane + pix];
+    let sx = f32(pix % p.w) + p.scale * second[p.second_off + pix];
+    let sy = f32(pix / p.w) + p.scale * second[p.second_off + plane + pix];
     let fx0 = floor(sx);
     let fy0 = floor(sy);
     let ax = sx - fx0;
@@ -49,9 +43,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let cy0 = u32(clamp(y0, 0, i32(p.h) - 1));
     let cy1 = u32(clamp(y0 + 1, 0, i32(p.h) - 1));
     for (var c = 0u; c < p.c; c++) {
-        let base = p.src_off + c * plane;
-        let v = w00 * src[base + cy0 * p.w + cx0] + w01 * src[base + cy0 * p.w + cx1]
-              + w10 * src[base + cy1 * p.w + cx0] + w11 * src[base + cy1 * p.w + cx1];
+        let base = p.first_off + c * plane;
+        let v = w00 * first[base + cy0 * p.w + cx0] + w01 * first[base + cy0 * p.w + cx1]
+              + w10 * first[base + cy1 * p.w + cx0] + w11 * first[base + cy1 * p.w + cx1];
         dst[p.out_off + c * plane + pix] = v;
     }
 }

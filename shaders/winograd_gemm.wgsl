@@ -5,24 +5,24 @@
 // the products that winograd_output.wgsl turns into output pixels. That is 16 multiplies per
 // 2x2 output tile and input channel instead of 36.
 //
-// Each invocation computes 16 output channels (8 without WIDE) for 4 tiles (a vec4) at one
+// Each invocation computes 16 output channels (CHANNELS: 8 for layers of up to 8) for 4 tiles (a vec4) at one
 // position. As in conv_vec4_sg.wgsl, each lane fetches the weights of one or two of the
 // channels and subgroupBroadcast hands them to the others, because lavapipe fetches
 // storage-buffer values lane by lane in a loop. 16 channels x 4 tiles measured 12% faster than
 // 8 channels x 8 tiles (fewer tile fetches per multiply, the same 64 accumulators).
 
+override WG: u32 = 64u;  // invocations per workgroup (Kernel::workgroup_size)
+
 override HALF: bool = false;  // U as f16 pairs of output channels in each u32
-override WIDE: bool = true;   // 16 output channels per invocation, else 8 (layers of up to 8)
+override CHANNELS: u32 = 16u;  // output channels per invocation: 16, or 8 (layers of up to 8)
 
 struct GemmParams {
     in_c: u32,    // input channels of the convolution
-    v_c: u32,     // channels of the V buffer: a position's slab holds v_c * t4 vec4s
+    v_c: u32,     // channels of the V buffer: a position's slab holds v_c * tile_vec4s vec4s
     v_off: u32,   // first input channel within V
-    t4: u32,      // tiles / 4
+    tile_vec4s: u32,  // tiles / 4
     oc_pad: u32,  // output channels padded to 16: U's and M's channel count
     pos0: u32,    // first position of this dispatch; the V binding starts at its slab
-    pad0: u32,
-    pad1: u32,
 }
 
 @group(0) @binding(0) var<uniform> p: GemmParams;
@@ -39,54 +39,53 @@ fn weight(row: u32, oc: u32) -> f32 {
     return bitcast<f32>(u[row * p.oc_pad + oc]);
 }
 
-@compute @workgroup_size(64)
+// acc[j] += x * (the weight lane j fetched), for the 8 channels of one fetch. subgroupBroadcast
+// takes a constant lane, hence the unrolled lines.
+fn accumulate(acc: ptr<function, array<vec4<f32>, 8>>, x: vec4<f32>, q: f32) {
+    (*acc)[0] = fma(x, vec4<f32>(subgroupBroadcast(q, 0u)), (*acc)[0]);
+    (*acc)[1] = fma(x, vec4<f32>(subgroupBroadcast(q, 1u)), (*acc)[1]);
+    (*acc)[2] = fma(x, vec4<f32>(subgroupBroadcast(q, 2u)), (*acc)[2]);
+    (*acc)[3] = fma(x, vec4<f32>(subgroupBroadcast(q, 3u)), (*acc)[3]);
+    (*acc)[4] = fma(x, vec4<f32>(subgroupBroadcast(q, 4u)), (*acc)[4]);
+    (*acc)[5] = fma(x, vec4<f32>(subgroupBroadcast(q, 5u)), (*acc)[5]);
+    (*acc)[6] = fma(x, vec4<f32>(subgroupBroadcast(q, 6u)), (*acc)[6]);
+    (*acc)[7] = fma(x, vec4<f32>(subgroupBroadcast(q, 7u)), (*acc)[7]);
+}
+
+@compute @workgroup_size(WG)
 fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
     // Invocations past the end compute a clamped vec4 of tiles and skip only the store, so
     // every lane takes part in the broadcasts; only subgroups wholly past the end return at once.
-    let idx = lid + 64u * wid.y;
-    if (subgroupAll(idx >= p.t4)) {
+    let idx = lid + WG * wid.y;
+    if (subgroupAll(idx >= p.tile_vec4s)) {
         return;
     }
-    let t = min(idx, p.t4 - 1u);
-    let oc0 = wid.x * select(8u, 16u, WIDE);
+    let t = min(idx, p.tile_vec4s - 1u);
+    let oc0 = wid.x * CHANNELS;
     let pos = p.pos0 + wid.z;
     let slot = oc0 + (lane & 7u);  // the output channel whose weight this lane fetches (and slot + 8)
     var a = array<vec4<f32>, 8>();  // channels oc0 .. oc0 + 7
-    var b = array<vec4<f32>, 8>();  // channels oc0 + 8 .. oc0 + 15 (WIDE)
-    var i = (wid.z * p.v_c + p.v_off) * p.t4 + t;
+    var b = array<vec4<f32>, 8>();  // channels oc0 + 8 .. oc0 + 15 (CHANNELS == 16)
+    var i = (wid.z * p.v_c + p.v_off) * p.tile_vec4s + t;
     let row = pos * p.in_c;
     for (var ic = 0u; ic < p.in_c; ic++) {
         let x = v[i];
-        i += p.t4;
+        i += p.tile_vec4s;
         let q = weight(row + ic, slot);
-        a[0] = fma(x, vec4<f32>(subgroupBroadcast(q, 0u)), a[0]);
-        a[1] = fma(x, vec4<f32>(subgroupBroadcast(q, 1u)), a[1]);
-        a[2] = fma(x, vec4<f32>(subgroupBroadcast(q, 2u)), a[2]);
-        a[3] = fma(x, vec4<f32>(subgroupBroadcast(q, 3u)), a[3]);
-        a[4] = fma(x, vec4<f32>(subgroupBroadcast(q, 4u)), a[4]);
-        a[5] = fma(x, vec4<f32>(subgroupBroadcast(q, 5u)), a[5]);
-        a[6] = fma(x, vec4<f32>(subgroupBroadcast(q, 6u)), a[6]);
-        a[7] = fma(x, vec4<f32>(subgroupBroadcast(q, 7u)), a[7]);
-        if (WIDE) {
+        accumulate(&a, x, q);
+        if (CHANNELS == 16) {
             let r = weight(row + ic, slot + 8u);
-            b[0] = fma(x, vec4<f32>(subgroupBroadcast(r, 0u)), b[0]);
-            b[1] = fma(x, vec4<f32>(subgroupBroadcast(r, 1u)), b[1]);
-            b[2] = fma(x, vec4<f32>(subgroupBroadcast(r, 2u)), b[2]);
-            b[3] = fma(x, vec4<f32>(subgroupBroadcast(r, 3u)), b[3]);
-            b[4] = fma(x, vec4<f32>(subgroupBroadcast(r, 4u)), b[4]);
-            b[5] = fma(x, vec4<f32>(subgroupBroadcast(r, 5u)), b[5]);
-            b[6] = fma(x, vec4<f32>(subgroupBroadcast(r, 6u)), b[6]);
-            b[7] = fma(x, vec4<f32>(subgroupBroadcast(r, 7u)), b[7]);
+            accumulate(&b, x, r);
         }
     }
-    if (idx >= p.t4) {
+    if (idx >= p.tile_vec4s) {
         return;
     }
     for (var j = 0u; j < 8u; j++) {
-        let o = (pos * p.oc_pad + oc0 + j) * p.t4 + t;
+        let o = (pos * p.oc_pad + oc0 + j) * p.tile_vec4s + t;
         m[o] = a[j];
-        if (WIDE) {
-            m[o + 8u * p.t4] = b[j];
+        if (CHANNELS == 16) {
+            m[o + 8u * p.tile_vec4s] = b[j];
         }
     }
 }

@@ -7,6 +7,8 @@
 // vec4: the stores are most of the cost on lavapipe, and vec4 stores measured 10-20% less
 // time than scalar ones.
 
+override WG: u32 = 64u;  // invocations per workgroup (Kernel::workgroup_size)
+
 struct InputParams {
     c: u32,        // channels transformed
     h: u32,
@@ -14,12 +16,11 @@ struct InputParams {
     src_off: u32,  // first value of the first source channel
     v_c: u32,      // channels of the V buffer: a position's slab is v_c * t_pad values
     v_off: u32,    // channel of V the first source channel goes to
-    t_pad: u32,    // tiles per channel, padded (ops::winograd)
+    t_pad: u32,    // tiles per channel, padded (ops::conv::winograd)
     tiles_x: u32,
     dil: u32,
     pos0: u32,     // positions stored by this dispatch: pos_n from pos0 on into v_a, the
     pos_n: u32,    // next pos_n into v_b (bindings of V starting at those positions' slabs)
-    pad0: u32,
 }
 
 @group(0) @binding(0) var<uniform> p: InputParams;
@@ -75,13 +76,13 @@ fn transform(plane: u32, t: u32) -> array<vec4<f32>, 4> {
     return array<vec4<f32>, 4>(r0 - r2, r1 + r2, r2 - r1, r1 - r3);
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     // 4 consecutive tiles of one channel per invocation, stored as vec4s.
-    let idx = gid.x + gid.y * nwg.x * 64u;
-    let t4 = p.t_pad / 4u;
-    let ch = idx / t4;
-    let t = (idx % t4) * 4u;
+    let idx = gid.x + gid.y * nwg.x * WG;
+    let tile_vec4s = p.t_pad / 4u;
+    let ch = idx / tile_vec4s;
+    let t = (idx % tile_vec4s) * 4u;
     if (ch >= p.c) {
         return;
     }
@@ -90,7 +91,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     let b = transform(plane, t + 1u);
     let c = transform(plane, t + 2u);
     let e = transform(plane, t + 3u);
-    let base = (p.v_off + ch) * t4 + t / 4u;
+    let base = (p.v_off + ch) * tile_vec4s + t / 4u;
     put(0u, base, vec4<f32>(a[0].x, b[0].x, c[0].x, e[0].x));
     put(1u, base, vec4<f32>(a[0].y, b[0].y, c[0].y, e[0].y));
     put(2u, base, vec4<f32>(a[0].z, b[0].z, c[0].z, e[0].z));

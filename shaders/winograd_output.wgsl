@@ -3,6 +3,8 @@
 // (and a residual), then the activation. Tiles as in winograd_input.wgsl. epilogue.wgsl
 // (activation) is prepended.
 
+override WG: u32 = 64u;  // invocations per workgroup (Kernel::workgroup_size)
+
 struct OutputParams {
     out_c: u32,
     h: u32,
@@ -14,8 +16,6 @@ struct OutputParams {
     dil: u32,
     act: u32,
     res_off: u32,  // NO_RESIDUAL for none
-    pad0: u32,
-    pad1: u32,
 }
 
 @group(0) @binding(0) var<uniform> p: OutputParams;
@@ -36,9 +36,9 @@ fn store(y: u32, x: u32, plane: u32, v: f32) {
     dst[p.out_off + i] = activate(r);
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let idx = gid.x + gid.y * nwg.x * 64u;
+    let idx = gid.x + gid.y * nwg.x * WG;
     let oc = idx / p.t_pad;
     let t = idx % p.t_pad;
     if (oc >= p.out_c) {

@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use crate::engine::STAGES;
 use crate::error::Result;
-use crate::gpu::Context;
+use crate::gpu::{self, Context};
 use crate::io::image::Image;
 use crate::model::sampler::{InitialSamples, SamplerConfig};
 use crate::model::ModelKind;
@@ -22,9 +22,8 @@ pub struct BenchOptions {
     pub warmup: usize,
     pub samples: usize,
     pub num_t: usize,
-    pub adapter: Option<String>,
-    /// Convolution weights stored as f16 ([`Context::half_weights`]).
-    pub half_weights: bool,
+    /// Adapter and kernel choices.
+    pub gpu: gpu::Options,
 }
 
 impl Default for BenchOptions {
@@ -35,8 +34,7 @@ impl Default for BenchOptions {
             warmup: 2,
             samples: 10,
             num_t: 5,
-            adapter: None,
-            half_weights: false,
+            gpu: gpu::Options::default(),
         }
     }
 }
@@ -48,9 +46,10 @@ pub struct BenchReport {
     pub variant: &'static str,
     /// "f32" or "f16": how the convolution weights are stored.
     pub conv_weights: &'static str,
-    /// The convolution kernels: "winograd" (CPU adapters: Winograd where it pays, subgroup
-    /// kernels elsewhere), "subgroup" (`POSEFM_WINOGRAD=0`) or "portable" (GPUs, or
-    /// `POSEFM_SUBGROUP_KERNELS=0`).
+    /// The kernel set: "cpu" or "portable".
+    pub kernels: &'static str,
+    /// The convolution kernels: "winograd" (the CPU set: Winograd where it pays, subgroup
+    /// kernels elsewhere), "subgroup" (the CPU set without Winograd) or "portable".
     pub conv_kernels: &'static str,
     pub frames: usize,
     pub samples: usize,
@@ -83,7 +82,7 @@ impl BenchReport {
             .map(|(k, v)| format!("\"{k}\":{v:.3}"))
             .collect();
         format!(
-            "{{\"adapter\":{},\"fps\":{:.5},\"ms\":{{{},\"total\":{:.3}}},\"gflops\":{:.3},\"gpu_mem_mb\":{:.1},\"samples\":{},\"steps\":{},\"frames\":{},\"variant\":\"{}\",\"conv_weights\":\"{}\",\"conv_kernels\":\"{}\"}}",
+            "{{\"adapter\":{},\"fps\":{:.5},\"ms\":{{{},\"total\":{:.3}}},\"gflops\":{:.3},\"gpu_mem_mb\":{:.1},\"samples\":{},\"steps\":{},\"frames\":{},\"variant\":\"{}\",\"conv_weights\":\"{}\",\"kernels\":\"{}\",\"conv_kernels\":\"{}\"}}",
             json_string(&self.adapter),
             self.fps,
             stages.join(","),
@@ -95,6 +94,7 @@ impl BenchReport {
             self.frames,
             self.variant,
             self.conv_weights,
+            self.kernels,
             self.conv_kernels
         )
     }
@@ -102,8 +102,8 @@ impl BenchReport {
     /// A human-readable table.
     pub fn table(&self) -> String {
         let mut out = format!(
-            "adapter {}\n{} weights ({} conv weights, {} conv kernels), m = {}, num_t = {}, {} timed frames (median)\n\n{:<12}{:>12}{:>12}\n",
-            self.adapter, self.variant, self.conv_weights, self.conv_kernels, self.samples, self.num_t, self.frames, "stage", "ms", "GFLOP/s"
+            "adapter {}\n{} weights ({} conv weights, {} kernel set, {} conv kernels), m = {}, num_t = {}, {} timed frames (median)\n\n{:<12}{:>12}{:>12}\n",
+            self.adapter, self.variant, self.conv_weights, self.kernels, self.conv_kernels, self.samples, self.num_t, self.frames, "stage", "ms", "GFLOP/s"
         );
         for (name, ms) in &self.stages {
             let macs = self
@@ -183,9 +183,7 @@ fn engine(opts: &BenchOptions) -> Result<Engine> {
         num_t: opts.num_t,
         init: InitialSamples::Seed(0),
     };
-    let mut ctx = Context::new(opts.adapter.as_deref())?;
-    ctx.half_weights = opts.half_weights;
-    Engine::new(ctx, &weights, config)
+    Engine::new(Context::with_options(&opts.gpu)?, &weights, config)
 }
 
 /// Times every dispatch of one pair on its own (`posefm bench --profile`): the slowest
@@ -196,10 +194,10 @@ pub fn profile(opts: &BenchOptions) -> Result<String> {
     let (a, b) = (frame(0, 640, 480), frame(1, 640, 480));
     engine.estimate(&a, &b, &k)?; // compiles every pipeline
     let times = engine.profile()?;
-    let total: f64 = times.iter().map(|(_, ms)| ms).sum();
+    let total: f64 = times.iter().map(|(_, _, ms)| ms).sum();
     // Family: the label without digits ("decoder2.conv3" -> "decoder.conv").
     let mut families: Vec<(String, f64, usize)> = Vec::new();
-    for (label, ms) in &times {
+    for (label, _, ms) in &times {
         let family: String = label.chars().filter(|c| !c.is_ascii_digit()).collect();
         match families.iter_mut().find(|f| f.0 == family) {
             Some(f) => {
@@ -211,14 +209,16 @@ pub fn profile(opts: &BenchOptions) -> Result<String> {
     }
     families.sort_by(|x, y| y.1.total_cmp(&x.1));
     let mut slowest = times.clone();
-    slowest.sort_by(|x, y| y.1.total_cmp(&x.1));
+    slowest.sort_by(|x, y| y.2.total_cmp(&x.2));
     let mut out = format!(
-        "adapter {}
+        "adapter {}, {} kernels ({} convolutions)
 {} dispatches, {total:.1} ms when each runs alone
 
 by family:
 ",
         engine.ctx.gpu.describe(),
+        engine.ctx.kernels.set.name(),
+        engine.ctx.kernels.conv_name(),
         times.len()
     );
     for (family, ms, n) in &families {
@@ -231,10 +231,11 @@ by family:
     out += "
 slowest dispatches:
 ";
-    for (label, ms) in slowest.iter().take(15) {
+    for (label, kernel, ms) in slowest.iter().take(15) {
         out += &format!(
-            "{ms:10.1} ms  {label}
-"
+            "{ms:10.1} ms  {label:32} {}
+",
+            kernel.describe()
         );
     }
     Ok(out)
@@ -248,11 +249,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     let (flow_macs, encoder_macs, head_macs) = engine.macs();
     let pyramid_macs = engine.pyramid_macs();
     let variant = engine.model().name();
-    let conv_kernels = match (engine.ctx.winograd, engine.ctx.gpu.subgroup_kernels) {
-        (true, _) => "winograd",
-        (false, true) => "subgroup",
-        (false, false) => "portable",
-    };
+    let kernels = engine.ctx.kernels;
     let gpu_mem_mb = engine.ctx.gpu.allocated_bytes() as f64 / (1 << 20) as f64;
     let mut odo = engine.odometry(Intrinsics::new(320.0, 320.0, 320.0, 240.0)?);
     let (w, h) = (640, 480);
@@ -295,8 +292,9 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     Ok(BenchReport {
         adapter,
         variant,
-        conv_weights: if opts.half_weights { "f16" } else { "f32" },
-        conv_kernels,
+        conv_weights: if kernels.half_weights { "f16" } else { "f32" },
+        kernels: kernels.set.name(),
+        conv_kernels: kernels.conv_name(),
         frames: opts.frames,
         samples: opts.samples,
         num_t: opts.num_t,

@@ -5,7 +5,7 @@
 
 use crate::error::{Error, Result};
 use crate::geometry::{Intrinsics, Trajectory};
-use crate::gpu::{Context, GpuTensor, Plan, Timer};
+use crate::gpu::{Context, GpuTensor, Kernel, Plan, Timer};
 use crate::io::flo::FlowField;
 use crate::io::image::Image;
 use crate::model::fmnet::{Encoder, EncoderBuffers, Regression, SamplerBuffers, VectorField};
@@ -76,8 +76,8 @@ impl Engine {
     /// only [`Engine::flow`].
     pub fn new(ctx: Context, weights: &Weights, config: SamplerConfig) -> Result<Self> {
         config.validate()?;
-        let flow_net = FlowNet::new(&ctx, weights)?;
-        let flow_bufs = FlowBuffers::new(&ctx, NET_H, NET_W)?;
+        let flow_net = FlowNet::new(&ctx, weights, NET_H, NET_W)?;
+        let flow_bufs = FlowBuffers::new(&ctx, &flow_net)?;
         let mut pyramid_plans = [Plan::default(), Plan::default()];
         let mut decoder_plans = [Plan::default(), Plan::default()];
         for i in 0..2 {
@@ -123,8 +123,9 @@ impl Engine {
                 1,
             ),
         };
-        let encoder = Encoder::new(ctx, weights, prefix)?;
-        let enc_bufs = EncoderBuffers::new(ctx, self.flow_bufs.pose_input.clone())?;
+        let pose_input = self.flow_bufs.pose_input.clone();
+        let encoder = Encoder::new(ctx, weights, prefix, &pose_input)?;
+        let enc_bufs = EncoderBuffers::new(ctx, pose_input, &encoder)?;
         let sampler = SamplerBuffers::new(ctx, m)?;
         let mut encoder_plan = Plan::default();
         encoder.record(ctx, &mut encoder_plan, &enc_bufs)?;
@@ -176,12 +177,12 @@ impl Engine {
 
     /// Multiply-accumulates of one image's feature pyramid.
     pub fn pyramid_macs(&self) -> u64 {
-        self.flow_net.pyramid_macs(NET_H, NET_W)
+        self.flow_net.pyramid_macs()
     }
 
     /// Multiply-accumulates per pair: (flow network with both pyramids, encoder, sampler or heads).
     pub fn macs(&self) -> (u64, u64, u64) {
-        let flow = self.flow_net.macs(NET_H, NET_W);
+        let flow = self.flow_net.macs();
         let Some(p) = &self.pose else {
             return (flow, 0, 0);
         };
@@ -189,7 +190,7 @@ impl Engine {
             Head::FlowMatching(vf) => vf.macs(p.sampler.m, self.config.num_t),
             Head::Regression(_) => 1536 * 256 + 64 * 128,
         };
-        (flow, p.encoder.macs(&p.enc_bufs), head)
+        (flow, p.encoder.macs(), head)
     }
 
     /// Flow in pixels of the 448 x 640 crop, at 1/4 resolution (112 x 160).
@@ -241,9 +242,9 @@ impl Engine {
         self.read_motion()
     }
 
-    /// Runs the last prepared pair again with every dispatch timed on its own: (label, ms).
-    /// For finding slow kernels; serialised passes make the total larger than a real run.
-    pub fn profile(&self) -> Result<Vec<(String, f64)>> {
+    /// Runs the last prepared pair again with every dispatch timed on its own: (label, kernel,
+    /// ms). For finding slow kernels; serialised passes make the total larger than a real run.
+    pub fn profile(&self) -> Result<Vec<(String, Kernel, f64)>> {
         let gpu = &self.ctx.gpu;
         let mut out = Vec::new();
         if let Some(prep) = &self.prep {

@@ -57,9 +57,8 @@ pub struct RunOptions {
     pub ground_truth: GroundTruthChoice,
     /// Frames `start..end` only.
     pub frames: FrameRange,
-    pub adapter: Option<String>,
-    /// Convolution weights stored as f16 ([`Context::half_weights`]).
-    pub half_weights: bool,
+    /// Adapter and kernel choices.
+    pub gpu: crate::gpu::Options,
     pub save_flow: bool,
     /// Leave out frames that cannot be read or decoded, or that have another size than the
     /// first readable frame, instead of stopping; each is listed in `skipped.csv`, and the
@@ -378,8 +377,7 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
     if weights.model == ModelKind::FlowOnly {
         return Err(Error::Weights { path: opts.weights.clone(), msg: "holds only flowNet.*: `posefm run` needs PoseFM (poseNet.*) or TartanVO (flowPoseNet.*) weights".into() });
     }
-    let mut ctx = Context::new(opts.adapter.as_deref())?;
-    ctx.half_weights = opts.half_weights;
+    let ctx = Context::with_options(&opts.gpu)?;
     let engine = Engine::new(ctx, &weights, opts.sampler.clone())?;
     drop(weights);
     let device = engine.ctx.gpu.describe();

@@ -165,6 +165,14 @@ impl Weights {
             .ok_or_else(|| Error::Invalid(format!("weights have no tensor {name}")))
     }
 
+    /// The weight and bias of layer `name` (`name.weight`, `name.bias`).
+    pub fn layer(&self, name: &str) -> Result<(&Tensor, &Tensor)> {
+        Ok((
+            self.get(&format!("{name}.weight"))?,
+            self.get(&format!("{name}.bias"))?,
+        ))
+    }
+
     /// Names and shapes in published order.
     pub fn list(&self) -> Vec<(String, Vec<usize>)> {
         arch::tensors(self.model)

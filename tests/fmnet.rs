@@ -5,7 +5,7 @@ mod common;
 
 use common::{ctx, errors, golden, repo};
 use posefm::engine::intrinsics_layer;
-use posefm::gpu::{subgroups_of_8, GpuTensor, Plan};
+use posefm::gpu::{GpuTensor, KernelSet, Plan};
 use posefm::io::image::Image;
 use posefm::model::fmnet::{SamplerBuffers, VectorField};
 use posefm::model::sampler::POSE_STD;
@@ -99,14 +99,13 @@ fn vector_field_evaluations_match_reference() {
     let g = golden("tests/golden/fmnet.safetensors");
     let mut ctx = ctx();
     let weights = synth::synth_weights(ModelKind::PoseFm, 7);
-    // The linear layers' subgroup variant wherever subgroups allow it, and the portable kernel.
-    let variants = if subgroups_of_8(ctx.gpu.features, &ctx.gpu.info) {
-        vec![true, false]
-    } else {
-        vec![false]
-    };
-    for subgroup in variants {
-        ctx.gpu.subgroup_kernels = subgroup;
+    // Every kernel set the adapter runs (the linear layers differ by set only).
+    let sets: Vec<KernelSet> = KernelSet::ALL
+        .into_iter()
+        .filter(|s| s.runs_on(ctx.profile()))
+        .collect();
+    for set in sets {
+        ctx.kernels.set = set;
         let vf = VectorField::new(&ctx, &weights).unwrap();
         let features = GpuTensor::new(&ctx.gpu, "features", 1536, 1, 1).unwrap();
         features.write(&ctx.gpu, &g["features"].1).unwrap();
@@ -128,12 +127,8 @@ fn vector_field_evaluations_match_reference() {
         }
         .read(&ctx.gpu)
         .unwrap();
-        let name = if subgroup {
-            "u(x, tau) /sg"
-        } else {
-            "u(x, tau)"
-        };
-        assert!(report(name, &state[6 * s.m as usize..], &g["u"].1) <= 1e-4);
+        let name = format!("u(x, tau) /{}", set.name());
+        assert!(report(&name, &state[6 * s.m as usize..], &g["u"].1) <= 1e-4);
     }
 }
 
@@ -225,7 +220,7 @@ fn half_weights_stay_near_reference() {
     let a = Image::load(&repo("tests/data/frame0.png")).unwrap();
     let b = Image::load(&repo("tests/data/frame1.png")).unwrap();
     let mut ctx = ctx();
-    ctx.half_weights = true;
+    ctx.kernels.half_weights = true;
     let mut engine = Engine::new(ctx, &weights, given_x0(&g)).unwrap();
     let pair = engine.estimate(&a, &b, &k()).unwrap();
     let flow = engine.flow_buffers().flow.read(&engine.ctx.gpu).unwrap();

@@ -5,8 +5,13 @@
 mod common;
 
 use common::{ctx, errors, golden};
-use posefm::gpu::{subgroups_of_8, Context, GpuTensor, Kernel, Plan};
-use posefm::ops::{self, winograd, Act, ConvWeights, Crop, DeconvWeights, ImageUpload};
+use posefm::gpu::{Context, GpuTensor, KernelSet, Kernels, Plan};
+use posefm::ops::conv::{self, ConvAlgorithm};
+use posefm::ops::deconv::DeconvAlgorithm;
+use posefm::ops::{
+    self, Act, Conv, ConvInput, ConvSpec, Crop, Deconv, DeconvSpec, ImageUpload, InputKind,
+    SharedInput, Workspace,
+};
 use posefm::weights::Tensor;
 use serde_json::Value;
 
@@ -80,34 +85,75 @@ fn check_tol(name: &str, got: &[f32], want: &[f32], tol: f32, failures: &mut Vec
     }
 }
 
-/// A Winograd convolution of `x` into `out`, with the tiles at channel 2 of a wider workspace
-/// view. Cases over 30 channels bind fewer positions per dispatch (as if the binding limit were
-/// smaller): 4 where the slabs' offsets allow it, else 8, as the level-2 decoder binds.
-fn winograd_conv(
+/// The Winograd convolution of `x` as a shared input: `x` is channels 2.. of a view that
+/// starts two channels earlier, so the tiles sit at an offset in a wider tile tensor. Cases
+/// over 30 channels bind fewer positions per dispatch (as if the binding limit were smaller): 4
+/// where the slabs' offsets allow it, else 8, as the level-2 decoder binds.
+fn winograd_shared(
     ctx: &Context,
-    cw: &ConvWeights,
+    name: &str,
+    weights: (&Tensor, &Tensor),
+    spec: ConvSpec,
     x: &GpuTensor,
     out: &GpuTensor,
     res: Option<&GpuTensor>,
 ) {
-    let (c, h, w, d) = (x.c + 3, x.h, x.w, cw.dil);
-    let ws = winograd::Workspace::new(&ctx.gpu, [(c, cw.out_c, h, w, d)]).unwrap();
-    let mut tiles = ws.tiles(c, h, w, d).unwrap().channels(2, x.c);
+    let spec = ConvSpec {
+        input: InputKind::Shared,
+        ..spec
+    };
+    let conv = Conv::with_algorithm(
+        ctx,
+        name,
+        weights.0,
+        weights.1,
+        spec,
+        ConvAlgorithm::Winograd,
+    )
+    .unwrap();
+    let tensor = GpuTensor {
+        off: x.off - 2 * x.plane(),
+        c: x.c + 2,
+        ..x.clone()
+    };
+    let size = conv
+        .workspace()
+        .max(SharedInput::workspace_for(&tensor, &[&conv]).unwrap());
+    let mut ws = Workspace::new(&ctx.gpu, size).unwrap();
     if x.c > 30 {
-        let slab = tiles.slab_bytes();
-        let align = ctx.gpu.limits.min_storage_buffer_offset_alignment as u64;
+        let slab = ws.tiles(tensor.c, x.h, x.w, spec.dil).unwrap().slab_bytes();
+        let align = ctx.profile().storage_offset_alignment;
         let n = if (4 * slab).is_multiple_of(align) {
             4
         } else {
             8
         };
-        tiles = tiles.with_max_binding(n * slab);
+        ws = ws.with_max_binding(n * slab);
     }
+    let shared = SharedInput::new(tensor, &[&conv], &ws).unwrap();
     let mut plan = Plan::default();
-    winograd::transform_input(ctx, &mut plan, "tiles", x, &tiles).unwrap();
-    winograd::conv(ctx, &mut plan, "winograd", cw, &tiles, &ws, out, res).unwrap();
+    shared.written(ctx, &mut plan, "tiles", 2, x.c).unwrap();
+    let input = ConvInput::Shared(&shared, 2);
+    conv.record(ctx, &mut plan, name, input, out, res).unwrap();
     plan.run(&ctx.gpu).unwrap();
 }
+
+/// `conv` of `x` into `out` (an activation input, with its own workspace).
+fn run_conv(ctx: &Context, conv: &Conv, x: &GpuTensor, out: &GpuTensor, res: Option<&GpuTensor>) {
+    let ws = Workspace::new(&ctx.gpu, conv.workspace()).unwrap();
+    let mut plan = Plan::default();
+    let input = ConvInput::Activation(x, &ws);
+    conv.record(ctx, &mut plan, "conv", input, out, res)
+        .unwrap();
+    plan.run(&ctx.gpu).unwrap();
+}
+
+/// The cases conv_vec4 runs (stride-1 3x3 on widths of 4), and those whose rows share input
+/// rows in the subgroup variant (heights that are multiples of 2 x dilation).
+const VEC4_CASES: [&str; 8] = [
+    "conv_i", "conv_j", "conv_k", "conv_l", "conv_m", "conv_n", "conv_o", "conv_p",
+];
+const SHARED_ROW_CASES: [&str; 4] = ["conv_i", "conv_k", "conv_n", "conv_p"];
 
 fn run_case(ctx: &Context, g: &Golden, case: &Value, failures: &mut Vec<String>) {
     let name = case["name"].as_str().unwrap();
@@ -120,81 +166,66 @@ fn run_case(ctx: &Context, g: &Golden, case: &Value, failures: &mut Vec<String>)
                 "relu" => Act::Relu,
                 _ => Act::None,
             };
-            let cw = ConvWeights::new(
-                ctx,
-                name,
-                &tensor(g, &key("weight")),
-                &tensor(g, &key("bias")),
-                u(case, "stride"),
-                u(case, "pad"),
-                u(case, "dil"),
+            let spec = ConvSpec {
+                in_c: u(case, "in_c"),
+                out_c: u(case, "out_c"),
+                k: u(case, "k"),
+                stride: u(case, "stride"),
+                pad: u(case, "pad"),
+                dil: u(case, "dil"),
                 act,
-            )
-            .unwrap();
+                h: u(case, "h"),
+                w: u(case, "w"),
+                input: InputKind::Activation,
+            };
+            let (weight, bias) = (tensor(g, &key("weight")), tensor(g, &key("bias")));
             let input = tensor(g, &key("input"));
-            let x = embedded(
-                ctx,
-                u(case, "in_c"),
-                u(case, "h"),
-                u(case, "w"),
-                Some(&input.data),
-            );
+            let x = embedded(ctx, spec.in_c, spec.h, spec.w, Some(&input.data));
             let want = tensor(g, &key("output"));
             let (oc, oh, ow) = (
                 want.shape[0] as u32,
                 want.shape[1] as u32,
                 want.shape[2] as u32,
             );
-            let out = embedded(ctx, oc, oh, ow, None);
-            let kernel = ops::conv::kernel_for(&cw, &x, &out, None);
-            let (Kernel::Conv { half }
-            | Kernel::ConvVec4 { half, .. }
-            | Kernel::ConvVec4Subgroup { half, .. }) = kernel
-            else {
-                panic!("{name}: {kernel:?} is not a conv kernel");
+            // The direct algorithm the set chooses, then Winograd wherever the set could run it.
+            let set = ctx.kernels.set;
+            let direct = conv::select(
+                &spec,
+                ctx.profile(),
+                &Kernels {
+                    winograd: false,
+                    ..ctx.kernels
+                },
+            );
+            let expected = match (VEC4_CASES.contains(&name), set) {
+                (false, _) => ConvAlgorithm::Direct,
+                (true, KernelSet::Portable) => ConvAlgorithm::Vec4,
+                (true, KernelSet::Cpu) => ConvAlgorithm::Vec4Subgroup {
+                    shared_rows: SHARED_ROW_CASES.contains(&name),
+                },
             };
-            assert_eq!(half, ctx.half_weights, "{name}: weight precision");
-            if let Kernel::ConvVec4Subgroup { dil, pair, .. } = kernel {
-                // Rows share input rows exactly when the height is a multiple of 2 x dilation.
-                let shared = ["conv_i", "conv_k", "conv_n", "conv_p"].contains(&name);
-                assert_eq!(pair, if shared { dil } else { 1 }, "{name}: row pairing");
-            }
-            let fast = matches!(
-                kernel,
-                Kernel::ConvVec4 { .. } | Kernel::ConvVec4Subgroup { .. }
-            );
             assert_eq!(
-                matches!(kernel, Kernel::ConvVec4Subgroup { .. }),
-                fast && ctx.gpu.subgroup_kernels,
-                "{name}: kernel variant"
+                direct, expected,
+                "{name}: kernel choice for the {set:?} set"
             );
-            let variant = if matches!(kernel, Kernel::ConvVec4Subgroup { .. }) {
-                "/sg"
+            let winograd = ConvAlgorithm::Winograd;
+            let mut algorithms = vec![direct];
+            if set == KernelSet::Cpu
+                && ctx.kernels.winograd
+                && winograd.supports(&spec, ctx.profile())
+            {
+                algorithms.push(winograd);
+            }
+            let precision = if ctx.kernels.half_weights {
+                "/f16w"
             } else {
                 ""
             };
-            let precision = if ctx.half_weights { "/f16w" } else { "" };
-            let name = &format!("{name}{variant}{precision}");
-            let tol = if ctx.half_weights {
+            let tol = if ctx.kernels.half_weights {
                 TOL_HALF_WEIGHTS
             } else {
                 TOL
             };
-            assert_eq!(
-                fast,
-                ["conv_i", "conv_j", "conv_k", "conv_l", "conv_m", "conv_n", "conv_o", "conv_p"]
-                    .contains(&&name[..6]),
-                "{name}: kernel choice"
-            );
-            ops::conv(ctx, &mut plan, name, &cw, &x, &out, None).unwrap();
-            plan.run(&ctx.gpu).unwrap();
-            check_tol(
-                name,
-                &read_checked(ctx, &out, name),
-                &want.data,
-                tol,
-                failures,
-            );
             // Fused residual add (out = conv + res, here with res = a ramp) where the model
             // uses it, after a layer without activation.
             let res: Vec<f32> = (0..want.data.len())
@@ -202,47 +233,38 @@ fn run_case(ctx: &Context, g: &Golden, case: &Value, failures: &mut Vec<String>)
                 .collect();
             let with_res: Vec<f32> = want.data.iter().zip(&res).map(|(a, b)| a + b).collect();
             let r = (act == Act::None).then(|| embedded(ctx, oc, oh, ow, Some(&res)));
-            if let Some(r) = &r {
-                let mut plan = Plan::default();
-                ops::conv(ctx, &mut plan, name, &cw, &x, &out, Some(r)).unwrap();
-                plan.run(&ctx.gpu).unwrap();
-                check_tol(
-                    &format!("{name}+res"),
-                    &read_checked(ctx, &out, name),
-                    &with_res,
-                    tol,
-                    failures,
-                );
-            }
-            let eligible = winograd::eligible(cw.k, cw.stride, cw.pad, cw.dil);
-            assert_eq!(
-                cw.has_winograd(),
-                ctx.winograd && eligible,
-                "{name}: Winograd weights"
-            );
-            if cw.has_winograd() && ctx.gpu.subgroup_kernels {
-                let name = &format!("{}/winograd{precision}", &name[..6]);
+            for algorithm in algorithms {
+                let conv =
+                    Conv::with_algorithm(ctx, name, &weight, &bias, spec, algorithm).unwrap();
+                let name = &format!("{name}/{}{precision}", algorithm.name());
                 for residual in [None].into_iter().chain(r.as_ref().map(Some)) {
-                    let out = embedded(ctx, oc, oh, ow, None);
-                    winograd_conv(ctx, &cw, &x, &out, residual);
-                    let name = &format!("{name}{}", if residual.is_some() { "+res" } else { "" });
-                    let expect = if residual.is_some() {
-                        &with_res
-                    } else {
-                        &want.data
+                    let (suffix, expect) = match residual {
+                        Some(_) => ("+res", &with_res),
+                        None => ("", &want.data),
                     };
+                    let out = embedded(ctx, oc, oh, ow, None);
+                    run_conv(ctx, &conv, &x, &out, residual);
+                    let name = &format!("{name}{suffix}");
                     check_tol(name, &read_checked(ctx, &out, name), expect, tol, failures);
+                    if algorithm == winograd {
+                        let out = embedded(ctx, oc, oh, ow, None);
+                        winograd_shared(ctx, name, (&weight, &bias), spec, &x, &out, residual);
+                        let name = &format!("{name}/shared");
+                        check_tol(name, &read_checked(ctx, &out, name), expect, tol, failures);
+                    }
                 }
             }
         }
         "deconv" => {
-            let dw = DeconvWeights::new(
-                ctx,
-                name,
-                &tensor(g, &key("weight")),
-                &tensor(g, &key("bias")),
-            )
-            .unwrap();
+            let spec = DeconvSpec {
+                in_c: u(case, "in_c"),
+                out_c: u(case, "out_c"),
+                h: u(case, "h"),
+                w: u(case, "w"),
+            };
+            let (weight, bias) = (tensor(g, &key("weight")), tensor(g, &key("bias")));
+            let algorithm = ops::deconv::select(&spec, ctx.profile(), &ctx.kernels);
+            let dw = Deconv::with_algorithm(ctx, name, &weight, &bias, spec, algorithm).unwrap();
             let x = embedded(
                 ctx,
                 u(case, "in_c"),
@@ -257,12 +279,14 @@ fn run_case(ctx: &Context, g: &Golden, case: &Value, failures: &mut Vec<String>)
                 2 * u(case, "w"),
                 None,
             );
+            let subgroup = ctx.kernels.set == KernelSet::Cpu;
             assert_eq!(
-                dw.subgroup, ctx.gpu.subgroup_kernels,
+                dw.algorithm == DeconvAlgorithm::Subgroup,
+                subgroup,
                 "{name}: kernel variant"
             );
-            let name = &format!("{name}{}", if dw.subgroup { "/sg" } else { "" });
-            ops::deconv(ctx, &mut plan, name, &dw, &x, &out).unwrap();
+            let name = &format!("{name}/{}", dw.algorithm.name());
+            dw.record(ctx, &mut plan, name, &x, &out).unwrap();
             plan.run(&ctx.gpu).unwrap();
             check(
                 name,
@@ -366,21 +390,19 @@ fn kernels_match_pytorch_reference() {
     for case in &cases {
         run_case(&ctx, &g, case, &mut failures);
     }
-    // Every conv and deconv kernel variant the adapter can run, convs with f32 and f16-stored
-    // weights: the subgroup variant wherever subgroups allow it (the default only on CPU
-    // adapters), and the portable kernels.
-    let default = ctx.gpu.subgroup_kernels;
-    let variants = if subgroups_of_8(ctx.gpu.features, &ctx.gpu.info) {
-        vec![(true, false), (false, false), (true, true), (false, true)]
-    } else {
-        vec![(false, true)]
-    };
-    for (subgroup, half) in variants {
-        ctx.gpu.subgroup_kernels = subgroup;
-        ctx.half_weights = half;
-        if (subgroup, half) != (default, false) {
-            // Deconv weights stay f32: its variants differ by subgroups only.
-            let ops = if half {
+    // Every kernel set the adapter runs, convs with f32 and f16-stored weights (deconv weights
+    // stay f32: its variants differ by set only).
+    let default = ctx.kernels;
+    for kernels in common::kernel_choices(&ctx) {
+        for half_weights in [false, true] {
+            ctx.kernels = Kernels {
+                half_weights,
+                ..kernels
+            };
+            if ctx.kernels == default {
+                continue;
+            }
+            let ops = if half_weights {
                 &["conv"][..]
             } else {
                 &["conv", "deconv"][..]

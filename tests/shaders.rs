@@ -27,12 +27,9 @@ fn every_shader_validates() {
             .unwrap_or_else(|e| panic!("{name}: {}", e.emit_to_string(&src)));
         // Core WGSL (unpack2x16float included); subgroups only in the subgroup variants.
         let core = naga::valid::Capabilities::SHADER_FLOAT16_IN_FLOAT32;
-        let caps = match kernel {
-            Kernel::ConvVec4Subgroup { .. }
-            | Kernel::LinearSubgroup
-            | Kernel::WinogradGemm { .. }
-            | Kernel::DeconvSubgroup => core | naga::valid::Capabilities::SUBGROUP,
-            _ => core,
+        let caps = match kernel.uses_subgroups() {
+            true => core | naga::valid::Capabilities::SUBGROUP,
+            false => core,
         };
         naga::valid::Validator::new(naga::valid::ValidationFlags::all(), caps)
             .subgroup_stages(naga::valid::ShaderStages::COMPUTE)

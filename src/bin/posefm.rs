@@ -9,7 +9,7 @@ use std::sync::Arc;
 
 use clap::{Parser, Subcommand, ValueEnum};
 use posefm::eval::{self, Align};
-use posefm::gpu::{list_adapters, Context, ADAPTER_ENV};
+use posefm::gpu::{self, list_adapters, Context};
 use posefm::io::calib;
 use posefm::io::dataset::DatasetKind;
 use posefm::io::image::Image;
@@ -117,9 +117,10 @@ enum Command {
     /// `cargo bench --bench fps` runs the same code.
     ///
     /// GFLOP/s count the multiply-adds of direct convolutions. On CPU adapters (lavapipe) the
-    /// kernels broadcast weights between subgroup lanes and most 3x3 convolutions run as Winograd
-    /// convolutions (fewer multiplies); to compare, POSEFM_WINOGRAD=0 runs them directly and
-    /// POSEFM_SUBGROUP_KERNELS=0 runs the portable kernels GPUs use.
+    /// cpu kernel set broadcasts weights between subgroup lanes and runs most 3x3 convolutions
+    /// as Winograd convolutions (fewer multiplies); to compare, --no-winograd runs them directly
+    /// and --kernels portable runs the portable kernels GPUs use. --profile names the kernel
+    /// of every dispatch.
     Bench {
         /// Weights file (.safetensors); default: synthetic weights.
         #[arg(long, value_name = "FILE")]
@@ -276,6 +277,16 @@ struct GpuArgs {
     /// variable POSEFM_ADAPTER, else the high-performance adapter. See `posefm adapters`.
     #[arg(long, value_name = "NAME")]
     adapter: Option<String>,
+    /// Kernel set: auto (cpu on CPU adapters such as lavapipe, portable elsewhere), cpu (weights
+    /// broadcast between subgroup lanes and Winograd convolutions; needs subgroups of at least 8
+    /// lanes) or portable (core WGSL, any adapter). Default: the environment variable
+    /// POSEFM_KERNELS, else auto. All sets compute the same function (the goldens run each).
+    #[arg(long, value_name = "SET", value_parser = ["auto", "cpu", "portable"])]
+    kernels: Option<String>,
+    /// Run the cpu set's 3x3 convolutions directly instead of as Winograd convolutions (to
+    /// compare them; POSEFM_WINOGRAD=0 does the same).
+    #[arg(long)]
+    no_winograd: bool,
     /// Store the convolution weights as f16 (arithmetic stays f32): half their memory. On
     /// the synthetic test weights the flow moves by at most 1e-3 (in flow/20 units) and the
     /// samples by 5e-4 of their range; no faster on lavapipe (see README).
@@ -284,10 +295,22 @@ struct GpuArgs {
 }
 
 impl GpuArgs {
+    /// The flags over the POSEFM_* environment variables.
+    fn options(&self) -> Result<gpu::Options> {
+        let mut options = gpu::Options::from_vars(|name| std::env::var(name).ok())?;
+        if let Some(name) = &self.adapter {
+            options.adapter = Some(name.clone());
+        }
+        if let Some(set) = &self.kernels {
+            options.kernels = gpu::parse_kernels(set)?;
+        }
+        options.winograd &= !self.no_winograd;
+        options.half_weights = self.half_weights;
+        Ok(options)
+    }
+
     fn ctx(&self) -> Result<Context> {
-        let mut ctx = Context::new(self.adapter.as_deref())?;
-        ctx.half_weights = self.half_weights;
-        Ok(ctx)
+        Context::with_options(&self.options()?)
     }
 }
 
@@ -382,8 +405,7 @@ fn run(cli: Cli) -> Result<()> {
                 warmup,
                 samples,
                 num_t: steps,
-                adapter: gpu.adapter,
-                half_weights: gpu.half_weights,
+                gpu: gpu.options()?,
             },
             json,
             profile,
@@ -550,8 +572,7 @@ fn cmd_run(args: RunArgs) -> Result<()> {
         },
         ground_truth,
         frames: args.frames.as_deref().map(parse_frames).transpose()?,
-        adapter: args.gpu.adapter,
-        half_weights: args.gpu.half_weights,
+        gpu: args.gpu.options()?,
         save_flow: args.save_flow,
         skip_bad_frames: args.skip_bad_frames,
         stop: Some(interrupt_flag()?),
@@ -685,6 +706,6 @@ fn cmd_adapters() -> Result<()> {
         .iter()
         .map(|a| format!("{a}\n"))
         .collect::<String>())?;
-    eprintln!("(choose one with --adapter NAME or {ADAPTER_ENV}=NAME)");
+    eprintln!("(choose one with --adapter NAME or POSEFM_ADAPTER=NAME)");
     Ok(())
 }

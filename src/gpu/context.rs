@@ -6,10 +6,8 @@ use std::sync::{Arc, Mutex};
 
 use wgpu::util::DeviceExt;
 
+use super::DeviceProfile;
 use crate::error::{Error, Result};
-
-/// Environment variable naming the adapter when no `--adapter` is given.
-pub const ADAPTER_ENV: &str = "POSEFM_ADAPTER";
 
 /// An opened GPU device and its queue.
 pub struct Gpu {
@@ -18,19 +16,15 @@ pub struct Gpu {
     pub info: wgpu::AdapterInfo,
     pub limits: wgpu::Limits,
     pub features: wgpu::Features,
-    /// Whether the 3x3 fast-path convolutions and the linear layers run their subgroup variants
-    /// (shaders/conv_vec4_sg.wgsl, linear_sg.wgsl), which fetch each value once per subgroup and
-    /// broadcast it. Set on CPU adapters with subgroups of at least 8 lanes, where it pays; clear
-    /// it (or set `POSEFM_SUBGROUP_KERNELS=0`) before building layers (`Engine::new`) to run the
-    /// portable kernels: each layer keeps the choice it was built with.
-    pub subgroup_kernels: bool,
+    /// What kernel selection reads of the adapter.
+    pub profile: DeviceProfile,
     errors: Arc<Mutex<Vec<String>>>,
     allocated: AtomicU64,
 }
 
 impl Gpu {
-    /// Opens the adapter whose name contains `name` (case-insensitive), else the one named by
-    /// `POSEFM_ADAPTER`, else the high-performance adapter.
+    /// Opens the adapter whose name contains `name` (case-insensitive), else the
+    /// high-performance adapter.
     pub fn new(name: Option<&str>) -> Result<Self> {
         pollster::block_on(Self::open(name))
     }
@@ -38,10 +32,7 @@ impl Gpu {
     async fn open(name: Option<&str>) -> Result<Self> {
         let instance =
             wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
-        let wanted = name
-            .map(str::to_string)
-            .or_else(|| std::env::var(ADAPTER_ENV).ok().filter(|s| !s.is_empty()));
-        let adapter = match wanted {
+        let adapter = match name.filter(|n| !n.is_empty()) {
             Some(wanted) => {
                 let adapters = instance.enumerate_adapters(wgpu::Backends::all()).await;
                 if adapters.is_empty() {
@@ -53,7 +44,7 @@ impl Gpu {
                     .into_iter()
                     .find(|a| a.get_info().name.to_lowercase().contains(&needle))
                     .ok_or_else(|| Error::AdapterNotFound {
-                        wanted,
+                        wanted: wanted.to_string(),
                         available: names.join(", "),
                     })?
             }
@@ -97,19 +88,14 @@ impl Gpu {
                 v.push(format!("device lost ({reason:?}): {msg}"));
             }
         });
-        // Only CPU adapters: there the variants pay, and lavapipe always fills its subgroups
-        // (Vulkan does not promise full subgroups unless asked, and the kernels broadcast from
-        // lanes 0..7).
-        let subgroup_kernels = subgroups_of_8(features, &info)
-            && info.device_type == wgpu::DeviceType::Cpu
-            && std::env::var("POSEFM_SUBGROUP_KERNELS").map_or(true, |v| v != "0");
+        let profile = DeviceProfile::new(&info, features, &limits);
         Ok(Gpu {
             device,
             queue,
             info,
             limits,
             features,
-            subgroup_kernels,
+            profile,
             errors,
             allocated: AtomicU64::new(0),
         })
@@ -178,10 +164,4 @@ pub fn list_adapters() -> Vec<String> {
         .iter()
         .map(describe)
         .collect()
-}
-
-/// Whether the adapter can run the subgroup kernel variants: subgroup operations with at least 8
-/// lanes.
-pub fn subgroups_of_8(features: wgpu::Features, info: &wgpu::AdapterInfo) -> bool {
-    features.contains(wgpu::Features::SUBGROUP) && info.subgroup_min_size >= 8
 }

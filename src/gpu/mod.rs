@@ -1,40 +1,51 @@
-//! GPU plumbing: device context, tensors, pipelines and dispatch plans.
+//! GPU plumbing: device context, adapter profile and kernel sets, tensors, uniform parameter
+//! blocks, pipelines and dispatch plans.
 
 mod context;
 mod plan;
+mod profile;
 mod tensor;
 mod timer;
+pub(crate) mod uniform;
 
-pub use context::{list_adapters, subgroups_of_8, Gpu, ADAPTER_ENV};
-pub use plan::{groups_1d, Kernel, Pipelines, Plan};
+pub use context::{list_adapters, Gpu};
+pub use plan::{Kernel, Pipelines, Plan, Workload};
+pub use profile::{parse_kernels, DeviceClass, DeviceProfile, KernelSet, Kernels, Options};
 pub use tensor::{constant_buffer, GpuTensor};
 pub use timer::Timer;
+pub(crate) use uniform::uniform;
+pub use uniform::{Uniform, UniformField};
 
-/// A device plus its compiled pipelines: what every op needs.
+/// A device, its compiled pipelines and the kernel choices: what every op needs.
 pub struct Context {
     pub gpu: Gpu,
     pub pipelines: Pipelines,
-    /// Store convolution weights as packed f16 (arithmetic stays f32). Read when layers are
-    /// built: set it before [`crate::Engine::new`].
-    pub half_weights: bool,
-    /// Build 3x3 stride-1 layers with Winograd weights too, and run those convolutions as
-    /// Winograd convolutions where they pay (ops::winograd). Set on adapters that take the
-    /// subgroup kernels ([`Gpu::subgroup_kernels`]) unless `POSEFM_WINOGRAD=0`; read when
-    /// layers and buffers are built.
-    pub winograd: bool,
+    /// Read when layers are built: change it before [`crate::Engine::new`] to build for
+    /// another kernel set (the tests do, to run every set on one adapter).
+    pub kernels: Kernels,
 }
 
 impl Context {
-    /// Opens a GPU (see [`Gpu::new`] for how `adapter` is matched).
+    /// Opens the adapter whose name contains `adapter` (else the high-performance one) with the
+    /// default [`Options`].
     pub fn new(adapter: Option<&str>) -> crate::Result<Self> {
-        let gpu = Gpu::new(adapter)?;
-        let winograd =
-            gpu.subgroup_kernels && std::env::var("POSEFM_WINOGRAD").map_or(true, |v| v != "0");
+        Self::with_options(&Options {
+            adapter: adapter.map(str::to_string),
+            ..Options::default()
+        })
+    }
+
+    pub fn with_options(options: &Options) -> crate::Result<Self> {
+        let gpu = Gpu::new(options.adapter.as_deref())?;
+        let kernels = options.kernels_for(&gpu.profile, &gpu.describe())?;
         Ok(Context {
             gpu,
             pipelines: Pipelines::default(),
-            half_weights: false,
-            winograd,
+            kernels,
         })
+    }
+
+    pub fn profile(&self) -> &DeviceProfile {
+        &self.gpu.profile
     }
 }

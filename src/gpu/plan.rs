@@ -5,46 +5,49 @@
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
-use super::Gpu;
+use super::{Context, Gpu, Uniform};
 use crate::error::{Error, Result};
 
 /// The kernels: an entry point of a .wgsl file under shaders/, with its pipeline constants.
+/// Which op runs which kernel is decided by each op's `select` (ops::conv, ops::deconv,
+/// ops::mlp).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Kernel {
     /// `half`: the weights are packed f16 pairs (every conv kernel).
     Conv {
         half: bool,
     },
-    /// The stride-1 3x3 fast path, specialised for a dilation.
+    /// The stride-1 3x3 "same" conv on widths of 4, specialised for a dilation.
     ConvVec4 {
         dil: u32,
         half: bool,
     },
-    /// The same on adapters with subgroups of at least 8 lanes (chosen on CPU adapters).
+    /// The same with weights broadcast between subgroup lanes (subgroups of at least 8).
     ConvVec4Subgroup {
         dil: u32,
-        /// Row offset of a tile's second output row (see the shader).
-        pair: u32,
+        /// Row offset of a tile's second output row: `dil` where the two rows share input
+        /// rows, else 1 (see the shader).
+        second_row: u32,
         half: bool,
     },
     Deconv,
-    /// `deconv` on adapters with subgroups of at least 8 lanes (chosen on CPU adapters).
+    /// `deconv` with weight rows broadcast between subgroup lanes.
     DeconvSubgroup,
     Corr,
     Warp,
     Preprocess,
     Copy,
     Linear,
-    /// `linear` on adapters with subgroups of at least 8 lanes (chosen on CPU adapters).
+    /// `linear` with weights broadcast between subgroup lanes.
     LinearSubgroup,
     Embed,
     HeadStep,
-    /// The stages of a Winograd convolution (ops::winograd); the product needs subgroups.
+    /// The stages of a Winograd convolution (ops::conv::winograd); the product needs subgroups.
     WinogradInput,
-    /// `wide`: 16 output channels per invocation, else 8 (layers of up to 8 channels).
+    /// `channels`: output channels per invocation, 16 or (layers of up to 8) 8.
     WinogradGemm {
         half: bool,
-        wide: bool,
+        channels: u32,
     },
     WinogradOutput,
 }
@@ -58,7 +61,7 @@ impl Kernel {
         },
         Kernel::ConvVec4Subgroup {
             dil: 1,
-            pair: 1,
+            second_row: 1,
             half: false,
         },
         Kernel::Deconv,
@@ -74,7 +77,7 @@ impl Kernel {
         Kernel::WinogradInput,
         Kernel::WinogradGemm {
             half: false,
-            wide: true,
+            channels: 16,
         },
         Kernel::WinogradOutput,
     ];
@@ -92,6 +95,7 @@ impl Kernel {
         const LINEAR_COMMON: (&str, &str) = wgsl!("linear_common.wgsl");
         const DECONV_COMMON: (&str, &str) = wgsl!("deconv_common.wgsl");
         const EPILOGUE: (&str, &str) = wgsl!("epilogue.wgsl");
+        const PLANE_COMMON: (&str, &str) = wgsl!("plane_common.wgsl");
         match self {
             Kernel::Conv { .. } => &[EPILOGUE, CONV_WEIGHTS8, wgsl!("conv.wgsl")],
             Kernel::ConvVec4 { .. } => &[
@@ -105,8 +109,8 @@ impl Kernel {
             }
             Kernel::Deconv => &[DECONV_COMMON, wgsl!("deconv.wgsl")],
             Kernel::DeconvSubgroup => &[DECONV_COMMON, wgsl!("deconv_sg.wgsl")],
-            Kernel::Corr => &[wgsl!("corr.wgsl")],
-            Kernel::Warp => &[wgsl!("warp.wgsl")],
+            Kernel::Corr => &[PLANE_COMMON, wgsl!("corr.wgsl")],
+            Kernel::Warp => &[PLANE_COMMON, wgsl!("warp.wgsl")],
             Kernel::Preprocess => &[wgsl!("preprocess.wgsl")],
             Kernel::Copy => &[wgsl!("copy.wgsl")],
             Kernel::LinearSubgroup => &[LINEAR_COMMON, wgsl!("linear_sg.wgsl")],
@@ -136,24 +140,91 @@ impl Kernel {
         }
     }
 
+    /// Invocations per workgroup (the shaders' `WG`, set as a pipeline constant).
+    pub fn workgroup_size(self) -> u32 {
+        64
+    }
+
+    /// Whether the kernel uses subgroup operations.
+    pub fn uses_subgroups(self) -> bool {
+        matches!(
+            self,
+            Kernel::ConvVec4Subgroup { .. }
+                | Kernel::LinearSubgroup
+                | Kernel::WinogradGemm { .. }
+                | Kernel::DeconvSubgroup
+        )
+    }
+
     /// Values of the file's `override` constants for this kernel.
     pub fn constants(self) -> Vec<(&'static str, f64)> {
+        let mut c = vec![("WG", self.workgroup_size() as f64)];
         match self {
-            Kernel::Conv { half } => vec![("HALF", half as u8 as f64)],
-            Kernel::WinogradGemm { half, wide } => {
-                vec![("HALF", half as u8 as f64), ("WIDE", wide as u8 as f64)]
+            Kernel::Conv { half } => c.push(("HALF", half as u8 as f64)),
+            Kernel::WinogradGemm { half, channels } => {
+                c.extend([("HALF", half as u8 as f64), ("CHANNELS", channels as f64)])
             }
             Kernel::ConvVec4 { dil, half } => {
-                vec![("DIL", dil as f64), ("HALF", half as u8 as f64)]
+                c.extend([("DIL", dil as f64), ("HALF", half as u8 as f64)])
             }
-            Kernel::ConvVec4Subgroup { dil, pair, half } => vec![
+            Kernel::ConvVec4Subgroup {
+                dil,
+                second_row,
+                half,
+            } => c.extend([
                 ("DIL", dil as f64),
-                ("PAIR", pair as f64),
+                ("SECOND_ROW", second_row as f64),
                 ("HALF", half as u8 as f64),
-            ],
-            _ => vec![],
+            ]),
+            _ => {}
         }
+        c
     }
+
+    /// The kernel's file and constants, e.g. `conv_vec4_sg.wgsl DIL=2 SECOND_ROW=2 HALF=0`
+    /// (`posefm bench --profile`).
+    pub fn describe(self) -> String {
+        let mut s = self.source().0.to_string();
+        for (name, value) in self.constants().into_iter().skip(1) {
+            s += &format!(" {name}={value}");
+        }
+        s
+    }
+}
+
+/// A kernel and the workgroups of one dispatch of it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Workload {
+    pub kernel: Kernel,
+    pub groups: [u32; 3],
+}
+
+impl Workload {
+    pub fn new(kernel: Kernel, groups: [u32; 3]) -> Self {
+        Workload { kernel, groups }
+    }
+
+    /// `items` invocations of a 1-D problem, split over x and y so that neither exceeds 65535
+    /// workgroups; the shader rebuilds the index as gid.x + gid.y * num_workgroups.x * WG.
+    pub fn linear(kernel: Kernel, items: u32) -> Self {
+        let [x, y] = split(items.div_ceil(kernel.workgroup_size()));
+        Workload::new(kernel, [x, y, 1])
+    }
+
+    /// `groups_x` workgroups along x (an output-channel group each), and `items` invocations
+    /// along y and z, split as [`Workload::linear`] splits them (the shader's index is
+    /// local_invocation_index + WG (wid.y + wid.z num_workgroups.y)).
+    pub fn per_group(kernel: Kernel, groups_x: u32, items: u32) -> Self {
+        let [y, z] = split(items.div_ceil(kernel.workgroup_size()));
+        Workload::new(kernel, [groups_x, y, z])
+    }
+}
+
+/// `n` workgroups (at least one) over two dimensions of at most 65535.
+fn split(n: u32) -> [u32; 2] {
+    let n = n.max(1);
+    let x = n.min(65535);
+    [x, n.div_ceil(x)]
 }
 
 /// Compiled pipelines, created on first use and shared by every plan.
@@ -201,9 +272,9 @@ impl Pipelines {
 
 struct Dispatch {
     label: String,
+    work: Workload,
     pipeline: Arc<wgpu::ComputePipeline>,
     bind_group: wgpu::BindGroup,
-    groups: [u32; 3],
 }
 
 /// A recorded sequence of dispatches with their bind groups and parameters, built once.
@@ -213,49 +284,46 @@ pub struct Plan {
 }
 
 impl Plan {
-    /// Adds a dispatch of `kernel`: binding 0 is a uniform holding `params`, bindings 1.. are
+    /// Adds a dispatch of `work`: binding 0 is a uniform holding `params`, bindings 1.. are
     /// `buffers` in order.
-    #[allow(clippy::too_many_arguments)]
-    pub fn push(
+    pub fn push<P: Uniform>(
         &mut self,
-        gpu: &Gpu,
-        pipelines: &Pipelines,
-        kernel: Kernel,
+        ctx: &Context,
         label: impl Into<String>,
-        params: &[u8],
+        work: Workload,
+        params: &P,
         buffers: &[&wgpu::Buffer],
-        groups: [u32; 3],
     ) -> Result<()> {
         let bindings: Vec<_> = buffers
             .iter()
             .map(|b| b.as_entire_buffer_binding())
             .collect();
-        self.push_ranges(gpu, pipelines, kernel, label, params, &bindings, groups)
+        self.push_ranges(ctx, label, work, params, &bindings)
     }
 
     /// [`Plan::push`] with byte ranges of buffers, for buffers larger than one binding may be.
-    #[allow(clippy::too_many_arguments)]
-    pub fn push_ranges(
+    pub fn push_ranges<P: Uniform>(
         &mut self,
-        gpu: &Gpu,
-        pipelines: &Pipelines,
-        kernel: Kernel,
+        ctx: &Context,
         label: impl Into<String>,
-        params: &[u8],
+        work: Workload,
+        params: &P,
         buffers: &[wgpu::BufferBinding<'_>],
-        groups: [u32; 3],
     ) -> Result<()> {
-        let label = label.into();
-        let pipeline = pipelines.get(gpu, kernel)?;
-        let max = gpu.limits.max_compute_workgroups_per_dimension;
-        if groups.iter().any(|g| *g > max) {
+        let (gpu, label) = (&ctx.gpu, label.into());
+        let pipeline = ctx.pipelines.get(gpu, work.kernel)?;
+        let max = gpu.profile.max_workgroups_per_dimension;
+        if work.groups.iter().any(|g| *g > max) {
             return Err(Error::Gpu(format!(
-                "{label}: dispatch {groups:?} exceeds the adapter's {max} workgroups per dimension"
+                "{label}: dispatch {:?} exceeds the adapter's {max} workgroups per dimension",
+                work.groups
             )));
         }
+        let mut contents = bytemuck::bytes_of(params).to_vec();
+        contents.resize(contents.len().next_multiple_of(16), 0);
         let uniform = gpu.buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some(&label),
-            contents: params,
+            contents: &contents,
             usage: wgpu::BufferUsages::UNIFORM,
         });
         let mut entries = vec![wgpu::BindGroupEntry {
@@ -280,9 +348,9 @@ impl Plan {
             .map_err(|e| Error::Gpu(format!("{label}: {e}")))?;
         self.dispatches.push(Dispatch {
             label,
+            work,
             pipeline,
             bind_group,
-            groups,
         });
         Ok(())
     }
@@ -300,7 +368,8 @@ impl Plan {
         for d in &self.dispatches {
             pass.set_pipeline(&d.pipeline);
             pass.set_bind_group(0, &d.bind_group, &[]);
-            pass.dispatch_workgroups(d.groups[0], d.groups[1], d.groups[2]);
+            let [x, y, z] = d.work.groups;
+            pass.dispatch_workgroups(x, y, z);
         }
     }
 
@@ -318,9 +387,9 @@ impl Plan {
         gpu.wait()
     }
 
-    /// Runs every dispatch in a pass of its own with timestamps: (label, ms) per dispatch.
-    /// For profiling only: the passes serialise what one pass would overlap.
-    pub fn profile(&self, gpu: &Gpu) -> Result<Vec<(String, f64)>> {
+    /// Runs every dispatch in a pass of its own with timestamps: (label, kernel, ms) per
+    /// dispatch. For profiling only: the passes serialise what one pass would overlap.
+    pub fn profile(&self, gpu: &Gpu) -> Result<Vec<(String, Kernel, f64)>> {
         let mut timer = super::Timer::new(gpu, self.dispatches.len() as u32)
             .ok_or_else(|| Error::Gpu("the adapter has no timestamp queries".into()))?;
         let mut enc = gpu.device.create_command_encoder(&Default::default());
@@ -331,19 +400,18 @@ impl Plan {
             });
             pass.set_pipeline(&d.pipeline);
             pass.set_bind_group(0, &d.bind_group, &[]);
-            pass.dispatch_workgroups(d.groups[0], d.groups[1], d.groups[2]);
+            let [x, y, z] = d.work.groups;
+            pass.dispatch_workgroups(x, y, z);
         }
         timer.resolve(&mut enc);
         gpu.queue.submit([enc.finish()]);
         gpu.wait()?;
-        timer.read(gpu)
+        let times = timer.read(gpu)?;
+        Ok(self
+            .dispatches
+            .iter()
+            .zip(times)
+            .map(|(d, (_, ms))| (d.label.clone(), d.work.kernel, ms))
+            .collect())
     }
-}
-
-/// Splits `n` workgroups of a 1-D problem over x and y so neither exceeds 65535; shaders
-/// rebuild the linear index as gid.x + gid.y * num_workgroups.x * 64.
-pub fn groups_1d(items: u32) -> [u32; 3] {
-    let n = items.div_ceil(64).max(1);
-    let x = n.min(65535);
-    [x, n.div_ceil(x), 1]
 }

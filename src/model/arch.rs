@@ -7,7 +7,7 @@ pub const DENSE_WIDTHS: [usize; 5] = [128, 128, 96, 64, 32];
 /// Sum of `DENSE_WIDTHS`: channels a dense block adds to its input.
 pub const DENSE_ADDED: usize = 448;
 /// Channels of the correlation cost volume (max displacement 4).
-pub const CORR_CHANNELS: usize = 81;
+pub const CORR_CHANNELS: usize = crate::ops::corr::CHANNELS as usize;
 /// Feature-pyramid channels at levels 1..=6.
 pub const PYRAMID_CHANNELS: [usize; 6] = [16, 32, 64, 96, 128, 196];
 /// Context network (dc_conv1..7): output channels and dilations.

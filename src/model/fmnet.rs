@@ -7,126 +7,166 @@ use std::sync::Arc;
 use crate::error::{Error, Result};
 use crate::gpu::{constant_buffer, Context, GpuTensor, Plan};
 use crate::model::arch::{FEATURE_DIM, FMNET_LAYERS};
-use crate::ops::mlp::{self, LinearWeights, Rows, StepMode};
-use crate::ops::{self, winograd, Act, ConvWeights};
+use crate::ops::mlp::{self, Linear, LinearSpec, Rows, StepMode};
+use crate::ops::{Act, Conv, ConvInput, ConvSpec, InputKind, Workspace, WorkspaceSize};
 use crate::weights::Weights;
 
+/// A conv of FMNet (dilation 1) on an `h x w` activation.
+fn conv_spec(
+    (in_c, out_c): (usize, usize),
+    (k, stride, pad): (u32, u32, u32),
+    act: Act,
+    (h, w): (u32, u32),
+) -> ConvSpec {
+    ConvSpec {
+        in_c: in_c as u32,
+        out_c: out_c as u32,
+        k,
+        stride,
+        pad,
+        dil: 1,
+        act,
+        h,
+        w,
+        input: InputKind::Activation,
+    }
+}
+
+/// A residual block's layers: (checkpoint name, spec) of conv1, conv2 (ReLU after the residual
+/// add, fused) and, in a layer's first block, the strided 1x1 downsample of the shortcut.
+pub struct BlockLayers {
+    pub conv1: (String, ConvSpec),
+    pub conv2: (String, ConvSpec),
+    pub downsample: Option<(String, ConvSpec)>,
+}
+
+/// firstconv's three convs and the 23 residual blocks of the encoder `prefix` for a
+/// `c x h x w` input.
+pub fn encoder_layers(
+    prefix: &str,
+    (c, h, w): (usize, u32, u32),
+) -> (Vec<(String, ConvSpec)>, Vec<BlockLayers>) {
+    let mut size = (h, w);
+    let mut inp = c;
+    let mut first = Vec::new();
+    for i in 0..3 {
+        let stride = if i == 0 { 2 } else { 1 };
+        let spec = conv_spec((inp, 32), (3, stride, 1), Act::Relu, size);
+        first.push((format!("{prefix}.firstconv.{i}.0"), spec));
+        size = spec.out_size().unwrap_or((0, 0));
+        inp = 32;
+    }
+    let mut blocks = Vec::new();
+    for (l, (n, ch)) in FMNET_LAYERS.iter().enumerate() {
+        for b in 0..*n {
+            let name = format!("{prefix}.layer{}.{b}", l + 1);
+            let stride = if b == 0 { 2 } else { 1 };
+            let conv1 = conv_spec((inp, *ch), (3, stride, 1), Act::Relu, size);
+            let downsample = (b == 0).then(|| {
+                let spec = conv_spec((inp, *ch), (1, 2, 0), Act::None, size);
+                (format!("{name}.downsample"), spec)
+            });
+            size = conv1.out_size().unwrap_or((0, 0));
+            let conv2 = conv_spec((*ch, *ch), (3, 1, 1), Act::Relu, size);
+            blocks.push(BlockLayers {
+                conv1: (format!("{name}.conv1.0"), conv1),
+                conv2: (format!("{name}.conv2"), conv2),
+                downsample,
+            });
+            inp = *ch;
+        }
+    }
+    (first, blocks)
+}
+
+/// Every conv of the encoder `prefix` for a `c x h x w` input, in the order they run (the
+/// selection table test).
+pub fn conv_layers(prefix: &str, input: (usize, u32, u32)) -> Vec<(String, ConvSpec)> {
+    let (first, blocks) = encoder_layers(prefix, input);
+    let blocks = blocks
+        .into_iter()
+        .flat_map(|b| [Some(b.conv1), b.downsample, Some(b.conv2)]);
+    first.into_iter().chain(blocks.flatten()).collect()
+}
+
 struct Block {
-    conv1: ConvWeights,
-    conv2: ConvWeights,
-    downsample: Option<ConvWeights>,
+    conv1: Conv,
+    conv2: Conv,
+    downsample: Option<Conv>,
 }
 
 /// firstconv and the 23 residual blocks.
 pub struct Encoder {
-    first: Vec<ConvWeights>,
+    first: Vec<Conv>,
     blocks: Vec<Block>,
 }
 
-/// FMNet's convolutions all have dilation 1.
-fn conv(
-    ctx: &Context,
-    w: &Weights,
-    name: &str,
-    stride: u32,
-    pad: u32,
-    act: Act,
-) -> Result<ConvWeights> {
-    ConvWeights::load(ctx, w, name, stride, pad, 1, act)
-}
-
 impl Encoder {
-    pub fn new(ctx: &Context, w: &Weights, prefix: &str) -> Result<Self> {
-        let first = (0..3)
-            .map(|i| {
-                conv(
-                    ctx,
-                    w,
-                    &format!("{prefix}.firstconv.{i}.0"),
-                    if i == 0 { 2 } else { 1 },
-                    1,
-                    Act::Relu,
-                )
-            })
-            .collect::<Result<Vec<_>>>()?;
-        let mut blocks = Vec::new();
-        for (l, (n, _)) in FMNET_LAYERS.iter().enumerate() {
-            for b in 0..*n {
-                let name = format!("{prefix}.layer{}.{b}", l + 1);
-                let stride = if b == 0 { 2 } else { 1 };
-                blocks.push(Block {
-                    conv1: conv(ctx, w, &format!("{name}.conv1.0"), stride, 1, Act::Relu)?,
-                    // ReLU after the residual add, fused into conv2.
-                    conv2: conv(ctx, w, &format!("{name}.conv2"), 1, 1, Act::Relu)?,
-                    downsample: if b == 0 {
-                        Some(conv(
-                            ctx,
-                            w,
-                            &format!("{name}.downsample"),
-                            2,
-                            0,
-                            Act::None,
-                        )?)
-                    } else {
-                        None
-                    },
-                });
-            }
-        }
-        Ok(Encoder { first, blocks })
+    /// The encoder `prefix` (poseNet, flowPoseNet) for an `input`-shaped tensor.
+    pub fn new(ctx: &Context, w: &Weights, prefix: &str, input: &GpuTensor) -> Result<Self> {
+        let shape = (input.c as usize, input.h, input.w);
+        let (first, blocks) = encoder_layers(prefix, shape);
+        let load = |(name, spec): (String, ConvSpec)| Conv::load(ctx, w, &name, spec);
+        Ok(Encoder {
+            first: first.into_iter().map(load).collect::<Result<_>>()?,
+            blocks: blocks
+                .into_iter()
+                .map(|b| {
+                    Ok(Block {
+                        conv1: load(b.conv1)?,
+                        conv2: load(b.conv2)?,
+                        downsample: b.downsample.map(load).transpose()?,
+                    })
+                })
+                .collect::<Result<_>>()?,
+        })
+    }
+
+    fn convs(&self) -> impl Iterator<Item = &Conv> {
+        let blocks = self.blocks.iter().flat_map(|b| {
+            [Some(&b.conv1), b.downsample.as_ref(), Some(&b.conv2)]
+                .into_iter()
+                .flatten()
+        });
+        self.first.iter().chain(blocks)
     }
 
     /// Records the encoder from `bufs.input` to `bufs.features`.
-    /// Stride-1 convs run as Winograd convolutions where they pay, with
-    /// [`EncoderBuffers::winograd`] (see [`winograd::conv_activation`]).
     pub fn record(&self, ctx: &Context, plan: &mut Plan, bufs: &EncoderBuffers) -> Result<()> {
-        let ws = bufs.winograd.as_ref();
+        let ws = &bufs.workspace;
         let mut x = bufs.input.clone();
-        for (i, cw) in self.first.iter().enumerate() {
+        for (i, conv) in self.first.iter().enumerate() {
             let label = format!("encoder.firstconv{i}");
-            winograd::conv_activation(ctx, plan, &label, cw, &x, ws, &bufs.first[i], None)?;
+            let input = ConvInput::Activation(&x, ws);
+            conv.record(ctx, plan, &label, input, &bufs.first[i], None)?;
             x = bufs.first[i].clone();
         }
         for (i, (block, t)) in self.blocks.iter().zip(&bufs.blocks).enumerate() {
-            let label = format!("encoder.block{i}.conv1");
-            winograd::conv_activation(ctx, plan, &label, &block.conv1, &x, ws, &t.hidden, None)?;
+            let label = |s: &str| format!("encoder.block{i}.{s}");
+            let input = ConvInput::Activation(&x, ws);
+            block
+                .conv1
+                .record(ctx, plan, &label("conv1"), input, &t.hidden, None)?;
             let shortcut = match (&block.downsample, &t.shortcut) {
                 (Some(d), Some(s)) => {
-                    ops::conv(
-                        ctx,
-                        plan,
-                        &format!("encoder.block{i}.downsample"),
-                        d,
-                        &x,
-                        s,
-                        None,
-                    )?;
+                    d.record(ctx, plan, &label("downsample"), input, s, None)?;
                     s.clone()
                 }
                 _ => x.clone(),
             };
-            let label = format!("encoder.block{i}.conv2");
-            let (cw, res) = (&block.conv2, Some(&shortcut));
-            winograd::conv_activation(ctx, plan, &label, cw, &t.hidden, ws, &t.out, res)?;
+            let input = ConvInput::Activation(&t.hidden, ws);
+            let res = Some(&shortcut);
+            block
+                .conv2
+                .record(ctx, plan, &label("conv2"), input, &t.out, res)?;
             x = t.out.clone();
         }
         Ok(())
     }
 
-    /// Multiply-accumulates of one encoder pass at the input size.
-    pub fn macs(&self, bufs: &EncoderBuffers) -> u64 {
-        let mut total = 0;
-        let mut x = &bufs.input;
-        for (cw, out) in self.first.iter().zip(&bufs.first) {
-            total += cw.macs(x.h, x.w);
-            x = out;
-        }
-        for (block, t) in self.blocks.iter().zip(&bufs.blocks) {
-            total += block.conv1.macs(x.h, x.w) + block.conv2.macs(t.hidden.h, t.hidden.w);
-            total += block.downsample.as_ref().map_or(0, |d| d.macs(x.h, x.w));
-            x = &t.out;
-        }
-        total
+    /// Multiply-accumulates of one encoder pass.
+    pub fn macs(&self) -> u64 {
+        self.convs().map(|c| c.spec.macs()).sum()
     }
 }
 
@@ -142,31 +182,32 @@ pub struct EncoderBuffers {
     pub input: GpuTensor,
     first: Vec<GpuTensor>,
     blocks: Vec<BlockBuffers>,
-    /// Tiles and products of the Winograd convolutions, with [`Context::winograd`].
-    pub winograd: Option<winograd::Workspace>,
+    /// What the encoder's convs need besides their tensors.
+    pub workspace: Workspace,
 }
 
 impl EncoderBuffers {
-    pub fn new(ctx: &Context, input: GpuTensor) -> Result<Self> {
+    /// The activations of `encoder` on `input`.
+    pub fn new(ctx: &Context, input: GpuTensor, encoder: &Encoder) -> Result<Self> {
         let gpu = &ctx.gpu;
-        let (mut h, mut w) = (input.h.div_ceil(2), input.w.div_ceil(2));
-        let first = (0..3)
-            .map(|i| GpuTensor::new(gpu, &format!("firstconv{i}"), 32, h, w))
+        let output = |label: String, conv: &Conv| {
+            let (h, w) = conv.out_size();
+            GpuTensor::new(gpu, &label, conv.spec.out_c, h, w)
+        };
+        let first = (encoder.first.iter().enumerate())
+            .map(|(i, c)| output(format!("firstconv{i}"), c))
             .collect::<Result<Vec<_>>>()?;
-        let mut blocks = Vec::new();
-        for (l, (n, c)) in FMNET_LAYERS.iter().enumerate() {
-            (h, w) = (h.div_ceil(2), w.div_ceil(2));
-            for b in 0..*n {
-                let t = |s: &str| {
-                    GpuTensor::new(gpu, &format!("layer{}.{b}.{s}", l + 1), *c as u32, h, w)
-                };
-                blocks.push(BlockBuffers {
-                    hidden: t("hidden")?,
-                    shortcut: if b == 0 { Some(t("shortcut")?) } else { None },
-                    out: t("out")?,
-                });
-            }
-        }
+        let blocks = (encoder.blocks.iter().enumerate())
+            .map(|(i, b)| {
+                Ok(BlockBuffers {
+                    hidden: output(format!("block{i}.hidden"), &b.conv1)?,
+                    shortcut: (b.downsample.as_ref())
+                        .map(|d| output(format!("block{i}.shortcut"), d))
+                        .transpose()?,
+                    out: output(format!("block{i}.out"), &b.conv2)?,
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
         let features = &blocks.last().expect("FMNet has blocks").out;
         if features.len() as usize != FEATURE_DIM {
             return Err(Error::Invalid(format!(
@@ -176,22 +217,15 @@ impl EncoderBuffers {
                 features.len()
             )));
         }
-        // Tiles and products of the largest stride-1 conv that runs as a Winograd convolution,
-        // among firstconv 1 and 2 and the blocks' convs (their inputs' channels equal their
-        // outputs', except at a block's first, strided conv).
-        let winograd = ctx
-            .winograd
-            .then(|| {
-                let sizes = first.iter().chain(blocks.iter().map(|b| &b.hidden));
-                let convs = sizes.filter(|t| winograd::pays(t.c));
-                winograd::Workspace::new(gpu, convs.map(|t| (t.c, t.c, t.h, t.w, 1)))
-            })
-            .transpose()?;
+        let size = encoder
+            .convs()
+            .map(Conv::workspace)
+            .fold(WorkspaceSize::default(), WorkspaceSize::max);
         Ok(EncoderBuffers {
             input,
             first,
             blocks,
-            winograd,
+            workspace: Workspace::new(gpu, size)?,
         })
     }
 
@@ -201,9 +235,42 @@ impl EncoderBuffers {
     }
 }
 
+const D: u32 = FEATURE_DIM as u32;
+/// emb_map.0's feature part W0_f f + b0' (see [`VectorField`]).
+const FEATURE_PART: LinearSpec = LinearSpec {
+    in_n: D,
+    out_n: D,
+    relu: false,
+};
+/// emb_map.1 and emb_map.2.
+const EMBEDDING: LinearSpec = LinearSpec {
+    in_n: D,
+    out_n: D,
+    relu: true,
+};
+/// The heads' first layers, trans and rot stacked.
+const HEADS_FIRST: LinearSpec = LinearSpec {
+    in_n: D,
+    out_n: 256,
+    relu: true,
+};
+
+/// The linear layers that run as [`Linear`] layers (the selection table test): the vector
+/// field's with `embedding` (PoseFM), and the heads' first layer of `prefix`.
+pub fn linear_layers(prefix: &str, embedding: bool) -> Vec<(String, LinearSpec)> {
+    let mut layers = Vec::new();
+    if embedding {
+        layers.push((format!("{prefix}.emb_map.0.features"), FEATURE_PART));
+        layers.push((format!("{prefix}.emb_map.1.0"), EMBEDDING));
+        layers.push((format!("{prefix}.emb_map.2.0"), EMBEDDING));
+    }
+    layers.push((format!("{prefix}.heads.0"), HEADS_FIRST));
+    layers
+}
+
 /// The heads' first layer (trans and rot stacked: 256 x 1536, ReLU) and the packed tail.
 struct Heads {
-    first: LinearWeights,
+    first: Linear,
     tail: Arc<wgpu::Buffer>,
 }
 
@@ -214,14 +281,7 @@ impl Heads {
         wt.extend_from_slice(&g("voflow_rot.0.0.weight")?.data);
         let mut bt = g("voflow_trans.0.0.bias")?.data.clone();
         bt.extend_from_slice(&g("voflow_rot.0.0.bias")?.data);
-        let first = LinearWeights::new(
-            ctx,
-            &format!("{prefix}.heads.0"),
-            &wt,
-            &bt,
-            FEATURE_DIM,
-            true,
-        )?;
+        let first = Linear::new(ctx, &format!("{prefix}.heads.0"), &wt, &bt, HEADS_FIRST)?;
         let tail = mlp::pack_head_tail(
             (g("voflow_trans.1.0.weight")?, g("voflow_trans.1.0.bias")?),
             (g("voflow_rot.1.0.weight")?, g("voflow_rot.1.0.bias")?),
@@ -240,9 +300,9 @@ impl Heads {
 /// b0' = b0 + W0_t b_t + W0_x b_n are folded at load (in f64) and W0_f f + b0' is computed once
 /// per image pair: it depends on neither the sample nor the step.
 pub struct VectorField {
-    feature_part: LinearWeights,
+    feature_part: Linear,
     time_noise: Arc<wgpu::Buffer>,
-    emb: [LinearWeights; 2],
+    emb: [Linear; 2],
     heads: Heads,
 }
 
@@ -279,24 +339,13 @@ impl VectorField {
             }
         }
         let lin = |i: usize| {
-            let n = format!("poseNet.emb_map.{i}.0");
-            LinearWeights::from_tensors(
-                ctx,
-                &n,
-                w.get(&format!("{n}.weight"))?,
-                w.get(&format!("{n}.bias"))?,
-                true,
-            )
+            let name = format!("poseNet.emb_map.{i}.0");
+            let (weight, bias) = w.layer(&name)?;
+            Linear::new(ctx, &name, &weight.data, &bias.data, EMBEDDING)
         };
+        let feature_part = "poseNet.emb_map.0.features";
         Ok(VectorField {
-            feature_part: LinearWeights::new(
-                ctx,
-                "poseNet.emb_map.0.features",
-                &wf,
-                &bias,
-                d,
-                false,
-            )?,
+            feature_part: Linear::new(ctx, feature_part, &wf, &bias, FEATURE_PART)?,
             time_noise: constant_buffer(&ctx.gpu, "poseNet.emb_map.0.time_noise", &ac),
             emb: [lin(1)?, lin(2)?],
             heads: Heads::new(ctx, w, "poseNet")?,
@@ -364,26 +413,9 @@ impl VectorField {
         features: &GpuTensor,
         s: &SamplerBuffers,
     ) -> Result<()> {
-        let d = FEATURE_DIM as u32;
-        let f = Rows {
-            buf: features.buf.clone(),
-            off: features.off,
-            stride: d,
-        };
-        let out = Rows {
-            buf: s.feature_part.clone(),
-            off: 0,
-            stride: d,
-        };
-        mlp::linear(
-            ctx,
-            plan,
-            "vf.feature_part",
-            &self.feature_part,
-            &f,
-            &out,
-            1,
-        )
+        let (f, out) = (Rows::of(features), Rows::new(&s.feature_part, D));
+        let part = &self.feature_part;
+        part.record(ctx, plan, "vf.feature_part", &f, &out, 1)
     }
 
     /// emb_map1, emb_map2 and the heads' first layer for `n` samples, from the rows `x` through
@@ -396,9 +428,11 @@ impl VectorField {
         [x, h1, h0, head]: [&Rows; 4],
         n: u32,
     ) -> Result<()> {
-        mlp::linear(ctx, plan, &label("emb_map1"), &self.emb[0], x, h1, n)?;
-        mlp::linear(ctx, plan, &label("emb_map2"), &self.emb[1], h1, h0, n)?;
-        mlp::linear(ctx, plan, &label("heads0"), &self.heads.first, h0, head, n)
+        self.emb[0].record(ctx, plan, &label("emb_map1"), x, h1, n)?;
+        self.emb[1].record(ctx, plan, &label("emb_map2"), h1, h0, n)?;
+        self.heads
+            .first
+            .record(ctx, plan, &label("heads0"), h0, head, n)
     }
 
     /// Records the feature part and `num_t - 1` midpoint steps (2 evaluations each) for all samples.
@@ -415,12 +449,6 @@ impl VectorField {
                 "the time grid needs at least 2 points (num_t = {num_t})"
             )));
         }
-        let d = FEATURE_DIM as u32;
-        let rows = |buf: &Arc<wgpu::Buffer>, stride: u32| Rows {
-            buf: buf.clone(),
-            off: 0,
-            stride,
-        };
         self.record_feature_part(ctx, plan, features, s)?;
         let (x, x_mid) = (0, 6 * s.m);
         for (k, (tau, h)) in time_grid(num_t).into_iter().enumerate() {
@@ -456,12 +484,12 @@ impl VectorField {
                     &s.feature_part,
                     &self.time_noise,
                     &s.hidden[0],
-                    d,
+                    D,
                     s.m,
                     t as f32,
                 )?;
-                let (h0, h1) = (rows(&s.hidden[0], d), rows(&s.hidden[1], d));
-                let head = rows(&s.head_hidden, 256);
+                let (h0, h1) = (Rows::new(&s.hidden[0], D), Rows::new(&s.hidden[1], D));
+                let head = Rows::new(&s.head_hidden, 256);
                 self.record_hidden_layers(ctx, plan, l, [&h0, &h1, &h0, &head], s.m)?;
                 mlp::head_step(
                     ctx,
@@ -487,20 +515,13 @@ impl VectorField {
         s: &SamplerBuffers,
         taus: &[f32],
     ) -> Result<()> {
-        let d = FEATURE_DIM as u32;
-        let rows = |buf: &Arc<wgpu::Buffer>, stride: u32| Rows {
-            buf: buf.clone(),
-            off: 0,
-            stride,
-        };
         self.record_feature_part(ctx, plan, features, s)?;
         // One sample at a time, since tau is per dispatch.
         for (i, tau) in taus.iter().enumerate() {
             let i = i as u32;
             let one = |buf: &Arc<wgpu::Buffer>, stride: u32| Rows {
-                buf: buf.clone(),
                 off: i * stride,
-                stride,
+                ..Rows::new(buf, stride)
             };
             mlp::embed(
                 ctx,
@@ -511,15 +532,15 @@ impl VectorField {
                 &s.feature_part,
                 &self.time_noise,
                 &s.hidden[0],
-                d,
+                D,
                 1,
                 *tau,
             )?;
             // emb_map0 wrote its one row at row 0; the later layers keep sample i at row i.
             let (x, h1, h0) = (
-                rows(&s.hidden[0], d),
-                one(&s.hidden[1], d),
-                one(&s.hidden[0], d),
+                Rows::new(&s.hidden[0], D),
+                one(&s.hidden[1], D),
+                one(&s.hidden[0], D),
             );
             let head = one(&s.head_hidden, 256);
             let l = |n: &str| format!("vf.eval.{n}");
@@ -554,17 +575,9 @@ impl Regression {
         features: &GpuTensor,
         s: &SamplerBuffers,
     ) -> Result<()> {
-        let f = Rows {
-            buf: features.buf.clone(),
-            off: features.off,
-            stride: FEATURE_DIM as u32,
-        };
-        let h = Rows {
-            buf: s.head_hidden.clone(),
-            off: 0,
-            stride: 256,
-        };
-        mlp::linear(ctx, plan, "regression.heads0", &self.heads.first, &f, &h, 1)?;
+        let (f, h) = (Rows::of(features), Rows::new(&s.head_hidden, 256));
+        let first = &self.heads.first;
+        first.record(ctx, plan, "regression.heads0", &f, &h, 1)?;
         mlp::head_step(
             ctx,
             plan,

@@ -2,19 +2,40 @@
 
 use super::expect_shape;
 use crate::error::{Error, Result};
-use crate::gpu::{groups_1d, Context, GpuTensor, Kernel, Plan};
-use crate::model::arch::CORR_CHANNELS;
+use crate::gpu::{uniform, Context, GpuTensor, Kernel, Plan, Workload};
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct CorrParams {
-    c: u32,
-    h: u32,
-    w: u32,
-    a_off: u32,
-    b_off: u32,
-    out_off: u32,
-    _pad: [u32; 2],
+/// Largest displacement of the cost volume, in pixels along each axis.
+pub const MAX_DISPLACEMENT: u32 = 4;
+/// Channels of the cost volume: one per displacement, (2 x 4 + 1)^2.
+pub const CHANNELS: u32 = (2 * MAX_DISPLACEMENT + 1) * (2 * MAX_DISPLACEMENT + 1);
+
+uniform! {
+    /// Parameters of the per-pixel kernels over two input views (corr.wgsl, warp.wgsl;
+    /// shaders/plane_common.wgsl).
+    pub(super) struct PlaneParams {
+        c: u32,
+        h: u32,
+        w: u32,
+        first_off: u32,
+        second_off: u32,
+        out_off: u32,
+        scale: f32,
+    }
+}
+
+impl PlaneParams {
+    /// `c x h x w` views `first` and `second` into `out`; `scale` for warp.
+    pub(super) fn new(first: &GpuTensor, second: &GpuTensor, out: &GpuTensor, scale: f32) -> Self {
+        PlaneParams {
+            c: first.c,
+            h: first.h,
+            w: first.w,
+            first_off: first.off,
+            second_off: second.off,
+            out_off: out.off,
+            scale,
+        }
+    }
 }
 
 /// out (81 x h x w) = LeakyReLU(corr(a, b) / C), displacements up to 4.
@@ -27,39 +48,26 @@ pub fn corr(
     out: &GpuTensor,
 ) -> Result<()> {
     expect_shape(label, "second features", b, a.c, a.h, a.w)?;
-    expect_shape(label, "output", out, CORR_CHANNELS as u32, a.h, a.w)?;
+    expect_shape(label, "output", out, CHANNELS, a.h, a.w)?;
     if a.c == 0 {
         return Err(Error::Invalid(format!(
             "{label}: correlation of zero channels"
         )));
     }
-    let params = CorrParams {
-        c: a.c,
-        h: a.h,
-        w: a.w,
-        a_off: a.off,
-        b_off: b.off,
-        out_off: out.off,
-        _pad: [0; 2],
-    };
-    plan.push(
-        &ctx.gpu,
-        &ctx.pipelines,
-        Kernel::Corr,
-        label,
-        bytemuck::bytes_of(&params),
-        &[&a.buf, &b.buf, &out.buf],
-        [a.plane().div_ceil(64), 9, 1],
-    )
+    let params = PlaneParams::new(a, b, out, 0.0);
+    // One invocation per pixel and row of displacements.
+    let rows = 2 * MAX_DISPLACEMENT + 1;
+    let groups = [a.plane().div_ceil(Kernel::Corr.workgroup_size()), rows, 1];
+    let work = Workload::new(Kernel::Corr, groups);
+    plan.push(ctx, label, work, &params, &[&a.buf, &b.buf, &out.buf])
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct CopyParams {
-    n: u32,
-    src_off: u32,
-    dst_off: u32,
-    _pad: u32,
+uniform! {
+    struct CopyParams {
+        n: u32,
+        src_off: u32,
+        dst_off: u32,
+    }
 }
 
 /// dst = src (same shape, different buffers).
@@ -75,15 +83,21 @@ pub fn copy(
         n: src.len(),
         src_off: src.off,
         dst_off: dst.off,
-        _pad: 0,
     };
-    plan.push(
-        &ctx.gpu,
-        &ctx.pipelines,
-        Kernel::Copy,
-        label,
-        bytemuck::bytes_of(&params),
-        &[&src.buf, &dst.buf],
-        groups_1d(src.len()),
-    )
+    let work = Workload::linear(Kernel::Copy, src.len());
+    plan.push(ctx, label, work, &params, &[&src.buf, &dst.buf])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gpu::uniform::check_layout;
+
+    #[test]
+    fn params_match_the_shaders() {
+        for kernel in [Kernel::Corr, Kernel::Warp] {
+            check_layout::<PlaneParams>(kernel).unwrap();
+        }
+        check_layout::<CopyParams>(Kernel::Copy).unwrap();
+    }
 }

@@ -4,74 +4,164 @@
 use std::sync::Arc;
 
 use crate::error::{Error, Result};
-use crate::gpu::{constant_buffer, Context, Kernel, Plan};
-use crate::weights::Tensor;
+use crate::gpu::{
+    constant_buffer, uniform, Context, DeviceProfile, GpuTensor, Kernel, KernelSet, Kernels, Plan,
+    Workload,
+};
+use crate::weights::{Tensor, Weights};
 
-/// A Linear layer with optional ReLU; widths must be multiples of 4 (true of every layer here).
-/// The weights stay (out, in) row-major for mlp.wgsl, or with [`crate::gpu::Gpu::subgroup_kernels`]
-/// are laid out [in / 4][out][4] for linear_sg.wgsl.
-pub struct LinearWeights {
-    w: Arc<wgpu::Buffer>,
-    subgroup: bool,
-    b: Arc<wgpu::Buffer>,
+/// A Linear layer: widths (multiples of 4, true of every layer here) and ReLU.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct LinearSpec {
     pub in_n: u32,
     pub out_n: u32,
     pub relu: bool,
 }
 
-impl LinearWeights {
-    /// `weight` is PyTorch (out, in) row-major.
+/// The algorithms a linear layer can run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LinearAlgorithm {
+    /// mlp.wgsl's `linear`: one neuron for 4 samples per invocation, weights (out, in) row-major.
+    RowMajor,
+    /// linear_sg.wgsl: one neuron for 8 samples, weights laid out [in / 4][out][4], the samples'
+    /// input rows broadcast between subgroup lanes.
+    Subgroup,
+}
+
+impl LinearAlgorithm {
+    pub fn name(self) -> &'static str {
+        match self {
+            LinearAlgorithm::RowMajor => "row-major",
+            LinearAlgorithm::Subgroup => "subgroup",
+        }
+    }
+
+    fn supports(self, profile: &DeviceProfile) -> bool {
+        self == LinearAlgorithm::RowMajor || profile.subgroups_of_at_least(8)
+    }
+}
+
+/// The algorithm a linear layer runs: the subgroup kernel in the CPU set (2x faster than
+/// row-major there), row-major elsewhere. The shape does not matter yet.
+pub fn select(_spec: &LinearSpec, profile: &DeviceProfile, kernels: &Kernels) -> LinearAlgorithm {
+    match kernels.set {
+        KernelSet::Cpu if LinearAlgorithm::Subgroup.supports(profile) => LinearAlgorithm::Subgroup,
+        _ => LinearAlgorithm::RowMajor,
+    }
+}
+
+/// A linear layer on the GPU, weights laid out for its algorithm.
+pub struct Linear {
+    pub spec: LinearSpec,
+    pub algorithm: LinearAlgorithm,
+    w: Arc<wgpu::Buffer>,
+    b: Arc<wgpu::Buffer>,
+}
+
+impl Linear {
+    /// `weight` is PyTorch (out, in) row-major, `bias` (out,); [`select`]'s algorithm.
     pub fn new(
         ctx: &Context,
         name: &str,
         weight: &[f32],
         bias: &[f32],
-        in_n: usize,
-        relu: bool,
+        spec: LinearSpec,
     ) -> Result<Self> {
-        let out_n = bias.len();
-        if !in_n.is_multiple_of(4) || weight.len() != out_n * in_n {
+        let algorithm = select(&spec, ctx.profile(), &ctx.kernels);
+        Self::with_algorithm(ctx, name, weight, bias, spec, algorithm)
+    }
+
+    /// The same running `algorithm`.
+    pub fn with_algorithm(
+        ctx: &Context,
+        name: &str,
+        weight: &[f32],
+        bias: &[f32],
+        spec: LinearSpec,
+        algorithm: LinearAlgorithm,
+    ) -> Result<Self> {
+        let (in_n, out_n) = (spec.in_n as usize, spec.out_n as usize);
+        if !in_n.is_multiple_of(4) || weight.len() != out_n * in_n || bias.len() != out_n {
             return Err(Error::Invalid(format!(
-                "{name}: linear layer {out_n}x{in_n} (input width must be a multiple of 4)"
+                "{name}: linear layer of {} weights and {} biases for {out_n}x{in_n} (the input width must be a multiple of 4)",
+                weight.len(),
+                bias.len()
             )));
         }
-        let subgroup = ctx.gpu.subgroup_kernels;
-        let w = if subgroup {
-            let mut t = vec![0f32; weight.len()];
-            for o in 0..out_n {
-                for i in 0..in_n {
-                    t[((i / 4) * out_n + o) * 4 + i % 4] = weight[o * in_n + i];
+        if !algorithm.supports(ctx.profile()) {
+            return Err(Error::Invalid(format!(
+                "{name}: the {} linear kernel needs subgroups of at least 8 lanes",
+                algorithm.name()
+            )));
+        }
+        let w = match algorithm {
+            LinearAlgorithm::Subgroup => {
+                let mut t = vec![0f32; weight.len()];
+                for o in 0..out_n {
+                    for i in 0..in_n {
+                        t[((i / 4) * out_n + o) * 4 + i % 4] = weight[o * in_n + i];
+                    }
                 }
+                constant_buffer(&ctx.gpu, name, &t)
             }
-            constant_buffer(&ctx.gpu, name, &t)
-        } else {
-            constant_buffer(&ctx.gpu, name, weight)
+            LinearAlgorithm::RowMajor => constant_buffer(&ctx.gpu, name, weight),
         };
-        Ok(LinearWeights {
+        Ok(Linear {
+            spec,
+            algorithm,
             w,
-            subgroup,
             b: constant_buffer(&ctx.gpu, name, bias),
-            in_n: in_n as u32,
-            out_n: out_n as u32,
-            relu,
         })
     }
 
-    pub fn from_tensors(
-        ctx: &Context,
-        name: &str,
-        weight: &Tensor,
-        bias: &Tensor,
-        relu: bool,
-    ) -> Result<Self> {
-        Self::new(
-            ctx,
-            name,
-            &weight.data,
-            &bias.data,
-            weight.shape.get(1).copied().unwrap_or(0),
+    /// The layer `name` of a checkpoint (PyTorch (out, in) weight).
+    pub fn load(ctx: &Context, w: &Weights, name: &str, relu: bool) -> Result<Self> {
+        let (weight, bias) = w.layer(name)?;
+        let spec = LinearSpec {
+            in_n: weight.shape.get(1).copied().unwrap_or(0) as u32,
+            out_n: bias.shape.first().copied().unwrap_or(0) as u32,
             relu,
-        )
+        };
+        Self::new(ctx, name, &weight.data, &bias.data, spec)
+    }
+
+    /// y[s] = act(W x[s] + b) for `m` samples.
+    pub fn record(
+        &self,
+        ctx: &Context,
+        plan: &mut Plan,
+        label: &str,
+        x: &Rows,
+        y: &Rows,
+        m: u32,
+    ) -> Result<()> {
+        if !x.off.is_multiple_of(4) || !x.stride.is_multiple_of(4) {
+            return Err(Error::Invalid(format!(
+                "{label}: input rows must be vec4-aligned"
+            )));
+        }
+        let s = &self.spec;
+        let params = LinearParams {
+            in4: s.in_n / 4,
+            out_n: s.out_n,
+            m,
+            act: if s.relu { 2 } else { 0 },
+            x_off4: x.off / 4,
+            x_stride4: x.stride / 4,
+            y_off: y.off,
+            y_stride: y.stride,
+        };
+        let (kernel, samples_per_invocation) = match self.algorithm {
+            LinearAlgorithm::Subgroup => (Kernel::LinearSubgroup, 8),
+            LinearAlgorithm::RowMajor => (Kernel::Linear, 4),
+        };
+        let groups = [
+            s.out_n.div_ceil(kernel.workgroup_size()),
+            m.div_ceil(samples_per_invocation),
+            1,
+        ];
+        let bufs = [&*x.buf, &*self.w, &*self.b, &*y.buf];
+        plan.push(ctx, label, Workload::new(kernel, groups), &params, &bufs)
     }
 }
 
@@ -83,67 +173,46 @@ pub struct Rows {
     pub stride: u32,
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct LinearParams {
-    in4: u32,
-    out_n: u32,
-    m: u32,
-    act: u32,
-    x_off4: u32,
-    x_stride4: u32,
-    y_off: u32,
-    y_stride: u32,
-}
-
-/// y[s] = act(W x[s] + b) for `m` samples.
-pub fn linear(
-    ctx: &Context,
-    plan: &mut Plan,
-    label: &str,
-    l: &LinearWeights,
-    x: &Rows,
-    y: &Rows,
-    m: u32,
-) -> Result<()> {
-    if !x.off.is_multiple_of(4) || !x.stride.is_multiple_of(4) {
-        return Err(Error::Invalid(format!(
-            "{label}: input rows must be vec4-aligned"
-        )));
+impl Rows {
+    /// Rows of `stride` floats from the start of `buf`.
+    pub fn new(buf: &Arc<wgpu::Buffer>, stride: u32) -> Self {
+        Rows {
+            buf: buf.clone(),
+            off: 0,
+            stride,
+        }
     }
-    let params = LinearParams {
-        in4: l.in_n / 4,
-        out_n: l.out_n,
-        m,
-        act: if l.relu { 2 } else { 0 },
-        x_off4: x.off / 4,
-        x_stride4: x.stride / 4,
-        y_off: y.off,
-        y_stride: y.stride,
-    };
-    let (kernel, samples_per_invocation) = if l.subgroup {
-        (Kernel::LinearSubgroup, 8)
-    } else {
-        (Kernel::Linear, 4)
-    };
-    plan.push(
-        &ctx.gpu,
-        &ctx.pipelines,
-        kernel,
-        label,
-        bytemuck::bytes_of(&params),
-        &[&x.buf, &l.w, &l.b, &y.buf],
-        [l.out_n.div_ceil(64), m.div_ceil(samples_per_invocation), 1],
-    )
+
+    /// One row of `t.len()` floats: `t` itself (the encoder's flattened features).
+    pub fn of(t: &GpuTensor) -> Self {
+        Rows {
+            buf: t.buf.clone(),
+            off: t.off,
+            stride: t.len(),
+        }
+    }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct EmbedParams {
-    out_n: u32,
-    m: u32,
-    x_off: u32,
-    tau: f32,
+uniform! {
+    struct LinearParams {
+        in4: u32,
+        out_n: u32,
+        m: u32,
+        act: u32,
+        x_off4: u32,
+        x_stride4: u32,
+        y_off: u32,
+        y_stride: u32,
+    }
+}
+
+uniform! {
+    struct EmbedParams {
+        out_n: u32,
+        m: u32,
+        x_off: u32,
+        tau: f32,
+    }
 }
 
 /// h[s, o] = relu(g[o] + tau a[o] + c[o] . x[s]); `ac` holds [a, c0..c5] per output.
@@ -167,26 +236,19 @@ pub fn embed(
         x_off,
         tau,
     };
-    plan.push(
-        &ctx.gpu,
-        &ctx.pipelines,
-        Kernel::Embed,
-        label,
-        bytemuck::bytes_of(&params),
-        &[state, g, ac, h],
-        [out_n.div_ceil(64), m, 1],
-    )
+    let groups = [out_n.div_ceil(Kernel::Embed.workgroup_size()), m, 1];
+    let work = Workload::new(Kernel::Embed, groups);
+    plan.push(ctx, label, work, &params, &[state, g, ac, h])
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct StepParams {
-    m: u32,
-    base_off: u32,
-    target_off: u32,
-    output_mode: u32,
-    coef: f32,
-    _pad: [u32; 3],
+uniform! {
+    struct StepParams {
+        m: u32,
+        base_off: u32,
+        target_off: u32,
+        output_mode: u32,
+        coef: f32,
+    }
 }
 
 /// What the fused head tail does with the 6 outputs u of each sample.
@@ -218,7 +280,6 @@ pub fn head_step(
             target_off: target,
             output_mode: 1,
             coef: 0.0,
-            _pad: [0; 3],
         },
         StepMode::Update { base, target, coef } => StepParams {
             m,
@@ -226,18 +287,10 @@ pub fn head_step(
             target_off: target,
             output_mode: 0,
             coef,
-            _pad: [0; 3],
         },
     };
-    plan.push(
-        &ctx.gpu,
-        &ctx.pipelines,
-        Kernel::HeadStep,
-        label,
-        bytemuck::bytes_of(&params),
-        &[h1, tail, state],
-        [m, 1, 1],
-    )
+    let work = Workload::new(Kernel::HeadStep, [m, 1, 1]);
+    plan.push(ctx, label, work, &params, &[h1, tail, state])
 }
 
 /// Packs the heads' last two layers in the order shaders/mlp.wgsl reads them.
@@ -267,4 +320,19 @@ pub fn pack_head_tail(
         v.extend_from_slice(part);
     }
     Ok(v)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gpu::uniform::check_layout;
+
+    #[test]
+    fn params_match_the_shaders() {
+        for kernel in [Kernel::Linear, Kernel::LinearSubgroup] {
+            check_layout::<LinearParams>(kernel).unwrap();
+        }
+        check_layout::<EmbedParams>(Kernel::Embed).unwrap();
+        check_layout::<StepParams>(Kernel::HeadStep).unwrap();
+    }
 }

@@ -1,5 +1,8 @@
-//! One module per kernel family: shape checks, weight layout, parameters and dispatch.
-//! Each op appends dispatches to a [`Plan`](crate::gpu::Plan); nothing runs until the plan does.
+//! One module per kernel family: shape checks, weight layout, parameters and dispatch. Families
+//! with more than one kernel (conv, deconv, mlp's linear layers) have an algorithm enum and one
+//! `select` that decides, from the layer's shape, the adapter's profile and the kernel set,
+//! which one a layer runs; the layer keeps that choice. Each op appends dispatches to a
+//! [`Plan`](crate::gpu::Plan); nothing runs until the plan does. Nothing here knows the model.
 
 pub mod conv;
 pub mod corr;
@@ -7,11 +10,10 @@ pub mod deconv;
 pub mod mlp;
 pub mod preprocess;
 pub mod warp;
-pub mod winograd;
 
-pub use conv::{conv, Act, ConvWeights};
+pub use conv::{Act, Conv, ConvInput, ConvSpec, InputKind, SharedInput, Workspace, WorkspaceSize};
 pub use corr::{copy, corr};
-pub use deconv::{deconv, DeconvWeights};
+pub use deconv::{Deconv, DeconvSpec};
 pub use preprocess::{preprocess, Crop, ImageUpload};
 pub use warp::warp;
 

@@ -6,7 +6,7 @@ use std::sync::Arc;
 use super::expect_shape;
 use crate::error::{Error, Result};
 use crate::geometry::Intrinsics;
-use crate::gpu::{groups_1d, Context, Gpu, GpuTensor, Kernel, Plan};
+use crate::gpu::{uniform, Context, Gpu, GpuTensor, Kernel, Plan, Workload};
 
 /// Where the network's window sits in an image: enlargement s = num / den (when > 1) and the
 /// top-left corner (x1, y1) of the crop in the enlarged image.
@@ -113,24 +113,29 @@ impl ImageUpload {
     }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    src_w: u32,
-    src_h: u32,
-    x1: u32,
-    y1: u32,
-    out_w: u32,
-    out_h: u32,
-    num: u32,
-    den: u32,
-    enlarge: u32,
-    out_off: u32,
-    distort: u32,
-    _pad0: u32,
-    /// fx fy cx cy k1 k2 p1 p2 k3
-    camera: [f32; 9],
-    _pad1: [u32; 3],
+uniform! {
+    struct Params {
+        src_w: u32,
+        src_h: u32,
+        x1: u32,
+        y1: u32,
+        out_w: u32,
+        out_h: u32,
+        num: u32,
+        den: u32,
+        enlarge: u32,
+        out_off: u32,
+        distort: u32,
+        fx: f32,
+        fy: f32,
+        cx: f32,
+        cy: f32,
+        k1: f32,
+        k2: f32,
+        p1: f32,
+        p2: f32,
+        k3: f32,
+    }
 }
 
 /// out (3 x out_h x out_w) = crop(enlarge(img)) in BGR / 255, undistorted first when `camera`
@@ -151,6 +156,10 @@ pub fn preprocess(
         )));
     }
     expect_shape(label, "output", out, 3, crop.out_h, crop.out_w)?;
+    let [fx, fy, cx, cy, k1, k2, p1, p2, k3] = camera.map_or([0.0; 9], |k| {
+        let d = k.distortion;
+        [k.fx, k.fy, k.cx, k.cy, d[0], d[1], d[2], d[3], d[4]].map(|v| v as f32)
+    });
     let params = Params {
         src_w: crop.src_w,
         src_h: crop.src_h,
@@ -163,20 +172,27 @@ pub fn preprocess(
         enlarge: (crop.scale > 1.0) as u32,
         out_off: out.off,
         distort: camera.is_some_and(|k| k.is_distorted()) as u32,
-        _pad0: 0,
-        camera: camera.map_or([0.0; 9], |k| {
-            let d = k.distortion;
-            [k.fx, k.fy, k.cx, k.cy, d[0], d[1], d[2], d[3], d[4]].map(|v| v as f32)
-        }),
-        _pad1: [0; 3],
+        fx,
+        fy,
+        cx,
+        cy,
+        k1,
+        k2,
+        p1,
+        p2,
+        k3,
     };
-    plan.push(
-        &ctx.gpu,
-        &ctx.pipelines,
-        Kernel::Preprocess,
-        label,
-        bytemuck::bytes_of(&params),
-        &[&img.buf, &out.buf],
-        groups_1d(crop.out_w * crop.out_h),
-    )
+    let work = Workload::linear(Kernel::Preprocess, crop.out_w * crop.out_h);
+    plan.push(ctx, label, work, &params, &[&img.buf, &out.buf])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gpu::uniform::check_layout;
+
+    #[test]
+    fn params_match_the_shader() {
+        check_layout::<Params>(Kernel::Preprocess).unwrap();
+    }
 }

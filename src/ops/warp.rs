@@ -1,21 +1,9 @@
 //! Backward warp with validity mask (shaders/warp.wgsl).
 
+use super::corr::PlaneParams;
 use super::expect_shape;
 use crate::error::Result;
-use crate::gpu::{Context, GpuTensor, Kernel, Plan};
-
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    c: u32,
-    h: u32,
-    w: u32,
-    src_off: u32,
-    flow_off: u32,
-    out_off: u32,
-    scale: f32,
-    _pad: u32,
-}
+use crate::gpu::{Context, GpuTensor, Kernel, Plan, Workload};
 
 /// out = warp(src, scale * flow); `flow` is 2 x h x w in pixels (channel 0 = x).
 pub fn warp(
@@ -29,23 +17,8 @@ pub fn warp(
 ) -> Result<()> {
     expect_shape(label, "flow", flow, 2, src.h, src.w)?;
     expect_shape(label, "output", out, src.c, src.h, src.w)?;
-    let params = Params {
-        c: src.c,
-        h: src.h,
-        w: src.w,
-        src_off: src.off,
-        flow_off: flow.off,
-        out_off: out.off,
-        scale,
-        _pad: 0,
-    };
-    plan.push(
-        &ctx.gpu,
-        &ctx.pipelines,
-        Kernel::Warp,
-        label,
-        bytemuck::bytes_of(&params),
-        &[&src.buf, &flow.buf, &out.buf],
-        [src.plane().div_ceil(64), 1, 1],
-    )
+    let params = PlaneParams::new(src, flow, out, scale);
+    let groups = [src.plane().div_ceil(Kernel::Warp.workgroup_size()), 1, 1];
+    let work = Workload::new(Kernel::Warp, groups);
+    plan.push(ctx, label, work, &params, &[&src.buf, &flow.buf, &out.buf])
 }

@@ -4,7 +4,7 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use posefm::gpu::Context;
+use posefm::gpu::{Context, KernelSet, Kernels};
 
 pub fn repo(path: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(path)
@@ -34,6 +34,28 @@ pub fn ctx() -> Context {
     Context::new(None).unwrap_or_else(|e| {
         panic!("GPU tests need a Vulkan/Metal/DX12 adapter (bash .ci/install-lavapipe): {e}")
     })
+}
+
+/// Every kernel choice the adapter runs, default first: the CPU set with and without Winograd,
+/// and the portable set.
+pub fn kernel_choices(ctx: &Context) -> Vec<Kernels> {
+    let mut choices = vec![ctx.kernels];
+    for set in KernelSet::ALL
+        .into_iter()
+        .filter(|s| s.runs_on(ctx.profile()))
+    {
+        for winograd in [true, false] {
+            let k = Kernels {
+                set,
+                winograd,
+                half_weights: false,
+            };
+            if !choices.contains(&k) && (set == KernelSet::Cpu || !winograd) {
+                choices.push(k);
+            }
+        }
+    }
+    choices
 }
 
 /// Max abs error, max |reference|, and max relative error (|d| / max(|ref|, 1e-3 max|ref|)).

@@ -1,11 +1,10 @@
-//! Winograd F(2x2, 3x3) convolution (shaders/winograd_*.wgsl), the 3x3 stride-1 convolutions
-//! of 64 or more input channels on CPU adapters (decoder, context network, pyramid levels 3-6,
-//! encoder): 16 multiplies per 2x2 output tile and input channel instead of 36.
+//! Winograd F(2x2, 3x3) convolution (shaders/winograd_*.wgsl): 16 multiplies per 2x2 output
+//! tile and input channel instead of 36. [`super::select`] says where it runs.
 //!
 //! Three stages: [`transform_input`] turns activations into transformed tiles V (a
-//! [`TileTensor`]), [`conv`] multiplies them with the transformed weights U of a layer
-//! (built at load, see [`ConvWeights`]) into products M, and turns M into output pixels. A
-//! dense block transforms each new channel once, since later convolutions read it again.
+//! [`TileTensor`]), [`record`] multiplies them with the transformed weights U of a layer
+//! (computed at load by [`transform_weights`]) into products M, and turns M into output pixels.
+//! A [`super::SharedInput`] transforms each new channel once, since several convolutions read it.
 //!
 //! Layouts: U[pos][ic][oc padded to 16], V[pos][channel][tile], M[pos][oc padded to 16][tile],
 //! pos = 4 row + column of the 4x4 transform, tiles padded to 64 per channel (8 when fewer).
@@ -13,27 +12,23 @@
 
 use std::sync::Arc;
 
-use super::{expect_shape, ConvWeights};
+use super::{Conv, ConvSpec, InputKind};
 use crate::error::{Error, Result};
-use crate::gpu::{groups_1d, Context, Gpu, GpuTensor, Kernel, Plan};
+use crate::gpu::{uniform, Context, DeviceProfile, Gpu, GpuTensor, Kernel, Plan, Workload};
+use crate::ops::expect_shape;
 use crate::weights::Tensor;
 
 /// Positions of the 4x4 transform.
 const POSITIONS: u32 = 16;
 
-/// Whether a layer can run as a Winograd convolution: 3x3, stride 1, "same" padding.
-pub fn eligible(k: u32, stride: u32, pad: u32, dil: u32) -> bool {
-    k == 3 && stride == 1 && pad == dil && dil > 0
-}
-
 /// Output channels padded to the product kernel's 16 per invocation.
-fn padded(out_c: u32) -> u32 {
+pub(super) fn padded(out_c: u32) -> u32 {
     out_c.div_ceil(16) * 16
 }
 
 /// U = G g G^T of every (output, input) channel pair of a PyTorch (out, in, 3, 3) weight,
 /// laid out [pos][ic][oc padded to 16], computed in f64.
-pub(crate) fn transform_weights(weight: &Tensor) -> Vec<f32> {
+pub(super) fn transform_weights(weight: &Tensor) -> Vec<f32> {
     const G: [[f64; 3]; 4] = [
         [1.0, 0.0, 0.0],
         [0.5, 0.5, 0.5],
@@ -41,7 +36,7 @@ pub(crate) fn transform_weights(weight: &Tensor) -> Vec<f32> {
         [0.0, 0.0, 1.0],
     ];
     let [out_c, in_c, ..] = weight.shape[..] else {
-        unreachable!("checked by ConvWeights::new")
+        unreachable!("checked by Conv::with_algorithm")
     };
     let ocp = padded(out_c as u32) as usize;
     let mut u = vec![0f32; POSITIONS as usize * in_c * ocp];
@@ -81,7 +76,7 @@ fn tiles(h: u32, w: u32, dil: u32) -> (u32, u32) {
 }
 
 /// Values of the transformed tiles of a `c x h x w` input at dilation `dil`.
-fn tile_values(c: u32, h: u32, w: u32, dil: u32) -> u64 {
+pub(super) fn tile_values(c: u32, h: u32, w: u32, dil: u32) -> u64 {
     POSITIONS as u64 * c as u64 * tiles(h, w, dil).0 as u64
 }
 
@@ -90,12 +85,47 @@ fn product_values(out_c: u32, h: u32, w: u32, dil: u32) -> u64 {
     POSITIONS as u64 * padded(out_c) as u64 * tiles(h, w, dil).0 as u64
 }
 
-/// The shape of a Winograd convolution, for sizing a [`Workspace`]: input channels, output
-/// channels, height, width, dilation.
-pub type ConvShape = (u32, u32, u32, u32, u32);
+/// What a plan's convolutions need of its [`Workspace`], in values: the transformed tiles and
+/// the products. Convolutions run one at a time, so needs combine by their maximum.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct WorkspaceSize {
+    pub tiles: u64,
+    pub products: u64,
+}
 
-/// Storage for the Winograd stages of a plan, sized for its largest convolution: the
-/// transformed tiles (V) and the products (M). Views of it are the inputs of [`conv`].
+impl WorkspaceSize {
+    pub fn max(self, other: Self) -> Self {
+        WorkspaceSize {
+            tiles: self.tiles.max(other.tiles),
+            products: self.products.max(other.products),
+        }
+    }
+}
+
+/// The workspace of a Winograd layer: its products, and for an activation input the tiles.
+pub(super) fn workspace(spec: &ConvSpec) -> WorkspaceSize {
+    let (c, h, w, dil) = (spec.in_c, spec.h, spec.w, spec.dil);
+    WorkspaceSize {
+        tiles: match spec.input {
+            InputKind::Activation => tile_values(c, h, w, dil),
+            InputKind::Shared => 0,
+        },
+        products: product_values(spec.out_c, h, w, dil),
+    }
+}
+
+/// Whether a position's tiles (of the input's own channels; a shared input checks its own) and
+/// the products fit in one storage binding.
+pub(super) fn fits(spec: &ConvSpec, profile: &DeviceProfile) -> bool {
+    let (h, w, dil) = (spec.h, spec.w, spec.dil);
+    let slab = 4 * tile_values(spec.in_c, h, w, dil) / POSITIONS as u64;
+    slab <= profile.max_storage_binding
+        && 4 * product_values(spec.out_c, h, w, dil) <= profile.max_storage_binding
+}
+
+/// Storage for the Winograd stages of a plan: the transformed tiles (V) and the products (M).
+/// Views of it are the inputs of [`record`].
+#[derive(Clone)]
 pub struct Workspace {
     max_binding: u64,
     align: u64,
@@ -122,14 +152,10 @@ fn storage(gpu: &Gpu, label: &str, values: u64) -> Result<Arc<wgpu::Buffer>> {
 }
 
 impl Workspace {
-    /// A workspace large enough for each of the convolutions `convs`, one at a time.
-    pub fn new(gpu: &Gpu, convs: impl IntoIterator<Item = ConvShape>) -> Result<Self> {
-        let (mut tile_len, mut product_len) = (0, 0);
-        for (in_c, out_c, h, w, dil) in convs {
-            tile_len = tile_len.max(tile_values(in_c, h, w, dil));
-            product_len = product_len.max(product_values(out_c, h, w, dil));
-        }
-        let max = gpu.limits.max_storage_buffer_binding_size;
+    /// A workspace of `size` (4 bytes each where nothing needs one).
+    pub fn new(gpu: &Gpu, size: WorkspaceSize) -> Result<Self> {
+        let (tile_len, product_len) = (size.tiles, size.products);
+        let max = gpu.profile.max_storage_binding;
         if 4 * product_len > max {
             return Err(Error::Gpu(format!(
                 "Winograd products need {} bytes, over the adapter's {max}-byte storage binding limit",
@@ -138,12 +164,21 @@ impl Workspace {
         }
         Ok(Workspace {
             max_binding: max,
-            align: gpu.limits.min_storage_buffer_offset_alignment as u64,
+            align: gpu.profile.storage_offset_alignment,
             tiles: storage(gpu, "winograd tiles", tile_len)?,
             tile_len,
             products: storage(gpu, "winograd products", product_len)?,
             product_len,
         })
+    }
+
+    /// The same workspace with at most `bytes` bound per dispatch (a smaller binding limit
+    /// than the adapter's, to exercise the position groups at small sizes).
+    pub fn with_max_binding(self, bytes: u64) -> Self {
+        Workspace {
+            max_binding: bytes.min(self.max_binding),
+            ..self
+        }
     }
 
     /// The transformed tiles of a `c x h x w` activation at dilation `dil`, over the start of
@@ -201,15 +236,6 @@ impl TileTensor {
         }
     }
 
-    /// The same view with at most `bytes` bound per dispatch (a smaller binding limit than
-    /// the adapter's, to exercise the position groups at small sizes).
-    pub fn with_max_binding(self, bytes: u64) -> Self {
-        TileTensor {
-            max_binding: bytes.min(self.max_binding),
-            ..self
-        }
-    }
-
     /// Bytes of one position's slab.
     pub fn slab_bytes(&self) -> u64 {
         4 * self.c_total as u64 * tiles(self.h, self.w, self.dil).0 as u64
@@ -249,25 +275,24 @@ impl TileTensor {
     }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct InputParams {
-    c: u32,
-    h: u32,
-    w: u32,
-    src_off: u32,
-    v_c: u32,
-    v_off: u32,
-    t_pad: u32,
-    tiles_x: u32,
-    dil: u32,
-    pos0: u32,
-    pos_n: u32,
-    _pad: u32,
+uniform! {
+    struct InputParams {
+        c: u32,
+        h: u32,
+        w: u32,
+        src_off: u32,
+        v_c: u32,
+        v_off: u32,
+        t_pad: u32,
+        tiles_x: u32,
+        dil: u32,
+        pos0: u32,
+        pos_n: u32,
+    }
 }
 
 /// V = transformed tiles of `src` (same channels, size) into `dst`.
-pub fn transform_input(
+pub(super) fn transform_input(
     ctx: &Context,
     plan: &mut Plan,
     label: &str,
@@ -293,170 +318,134 @@ pub fn transform_input(
             dil: dst.dil,
             pos0: *pos0,
             pos_n: *pos_n,
-            _pad: 0,
         };
-        plan.push_ranges(
-            &ctx.gpu,
-            &ctx.pipelines,
-            Kernel::WinogradInput,
-            label,
-            bytemuck::bytes_of(&params),
-            &[src.buf.as_entire_buffer_binding(), a.clone(), b.clone()],
-            groups_1d(dst.c * t_pad / 4),
-        )?;
+        let work = Workload::linear(Kernel::WinogradInput, dst.c * t_pad / 4);
+        let bindings = [src.buf.as_entire_buffer_binding(), a.clone(), b.clone()];
+        plan.push_ranges(ctx, label, work, &params, &bindings)?;
     }
     Ok(())
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct GemmParams {
-    in_c: u32,
-    v_c: u32,
-    v_off: u32,
-    t4: u32,
-    oc_pad: u32,
-    pos0: u32,
-    _pad: [u32; 2],
+uniform! {
+    struct GemmParams {
+        in_c: u32,
+        v_c: u32,
+        v_off: u32,
+        tile_vec4s: u32,
+        oc_pad: u32,
+        pos0: u32,
+    }
 }
 
-#[repr(C)]
-#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct OutputParams {
-    out_c: u32,
-    h: u32,
-    w: u32,
-    out_off: u32,
-    oc_pad: u32,
-    t_pad: u32,
-    tiles_x: u32,
-    dil: u32,
-    act: u32,
-    res_off: u32,
-    _pad: [u32; 2],
+uniform! {
+    struct OutputParams {
+        out_c: u32,
+        h: u32,
+        w: u32,
+        out_off: u32,
+        oc_pad: u32,
+        t_pad: u32,
+        tiles_x: u32,
+        dil: u32,
+        act: u32,
+        res_off: u32,
+    }
 }
 
 /// out = act(conv(input) + bias [+ residual]) from the transformed tiles of the input, with the
-/// products in `ws`. The layer must have been built with Winograd weights.
+/// products in `ws`.
 #[allow(clippy::too_many_arguments)]
-pub fn conv(
+pub(super) fn record(
     ctx: &Context,
     plan: &mut Plan,
     label: &str,
-    cw: &ConvWeights,
+    conv: &Conv,
     input: &TileTensor,
     ws: &Workspace,
     out: &GpuTensor,
     residual: Option<&GpuTensor>,
 ) -> Result<()> {
-    let Some(u) = &cw.winograd else {
-        return Err(Error::Invalid(format!(
-            "{label}: the layer has no Winograd weights (built without Context::winograd, or not a 3x3 stride-1 conv)"
-        )));
-    };
-    if input.c != cw.in_c || input.dil != cw.dil {
+    let s = &conv.spec;
+    if input.c != s.in_c || input.dil != s.dil {
         return Err(Error::Invalid(format!(
             "{label}: tiles of {} channels at dilation {}, the layer takes {} at dilation {}",
-            input.c, input.dil, cw.in_c, cw.dil
+            input.c, input.dil, s.in_c, s.dil
         )));
     }
     let (h, w) = (input.h, input.w);
-    expect_shape(label, "output", out, cw.out_c, h, w)?;
-    if let Some(r) = residual {
-        expect_shape(label, "residual", r, cw.out_c, h, w)?;
-    }
-    let need = product_values(cw.out_c, h, w, cw.dil);
+    let need = product_values(s.out_c, h, w, s.dil);
     if need > ws.product_len {
         return Err(Error::Invalid(format!(
             "{label}: the products need {need} values, the workspace holds {}",
             ws.product_len
         )));
     }
-    let (t_pad, tiles_x) = tiles(h, w, cw.dil);
-    let oc_pad = padded(cw.out_c);
-    let wide = cw.out_c > 8;
+    let (t_pad, tiles_x) = tiles(h, w, s.dil);
+    let oc_pad = padded(s.out_c);
+    let channels = if s.out_c > 8 { 16 } else { 8 };
     let kernel = Kernel::WinogradGemm {
-        half: cw.half,
-        wide,
+        half: conv.half,
+        channels,
     };
-    let channel_groups = if wide { oc_pad / 16 } else { 1 };
+    let channel_groups = if channels == 16 { oc_pad / 16 } else { 1 };
     for (pos0, pos_n, binding) in input.groups(label, POSITIONS)? {
         let params = GemmParams {
-            in_c: cw.in_c,
+            in_c: s.in_c,
             v_c: input.c_total,
             v_off: input.off,
-            t4: t_pad / 4,
+            tile_vec4s: t_pad / 4,
             oc_pad,
             pos0,
-            _pad: [0; 2],
         };
+        let groups = [
+            channel_groups,
+            (t_pad / 4).div_ceil(kernel.workgroup_size()),
+            pos_n,
+        ];
+        let bindings = [
+            binding,
+            conv.weights.as_entire_buffer_binding(),
+            ws.products.as_entire_buffer_binding(),
+        ];
         plan.push_ranges(
-            &ctx.gpu,
-            &ctx.pipelines,
-            kernel,
+            ctx,
             label,
-            bytemuck::bytes_of(&params),
-            &[
-                binding,
-                u.as_entire_buffer_binding(),
-                ws.products.as_entire_buffer_binding(),
-            ],
-            [channel_groups, (t_pad / 4).div_ceil(64), pos_n],
+            Workload::new(kernel, groups),
+            &params,
+            &bindings,
         )?;
     }
     let params = OutputParams {
-        out_c: cw.out_c,
+        out_c: s.out_c,
         h,
         w,
         out_off: out.off,
         oc_pad,
         t_pad,
         tiles_x,
-        dil: cw.dil,
-        act: cw.act as u32,
+        dil: s.dil,
+        act: s.act as u32,
         res_off: residual.map_or(u32::MAX, |r| r.off),
-        _pad: [0; 2],
     };
-    let res_buf = residual.map_or(&out.buf, |r| &r.buf);
-    plan.push(
-        &ctx.gpu,
-        &ctx.pipelines,
-        Kernel::WinogradOutput,
-        format!("{label}.out"),
-        bytemuck::bytes_of(&params),
-        &[&ws.products, &cw.b, res_buf, &out.buf],
-        groups_1d(cw.out_c * t_pad),
-    )
+    let res = residual.map_or(&out.buf, |r| &r.buf);
+    let work = Workload::linear(Kernel::WinogradOutput, s.out_c * t_pad);
+    let bufs = [&*ws.products, &*conv.bias, res, &*out.buf];
+    plan.push(ctx, format!("{label}.out"), work, &params, &bufs)
 }
 
-/// Whether a Winograd convolution beats the direct kernels for a 3x3 stride-1 layer of `in_c`
-/// input channels. Measured on lavapipe (`cargo bench --bench conv_variants`): from 64 input
-/// channels on it is 1.2-3.0x faster, at every size the model has (2x3 to 112x160 pixels); at
-/// 32 channels 0.9-1.1x and at 16 0.65x (the transforms cost more than they save).
-pub fn pays(in_c: u32) -> bool {
-    in_c >= 64
-}
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gpu::uniform::check_layout;
 
-/// out = act(conv(input) + bias [+ residual]) of an activation that no other convolution
-/// reads: with a workspace, and where it pays, [`transform_input`] into the start of `ws` then
-/// [`conv`]; otherwise the direct kernels ([`super::conv()`]). See [`pays`].
-#[allow(clippy::too_many_arguments)]
-pub fn conv_activation(
-    ctx: &Context,
-    plan: &mut Plan,
-    label: &str,
-    cw: &ConvWeights,
-    input: &GpuTensor,
-    ws: Option<&Workspace>,
-    out: &GpuTensor,
-    residual: Option<&GpuTensor>,
-) -> Result<()> {
-    match ws {
-        Some(ws) if cw.has_winograd() && pays(cw.in_c) => {
-            let tiles = ws.tiles(input.c, input.h, input.w, cw.dil)?;
-            transform_input(ctx, plan, &format!("{label}.tiles"), input, &tiles)?;
-            conv(ctx, plan, label, cw, &tiles, ws, out, residual)
-        }
-        _ => super::conv(ctx, plan, label, cw, input, out, residual),
+    #[test]
+    fn params_match_the_shaders() {
+        check_layout::<InputParams>(Kernel::WinogradInput).unwrap();
+        let gemm = Kernel::WinogradGemm {
+            half: false,
+            channels: 16,
+        };
+        check_layout::<GemmParams>(gemm).unwrap();
+        check_layout::<OutputParams>(Kernel::WinogradOutput).unwrap();
     }
 }

@@ -1,0 +1,198 @@
+//! What kernel selection needs to know of an adapter ([`DeviceProfile`]), the kernel sets, and
+//! the options a context is opened with. Every op's `select` reads these; nothing else decides
+//! which kernel runs.
+
+use crate::error::{Error, Result};
+
+/// Whether the adapter is a CPU (lavapipe, SwiftShader) or a GPU: the two want differently
+/// shaped kernels (ARCHITECTURE.md, "Kernels on CPU adapters").
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DeviceClass {
+    Cpu,
+    Gpu,
+}
+
+/// The features and limits of an adapter that decide which kernels can run, and how well.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct DeviceProfile {
+    pub class: DeviceClass,
+    /// Lanes per subgroup (min, max), where the adapter has subgroup operations.
+    pub subgroup_sizes: Option<(u32, u32)>,
+    /// Timestamp queries (the benchmark's per-stage times, `--profile`).
+    pub timestamps: bool,
+    /// Bytes one storage binding may span.
+    pub max_storage_binding: u64,
+    /// Bytes a storage binding's offset must be a multiple of.
+    pub storage_offset_alignment: u64,
+    pub max_workgroups_per_dimension: u32,
+}
+
+impl DeviceProfile {
+    pub fn new(info: &wgpu::AdapterInfo, features: wgpu::Features, limits: &wgpu::Limits) -> Self {
+        DeviceProfile {
+            class: match info.device_type {
+                wgpu::DeviceType::Cpu => DeviceClass::Cpu,
+                _ => DeviceClass::Gpu,
+            },
+            subgroup_sizes: features
+                .contains(wgpu::Features::SUBGROUP)
+                .then_some((info.subgroup_min_size, info.subgroup_max_size)),
+            timestamps: features.contains(wgpu::Features::TIMESTAMP_QUERY),
+            max_storage_binding: limits.max_storage_buffer_binding_size,
+            storage_offset_alignment: limits.min_storage_buffer_offset_alignment as u64,
+            max_workgroups_per_dimension: limits.max_compute_workgroups_per_dimension,
+        }
+    }
+
+    /// Whether every subgroup has at least `lanes` lanes.
+    pub fn subgroups_of_at_least(&self, lanes: u32) -> bool {
+        self.subgroup_sizes.is_some_and(|(min, _)| min >= lanes)
+    }
+}
+
+/// A family of kernels shaped for one kind of adapter. Each op's `select` maps a layer's shape
+/// and the set to the algorithm the layer runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum KernelSet {
+    /// Shaped for CPU adapters: weights broadcast between subgroup lanes (subgroups of at least
+    /// 8 lanes, assumed full as lavapipe keeps them) and Winograd convolutions where they pay.
+    Cpu,
+    /// Core WGSL only, no subgroups: runs on every adapter.
+    Portable,
+}
+
+impl KernelSet {
+    pub const ALL: [KernelSet; 2] = [KernelSet::Cpu, KernelSet::Portable];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            KernelSet::Cpu => "cpu",
+            KernelSet::Portable => "portable",
+        }
+    }
+
+    pub fn parse(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|s| s.name() == name)
+    }
+
+    /// The set `auto` takes: the CPU set on CPU adapters that can run it, else the portable one.
+    pub fn auto(profile: &DeviceProfile) -> Self {
+        if profile.class == DeviceClass::Cpu && Self::Cpu.runs_on(profile) {
+            KernelSet::Cpu
+        } else {
+            KernelSet::Portable
+        }
+    }
+
+    /// Whether the adapter has what this set's kernels use.
+    pub fn runs_on(self, profile: &DeviceProfile) -> bool {
+        match self {
+            KernelSet::Cpu => profile.subgroups_of_at_least(8),
+            KernelSet::Portable => true,
+        }
+    }
+}
+
+/// The kernel choices of a context, read when layers are built (set them before
+/// [`crate::Engine::new`]; each layer keeps the algorithm it was built with).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Kernels {
+    pub set: KernelSet,
+    /// Winograd convolutions where the set uses them (the CPU set); off, those layers run the
+    /// set's direct kernels.
+    pub winograd: bool,
+    /// Convolution weights stored as f16 (arithmetic stays f32): half their memory.
+    pub half_weights: bool,
+}
+
+impl Kernels {
+    /// The name `posefm bench` reports for the convolution kernels: "winograd" (the CPU set
+    /// with Winograd), "subgroup" (the CPU set's direct kernels) or "portable".
+    pub fn conv_name(&self) -> &'static str {
+        match (self.set, self.winograd) {
+            (KernelSet::Cpu, true) => "winograd",
+            (KernelSet::Cpu, false) => "subgroup",
+            (KernelSet::Portable, _) => "portable",
+        }
+    }
+}
+
+/// How to open a [`super::Context`]. The library reads no environment variable: the command
+/// line turns its flags and `POSEFM_*` variables into these.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Options {
+    /// The adapter whose name contains this (case-insensitive); None: the high-performance one.
+    pub adapter: Option<String>,
+    /// The kernel set; None: [`KernelSet::auto`] for the adapter.
+    pub kernels: Option<KernelSet>,
+    /// See [`Kernels::winograd`].
+    pub winograd: bool,
+    /// See [`Kernels::half_weights`].
+    pub half_weights: bool,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Options {
+            adapter: None,
+            kernels: None,
+            winograd: true,
+            half_weights: false,
+        }
+    }
+}
+
+impl Options {
+    /// The environment variables [`Options::from_vars`] reads.
+    pub const VARS: [&'static str; 3] = ["POSEFM_ADAPTER", "POSEFM_KERNELS", "POSEFM_WINOGRAD"];
+
+    /// Options from `POSEFM_ADAPTER` (an adapter name), `POSEFM_KERNELS` (auto, cpu, portable)
+    /// and `POSEFM_WINOGRAD` (0: off), looked up with `var`: the command line passes
+    /// a lookup of the process environment; the library itself reads none.
+    pub fn from_vars(var: impl Fn(&str) -> Option<String>) -> Result<Self> {
+        let mut options = Options {
+            adapter: var("POSEFM_ADAPTER").filter(|s| !s.is_empty()),
+            ..Options::default()
+        };
+        if let Some(name) = var("POSEFM_KERNELS").filter(|s| !s.is_empty()) {
+            options.kernels =
+                parse_kernels(&name).map_err(|e| Error::Invalid(format!("POSEFM_KERNELS: {e}")))?;
+        }
+        options.winograd = var("POSEFM_WINOGRAD").is_none_or(|v| v != "0");
+        Ok(options)
+    }
+
+    /// The kernel choices for an adapter of `profile` called `adapter`: fails when the set asked
+    /// for needs what the adapter lacks.
+    pub fn kernels_for(&self, profile: &DeviceProfile, adapter: &str) -> Result<Kernels> {
+        let set = self.kernels.unwrap_or_else(|| KernelSet::auto(profile));
+        if !set.runs_on(profile) {
+            return Err(Error::Invalid(format!(
+                "the {} kernel set needs subgroups of at least 8 lanes; {adapter} has {}",
+                set.name(),
+                match profile.subgroup_sizes {
+                    Some((min, max)) => format!("{min}-{max} lanes"),
+                    None => "no subgroup operations".into(),
+                }
+            )));
+        }
+        Ok(Kernels {
+            set,
+            winograd: self.winograd,
+            half_weights: self.half_weights,
+        })
+    }
+}
+
+/// A kernel set by name: `auto` (None), `cpu` or `portable`.
+pub fn parse_kernels(name: &str) -> Result<Option<KernelSet>> {
+    match name {
+        "auto" => Ok(None),
+        _ => KernelSet::parse(name).map(Some).ok_or_else(|| {
+            Error::Invalid(format!(
+                "unknown kernel set '{name}' (auto, {})",
+                KernelSet::ALL.map(KernelSet::name).join(", ")
+            ))
+        }),
+    }
+}

@@ -1,0 +1,191 @@
+//! Direct convolution: conv.wgsl (any kernel size, stride, padding, dilation) and the stride-1
+//! 3x3 kernels conv_vec4.wgsl and conv_vec4_sg.wgsl. Weights are laid out
+//! [ic][ky][kx][oc padded to 8], so one workgroup's 8 output channels are adjacent.
+
+use super::{Conv, ConvAlgorithm};
+use crate::error::Result;
+use crate::gpu::{uniform, Context, GpuTensor, Kernel, Plan, Workload};
+use crate::weights::Tensor;
+
+/// Output channels per workgroup: the weights' channel padding.
+const CHANNELS: u32 = 8;
+
+pub(super) fn padded(out_c: u32) -> u32 {
+    out_c.div_ceil(CHANNELS) * CHANNELS
+}
+
+/// PyTorch (out, in, k, k) to [ic][ky][kx][oc padded to 8].
+pub(super) fn relayout_weights(weight: &Tensor) -> Vec<f32> {
+    let [out_c, in_c, k, _] = weight.shape[..] else {
+        unreachable!("checked by Conv::with_algorithm")
+    };
+    let ocp = padded(out_c as u32) as usize;
+    let mut w = vec![0f32; in_c * k * k * ocp];
+    for o in 0..out_c {
+        for i in 0..in_c {
+            for t in 0..k * k {
+                w[(i * k * k + t) * ocp + o] = weight.data[(o * in_c + i) * k * k + t];
+            }
+        }
+    }
+    w
+}
+
+/// Offset of "no residual" in the kernels' `res_off`.
+const NO_RESIDUAL: u32 = u32::MAX;
+
+uniform! {
+    struct Params {
+        in_c: u32,
+        in_h: u32,
+        in_w: u32,
+        in_off: u32,
+        out_c: u32,
+        out_h: u32,
+        out_w: u32,
+        out_off: u32,
+        stride: u32,
+        pad: u32,
+        dil: u32,
+        ksize: u32,
+        act: u32,
+        oc_vec4: u32,
+        x_tiles: u32,
+        res_off: u32,
+    }
+}
+
+uniform! {
+    struct Vec4Params {
+        in_c: u32,
+        h: u32,
+        w4: u32,
+        in_off4: u32,
+        out_c: u32,
+        out_off: u32,
+        act: u32,
+        oc_vec4: u32,
+        res_off: u32,
+    }
+}
+
+/// The bindings every direct kernel takes: input, weights, bias, residual (the output when
+/// there is none), output.
+fn buffers<'a>(
+    conv: &'a Conv,
+    input: &'a GpuTensor,
+    out: &'a GpuTensor,
+    residual: Option<&'a GpuTensor>,
+) -> [&'a wgpu::Buffer; 5] {
+    let res = residual.map_or(&out.buf, |r| &r.buf);
+    [&input.buf, &conv.weights, &conv.bias, res, &out.buf]
+}
+
+/// conv.wgsl: 8 output channels x 8 pixels of a row per invocation.
+pub(super) fn record(
+    ctx: &Context,
+    plan: &mut Plan,
+    label: &str,
+    conv: &Conv,
+    input: &GpuTensor,
+    out: &GpuTensor,
+    residual: Option<&GpuTensor>,
+) -> Result<()> {
+    let s = &conv.spec;
+    let (oh, ow) = conv.out_size();
+    let x_tiles = ow.div_ceil(8);
+    let params = Params {
+        in_c: s.in_c,
+        in_h: s.h,
+        in_w: s.w,
+        in_off: input.off,
+        out_c: s.out_c,
+        out_h: oh,
+        out_w: ow,
+        out_off: out.off,
+        stride: s.stride,
+        pad: s.pad,
+        dil: s.dil,
+        ksize: s.k,
+        act: s.act as u32,
+        oc_vec4: padded(s.out_c) / 4,
+        x_tiles,
+        res_off: residual.map_or(NO_RESIDUAL, |r| r.off),
+    };
+    let kernel = Kernel::Conv { half: conv.half };
+    let work = Workload::per_group(kernel, s.out_c.div_ceil(CHANNELS), oh * x_tiles);
+    let bufs = buffers(conv, input, out, residual);
+    plan.push(ctx, label, work, &params, &bufs)
+}
+
+/// conv_vec4.wgsl or conv_vec4_sg.wgsl: 2 rows x 4 pixels x 8 output channels per invocation.
+pub(super) fn record_vec4(
+    ctx: &Context,
+    plan: &mut Plan,
+    label: &str,
+    conv: &Conv,
+    input: &GpuTensor,
+    out: &GpuTensor,
+    residual: Option<&GpuTensor>,
+) -> Result<()> {
+    let s = &conv.spec;
+    let (dil, half) = (s.dil, conv.half);
+    let kernel = match conv.algorithm {
+        ConvAlgorithm::Vec4Subgroup { shared_rows } => Kernel::ConvVec4Subgroup {
+            dil,
+            second_row: if shared_rows { dil } else { 1 },
+            half,
+        },
+        _ => Kernel::ConvVec4 { dil, half },
+    };
+    // The kernels address the views in vec4s.
+    for (what, off) in [("input", input.off), ("output", out.off)]
+        .into_iter()
+        .chain(residual.map(|r| ("residual", r.off)))
+    {
+        if !off.is_multiple_of(4) {
+            return Err(crate::Error::Invalid(format!(
+                "{label}: the {what} view starts at {off}, not a multiple of 4 floats as the {} algorithm needs",
+                conv.algorithm.name()
+            )));
+        }
+    }
+    let params = Vec4Params {
+        in_c: s.in_c,
+        h: s.h,
+        w4: s.w / 4,
+        in_off4: input.off / 4,
+        out_c: s.out_c,
+        out_off: out.off,
+        act: s.act as u32,
+        oc_vec4: padded(s.out_c) / 4,
+        res_off: residual.map_or(NO_RESIDUAL, |r| r.off),
+    };
+    let work = Workload::per_group(kernel, s.out_c.div_ceil(CHANNELS), s.h / 2 * s.w / 4);
+    let bufs = buffers(conv, input, out, residual);
+    plan.push(ctx, label, work, &params, &bufs)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gpu::uniform::check_layout;
+
+    #[test]
+    fn params_match_the_shaders() {
+        check_layout::<Params>(Kernel::Conv { half: false }).unwrap();
+        for kernel in [
+            Kernel::ConvVec4 {
+                dil: 1,
+                half: false,
+            },
+            Kernel::ConvVec4Subgroup {
+                dil: 1,
+                second_row: 1,
+                half: false,
+            },
+        ] {
+            check_layout::<Vec4Params>(kernel).unwrap();
+        }
+    }
+}

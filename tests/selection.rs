@@ -1,0 +1,306 @@
+//! Which algorithm every layer of both models runs, per kernel set: the selection stated as a
+//! table and checked against each op's `select`, without a GPU. The layer shapes come from the
+//! same functions the models are built from (model::pwc, model::fmnet) at 448x640.
+
+use posefm::gpu::{DeviceClass, DeviceProfile, KernelSet, Kernels};
+use posefm::model::{fmnet, pwc};
+use posefm::ops::conv::{self, ConvAlgorithm};
+use posefm::ops::{deconv, mlp};
+
+/// lavapipe as seen on the development machine (Mesa 25, 256-bit vectors).
+fn lavapipe() -> DeviceProfile {
+    DeviceProfile {
+        class: DeviceClass::Cpu,
+        subgroup_sizes: Some((8, 8)),
+        timestamps: true,
+        max_storage_binding: 128 << 20,
+        storage_offset_alignment: 16,
+        max_workgroups_per_dimension: 65535,
+    }
+}
+
+/// A discrete GPU of 32-lane subgroups.
+fn gpu() -> DeviceProfile {
+    DeviceProfile {
+        class: DeviceClass::Gpu,
+        subgroup_sizes: Some((32, 32)),
+        max_storage_binding: 2 << 30,
+        storage_offset_alignment: 256,
+        ..lavapipe()
+    }
+}
+
+/// The three choices of the columns below: the cpu set, the cpu set without Winograd
+/// (`--no-winograd`), the portable set.
+const COLUMNS: [(KernelSet, bool); 3] = [
+    (KernelSet::Cpu, true),
+    (KernelSet::Cpu, false),
+    (KernelSet::Portable, true),
+];
+
+/// W winograd, S vec4-subgroup with shared rows, s vec4-subgroup, V vec4, D direct.
+fn algorithm(code: &str) -> ConvAlgorithm {
+    match code {
+        "W" => ConvAlgorithm::Winograd,
+        "S" => ConvAlgorithm::Vec4Subgroup { shared_rows: true },
+        "s" => ConvAlgorithm::Vec4Subgroup { shared_rows: false },
+        "V" => ConvAlgorithm::Vec4,
+        "D" => ConvAlgorithm::Direct,
+        _ => panic!("unknown code {code}"),
+    }
+}
+
+/// Every conv of PWC-DC and of poseNet's encoder (flowPoseNet's is the same): the algorithm in
+/// each column of [`COLUMNS`], then the layer's input size. Stride-2 and 1x1 convs are direct;
+/// 3x3 stride-1 convs of 64 or more input channels are Winograd in the cpu set; the others take
+/// the vec4 kernels where widths are multiples of 4 and heights even, sharing input rows where
+/// heights are multiples of 2 x dilation.
+const CONVS: [(&str, &str); 109] = [
+    ("flowNet.conv1a.0", "D D D"),            // 448x640
+    ("flowNet.conv1aa.0", "S S V"),           // 224x320
+    ("flowNet.conv1b.0", "S S V"),            // 224x320
+    ("flowNet.conv2a.0", "D D D"),            // 224x320
+    ("flowNet.conv2aa.0", "S S V"),           // 112x160
+    ("flowNet.conv2b.0", "S S V"),            // 112x160
+    ("flowNet.conv3a.0", "D D D"),            // 112x160
+    ("flowNet.conv3aa.0", "W S V"),           // 56x80
+    ("flowNet.conv3b.0", "W S V"),            // 56x80
+    ("flowNet.conv4a.0", "D D D"),            // 56x80
+    ("flowNet.conv4aa.0", "W S V"),           // 28x40
+    ("flowNet.conv4b.0", "W S V"),            // 28x40
+    ("flowNet.conv5a.0", "D D D"),            // 28x40
+    ("flowNet.conv5aa.0", "W S V"),           // 14x20
+    ("flowNet.conv5b.0", "W S V"),            // 14x20
+    ("flowNet.conv6aa.0", "D D D"),           // 14x20
+    ("flowNet.conv6a.0", "W D D"),            // 7x10
+    ("flowNet.conv6b.0", "W D D"),            // 7x10
+    ("flowNet.conv6_0.0", "W D D"),           // 7x10
+    ("flowNet.conv6_1.0", "W D D"),           // 7x10
+    ("flowNet.conv6_2.0", "W D D"),           // 7x10
+    ("flowNet.conv6_3.0", "W D D"),           // 7x10
+    ("flowNet.conv6_4.0", "W D D"),           // 7x10
+    ("flowNet.predict_flow6", "W D D"),       // 7x10
+    ("flowNet.conv5_0.0", "W S V"),           // 14x20
+    ("flowNet.conv5_1.0", "W S V"),           // 14x20
+    ("flowNet.conv5_2.0", "W S V"),           // 14x20
+    ("flowNet.conv5_3.0", "W S V"),           // 14x20
+    ("flowNet.conv5_4.0", "W S V"),           // 14x20
+    ("flowNet.predict_flow5", "W S V"),       // 14x20
+    ("flowNet.conv4_0.0", "W S V"),           // 28x40
+    ("flowNet.conv4_1.0", "W S V"),           // 28x40
+    ("flowNet.conv4_2.0", "W S V"),           // 28x40
+    ("flowNet.conv4_3.0", "W S V"),           // 28x40
+    ("flowNet.conv4_4.0", "W S V"),           // 28x40
+    ("flowNet.predict_flow4", "W S V"),       // 28x40
+    ("flowNet.conv3_0.0", "W S V"),           // 56x80
+    ("flowNet.conv3_1.0", "W S V"),           // 56x80
+    ("flowNet.conv3_2.0", "W S V"),           // 56x80
+    ("flowNet.conv3_3.0", "W S V"),           // 56x80
+    ("flowNet.conv3_4.0", "W S V"),           // 56x80
+    ("flowNet.predict_flow3", "W S V"),       // 56x80
+    ("flowNet.conv2_0.0", "W S V"),           // 112x160
+    ("flowNet.conv2_1.0", "W S V"),           // 112x160
+    ("flowNet.conv2_2.0", "W S V"),           // 112x160
+    ("flowNet.conv2_3.0", "W S V"),           // 112x160
+    ("flowNet.conv2_4.0", "W S V"),           // 112x160
+    ("flowNet.predict_flow2", "W S V"),       // 112x160
+    ("flowNet.dc_conv1.0", "W S V"),          // 112x160
+    ("flowNet.dc_conv2.0", "W S V"),          // 112x160
+    ("flowNet.dc_conv3.0", "W S V"),          // 112x160
+    ("flowNet.dc_conv4.0", "W S V"),          // 112x160
+    ("flowNet.dc_conv5.0", "W s V"),          // 112x160
+    ("flowNet.dc_conv6.0", "W S V"),          // 112x160
+    ("flowNet.dc_conv7", "S S V"),            // 112x160
+    ("poseNet.firstconv.0.0", "D D D"),       // 112x160
+    ("poseNet.firstconv.1.0", "S S V"),       // 56x80
+    ("poseNet.firstconv.2.0", "S S V"),       // 56x80
+    ("poseNet.layer1.0.conv1.0", "D D D"),    // 56x80
+    ("poseNet.layer1.0.downsample", "D D D"), // 56x80
+    ("poseNet.layer1.0.conv2", "W S V"),      // 28x40
+    ("poseNet.layer1.1.conv1.0", "W S V"),    // 28x40
+    ("poseNet.layer1.1.conv2", "W S V"),      // 28x40
+    ("poseNet.layer1.2.conv1.0", "W S V"),    // 28x40
+    ("poseNet.layer1.2.conv2", "W S V"),      // 28x40
+    ("poseNet.layer2.0.conv1.0", "D D D"),    // 28x40
+    ("poseNet.layer2.0.downsample", "D D D"), // 28x40
+    ("poseNet.layer2.0.conv2", "W S V"),      // 14x20
+    ("poseNet.layer2.1.conv1.0", "W S V"),    // 14x20
+    ("poseNet.layer2.1.conv2", "W S V"),      // 14x20
+    ("poseNet.layer2.2.conv1.0", "W S V"),    // 14x20
+    ("poseNet.layer2.2.conv2", "W S V"),      // 14x20
+    ("poseNet.layer2.3.conv1.0", "W S V"),    // 14x20
+    ("poseNet.layer2.3.conv2", "W S V"),      // 14x20
+    ("poseNet.layer3.0.conv1.0", "D D D"),    // 14x20
+    ("poseNet.layer3.0.downsample", "D D D"), // 14x20
+    ("poseNet.layer3.0.conv2", "W D D"),      // 7x10
+    ("poseNet.layer3.1.conv1.0", "W D D"),    // 7x10
+    ("poseNet.layer3.1.conv2", "W D D"),      // 7x10
+    ("poseNet.layer3.2.conv1.0", "W D D"),    // 7x10
+    ("poseNet.layer3.2.conv2", "W D D"),      // 7x10
+    ("poseNet.layer3.3.conv1.0", "W D D"),    // 7x10
+    ("poseNet.layer3.3.conv2", "W D D"),      // 7x10
+    ("poseNet.layer3.4.conv1.0", "W D D"),    // 7x10
+    ("poseNet.layer3.4.conv2", "W D D"),      // 7x10
+    ("poseNet.layer3.5.conv1.0", "W D D"),    // 7x10
+    ("poseNet.layer3.5.conv2", "W D D"),      // 7x10
+    ("poseNet.layer4.0.conv1.0", "D D D"),    // 7x10
+    ("poseNet.layer4.0.downsample", "D D D"), // 7x10
+    ("poseNet.layer4.0.conv2", "W D D"),      // 4x5
+    ("poseNet.layer4.1.conv1.0", "W D D"),    // 4x5
+    ("poseNet.layer4.1.conv2", "W D D"),      // 4x5
+    ("poseNet.layer4.2.conv1.0", "W D D"),    // 4x5
+    ("poseNet.layer4.2.conv2", "W D D"),      // 4x5
+    ("poseNet.layer4.3.conv1.0", "W D D"),    // 4x5
+    ("poseNet.layer4.3.conv2", "W D D"),      // 4x5
+    ("poseNet.layer4.4.conv1.0", "W D D"),    // 4x5
+    ("poseNet.layer4.4.conv2", "W D D"),      // 4x5
+    ("poseNet.layer4.5.conv1.0", "W D D"),    // 4x5
+    ("poseNet.layer4.5.conv2", "W D D"),      // 4x5
+    ("poseNet.layer4.6.conv1.0", "W D D"),    // 4x5
+    ("poseNet.layer4.6.conv2", "W D D"),      // 4x5
+    ("poseNet.layer5.0.conv1.0", "D D D"),    // 4x5
+    ("poseNet.layer5.0.downsample", "D D D"), // 4x5
+    ("poseNet.layer5.0.conv2", "W D D"),      // 2x3
+    ("poseNet.layer5.1.conv1.0", "W D D"),    // 2x3
+    ("poseNet.layer5.1.conv2", "W D D"),      // 2x3
+    ("poseNet.layer5.2.conv1.0", "W D D"),    // 2x3
+    ("poseNet.layer5.2.conv2", "W D D"),      // 2x3
+];
+
+#[test]
+fn every_conv_runs_the_algorithm_of_the_table() {
+    let size = (448, 640);
+    let mut layers = pwc::conv_layers(size);
+    layers.extend(fmnet::conv_layers("poseNet", (4, 112, 160)));
+    let tartanvo = fmnet::conv_layers("flowPoseNet", (4, 112, 160));
+    let names: Vec<&str> = layers.iter().map(|(n, _)| n.as_str()).collect();
+    let table: Vec<&str> = CONVS.iter().map(|(n, _)| *n).collect();
+    assert_eq!(names, table, "the table lists every conv, in model order");
+    let profile = lavapipe();
+    for (name, spec) in layers.iter().chain(&tartanvo) {
+        let row = name.replace("flowPoseNet.", "poseNet.");
+        let (_, codes) = CONVS.iter().find(|(n, _)| *n == row).unwrap();
+        for ((set, winograd), code) in COLUMNS.iter().zip(codes.split(' ')) {
+            let kernels = Kernels {
+                set: *set,
+                winograd: *winograd,
+                half_weights: false,
+            };
+            let chosen = conv::select(spec, &profile, &kernels);
+            assert_eq!(chosen, algorithm(code), "{name} {spec:?} with {kernels:?}");
+            assert!(chosen.supports(spec, &profile), "{name}");
+        }
+    }
+    // A GPU's auto set is the portable one, with the same choices as the last column.
+    let gpu = gpu();
+    assert_eq!(KernelSet::auto(&gpu), KernelSet::Portable);
+    for ((name, spec), (_, codes)) in layers.iter().zip(&CONVS) {
+        let kernels = Kernels {
+            set: KernelSet::auto(&gpu),
+            winograd: true,
+            half_weights: false,
+        };
+        let portable = codes.split(' ').nth(2).unwrap();
+        assert_eq!(
+            conv::select(spec, &gpu, &kernels),
+            algorithm(portable),
+            "{name}"
+        );
+    }
+}
+
+#[test]
+fn deconv_and_linear_layers_follow_the_set() {
+    let deconvs: Vec<_> = (3..=6)
+        .flat_map(|level| pwc::upsampling_layers(level, (448, 640)))
+        .collect();
+    assert_eq!(deconvs.len(), 8);
+    let mut linears = fmnet::linear_layers("poseNet", true);
+    linears.extend(fmnet::linear_layers("flowPoseNet", false));
+    assert_eq!(linears.len(), 5);
+    let profile = lavapipe();
+    for (set, deconv_algorithm, linear_algorithm) in [
+        (
+            KernelSet::Cpu,
+            deconv::DeconvAlgorithm::Subgroup,
+            mlp::LinearAlgorithm::Subgroup,
+        ),
+        (
+            KernelSet::Portable,
+            deconv::DeconvAlgorithm::Direct,
+            mlp::LinearAlgorithm::RowMajor,
+        ),
+    ] {
+        let kernels = Kernels {
+            set,
+            winograd: true,
+            half_weights: false,
+        };
+        for (name, spec) in &deconvs {
+            let chosen = deconv::select(spec, &profile, &kernels);
+            assert_eq!(chosen, deconv_algorithm, "{name} in the {set:?} set");
+        }
+        for (name, spec) in &linears {
+            let chosen = mlp::select(spec, &profile, &kernels);
+            assert_eq!(chosen, linear_algorithm, "{name} in the {set:?} set");
+        }
+    }
+}
+
+#[test]
+fn auto_takes_the_cpu_set_only_where_it_runs() {
+    assert_eq!(KernelSet::auto(&lavapipe()), KernelSet::Cpu);
+    let narrow = DeviceProfile {
+        subgroup_sizes: Some((4, 4)),
+        ..lavapipe()
+    };
+    assert_eq!(KernelSet::auto(&narrow), KernelSet::Portable);
+    let none = DeviceProfile {
+        subgroup_sizes: None,
+        ..lavapipe()
+    };
+    assert_eq!(KernelSet::auto(&none), KernelSet::Portable);
+    assert!(!KernelSet::Cpu.runs_on(&narrow));
+    let options = posefm::gpu::Options {
+        kernels: Some(KernelSet::Cpu),
+        ..Default::default()
+    };
+    let err = options
+        .kernels_for(&narrow, "'narrow'")
+        .unwrap_err()
+        .to_string();
+    assert_eq!(
+        err,
+        "the cpu kernel set needs subgroups of at least 8 lanes; 'narrow' has 4-4 lanes"
+    );
+}
+
+#[test]
+fn options_come_from_the_posefm_variables() {
+    use posefm::gpu::Options;
+    let vars = |pairs: &'static [(&'static str, &'static str)]| {
+        move |name: &str| {
+            pairs
+                .iter()
+                .find(|(k, _)| *k == name)
+                .map(|(_, v)| v.to_string())
+        }
+    };
+    assert_eq!(Options::from_vars(vars(&[])).unwrap(), Options::default());
+    let o = Options::from_vars(vars(&[
+        ("POSEFM_ADAPTER", "llvmpipe"),
+        ("POSEFM_KERNELS", "portable"),
+        ("POSEFM_WINOGRAD", "0"),
+    ]))
+    .unwrap();
+    assert_eq!(o.adapter.as_deref(), Some("llvmpipe"));
+    assert_eq!(o.kernels, Some(KernelSet::Portable));
+    assert!(!o.winograd);
+    let auto = Options::from_vars(vars(&[("POSEFM_KERNELS", "auto")])).unwrap();
+    assert_eq!(auto.kernels, None);
+    let err = Options::from_vars(vars(&[("POSEFM_KERNELS", "gpu2")])).unwrap_err();
+    assert_eq!(
+        err.to_string(),
+        "POSEFM_KERNELS: unknown kernel set 'gpu2' (auto, cpu, portable)"
+    );
+}
