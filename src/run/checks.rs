@@ -1,0 +1,140 @@
+//! The checks of the frames: every image header (present, PNG or JPEG, one size) and the output
+//! folders before the GPU starts, and each frame's decoding as the stream reaches it.
+
+use std::path::{Path, PathBuf};
+
+use super::Skipped;
+use crate::error::{Error, Result};
+use crate::io::check_writable_dir;
+use crate::io::dataset::Frame;
+use crate::io::image::Image;
+
+/// Why a frame is bad, without the path (which `skipped.csv` has in its own column).
+pub(super) fn reason(e: &Error) -> String {
+    match e {
+        Error::Image { msg, .. } => msg.clone(),
+        Error::Io { source, .. } => source.to_string(),
+        other => other.to_string(),
+    }
+}
+
+/// Reads every image header: each must exist, be a PNG or JPEG, and have the size of the
+/// first. Returns that size.
+pub fn check_images(frames: &[Frame]) -> Result<(u32, u32)> {
+    let mut first: Option<(u32, u32, &Path)> = None;
+    for (i, f) in frames.iter().enumerate() {
+        let dims = image_size(&f.path, i)?;
+        match first {
+            None => first = Some((dims.0, dims.1, &f.path)),
+            Some((w, h, p)) if (w, h) != dims => {
+                return Err(Error::Image {
+                    path: f.path.clone(),
+                    msg: format!("frame {i} is {}x{}, but frame 0 ({}) is {w}x{h}: all images of a sequence must have one size", dims.0, dims.1, p.display()),
+                });
+            }
+            _ => {}
+        }
+    }
+    first
+        .map(|(w, h, _)| (w, h))
+        .ok_or_else(|| Error::Invalid("no frames".into()))
+}
+
+/// The size in the header of frame `i`.
+fn image_size(path: &Path, i: usize) -> Result<(u32, u32)> {
+    if std::fs::metadata(path).is_ok_and(|m| m.len() == 0) {
+        return Err(Error::Image {
+            path: path.to_path_buf(),
+            msg: format!("frame {i}: empty file (0 bytes)"),
+        });
+    }
+    image::ImageReader::open(path)
+        .map_err(|e| Error::io(path, e))?
+        .with_guessed_format()
+        .map_err(|e| Error::io(path, e))?
+        .into_dimensions()
+        .map_err(|e| Error::Image {
+            path: path.to_path_buf(),
+            msg: format!("frame {i}: cannot read the image header: {e}"),
+        })
+}
+
+/// [`check_images`] for `--skip-bad-frames`: frames whose header cannot be read, or whose size
+/// differs from the first readable frame, are returned as skipped (`first` is the index of
+/// `frames[0]` in the sequence). Errors when fewer than two frames are left.
+pub fn check_images_skipping(frames: &[Frame], first: usize) -> Result<((u32, u32), Vec<Skipped>)> {
+    let mut size: Option<(u32, u32, usize)> = None;
+    let mut skipped = Vec::new();
+    for (i, f) in frames.iter().enumerate() {
+        let bad = match (image_size(&f.path, i), size) {
+            (Err(e), _) => reason(&e),
+            (Ok(d), None) => {
+                size = Some((d.0, d.1, i));
+                continue;
+            }
+            (Ok(d), Some((w, h, j))) if d != (w, h) => format!("frame {i} is {}x{}, but frame {j} is {w}x{h}: all images of a sequence must have one size", d.0, d.1),
+            (Ok(_), Some(_)) => continue,
+        };
+        skipped.push(Skipped {
+            frame: first + i,
+            path: f.path.clone(),
+            reason: bad,
+        });
+    }
+    let good = frames.len() - skipped.len();
+    match size {
+        Some((w, h, _)) if good >= 2 => Ok(((w, h), skipped)),
+        _ => Err(Error::Invalid(format!(
+            "{good} of {} frames can be read: at least 2 are needed (with --skip-bad-frames)",
+            frames.len()
+        ))),
+    }
+}
+
+/// Decodes a frame; a JPEG without its end-of-image marker is reported as truncated (the
+/// decoder would fill the missing part with grey).
+pub fn load_frame(path: &Path) -> Result<Image> {
+    let bytes = crate::io::read_file(path, crate::io::MAX_IMAGE_BYTES, "an image file")?;
+    decode_frame(&bytes).map_err(|msg| Error::Image {
+        path: path.to_path_buf(),
+        msg,
+    })
+}
+
+/// [`load_frame`] on bytes: the error says why.
+pub fn decode_frame(bytes: &[u8]) -> std::result::Result<Image, String> {
+    if bytes.starts_with(&[0xFF, 0xD8]) {
+        let tail = &bytes[bytes.len().saturating_sub(4096)..];
+        if !tail.windows(2).any(|w| w == [0xFF, 0xD9]) {
+            return Err("truncated JPEG: no end-of-image marker".into());
+        }
+    }
+    Image::decode(bytes)
+}
+
+/// Checks that the output folder, and with `save_flow` its `flow` folder, can be written.
+/// Returns the flow folder.
+pub(super) fn check_output_dirs(out: &Path, save_flow: bool) -> Result<PathBuf> {
+    check_writable_dir(out, "output folder")?;
+    let flow_dir = out.join("flow");
+    if save_flow {
+        check_writable_dir(&flow_dir, "flow folder")?;
+    }
+    Ok(flow_dir)
+}
+
+/// [`load_frame`] for frame `i` of the stream, which must decode to `size`, the size its header
+/// said.
+pub(super) fn load_frame_sized(path: &Path, i: usize, size: (u32, u32)) -> Result<Image> {
+    match load_frame(path) {
+        Ok(img) if (img.width, img.height) == size => Ok(img),
+        Ok(img) => Err(Error::Image {
+            path: path.to_path_buf(),
+            msg: format!(
+                "frame {i} decodes to {}x{}, but its header says {}x{}",
+                img.width, img.height, size.0, size.1
+            ),
+        }),
+        Err(e) => Err(e),
+    }
+}

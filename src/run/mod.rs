@@ -1,0 +1,416 @@
+//! The logic of `posefm run`: a sequence in; trajectory, per-pair motions with uncertainty,
+//! samples, and (with ground truth) the paper's scale alignment and metrics out.
+//!
+//! [`run`] does everything the command does; [`Results`] turns motions into the output files
+//! without a GPU, so the files can be recomputed from `samples.csv` alone.
+//!
+//! This file holds the options, the sequence and the run loop (streaming, interrupts, skipped
+//! frames); `checks` the frame and output-folder checks, `results` the output files.
+
+mod checks;
+mod results;
+
+pub use checks::{check_images, check_images_skipping, decode_frame, load_frame};
+pub use results::{parse_samples_csv, skipped_csv, Results};
+
+use std::io::{IsTerminal, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Instant;
+
+use checks::{check_output_dirs, load_frame_sized, reason};
+use results::write_outputs;
+
+use crate::error::{Error, Result};
+use crate::geometry::Intrinsics;
+use crate::gpu::Context;
+use crate::io::dataset::{self, DatasetKind, FrameRange, Sequence};
+use crate::io::write_atomic;
+use crate::model::sampler::SamplerConfig;
+use crate::model::ModelKind;
+use crate::{Engine, Weights};
+
+/// Where the images come from.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Source {
+    /// A folder of PNG/JPEG images in natural order; needs intrinsics.
+    Images(PathBuf),
+    /// A dataset in its published layout.
+    Dataset(DatasetKind, PathBuf),
+}
+
+/// Which ground truth to use.
+#[derive(Clone, Debug, PartialEq)]
+pub enum GroundTruthChoice {
+    /// The dataset's, when it has one.
+    Dataset,
+    /// A TUM or KITTI trajectory file (camera frame).
+    File(PathBuf),
+    /// None, even when the dataset has one.
+    Ignore,
+}
+
+/// Everything `posefm run` needs.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    pub source: Source,
+    /// Overrides the dataset's camera; required for [`Source::Images`].
+    pub intrinsics: Option<Intrinsics>,
+    pub weights: PathBuf,
+    pub out: PathBuf,
+    pub sampler: SamplerConfig,
+    pub ground_truth: GroundTruthChoice,
+    /// Frames `start..end` only.
+    pub frames: FrameRange,
+    pub adapter: Option<String>,
+    /// Convolution weights stored as f16 ([`Context::half_weights`]).
+    pub half_weights: bool,
+    pub save_flow: bool,
+    /// Leave out frames that cannot be read or decoded, or that have another size than the
+    /// first readable frame, instead of stopping; each is listed in `skipped.csv`, and the
+    /// stream goes on from the last good frame.
+    pub skip_bad_frames: bool,
+    /// When set (e.g. by a SIGINT handler), the run stops before the next frame and writes the
+    /// outputs of the frames finished so far.
+    pub stop: Option<Arc<AtomicBool>>,
+}
+
+/// A frame left out by [`RunOptions::skip_bad_frames`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct Skipped {
+    /// Index in the whole sequence (as in the timestamps of frames without one).
+    pub frame: usize,
+    pub path: PathBuf,
+    pub reason: String,
+}
+
+/// Lists the frames, camera and ground truth of a run, checking what can be checked without
+/// decoding images.
+pub fn load_sequence(
+    source: &Source,
+    intrinsics: Option<Intrinsics>,
+    gt: &GroundTruthChoice,
+    frames: FrameRange,
+) -> Result<Sequence> {
+    let mut seq = match source {
+        Source::Images(dir) => {
+            let k = intrinsics.ok_or_else(|| {
+                Error::Invalid(
+                    "--images needs the camera: --calib FILE or --intrinsics fx,fy,cx,cy".into(),
+                )
+            })?;
+            dataset::images(dir, k, frames)?
+        }
+        Source::Dataset(kind, path) => dataset::load(
+            *kind,
+            path,
+            intrinsics,
+            *gt == GroundTruthChoice::Dataset,
+            frames,
+        )?,
+    };
+    match gt {
+        GroundTruthChoice::Dataset => {}
+        GroundTruthChoice::Ignore => seq.gt = None,
+        GroundTruthChoice::File(p) => seq.gt = Some(dataset::ground_truth_file(p, &seq)?),
+    }
+    if seq.frames.len() < 2 {
+        return Err(Error::Invalid(format!(
+            "{}: {} frame(s): at least 2 are needed",
+            seq.name,
+            seq.frames.len()
+        )));
+    }
+    Ok(seq)
+}
+
+fn at_frame(e: Error, i: usize, path: &Path) -> Error {
+    match e {
+        Error::Gpu(m) => Error::Gpu(format!("frame {i} ({}): {m}", path.display())),
+        Error::Image { path, msg } if !msg.starts_with("frame ") => Error::Image {
+            path,
+            msg: format!("frame {i}: {msg}"),
+        },
+        Error::Image { .. } | Error::Io { .. } => e,
+        other => Error::Invalid(format!("frame {i} ({}): {other}", path.display())),
+    }
+}
+
+/// A progress line on stderr (frames done, frames per second, time left), drawn only when
+/// stderr is a terminal. The rate is measured from the first frame on (the first frame has no
+/// pair to estimate).
+pub struct ProgressBar {
+    total: usize,
+    first: Option<(usize, Instant)>,
+    enabled: bool,
+    last: Option<Instant>,
+}
+
+impl ProgressBar {
+    pub fn new(total: usize) -> Self {
+        ProgressBar {
+            total,
+            first: None,
+            enabled: std::io::stderr().is_terminal(),
+            last: None,
+        }
+    }
+
+    /// The line for `done` of `total` frames, `rate` frames per second when known.
+    pub fn line(done: usize, total: usize, rate: Option<f64>) -> String {
+        let width = 30;
+        let filled = (width * done)
+            .checked_div(total)
+            .unwrap_or(width)
+            .min(width);
+        let (fps, eta) = match rate.filter(|r| *r > 0.0 && r.is_finite()) {
+            Some(r) => {
+                let left = (total - done.min(total)) as f64 / r;
+                (
+                    format!("{r:.2} fps"),
+                    format!("{}:{:02} left", left as u64 / 60, left as u64 % 60),
+                )
+            }
+            None => ("-- fps".into(), "--:-- left".into()),
+        };
+        format!(
+            "[{}{}] {done}/{total} frames  {fps}  {eta}",
+            "#".repeat(filled),
+            ".".repeat(width - filled)
+        )
+    }
+
+    pub fn update(&mut self, done: usize) {
+        let now = Instant::now();
+        let (d0, t0) = *self.first.get_or_insert((done, now));
+        if !self.enabled
+            || (done < self.total
+                && self
+                    .last
+                    .is_some_and(|l| now.duration_since(l).as_millis() < 100))
+        {
+            return;
+        }
+        self.last = Some(now);
+        let secs = now.duration_since(t0).as_secs_f64();
+        let rate = (done > d0 && secs > 0.0).then(|| (done - d0) as f64 / secs);
+        let mut err = std::io::stderr().lock();
+        let _ = write!(err, "\r{}\x1b[K", Self::line(done, self.total, rate));
+        let _ = err.flush();
+    }
+
+    pub fn finish(&mut self) {
+        if self.enabled && self.last.is_some() {
+            let _ = writeln!(std::io::stderr());
+        }
+    }
+}
+
+/// What a run produced.
+pub struct RunSummary {
+    pub results: Results,
+    pub files: Vec<PathBuf>,
+    pub seconds: f64,
+    pub device: String,
+    /// Frames left out by `--skip-bad-frames`.
+    pub skipped: Vec<Skipped>,
+}
+
+/// What [`run`] reports while it works.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Event {
+    /// Something the user should hear about (e.g. files left out of an image folder).
+    Note(String),
+    /// `done` of `total` frames went through the engine.
+    Progress { done: usize, total: usize },
+}
+
+/// Runs `posefm run`: loads and checks everything, streams the frames through the engine,
+/// writes the outputs into `opts.out`, reporting notes and progress through `events`.
+pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummary> {
+    let seq = load_sequence(
+        &opts.source,
+        opts.intrinsics,
+        &opts.ground_truth,
+        opts.frames,
+    )?;
+    for n in &seq.notes {
+        events(Event::Note(n.clone()));
+    }
+    let (size, mut skipped) = if opts.skip_bad_frames {
+        check_images_skipping(&seq.frames, seq.first)?
+    } else {
+        (check_images(&seq.frames)?, Vec::new())
+    };
+    for s in &skipped {
+        events(Event::Note(format!(
+            "skipped {}: {}",
+            s.path.display(),
+            s.reason
+        )));
+    }
+    opts.sampler.validate()?;
+    let flow_dir = check_output_dirs(&opts.out, opts.save_flow)?;
+    let weights = Weights::load(&opts.weights)?;
+    if weights.model == ModelKind::FlowOnly {
+        return Err(Error::Weights { path: opts.weights.clone(), msg: "holds only flowNet.*: `posefm run` needs PoseFM (poseNet.*) or TartanVO (flowPoseNet.*) weights".into() });
+    }
+    let mut ctx = Context::new(opts.adapter.as_deref())?;
+    ctx.half_weights = opts.half_weights;
+    let engine = Engine::new(ctx, &weights, opts.sampler.clone())?;
+    drop(weights);
+    let device = engine.ctx.gpu.describe();
+    let mut odometry = engine.odometry(seq.intrinsics);
+    let start = Instant::now();
+    let n = seq.frames.len();
+    let mut motions = Vec::with_capacity(n - 1);
+    // Indices (into seq.frames) of the frames that went through the stream.
+    let mut done: Vec<usize> = Vec::with_capacity(n);
+    let mut stopped: Option<Error> = None;
+    let interrupted = || opts.stop.as_ref().is_some_and(|s| s.load(Ordering::SeqCst));
+    let mut header_bad = vec![false; n];
+    skipped
+        .iter()
+        .for_each(|s| header_bad[s.frame - seq.first] = true);
+    for (i, frame) in seq.frames.iter().enumerate() {
+        if header_bad[i] {
+            continue;
+        }
+        if interrupted() {
+            stopped = Some(Error::Interrupted(String::new()));
+            break;
+        }
+        let img = match load_frame_sized(&frame.path, i, size) {
+            Ok(img) => img,
+            Err(e) if opts.skip_bad_frames => {
+                let s = Skipped {
+                    frame: seq.first + i,
+                    path: frame.path.clone(),
+                    reason: reason(&at_frame(e, i, &frame.path)),
+                };
+                events(Event::Note(format!(
+                    "skipped {}: {}",
+                    s.path.display(),
+                    s.reason
+                )));
+                skipped.push(s);
+                continue;
+            }
+            Err(e) => {
+                stopped = Some(at_frame(e, i, &frame.path));
+                break;
+            }
+        };
+        match odometry.push(&img) {
+            Ok(motion) => {
+                done.push(i);
+                if let Some(m) = motion {
+                    motions.push(m);
+                    if opts.save_flow {
+                        let saved = odometry.last_flow().and_then(|flow| {
+                            write_atomic(
+                                &flow_dir.join(format!("{:06}.flo", motions.len() - 1)),
+                                &flow.to_flo(),
+                            )
+                        });
+                        if let Err(e) = saved {
+                            stopped = Some(at_frame(e, i, &frame.path));
+                            break;
+                        }
+                    }
+                }
+            }
+            Err(e) => {
+                stopped = Some(at_frame(e, i, &frame.path));
+                break;
+            }
+        }
+        events(Event::Progress {
+            done: i + 1,
+            total: n,
+        });
+    }
+    let seconds = start.elapsed().as_secs_f64();
+    skipped.sort_by_key(|s| s.frame);
+    if stopped.is_none() && interrupted() {
+        // Interrupted during the last frame: everything was done, but the user asked to stop.
+        stopped = Some(Error::Interrupted(String::new()));
+    }
+
+    // The outputs of the frames done, also when the run stopped early.
+    let stop_error = |cause: Error, outputs: String| match cause {
+        Error::Interrupted(_) => Error::Interrupted(outputs),
+        cause => Error::Stopped {
+            cause: Box::new(cause),
+            outputs,
+        },
+    };
+    if motions.is_empty() {
+        let cause =
+            stopped.unwrap_or_else(|| Error::Invalid("fewer than 2 frames could be read".into()));
+        return Err(stop_error(
+            cause,
+            "no pair of frames was finished: no outputs written".into(),
+        ));
+    }
+    let all = seq.timestamps();
+    let timestamps = done.iter().map(|&i| all[i]).collect();
+    let gt = seq
+        .gt
+        .as_ref()
+        .map(|g| done.iter().map(|&i| g.poses[i]).collect());
+    let results = Results::from_parts(seq.name.clone(), timestamps, motions, gt)?;
+    let written = write_outputs(
+        &results,
+        &opts.out,
+        opts.skip_bad_frames.then_some(&skipped[..]),
+        opts.save_flow.then_some(flow_dir.as_path()),
+    );
+    let files = match (written, stopped) {
+        (Ok(files), None) => files,
+        (Ok(_), Some(cause)) => {
+            let (first, last) = (seq.first + done[0], seq.first + done[done.len() - 1]);
+            let pairs = results.motions.len();
+            let outputs = format!("the outputs of the {} frames finished ({pairs} pair{}, frames {first} to {last}) were written to {}", done.len(), if pairs == 1 { "" } else { "s" }, opts.out.display());
+            return Err(stop_error(cause, outputs));
+        }
+        (Err(e), None) => return Err(e),
+        (Err(e), Some(cause)) => {
+            return Err(stop_error(
+                cause,
+                format!("the outputs could not be written either: {e}"),
+            ))
+        }
+    };
+    if let Some(e) = &results.metrics_error {
+        return Err(Error::Invalid(format!(
+            "{}: outputs written, but no metrics: {e}",
+            opts.out.display()
+        )));
+    }
+    Ok(RunSummary {
+        results,
+        files,
+        seconds,
+        device,
+        skipped,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn progress_line() {
+        assert_eq!(
+            ProgressBar::line(5, 10, Some(2.5)),
+            "[###############...............] 5/10 frames  2.50 fps  0:02 left"
+        );
+        assert_eq!(
+            ProgressBar::line(1, 10, None),
+            "[###...........................] 1/10 frames  -- fps  --:-- left"
+        );
+    }
+}
