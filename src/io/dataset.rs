@@ -264,19 +264,41 @@ fn count_mismatch(source: &Path, poses: usize, frames: usize) -> Error {
     ))
 }
 
+/// Parses every data line of `text` ([`data_lines`]) with `parse(line, fields)`, in line order;
+/// each line must have `n` fields, else the error is `origin:line: expected(count)`.
+fn parse_lines<T>(
+    text: &str,
+    origin: &str,
+    n: usize,
+    expected: impl Fn(usize) -> String,
+    mut parse: impl FnMut(usize, &[&str]) -> Result<T>,
+) -> Result<Vec<T>> {
+    data_lines(text)
+        .map(|(line, fields)| {
+            if fields.len() != n {
+                return Err(Error::Invalid(format!(
+                    "{origin}:{line}: {}",
+                    expected(fields.len())
+                )));
+            }
+            parse(line, &fields)
+        })
+        .collect()
+}
+
+/// The pose of position `t` and quaternion `q` (x, y, z, w) read at `origin:line`; a zero
+/// quaternion is an error.
+fn quaternion_pose(t: [f64; 3], q: [f64; 4], origin: &str, line: usize) -> Result<Pose> {
+    trajectory::pose_from_tum(&t, &q)
+        .ok_or_else(|| Error::Invalid(format!("{origin}:{line}: the quaternion is zero")))
+}
+
 /// KITTI's times.txt: one timestamp (seconds) per line.
 pub fn parse_kitti_times(text: &str, origin: &str) -> Result<Vec<f64>> {
-    let mut stamps = Vec::new();
-    for (line, fields) in data_lines(text) {
-        if fields.len() != 1 {
-            return Err(Error::Invalid(format!(
-                "{origin}:{line}: expected one timestamp, got {} values",
-                fields.len()
-            )));
-        }
-        stamps.push(numbers(&fields, origin, line)?[0]);
-    }
-    Ok(stamps)
+    let expected = |n| format!("expected one timestamp, got {n} values");
+    parse_lines(text, origin, 1, expected, |line, fields| {
+        Ok(numbers(fields, origin, line)?[0])
+    })
 }
 
 /// An image list entry: (1-based line, timestamp in seconds, file name as written).
@@ -307,40 +329,25 @@ fn listed_frames(entries: Vec<ListEntry>, dir: &Path, origin: &str) -> Result<Ve
 
 /// TUM-RGBD's rgb.txt: `timestamp rgb/NAME.png` lines.
 pub fn parse_tum_list(text: &str, origin: &str) -> Result<Vec<ListEntry>> {
-    let mut out = Vec::new();
-    for (line, fields) in data_lines(text) {
-        if fields.len() != 2 {
-            return Err(Error::Invalid(format!(
-                "{origin}:{line}: expected 'timestamp filename', got {} values",
-                fields.len()
-            )));
-        }
-        out.push((
+    let expected = |n| format!("expected 'timestamp filename', got {n} values");
+    parse_lines(text, origin, 2, expected, |line, fields| {
+        Ok((
             line,
             numbers(&fields[..1], origin, line)?[0],
             fields[1].to_string(),
-        ));
-    }
-    Ok(out)
+        ))
+    })
 }
 
 /// TartanAir's pose_left.txt (`tx ty tz qx qy qz qw` per image, NED), as camera-frame poses
 /// P_cam = M P_ned M^-1.
 pub fn parse_tartanair_poses(text: &str, origin: &str) -> Result<Vec<Pose>> {
-    let mut poses = Vec::new();
-    for (line, fields) in data_lines(text) {
-        if fields.len() != 7 {
-            return Err(Error::Invalid(format!(
-                "{origin}:{line}: expected 7 values (tx ty tz qx qy qz qw), got {}",
-                fields.len()
-            )));
-        }
-        let v = numbers(&fields, origin, line)?;
-        let p = trajectory::pose_from_tum(&[v[0], v[1], v[2]], &[v[3], v[4], v[5], v[6]])
-            .ok_or_else(|| Error::Invalid(format!("{origin}:{line}: the quaternion is zero")))?;
-        poses.push(p.ned_to_camera());
-    }
-    Ok(poses)
+    let expected = |n| format!("expected 7 values (tx ty tz qx qy qz qw), got {n}");
+    parse_lines(text, origin, 7, expected, |line, fields| {
+        let v = numbers(fields, origin, line)?;
+        let p = quaternion_pose([v[0], v[1], v[2]], [v[3], v[4], v[5], v[6]], origin, line)?;
+        Ok(p.ned_to_camera())
+    })
 }
 
 /// EuRoC's cam0/data.csv: `timestamp [ns],filename` rows.
@@ -371,8 +378,7 @@ pub fn parse_euroc_groundtruth(
             return Err(Error::Invalid(format!("{origin}:{line}: expected timestamp, p_x, p_y, p_z, q_w, q_x, q_y, q_z, ...; got {} values", rest.len() + 1)));
         }
         let v = numbers(&rest[..7], origin, line)?;
-        let body = trajectory::pose_from_tum(&[v[0], v[1], v[2]], &[v[4], v[5], v[6], v[3]])
-            .ok_or_else(|| Error::Invalid(format!("{origin}:{line}: the quaternion is zero")))?;
+        let body = quaternion_pose([v[0], v[1], v[2]], [v[4], v[5], v[6], v[3]], origin, line)?;
         stamps.push(euroc_seconds(ts, origin, line)?);
         poses.push(body.compose(t_bs));
     }
