@@ -4,9 +4,9 @@
 
 mod common;
 
-use common::TempDir;
+use common::{write_frames, TempDir};
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 
 use posefm::geometry::Pose;
@@ -16,26 +16,6 @@ use posefm::model::sampler::POSE_STD;
 use posefm::model::ModelKind;
 use posefm::run::{self, GroundTruthChoice, Results, Source};
 use posefm::{synth, Engine, InitialSamples, Intrinsics, Motion, SamplerConfig};
-
-/// Four textured frames, each shifted by a few pixels, `w x h` (smaller than 640x480: the
-/// engine enlarges them).
-fn write_frames(dir: &Path, w: u32, h: u32) -> Vec<PathBuf> {
-    std::fs::create_dir_all(dir).unwrap();
-    (0..4)
-        .map(|i| {
-            let img = image::RgbImage::from_fn(w, h, |x, y| {
-                let (x, y) = (x as f32 + 2.5 * i as f32, y as f32 + 0.8 * i as f32);
-                let v = |a: f32, b: f32, c: f32| {
-                    (128.0 + 60.0 * (a * x + b * y).sin() + 40.0 * (c * y - 0.05 * x).cos()) as u8
-                };
-                image::Rgb([v(0.3, 0.1, 0.25), v(0.17, -0.2, 0.1), v(0.05, 0.33, 0.4)])
-            });
-            let p = dir.join(format!("frame{i}.png"));
-            img.save(&p).unwrap();
-            p
-        })
-        .collect()
-}
 
 fn posefm(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_posefm"))
@@ -65,7 +45,7 @@ fn sample_diff(a: &Motion, b: &Motion) -> f64 {
 #[test]
 fn run_writes_every_output_as_the_library_computes_it() {
     let tmp = TempDir::new("cli", "e2e");
-    let frames = write_frames(&tmp.0.join("images"), 160, 120);
+    let frames = write_frames(&tmp.0.join("images"), 4, 160, 120);
     let weights = synth::synth_weights(ModelKind::PoseFm, 7);
     let wpath = tmp.0.join("w.safetensors");
     weights.save(&wpath).unwrap();
@@ -283,7 +263,7 @@ fn fails(o: &Output, needles: &[&str]) {
 fn run_input_errors_name_the_file_line_or_frame() {
     let tmp = TempDir::new("cli", "errors");
     let images = tmp.0.join("images");
-    let frames = write_frames(&images, 32, 24);
+    let frames = write_frames(&images, 4, 32, 24);
     let (img, out, w) = (
         s(&images),
         tmp.0.join("out"),

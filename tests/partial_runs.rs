@@ -6,7 +6,7 @@
 
 mod common;
 
-use common::TempDir;
+use common::{write_frames, TempDir};
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
@@ -23,25 +23,6 @@ fn s(p: &Path) -> &str {
 
 fn read(p: &Path) -> String {
     std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
-}
-
-/// `n` textured 160x120 frames, each shifted a little.
-fn write_frames(dir: &Path, n: usize) -> Vec<PathBuf> {
-    std::fs::create_dir_all(dir).unwrap();
-    (0..n)
-        .map(|i| {
-            let img = image::RgbImage::from_fn(160, 120, |x, y| {
-                let (x, y) = (x as f32 + 2.5 * i as f32, y as f32 + 0.8 * i as f32);
-                let v = |a: f32, b: f32, c: f32| {
-                    (128.0 + 60.0 * (a * x + b * y).sin() + 40.0 * (c * y - 0.05 * x).cos()) as u8
-                };
-                image::Rgb([v(0.3, 0.1, 0.25), v(0.17, -0.2, 0.1), v(0.05, 0.33, 0.4)])
-            });
-            let p = dir.join(format!("frame{i}.png"));
-            img.save(&p).unwrap();
-            p
-        })
-        .collect()
 }
 
 /// Cuts a PNG in half: the header (and size) still reads, the pixels do not decode.
@@ -145,7 +126,7 @@ fn stderr_of(o: &Output) -> String {
 fn run_stopping_on_a_bad_frame_writes_the_frames_done() {
     let tmp = TempDir::new("partial", "stop");
     let images = tmp.0.join("images");
-    let f = write_frames(&images, 4);
+    let f = write_frames(&images, 4, 160, 120);
     truncate(&f[2]);
     let w = weights(&tmp.0);
     let out = tmp.0.join("out");
@@ -192,7 +173,7 @@ fn run_stopping_on_a_bad_frame_writes_the_frames_done() {
 fn skip_bad_frames_then_interrupt() {
     let tmp = TempDir::new("partial", "skip");
     let images = tmp.0.join("images");
-    let f = write_frames(&images, 8);
+    let f = write_frames(&images, 8, 160, 120);
     truncate(&f[2]);
     std::fs::write(&f[4], b"not an image at all").unwrap();
     let w = weights(&tmp.0);

@@ -1,4 +1,4 @@
-//! Shared helpers of the golden tests: golden files, a GPU context, error reports.
+//! Shared helpers of the golden tests: golden files, a GPU context, error reports, test frames.
 #![allow(dead_code)]
 
 use std::collections::HashMap;
@@ -64,6 +64,26 @@ pub fn errors(got: &[f32], want: &[f32]) -> Errors {
         e.max_rel = e.max_rel.max(d / w.abs().max(floor));
     }
     e
+}
+
+/// `n` textured `w x h` frames, `dir/frame{i}.png`, each shifted by a few pixels (smaller than
+/// 640x480: the engine enlarges them).
+pub fn write_frames(dir: &Path, n: usize, w: u32, h: u32) -> Vec<PathBuf> {
+    std::fs::create_dir_all(dir).unwrap();
+    (0..n)
+        .map(|i| {
+            let img = image::RgbImage::from_fn(w, h, |x, y| {
+                let (x, y) = (x as f32 + 2.5 * i as f32, y as f32 + 0.8 * i as f32);
+                let v = |a: f32, b: f32, c: f32| {
+                    (128.0 + 60.0 * (a * x + b * y).sin() + 40.0 * (c * y - 0.05 * x).cos()) as u8
+                };
+                image::Rgb([v(0.3, 0.1, 0.25), v(0.17, -0.2, 0.1), v(0.05, 0.33, 0.4)])
+            });
+            let p = dir.join(format!("frame{i}.png"));
+            img.save(&p).unwrap();
+            p
+        })
+        .collect()
 }
 
 /// A fresh folder under the system temp dir, removed when dropped.
