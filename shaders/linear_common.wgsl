@@ -1,6 +1,6 @@
-// Declarations shared by mlp.wgsl and linear_sg.wgsl (prepended to each): the linear layer's
-// parameters and bindings, and its output store. The weights are (out, in) row-major for
-// mlp.wgsl and [in / 4][out][4] for linear_sg.wgsl.
+// Declarations shared by mlp.wgsl, linear_sg.wgsl and linear_gpu.wgsl (prepended to each): the
+// linear layer's parameters and bindings, and its output store. The weights are (out, in) row-major for
+// mlp.wgsl and [in / 4][out][4] for linear_sg.wgsl and linear_gpu.wgsl.
 
 struct LinearParams {
     in4: u32,       // input width / 4

@@ -241,6 +241,127 @@ slowest dispatches:
     Ok(out)
 }
 
+/// The H100-class machine `posefm bench --plan` prices dispatches for: multiply-adds per
+/// second (half the fp32 peak), one multiply-add per cycle along a chain, device-memory bytes
+/// per second, and the cost of one dispatch.
+pub const PLAN_MACS_PER_S: f64 = 30e12;
+pub const PLAN_CHAIN_PER_S: f64 = 1.7e9;
+pub const PLAN_BYTES_PER_S: f64 = 3e12;
+pub const PLAN_DISPATCH_S: f64 = 2e-6;
+
+/// One dispatch of a frame and its lower bound on an H100-class GPU.
+#[derive(Clone, Debug)]
+pub struct PlannedDispatch {
+    pub label: String,
+    pub work: gpu::Workload,
+    /// max(MACs / 30e12, chain / 1.7e9, bytes / 3e12) + 2 us, in ms.
+    pub bound_ms: f64,
+}
+
+/// Every dispatch of one streamed 640x480 frame with the chosen kernels, as the engine records
+/// them, and the frame's lower bound (`posefm bench --plan`). Runs nothing on the adapter.
+pub struct PlanReport {
+    pub adapter: String,
+    pub kernels: &'static str,
+    pub dispatches: Vec<PlannedDispatch>,
+}
+
+impl PlanReport {
+    pub fn bound_ms(&self) -> f64 {
+        self.dispatches.iter().map(|d| d.bound_ms).sum()
+    }
+
+    /// `{"kernels":..,"adapter":..,"bound_ms":..,"dispatches":[{..}, ..]}`.
+    pub fn to_json(&self) -> String {
+        let dispatches: Vec<String> = self
+            .dispatches
+            .iter()
+            .map(|d| {
+                let (w, c) = (&d.work, &d.work.cost);
+                format!(
+                    "{{\"label\":{},\"kernel\":{},\"workgroup_size\":{},\"workgroups\":[{},{},{}],\"macs\":{},\"chain\":{},\"bytes\":{},\"bound_ms\":{:.6}}}",
+                    json_string(&d.label),
+                    json_string(&w.kernel.describe()),
+                    w.kernel.workgroup_size(),
+                    w.groups[0],
+                    w.groups[1],
+                    w.groups[2],
+                    c.macs,
+                    c.chain,
+                    c.bytes,
+                    d.bound_ms
+                )
+            })
+            .collect();
+        format!(
+            "{{\"kernels\":\"{}\",\"adapter\":{},\"bound_ms\":{:.4},\"dispatches\":[{}]}}",
+            self.kernels,
+            json_string(&self.adapter),
+            self.bound_ms(),
+            dispatches.join(",")
+        )
+    }
+
+    /// A table: every dispatch, then the totals.
+    pub fn table(&self) -> String {
+        let mut out = format!(
+            "{} kernels, planned on {}; bound per dispatch = max(MACs / 30e12, chain / 1.7e9, bytes / 3e12) + 2 us\n\n{:<34}{:<32}{:>5}{:>18}{:>14}{:>10}{:>12}{:>10}\n",
+            self.kernels, self.adapter, "dispatch", "kernel", "wg", "workgroups", "MACs", "chain", "bytes", "bound us"
+        );
+        for d in &self.dispatches {
+            let (w, c) = (&d.work, &d.work.cost);
+            let [x, y, z] = w.groups;
+            out += &format!(
+                "{:<34}{:<32}{:>5}{:>18}{:>14}{:>10}{:>12}{:>10.2}\n",
+                d.label,
+                w.kernel.describe(),
+                w.kernel.workgroup_size(),
+                format!("{x}x{y}x{z}"),
+                c.macs,
+                c.chain,
+                c.bytes,
+                1e3 * d.bound_ms
+            );
+        }
+        let macs: u64 = self.dispatches.iter().map(|d| d.work.cost.macs).sum();
+        out += &format!(
+            "\n{} dispatches, {:.1} GMAC executed, bound {:.3} ms per frame ({:.0} FPS)\n",
+            self.dispatches.len(),
+            macs as f64 / 1e9,
+            self.bound_ms(),
+            1e3 / self.bound_ms()
+        );
+        out
+    }
+}
+
+/// The dispatch plan of one streamed frame and its H100 lower bound.
+pub fn plan(opts: &BenchOptions) -> Result<PlanReport> {
+    let mut engine = engine(opts)?;
+    let kernels = engine.ctx.kernels.set.name();
+    let adapter = engine.ctx.gpu.describe();
+    let dispatches = engine
+        .stream_dispatches(640, 480)?
+        .into_iter()
+        .map(|(label, work)| {
+            let c = work.cost;
+            let s = (c.macs as f64 / PLAN_MACS_PER_S)
+                .max(c.chain as f64 / PLAN_CHAIN_PER_S)
+                .max(c.bytes as f64 / PLAN_BYTES_PER_S);
+            PlannedDispatch {
+                label,
+                work,
+                bound_ms: 1e3 * (s + PLAN_DISPATCH_S),
+            }
+        })
+        .collect();
+    Ok(PlanReport {
+        adapter,
+        kernels,
+        dispatches,
+    })
+}
+
 /// Runs the benchmark.
 pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     let mut engine = engine(opts)?;

@@ -5,7 +5,7 @@
 
 use crate::error::{Error, Result};
 use crate::geometry::{Intrinsics, Trajectory};
-use crate::gpu::{Context, GpuTensor, Kernel, Plan, Timer};
+use crate::gpu::{Context, GpuTensor, Kernel, Plan, Timer, Workload};
 use crate::io::flo::FlowField;
 use crate::io::image::Image;
 use crate::model::fmnet::{Encoder, EncoderBuffers, Regression, SamplerBuffers, VectorField};
@@ -240,6 +240,25 @@ impl Engine {
         self.prepare_pose(&crop, k)?;
         self.submit(&[], None, true)?;
         self.read_motion()
+    }
+
+    /// Every dispatch one frame of a stream of `w x h` images records (preprocessing, one
+    /// pyramid, decoder, encoder, sampler or heads), with its workload: what `posefm bench
+    /// --plan` prices. Builds the preprocessing for that size; runs nothing.
+    pub fn stream_dispatches(&mut self, w: u32, h: u32) -> Result<Vec<(String, Workload)>> {
+        self.prepare(w, h, None)?;
+        let mut plans: Vec<&Plan> = Vec::new();
+        if let Some(prep) = &self.prep {
+            plans.push(&prep.plans[0]);
+        }
+        plans.extend([&self.pyramid_plans[0], &self.decoder_plans[0]]);
+        if let Some(p) = &self.pose {
+            plans.extend([&p.encoder_plan, &p.head_plan]);
+        }
+        Ok(plans
+            .into_iter()
+            .flat_map(|p| p.dispatches().map(|(l, w)| (l.to_string(), *w)))
+            .collect())
     }
 
     /// Runs the last prepared pair again with every dispatch timed on its own: (label, kernel,

@@ -4,22 +4,33 @@
 
 mod common;
 
-use common::{ctx, errors, golden, repo};
+use common::{ctx, errors, golden, kernel_choices, repo};
 use posefm::io::image::Image;
 use posefm::model::ModelKind;
 use posefm::{Engine, SamplerConfig};
 
+/// Every kernel set the adapter runs (the CPU set with and without Winograd, the GPU set, the
+/// portable set).
 #[test]
 fn flow_network_matches_pytorch_reference() {
     let weights = posefm::synth::synth_weights(ModelKind::PoseFm, 7);
-    let mut engine = Engine::new(ctx(), &weights, SamplerConfig::default()).unwrap();
+    for kernels in kernel_choices(&ctx()) {
+        let mut ctx = ctx();
+        ctx.kernels = kernels;
+        check_flow(Engine::new(ctx, &weights, SamplerConfig::default()).unwrap());
+    }
+}
+
+fn check_flow(mut engine: Engine) {
     let a = Image::load(&repo("tests/data/frame0.png")).unwrap();
     let b = Image::load(&repo("tests/data/frame1.png")).unwrap();
     let t = std::time::Instant::now();
     let flow = engine.flow(&a, &b).unwrap();
     println!(
-        "adapter {}, one forward {:.2} s (not a benchmark)",
+        "adapter {}, {} kernels ({} convolutions), one forward {:.2} s (not a benchmark)",
         engine.ctx.gpu.describe(),
+        engine.ctx.kernels.set.name(),
+        engine.ctx.kernels.conv_name(),
         t.elapsed().as_secs_f64()
     );
     assert_eq!((flow.width, flow.height), (160, 112));

@@ -210,6 +210,27 @@ fn full_pipeline_and_stream_match_reference() {
     );
 }
 
+/// The samples of a pair from the images with every other kernel set the adapter runs.
+#[test]
+fn every_kernel_set_gives_the_reference_samples() {
+    let g = golden("tests/golden/fmnet.safetensors");
+    let weights = synth::synth_weights(ModelKind::PoseFm, 7);
+    let a = Image::load(&repo("tests/data/frame0.png")).unwrap();
+    let b = Image::load(&repo("tests/data/frame1.png")).unwrap();
+    for kernels in common::kernel_choices(&ctx()).into_iter().skip(1) {
+        let mut ctx = ctx();
+        ctx.kernels = kernels;
+        let mut engine = Engine::new(ctx, &weights, given_x0(&g)).unwrap();
+        let pair = engine.estimate(&a, &b, &k()).unwrap();
+        let name = format!(
+            "samples from images, {} kernels ({} convolutions)",
+            kernels.set.name(),
+            kernels.conv_name()
+        );
+        assert!(report(&name, &normalised(&pair), &g["samples"].1) <= 1e-4);
+    }
+}
+
 /// With f16-stored conv weights the whole pipeline stays near the float64 reference; the errors
 /// printed here are the accuracy cost of `--half-weights`.
 #[test]

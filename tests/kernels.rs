@@ -198,6 +198,7 @@ fn run_case(ctx: &Context, g: &Golden, case: &Value, failures: &mut Vec<String>)
                 },
             );
             let expected = match (VEC4_CASES.contains(&name), set) {
+                (_, KernelSet::Gpu) => conv::gemm::choose(&spec),
                 (false, _) => ConvAlgorithm::Direct,
                 (true, KernelSet::Portable) => ConvAlgorithm::Vec4,
                 (true, KernelSet::Cpu) => ConvAlgorithm::Vec4Subgroup {
@@ -215,6 +216,17 @@ fn run_case(ctx: &Context, g: &Golden, case: &Value, failures: &mut Vec<String>)
                 && winograd.supports(&spec, ctx.profile())
             {
                 algorithms.push(winograd);
+            }
+            // Every GEMM tile, whole and split into 3 K ranges (partial sums and reduction).
+            if set == KernelSet::Gpu {
+                for tile in conv::gemm::TILES {
+                    for splits in [1, 3] {
+                        let gemm = ConvAlgorithm::Gemm { tile, splits };
+                        if gemm.supports(&spec, ctx.profile()) && !algorithms.contains(&gemm) {
+                            algorithms.push(gemm);
+                        }
+                    }
+                }
             }
             let precision = if ctx.kernels.half_weights {
                 "/f16w"
@@ -236,7 +248,13 @@ fn run_case(ctx: &Context, g: &Golden, case: &Value, failures: &mut Vec<String>)
             for algorithm in algorithms {
                 let conv =
                     Conv::with_algorithm(ctx, name, &weight, &bias, spec, algorithm).unwrap();
-                let name = &format!("{name}/{}{precision}", algorithm.name());
+                let variant = match algorithm {
+                    ConvAlgorithm::Gemm { tile, splits } => {
+                        format!("gemm {}/{splits}", tile.name())
+                    }
+                    _ => algorithm.name().to_string(),
+                };
+                let name = &format!("{name}/{variant}{precision}");
                 for residual in [None].into_iter().chain(r.as_ref().map(Some)) {
                     let (suffix, expect) = match residual {
                         Some(_) => ("+res", &with_res),

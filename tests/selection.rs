@@ -30,16 +30,25 @@ fn gpu() -> DeviceProfile {
     }
 }
 
-/// The three choices of the columns below: the cpu set, the cpu set without Winograd
-/// (`--no-winograd`), the portable set.
-const COLUMNS: [(KernelSet, bool); 3] = [
+/// The four choices of the columns below: the cpu set, the cpu set without Winograd
+/// (`--no-winograd`), the gpu set, the portable set.
+const COLUMNS: [(KernelSet, bool); 4] = [
     (KernelSet::Cpu, true),
     (KernelSet::Cpu, false),
+    (KernelSet::Gpu, true),
     (KernelSet::Portable, true),
 ];
 
-/// W winograd, S vec4-subgroup with shared rows, s vec4-subgroup, V vec4, D direct.
+/// W winograd, S vec4-subgroup with shared rows, s vec4-subgroup, V vec4, D direct; GM/S the
+/// GEMM of the tile M output channels wide, its reduction split in S.
 fn algorithm(code: &str) -> ConvAlgorithm {
+    if let Some(gemm) = code.strip_prefix('G') {
+        let (bm, splits) = gemm.split_once('/').unwrap();
+        let bm: u32 = bm.parse().unwrap();
+        let tile = conv::gemm::TILES.into_iter().find(|t| t.bm == bm).unwrap();
+        let splits = splits.parse().unwrap();
+        return ConvAlgorithm::Gemm { tile, splits };
+    }
     match code {
         "W" => ConvAlgorithm::Winograd,
         "S" => ConvAlgorithm::Vec4Subgroup { shared_rows: true },
@@ -51,120 +60,123 @@ fn algorithm(code: &str) -> ConvAlgorithm {
 }
 
 /// Every conv of PWC-DC and of poseNet's encoder (flowPoseNet's is the same): the algorithm in
-/// each column of [`COLUMNS`], then the layer's input size. Stride-2 and 1x1 convs are direct;
-/// 3x3 stride-1 convs of 64 or more input channels are Winograd in the cpu set; the others take
-/// the vec4 kernels where widths are multiples of 4 and heights even, sharing input rows where
-/// heights are multiples of 2 x dilation.
+/// each column of [`COLUMNS`], then the layer's input size. In the cpu and portable sets,
+/// stride-2 and 1x1 convs are direct; 3x3 stride-1 convs of 64 or more input channels are
+/// Winograd in the cpu set; the others take the vec4 kernels where widths are multiples of 4
+/// and heights even, sharing input rows where heights are multiples of 2 x dilation. In the gpu
+/// set every conv is a GEMM: the widest tile (64, 32, 16, 4 channels) that pads the output
+/// channels by at most an eighth, the reduction split until the layer gives 264 workgroups,
+/// keeping at least 128 of K per split.
 const CONVS: [(&str, &str); 109] = [
-    ("flowNet.conv1a.0", "D D D"),            // 448x640
-    ("flowNet.conv1aa.0", "S S V"),           // 224x320
-    ("flowNet.conv1b.0", "S S V"),            // 224x320
-    ("flowNet.conv2a.0", "D D D"),            // 224x320
-    ("flowNet.conv2aa.0", "S S V"),           // 112x160
-    ("flowNet.conv2b.0", "S S V"),            // 112x160
-    ("flowNet.conv3a.0", "D D D"),            // 112x160
-    ("flowNet.conv3aa.0", "W S V"),           // 56x80
-    ("flowNet.conv3b.0", "W S V"),            // 56x80
-    ("flowNet.conv4a.0", "D D D"),            // 56x80
-    ("flowNet.conv4aa.0", "W S V"),           // 28x40
-    ("flowNet.conv4b.0", "W S V"),            // 28x40
-    ("flowNet.conv5a.0", "D D D"),            // 28x40
-    ("flowNet.conv5aa.0", "W S V"),           // 14x20
-    ("flowNet.conv5b.0", "W S V"),            // 14x20
-    ("flowNet.conv6aa.0", "D D D"),           // 14x20
-    ("flowNet.conv6a.0", "W D D"),            // 7x10
-    ("flowNet.conv6b.0", "W D D"),            // 7x10
-    ("flowNet.conv6_0.0", "W D D"),           // 7x10
-    ("flowNet.conv6_1.0", "W D D"),           // 7x10
-    ("flowNet.conv6_2.0", "W D D"),           // 7x10
-    ("flowNet.conv6_3.0", "W D D"),           // 7x10
-    ("flowNet.conv6_4.0", "W D D"),           // 7x10
-    ("flowNet.predict_flow6", "W D D"),       // 7x10
-    ("flowNet.conv5_0.0", "W S V"),           // 14x20
-    ("flowNet.conv5_1.0", "W S V"),           // 14x20
-    ("flowNet.conv5_2.0", "W S V"),           // 14x20
-    ("flowNet.conv5_3.0", "W S V"),           // 14x20
-    ("flowNet.conv5_4.0", "W S V"),           // 14x20
-    ("flowNet.predict_flow5", "W S V"),       // 14x20
-    ("flowNet.conv4_0.0", "W S V"),           // 28x40
-    ("flowNet.conv4_1.0", "W S V"),           // 28x40
-    ("flowNet.conv4_2.0", "W S V"),           // 28x40
-    ("flowNet.conv4_3.0", "W S V"),           // 28x40
-    ("flowNet.conv4_4.0", "W S V"),           // 28x40
-    ("flowNet.predict_flow4", "W S V"),       // 28x40
-    ("flowNet.conv3_0.0", "W S V"),           // 56x80
-    ("flowNet.conv3_1.0", "W S V"),           // 56x80
-    ("flowNet.conv3_2.0", "W S V"),           // 56x80
-    ("flowNet.conv3_3.0", "W S V"),           // 56x80
-    ("flowNet.conv3_4.0", "W S V"),           // 56x80
-    ("flowNet.predict_flow3", "W S V"),       // 56x80
-    ("flowNet.conv2_0.0", "W S V"),           // 112x160
-    ("flowNet.conv2_1.0", "W S V"),           // 112x160
-    ("flowNet.conv2_2.0", "W S V"),           // 112x160
-    ("flowNet.conv2_3.0", "W S V"),           // 112x160
-    ("flowNet.conv2_4.0", "W S V"),           // 112x160
-    ("flowNet.predict_flow2", "W S V"),       // 112x160
-    ("flowNet.dc_conv1.0", "W S V"),          // 112x160
-    ("flowNet.dc_conv2.0", "W S V"),          // 112x160
-    ("flowNet.dc_conv3.0", "W S V"),          // 112x160
-    ("flowNet.dc_conv4.0", "W S V"),          // 112x160
-    ("flowNet.dc_conv5.0", "W s V"),          // 112x160
-    ("flowNet.dc_conv6.0", "W S V"),          // 112x160
-    ("flowNet.dc_conv7", "S S V"),            // 112x160
-    ("poseNet.firstconv.0.0", "D D D"),       // 112x160
-    ("poseNet.firstconv.1.0", "S S V"),       // 56x80
-    ("poseNet.firstconv.2.0", "S S V"),       // 56x80
-    ("poseNet.layer1.0.conv1.0", "D D D"),    // 56x80
-    ("poseNet.layer1.0.downsample", "D D D"), // 56x80
-    ("poseNet.layer1.0.conv2", "W S V"),      // 28x40
-    ("poseNet.layer1.1.conv1.0", "W S V"),    // 28x40
-    ("poseNet.layer1.1.conv2", "W S V"),      // 28x40
-    ("poseNet.layer1.2.conv1.0", "W S V"),    // 28x40
-    ("poseNet.layer1.2.conv2", "W S V"),      // 28x40
-    ("poseNet.layer2.0.conv1.0", "D D D"),    // 28x40
-    ("poseNet.layer2.0.downsample", "D D D"), // 28x40
-    ("poseNet.layer2.0.conv2", "W S V"),      // 14x20
-    ("poseNet.layer2.1.conv1.0", "W S V"),    // 14x20
-    ("poseNet.layer2.1.conv2", "W S V"),      // 14x20
-    ("poseNet.layer2.2.conv1.0", "W S V"),    // 14x20
-    ("poseNet.layer2.2.conv2", "W S V"),      // 14x20
-    ("poseNet.layer2.3.conv1.0", "W S V"),    // 14x20
-    ("poseNet.layer2.3.conv2", "W S V"),      // 14x20
-    ("poseNet.layer3.0.conv1.0", "D D D"),    // 14x20
-    ("poseNet.layer3.0.downsample", "D D D"), // 14x20
-    ("poseNet.layer3.0.conv2", "W D D"),      // 7x10
-    ("poseNet.layer3.1.conv1.0", "W D D"),    // 7x10
-    ("poseNet.layer3.1.conv2", "W D D"),      // 7x10
-    ("poseNet.layer3.2.conv1.0", "W D D"),    // 7x10
-    ("poseNet.layer3.2.conv2", "W D D"),      // 7x10
-    ("poseNet.layer3.3.conv1.0", "W D D"),    // 7x10
-    ("poseNet.layer3.3.conv2", "W D D"),      // 7x10
-    ("poseNet.layer3.4.conv1.0", "W D D"),    // 7x10
-    ("poseNet.layer3.4.conv2", "W D D"),      // 7x10
-    ("poseNet.layer3.5.conv1.0", "W D D"),    // 7x10
-    ("poseNet.layer3.5.conv2", "W D D"),      // 7x10
-    ("poseNet.layer4.0.conv1.0", "D D D"),    // 7x10
-    ("poseNet.layer4.0.downsample", "D D D"), // 7x10
-    ("poseNet.layer4.0.conv2", "W D D"),      // 4x5
-    ("poseNet.layer4.1.conv1.0", "W D D"),    // 4x5
-    ("poseNet.layer4.1.conv2", "W D D"),      // 4x5
-    ("poseNet.layer4.2.conv1.0", "W D D"),    // 4x5
-    ("poseNet.layer4.2.conv2", "W D D"),      // 4x5
-    ("poseNet.layer4.3.conv1.0", "W D D"),    // 4x5
-    ("poseNet.layer4.3.conv2", "W D D"),      // 4x5
-    ("poseNet.layer4.4.conv1.0", "W D D"),    // 4x5
-    ("poseNet.layer4.4.conv2", "W D D"),      // 4x5
-    ("poseNet.layer4.5.conv1.0", "W D D"),    // 4x5
-    ("poseNet.layer4.5.conv2", "W D D"),      // 4x5
-    ("poseNet.layer4.6.conv1.0", "W D D"),    // 4x5
-    ("poseNet.layer4.6.conv2", "W D D"),      // 4x5
-    ("poseNet.layer5.0.conv1.0", "D D D"),    // 4x5
-    ("poseNet.layer5.0.downsample", "D D D"), // 4x5
-    ("poseNet.layer5.0.conv2", "W D D"),      // 2x3
-    ("poseNet.layer5.1.conv1.0", "W D D"),    // 2x3
-    ("poseNet.layer5.1.conv2", "W D D"),      // 2x3
-    ("poseNet.layer5.2.conv1.0", "W D D"),    // 2x3
-    ("poseNet.layer5.2.conv2", "W D D"),      // 2x3
+    ("flowNet.conv1a.0", "D D G16/1 D"),            // 448x640
+    ("flowNet.conv1aa.0", "S S G16/1 V"),           // 224x320
+    ("flowNet.conv1b.0", "S S G16/1 V"),            // 224x320
+    ("flowNet.conv2a.0", "D D G32/1 D"),            // 224x320
+    ("flowNet.conv2aa.0", "S S G32/2 V"),           // 112x160
+    ("flowNet.conv2b.0", "S S G32/2 V"),            // 112x160
+    ("flowNet.conv3a.0", "D D G64/2 D"),            // 112x160
+    ("flowNet.conv3aa.0", "W S G64/4 V"),           // 56x80
+    ("flowNet.conv3b.0", "W S G64/4 V"),            // 56x80
+    ("flowNet.conv4a.0", "D D G32/4 D"),            // 56x80
+    ("flowNet.conv4aa.0", "W S G32/6 V"),           // 28x40
+    ("flowNet.conv4b.0", "W S G32/6 V"),            // 28x40
+    ("flowNet.conv5a.0", "D D G64/6 D"),            // 28x40
+    ("flowNet.conv5aa.0", "W S G64/9 V"),           // 14x20
+    ("flowNet.conv5b.0", "W S G64/9 V"),            // 14x20
+    ("flowNet.conv6aa.0", "D D G16/9 D"),           // 14x20
+    ("flowNet.conv6a.0", "W D G16/13 D"),           // 7x10
+    ("flowNet.conv6b.0", "W D G16/13 D"),           // 7x10
+    ("flowNet.conv6_0.0", "W D G64/5 D"),           // 7x10
+    ("flowNet.conv6_1.0", "W D G64/14 D"),          // 7x10
+    ("flowNet.conv6_2.0", "W D G32/22 D"),          // 7x10
+    ("flowNet.conv6_3.0", "W D G64/28 D"),          // 7x10
+    ("flowNet.conv6_4.0", "W D G32/32 D"),          // 7x10
+    ("flowNet.predict_flow6", "W D G4/34 D"),       // 7x10
+    ("flowNet.conv5_0.0", "W S G64/14 V"),          // 14x20
+    ("flowNet.conv5_1.0", "W S G64/22 V"),          // 14x20
+    ("flowNet.conv5_2.0", "W S G32/30 V"),          // 14x20
+    ("flowNet.conv5_3.0", "W S G64/36 V"),          // 14x20
+    ("flowNet.conv5_4.0", "W S G32/40 V"),          // 14x20
+    ("flowNet.predict_flow5", "W S G4/42 V"),       // 14x20
+    ("flowNet.conv4_0.0", "W S G64/8 V"),           // 28x40
+    ("flowNet.conv4_1.0", "W S G64/8 V"),           // 28x40
+    ("flowNet.conv4_2.0", "W S G32/10 V"),          // 28x40
+    ("flowNet.conv4_3.0", "W S G64/15 V"),          // 28x40
+    ("flowNet.conv4_4.0", "W S G32/28 V"),          // 28x40
+    ("flowNet.predict_flow4", "W S G4/40 V"),       // 28x40
+    ("flowNet.conv3_0.0", "W S G64/2 V"),           // 56x80
+    ("flowNet.conv3_1.0", "W S G64/2 V"),           // 56x80
+    ("flowNet.conv3_2.0", "W S G32/3 V"),           // 56x80
+    ("flowNet.conv3_3.0", "W S G64/4 V"),           // 56x80
+    ("flowNet.conv3_4.0", "W S G32/8 V"),           // 56x80
+    ("flowNet.predict_flow3", "W S G4/15 V"),       // 56x80
+    ("flowNet.conv2_0.0", "W S G64/1 V"),           // 112x160
+    ("flowNet.conv2_1.0", "W S G64/1 V"),           // 112x160
+    ("flowNet.conv2_2.0", "W S G32/1 V"),           // 112x160
+    ("flowNet.conv2_3.0", "W S G64/1 V"),           // 112x160
+    ("flowNet.conv2_4.0", "W S G32/2 V"),           // 112x160
+    ("flowNet.predict_flow2", "W S G4/4 V"),        // 112x160
+    ("flowNet.dc_conv1.0", "W S G64/1 V"),          // 112x160
+    ("flowNet.dc_conv2.0", "W S G64/1 V"),          // 112x160
+    ("flowNet.dc_conv3.0", "W S G64/1 V"),          // 112x160
+    ("flowNet.dc_conv4.0", "W S G32/1 V"),          // 112x160
+    ("flowNet.dc_conv5.0", "W s G64/1 V"),          // 112x160
+    ("flowNet.dc_conv6.0", "W S G32/2 V"),          // 112x160
+    ("flowNet.dc_conv7", "S S G4/2 V"),             // 112x160
+    ("poseNet.firstconv.0.0", "D D G32/1 D"),       // 112x160
+    ("poseNet.firstconv.1.0", "S S G32/2 V"),       // 56x80
+    ("poseNet.firstconv.2.0", "S S G32/2 V"),       // 56x80
+    ("poseNet.layer1.0.conv1.0", "D D G64/2 D"),    // 56x80
+    ("poseNet.layer1.0.downsample", "D D G64/1 D"), // 56x80
+    ("poseNet.layer1.0.conv2", "W S G64/4 V"),      // 28x40
+    ("poseNet.layer1.1.conv1.0", "W S G64/4 V"),    // 28x40
+    ("poseNet.layer1.1.conv2", "W S G64/4 V"),      // 28x40
+    ("poseNet.layer1.2.conv1.0", "W S G64/4 V"),    // 28x40
+    ("poseNet.layer1.2.conv2", "W S G64/4 V"),      // 28x40
+    ("poseNet.layer2.0.conv1.0", "D D G64/4 D"),    // 28x40
+    ("poseNet.layer2.0.downsample", "D D G64/1 D"), // 28x40
+    ("poseNet.layer2.0.conv2", "W S G64/9 V"),      // 14x20
+    ("poseNet.layer2.1.conv1.0", "W S G64/9 V"),    // 14x20
+    ("poseNet.layer2.1.conv2", "W S G64/9 V"),      // 14x20
+    ("poseNet.layer2.2.conv1.0", "W S G64/9 V"),    // 14x20
+    ("poseNet.layer2.2.conv2", "W S G64/9 V"),      // 14x20
+    ("poseNet.layer2.3.conv1.0", "W S G64/9 V"),    // 14x20
+    ("poseNet.layer2.3.conv2", "W S G64/9 V"),      // 14x20
+    ("poseNet.layer3.0.conv1.0", "D D G64/9 D"),    // 14x20
+    ("poseNet.layer3.0.downsample", "D D G64/1 D"), // 14x20
+    ("poseNet.layer3.0.conv2", "W D G64/9 D"),      // 7x10
+    ("poseNet.layer3.1.conv1.0", "W D G64/9 D"),    // 7x10
+    ("poseNet.layer3.1.conv2", "W D G64/9 D"),      // 7x10
+    ("poseNet.layer3.2.conv1.0", "W D G64/9 D"),    // 7x10
+    ("poseNet.layer3.2.conv2", "W D G64/9 D"),      // 7x10
+    ("poseNet.layer3.3.conv1.0", "W D G64/9 D"),    // 7x10
+    ("poseNet.layer3.3.conv2", "W D G64/9 D"),      // 7x10
+    ("poseNet.layer3.4.conv1.0", "W D G64/9 D"),    // 7x10
+    ("poseNet.layer3.4.conv2", "W D G64/9 D"),      // 7x10
+    ("poseNet.layer3.5.conv1.0", "W D G64/9 D"),    // 7x10
+    ("poseNet.layer3.5.conv2", "W D G64/9 D"),      // 7x10
+    ("poseNet.layer4.0.conv1.0", "D D G64/9 D"),    // 7x10
+    ("poseNet.layer4.0.downsample", "D D G64/1 D"), // 7x10
+    ("poseNet.layer4.0.conv2", "W D G64/18 D"),     // 4x5
+    ("poseNet.layer4.1.conv1.0", "W D G64/18 D"),   // 4x5
+    ("poseNet.layer4.1.conv2", "W D G64/18 D"),     // 4x5
+    ("poseNet.layer4.2.conv1.0", "W D G64/18 D"),   // 4x5
+    ("poseNet.layer4.2.conv2", "W D G64/18 D"),     // 4x5
+    ("poseNet.layer4.3.conv1.0", "W D G64/18 D"),   // 4x5
+    ("poseNet.layer4.3.conv2", "W D G64/18 D"),     // 4x5
+    ("poseNet.layer4.4.conv1.0", "W D G64/18 D"),   // 4x5
+    ("poseNet.layer4.4.conv2", "W D G64/18 D"),     // 4x5
+    ("poseNet.layer4.5.conv1.0", "W D G64/18 D"),   // 4x5
+    ("poseNet.layer4.5.conv2", "W D G64/18 D"),     // 4x5
+    ("poseNet.layer4.6.conv1.0", "W D G64/18 D"),   // 4x5
+    ("poseNet.layer4.6.conv2", "W D G64/18 D"),     // 4x5
+    ("poseNet.layer5.0.conv1.0", "D D G64/18 D"),   // 4x5
+    ("poseNet.layer5.0.downsample", "D D G64/2 D"), // 4x5
+    ("poseNet.layer5.0.conv2", "W D G64/18 D"),     // 2x3
+    ("poseNet.layer5.1.conv1.0", "W D G64/18 D"),   // 2x3
+    ("poseNet.layer5.1.conv2", "W D G64/18 D"),     // 2x3
+    ("poseNet.layer5.2.conv1.0", "W D G64/18 D"),   // 2x3
+    ("poseNet.layer5.2.conv2", "W D G64/18 D"),     // 2x3
 ];
 
 #[test]
@@ -191,19 +203,19 @@ fn every_conv_runs_the_algorithm_of_the_table() {
             assert!(chosen.supports(spec, &profile), "{name}");
         }
     }
-    // A GPU's auto set is the portable one, with the same choices as the last column.
+    // A GPU's auto set is the gpu one, with the same choices as its column.
     let gpu = gpu();
-    assert_eq!(KernelSet::auto(&gpu), KernelSet::Portable);
+    assert_eq!(KernelSet::auto(&gpu), KernelSet::Gpu);
     for ((name, spec), (_, codes)) in layers.iter().zip(&CONVS) {
         let kernels = Kernels {
             set: KernelSet::auto(&gpu),
             winograd: true,
             half_weights: false,
         };
-        let portable = codes.split(' ').nth(2).unwrap();
+        let gemm = codes.split(' ').nth(2).unwrap();
         assert_eq!(
             conv::select(spec, &gpu, &kernels),
-            algorithm(portable),
+            algorithm(gemm),
             "{name}"
         );
     }
@@ -224,6 +236,11 @@ fn deconv_and_linear_layers_follow_the_set() {
             KernelSet::Cpu,
             deconv::DeconvAlgorithm::Subgroup,
             mlp::LinearAlgorithm::Subgroup,
+        ),
+        (
+            KernelSet::Gpu,
+            deconv::DeconvAlgorithm::Direct,
+            mlp::LinearAlgorithm::Gpu,
         ),
         (
             KernelSet::Portable,
@@ -254,12 +271,12 @@ fn auto_takes_the_cpu_set_only_where_it_runs() {
         subgroup_sizes: Some((4, 4)),
         ..lavapipe()
     };
-    assert_eq!(KernelSet::auto(&narrow), KernelSet::Portable);
+    assert_eq!(KernelSet::auto(&narrow), KernelSet::Gpu);
     let none = DeviceProfile {
         subgroup_sizes: None,
         ..lavapipe()
     };
-    assert_eq!(KernelSet::auto(&none), KernelSet::Portable);
+    assert_eq!(KernelSet::auto(&none), KernelSet::Gpu);
     assert!(!KernelSet::Cpu.runs_on(&narrow));
     let options = posefm::gpu::Options {
         kernels: Some(KernelSet::Cpu),
@@ -301,6 +318,6 @@ fn options_come_from_the_posefm_variables() {
     let err = Options::from_vars(vars(&[("POSEFM_KERNELS", "gpu2")])).unwrap_err();
     assert_eq!(
         err.to_string(),
-        "POSEFM_KERNELS: unknown kernel set 'gpu2' (auto, cpu, portable)"
+        "POSEFM_KERNELS: unknown kernel set 'gpu2' (auto, cpu, gpu, portable)"
     );
 }

@@ -141,8 +141,15 @@ enum Command {
         #[arg(long)]
         json: bool,
         /// Instead, time every dispatch of one pair on its own and list the slowest layers.
-        #[arg(long, conflicts_with = "json")]
+        #[arg(long, conflicts_with_all = ["json", "plan"])]
         profile: bool,
+        /// Instead, list every dispatch of one streamed frame with the chosen kernels (kernel,
+        /// workgroup size and count, multiply-adds, the longest chain of them in one
+        /// invocation, bytes read and written) and a lower bound on an H100-class GPU: the sum
+        /// of max(MACs / 30e12, chain / 1.7e9, bytes / 3e12) + 2 us per dispatch. Runs nothing
+        /// on the adapter; with --json one object {"kernels","adapter","bound_ms","dispatches"}.
+        #[arg(long)]
+        plan: bool,
         #[command(flatten)]
         gpu: GpuArgs,
     },
@@ -277,11 +284,13 @@ struct GpuArgs {
     /// variable POSEFM_ADAPTER, else the high-performance adapter. See `posefm adapters`.
     #[arg(long, value_name = "NAME")]
     adapter: Option<String>,
-    /// Kernel set: auto (cpu on CPU adapters such as lavapipe, portable elsewhere), cpu (weights
+    /// Kernel set: auto (cpu on CPU adapters such as lavapipe, gpu elsewhere), cpu (weights
     /// broadcast between subgroup lanes and Winograd convolutions; needs subgroups of at least 8
-    /// lanes) or portable (core WGSL, any adapter). Default: the environment variable
-    /// POSEFM_KERNELS, else auto. All sets compute the same function (the goldens run each).
-    #[arg(long, value_name = "SET", value_parser = ["auto", "cpu", "portable"])]
+    /// lanes), gpu (implicit-GEMM convolutions tiled through workgroup memory, split-K for small
+    /// layers; any adapter) or portable (the simple kernels, any adapter). Default: the
+    /// environment variable POSEFM_KERNELS, else auto. All sets compute the same function (the
+    /// goldens run each).
+    #[arg(long, value_name = "SET", value_parser = ["auto", "cpu", "gpu", "portable"])]
     kernels: Option<String>,
     /// Run the cpu set's 3x3 convolutions directly instead of as Winograd convolutions (to
     /// compare them; POSEFM_WINOGRAD=0 does the same).
@@ -397,6 +406,7 @@ fn run(cli: Cli) -> Result<()> {
             steps,
             json,
             profile,
+            plan,
             gpu,
         } => cmd_bench(
             posefm::bench::BenchOptions {
@@ -409,6 +419,7 @@ fn run(cli: Cli) -> Result<()> {
             },
             json,
             profile,
+            plan,
         ),
         Command::Inspect { weights } => cmd_inspect(weights),
         Command::SynthWeights { seed, variant, out } => cmd_synth_weights(seed, variant, out),
@@ -651,7 +662,19 @@ fn cmd_eval(args: EvalArgs) -> Result<()> {
     Ok(())
 }
 
-fn cmd_bench(opts: posefm::bench::BenchOptions, json: bool, profile: bool) -> Result<()> {
+fn cmd_bench(
+    opts: posefm::bench::BenchOptions,
+    json: bool,
+    profile: bool,
+    plan: bool,
+) -> Result<()> {
+    if plan {
+        let report = posefm::bench::plan(&opts)?;
+        return out(&match json {
+            true => format!("{}\n", report.to_json()),
+            false => report.table(),
+        });
+    }
     if profile {
         print!("{}", posefm::bench::profile(&opts)?);
         return Ok(());

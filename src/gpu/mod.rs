@@ -9,7 +9,7 @@ mod timer;
 pub(crate) mod uniform;
 
 pub use context::{list_adapters, Gpu};
-pub use plan::{Kernel, Pipelines, Plan, Workload};
+pub use plan::{Cost, GemmTile, Kernel, Pipelines, Plan, Workload};
 pub use profile::{parse_kernels, DeviceClass, DeviceProfile, KernelSet, Kernels, Options};
 pub use tensor::{constant_buffer, GpuTensor};
 pub use timer::Timer;

@@ -30,6 +30,13 @@ pub enum Kernel {
         second_row: u32,
         half: bool,
     },
+    /// Implicit-GEMM convolution for GPUs, tiled by `tile`.
+    ConvGemm {
+        tile: GemmTile,
+        half: bool,
+    },
+    /// The partial sums of a split-K ConvGemm, with bias, residual and activation.
+    ConvReduce,
     Deconv,
     /// `deconv` with weight rows broadcast between subgroup lanes.
     DeconvSubgroup,
@@ -40,6 +47,8 @@ pub enum Kernel {
     Linear,
     /// `linear` with weights broadcast between subgroup lanes.
     LinearSubgroup,
+    /// `linear` for GPUs: one neuron of one sample per invocation, coalesced weights.
+    LinearGpu,
     Embed,
     HeadStep,
     /// The stages of a Winograd convolution (ops::conv::winograd); the product needs subgroups.
@@ -52,8 +61,32 @@ pub enum Kernel {
     WinogradOutput,
 }
 
+/// The tile of a [`Kernel::ConvGemm`] workgroup: `bm` output channels x `bn` pixels, the
+/// reduction `bk` at a time, `tm` x `tn` outputs per invocation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct GemmTile {
+    pub bm: u32,
+    pub bn: u32,
+    pub bk: u32,
+    pub tm: u32,
+    pub tn: u32,
+}
+
+impl GemmTile {
+    /// Invocations per workgroup.
+    pub const fn invocations(self) -> u32 {
+        (self.bm / self.tm) * (self.bn / self.tn)
+    }
+
+    /// `64x64/16 4x4`: channels x pixels / K step, per-invocation block.
+    pub fn name(self) -> String {
+        let GemmTile { bm, bn, bk, tm, tn } = self;
+        format!("{bm}x{bn}/{bk} {tm}x{tn}")
+    }
+}
+
 impl Kernel {
-    pub const ALL: [Kernel; 16] = [
+    pub const ALL: [Kernel; 19] = [
         Kernel::Conv { half: false },
         Kernel::ConvVec4 {
             dil: 1,
@@ -64,6 +97,17 @@ impl Kernel {
             second_row: 1,
             half: false,
         },
+        Kernel::ConvGemm {
+            tile: GemmTile {
+                bm: 64,
+                bn: 64,
+                bk: 16,
+                tm: 4,
+                tn: 4,
+            },
+            half: false,
+        },
+        Kernel::ConvReduce,
         Kernel::Deconv,
         Kernel::DeconvSubgroup,
         Kernel::Corr,
@@ -72,6 +116,7 @@ impl Kernel {
         Kernel::Copy,
         Kernel::Linear,
         Kernel::LinearSubgroup,
+        Kernel::LinearGpu,
         Kernel::Embed,
         Kernel::HeadStep,
         Kernel::WinogradInput,
@@ -107,6 +152,8 @@ impl Kernel {
             Kernel::ConvVec4Subgroup { .. } => {
                 &[EPILOGUE, CONV_VEC4_COMMON, wgsl!("conv_vec4_sg.wgsl")]
             }
+            Kernel::ConvGemm { .. } => &[EPILOGUE, wgsl!("conv_gemm.wgsl")],
+            Kernel::ConvReduce => &[EPILOGUE, wgsl!("conv_reduce.wgsl")],
             Kernel::Deconv => &[DECONV_COMMON, wgsl!("deconv.wgsl")],
             Kernel::DeconvSubgroup => &[DECONV_COMMON, wgsl!("deconv_sg.wgsl")],
             Kernel::Corr => &[PLANE_COMMON, wgsl!("corr.wgsl")],
@@ -114,6 +161,7 @@ impl Kernel {
             Kernel::Preprocess => &[wgsl!("preprocess.wgsl")],
             Kernel::Copy => &[wgsl!("copy.wgsl")],
             Kernel::LinearSubgroup => &[LINEAR_COMMON, wgsl!("linear_sg.wgsl")],
+            Kernel::LinearGpu => &[LINEAR_COMMON, wgsl!("linear_gpu.wgsl")],
             Kernel::WinogradInput => &[wgsl!("winograd_input.wgsl")],
             Kernel::WinogradGemm { .. } => &[wgsl!("winograd_gemm.wgsl")],
             Kernel::WinogradOutput => &[EPILOGUE, wgsl!("winograd_output.wgsl")],
@@ -123,11 +171,24 @@ impl Kernel {
         }
     }
 
-    /// (name of the kernel's own file, WGSL source of its whole module).
+    /// (name of the kernel's own file, WGSL source of its whole module): the constants some
+    /// kernels are generated with (a GEMM's tile), then [`Kernel::files`].
     pub fn source(self) -> (&'static str, String) {
         let files = self.files();
         let name = files[files.len() - 1].0;
-        (name, files.iter().map(|(_, text)| *text).collect())
+        let prelude = match self {
+            Kernel::ConvGemm { tile, .. } => {
+                let GemmTile { bm, bn, bk, tm, tn } = tile;
+                format!(
+                    "const BM: u32 = {bm}u;\nconst BN: u32 = {bn}u;\nconst BK: u32 = {bk}u;\nconst TM: u32 = {tm}u;\nconst TN: u32 = {tn}u;\n\n"
+                )
+            }
+            _ => String::new(),
+        };
+        (
+            name,
+            prelude + &files.iter().map(|(_, text)| *text).collect::<String>(),
+        )
     }
 
     /// Entry point of this kernel in its file.
@@ -142,7 +203,10 @@ impl Kernel {
 
     /// Invocations per workgroup (the shaders' `WG`, set as a pipeline constant).
     pub fn workgroup_size(self) -> u32 {
-        64
+        match self {
+            Kernel::ConvGemm { tile, .. } => tile.invocations(),
+            _ => 64,
+        }
     }
 
     /// Whether the kernel uses subgroup operations.
@@ -160,7 +224,9 @@ impl Kernel {
     pub fn constants(self) -> Vec<(&'static str, f64)> {
         let mut c = vec![("WG", self.workgroup_size() as f64)];
         match self {
-            Kernel::Conv { half } => c.push(("HALF", half as u8 as f64)),
+            Kernel::Conv { half } | Kernel::ConvGemm { half, .. } => {
+                c.push(("HALF", half as u8 as f64))
+            }
             Kernel::WinogradGemm { half, channels } => {
                 c.extend([("HALF", half as u8 as f64), ("CHANNELS", channels as f64)])
             }
@@ -184,7 +250,10 @@ impl Kernel {
     /// The kernel's file and constants, e.g. `conv_vec4_sg.wgsl DIL=2 SECOND_ROW=2 HALF=0`
     /// (`posefm bench --profile`).
     pub fn describe(self) -> String {
-        let mut s = self.source().0.to_string();
+        let mut s = self.files()[self.files().len() - 1].0.to_string();
+        if let Kernel::ConvGemm { tile, .. } = self {
+            s += &format!(" {}", tile.name());
+        }
         for (name, value) in self.constants().into_iter().skip(1) {
             s += &format!(" {name}={value}");
         }
@@ -192,16 +261,43 @@ impl Kernel {
     }
 }
 
-/// A kernel and the workgroups of one dispatch of it.
+/// The work of one dispatch, for `posefm bench --plan`'s lower bound: multiply-adds executed
+/// (padding included), the longest chain of them in one invocation, and the bytes it must read
+/// and write in device memory (each operand once).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Cost {
+    pub macs: u64,
+    pub chain: u64,
+    pub bytes: u64,
+}
+
+/// A kernel, the workgroups of one dispatch of it, and the dispatch's cost.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Workload {
     pub kernel: Kernel,
     pub groups: [u32; 3],
+    pub cost: Cost,
 }
 
 impl Workload {
     pub fn new(kernel: Kernel, groups: [u32; 3]) -> Self {
-        Workload { kernel, groups }
+        Workload {
+            kernel,
+            groups,
+            cost: Cost::default(),
+        }
+    }
+
+    pub fn with_cost(self, macs: u64, chain: u64, bytes: u64) -> Self {
+        Workload {
+            cost: Cost { macs, chain, bytes },
+            ..self
+        }
+    }
+
+    /// Workgroups in all.
+    pub fn workgroups(&self) -> u64 {
+        self.groups.iter().map(|g| *g as u64).product()
     }
 
     /// `items` invocations of a 1-D problem, split over x and y so that neither exceeds 65535
@@ -357,6 +453,11 @@ impl Plan {
 
     pub fn len(&self) -> usize {
         self.dispatches.len()
+    }
+
+    /// (label, workload) of every dispatch, in order.
+    pub fn dispatches(&self) -> impl Iterator<Item = (&str, &Workload)> {
+        self.dispatches.iter().map(|d| (d.label.as_str(), &d.work))
     }
 
     pub fn is_empty(&self) -> bool {

@@ -57,16 +57,20 @@ pub enum KernelSet {
     /// Shaped for CPU adapters: weights broadcast between subgroup lanes (subgroups of at least
     /// 8 lanes, assumed full as lavapipe keeps them) and Winograd convolutions where they pay.
     Cpu,
-    /// Core WGSL only, no subgroups: runs on every adapter.
+    /// Shaped for GPUs: implicit-GEMM convolutions tiled through workgroup memory, split-K
+    /// for the small layers, coalesced linear layers; core WGSL, no subgroups.
+    Gpu,
+    /// Core WGSL only, no subgroups, no workgroup memory: the kernels before the GPU set.
     Portable,
 }
 
 impl KernelSet {
-    pub const ALL: [KernelSet; 2] = [KernelSet::Cpu, KernelSet::Portable];
+    pub const ALL: [KernelSet; 3] = [KernelSet::Cpu, KernelSet::Gpu, KernelSet::Portable];
 
     pub fn name(self) -> &'static str {
         match self {
             KernelSet::Cpu => "cpu",
+            KernelSet::Gpu => "gpu",
             KernelSet::Portable => "portable",
         }
     }
@@ -75,12 +79,12 @@ impl KernelSet {
         Self::ALL.into_iter().find(|s| s.name() == name)
     }
 
-    /// The set `auto` takes: the CPU set on CPU adapters that can run it, else the portable one.
+    /// The set `auto` takes: the CPU set on CPU adapters that can run it, else the GPU set.
     pub fn auto(profile: &DeviceProfile) -> Self {
         if profile.class == DeviceClass::Cpu && Self::Cpu.runs_on(profile) {
             KernelSet::Cpu
         } else {
-            KernelSet::Portable
+            KernelSet::Gpu
         }
     }
 
@@ -88,7 +92,7 @@ impl KernelSet {
     pub fn runs_on(self, profile: &DeviceProfile) -> bool {
         match self {
             KernelSet::Cpu => profile.subgroups_of_at_least(8),
-            KernelSet::Portable => true,
+            KernelSet::Gpu | KernelSet::Portable => true,
         }
     }
 }
@@ -107,11 +111,13 @@ pub struct Kernels {
 
 impl Kernels {
     /// The name `posefm bench` reports for the convolution kernels: "winograd" (the CPU set
-    /// with Winograd), "subgroup" (the CPU set's direct kernels) or "portable".
+    /// with Winograd), "subgroup" (the CPU set's direct kernels), "gemm" (the GPU set) or
+    /// "portable".
     pub fn conv_name(&self) -> &'static str {
         match (self.set, self.winograd) {
             (KernelSet::Cpu, true) => "winograd",
             (KernelSet::Cpu, false) => "subgroup",
+            (KernelSet::Gpu, _) => "gemm",
             (KernelSet::Portable, _) => "portable",
         }
     }
@@ -146,8 +152,8 @@ impl Options {
     /// The environment variables [`Options::from_vars`] reads.
     pub const VARS: [&'static str; 3] = ["POSEFM_ADAPTER", "POSEFM_KERNELS", "POSEFM_WINOGRAD"];
 
-    /// Options from `POSEFM_ADAPTER` (an adapter name), `POSEFM_KERNELS` (auto, cpu, portable)
-    /// and `POSEFM_WINOGRAD` (0: off), looked up with `var`: the command line passes
+    /// Options from `POSEFM_ADAPTER` (an adapter name), `POSEFM_KERNELS` (auto, cpu, gpu,
+    /// portable) and `POSEFM_WINOGRAD` (0: off), looked up with `var`: the command line passes
     /// a lookup of the process environment; the library itself reads none.
     pub fn from_vars(var: impl Fn(&str) -> Option<String>) -> Result<Self> {
         let mut options = Options {
@@ -184,7 +190,7 @@ impl Options {
     }
 }
 
-/// A kernel set by name: `auto` (None), `cpu` or `portable`.
+/// A kernel set by name: `auto` (None), `cpu`, `gpu` or `portable`.
 pub fn parse_kernels(name: &str) -> Result<Option<KernelSet>> {
     match name {
         "auto" => Ok(None),

@@ -58,7 +58,12 @@ pub fn corr(
     // One invocation per pixel and row of displacements.
     let rows = 2 * MAX_DISPLACEMENT + 1;
     let groups = [a.plane().div_ceil(Kernel::Corr.workgroup_size()), rows, 1];
-    let work = Workload::new(Kernel::Corr, groups);
+    let (c, pixels) = (a.c as u64, a.plane() as u64);
+    let work = Workload::new(Kernel::Corr, groups).with_cost(
+        CHANNELS as u64 * c * pixels,
+        9 * c,
+        4 * (2 * c + CHANNELS as u64) * pixels,
+    );
     plan.push(ctx, label, work, &params, &[&a.buf, &b.buf, &out.buf])
 }
 
@@ -84,7 +89,7 @@ pub fn copy(
         src_off: src.off,
         dst_off: dst.off,
     };
-    let work = Workload::linear(Kernel::Copy, src.len());
+    let work = Workload::linear(Kernel::Copy, src.len()).with_cost(0, 0, 8 * src.len() as u64);
     plan.push(ctx, label, work, &params, &[&src.buf, &dst.buf])
 }
 

@@ -139,6 +139,14 @@ impl Deconv {
             }
             DeconvAlgorithm::Direct => Workload::linear(Kernel::Deconv, pairs * pixels),
         };
+        // Each invocation: the 2x2 block of one input pixel for 2 channels, 4 taps each.
+        let in_c = s.in_c as u64;
+        let weights = 16 * in_c * s.out_c as u64;
+        let work = work.with_cost(
+            (2 * pairs * pixels) as u64 * 16 * in_c,
+            32 * in_c,
+            4 * (in_c * pixels as u64 + weights + 4 * s.out_c as u64 * pixels as u64),
+        );
         let bufs = [&*input.buf, &*self.weights, &*self.bias, &*out.buf];
         plan.push(ctx, label, work, &params, &bufs)
     }

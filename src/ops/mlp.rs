@@ -26,6 +26,9 @@ pub enum LinearAlgorithm {
     /// linear_sg.wgsl: one neuron for 8 samples, weights laid out [in / 4][out][4], the samples'
     /// input rows broadcast between subgroup lanes.
     Subgroup,
+    /// linear_gpu.wgsl: one neuron of one sample per invocation, weights [in / 4][out][4] so that
+    /// neighbouring invocations read neighbouring vec4s.
+    Gpu,
 }
 
 impl LinearAlgorithm {
@@ -33,19 +36,22 @@ impl LinearAlgorithm {
         match self {
             LinearAlgorithm::RowMajor => "row-major",
             LinearAlgorithm::Subgroup => "subgroup",
+            LinearAlgorithm::Gpu => "gpu",
         }
     }
 
     fn supports(self, profile: &DeviceProfile) -> bool {
-        self == LinearAlgorithm::RowMajor || profile.subgroups_of_at_least(8)
+        self != LinearAlgorithm::Subgroup || profile.subgroups_of_at_least(8)
     }
 }
 
 /// The algorithm a linear layer runs: the subgroup kernel in the CPU set (2x faster than
-/// row-major there), row-major elsewhere. The shape does not matter yet.
+/// row-major there), the coalesced one in the GPU set, row-major in the portable set. The shape
+/// does not matter yet.
 pub fn select(_spec: &LinearSpec, profile: &DeviceProfile, kernels: &Kernels) -> LinearAlgorithm {
     match kernels.set {
         KernelSet::Cpu if LinearAlgorithm::Subgroup.supports(profile) => LinearAlgorithm::Subgroup,
+        KernelSet::Gpu => LinearAlgorithm::Gpu,
         _ => LinearAlgorithm::RowMajor,
     }
 }
@@ -95,7 +101,7 @@ impl Linear {
             )));
         }
         let w = match algorithm {
-            LinearAlgorithm::Subgroup => {
+            LinearAlgorithm::Subgroup | LinearAlgorithm::Gpu => {
                 let mut t = vec![0f32; weight.len()];
                 for o in 0..out_n {
                     for i in 0..in_n {
@@ -154,14 +160,18 @@ impl Linear {
         let (kernel, samples_per_invocation) = match self.algorithm {
             LinearAlgorithm::Subgroup => (Kernel::LinearSubgroup, 8),
             LinearAlgorithm::RowMajor => (Kernel::Linear, 4),
+            LinearAlgorithm::Gpu => (Kernel::LinearGpu, 1),
         };
-        let groups = [
-            s.out_n.div_ceil(kernel.workgroup_size()),
-            m.div_ceil(samples_per_invocation),
-            1,
-        ];
+        let rows = m.div_ceil(samples_per_invocation);
+        let groups = [s.out_n.div_ceil(kernel.workgroup_size()), rows, 1];
+        let (i, o) = (s.in_n as u64, s.out_n as u64);
+        let work = Workload::new(kernel, groups).with_cost(
+            o * (rows * samples_per_invocation) as u64 * i,
+            i * samples_per_invocation as u64,
+            4 * (o * i + o + m as u64 * (i + o)),
+        );
         let bufs = [&*x.buf, &*self.w, &*self.b, &*y.buf];
-        plan.push(ctx, label, Workload::new(kernel, groups), &params, &bufs)
+        plan.push(ctx, label, work, &params, &bufs)
     }
 }
 
@@ -237,7 +247,9 @@ pub fn embed(
         tau,
     };
     let groups = [out_n.div_ceil(Kernel::Embed.workgroup_size()), m, 1];
-    let work = Workload::new(Kernel::Embed, groups);
+    let (o, n) = (out_n as u64, m as u64);
+    let work =
+        Workload::new(Kernel::Embed, groups).with_cost(7 * o * n, 7, 4 * (8 * o + n * (6 + o)));
     plan.push(ctx, label, work, &params, &[state, g, ac, h])
 }
 
@@ -289,7 +301,13 @@ pub fn head_step(
             coef,
         },
     };
-    let work = Workload::new(Kernel::HeadStep, [m, 1, 1]);
+    // Per sample: 256 -> 2 x 32 -> 2 x 3, the heads' last two layers.
+    let macs = 2 * 128 * 32 + 2 * 32 * 3;
+    let work = Workload::new(Kernel::HeadStep, [m, 1, 1]).with_cost(
+        m as u64 * macs,
+        128 + 32,
+        4 * (8454 + m as u64 * (256 + 12)),
+    );
     plan.push(ctx, label, work, &params, &[h1, tail, state])
 }
 
@@ -329,7 +347,7 @@ mod tests {
 
     #[test]
     fn params_match_the_shaders() {
-        for kernel in [Kernel::Linear, Kernel::LinearSubgroup] {
+        for kernel in [Kernel::Linear, Kernel::LinearSubgroup, Kernel::LinearGpu] {
             check_layout::<LinearParams>(kernel).unwrap();
         }
         check_layout::<EmbedParams>(Kernel::Embed).unwrap();

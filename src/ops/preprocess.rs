@@ -182,7 +182,12 @@ pub fn preprocess(
         p2,
         k3,
     };
-    let work = Workload::linear(Kernel::Preprocess, crop.out_w * crop.out_h);
+    let pixels = (crop.out_w * crop.out_h) as u64;
+    let work = Workload::linear(Kernel::Preprocess, crop.out_w * crop.out_h).with_cost(
+        0,
+        0,
+        4 * (img.w * img.h) as u64 + 12 * pixels,
+    );
     plan.push(ctx, label, work, &params, &[&img.buf, &out.buf])
 }
 

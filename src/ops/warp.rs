@@ -19,6 +19,12 @@ pub fn warp(
     expect_shape(label, "output", out, src.c, src.h, src.w)?;
     let params = PlaneParams::new(src, flow, out, scale);
     let groups = [src.plane().div_ceil(Kernel::Warp.workgroup_size()), 1, 1];
-    let work = Workload::new(Kernel::Warp, groups);
+    // Each invocation: one pixel, 4 corners of every channel.
+    let (c, pixels) = (src.c as u64, src.plane() as u64);
+    let work = Workload::new(Kernel::Warp, groups).with_cost(
+        4 * c * pixels,
+        4 * c,
+        4 * (2 * c + 2) * pixels,
+    );
     plan.push(ctx, label, work, &params, &[&src.buf, &flow.buf, &out.buf])
 }

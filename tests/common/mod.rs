@@ -29,9 +29,11 @@ pub fn golden(path: &str) -> HashMap<String, (Vec<usize>, Vec<f32>)> {
         .collect()
 }
 
-/// The GPU context of the tests; the tests need an adapter (CI installs lavapipe).
+/// The GPU context of the tests, on the adapter named by POSEFM_ADAPTER if set; the tests need
+/// an adapter (CI installs lavapipe).
 pub fn ctx() -> Context {
-    Context::new(None).unwrap_or_else(|e| {
+    let adapter = std::env::var("POSEFM_ADAPTER").ok();
+    Context::new(adapter.as_deref()).unwrap_or_else(|e| {
         panic!("GPU tests need a Vulkan/Metal/DX12 adapter (bash .ci/install-lavapipe): {e}")
     })
 }

@@ -81,6 +81,13 @@ fn buffers<'a>(
     [&input.buf, &conv.weights, &conv.bias, res, &out.buf]
 }
 
+/// Bytes a direct convolution reads and writes: input, weights, bias, residual, output.
+fn bytes(conv: &Conv, input: &GpuTensor, out: &GpuTensor, residual: Option<&GpuTensor>) -> u64 {
+    let w = (conv.spec.in_c * conv.spec.k * conv.spec.k * padded(conv.spec.out_c)) as u64;
+    let res = residual.map_or(0, |r| r.len() as u64);
+    4 * (input.len() as u64 + out.len() as u64 + res) + w * if conv.half { 2 } else { 4 }
+}
+
 /// conv.wgsl: 8 output channels x 8 pixels of a row per invocation.
 pub(super) fn record(
     ctx: &Context,
@@ -113,7 +120,13 @@ pub(super) fn record(
         res_off: residual.map_or(NO_RESIDUAL, |r| r.off),
     };
     let kernel = Kernel::Conv { half: conv.half };
-    let work = Workload::per_group(kernel, s.out_c.div_ceil(CHANNELS), oh * x_tiles);
+    // Each invocation: 8 channels x 8 pixels of a row.
+    let k = (s.in_c * s.k * s.k) as u64;
+    let work = Workload::per_group(kernel, s.out_c.div_ceil(CHANNELS), oh * x_tiles).with_cost(
+        padded(s.out_c) as u64 * (oh * x_tiles * 8) as u64 * k,
+        64 * k,
+        bytes(conv, input, out, residual),
+    );
     let bufs = buffers(conv, input, out, residual);
     plan.push(ctx, label, work, &params, &bufs)
 }
@@ -161,7 +174,14 @@ pub(super) fn record_vec4(
         oc_vec4: padded(s.out_c) / 4,
         res_off: residual.map_or(NO_RESIDUAL, |r| r.off),
     };
-    let work = Workload::per_group(kernel, s.out_c.div_ceil(CHANNELS), s.h / 2 * s.w / 4);
+    // Each invocation: 8 channels x 2 rows x 4 pixels.
+    let k = (s.in_c * 9) as u64;
+    let work = Workload::per_group(kernel, s.out_c.div_ceil(CHANNELS), s.h / 2 * s.w / 4)
+        .with_cost(
+            padded(s.out_c) as u64 * (s.h * s.w) as u64 * k,
+            64 * k,
+            bytes(conv, input, out, residual),
+        );
     let bufs = buffers(conv, input, out, residual);
     plan.push(ctx, label, work, &params, &bufs)
 }

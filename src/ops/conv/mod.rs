@@ -9,18 +9,23 @@
 //! it (Winograd transforms it into tiles).
 
 mod direct;
+pub mod gemm;
 mod shared;
 mod winograd;
+mod workspace;
 
 use std::sync::Arc;
 
 use super::expect_shape;
 use crate::error::{Error, Result};
-use crate::gpu::{constant_buffer, Context, DeviceProfile, GpuTensor, KernelSet, Kernels, Plan};
+use crate::gpu::{
+    constant_buffer, Context, DeviceProfile, GemmTile, GpuTensor, KernelSet, Kernels, Plan,
+};
 use crate::weights::{Tensor, Weights};
 
 pub use shared::SharedInput;
-pub use winograd::{TileTensor, Workspace, WorkspaceSize};
+pub use winograd::TileTensor;
+pub use workspace::{Workspace, WorkspaceSize};
 
 /// Activation fused after bias (and residual).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -97,6 +102,9 @@ pub enum ConvAlgorithm {
     /// Winograd F(2x2, 3x3) (three dispatches, a [`Workspace`]): 16 multiplies per 2x2 output
     /// tile and input channel instead of 36.
     Winograd,
+    /// conv_gemm.wgsl: implicit GEMM tiled through workgroup memory, the reduction split into
+    /// `splits` ranges summed by conv_reduce.wgsl when there are several (see [`gemm::choose`]).
+    Gemm { tile: GemmTile, splits: u32 },
 }
 
 impl ConvAlgorithm {
@@ -107,6 +115,7 @@ impl ConvAlgorithm {
             ConvAlgorithm::Vec4Subgroup { shared_rows: true } => "vec4-subgroup/shared-rows",
             ConvAlgorithm::Vec4Subgroup { shared_rows: false } => "vec4-subgroup",
             ConvAlgorithm::Winograd => "winograd",
+            ConvAlgorithm::Gemm { .. } => "gemm",
         }
     }
 
@@ -126,6 +135,7 @@ impl ConvAlgorithm {
             ConvAlgorithm::Winograd => {
                 spec.is_same_3x3() && subgroups && winograd::fits(spec, profile)
             }
+            ConvAlgorithm::Gemm { tile, splits } => gemm::supports(spec, tile, splits, profile),
         }
     }
 }
@@ -147,6 +157,7 @@ pub fn select(spec: &ConvSpec, profile: &DeviceProfile, kernels: &Kernels) -> Co
                 shared_rows: spec.h.is_multiple_of(2 * spec.dil),
             }),
         ],
+        KernelSet::Gpu => [Some(gemm::choose(spec)), None],
         KernelSet::Portable => [Some(ConvAlgorithm::Vec4), None],
     };
     candidates
@@ -239,6 +250,7 @@ impl Conv {
     pub fn workspace(&self) -> WorkspaceSize {
         match self.algorithm {
             ConvAlgorithm::Winograd => winograd::workspace(&self.spec),
+            ConvAlgorithm::Gemm { splits, .. } => gemm::workspace(&self.spec, splits),
             _ => WorkspaceSize::default(),
         }
     }
@@ -278,6 +290,13 @@ impl Conv {
             (ConvAlgorithm::Direct, _) => direct::record(ctx, plan, label, self, &x, out, residual),
             (ConvAlgorithm::Vec4 | ConvAlgorithm::Vec4Subgroup { .. }, _) => {
                 direct::record_vec4(ctx, plan, label, self, &x, out, residual)
+            }
+            (ConvAlgorithm::Gemm { .. }, ConvInput::Activation(_, ws)) => {
+                gemm::record(ctx, plan, label, self, &x, ws, out, residual)
+            }
+            (ConvAlgorithm::Gemm { .. }, ConvInput::Shared(shared, _)) => {
+                let ws = shared.workspace();
+                gemm::record(ctx, plan, label, self, &x, ws, out, residual)
             }
             (ConvAlgorithm::Winograd, ConvInput::Activation(_, ws)) => {
                 let tiles = ws.tiles(s.in_c, s.h, s.w, s.dil)?;

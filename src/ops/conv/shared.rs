@@ -3,7 +3,8 @@
 //! time. The algorithms of its readers decide what is prepared when a range is written:
 //! Winograd readers need the range transformed into tiles, once, for all of them.
 
-use super::winograd::{self, TileTensor, Workspace, WorkspaceSize};
+use super::winograd::{self, TileTensor};
+use super::workspace::{Workspace, WorkspaceSize};
 use super::{Conv, ConvAlgorithm};
 use crate::error::{Error, Result};
 use crate::gpu::{Context, GpuTensor, Plan};
@@ -40,7 +41,7 @@ impl SharedInput {
         Ok(match winograd_dilation(tensor, readers)? {
             Some(dil) => WorkspaceSize {
                 tiles: winograd::tile_values(tensor.c, tensor.h, tensor.w, dil),
-                products: 0,
+                ..WorkspaceSize::default()
             },
             None => WorkspaceSize::default(),
         })

@@ -12,9 +12,10 @@
 
 use std::sync::Arc;
 
+use super::workspace::{Workspace, WorkspaceSize};
 use super::{Conv, ConvSpec, InputKind};
 use crate::error::{Error, Result};
-use crate::gpu::{uniform, Context, DeviceProfile, Gpu, GpuTensor, Kernel, Plan, Workload};
+use crate::gpu::{uniform, Context, DeviceProfile, GpuTensor, Kernel, Plan, Workload};
 use crate::ops::expect_shape;
 use crate::weights::Tensor;
 
@@ -85,23 +86,6 @@ fn product_values(out_c: u32, h: u32, w: u32, dil: u32) -> u64 {
     POSITIONS as u64 * padded(out_c) as u64 * tiles(h, w, dil).0 as u64
 }
 
-/// What a plan's convolutions need of its [`Workspace`], in values: the transformed tiles and
-/// the products. Convolutions run one at a time, so needs combine by their maximum.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct WorkspaceSize {
-    pub tiles: u64,
-    pub products: u64,
-}
-
-impl WorkspaceSize {
-    pub fn max(self, other: Self) -> Self {
-        WorkspaceSize {
-            tiles: self.tiles.max(other.tiles),
-            products: self.products.max(other.products),
-        }
-    }
-}
-
 /// The workspace of a Winograd layer: its products, and for an activation input the tiles.
 pub(super) fn workspace(spec: &ConvSpec) -> WorkspaceSize {
     let (c, h, w, dil) = (spec.in_c, spec.h, spec.w, spec.dil);
@@ -111,6 +95,7 @@ pub(super) fn workspace(spec: &ConvSpec) -> WorkspaceSize {
             InputKind::Shared => 0,
         },
         products: product_values(spec.out_c, h, w, dil),
+        partials: 0,
     }
 }
 
@@ -123,64 +108,7 @@ pub(super) fn fits(spec: &ConvSpec, profile: &DeviceProfile) -> bool {
         && 4 * product_values(spec.out_c, h, w, dil) <= profile.max_storage_binding
 }
 
-/// Storage for the Winograd stages of a plan: the transformed tiles (V) and the products (M).
-/// Views of it are the inputs of [`record`].
-#[derive(Clone)]
-pub struct Workspace {
-    max_binding: u64,
-    align: u64,
-    tiles: Arc<wgpu::Buffer>,
-    tile_len: u64,
-    products: Arc<wgpu::Buffer>,
-    product_len: u64,
-}
-
-fn storage(gpu: &Gpu, label: &str, values: u64) -> Result<Arc<wgpu::Buffer>> {
-    let bytes = 4 * values.max(1);
-    if bytes > gpu.limits.max_buffer_size {
-        return Err(Error::Gpu(format!(
-            "{label} needs {bytes} bytes, over the adapter's {}-byte buffer limit",
-            gpu.limits.max_buffer_size
-        )));
-    }
-    Ok(Arc::new(gpu.buffer(&wgpu::BufferDescriptor {
-        label: Some(label),
-        size: bytes,
-        usage: wgpu::BufferUsages::STORAGE,
-        mapped_at_creation: false,
-    })))
-}
-
 impl Workspace {
-    /// A workspace of `size` (4 bytes each where nothing needs one).
-    pub fn new(gpu: &Gpu, size: WorkspaceSize) -> Result<Self> {
-        let (tile_len, product_len) = (size.tiles, size.products);
-        let max = gpu.profile.max_storage_binding;
-        if 4 * product_len > max {
-            return Err(Error::Gpu(format!(
-                "Winograd products need {} bytes, over the adapter's {max}-byte storage binding limit",
-                4 * product_len
-            )));
-        }
-        Ok(Workspace {
-            max_binding: max,
-            align: gpu.profile.storage_offset_alignment,
-            tiles: storage(gpu, "winograd tiles", tile_len)?,
-            tile_len,
-            products: storage(gpu, "winograd products", product_len)?,
-            product_len,
-        })
-    }
-
-    /// The same workspace with at most `bytes` bound per dispatch (a smaller binding limit
-    /// than the adapter's, to exercise the position groups at small sizes).
-    pub fn with_max_binding(self, bytes: u64) -> Self {
-        Workspace {
-            max_binding: bytes.min(self.max_binding),
-            ..self
-        }
-    }
-
     /// The transformed tiles of a `c x h x w` activation at dilation `dil`, over the start of
     /// the workspace (what was there before is overwritten by the next transform).
     pub fn tiles(&self, c: u32, h: u32, w: u32, dil: u32) -> Result<TileTensor> {
@@ -319,7 +247,12 @@ pub(super) fn transform_input(
             pos0: *pos0,
             pos_n: *pos_n,
         };
-        let work = Workload::linear(Kernel::WinogradInput, dst.c * t_pad / 4);
+        let values = (dst.c * t_pad) as u64 * *pos_n as u64 * 2;
+        let work = Workload::linear(Kernel::WinogradInput, dst.c * t_pad / 4).with_cost(
+            0,
+            0,
+            4 * (src.len() as u64 + values),
+        );
         let bindings = [src.buf.as_entire_buffer_binding(), a.clone(), b.clone()];
         plan.push_ranges(ctx, label, work, &params, &bindings)?;
     }
@@ -407,13 +340,14 @@ pub(super) fn record(
             conv.weights.as_entire_buffer_binding(),
             ws.products.as_entire_buffer_binding(),
         ];
-        plan.push_ranges(
-            ctx,
-            label,
-            Workload::new(kernel, groups),
-            &params,
-            &bindings,
-        )?;
+        // Each invocation: `channels` output channels x 4 tiles.
+        let (in_c, t) = (s.in_c as u64, t_pad as u64);
+        let work = Workload::new(kernel, groups).with_cost(
+            (oc_pad * t_pad * pos_n) as u64 * in_c,
+            4 * channels as u64 * in_c,
+            4 * pos_n as u64 * (in_c * t + oc_pad as u64 * (in_c + t)),
+        );
+        plan.push_ranges(ctx, label, work, &params, &bindings)?;
     }
     let params = OutputParams {
         out_c: s.out_c,
@@ -428,7 +362,13 @@ pub(super) fn record(
         res_off: residual.map_or(u32::MAX, |r| r.off),
     };
     let res = residual.map_or(&out.buf, |r| &r.buf);
-    let work = Workload::linear(Kernel::WinogradOutput, s.out_c * t_pad);
+    let out_values = (s.out_c * h * w) as u64;
+    let res_values = residual.map_or(0, |_| out_values);
+    let work = Workload::linear(Kernel::WinogradOutput, s.out_c * t_pad).with_cost(
+        0,
+        0,
+        4 * (POSITIONS as u64 * (s.out_c * t_pad) as u64 + out_values + res_values),
+    );
     let bufs = [&*ws.products, &*conv.bias, res, &*out.buf];
     plan.push(ctx, format!("{label}.out"), work, &params, &bufs)
 }
