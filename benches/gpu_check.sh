@@ -10,7 +10,7 @@
 #   - test binaries (kernels, fmnet, flow, selection, shaders) against the GPU adapter: every
 #     kernel set the adapter runs, against the float64 goldens;
 #   - `posefm bench --json` for the gpu and portable sets, each with and without --half-weights;
-#   - `posefm bench --plan --json` (gpu, portable) and `bench --profile` (gpu);
+#   - `posefm bench --plan --json` (gpu, portable), `bench --profile` and `bench --tiles` (gpu);
 #   - weights-format/bench_reference.py --device cuda (PyTorch's batched procedure, same card).
 # OUT/summary.json gathers the figures; OUT/*.log hold each step's output.
 set -uo pipefail
@@ -93,6 +93,7 @@ for set in gpu portable; do
   run_step "bench-$set-half" 60 ./.gpu/posefm bench --json --frames 50 --warmup 5 --kernels $set --half-weights
 done
 run_step profile-gpu 60 ./.gpu/posefm bench --profile --kernels gpu
+run_step tiles-gpu 90 ./.gpu/posefm bench --tiles --json --kernels gpu
 (cd weights-format && PYTHONUNBUFFERED=1 run_step pytorch-cuda 120 python3 bench_reference.py --device cuda --pairs 50)
 
 python3 - "$out" <<'PY'
@@ -110,6 +111,8 @@ for name in ["bench-gpu", "bench-gpu-half", "bench-portable", "bench-portable-ha
 summary["pytorch-cuda"] = read("pytorch-cuda").strip().splitlines()[-1:]
 summary["tests"] = {t: [l for l in read("test-" + t).splitlines() if l.startswith("test result")] for t in ["selection", "shaders", "kernels", "fmnet", "flow"]}
 summary["profile-gpu"] = read("profile-gpu").splitlines()[:40]
+tiles = read("tiles-gpu").strip()
+summary["tiles-gpu"] = json.loads(tiles) if tiles.startswith("[") else tiles.splitlines()[-3:]
 json.dump(summary, open(os.path.join(out, "summary.json"), "w"), indent=1)
-print(json.dumps({k: v for k, v in summary.items() if k != "profile-gpu"}, indent=1))
+print(json.dumps({k: v for k, v in summary.items() if k not in ("profile-gpu", "tiles-gpu")}, indent=1))
 PY

@@ -6,10 +6,14 @@ use std::time::Instant;
 
 use crate::engine::STAGES;
 use crate::error::Result;
-use crate::gpu::{self, Context};
+use crate::gpu::{self, Context, GpuTensor, Plan};
 use crate::io::image::Image;
 use crate::model::sampler::{InitialSamples, SamplerConfig};
 use crate::model::ModelKind;
+use crate::model::{fmnet, pwc};
+use crate::ops::conv::{gemm, ConvAlgorithm};
+use crate::ops::{Act, Conv, ConvInput, ConvSpec, InputKind, Workspace};
+use crate::weights::Tensor;
 use crate::{synth, Engine, Intrinsics, Weights};
 
 /// What to run.
@@ -46,10 +50,11 @@ pub struct BenchReport {
     pub variant: &'static str,
     /// "f32" or "f16": how the convolution weights are stored.
     pub conv_weights: &'static str,
-    /// The kernel set: "cpu" or "portable".
+    /// The kernel set: "cpu", "gpu" or "portable".
     pub kernels: &'static str,
     /// The convolution kernels: "winograd" (the CPU set: Winograd where it pays, subgroup
-    /// kernels elsewhere), "subgroup" (the CPU set without Winograd) or "portable".
+    /// kernels elsewhere), "subgroup" (the CPU set without Winograd), "gemm" (the GPU set) or
+    /// "portable".
     pub conv_kernels: &'static str,
     pub frames: usize,
     pub samples: usize,
@@ -59,6 +64,9 @@ pub struct BenchReport {
     /// Median wall-clock ms per frame, end to end.
     pub total_ms: f64,
     pub fps: f64,
+    /// Wall-clock ms per frame of a pipelined stream (frame n + 1 submitted before frame n's
+    /// samples are read), the same frames after the same warm-up.
+    pub pipelined_ms: f64,
     /// Multiply-accumulates per frame of the stream (one pyramid, decoder, encoder, sampler).
     pub macs: u64,
     /// (stage, MACs) for the GFLOP/s of each GPU stage.
@@ -82,7 +90,7 @@ impl BenchReport {
             .map(|(k, v)| format!("\"{k}\":{v:.3}"))
             .collect();
         format!(
-            "{{\"adapter\":{},\"fps\":{:.5},\"ms\":{{{},\"total\":{:.3}}},\"gflops\":{:.3},\"gpu_mem_mb\":{:.1},\"samples\":{},\"steps\":{},\"frames\":{},\"variant\":\"{}\",\"conv_weights\":\"{}\",\"kernels\":\"{}\",\"conv_kernels\":\"{}\"}}",
+            "{{\"adapter\":{},\"fps\":{:.5},\"ms\":{{{},\"total\":{:.3}}},\"gflops\":{:.3},\"gpu_mem_mb\":{:.1},\"samples\":{},\"steps\":{},\"frames\":{},\"variant\":\"{}\",\"conv_weights\":\"{}\",\"kernels\":\"{}\",\"conv_kernels\":\"{}\",\"pipelined_fps\":{:.5}}}",
             json_string(&self.adapter),
             self.fps,
             stages.join(","),
@@ -95,7 +103,8 @@ impl BenchReport {
             self.variant,
             self.conv_weights,
             self.kernels,
-            self.conv_kernels
+            self.conv_kernels,
+            1e3 / self.pipelined_ms
         )
     }
 
@@ -135,6 +144,11 @@ impl BenchReport {
             } else {
                 " (no timestamp queries: GPU stages not timed)"
             }
+        );
+        out += &format!(
+            "pipelined stream (frame n + 1 submitted before frame n is read): {:.2} ms per frame, {:.4} frames per second\n",
+            self.pipelined_ms,
+            1e3 / self.pipelined_ms
         );
         out
     }
@@ -362,6 +376,155 @@ pub fn plan(opts: &BenchOptions) -> Result<PlanReport> {
     })
 }
 
+/// One conv shape of the models timed with every GEMM tile (`posefm bench --tiles`).
+pub struct TileTiming {
+    /// The first layer of this shape.
+    pub layer: String,
+    pub spec: ConvSpec,
+    /// The tile [`gemm::choose`] takes, and its split.
+    pub chosen: ConvAlgorithm,
+    /// (tile, splits, best GPU ms of `TILE_REPS`) per tile of [`gemm::TILES`], split as
+    /// `choose` would split it.
+    pub times: Vec<(gpu::GemmTile, u32, f64)>,
+}
+
+const TILE_REPS: usize = 3;
+
+/// Every distinct conv shape of PoseFM at 448x640 through every GEMM tile, each dispatch timed
+/// on its own with GPU timestamps (best of 3): the table a GPU's tiles are tuned from. Slow on
+/// CPU adapters.
+pub fn tiles(opts: &BenchOptions) -> Result<Vec<TileTiming>> {
+    let ctx = Context::with_options(&opts.gpu)?;
+    let mut layers = pwc::conv_layers((crate::engine::NET_H, crate::engine::NET_W));
+    layers.extend(fmnet::conv_layers("poseNet", (4, 112, 160)));
+    let mut seen = Vec::new();
+    let mut out = Vec::new();
+    for (layer, spec) in layers {
+        let shape = ConvSpec {
+            act: Act::None,
+            input: InputKind::Activation,
+            ..spec
+        };
+        if seen.contains(&shape) {
+            continue;
+        }
+        seen.push(shape);
+        let ramp =
+            |n: u32, m: u32, s: f32| -> Vec<f32> { (0..n).map(|i| (i % m) as f32 * s).collect() };
+        let weight = Tensor {
+            shape: [shape.out_c, shape.in_c, shape.k, shape.k]
+                .map(|d| d as usize)
+                .to_vec(),
+            data: ramp(shape.out_c * shape.in_c * shape.k * shape.k, 17, 0.01),
+        };
+        let bias = Tensor {
+            shape: vec![shape.out_c as usize],
+            data: vec![0.1; shape.out_c as usize],
+        };
+        let x = GpuTensor::new(&ctx.gpu, "x", shape.in_c, shape.h, shape.w)?;
+        x.write(&ctx.gpu, &ramp(shape.in_c * shape.h * shape.w, 13, 0.1))?;
+        let (oh, ow) = shape.out_size()?;
+        let y = GpuTensor::new(&ctx.gpu, "y", shape.out_c, oh, ow)?;
+        let mut times = Vec::new();
+        for tile in gemm::TILES {
+            let ConvAlgorithm::Gemm { splits, .. } = gemm::choose_with(&shape, tile) else {
+                unreachable!("choose_with gives a GEMM")
+            };
+            let algorithm = ConvAlgorithm::Gemm { tile, splits };
+            let conv = Conv::with_algorithm(&ctx, &layer, &weight, &bias, shape, algorithm)?;
+            let ws = Workspace::new(&ctx.gpu, conv.workspace())?;
+            let mut plan = Plan::default();
+            conv.record(
+                &ctx,
+                &mut plan,
+                &layer,
+                ConvInput::Activation(&x, &ws),
+                &y,
+                None,
+            )?;
+            plan.run(&ctx.gpu)?; // compiles the pipelines
+            let mut best = f64::MAX;
+            for _ in 0..TILE_REPS {
+                let ms: f64 = plan.profile(&ctx.gpu)?.iter().map(|(_, _, ms)| ms).sum();
+                best = best.min(ms);
+            }
+            times.push((tile, splits, best));
+        }
+        out.push(TileTiming {
+            layer,
+            spec: shape,
+            chosen: gemm::choose(&shape),
+            times,
+        });
+    }
+    Ok(out)
+}
+
+/// The tile table as text.
+pub fn tiles_table(rows: &[TileTiming]) -> String {
+    let mut out = format!("{:<28}{:>22}", "first layer", "shape");
+    for tile in gemm::TILES {
+        out += &format!("{:>18}", tile.name());
+    }
+    out += "  chosen\n";
+    for r in rows {
+        let s = &r.spec;
+        let shape = format!(
+            "{}->{} {}x{} k{} s{} d{}",
+            s.in_c, s.out_c, s.h, s.w, s.k, s.stride, s.dil
+        );
+        out += &format!("{:<28}{shape:>22}", r.layer);
+        for (_, splits, ms) in &r.times {
+            out += &format!("{:>18}", format!("{ms:.3} ms /{splits}"));
+        }
+        if let ConvAlgorithm::Gemm { tile, splits } = r.chosen {
+            out += &format!("  {} /{splits}", tile.name());
+        }
+        out += "\n";
+    }
+    out
+}
+
+/// The tile table as JSON: one object per shape.
+pub fn tiles_json(rows: &[TileTiming]) -> String {
+    let rows: Vec<String> = rows
+        .iter()
+        .map(|r| {
+            let s = &r.spec;
+            let times: Vec<String> = r
+                .times
+                .iter()
+                .map(|(t, splits, ms)| format!("{{\"tile\":\"{}\",\"splits\":{splits},\"ms\":{ms:.5}}}", t.name()))
+                .collect();
+            let chosen = match r.chosen {
+                ConvAlgorithm::Gemm { tile, .. } => tile.name(),
+                other => other.name().to_string(),
+            };
+            format!(
+                "{{\"layer\":{},\"in_c\":{},\"out_c\":{},\"h\":{},\"w\":{},\"k\":{},\"stride\":{},\"dil\":{},\"chosen\":\"{chosen}\",\"times\":[{}]}}",
+                json_string(&r.layer), s.in_c, s.out_c, s.h, s.w, s.k, s.stride, s.dil, times.join(",")
+            )
+        })
+        .collect();
+    format!("[{}]", rows.join(","))
+}
+
+/// Wall-clock ms per frame of the frames after `warmup`, pushed as a pipelined stream.
+fn pipelined(odo: crate::Odometry, frames: &[Image], warmup: usize) -> Result<f64> {
+    let k = Intrinsics::new(320.0, 320.0, 320.0, 240.0)?;
+    let mut odo = odo.into_engine().odometry(k);
+    for img in &frames[..=warmup] {
+        odo.push_pipelined(img)?;
+    }
+    odo.finish()?;
+    let t0 = Instant::now();
+    for img in &frames[warmup + 1..] {
+        odo.push_pipelined(img)?;
+    }
+    odo.finish()?;
+    Ok(t0.elapsed().as_secs_f64() * 1e3 / (frames.len() - warmup - 1) as f64)
+}
+
 /// Runs the benchmark.
 pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     let mut engine = engine(opts)?;
@@ -409,6 +572,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
         .map(|(n, v)| (n.to_string(), median(v)))
         .collect();
     let total_ms = median(totals);
+    let pipelined_ms = pipelined(odo, &frames, opts.warmup)?;
     let decoder_macs = flow_macs - 2 * pyramid_macs;
     Ok(BenchReport {
         adapter,
@@ -422,6 +586,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
         stages,
         total_ms,
         fps: 1e3 / total_ms,
+        pipelined_ms,
         macs: pyramid_macs + decoder_macs + encoder_macs + head_macs,
         stage_macs: vec![
             ("pyramid".into(), pyramid_macs),

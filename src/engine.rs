@@ -42,7 +42,9 @@ struct PoseStage {
     sampler: SamplerBuffers,
     encoder_plan: Plan,
     head_plan: Plan,
-    readback: wgpu::Buffer,
+    /// Two readback buffers: a pipelined stream maps one pair's samples while the next pair's
+    /// submission copies into the other.
+    readback: [wgpu::Buffer; 2],
 }
 
 /// PoseFM (or TartanVO) on the GPU: weights, buffers and plans, built once.
@@ -140,11 +142,13 @@ impl Engine {
             )?,
             Head::Regression(r) => r.record(ctx, &mut head_plan, enc_bufs.features(), &sampler)?,
         }
-        let readback = ctx.gpu.buffer(&wgpu::BufferDescriptor {
-            label: Some("samples readback"),
-            size: 24 * m as u64,
-            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
+        let readback = [0, 1].map(|_| {
+            ctx.gpu.buffer(&wgpu::BufferDescriptor {
+                label: Some("samples readback"),
+                size: 24 * m as u64,
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            })
         });
         Ok(Some(PoseStage {
             encoder,
@@ -288,6 +292,7 @@ impl Engine {
             frames: 0,
             size: None,
             trajectory: Trajectory::new(),
+            pending: None,
         }
     }
 
@@ -444,15 +449,37 @@ impl Engine {
         }
     }
 
-    /// One submission: preprocessing and pyramids of `slots`, the decoder (if `first` is
-    /// given), FMNet (if `pose`), and the copy of the samples to the readback buffer.
+    /// One submission, waited for: preprocessing and pyramids of `slots`, the decoder (if
+    /// `first` is given), FMNet (if `pose`), and the copy of the samples to readback buffer 0.
     fn submit(&mut self, slots: &[usize], first: Option<usize>, pose: bool) -> Result<()> {
         self.alive()?;
-        let r = self.submit_inner(slots, first, pose);
+        let r = self
+            .submit_inner(slots, first, pose, 0, true)
+            .and_then(|_| self.ctx.gpu.wait());
         self.note_loss(r)
     }
 
-    fn submit_inner(&mut self, slots: &[usize], first: Option<usize>, pose: bool) -> Result<()> {
+    /// [`Engine::submit`] without waiting and without timestamps, the samples copied to
+    /// readback buffer `readback`: returns the submission to wait for.
+    fn submit_pipelined(
+        &mut self,
+        slots: &[usize],
+        first: Option<usize>,
+        readback: usize,
+    ) -> Result<wgpu::SubmissionIndex> {
+        self.alive()?;
+        let r = self.submit_inner(slots, first, true, readback, false);
+        self.note_loss(r)
+    }
+
+    fn submit_inner(
+        &mut self,
+        slots: &[usize],
+        first: Option<usize>,
+        pose: bool,
+        readback: usize,
+        timed: bool,
+    ) -> Result<wgpu::SubmissionIndex> {
         let prep = match (slots.is_empty(), &self.prep) {
             (true, _) => None,
             (false, Some(p)) => Some(p),
@@ -475,7 +502,8 @@ impl Engine {
             if plans.is_empty() {
                 continue;
             }
-            let timestamp_writes = self.timer.as_mut().and_then(|t| t.pass(name));
+            let timer = self.timer.as_mut().filter(|_| timed);
+            let timestamp_writes = timer.and_then(|t| t.pass(name));
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some(name),
                 timestamp_writes,
@@ -484,43 +512,51 @@ impl Engine {
                 plan.record(&mut pass);
             }
         }
-        if let Some(t) = &self.timer {
+        if let Some(t) = self.timer.as_ref().filter(|_| timed) {
             t.resolve(&mut enc);
         }
         if let Some(p) = pose {
-            enc.copy_buffer_to_buffer(&p.sampler.state, 0, &p.readback, 0, p.readback.size());
+            let rb = &p.readback[readback];
+            enc.copy_buffer_to_buffer(&p.sampler.state, 0, rb, 0, rb.size());
         }
-        gpu.queue.submit([enc.finish()]);
-        gpu.wait()
+        Ok(gpu.queue.submit([enc.finish()]))
     }
 
+    /// The samples in readback buffer 0 (after [`Engine::submit`]).
     fn read_motion(&mut self) -> Result<Motion> {
+        self.read_motion_from(0, None)
+    }
+
+    /// The samples in readback buffer `readback` once submission `after` is done (None: all).
+    fn read_motion_from(
+        &mut self,
+        readback: usize,
+        after: Option<wgpu::SubmissionIndex>,
+    ) -> Result<Motion> {
         self.alive()?;
         let t0 = std::time::Instant::now();
-        let motion = self.map_samples();
+        let motion = self.map_samples(readback, after);
         let motion = self.note_loss(motion);
         self.cpu_ms.1 = t0.elapsed().as_secs_f64() * 1e3;
         motion
     }
 
-    fn map_samples(&self) -> Result<Motion> {
+    fn map_samples(&self, readback: usize, after: Option<wgpu::SubmissionIndex>) -> Result<Motion> {
         let p = self
             .pose
             .as_ref()
             .ok_or_else(|| Error::Invalid("no pose network".into()))?;
+        let rb = &p.readback[readback];
         let (tx, rx) = std::sync::mpsc::channel();
-        p.readback
-            .slice(..)
-            .map_async(wgpu::MapMode::Read, move |r| {
-                let _ = tx.send(r);
-            });
-        self.ctx.gpu.wait()?;
+        rb.slice(..).map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        self.ctx.gpu.wait_for(after)?;
         rx.recv()
             .map_err(|_| Error::Gpu("readback never answered".into()))?
             .map_err(|e| Error::Gpu(format!("readback failed: {e}")))?;
         let raw: Vec<[f32; 6]> = {
-            let view = p
-                .readback
+            let view = rb
                 .slice(..)
                 .get_mapped_range()
                 .map_err(|e| Error::Gpu(format!("readback mapping failed: {e}")))?;
@@ -529,7 +565,7 @@ impl Engine {
                 .map(|c| [c[0], c[1], c[2], c[3], c[4], c[5]])
                 .collect()
         };
-        p.readback.unmap();
+        rb.unmap();
         if let Some(i) = raw.iter().position(|s| s.iter().any(|v| !v.is_finite())) {
             return Err(Error::Gpu(format!(
                 "sample {i} is not finite: {:?}",
@@ -564,11 +600,73 @@ pub struct Odometry {
     frames: usize,
     size: Option<(u32, u32)>,
     trajectory: Trajectory,
+    /// In a pipelined stream, the pair submitted last and not yet read: its readback buffer
+    /// and submission.
+    pending: Option<(usize, wgpu::SubmissionIndex)>,
 }
 
 impl Odometry {
     /// Feeds the next frame; returns the motion from the previous frame (None for the first).
     pub fn push(&mut self, frame: &Image) -> Result<Option<Motion>> {
+        if self.pending.is_some() {
+            return Err(Error::Invalid(
+                "a pipelined stream has a pair in flight: call finish() before push()".into(),
+            ));
+        }
+        let (slot, crop) = self.upload(frame)?;
+        let result = if self.frames == 0 {
+            self.engine.submit(&[slot], None, false)?;
+            None
+        } else {
+            self.engine.prepare_pose(&crop, &self.k)?;
+            self.engine.submit(&[slot], Some(1 - slot), true)?;
+            let motion = self.engine.read_motion()?;
+            self.trajectory.push(&motion.mean);
+            Some(motion)
+        };
+        self.frames += 1;
+        Ok(result)
+    }
+
+    /// Feeds the next frame without waiting for its pair: submits the frame's work, then reads
+    /// the pair submitted before, so the GPU computes frame n + 1 while the CPU maps frame n's
+    /// samples (and, in `posefm run`, decodes the next image). Returns the motion one pair late
+    /// (None for the first two frames); [`Odometry::finish`] returns the last one. The motions,
+    /// in order, are those [`Odometry::push`] returns, bit for bit.
+    pub fn push_pipelined(&mut self, frame: &Image) -> Result<Option<Motion>> {
+        let (slot, crop) = self.upload(frame)?;
+        if self.frames == 0 {
+            self.engine.submit(&[slot], None, false)?;
+            self.frames += 1;
+            return Ok(None);
+        }
+        self.engine.prepare_pose(&crop, &self.k)?;
+        let submitted = self
+            .engine
+            .submit_pipelined(&[slot], Some(1 - slot), slot)?;
+        self.frames += 1;
+        let previous = self.pending.replace((slot, submitted));
+        self.read(previous)
+    }
+
+    /// The motion of the pair a pipelined stream has in flight, if any.
+    pub fn finish(&mut self) -> Result<Option<Motion>> {
+        let pending = self.pending.take();
+        self.read(pending)
+    }
+
+    fn read(&mut self, pair: Option<(usize, wgpu::SubmissionIndex)>) -> Result<Option<Motion>> {
+        let Some((readback, submission)) = pair else {
+            return Ok(None);
+        };
+        let motion = self.engine.read_motion_from(readback, Some(submission))?;
+        self.trajectory.push(&motion.mean);
+        Ok(Some(motion))
+    }
+
+    /// Checks the frame's size, builds (or keeps) the preprocessing and uploads the frame into
+    /// its slot: (slot, crop).
+    fn upload(&mut self, frame: &Image) -> Result<(usize, Crop)> {
         let size = (frame.width, frame.height);
         if self.size.is_some_and(|s| s != size) {
             return Err(Error::Invalid(format!(
@@ -583,19 +681,8 @@ impl Odometry {
         let slot = self.frames % 2;
         let crop = self.engine.prepare(size.0, size.1, Some(&self.k))?;
         self.engine.upload(slot, frame)?;
-        let result = if self.frames == 0 {
-            self.engine.submit(&[slot], None, false)?;
-            None
-        } else {
-            self.engine.prepare_pose(&crop, &self.k)?;
-            self.engine.submit(&[slot], Some(1 - slot), true)?;
-            let motion = self.engine.read_motion()?;
-            self.trajectory.push(&motion.mean);
-            Some(motion)
-        };
         self.size = Some(size);
-        self.frames += 1;
-        Ok(result)
+        Ok((slot, crop))
     }
 
     /// Poses so far (NED; `.camera()` for the camera frame), one per frame pushed.

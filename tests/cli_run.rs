@@ -374,5 +374,48 @@ fn bench_json_has_the_documented_fields() {
     assert!(v["gflops"].as_f64().is_some_and(|g| g > 0.0));
     assert!(v["gpu_mem_mb"].as_f64().is_some_and(|m| m > 100.0));
     assert_eq!(v["conv_weights"], "f32");
-    assert!(["winograd", "subgroup", "portable"].contains(&v["conv_kernels"].as_str().unwrap()));
+    assert!(
+        ["winograd", "subgroup", "gemm", "portable"].contains(&v["conv_kernels"].as_str().unwrap())
+    );
+    assert!(["cpu", "gpu", "portable"].contains(&v["kernels"].as_str().unwrap()));
+    assert!(v["pipelined_fps"].as_f64().is_some_and(|f| f > 0.0));
+}
+
+/// `bench --plan --json`: every dispatch of a frame with its workload, and the H100 bound they
+/// add up to; the gpu set's bound is within the 3 ms per frame it was designed for.
+#[test]
+fn bench_plan_prices_every_dispatch() {
+    let mut bounds = Vec::new();
+    for set in ["gpu", "portable"] {
+        let o = posefm(&["bench", "--plan", "--json", "--kernels", set]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("one JSON object");
+        assert_eq!(v["kernels"], set);
+        let dispatches = v["dispatches"].as_array().unwrap();
+        assert!(dispatches.len() > 150, "{} dispatches", dispatches.len());
+        let mut sum = 0.0;
+        for d in dispatches {
+            for key in ["label", "kernel"] {
+                assert!(d[key].is_string(), "{key} in {d}");
+            }
+            for key in ["workgroup_size", "macs", "chain", "bytes"] {
+                assert!(d[key].as_u64().is_some(), "{key} in {d}");
+            }
+            assert_eq!(d["workgroups"].as_array().unwrap().len(), 3);
+            let b = d["bound_ms"].as_f64().unwrap();
+            assert!(b >= 0.002, "every dispatch costs at least 2 us: {d}");
+            sum += b;
+        }
+        let bound = v["bound_ms"].as_f64().unwrap();
+        assert!(
+            (sum - bound).abs() < 1e-3,
+            "bound_ms is the sum: {sum} vs {bound}"
+        );
+        bounds.push(bound);
+    }
+    assert!(bounds[0] <= 3.0, "gpu set bound {} ms", bounds[0]);
+    assert!(
+        bounds[1] > bounds[0],
+        "the portable set is slower: {bounds:?}"
+    );
 }

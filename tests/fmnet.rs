@@ -210,6 +210,42 @@ fn full_pipeline_and_stream_match_reference() {
     );
 }
 
+/// A pipelined stream (frame n + 1 submitted before frame n's samples are read) gives the
+/// motions of the synchronous stream, bit for bit and in order, seeded samples included.
+#[test]
+fn pipelined_stream_gives_the_same_motions() {
+    let weights = synth::synth_weights(ModelKind::PoseFm, 7);
+    let a = Image::load(&repo("tests/data/frame0.png")).unwrap();
+    let b = Image::load(&repo("tests/data/frame1.png")).unwrap();
+    let frames = [&a, &b, &a];
+    let stream = || {
+        Engine::new(ctx(), &weights, SamplerConfig::default())
+            .unwrap()
+            .odometry(k())
+    };
+    let mut sync = stream();
+    let want: Vec<Motion> = frames
+        .iter()
+        .filter_map(|f| sync.push(f).unwrap())
+        .collect();
+    let mut piped = stream();
+    let mut got = Vec::new();
+    for (i, f) in frames.iter().enumerate() {
+        let motion = piped.push_pipelined(f).unwrap();
+        assert_eq!(motion.is_some(), i >= 2, "one pair of latency");
+        got.extend(motion);
+    }
+    got.extend(piped.finish().unwrap());
+    assert_eq!(piped.finish().unwrap(), None, "nothing left in flight");
+    assert_eq!(got.len(), 2);
+    assert_eq!(got, want);
+    assert_eq!(piped.trajectory().ned(), sync.trajectory().ned());
+    // The synchronous form refuses to run while a pair is in flight.
+    piped.push_pipelined(&a).unwrap();
+    let err = piped.push(&b).unwrap_err().to_string();
+    assert!(err.contains("call finish() before push()"), "{err}");
+}
+
 /// The samples of a pair from the images with every other kernel set the adapter runs.
 #[test]
 fn every_kernel_set_gives_the_reference_samples() {

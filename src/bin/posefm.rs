@@ -137,7 +137,8 @@ enum Command {
         /// num_t, points of the ODE time grid (num_t - 1 midpoint steps).
         #[arg(long, default_value_t = 5)]
         steps: usize,
-        /// Print one JSON object: {"adapter":..,"fps":..,"ms":{..,"total":..},"gflops":..,"gpu_mem_mb":..}.
+        /// Print one JSON object: {"adapter","fps","pipelined_fps","ms":{..,"total"},"gflops",
+        /// "gpu_mem_mb","kernels","conv_kernels",..}.
         #[arg(long)]
         json: bool,
         /// Instead, time every dispatch of one pair on its own and list the slowest layers.
@@ -148,8 +149,13 @@ enum Command {
         /// invocation, bytes read and written) and a lower bound on an H100-class GPU: the sum
         /// of max(MACs / 30e12, chain / 1.7e9, bytes / 3e12) + 2 us per dispatch. Runs nothing
         /// on the adapter; with --json one object {"kernels","adapter","bound_ms","dispatches"}.
-        #[arg(long)]
+        #[arg(long, conflicts_with = "tiles")]
         plan: bool,
+        /// Instead, time every distinct conv shape of the model with every GEMM tile of the gpu
+        /// kernel set (each dispatch alone, GPU timestamps, best of 3) beside the tile the set
+        /// chooses: how a GPU's tiles are tuned. Slow on CPU adapters.
+        #[arg(long, conflicts_with = "profile")]
+        tiles: bool,
         #[command(flatten)]
         gpu: GpuArgs,
     },
@@ -407,6 +413,7 @@ fn run(cli: Cli) -> Result<()> {
             json,
             profile,
             plan,
+            tiles,
             gpu,
         } => cmd_bench(
             posefm::bench::BenchOptions {
@@ -418,8 +425,7 @@ fn run(cli: Cli) -> Result<()> {
                 gpu: gpu.options()?,
             },
             json,
-            profile,
-            plan,
+            BenchMode::of(profile, plan, tiles),
         ),
         Command::Inspect { weights } => cmd_inspect(weights),
         Command::SynthWeights { seed, variant, out } => cmd_synth_weights(seed, variant, out),
@@ -662,30 +668,52 @@ fn cmd_eval(args: EvalArgs) -> Result<()> {
     Ok(())
 }
 
-fn cmd_bench(
-    opts: posefm::bench::BenchOptions,
-    json: bool,
-    profile: bool,
-    plan: bool,
-) -> Result<()> {
-    if plan {
-        let report = posefm::bench::plan(&opts)?;
-        return out(&match json {
-            true => format!("{}\n", report.to_json()),
-            false => report.table(),
-        });
+/// What `posefm bench` does: time frames, or one of its other reports.
+enum BenchMode {
+    Frames,
+    Profile,
+    Plan,
+    Tiles,
+}
+
+impl BenchMode {
+    fn of(profile: bool, plan: bool, tiles: bool) -> Self {
+        match (profile, plan, tiles) {
+            (true, _, _) => BenchMode::Profile,
+            (_, true, _) => BenchMode::Plan,
+            (_, _, true) => BenchMode::Tiles,
+            _ => BenchMode::Frames,
+        }
     }
-    if profile {
-        print!("{}", posefm::bench::profile(&opts)?);
-        return Ok(());
-    }
-    let report = posefm::bench::run(&opts)?;
-    if json {
-        out(&format!("{}\n", report.to_json()))?;
-    } else {
-        out(&report.table())?;
-    }
-    Ok(())
+}
+
+fn cmd_bench(opts: posefm::bench::BenchOptions, json: bool, mode: BenchMode) -> Result<()> {
+    use posefm::bench;
+    let text = match mode {
+        BenchMode::Profile => bench::profile(&opts)?,
+        BenchMode::Plan => {
+            let report = bench::plan(&opts)?;
+            match json {
+                true => format!("{}\n", report.to_json()),
+                false => report.table(),
+            }
+        }
+        BenchMode::Tiles => {
+            let rows = bench::tiles(&opts)?;
+            match json {
+                true => format!("{}\n", bench::tiles_json(&rows)),
+                false => bench::tiles_table(&rows),
+            }
+        }
+        BenchMode::Frames => {
+            let report = bench::run(&opts)?;
+            match json {
+                true => format!("{}\n", report.to_json()),
+                false => report.table(),
+            }
+        }
+    };
+    out(&text)
 }
 
 fn cmd_inspect(weights: PathBuf) -> Result<()> {

@@ -227,6 +227,10 @@ pub enum Event {
 
 /// Runs `posefm run`: loads and checks everything, streams the frames through the engine,
 /// writes the outputs into `opts.out`, reporting notes and progress through `events`.
+/// Frames decoded ahead of the stream: enough to hide a decode behind a GPU frame, few enough
+/// that a stream of large images stays small in memory.
+const DECODE_AHEAD: usize = 3;
+
 pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummary> {
     let seq = load_sequence(
         &opts.source,
@@ -264,71 +268,104 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
     let n = seq.frames.len();
     let mut motions = Vec::with_capacity(n - 1);
     // Indices (into seq.frames) of the frames that went through the stream.
-    let mut done: Vec<usize> = Vec::with_capacity(n);
+    let mut pushed: Vec<usize> = Vec::with_capacity(n);
     let mut stopped: Option<Error> = None;
     let interrupted = || opts.stop.as_ref().is_some_and(|s| s.load(Ordering::SeqCst));
     let mut header_bad = vec![false; n];
     skipped
         .iter()
         .for_each(|s| header_bad[s.frame - seq.first] = true);
-    for (i, frame) in seq.frames.iter().enumerate() {
-        if header_bad[i] {
-            continue;
-        }
-        if interrupted() {
-            stopped = Some(Error::Interrupted(String::new()));
-            break;
-        }
-        let img = match load_frame_sized(&frame.path, i, size) {
-            Ok(img) => img,
-            Err(e) if opts.skip_bad_frames => {
-                let s = Skipped {
-                    frame: seq.first + i,
-                    path: frame.path.clone(),
-                    reason: reason(&at_frame(e, i, &frame.path)),
-                };
-                events(Event::Note(format!(
-                    "skipped {}: {}",
-                    s.path.display(),
-                    s.reason
-                )));
-                skipped.push(s);
-                continue;
+    // The stream is pipelined (frame n + 1 submitted before frame n's samples are read) unless
+    // --save-flow needs each pair's flow before the next pair overwrites it.
+    let pipelined = !opts.save_flow;
+    std::thread::scope(|scope| {
+        // Frames decode ahead on a worker, in order and at most DECODE_AHEAD at a time, while
+        // the GPU works; it stops when the stream does (the receiver is dropped).
+        let (decoded, frames) = std::sync::mpsc::sync_channel(DECODE_AHEAD);
+        let header_bad = &header_bad;
+        let sequence = &seq.frames;
+        scope.spawn(move || {
+            for (i, frame) in sequence.iter().enumerate() {
+                let img = (!header_bad[i]).then(|| load_frame_sized(&frame.path, i, size));
+                if decoded.send((i, img)).is_err() {
+                    break;
+                }
             }
-            Err(e) => {
-                stopped = Some(at_frame(e, i, &frame.path));
+        });
+        for (i, img) in frames {
+            let Some(img) = img else { continue };
+            let frame = &seq.frames[i];
+            if interrupted() {
+                stopped = Some(Error::Interrupted(String::new()));
                 break;
             }
-        };
-        match odometry.push(&img) {
-            Ok(motion) => {
-                done.push(i);
-                if let Some(m) = motion {
-                    motions.push(m);
-                    if opts.save_flow {
-                        let saved = odometry.last_flow().and_then(|flow| {
-                            write_atomic(
-                                &flow_dir.join(format!("{:06}.flo", motions.len() - 1)),
-                                &flow.to_flo(),
-                            )
-                        });
-                        if let Err(e) = saved {
-                            stopped = Some(at_frame(e, i, &frame.path));
-                            break;
+            let img = match img {
+                Ok(img) => img,
+                Err(e) if opts.skip_bad_frames => {
+                    let s = Skipped {
+                        frame: seq.first + i,
+                        path: frame.path.clone(),
+                        reason: reason(&at_frame(e, i, &frame.path)),
+                    };
+                    events(Event::Note(format!(
+                        "skipped {}: {}",
+                        s.path.display(),
+                        s.reason
+                    )));
+                    skipped.push(s);
+                    continue;
+                }
+                Err(e) => {
+                    stopped = Some(at_frame(e, i, &frame.path));
+                    break;
+                }
+            };
+            let motion = match pipelined {
+                true => odometry.push_pipelined(&img),
+                false => odometry.push(&img),
+            };
+            match motion {
+                Ok(motion) => {
+                    pushed.push(i);
+                    if let Some(m) = motion {
+                        motions.push(m);
+                        if opts.save_flow {
+                            let saved = odometry.last_flow().and_then(|flow| {
+                                write_atomic(
+                                    &flow_dir.join(format!("{:06}.flo", motions.len() - 1)),
+                                    &flow.to_flo(),
+                                )
+                            });
+                            if let Err(e) = saved {
+                                stopped = Some(at_frame(e, i, &frame.path));
+                                break;
+                            }
                         }
                     }
                 }
+                Err(e) => {
+                    stopped = Some(at_frame(e, i, &frame.path));
+                    break;
+                }
             }
-            Err(e) => {
-                stopped = Some(at_frame(e, i, &frame.path));
-                break;
-            }
+            events(Event::Progress {
+                done: i + 1,
+                total: n,
+            });
         }
-        events(Event::Progress {
-            done: i + 1,
-            total: n,
-        });
+    });
+    // The pair in flight: the frame in progress is finished, also after an interrupt.
+    if let Some(&last) = pushed.last() {
+        match odometry.finish() {
+            Ok(motion) => motions.extend(motion),
+            Err(e) if stopped.is_none() => {
+                stopped = Some(at_frame(e, last, &seq.frames[last].path))
+            }
+            Err(_) => {}
+        }
     }
+    // The frames whose pairs were read (a pair that failed ends the stream).
+    let done = &pushed[..pushed.len().min(motions.len() + 1)];
     let seconds = start.elapsed().as_secs_f64();
     skipped.sort_by_key(|s| s.frame);
     if stopped.is_none() && interrupted() {

@@ -61,6 +61,11 @@ pub fn choose(spec: &ConvSpec) -> ConvAlgorithm {
         .into_iter()
         .find(|t| 8 * padded(t) <= 9 * spec.out_c)
         .unwrap_or(NARROW);
+    choose_with(spec, tile)
+}
+
+/// The GEMM algorithm for `spec` with `tile`, split as [`choose`] splits.
+pub fn choose_with(spec: &ConvSpec, tile: GemmTile) -> ConvAlgorithm {
     let (oh, ow) = spec.out_size().unwrap_or((1, 1));
     let groups = spec.out_c.div_ceil(tile.bm) * (oh * ow).div_ceil(tile.bn);
     let k = k_total(spec);
