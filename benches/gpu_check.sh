@@ -12,7 +12,8 @@
 #   - `posefm bench --json` for the gpu and portable sets, each with and without --half-weights;
 #   - `posefm bench --plan --json` (gpu, portable), `bench --profile` and `bench --tiles` (gpu);
 #   - weights-format/bench_reference.py --device cuda (PyTorch's batched procedure, same card).
-# OUT/summary.json gathers the figures; OUT/*.log hold each step's output.
+# OUT/summary.json gathers the figures; OUT/*.log hold each step's output. The binaries need glibc
+# 2.35 or newer (built on Debian 12).
 set -uo pipefail
 cd "$(dirname "$0")/.."
 mode=${1:-}
@@ -53,7 +54,8 @@ fi
 out=$(realpath -m "$2")
 mkdir -p "$out"
 started=$(date +%s)
-left() { echo $(( 480 - ($(date +%s) - started) )); }
+budget=${GPU_CHECK_SECONDS:-480}  # a smaller budget makes a quick local smoke run
+left() { echo $(( budget - ($(date +%s) - started) )); }
 
 # The Vulkan loader, where the system has none; the NVIDIA driver's ICD.
 if ! ldconfig -p | grep -q libvulkan.so.1; then

@@ -419,3 +419,23 @@ fn bench_plan_prices_every_dispatch() {
         "the portable set is slower: {bounds:?}"
     );
 }
+
+/// `adapters --verbose`: what kernel selection reads of each adapter and the set `auto` takes.
+#[test]
+fn adapters_verbose_names_the_kernel_set() {
+    let o = posefm(&["adapters", "--verbose"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8(o.stdout).unwrap();
+    for field in [
+        "backend ",
+        "subgroups ",
+        "timestamps ",
+        "storage binding ",
+        "kernel set auto: ",
+    ] {
+        assert!(text.contains(field), "{field} in {text}");
+    }
+    if text.contains("llvmpipe") && text.contains("subgroups 8-8 lanes") {
+        assert!(text.contains("kernel set auto: cpu"), "{text}");
+    }
+}

@@ -175,7 +175,12 @@ enum Command {
         out: PathBuf,
     },
     /// List the GPU adapters wgpu can see (names usable with --adapter).
-    Adapters,
+    Adapters {
+        /// Per adapter: backend, driver, device type, subgroup sizes, features, key limits and
+        /// the kernel set `--kernels auto` takes there (and for lavapipe, its Mesa version).
+        #[arg(long, short)]
+        verbose: bool,
+    },
 }
 
 #[derive(clap::Args)]
@@ -429,7 +434,7 @@ fn run(cli: Cli) -> Result<()> {
         ),
         Command::Inspect { weights } => cmd_inspect(weights),
         Command::SynthWeights { seed, variant, out } => cmd_synth_weights(seed, variant, out),
-        Command::Adapters => cmd_adapters(),
+        Command::Adapters { verbose } => cmd_adapters(verbose),
     }
 }
 
@@ -748,15 +753,18 @@ fn cmd_synth_weights(seed: u64, variant: SynthVariant, out: PathBuf) -> Result<(
     Ok(())
 }
 
-fn cmd_adapters() -> Result<()> {
-    let adapters = list_adapters();
+fn cmd_adapters(verbose: bool) -> Result<()> {
+    let adapters = match verbose {
+        true => gpu::adapter_reports(),
+        false => list_adapters()
+            .into_iter()
+            .map(|a| format!("{a}\n"))
+            .collect(),
+    };
     if adapters.is_empty() {
         return Err(posefm::Error::NoAdapter);
     }
-    out(&adapters
-        .iter()
-        .map(|a| format!("{a}\n"))
-        .collect::<String>())?;
+    out(&adapters.concat())?;
     eprintln!("(choose one with --adapter NAME or POSEFM_ADAPTER=NAME)");
     Ok(())
 }

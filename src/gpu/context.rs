@@ -6,7 +6,7 @@ use std::sync::{Arc, Mutex};
 
 use wgpu::util::DeviceExt;
 
-use super::DeviceProfile;
+use super::{DeviceProfile, KernelSet};
 use crate::error::{Error, Result};
 
 /// An opened GPU device and its queue.
@@ -167,10 +167,57 @@ fn describe(a: &wgpu::Adapter) -> String {
 
 /// Names of all adapters wgpu can see, for `posefm adapters` and error messages.
 pub fn list_adapters() -> Vec<String> {
+    adapters().iter().map(describe).collect()
+}
+
+fn adapters() -> Vec<wgpu::Adapter> {
     let instance =
         wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
     pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()))
+}
+
+/// What `posefm adapters --verbose` says of every adapter: what it is, what kernel selection
+/// reads of it, and the kernel set `auto` takes there; for lavapipe, the Mesa version with a
+/// hint when it is older than 25 (25.x ran compute 1.7x faster than 22.3 here).
+pub fn adapter_reports() -> Vec<String> {
+    adapters()
         .iter()
-        .map(describe)
+        .map(|a| {
+            let (info, features, limits) = (a.get_info(), a.features(), a.limits());
+            let profile = DeviceProfile::new(&info, features, &limits);
+            let has = |f: wgpu::Features| if features.contains(f) { "yes" } else { "no" };
+            let subgroups = match profile.subgroup_sizes {
+                Some((min, max)) => format!("{min}-{max} lanes"),
+                None => "none".into(),
+            };
+            let mut report = format!(
+                "{}\n  backend {:?}, type {:?}, driver {} ({})\n  subgroups {subgroups}; timestamps {}, f16 shaders {}\n  storage binding {} MiB, buffer {} MiB, {} storage buffers per stage, workgroup memory {} KiB, {} invocations per workgroup\n  kernel set auto: {}\n",
+                describe(a),
+                info.backend,
+                info.device_type,
+                info.driver,
+                info.driver_info,
+                has(wgpu::Features::TIMESTAMP_QUERY),
+                has(wgpu::Features::SHADER_F16),
+                limits.max_storage_buffer_binding_size >> 20,
+                limits.max_buffer_size >> 20,
+                limits.max_storage_buffers_per_shader_stage,
+                limits.max_compute_workgroup_storage_size >> 10,
+                limits.max_compute_invocations_per_workgroup,
+                KernelSet::auto(&profile).name(),
+            );
+            if let Some(major) = mesa_major(&info) {
+                if major < 25 && info.name.contains("llvmpipe") {
+                    report += "  hint: Mesa 25 (Debian 12: bookworm-backports, as .ci/install-lavapipe installs it) runs posefm about 1.7x faster than older lavapipe\n";
+                }
+            }
+            report
+        })
         .collect()
+}
+
+/// The major version of a Mesa driver ("Mesa 25.0.7 ..." in its driver info).
+fn mesa_major(info: &wgpu::AdapterInfo) -> Option<u32> {
+    let rest = info.driver_info.split("Mesa ").nth(1)?;
+    rest.split('.').next()?.trim().parse().ok()
 }

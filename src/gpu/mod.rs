@@ -8,7 +8,7 @@ mod tensor;
 mod timer;
 pub(crate) mod uniform;
 
-pub use context::{list_adapters, Gpu};
+pub use context::{adapter_reports, list_adapters, Gpu};
 pub use plan::{Cost, GemmTile, Kernel, Pipelines, Plan, Workload};
 pub use profile::{parse_kernels, DeviceClass, DeviceProfile, KernelSet, Kernels, Options};
 pub use tensor::{constant_buffer, GpuTensor};
