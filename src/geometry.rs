@@ -99,7 +99,7 @@ impl Pose {
     }
 
     /// The same motion seen in the camera frame (x right, y down, z forward) instead of NED
-    /// (x forward, y right, z down): M P M^-1 with M = [[0,1,0],[0,0,1],[1,0,0]].
+    /// (x forward, y right, z down): M P M^-1 with M = `[[0,1,0],[0,0,1],[1,0,0]]`.
     pub fn ned_to_camera(&self) -> Pose {
         let m = DMat3::from_cols(
             DVec3::new(0.0, 0.0, 1.0),

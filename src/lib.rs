@@ -2,7 +2,7 @@
 //! handwritten WGSL compute shaders.
 //!
 //! Data flow (see ARCHITECTURE.md): image bytes -> [`io::image`] -> preprocessing kernel
-//! ([`ops::preprocess`]) -> PWC-Net ([`model::pwc`]) -> FMNet encoder and m-sample midpoint ODE
+//! ([`ops::preprocess()`]) -> PWC-Net ([`model::pwc`]) -> FMNet encoder and m-sample midpoint ODE
 //! ([`model::fmnet`]) -> [`Motion`] (samples, mean, std) -> [`geometry::Trajectory`].
 //!
 //! ```no_run

@@ -23,10 +23,10 @@ pub struct LinearSpec {
 pub enum LinearAlgorithm {
     /// mlp.wgsl's `linear`: one neuron for 4 samples per invocation, weights (out, in) row-major.
     RowMajor,
-    /// linear_sg.wgsl: one neuron for 8 samples, weights laid out [in / 4][out][4], the samples'
+    /// linear_sg.wgsl: one neuron for 8 samples, weights laid out `[in / 4][out][4]`, the samples'
     /// input rows broadcast between subgroup lanes.
     Subgroup,
-    /// linear_gpu.wgsl: one neuron of one sample per invocation, weights [in / 4][out][4] so that
+    /// linear_gpu.wgsl: one neuron of one sample per invocation, weights `[in / 4][out][4]` so that
     /// neighbouring invocations read neighbouring vec4s.
     Gpu,
 }
@@ -131,7 +131,7 @@ impl Linear {
         Self::new(ctx, name, &weight.data, &bias.data, spec)
     }
 
-    /// y[s] = act(W x[s] + b) for `m` samples.
+    /// `y[s] = act(W x[s] + b)` for `m` samples.
     pub fn record(
         &self,
         ctx: &Context,
@@ -225,7 +225,7 @@ uniform! {
     }
 }
 
-/// h[s, o] = relu(g[o] + tau a[o] + c[o] . x[s]); `ac` holds [a, c0..c5] per output.
+/// `h[s, o] = relu(g[o] + tau a[o] + c[o] . x[s])`; `ac` holds `[a, c0..c5]` per output.
 #[allow(clippy::too_many_arguments)]
 pub fn embed(
     ctx: &Context,
@@ -266,9 +266,9 @@ uniform! {
 /// What the fused head tail does with the 6 outputs u of each sample.
 #[derive(Clone, Copy, Debug)]
 pub enum StepMode {
-    /// state[target] = u (regression output).
+    /// `state[target] = u` (regression output).
     Output { target: u32 },
-    /// state[target] = state[base] + coef * u (a midpoint half or full step).
+    /// `state[target] = state[base] + coef * u` (a midpoint half or full step).
     Update { base: u32, target: u32, coef: f32 },
 }
 

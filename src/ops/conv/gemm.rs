@@ -1,7 +1,7 @@
 //! Implicit-GEMM convolution for GPUs (conv_gemm.wgsl, and conv_reduce.wgsl after a split-K
 //! product): the tile is chosen from the output channels, the split from how many workgroups the
 //! layer gives (see [`choose`]). Weights are laid out as for the direct kernels,
-//! [ic][ky][kx][oc padded to 8], i.e. K x output channels.
+//! `[ic][ky][kx][oc padded to 8]`, i.e. K x output channels.
 
 use super::workspace::{Workspace, WorkspaceSize};
 use super::{direct, Conv, ConvAlgorithm, ConvSpec};

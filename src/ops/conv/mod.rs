@@ -2,9 +2,9 @@
 //! [`select`] decides there, once, which algorithm it runs: the one place where convolution
 //! kernels are chosen. Recording is one `match` over that choice.
 //!
-//! The algorithms, a file each: [`direct`] (conv.wgsl; conv_vec4.wgsl and conv_vec4_sg.wgsl for
-//! the stride-1 3x3 convs) and [`winograd`] (F(2x2, 3x3) in three stages, with a
-//! [`Workspace`]). [`SharedInput`] is the input kind of the dense blocks: a concatenation buffer
+//! The algorithms, a file each: `direct` (conv.wgsl; conv_vec4.wgsl and conv_vec4_sg.wgsl for
+//! the stride-1 3x3 convs), `winograd` (F(2x2, 3x3) in three stages, with a [`Workspace`]) and
+//! [`gemm`] (implicit GEMM with split-K, the gpu set's). [`SharedInput`] is the input kind of the dense blocks: a concatenation buffer
 //! that several convolutions read, prepared once per written channel range for those that need
 //! it (Winograd transforms it into tiles).
 
