@@ -391,9 +391,9 @@ pub struct TileTiming {
 const TILE_REPS: usize = 3;
 
 /// Every distinct conv shape of PoseFM at 448x640 through every GEMM tile, each dispatch timed
-/// on its own with GPU timestamps (best of 3): the table a GPU's tiles are tuned from. Slow on
-/// CPU adapters.
-pub fn tiles(opts: &BenchOptions) -> Result<Vec<TileTiming>> {
+/// on its own with GPU timestamps (best of 3): the table a GPU's tiles are tuned from. Each row
+/// goes to `row` as soon as it is measured (an hour on lavapipe, seconds on a GPU).
+pub fn tiles(opts: &BenchOptions, mut row: impl FnMut(&TileTiming)) -> Result<Vec<TileTiming>> {
     let ctx = Context::with_options(&opts.gpu)?;
     let mut layers = pwc::conv_layers((crate::engine::NET_H, crate::engine::NET_W));
     layers.extend(fmnet::conv_layers("poseNet", (4, 112, 160)));
@@ -450,39 +450,42 @@ pub fn tiles(opts: &BenchOptions) -> Result<Vec<TileTiming>> {
             }
             times.push((tile, splits, best));
         }
-        out.push(TileTiming {
+        let timing = TileTiming {
             layer,
             spec: shape,
             chosen: gemm::choose(&shape),
             times,
-        });
+        };
+        row(&timing);
+        out.push(timing);
     }
     Ok(out)
 }
 
-/// The tile table as text.
-pub fn tiles_table(rows: &[TileTiming]) -> String {
+/// The header of the tile table.
+pub fn tiles_header() -> String {
     let mut out = format!("{:<28}{:>22}", "first layer", "shape");
     for tile in gemm::TILES {
         out += &format!("{:>18}", tile.name());
     }
-    out += "  chosen\n";
-    for r in rows {
-        let s = &r.spec;
-        let shape = format!(
-            "{}->{} {}x{} k{} s{} d{}",
-            s.in_c, s.out_c, s.h, s.w, s.k, s.stride, s.dil
-        );
-        out += &format!("{:<28}{shape:>22}", r.layer);
-        for (_, splits, ms) in &r.times {
-            out += &format!("{:>18}", format!("{ms:.3} ms /{splits}"));
-        }
-        if let ConvAlgorithm::Gemm { tile, splits } = r.chosen {
-            out += &format!("  {} /{splits}", tile.name());
-        }
-        out += "\n";
+    out + "  chosen\n"
+}
+
+/// One row of the tile table.
+pub fn tiles_row(r: &TileTiming) -> String {
+    let s = &r.spec;
+    let shape = format!(
+        "{}->{} {}x{} k{} s{} d{}",
+        s.in_c, s.out_c, s.h, s.w, s.k, s.stride, s.dil
+    );
+    let mut out = format!("{:<28}{shape:>22}", r.layer);
+    for (_, splits, ms) in &r.times {
+        out += &format!("{:>18}", format!("{ms:.3} ms /{splits}"));
     }
-    out
+    if let ConvAlgorithm::Gemm { tile, splits } = r.chosen {
+        out += &format!("  {} /{splits}", tile.name());
+    }
+    out + "\n"
 }
 
 /// The tile table as JSON: one object per shape.

@@ -703,12 +703,19 @@ fn cmd_bench(opts: posefm::bench::BenchOptions, json: bool, mode: BenchMode) -> 
                 false => report.table(),
             }
         }
+        BenchMode::Tiles if json => {
+            format!("{}\n", bench::tiles_json(&bench::tiles(&opts, |_| {})?))
+        }
         BenchMode::Tiles => {
-            let rows = bench::tiles(&opts)?;
-            match json {
-                true => format!("{}\n", bench::tiles_json(&rows)),
-                false => bench::tiles_table(&rows),
-            }
+            out(&bench::tiles_header())?;
+            let mut failed = None;
+            bench::tiles(&opts, |row| {
+                if let Err(e) = out(&bench::tiles_row(row)) {
+                    failed.get_or_insert(e);
+                }
+            })?;
+            failed.map_or(Ok(()), Err)?;
+            String::new()
         }
         BenchMode::Frames => {
             let report = bench::run(&opts)?;
