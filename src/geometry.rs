@@ -99,13 +99,9 @@ impl Pose {
     }
 
     /// The same motion seen in the camera frame (x right, y down, z forward) instead of NED
-    /// (x forward, y right, z down): M P M^-1 with M = [[0,1,0],[0,0,1],[1,0,0]].
+    /// (x forward, y right, z down): M P M^-1 with M = [`NED_TO_CAMERA`].
     pub fn ned_to_camera(&self) -> Pose {
-        let m = DMat3::from_cols(
-            DVec3::new(0.0, 0.0, 1.0),
-            DVec3::new(1.0, 0.0, 0.0),
-            DVec3::new(0.0, 1.0, 0.0),
-        );
+        let m = NED_TO_CAMERA;
         Pose {
             r: m * self.r * m.transpose(),
             t: m * self.t,
@@ -120,14 +116,61 @@ impl Pose {
     }
 }
 
+/// M = [[0,1,0],[0,0,1],[1,0,0]]: NED coordinates (x forward, y right, z down) to camera
+/// coordinates (x right, y down, z forward). A rotation, so rotation vectors map by M as well.
+pub const NED_TO_CAMERA: DMat3 = DMat3::from_cols(
+    DVec3::new(0.0, 0.0, 1.0),
+    DVec3::new(1.0, 0.0, 0.0),
+    DVec3::new(0.0, 1.0, 0.0),
+);
+
+/// A motion (t, r) of the NED frame as the same motion in the camera frame: (M t, M r).
+pub fn ned_to_camera_motion(m: &[f64; 6]) -> [f64; 6] {
+    let t = NED_TO_CAMERA * DVec3::new(m[0], m[1], m[2]);
+    let r = NED_TO_CAMERA * DVec3::new(m[3], m[4], m[5]);
+    [t.x, t.y, t.z, r.x, r.y, r.z]
+}
+
+/// The frame a motion, or its covariance, is expressed in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Frame {
+    /// TartanAir's NED body frame, the network's (x forward, y right, z down).
+    Ned,
+    /// The camera frame of KITTI and TUM (x right, y down, z forward).
+    Camera,
+}
+
+/// [v]x, the matrix of v x (cross product).
+pub fn skew(v: DVec3) -> DMat3 {
+    DMat3::from_cols(
+        DVec3::new(0.0, v.z, -v.y),
+        DVec3::new(-v.z, 0.0, v.x),
+        DVec3::new(v.y, -v.x, 0.0),
+    )
+}
+
+/// The right Jacobian of SO(3): exp(r + d) = exp(r) exp(J_r(r) d) to first order in d.
+pub fn right_jacobian(r: DVec3) -> DMat3 {
+    let theta = r.length();
+    let k = skew(r);
+    let (a, b) = if theta < 1e-5 {
+        (
+            0.5 - theta * theta / 24.0,
+            1.0 / 6.0 - theta * theta / 120.0,
+        )
+    } else {
+        (
+            (1.0 - theta.cos()) / (theta * theta),
+            (theta - theta.sin()) / (theta * theta * theta),
+        )
+    };
+    DMat3::IDENTITY - k * a + k * k * b
+}
+
 /// exp of a rotation vector, with the Taylor form near zero.
 pub fn rodrigues(r: DVec3) -> DMat3 {
     let theta = r.length();
-    let k = DMat3::from_cols(
-        DVec3::new(0.0, r.z, -r.y),
-        DVec3::new(-r.z, 0.0, r.x),
-        DVec3::new(r.y, -r.x, 0.0),
-    );
+    let k = skew(r);
     let (a, b) = if theta < 1e-8 {
         (1.0 - theta * theta / 6.0, 0.5 - theta * theta / 24.0)
     } else {
@@ -203,6 +246,37 @@ mod tests {
             .to_cols_array()
             .iter()
             .all(|v| v.abs() < 1e-15));
+    }
+
+    #[test]
+    fn right_jacobian_is_the_derivative_of_exp() {
+        for r in [
+            DVec3::new(0.3, -0.2, 0.5),
+            DVec3::new(1e-7, 2e-7, -1e-7),
+            DVec3::new(0.0, 2.9, 0.1),
+        ] {
+            let jr = right_jacobian(r);
+            let h = 1e-6;
+            for k in 0..3 {
+                let mut d = DVec3::ZERO;
+                d[k] = h;
+                // exp(r)^T exp(r + d) = exp(J_r d); central differences of its rotation.
+                let vee = |d: DVec3| {
+                    let m = rodrigues(r).transpose() * rodrigues(r + d);
+                    DVec3::new(
+                        m.y_axis.z - m.z_axis.y,
+                        m.z_axis.x - m.x_axis.z,
+                        m.x_axis.y - m.y_axis.x,
+                    ) / 2.0
+                };
+                let w = (vee(d) - vee(-d)) / (2.0 * h);
+                assert!(
+                    (w - jr.col(k)).length() < 1e-9,
+                    "{r} column {k}: {w} vs {}",
+                    jr.col(k)
+                );
+            }
+        }
     }
 
     #[test]

@@ -29,6 +29,7 @@ pub mod ops;
 pub mod plot;
 pub mod run;
 pub mod synth;
+pub mod uncertainty;
 pub mod weights;
 
 pub use engine::{Engine, Odometry};

@@ -1,7 +1,7 @@
 //! `trajectory.png`: a top view of the estimate and the ground truth with axes, a legend and the
-//! uncertainty (1-sigma position ellipses propagated from the per-pair standard deviations), and
-//! below it the per-pair translation standard deviation. Text uses a built-in 5x7 bitmap
-//! font.
+//! uncertainty (1-sigma position ellipses of the covariance propagated from the per-pair
+//! covariances, trajectory_cov.csv), and below it the per-pair translation standard deviation.
+//! Text uses a built-in 5x7 bitmap font.
 
 use glam::{DMat3, DVec3};
 use image::{Rgb, RgbImage};
@@ -158,7 +158,7 @@ pub fn render(input: &PlotInput) -> RgbImage {
     entries.push((input.estimate_label.clone(), EST_COLOR, false));
     if !ellipses.is_empty() {
         entries.push((
-            "1-sigma position (propagated per-pair std)".to_string(),
+            "1-sigma position (propagated per-pair covariance)".to_string(),
             SIGMA_COLOR,
             true,
         ));

@@ -170,6 +170,15 @@ fn run_writes_every_output_as_the_library_computes_it() {
         results.metrics_json().unwrap()
     );
     assert_eq!(
+        read(&out.join("covariances.csv")),
+        results.covariances_csv()
+    );
+    assert_eq!(
+        read(&out.join("trajectory_cov.csv")),
+        results.trajectory_cov_csv()
+    );
+    assert_eq!(read(&out.join("posegraph.g2o")), results.posegraph_g2o());
+    assert_eq!(
         std::fs::read(out.join("trajectory.png")).unwrap(),
         results.plot_png().unwrap()
     );
@@ -235,13 +244,16 @@ fn run_writes_every_output_as_the_library_computes_it() {
     assert_eq!(
         files,
         [
+            "covariances.csv",
             "flow",
             "metrics.json",
             "motions.csv",
+            "posegraph.g2o",
             "samples.csv",
             "trajectory.kitti",
             "trajectory.png",
-            "trajectory.tum"
+            "trajectory.tum",
+            "trajectory_cov.csv"
         ]
     );
 }

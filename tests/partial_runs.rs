@@ -85,6 +85,15 @@ fn check_outputs(out: &Path, frames: &[usize]) {
         results.plot_png().unwrap()
     );
     assert_eq!(
+        read(&out.join("covariances.csv")),
+        results.covariances_csv()
+    );
+    assert_eq!(
+        read(&out.join("trajectory_cov.csv")),
+        results.trajectory_cov_csv()
+    );
+    assert_eq!(read(&out.join("posegraph.g2o")), results.posegraph_g2o());
+    assert_eq!(
         trajectory::read(&out.join("trajectory.tum"), None)
             .unwrap()
             .stamps

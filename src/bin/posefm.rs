@@ -77,6 +77,25 @@ enum Command {
     ///
     ///   samples.csv       pair,sample,tx,ty,tz,rx,ry,rz: every sample, same frame and units
     ///
+    ///   covariances.csv   pair,t0,t1,c_tx_tx,c_tx_ty,...,c_rz_rz: per pair the 6x6 covariance
+    ///                     of the samples (ddof 0: the diagonal is motions.csv's std squared),
+    ///                     camera frame, 36 values row-major over (tx,ty,tz,rx,ry,rz): the
+    ///                     order of a ROS nav_msgs/Odometry twist covariance. Raw motions, as
+    ///                     motions.csv. TartanVO has one sample per pair: its covariance is 0
+    ///
+    ///   posegraph.g2o     g2o pose graph: VERTEX_SE3:QUAT per pose of trajectory.tum,
+    ///                     EDGE_SE3:QUAT per pair (the pair's mean motion; information the
+    ///                     inverse covariance in g2o's error convention: translation, then x y z
+    ///                     of the unit quaternion). Singular covariances (fewer than 7 samples,
+    ///                     TartanVO) are regularised by an eigenvalue floor the header states
+    ///
+    ///   trajectory_cov.csv
+    ///                     frame,t,c_tx_tx,c_tx_ty,...,c_rz_rz: per pose the 21 entries on and
+    ///                     above the diagonal of its 6x6 covariance, propagated to first order
+    ///                     from the pairs' (independent) covariances: position and rotation
+    ///                     errors in the first camera's frame (p = p^ + dp, R = exp(dth) R^);
+    ///                     the plot's ellipses are its position block
+    ///
     ///   metrics.json      with ground truth: ATE (Sim(3)-aligned) and RPE (delta 1 frame), as
     ///                     `posefm eval --json` prints them
     ///
@@ -86,8 +105,9 @@ enum Command {
     ///   flow/NNNNNN.flo   with --save-flow: the flow of pair N (Middlebury .flo)
     ///
     /// With ground truth, every pair's samples are first rescaled to the ground-truth
-    /// translation norm of that pair (the paper's protocol); trajectory files, metrics and plot
-    /// use the rescaled motions; motions.csv and samples.csv keep the raw ones.
+    /// translation norm of that pair (the paper's protocol); trajectory files, pose graph,
+    /// trajectory_cov.csv, metrics and plot use the rescaled motions; motions.csv, samples.csv
+    /// and covariances.csv keep the raw ones.
     ///
     ///   skipped.csv       with --skip-bad-frames: frame,path,reason of every frame left out
     ///

@@ -1,9 +1,10 @@
-//! Files in and out: images, Middlebury .flo, trajectories, calibration, dataset layouts, and
-//! atomic writes.
+//! Files in and out: images, Middlebury .flo, trajectories, g2o pose graphs, calibration,
+//! dataset layouts, and atomic writes.
 
 pub mod calib;
 pub mod dataset;
 pub mod flo;
+pub mod g2o;
 pub mod image;
 pub mod trajectory;
 

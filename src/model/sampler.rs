@@ -1,6 +1,8 @@
 //! Initial samples and the statistics of the final ones (spec section 5).
 
 use crate::error::{Error, Result};
+use crate::geometry::{ned_to_camera_motion, Frame};
+use crate::uncertainty::{self, Mat6};
 
 /// Training targets were divided by this; results are multiplied back.
 pub const POSE_STD: [f64; 6] = [0.13, 0.13, 0.13, 0.013, 0.013, 0.013];
@@ -153,6 +155,35 @@ impl Motion {
         Motion { samples, mean, std }
     }
 
+    /// The mean (t, r) in `frame`: in the camera frame (M t, M r), M = [`NED_TO_CAMERA`].
+    ///
+    /// [`NED_TO_CAMERA`]: crate::geometry::NED_TO_CAMERA
+    pub fn mean_in(&self, frame: Frame) -> [f64; 6] {
+        match frame {
+            Frame::Ned => self.mean,
+            Frame::Camera => ned_to_camera_motion(&self.mean),
+        }
+    }
+
+    /// The covariance of the samples over (tx, ty, tz, rx, ry, rz), population (ddof 0, so its
+    /// diagonal is `std` squared), in `frame`: in the camera frame J S J^T, J = blockdiag(M, M).
+    /// Zero for a single sample (TartanVO): one sample has no spread.
+    pub fn covariance(&self, frame: Frame) -> Mat6 {
+        let n = self.samples.len().max(1) as f64;
+        let d: Vec<[f64; 6]> = self
+            .samples
+            .iter()
+            .map(|s| std::array::from_fn(|k| s[k] - self.mean[k]))
+            .collect();
+        let ned = std::array::from_fn(|i| {
+            std::array::from_fn(|j| d.iter().map(|x| x[i] * x[j]).sum::<f64>() / n)
+        });
+        match frame {
+            Frame::Ned => ned,
+            Frame::Camera => uncertainty::ned_to_camera(&ned),
+        }
+    }
+
     /// The paper's evaluation protocol: every sample's translation rescaled to the ground-truth
     /// translation norm, then mean and std recomputed. Samples of zero translation stay zero.
     pub fn scaled_to(&self, gt_norm: f64) -> Motion {
@@ -242,6 +273,31 @@ mod tests {
             .to_string();
         assert!(e.contains("x0.txt:2"), "{e}");
         assert!(parse_x0("1 2 3 4 5 nan\n", "f").is_err());
+    }
+
+    #[test]
+    fn covariance_diagonal_is_the_std_squared() {
+        let m = Motion::from_samples(vec![
+            [1.0, 0.0, 4.0, 0.1, 0.0, 0.0],
+            [0.0, 1.0, 0.0, 0.3, 0.0, 0.2],
+            [2.0, 1.0, 1.0, 0.2, 0.1, 0.0],
+        ]);
+        let c = m.covariance(Frame::Ned);
+        assert!((0..6).all(|k| (c[k][k].sqrt() - m.std[k]).abs() <= 1e-15));
+        // tx and tz: deviations (0, -1, 1) and (7/3, -5/3, -2/3), (0 + 5/3 - 2/3) / 3.
+        assert!((c[0][2] - 1.0 / 3.0).abs() < 1e-15);
+        // Camera frame: NED x (forward) is camera z, NED z (down) is camera y.
+        let cam = m.covariance(Frame::Camera);
+        assert_eq!(
+            (cam[2][2], cam[1][1], cam[2][1]),
+            (c[0][0], c[2][2], c[0][2])
+        );
+        assert_eq!(
+            m.mean_in(Frame::Camera)[..3],
+            [m.mean[1], m.mean[2], m.mean[0]]
+        );
+        let single = Motion::from_samples(vec![[1.0, 2.0, 3.0, 0.1, 0.2, 0.3]]);
+        assert_eq!(single.covariance(Frame::Camera), [[0.0; 6]; 6]);
     }
 
     #[test]

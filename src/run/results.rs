@@ -1,6 +1,7 @@
-//! The output files of a run: [`Results`] (trajectory, motions, samples, metrics, plot, all
-//! computed from the motions, without a GPU), `skipped.csv`, the removal of files an earlier
-//! run left, and [`parse_samples_csv`] to read the samples back.
+//! The output files of a run: [`Results`] (trajectory, motions, samples, covariances, pose
+//! graph, trajectory covariance, metrics, plot, all computed from the motions, without a GPU),
+//! `skipped.csv`, the removal of files an earlier run left, and [`parse_samples_csv`] to read the
+//! samples back.
 
 use std::path::{Path, PathBuf};
 
@@ -9,12 +10,14 @@ use glam::{DMat3, DVec3};
 use super::Skipped;
 use crate::error::{Error, Result};
 use crate::eval::{self, Align, Metrics};
-use crate::geometry::{Pose, Trajectory};
+use crate::geometry::{Frame, Pose, Trajectory};
 use crate::io::dataset::Sequence;
+use crate::io::g2o::{self, Edge};
 use crate::io::trajectory::{fmt_f64, kitti_string, tum_string};
 use crate::io::write_atomic;
 use crate::model::sampler::Motion;
 use crate::plot::{self, PlotInput};
+use crate::uncertainty::{self, Mat6, EIGENVALUE_FLOOR};
 
 /// `skipped.csv`: `frame,path,reason`, one row per frame left out.
 pub fn skipped_csv(skipped: &[Skipped]) -> String {
@@ -203,52 +206,91 @@ impl Results {
         self.metrics.as_ref().map(|m| m.json(true))
     }
 
-    /// Position covariance of every pose (camera frame, unaligned), propagated to first order
-    /// from the per-pair sample standard deviations of translation and rotation (taken as
-    /// independent): with error state (rotation, position) in the world frame,
-    /// d_theta' = d_theta + R_n d_r and d_p' = d_p - [R_n t_n]x d_theta + R_n d_t.
-    pub fn position_covariances(&self) -> Vec<DMat3> {
-        let m = DMat3::from_cols(
-            DVec3::new(0.0, 0.0, 1.0),
-            DVec3::new(1.0, 0.0, 0.0),
-            DVec3::new(0.0, 1.0, 0.0),
-        );
-        let (mut a, mut b, mut c) = (DMat3::ZERO, DMat3::ZERO, DMat3::ZERO); // cov(theta), cov(theta, p), cov(p)
-        let mut out = vec![c];
-        for (motion, pose) in self.used_motions().iter().zip(&self.poses) {
-            let r = pose.r;
-            let t_cam = m * DVec3::new(motion.mean[0], motion.mean[1], motion.mean[2]);
-            let q_t =
-                m * DMat3::from_diagonal(
-                    DVec3::new(motion.std[0], motion.std[1], motion.std[2]).powf(2.0),
-                ) * m.transpose();
-            let q_r =
-                m * DMat3::from_diagonal(
-                    DVec3::new(motion.std[3], motion.std[4], motion.std[5]).powf(2.0),
-                ) * m.transpose();
-            let av = r * t_cam;
-            let k = -DMat3::from_cols(
-                DVec3::new(0.0, av.z, -av.y),
-                DVec3::new(-av.z, 0.0, av.x),
-                DVec3::new(av.y, -av.x, 0.0),
-            );
-            let b_new = a * k.transpose() + b;
-            c = k * a * k.transpose()
-                + k * b
-                + b.transpose() * k.transpose()
-                + c
-                + r * q_t * r.transpose();
-            b = b_new;
-            a += r * q_r * r.transpose();
-            out.push(c);
+    /// `covariances.csv`: per pair, the 6x6 covariance of its samples (pose_std applied, ddof
+    /// 0, before scale alignment: the diagonal is the square of motions.csv's std) in the
+    /// camera frame, row-major over (tx, ty, tz, rx, ry, rz) as a ROS twist covariance.
+    pub fn covariances_csv(&self) -> String {
+        let all = (0..6).flat_map(|i| (0..6).map(move |j| (i, j)));
+        let mut s = format!("pair,t0,t1,{}\n", uncertainty::column_names(all).join(","));
+        for (i, m) in self.motions.iter().enumerate() {
+            let c = m.covariance(Frame::Camera);
+            s.push_str(&csv_row(
+                &i.to_string(),
+                &[self.timestamps[i], self.timestamps[i + 1]],
+                c.iter().flatten(),
+            ));
         }
-        out
+        s
+    }
+
+    /// The covariance of every pose of the trajectory (camera frame, unaligned, first pose 0),
+    /// propagated to first order from the covariances of the motions it was composed from
+    /// ([`uncertainty::propagate`]): position and rotation errors in the first camera's frame.
+    pub fn trajectory_covariances(&self) -> Vec<Mat6> {
+        let used = self.used_motions();
+        let means: Vec<[f64; 6]> = used.iter().map(|m| m.mean_in(Frame::Camera)).collect();
+        let covs: Vec<Mat6> = used.iter().map(|m| m.covariance(Frame::Camera)).collect();
+        uncertainty::propagate(&self.poses, &means, &covs)
+    }
+
+    /// `trajectory_cov.csv`: per frame, the 21 entries on and above the diagonal of
+    /// [`Results::trajectory_covariances`], row by row.
+    pub fn trajectory_cov_csv(&self) -> String {
+        let upper = (0..6).flat_map(|i| (i..6).map(move |j| (i, j)));
+        let mut s = format!("frame,t,{}\n", uncertainty::column_names(upper).join(","));
+        for (i, c) in self.trajectory_covariances().iter().enumerate() {
+            s.push_str(&csv_row(
+                &i.to_string(),
+                &[self.timestamps[i]],
+                uncertainty::upper_triangle(c).iter(),
+            ));
+        }
+        s
+    }
+
+    /// `posegraph.g2o`: a vertex per pose of trajectory.tum, an edge per pair whose measurement
+    /// is the pair's mean motion (the one the trajectory composes) and whose information is
+    /// [`uncertainty::g2o_information`] of its covariance; the header says how.
+    pub fn posegraph_g2o(&self) -> String {
+        let used = self.used_motions();
+        let mut raised = 0;
+        let edges: Vec<Edge> = used
+            .iter()
+            .enumerate()
+            .map(|(i, m)| {
+                let mean = m.mean_in(Frame::Camera);
+                let (information, r) =
+                    uncertainty::g2o_information(&mean, &m.covariance(Frame::Camera));
+                raised += r as usize;
+                Edge {
+                    from: i,
+                    to: i + 1,
+                    measurement: Pose::from_motion(&mean),
+                    information,
+                }
+            })
+            .collect();
+        let mut header = vec![
+            format!("posefm pose graph of {}: vertex i is pose i of trajectory.tum (camera frame: x right, y down, z forward); edge i -> i+1 is the mean motion of pair i", self.name),
+            "information: in g2o's error convention, (translation, x y z of the unit quaternion with w >= 0) of Z^-1 X for measurement Z: the inverse of G S G^T, S the covariance of the pair's samples (camera frame, over translation and rotation vector), G = blockdiag(R^T, J_r(r) / 2) its first-order map to that error".to_string(),
+            format!("eigenvalue floor: before S is inverted, its eigenvalues in the network's units (translation / 0.13 m, rotation / 0.013 rad) are raised to at least {EIGENVALUE_FLOOR:e} (a std of 0.13 mm, 0.013 mrad): {raised} of {} edges needed it (fewer than 7 samples, identical samples, TartanVO's single sample)", edges.len()),
+        ];
+        if self.scaled.is_some() {
+            header.push("the motions and their samples are rescaled to the ground-truth translation norm of each pair, as for trajectory.tum".into());
+        }
+        g2o::pose_graph_string(&header, &self.poses, &edges)
     }
 
     /// `trajectory.png`: top view of the estimate (Sim(3)-aligned to the ground truth when there
     /// is one) with 1-sigma position ellipses, and the per-pair translation std.
     pub fn plot_png(&self) -> Result<Vec<u8>> {
-        let covs = self.position_covariances();
+        let covs: Vec<DMat3> = self
+            .trajectory_covariances()
+            .iter()
+            .map(|c| {
+                DMat3::from_cols_array_2d(&uncertainty::transpose(&uncertainty::block(c, 0, 0)))
+            })
+            .collect();
         let (est, covs): (Vec<DVec3>, Vec<DMat3>) = match &self.metrics {
             Some(m) => {
                 let s = m.alignment;
@@ -308,6 +350,9 @@ impl Results {
             ("trajectory.kitti", self.trajectory_kitti().into_bytes()),
             ("motions.csv", self.motions_csv().into_bytes()),
             ("samples.csv", self.samples_csv().into_bytes()),
+            ("covariances.csv", self.covariances_csv().into_bytes()),
+            ("trajectory_cov.csv", self.trajectory_cov_csv().into_bytes()),
+            ("posegraph.g2o", self.posegraph_g2o().into_bytes()),
         ];
         match self.metrics_json() {
             Some(json) => files.push(("metrics.json", json.into_bytes())),
@@ -360,6 +405,14 @@ pub fn parse_samples_csv(text: &str, origin: &str) -> Result<Vec<Motion>> {
     Ok(pairs.into_iter().map(Motion::from_samples).collect())
 }
 
+/// A CSV row: `lead`, then `stamps` and `values` as round-trip numbers.
+fn csv_row<'a>(lead: &str, stamps: &'a [f64], values: impl Iterator<Item = &'a f64>) -> String {
+    let fields: Vec<String> = std::iter::once(lead.to_string())
+        .chain(stamps.iter().chain(values).map(|v| fmt_f64(*v)))
+        .collect();
+    fields.join(",") + "\n"
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -404,10 +457,25 @@ mod tests {
         assert!(csv.starts_with("pair,t0,t1,tx,ty,tz,rx,ry,rz,std_tx,std_ty,std_tz,std_rx,std_ry,std_rz\n0,0,0.1,1,"), "{csv}");
         let back = parse_samples_csv(&r.samples_csv(), "s").unwrap();
         assert_eq!(back, motions);
-        let covs = r.position_covariances();
+        let covs = r.trajectory_covariances();
         assert_eq!(covs.len(), 6);
-        assert!(covs[5].determinant() >= 0.0 && covs[5].col(0).x > covs[1].col(0).x);
+        assert_eq!(covs[0], [[0.0; 6]; 6]);
+        assert!(covs[5][0][0] > covs[1][0][0] && covs[5][5][5] >= covs[1][5][5]);
         assert!(r.plot_png().unwrap().starts_with(b"\x89PNG"));
+        // covariances.csv: the diagonal is motions.csv's std squared.
+        for motion in &motions {
+            let ned = motion.covariance(Frame::Ned);
+            assert!((0..6).all(|k| (ned[k][k].sqrt() - motion.std[k]).abs() <= 1e-15));
+        }
+        assert_eq!(r.covariances_csv().lines().count(), 6);
+        assert_eq!(r.trajectory_cov_csv().lines().count(), 7);
+        assert_eq!(
+            r.posegraph_g2o()
+                .lines()
+                .filter(|l| l.starts_with("EDGE_SE3:QUAT"))
+                .count(),
+            5
+        );
         assert!(Results::from_parts("s".into(), vec![0.0], motions, None).is_err());
     }
 }
