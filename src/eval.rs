@@ -15,6 +15,7 @@
 
 use glam::{DMat3, DVec3};
 
+use crate::calibration::Calibration;
 use crate::error::{Error, Result};
 use crate::geometry::Pose;
 use crate::io::trajectory::TrajectoryFile;
@@ -113,12 +114,16 @@ pub struct Metrics {
     pub ate_errors: Vec<f64>,
     pub rpe_trans_errors: Vec<f64>,
     pub rpe_rot_errors_deg: Vec<f64>,
+    /// How well the covariances predict the relative-motion errors, when they were given
+    /// (`posefm eval --cov` or `--run`, and every run with ground truth).
+    pub uncertainty: Option<Calibration>,
 }
 
 impl Metrics {
     /// The JSON of `posefm eval --json` (compact) and of `metrics.json` (pretty), keys in this
     /// order: {"ate":{"rmse","mean","median","max","std"},"rpe":{"trans_rmse","rot_rmse_deg"},
-    /// "scale","pairs"}. Numbers are the shortest that read back exactly; NaN would be null.
+    /// "scale","pairs"}, then "uncertainty" ([`Calibration::json`]) when there is one. Numbers
+    /// are the shortest that read back exactly; NaN is null.
     pub fn json(&self, pretty: bool) -> String {
         let num = |v: f64| serde_json::to_string(&v).unwrap_or_else(|_| "null".into());
         let a = &self.ate;
@@ -153,7 +158,14 @@ impl Metrics {
             ),
             format!("\"scale\"{colon}{}", num(self.alignment.c)),
             format!("\"pairs\"{colon}{}", self.pairs),
-        ];
+        ]
+        .into_iter()
+        .chain(
+            self.uncertainty
+                .as_ref()
+                .map(|u| format!("\"uncertainty\"{colon}{}", u.json(pretty))),
+        )
+        .collect::<Vec<_>>();
         if pretty {
             format!("{{\n  {}\n}}\n", parts.join(",\n  "))
         } else {
@@ -346,6 +358,31 @@ fn relative(a: &Pose, b: &Pose) -> Pose {
 /// The rotation angle in radians of a (nearly) rotation matrix, as
 /// `np.linalg.norm(Rotation.from_matrix(m).as_rotvec())` in SciPy 1.17.
 pub fn rotation_angle(m: DMat3) -> f64 {
+    let (q, angle) = scipy_quaternion(m);
+    rotvec_scale(angle) * (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt()
+}
+
+/// The rotation vector of a (nearly) rotation matrix, as SciPy's
+/// `Rotation.from_matrix(m).as_rotvec()`.
+pub fn rotation_vector(m: DMat3) -> DVec3 {
+    let (q, angle) = scipy_quaternion(m);
+    let sign = if q[3] < 0.0 { -1.0 } else { 1.0 };
+    DVec3::new(q[0], q[1], q[2]) * (sign * rotvec_scale(angle))
+}
+
+/// angle / sin(angle / 2), with SciPy's series for small angles.
+fn rotvec_scale(angle: f64) -> f64 {
+    if angle <= 1e-3 {
+        let a2 = angle * angle;
+        2.0 + a2 / 12.0 + 7.0 * a2 * a2 / 2880.0
+    } else {
+        angle / (angle / 2.0).sin()
+    }
+}
+
+/// SciPy's unit quaternion (x, y, z, w) of a matrix (orthonormalised by SVD when it is not
+/// orthonormal to 1e-12) and the rotation angle.
+fn scipy_quaternion(m: DMat3) -> ([f64; 4], f64) {
     let g = m * m.transpose();
     let orthogonal = (0..3).all(|i| {
         (0..3).all(|j| {
@@ -397,14 +434,7 @@ pub fn rotation_angle(m: DMat3) -> f64 {
     let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
     let q = q.map(|v| v / n);
     let ax = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt();
-    let angle = 2.0 * ax.atan2(q[3].abs());
-    let scale = if angle <= 1e-3 {
-        let a2 = angle * angle;
-        2.0 + a2 / 12.0 + 7.0 * a2 * a2 / 2880.0
-    } else {
-        angle / (angle / 2.0).sin()
-    };
-    scale * ax
+    (q, 2.0 * ax.atan2(q[3].abs()))
 }
 
 /// ATE and RPE (delta = 1) of `estimate` against `reference`, pose i with pose i.
@@ -455,6 +485,7 @@ pub fn evaluate(reference: &[Pose], estimate: &[Pose], align: Align) -> Result<M
         ate_errors,
         rpe_trans_errors: rpe_t,
         rpe_rot_errors_deg: rpe_r,
+        uncertainty: None,
     })
 }
 
@@ -583,6 +614,7 @@ mod tests {
                 (rotation_angle(rodrigues(r)) - r.length()).abs() < 1e-12,
                 "{r}"
             );
+            assert!((rotation_vector(rodrigues(r)) - r).length() < 1e-12, "{r}");
         }
     }
 }

@@ -18,6 +18,7 @@
 //! ```
 
 pub mod bench;
+pub mod calibration;
 pub mod engine;
 pub mod error;
 pub mod eval;

@@ -1,7 +1,7 @@
 //! `trajectory.png`: a top view of the estimate and the ground truth with axes, a legend and the
 //! uncertainty (1-sigma position ellipses of the covariance propagated from the per-pair
 //! covariances, trajectory_cov.csv), and below it the per-pair translation standard deviation.
-//! Text uses a built-in 5x7 bitmap font.
+//! And the reliability diagram of `posefm eval --plot`. Text uses a built-in 5x7 bitmap font.
 
 use glam::{DMat3, DVec3};
 use image::{Rgb, RgbImage};
@@ -37,14 +37,93 @@ pub struct PlotInput<'a> {
 
 /// Renders the plot as PNG bytes.
 pub fn trajectory_png(input: &PlotInput) -> Result<Vec<u8>> {
-    let img = render(input);
+    encode(&render(input), "trajectory plot")
+}
+
+fn encode(img: &RgbImage, what: &str) -> Result<Vec<u8>> {
     let mut bytes = Vec::new();
     img.write_to(
         &mut std::io::Cursor::new(&mut bytes),
         image::ImageFormat::Png,
     )
-    .map_err(|e| Error::Invalid(format!("cannot encode the trajectory plot: {e}")))?;
+    .map_err(|e| Error::Invalid(format!("cannot encode the {what}: {e}")))?;
     Ok(bytes)
+}
+
+/// A reliability diagram: observed against nominal probability, one curve per entry, with the
+/// diagonal a calibrated estimator follows.
+pub struct ReliabilityInput<'a> {
+    pub title: String,
+    pub note: Option<String>,
+    /// The nominal probabilities (x).
+    pub nominal: &'a [f64],
+    /// Label and observed probability at each nominal one.
+    pub curves: Vec<(String, Vec<f64>)>,
+}
+
+const CURVE_COLORS: [[u8; 3]; 3] = [EST_COLOR, SIGMA_COLOR, [44, 160, 44]];
+
+/// Renders the reliability diagram as PNG bytes.
+pub fn reliability_png(input: &ReliabilityInput) -> Result<Vec<u8>> {
+    let mut c = Canvas {
+        img: RgbImage::from_pixel(W, H, Rgb(WHITE)),
+    };
+    c.text(&input.title, 20, 12, 2, INK);
+    if let Some(note) = &input.note {
+        c.text(note, 20, 36, 2, INK);
+    }
+    let panel = Rect {
+        x0: 130.0,
+        y0: 110.0,
+        x1: 910.0,
+        y1: 890.0,
+    };
+    let unit = Bounds {
+        x0: 0.0,
+        y0: 0.0,
+        x1: 1.0,
+        y1: 1.0,
+    };
+    let map = Map::stretch(unit, panel);
+    c.axes(
+        &map,
+        panel,
+        "nominal probability of the chi-square region",
+        "observed fraction of pairs",
+        false,
+    );
+    let diagonal = [[0.0, 0.0], [1.0, 1.0]];
+    c.polyline(&map, &diagonal, GT_COLOR, 1.5, 0.6);
+    let mut entries = vec![("calibrated".to_string(), GT_COLOR)];
+    for ((label, observed), color) in input.curves.iter().zip(CURVE_COLORS.iter().cycle()) {
+        let pts: Vec<[f64; 2]> = input
+            .nominal
+            .iter()
+            .zip(observed)
+            .map(|(x, y)| [*x, *y])
+            .collect();
+        c.polyline(&map, &pts, *color, 2.0, 1.0);
+        for p in &pts {
+            let (x, y) = map.to_px(*p);
+            c.disc(x, y, 4.0, *color);
+        }
+        entries.push((label.clone(), *color));
+    }
+    let (lx, ly) = (panel.x0 + 10.0, panel.y0 + 10.0);
+    let lw = entries
+        .iter()
+        .map(|e| e.0.len() as f64 * 12.0)
+        .fold(0.0, f64::max)
+        + 60.0;
+    let lh = 12.0 + 22.0 * entries.len() as f64;
+    c.fill_rect(lx, ly, lx + lw, ly + lh, WHITE, 0.85);
+    c.rect(lx, ly, lx + lw, ly + lh, [160, 160, 160]);
+    for (i, (label, color)) in entries.iter().enumerate() {
+        let y = ly + 17.0 + 22.0 * i as f64;
+        c.segment((lx + 10.0, y), (lx + 40.0, y), *color, 2.0, 1.0);
+        c.text(label, (lx + 50.0) as i32, (y - 7.0) as i32, 2, INK);
+    }
+    encode(&c.img, "reliability diagram")
 }
 
 /// The two coordinate axes to show: all but the one of least spread (of the ground truth when

@@ -20,6 +20,7 @@ use posefm::io::{calib, trajectory};
 use posefm::model::sampler::parse_x0;
 use posefm::model::ModelKind;
 use posefm::ops::Crop;
+use posefm::run::{parse_covariances_csv, parse_motions_csv};
 use posefm::{synth, Engine, Intrinsics, SamplerConfig, Weights};
 use safetensors::Dtype;
 
@@ -202,6 +203,23 @@ fn bad_weights_table() {
 
 // ------------------------------------------------------------------------ text inputs
 
+/// The header of covariances.csv, written out from the column names.
+fn covariances_header() -> String {
+    let axes = ["tx", "ty", "tz", "rx", "ry", "rz"];
+    let names: Vec<String> = axes
+        .iter()
+        .flat_map(|a| axes.iter().map(move |b| format!("c_{a}_{b}")))
+        .collect();
+    format!("pair,t0,t1,{}", names.join(","))
+}
+
+/// The 36 entries of the 6x6 identity, row-major.
+fn identity_entries() -> Vec<String> {
+    (0..36)
+        .map(|k| if k % 7 == 0 { "1" } else { "0" }.to_string())
+        .collect()
+}
+
 #[test]
 fn bad_text_inputs_table() {
     let calib = |t: &str| err(calib::parse_calib(t, "calib.txt"));
@@ -220,7 +238,32 @@ fn bad_text_inputs_table() {
     let focal = |fx: &str, fy: &str| {
         format!("intrinsics fx={fx} fy={fy} cx=320 cy=240: focal lengths must be positive and all values finite")
     };
+    let cov_header = covariances_header();
+    // A covariances.csv row: the identity, with `edit` applied to its 36 entries.
+    let cov_row = |pair: &str, t0: &str, t1: &str, edit: &dyn Fn(&mut Vec<String>)| {
+        let mut c = identity_entries();
+        edit(&mut c);
+        format!("{pair},{t0},{t1},{}\n", c.join(","))
+    };
+    let covs = |rows: &[String]| {
+        err(parse_covariances_csv(
+            &format!("{cov_header}\n{}", rows.concat()),
+            "cov.csv",
+        ))
+    };
+    let good = cov_row("0", "0", "1", &|_| {});
+    let motions = |t: &str| err(parse_motions_csv(t, "motions.csv"));
+    let motions_header = "pair,t0,t1,tx,ty,tz,rx,ry,rz,std_tx,std_ty,std_tz,std_rx,std_ry,std_rz";
     let rows = vec![
+        ("covariances: other header", err(parse_covariances_csv("pair,t0,t1,tx\n", "cov.csv")), format!("cov.csv:1: expected the header {cov_header}")),
+        ("covariances: 38 values", covs(&[cov_row("0", "0", "1", &|c| { c.pop(); })]), "cov.csv:2: expected 39 values (pair,t0,t1 and 36 more), got 38".into()),
+        ("covariances: NaN", covs(&[cov_row("0", "0", "1", &|c| c[3] = "nan".into())]), "cov.csv:2: 'nan' is not a finite number".into()),
+        ("covariances: not symmetric", covs(&[cov_row("0", "0", "1", &|c| { c[1] = "0.5".into(); c[6] = "0.25".into(); })]), "cov.csv:2: c_tx_ty = 0.5 but c_ty_tx = 0.25: a covariance is symmetric".into()),
+        ("covariances: negative variance", covs(&[cov_row("0", "0", "1", &|c| c[28] = "-1".into())]), "cov.csv:2: c_ry_ry = -1: a variance cannot be negative".into()),
+        ("covariances: pair out of order", covs(&[good.clone(), cov_row("5", "1", "2", &|_| {})]), "cov.csv:3: pair '5' where pair 1 was expected (pairs in order from 0)".into()),
+        ("covariances: pairs not chained", covs(&[good.clone(), cov_row("1", "2", "3", &|_| {})]), "cov.csv:3: t0 = 2 is not the t1 of the pair before (1): each pair starts at the frame where the one before ended, as a run writes them".into()),
+        ("covariances: no pairs", covs(&[]), "cov.csv: no pairs".into()),
+        ("motions: 14 values", motions(&format!("{motions_header}\n0,0,1,1,0,0,0,0,0,0,0,0,0,0\n")), "motions.csv:2: expected 15 values (pair,t0,t1 and 12 more), got 14".into()),
         ("calib: zero focal length", calib("0 320 320 240\n"), format!("calib.txt:1: {}", focal("0", "320"))),
         ("calib: negative focal length", calib("# cam\n320 -320 320 240\n"), format!("calib.txt:2: {}", focal("320", "-320"))),
         ("calib: NaN", calib("nan 320 320 240"), "calib.txt:1: 'nan' is not a finite number".into()),
@@ -670,6 +713,64 @@ fn bad_cli_inputs_table() {
             s(&eval_ref),
         ])),
         format!("error: {}:2: 'inf' is not a finite number", s(&eval_ref)),
+    ));
+    rows.push((
+        "eval: --plot without covariances",
+        cli_error(&posefm(&[
+            "eval",
+            "--ref",
+            s(&eval_ref),
+            "--est",
+            s(&eval_ref),
+            "--plot",
+            s(&tmp.path("r.png")),
+        ])),
+        "error: --plot draws the reliability diagram of the covariances: it needs --cov FILE or --run DIR".into(),
+    ));
+    let eval_gt = tmp.path("gt.tum");
+    std::fs::write(
+        &eval_gt,
+        "0 0 0 0 0 0 0 1\n1 1 0 0 0 0 0 1\n2 2 1 0 0 0 0 1\n",
+    )
+    .unwrap();
+    let run_dir = tmp.path("rundir");
+    std::fs::create_dir_all(&run_dir).unwrap();
+    std::fs::copy(&eval_gt, run_dir.join("trajectory.tum")).unwrap();
+    let eval_run = || {
+        cli_error(&posefm(&[
+            "eval",
+            "--ref",
+            s(&eval_gt),
+            "--run",
+            s(&run_dir),
+        ]))
+    };
+    rows.push((
+        "eval --run: no covariances.csv",
+        eval_run(),
+        format!(
+            "error: {}: No such file or directory (os error 2)",
+            s(&run_dir.join("covariances.csv"))
+        ),
+    ));
+    let mut cov_text = covariances_header() + "\n";
+    for (p, t) in [(0, "0,1"), (1, "1,2")] {
+        cov_text.push_str(&format!("{p},{t},{}\n", identity_entries().join(",")));
+    }
+    std::fs::write(run_dir.join("covariances.csv"), &cov_text).unwrap();
+    std::fs::write(
+        run_dir.join("motions.csv"),
+        "pair,t0,t1,tx,ty,tz,rx,ry,rz,std_tx,std_ty,std_tz,std_rx,std_ry,std_rz\n0,0,2,1,0,0,0,0,0,1,1,1,1,1,1\n1,2,3,1,0,0,0,0,0,1,1,1,1,1,1\n",
+    )
+    .unwrap();
+    rows.push((
+        "eval --run: motions.csv of another run",
+        eval_run(),
+        format!(
+            "error: pair 0 is frames 0 to 2 in {} but 0 to 1 in {}: they must be of one run",
+            s(&run_dir.join("motions.csv")),
+            s(&run_dir.join("covariances.csv"))
+        ),
     ));
     rows.push((
         "eval: --max-diff -1",

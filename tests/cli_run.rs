@@ -92,7 +92,13 @@ fn run_writes_every_output_as_the_library_computes_it() {
         !stderr.contains('\r') && stderr.lines().count() == 1,
         "{stderr}"
     );
-    assert!(String::from_utf8_lossy(&o.stdout).contains("ATE [m]: rmse"));
+    let stdout = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(
+        stdout.contains("ATE [m]: rmse")
+            && stdout.contains("uncertainty (3 pairs): median NEES rotation ")
+            && stdout.contains("2-sigma coverage rotation "),
+        "{stdout}"
+    );
 
     // The samples as the CLI wrote them (exact: shortest round-trip numbers).
     let motions = run::parse_samples_csv(&read(&out.join("samples.csv")), "samples.csv").unwrap();
@@ -234,6 +240,14 @@ fn run_writes_every_output_as_the_library_computes_it() {
         );
     }
     assert_eq!(eval["pairs"], 4);
+    // The uncertainty block of metrics.json is what `posefm eval --run` says about the folder.
+    let o = posefm(&["eval", "--ref", s(&gt_path), "--run", s(&out), "--json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let eval: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(eval["uncertainty"], metrics["uncertainty"]);
+    assert_eq!(metrics["uncertainty"]["pairs"], 3);
+    // 4 samples: the 6x6 and translation covariances are singular and need the floor.
+    assert_eq!(metrics["uncertainty"]["regularised"], 3);
     let tum = trajectory::read(&out.join("trajectory.tum"), None).unwrap();
     assert_eq!(tum.stamps.unwrap(), [0.0, 1.0, 2.0, 3.0]);
     let mut files: Vec<String> = std::fs::read_dir(&out)

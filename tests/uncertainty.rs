@@ -1,10 +1,15 @@
-//! The uncertainty outputs against numpy (tests/fixtures/uncertainty/, made by gen_fixtures.py
-//! there): covariances.csv, posegraph.g2o and trajectory_cov.csv of a fixed samples.csv. No
-//! GPU.
+//! The uncertainty outputs and metrics against numpy and scipy (tests/fixtures/uncertainty/,
+//! made by gen_fixtures.py there): covariances.csv, posegraph.g2o and trajectory_cov.csv of a
+//! fixed samples.csv, and the NEES, coverage, Spearman correlation and reliability curve of
+//! `posefm eval` on three runs with known Gaussian errors (consistent, 2x over-confident, 2x
+//! under-confident). No GPU.
 
 use std::path::{Path, PathBuf};
+use std::process::Command;
 
+use posefm::calibration::{self, Calibration, PairEstimates};
 use posefm::geometry::Frame;
+use posefm::io::trajectory;
 use posefm::run::{self, Results};
 use serde_json::Value;
 
@@ -78,13 +83,8 @@ fn from_upper(v: &[f64]) -> Vec<f64> {
 #[test]
 fn covariances_match_numpy() {
     let (results, want) = fixture_results();
-    // covariances.csv as written: pair,t0,t1 and the 36 entries.
-    let csv = results.covariances_csv();
-    let written: Vec<Vec<f64>> = csv
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
-        .collect();
+    let written =
+        run::parse_covariances_csv(&results.covariances_csv(), "covariances.csv").unwrap();
     let (mut worst, mut worst_entry) = (0.0f64, 0.0f64);
     for (i, ((m, w), row)) in results
         .motions
@@ -105,19 +105,10 @@ fn covariances_match_numpy() {
             worst_entry = worst_entry.max(entrywise(&got, &w));
         }
         // What covariances.csv holds is the camera frame's, exactly.
-        let camera: Vec<f64> = m
-            .covariance(Frame::Camera)
-            .iter()
-            .flatten()
-            .copied()
-            .collect();
+        assert_eq!(row.value, m.covariance(Frame::Camera), "pair {i}");
         assert_eq!(
-            row[..],
-            [
-                &[i as f64, results.timestamps[i], results.timestamps[i + 1]][..],
-                &camera
-            ]
-            .concat()
+            (row.t0, row.t1),
+            (results.timestamps[i], results.timestamps[i + 1])
         );
     }
     println!("covariance vs numpy: max normwise relative error {worst:.2e}, max entry relative error {worst_entry:.2e}");
@@ -211,4 +202,151 @@ fn trajectory_covariance_matches_the_numeric_propagation() {
     }
     assert_eq!(csv.lines().count(), frames.len() + 1);
     println!("trajectory_cov vs numeric Jacobians of the composition: max normwise relative error {worst:.2e}");
+}
+
+/// Compares `got` with `want` number by number (relative 1e-9); returns the largest relative
+/// difference.
+fn compare_json(path: &str, got: &Value, want: &Value) -> f64 {
+    match (got, want) {
+        (Value::Object(g), Value::Object(w)) => {
+            let (gk, wk): (Vec<&String>, Vec<&String>) = (g.keys().collect(), w.keys().collect());
+            assert_eq!(gk, wk, "{path}: keys");
+            w.iter()
+                .map(|(k, v)| compare_json(&format!("{path}.{k}"), &g[k], v))
+                .fold(0.0, f64::max)
+        }
+        (Value::Array(g), Value::Array(w)) => {
+            assert_eq!(g.len(), w.len(), "{path}: length");
+            g.iter()
+                .zip(w)
+                .enumerate()
+                .map(|(i, (a, b))| compare_json(&format!("{path}[{i}]"), a, b))
+                .fold(0.0, f64::max)
+        }
+        _ => {
+            let (g, w) = (
+                got.as_f64().unwrap_or(f64::NAN),
+                want.as_f64().expect("a number"),
+            );
+            let r = (g - w).abs() / w.abs().max(1e-300);
+            assert!(
+                r <= 1e-9 || g == w,
+                "{path}: posefm {g:.17e} scipy {w:.17e} (rel {r:.2e})"
+            );
+            if g == w {
+                0.0
+            } else {
+                r
+            }
+        }
+    }
+}
+
+/// The expected uncertainty block of a calibration fixture (without its notes).
+fn expected_block(name: &str) -> Value {
+    let mut want = expected(&format!("{name}.json"));
+    for note in ["reported_covariance", "numpy", "scipy"] {
+        want.as_object_mut().unwrap().remove(note);
+    }
+    want
+}
+
+fn calibration_of(name: &str, from_run: bool) -> Calibration {
+    let dir = fixture(name);
+    let reference = trajectory::read(&fixture("gt.tum"), None).unwrap();
+    let estimate = trajectory::read(&dir.join("trajectory.tum"), None).unwrap();
+    let pairs = if from_run {
+        PairEstimates::read_run(&dir).unwrap()
+    } else {
+        PairEstimates::read_covariances(&dir.join("covariances.csv")).unwrap()
+    };
+    calibration::evaluate_pairs(&pairs, &estimate, &reference, 0.01, ("est", "gt")).unwrap()
+}
+
+#[test]
+fn calibration_matches_scipy_for_the_three_fixtures() {
+    let mut nees_mean = Vec::new();
+    for name in ["consistent", "overconfident", "underconfident"] {
+        let want = expected_block(name);
+        // The motions of motions.csv (--run), and those of the trajectory (--cov with --est).
+        for from_run in [true, false] {
+            let got = calibration_of(name, from_run);
+            let json: Value = serde_json::from_str(&got.json(false)).unwrap();
+            let worst = compare_json(name, &json, &want);
+            println!(
+                "{name} (motions from {}): largest relative difference to scipy {worst:.2e}",
+                if from_run {
+                    "motions.csv"
+                } else {
+                    "trajectory.tum"
+                }
+            );
+        }
+        nees_mean.push(want["nees"]["pose"]["mean"].as_f64().unwrap());
+        assert_eq!(
+            want["pairs"], 96,
+            "4 pairs touch frames without ground truth"
+        );
+    }
+    let (over, under) = (nees_mean[1] / nees_mean[0], nees_mean[2] / nees_mean[0]);
+    println!("pose NEES mean: consistent {:.3}, over-confident {:.3} ({over:.2}x), under-confident {:.3} ({under:.3}x)", nees_mean[0], nees_mean[1], nees_mean[2]);
+    assert!((3.4..4.6).contains(&over), "{over}");
+    assert!((0.2..0.3).contains(&under), "{under}");
+    // The consistent covariance: rotation NEES near its chi-square mean, 2-sigma coverage near
+    // 95% for the rotation axes.
+    let want = expected_block("consistent");
+    assert!((want["nees"]["rotation"]["mean"].as_f64().unwrap() - 3.0).abs() < 0.5);
+}
+
+#[test]
+fn cli_eval_reports_the_uncertainty() {
+    let posefm = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_posefm"))
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let (gt, dir) = (s(&fixture("gt.tum")), fixture("consistent"));
+    let o = posefm(&["eval", "--ref", &gt, "--run", &s(&dir), "--json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let json: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let keys: Vec<&String> = json.as_object().unwrap().keys().collect();
+    assert_eq!(keys, ["ate", "pairs", "rpe", "scale", "uncertainty"]);
+    compare_json("cli", &json["uncertainty"], &expected_block("consistent"));
+
+    let png = Path::new(env!("CARGO_TARGET_TMPDIR")).join("reliability.png");
+    let _ = std::fs::remove_file(&png);
+    let o = posefm(&[
+        "eval",
+        "--ref",
+        &gt,
+        "--est",
+        &s(&dir.join("trajectory.tum")),
+        "--cov",
+        &s(&dir.join("covariances.csv")),
+        "--plot",
+        &s(&png),
+    ]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    println!("{text}");
+    let want = expected_block("consistent");
+    let median = format!("{:.4}", want["nees"]["pose"]["median"].as_f64().unwrap());
+    assert!(
+        text.contains("uncertainty: 96 pairs")
+            && text.contains("pose (6)")
+            && text.contains(&median)
+            && text.contains("nominal              68.3%     95.4%     99.7%")
+            && text.contains("Spearman"),
+        "{text}"
+    );
+    let img = image::open(&png).unwrap();
+    assert_eq!((img.width(), img.height()), (1000, 1000));
+
+    let o = posefm(&["eval", "--ref", &gt, "--est", &gt, "--plot", &s(&png)]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains(
+        "--plot draws the reliability diagram of the covariances: it needs --cov FILE or --run DIR"
+    ));
 }

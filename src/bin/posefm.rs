@@ -8,6 +8,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 use clap::{Parser, Subcommand, ValueEnum};
+use posefm::calibration::{self, PairEstimates};
 use posefm::eval::{self, Align};
 use posefm::gpu::{self, list_adapters, Context};
 use posefm::io::calib;
@@ -96,8 +97,9 @@ enum Command {
     ///                     errors in the first camera's frame (p = p^ + dp, R = exp(dth) R^);
     ///                     the plot's ellipses are its position block
     ///
-    ///   metrics.json      with ground truth: ATE (Sim(3)-aligned) and RPE (delta 1 frame), as
-    ///                     `posefm eval --json` prints them
+    ///   metrics.json      with ground truth: ATE (Sim(3)-aligned), RPE (delta 1 frame) and
+    ///                     the uncertainty (NEES, coverage, Spearman of the raw motions and
+    ///                     covariances.csv), as `posefm eval --run DIR --json` prints them
     ///
     ///   trajectory.png    top view of the estimate (and ground truth) with propagated 1-sigma
     ///                     position ellipses, and the per-pair translation std
@@ -106,8 +108,9 @@ enum Command {
     ///
     /// With ground truth, every pair's samples are first rescaled to the ground-truth
     /// translation norm of that pair (the paper's protocol); trajectory files, pose graph,
-    /// trajectory_cov.csv, metrics and plot use the rescaled motions; motions.csv, samples.csv
-    /// and covariances.csv keep the raw ones.
+    /// trajectory_cov.csv, ATE, RPE and plot use the rescaled motions; motions.csv,
+    /// samples.csv, covariances.csv and the uncertainty metrics keep the raw ones. The
+    /// summary then prints the median NEES and the 2-sigma coverage.
     ///
     ///   skipped.csv       with --skip-bad-frames: frame,path,reason of every frame left out
     ///
@@ -120,12 +123,27 @@ enum Command {
     /// the frames finished so far and exits with 1 (130 after an interrupt).
     #[command(verbatim_doc_comment)]
     Run(RunArgs),
-    /// ATE and RPE of an estimated trajectory against a reference, as evo computes them.
+    /// ATE and RPE of an estimated trajectory against a reference, as evo computes them; with
+    /// covariances, how well they predict the errors.
     ///
     /// ATE: position errors after Umeyama alignment (`evo_ape -a -s` for sim3); RPE: relative
     /// pose errors for consecutive poses (`evo_rpe --delta 1 -a -s`), on the aligned estimate.
     /// TUM files are associated by nearest timestamp (within --max-diff); KITTI files must have
     /// one pose per frame each.
+    ///
+    /// Uncertainty (--cov FILE or --run DIR): each pair's estimated relative motion is paired
+    /// with the ground truth's between the same frames (associated as above). The translation
+    /// is scaled to the ground-truth norm of the pair (the paper's protocol), its covariance by
+    /// the same factor squared; errors are (translation, rotation vector) differences in the
+    /// camera frame of the pair's first frame. Reported: NEES of the rotation (3 dof), the
+    /// translation (3 dof) and both (6 dof), mean and median beside the chi-square's (the
+    /// scale alignment takes out the error along the translation, so a consistent
+    /// translation NEES comes out below 3); coverage per axis and jointly (the chi-square
+    /// region of equal probability) at 1, 2 and 3 sigma against 68.3, 95.4 and 99.7%;
+    /// Spearman correlation of predicted std norm and error norm; with --plot a reliability
+    /// diagram. Covariances that cannot be inverted get the eigenvalue floor of
+    /// posegraph.g2o (see `posefm run --help`); the count is reported.
+    #[command(verbatim_doc_comment)]
     Eval(EvalArgs),
     /// Frames per second: a stream of generated 640x480 frames through the whole pipeline.
     ///
@@ -267,8 +285,28 @@ struct EvalArgs {
     #[arg(long = "ref", value_name = "FILE")]
     reference: PathBuf,
     /// Estimated trajectory.
+    #[arg(
+        long,
+        value_name = "FILE",
+        required_unless_present = "run",
+        conflicts_with = "run"
+    )]
+    est: Option<PathBuf>,
+    /// Covariances of the estimate's relative motions (a run's covariances.csv): evaluate the
+    /// uncertainty too. The motions are the relative poses of --est between the pairs'
+    /// frames, so --est must be at the scale the covariances describe (the trajectory of a
+    /// run without ground truth); for a run's folder take --run.
+    #[arg(long, value_name = "FILE", conflicts_with = "run")]
+    cov: Option<PathBuf>,
+    /// A run's output folder: its trajectory.tum (trajectory.kitti when --ref is KITTI) as
+    /// --est, and the uncertainty of the raw motions of motions.csv with covariances.csv.
+    #[arg(long, value_name = "DIR")]
+    run: Option<PathBuf>,
+    /// Write the reliability diagram of the covariances as PNG: observed against nominal
+    /// probability of the NEES regions at 10 levels, rotation, translation and pose (needs
+    /// --cov or --run).
     #[arg(long, value_name = "FILE")]
-    est: PathBuf,
+    plot: Option<PathBuf>,
     /// Format of both files [default: from the first data line: 8 values TUM, 12 KITTI].
     #[arg(long, value_enum)]
     format: Option<FormatArg>,
@@ -280,7 +318,10 @@ struct EvalArgs {
     #[arg(long, value_name = "SECONDS", default_value_t = eval::MAX_DIFF)]
     max_diff: f64,
     /// Print {"ate":{"rmse","mean","median","max","std"},"rpe":{"trans_rmse","rot_rmse_deg"},
-    /// "scale","pairs"} as JSON instead of text.
+    /// "scale","pairs"} as JSON instead of text; with --cov or --run also "uncertainty":
+    /// {"pairs","regularised","nees":{G:{"mean","median","chi2_mean","chi2_median"}},
+    /// "coverage":{"sigma","nominal","tx".."rz",G},"spearman":{"translation","rotation"},
+    /// "reliability":{"nominal",G}}, G = rotation, translation, pose.
     #[arg(long)]
     json: bool,
 }
@@ -647,6 +688,9 @@ fn cmd_run(args: RunArgs) -> Result<()> {
     }
     if let Some(m) = &r.metrics {
         out(&m.summary(Align::Sim3))?;
+        if let Some(u) = &m.uncertainty {
+            out(&u.brief())?;
+        }
     }
     Ok(())
 }
@@ -667,17 +711,58 @@ fn cmd_eval(args: EvalArgs) -> Result<()> {
             args.max_diff
         )));
     }
+    if let Some(plot) = &args.plot {
+        if args.cov.is_none() && args.run.is_none() {
+            return Err(Error::Invalid(
+                "--plot draws the reliability diagram of the covariances: it needs --cov FILE or --run DIR".into(),
+            ));
+        }
+        let dir = plot
+            .parent()
+            .filter(|d| !d.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        posefm::io::check_writable_dir(dir, "folder of --plot")?;
+    }
     let reference = trajectory::read(&args.reference, format)?;
-    let estimate = trajectory::read(&args.est, format)?;
+    let (est_path, est_format) = match (&args.run, &args.est) {
+        (Some(dir), _) => {
+            let name = match reference.stamps {
+                Some(_) => "trajectory.tum",
+                None => "trajectory.kitti",
+            };
+            (dir.join(name), None)
+        }
+        (None, Some(est)) => (est.clone(), format),
+        (None, None) => return Err(Error::Invalid("give --est FILE or --run DIR".into())),
+    };
+    let estimate = trajectory::read(&est_path, est_format)?;
     let (r, e) = (
         args.reference.display().to_string(),
-        args.est.display().to_string(),
+        est_path.display().to_string(),
     );
-    let metrics = eval::evaluate_files(&reference, &estimate, align, args.max_diff, (&r, &e))?;
+    let mut metrics = eval::evaluate_files(&reference, &estimate, align, args.max_diff, (&r, &e))?;
+    let pairs = match (&args.run, &args.cov) {
+        (Some(dir), _) => Some(PairEstimates::read_run(dir)?),
+        (None, Some(cov)) => Some(PairEstimates::read_covariances(cov)?),
+        (None, None) => None,
+    };
+    if let Some(pairs) = pairs {
+        let u =
+            calibration::evaluate_pairs(&pairs, &estimate, &reference, args.max_diff, (&e, &r))?;
+        if let Some(plot) = &args.plot {
+            let title = format!("posefm: reliability of {}", pairs.origin);
+            posefm::io::write_atomic(plot, &u.reliability_png(&title)?)?;
+        }
+        metrics.uncertainty = Some(u);
+    }
     if args.json {
         out(&format!("{}\n", metrics.json(false)))?;
     } else {
-        out(&metrics.summary(align))?;
+        let mut text = metrics.summary(align);
+        if let Some(u) = &metrics.uncertainty {
+            text.push_str(&u.summary());
+        }
+        out(&text)?;
     }
     Ok(())
 }

@@ -11,7 +11,9 @@ mod checks;
 mod results;
 
 pub use checks::{check_images, check_images_skipping, decode_frame, load_frame};
-pub use results::{parse_samples_csv, skipped_csv, Results};
+pub use results::{
+    parse_covariances_csv, parse_motions_csv, parse_samples_csv, skipped_csv, PairRow, Results,
+};
 
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};

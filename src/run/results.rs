@@ -1,23 +1,24 @@
 //! The output files of a run: [`Results`] (trajectory, motions, samples, covariances, pose
 //! graph, trajectory covariance, metrics, plot, all computed from the motions, without a GPU),
-//! `skipped.csv`, the removal of files an earlier run left, and [`parse_samples_csv`] to read the
-//! samples back.
+//! `skipped.csv`, the removal of files an earlier run left, and the parsers that read
+//! samples.csv, motions.csv and covariances.csv back.
 
 use std::path::{Path, PathBuf};
 
 use glam::{DMat3, DVec3};
 
 use super::Skipped;
+use crate::calibration;
 use crate::error::{Error, Result};
 use crate::eval::{self, Align, Metrics};
 use crate::geometry::{Frame, Pose, Trajectory};
 use crate::io::dataset::Sequence;
 use crate::io::g2o::{self, Edge};
-use crate::io::trajectory::{fmt_f64, kitti_string, tum_string};
+use crate::io::trajectory::{fmt_f64, kitti_string, numbers, tum_string};
 use crate::io::write_atomic;
 use crate::model::sampler::Motion;
 use crate::plot::{self, PlotInput};
-use crate::uncertainty::{self, Mat6, EIGENVALUE_FLOOR};
+use crate::uncertainty::{self, Mat6, AXES, EIGENVALUE_FLOOR};
 
 /// `skipped.csv`: `frame,path,reason`, one row per frame left out.
 pub fn skipped_csv(skipped: &[Skipped]) -> String {
@@ -142,7 +143,17 @@ impl Results {
         let poses = trajectory.camera();
         let (metrics, metrics_error) = match &ground_truth {
             Some(gt) => match eval::evaluate(gt, &poses, Align::Sim3) {
-                Ok(m) => (Some(m), None),
+                Ok(mut m) => {
+                    // The raw motions and covariances.csv, as `posefm eval --run` reads them.
+                    let estimates: Vec<(Pose, Mat6)> =
+                        motions.iter().map(calibration::camera_estimate).collect();
+                    let truths: Vec<Pose> = gt
+                        .windows(2)
+                        .map(|g| g[0].inverse().compose(&g[1]))
+                        .collect();
+                    m.uncertainty = Some(calibration::evaluate(&estimates, &truths)?);
+                    (Some(m), None)
+                }
                 Err(e) => (None, Some(e.to_string())),
             },
             None => (None, None),
@@ -413,6 +424,130 @@ fn csv_row<'a>(lead: &str, stamps: &'a [f64], values: impl Iterator<Item = &'a f
     fields.join(",") + "\n"
 }
 
+/// One row of motions.csv or covariances.csv: the stamps of the pair's frames and its values.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PairRow<T> {
+    pub t0: f64,
+    pub t1: f64,
+    pub value: T,
+}
+
+/// A data row of a per-pair CSV file, with its line number.
+struct NumberedRow {
+    line: usize,
+    t0: f64,
+    t1: f64,
+    values: Vec<f64>,
+}
+
+/// The rows of a run's per-pair CSV file (header `header`, `width` values after pair,t0,t1),
+/// pairs numbered from 0, each starting at the frame where the one before ended.
+fn parse_pair_rows(
+    text: &str,
+    origin: &str,
+    header: &str,
+    width: usize,
+) -> Result<Vec<NumberedRow>> {
+    let mut lines = text.lines().enumerate();
+    if lines.next().map(|(_, l)| l.trim()) != Some(header) {
+        return Err(Error::Invalid(format!(
+            "{origin}:1: expected the header {header}"
+        )));
+    }
+    let mut rows: Vec<NumberedRow> = Vec::new();
+    for (i, line) in lines {
+        let n = i + 1;
+        if line.trim().is_empty() {
+            continue;
+        }
+        let f: Vec<&str> = line.split(',').map(str::trim).collect();
+        if f.len() != width + 3 {
+            return Err(Error::Invalid(format!(
+                "{origin}:{n}: expected {} values (pair,t0,t1 and {width} more), got {}",
+                width + 3,
+                f.len()
+            )));
+        }
+        if f[0].parse::<usize>().ok() != Some(rows.len()) {
+            return Err(Error::Invalid(format!(
+                "{origin}:{n}: pair '{}' where pair {} was expected (pairs in order from 0)",
+                f[0],
+                rows.len()
+            )));
+        }
+        let v = numbers(&f[1..], origin, n)?;
+        if let Some(prev) = rows.last().map(|r| r.t1) {
+            if v[0] != prev {
+                return Err(Error::Invalid(format!("{origin}:{n}: t0 = {} is not the t1 of the pair before ({prev}): each pair starts at the frame where the one before ended, as a run writes them", v[0])));
+            }
+        }
+        rows.push(NumberedRow {
+            line: n,
+            t0: v[0],
+            t1: v[1],
+            values: v[2..].to_vec(),
+        });
+    }
+    if rows.is_empty() {
+        return Err(Error::Invalid(format!("{origin}: no pairs")));
+    }
+    Ok(rows)
+}
+
+/// Parses `motions.csv`: per pair its stamps and mean (t, r) in the NED frame (the std is
+/// checked to be numbers, not returned: covariances.csv holds the spread).
+pub fn parse_motions_csv(text: &str, origin: &str) -> Result<Vec<PairRow<[f64; 6]>>> {
+    let header = "pair,t0,t1,tx,ty,tz,rx,ry,rz,std_tx,std_ty,std_tz,std_rx,std_ry,std_rz";
+    Ok(parse_pair_rows(text, origin, header, 12)?
+        .into_iter()
+        .map(|r| PairRow {
+            t0: r.t0,
+            t1: r.t1,
+            value: std::array::from_fn(|k| r.values[k]),
+        })
+        .collect())
+}
+
+/// Parses `covariances.csv`: per pair its stamps and covariance (camera frame). A covariance
+/// must have no negative variance and be symmetric to 1e-9 of its largest variance (it is
+/// then made exactly symmetric).
+pub fn parse_covariances_csv(text: &str, origin: &str) -> Result<Vec<PairRow<Mat6>>> {
+    let all = (0..6).flat_map(|i| (0..6).map(move |j| (i, j)));
+    let header = format!("pair,t0,t1,{}", uncertainty::column_names(all).join(","));
+    let mut out = Vec::new();
+    for row in parse_pair_rows(text, origin, &header, 36)? {
+        let (n, v) = (row.line, &row.values);
+        let c: Mat6 = std::array::from_fn(|i| std::array::from_fn(|j| v[6 * i + j]));
+        let largest = (0..6).map(|k| c[k][k]).fold(0.0, f64::max);
+        for i in 0..6 {
+            if c[i][i] < 0.0 {
+                return Err(Error::Invalid(format!(
+                    "{origin}:{n}: c_{a}_{a} = {}: a variance cannot be negative",
+                    c[i][i],
+                    a = AXES[i]
+                )));
+            }
+            for j in i + 1..6 {
+                if (c[i][j] - c[j][i]).abs() > 1e-9 * largest {
+                    return Err(Error::Invalid(format!(
+                        "{origin}:{n}: c_{a}_{b} = {} but c_{b}_{a} = {}: a covariance is symmetric",
+                        c[i][j],
+                        c[j][i],
+                        a = AXES[i],
+                        b = AXES[j]
+                    )));
+                }
+            }
+        }
+        out.push(PairRow {
+            t0: row.t0,
+            t1: row.t1,
+            value: std::array::from_fn(|i| std::array::from_fn(|j| (c[i][j] + c[j][i]) / 2.0)),
+        });
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -462,12 +597,18 @@ mod tests {
         assert_eq!(covs[0], [[0.0; 6]; 6]);
         assert!(covs[5][0][0] > covs[1][0][0] && covs[5][5][5] >= covs[1][5][5]);
         assert!(r.plot_png().unwrap().starts_with(b"\x89PNG"));
-        // covariances.csv: the diagonal is motions.csv's std squared.
-        for motion in &motions {
+        // The uncertainty of the raw motions against the ground truth is in metrics.json.
+        let json: serde_json::Value = serde_json::from_str(&r.metrics_json().unwrap()).unwrap();
+        assert_eq!(json["uncertainty"]["pairs"], 5);
+        // covariances.csv reads back exactly, and its diagonal is motions.csv's std squared.
+        let back = parse_covariances_csv(&r.covariances_csv(), "c").unwrap();
+        let rows = parse_motions_csv(&r.motions_csv(), "m").unwrap();
+        for ((c, m), motion) in back.iter().zip(&rows).zip(&motions) {
+            assert_eq!(c.value, motion.covariance(Frame::Camera));
+            assert_eq!((c.t0, c.t1, m.value), (m.t0, m.t1, motion.mean));
             let ned = motion.covariance(Frame::Ned);
             assert!((0..6).all(|k| (ned[k][k].sqrt() - motion.std[k]).abs() <= 1e-15));
         }
-        assert_eq!(r.covariances_csv().lines().count(), 6);
         assert_eq!(r.trajectory_cov_csv().lines().count(), 7);
         assert_eq!(
             r.posegraph_g2o()
