@@ -271,6 +271,18 @@ pub fn evaluate_pairs(
     max_diff: f64,
     origins: (&str, &str),
 ) -> Result<Calibration> {
+    let n = pairs.stamps.len();
+    if pairs.covariances.len() != n || pairs.means.as_ref().is_some_and(|m| m.len() != n) {
+        return Err(Error::Invalid(format!(
+            "{}: {n} pairs but {} covariances{}",
+            pairs.origin,
+            pairs.covariances.len(),
+            pairs
+                .means
+                .as_ref()
+                .map_or(String::new(), |m| format!(" and {} means", m.len()))
+        )));
+    }
     let frames: Vec<f64> = pairs
         .stamps
         .iter()
@@ -632,6 +644,23 @@ mod tests {
             assert!((got - want).abs() < 1e-15, "{got} {want}");
         }
         assert!((chi2_quantile(nominal[1], 6) - 12.848834791793387).abs() < 1e-12);
+    }
+
+    #[test]
+    fn inconsistent_pairs_are_an_error() {
+        let traj = TrajectoryFile {
+            format: crate::io::trajectory::TrajFormat::Kitti,
+            stamps: None,
+            poses: vec![Pose::IDENTITY; 3],
+        };
+        let pairs = PairEstimates {
+            origin: "c.csv".into(),
+            stamps: vec![(0.0, 1.0), (1.0, 2.0)],
+            covariances: vec![[[0.0; 6]; 6]],
+            means: None,
+        };
+        let e = evaluate_pairs(&pairs, &traj, &traj, 0.01, ("e", "r")).unwrap_err();
+        assert_eq!(e.to_string(), "c.csv: 2 pairs but 1 covariances");
     }
 
     #[test]
