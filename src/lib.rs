@@ -18,6 +18,7 @@
 //! ```
 
 pub mod bench;
+pub mod calibration;
 pub mod engine;
 pub mod error;
 pub mod eval;
@@ -29,6 +30,7 @@ pub mod ops;
 pub mod plot;
 pub mod run;
 pub mod synth;
+pub mod uncertainty;
 pub mod weights;
 
 pub use engine::{Engine, Odometry};

@@ -1,20 +1,24 @@
-//! The output files of a run: [`Results`] (trajectory, motions, samples, metrics, plot, all
-//! computed from the motions, without a GPU), `skipped.csv`, the removal of files an earlier
-//! run left, and [`parse_samples_csv`] to read the samples back.
+//! The output files of a run: [`Results`] (trajectory, motions, samples, covariances, pose
+//! graph, trajectory covariance, metrics, plot, all computed from the motions, without a GPU),
+//! `skipped.csv`, the removal of files an earlier run left, and the parsers that read
+//! samples.csv, motions.csv and covariances.csv back.
 
 use std::path::{Path, PathBuf};
 
 use glam::{DMat3, DVec3};
 
 use super::Skipped;
+use crate::calibration;
 use crate::error::{Error, Result};
 use crate::eval::{self, Align, Metrics};
-use crate::geometry::{Pose, Trajectory};
+use crate::geometry::{Frame, Pose, Trajectory};
 use crate::io::dataset::Sequence;
-use crate::io::trajectory::{fmt_f64, kitti_string, tum_string};
+use crate::io::g2o::{self, Edge};
+use crate::io::trajectory::{fmt_f64, kitti_string, numbers, tum_string};
 use crate::io::write_atomic;
 use crate::model::sampler::Motion;
 use crate::plot::{self, PlotInput};
+use crate::uncertainty::{self, Mat6, AXES, EIGENVALUE_FLOOR};
 
 /// `skipped.csv`: `frame,path,reason`, one row per frame left out.
 pub fn skipped_csv(skipped: &[Skipped]) -> String {
@@ -139,7 +143,17 @@ impl Results {
         let poses = trajectory.camera();
         let (metrics, metrics_error) = match &ground_truth {
             Some(gt) => match eval::evaluate(gt, &poses, Align::Sim3) {
-                Ok(m) => (Some(m), None),
+                Ok(mut m) => {
+                    // The raw motions and covariances.csv, as `posefm eval --run` reads them.
+                    let estimates: Vec<(Pose, Mat6)> =
+                        motions.iter().map(calibration::camera_estimate).collect();
+                    let truths: Vec<Pose> = gt
+                        .windows(2)
+                        .map(|g| g[0].inverse().compose(&g[1]))
+                        .collect();
+                    m.uncertainty = Some(calibration::evaluate(&estimates, &truths)?);
+                    (Some(m), None)
+                }
                 Err(e) => (None, Some(e.to_string())),
             },
             None => (None, None),
@@ -203,52 +217,91 @@ impl Results {
         self.metrics.as_ref().map(|m| m.json(true))
     }
 
-    /// Position covariance of every pose (camera frame, unaligned), propagated to first order
-    /// from the per-pair sample standard deviations of translation and rotation (taken as
-    /// independent): with error state (rotation, position) in the world frame,
-    /// d_theta' = d_theta + R_n d_r and d_p' = d_p - [R_n t_n]x d_theta + R_n d_t.
-    pub fn position_covariances(&self) -> Vec<DMat3> {
-        let m = DMat3::from_cols(
-            DVec3::new(0.0, 0.0, 1.0),
-            DVec3::new(1.0, 0.0, 0.0),
-            DVec3::new(0.0, 1.0, 0.0),
-        );
-        let (mut a, mut b, mut c) = (DMat3::ZERO, DMat3::ZERO, DMat3::ZERO); // cov(theta), cov(theta, p), cov(p)
-        let mut out = vec![c];
-        for (motion, pose) in self.used_motions().iter().zip(&self.poses) {
-            let r = pose.r;
-            let t_cam = m * DVec3::new(motion.mean[0], motion.mean[1], motion.mean[2]);
-            let q_t =
-                m * DMat3::from_diagonal(
-                    DVec3::new(motion.std[0], motion.std[1], motion.std[2]).powf(2.0),
-                ) * m.transpose();
-            let q_r =
-                m * DMat3::from_diagonal(
-                    DVec3::new(motion.std[3], motion.std[4], motion.std[5]).powf(2.0),
-                ) * m.transpose();
-            let av = r * t_cam;
-            let k = -DMat3::from_cols(
-                DVec3::new(0.0, av.z, -av.y),
-                DVec3::new(-av.z, 0.0, av.x),
-                DVec3::new(av.y, -av.x, 0.0),
-            );
-            let b_new = a * k.transpose() + b;
-            c = k * a * k.transpose()
-                + k * b
-                + b.transpose() * k.transpose()
-                + c
-                + r * q_t * r.transpose();
-            b = b_new;
-            a += r * q_r * r.transpose();
-            out.push(c);
+    /// `covariances.csv`: per pair, the 6x6 covariance of its samples (pose_std applied, ddof
+    /// 0, before scale alignment: the diagonal is the square of motions.csv's std) in the
+    /// camera frame, row-major over (tx, ty, tz, rx, ry, rz) as a ROS twist covariance.
+    pub fn covariances_csv(&self) -> String {
+        let all = (0..6).flat_map(|i| (0..6).map(move |j| (i, j)));
+        let mut s = format!("pair,t0,t1,{}\n", uncertainty::column_names(all).join(","));
+        for (i, m) in self.motions.iter().enumerate() {
+            let c = m.covariance(Frame::Camera);
+            s.push_str(&csv_row(
+                &i.to_string(),
+                &[self.timestamps[i], self.timestamps[i + 1]],
+                c.iter().flatten(),
+            ));
         }
-        out
+        s
+    }
+
+    /// The covariance of every pose of the trajectory (camera frame, unaligned, first pose 0),
+    /// propagated to first order from the covariances of the motions it was composed from
+    /// ([`uncertainty::propagate`]): position and rotation errors in the first camera's frame.
+    pub fn trajectory_covariances(&self) -> Vec<Mat6> {
+        let used = self.used_motions();
+        let means: Vec<[f64; 6]> = used.iter().map(|m| m.mean_in(Frame::Camera)).collect();
+        let covs: Vec<Mat6> = used.iter().map(|m| m.covariance(Frame::Camera)).collect();
+        uncertainty::propagate(&self.poses, &means, &covs)
+    }
+
+    /// `trajectory_cov.csv`: per frame, the 21 entries on and above the diagonal of
+    /// [`Results::trajectory_covariances`], row by row.
+    pub fn trajectory_cov_csv(&self) -> String {
+        let upper = (0..6).flat_map(|i| (i..6).map(move |j| (i, j)));
+        let mut s = format!("frame,t,{}\n", uncertainty::column_names(upper).join(","));
+        for (i, c) in self.trajectory_covariances().iter().enumerate() {
+            s.push_str(&csv_row(
+                &i.to_string(),
+                &[self.timestamps[i]],
+                uncertainty::upper_triangle(c).iter(),
+            ));
+        }
+        s
+    }
+
+    /// `posegraph.g2o`: a vertex per pose of trajectory.tum, an edge per pair whose measurement
+    /// is the pair's mean motion (the one the trajectory composes) and whose information is
+    /// [`uncertainty::g2o_information`] of its covariance; the header says how.
+    pub fn posegraph_g2o(&self) -> String {
+        let used = self.used_motions();
+        let mut raised = 0;
+        let edges: Vec<Edge> = used
+            .iter()
+            .enumerate()
+            .map(|(i, m)| {
+                let mean = m.mean_in(Frame::Camera);
+                let (information, r) =
+                    uncertainty::g2o_information(&mean, &m.covariance(Frame::Camera));
+                raised += r as usize;
+                Edge {
+                    from: i,
+                    to: i + 1,
+                    measurement: Pose::from_motion(&mean),
+                    information,
+                }
+            })
+            .collect();
+        let mut header = vec![
+            format!("posefm pose graph of {}: vertex i is pose i of trajectory.tum (camera frame: x right, y down, z forward); edge i -> i+1 is the mean motion of pair i", self.name),
+            "information: in g2o's error convention, (translation, x y z of the unit quaternion with w >= 0) of Z^-1 X for measurement Z: the inverse of G S G^T, S the covariance of the pair's samples (camera frame, over translation and rotation vector), G = blockdiag(R^T, J_r(r) / 2) its first-order map to that error".to_string(),
+            format!("eigenvalue floor: before S is inverted, its eigenvalues in the network's units (translation / 0.13 m, rotation / 0.013 rad) are raised to at least {EIGENVALUE_FLOOR:e} (a std of 0.13 mm, 0.013 mrad): {raised} of {} edges needed it (fewer than 7 samples, identical samples, TartanVO's single sample)", edges.len()),
+        ];
+        if self.scaled.is_some() {
+            header.push("the motions and their samples are rescaled to the ground-truth translation norm of each pair, as for trajectory.tum".into());
+        }
+        g2o::pose_graph_string(&header, &self.poses, &edges)
     }
 
     /// `trajectory.png`: top view of the estimate (Sim(3)-aligned to the ground truth when there
     /// is one) with 1-sigma position ellipses, and the per-pair translation std.
     pub fn plot_png(&self) -> Result<Vec<u8>> {
-        let covs = self.position_covariances();
+        let covs: Vec<DMat3> = self
+            .trajectory_covariances()
+            .iter()
+            .map(|c| {
+                DMat3::from_cols_array_2d(&uncertainty::transpose(&uncertainty::block(c, 0, 0)))
+            })
+            .collect();
         let (est, covs): (Vec<DVec3>, Vec<DMat3>) = match &self.metrics {
             Some(m) => {
                 let s = m.alignment;
@@ -308,6 +361,9 @@ impl Results {
             ("trajectory.kitti", self.trajectory_kitti().into_bytes()),
             ("motions.csv", self.motions_csv().into_bytes()),
             ("samples.csv", self.samples_csv().into_bytes()),
+            ("covariances.csv", self.covariances_csv().into_bytes()),
+            ("trajectory_cov.csv", self.trajectory_cov_csv().into_bytes()),
+            ("posegraph.g2o", self.posegraph_g2o().into_bytes()),
         ];
         match self.metrics_json() {
             Some(json) => files.push(("metrics.json", json.into_bytes())),
@@ -360,6 +416,138 @@ pub fn parse_samples_csv(text: &str, origin: &str) -> Result<Vec<Motion>> {
     Ok(pairs.into_iter().map(Motion::from_samples).collect())
 }
 
+/// A CSV row: `lead`, then `stamps` and `values` as round-trip numbers.
+fn csv_row<'a>(lead: &str, stamps: &'a [f64], values: impl Iterator<Item = &'a f64>) -> String {
+    let fields: Vec<String> = std::iter::once(lead.to_string())
+        .chain(stamps.iter().chain(values).map(|v| fmt_f64(*v)))
+        .collect();
+    fields.join(",") + "\n"
+}
+
+/// One row of motions.csv or covariances.csv: the stamps of the pair's frames and its values.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PairRow<T> {
+    pub t0: f64,
+    pub t1: f64,
+    pub value: T,
+}
+
+/// A data row of a per-pair CSV file, with its line number.
+struct NumberedRow {
+    line: usize,
+    t0: f64,
+    t1: f64,
+    values: Vec<f64>,
+}
+
+/// The rows of a run's per-pair CSV file (header `header`, `width` values after pair,t0,t1),
+/// pairs numbered from 0, each starting at the frame where the one before ended.
+fn parse_pair_rows(
+    text: &str,
+    origin: &str,
+    header: &str,
+    width: usize,
+) -> Result<Vec<NumberedRow>> {
+    let mut lines = text.lines().enumerate();
+    if lines.next().map(|(_, l)| l.trim()) != Some(header) {
+        return Err(Error::Invalid(format!(
+            "{origin}:1: expected the header {header}"
+        )));
+    }
+    let mut rows: Vec<NumberedRow> = Vec::new();
+    for (i, line) in lines {
+        let n = i + 1;
+        if line.trim().is_empty() {
+            continue;
+        }
+        let f: Vec<&str> = line.split(',').map(str::trim).collect();
+        if f.len() != width + 3 {
+            return Err(Error::Invalid(format!(
+                "{origin}:{n}: expected {} values (pair,t0,t1 and {width} more), got {}",
+                width + 3,
+                f.len()
+            )));
+        }
+        if f[0].parse::<usize>().ok() != Some(rows.len()) {
+            return Err(Error::Invalid(format!(
+                "{origin}:{n}: pair '{}' where pair {} was expected (pairs in order from 0)",
+                f[0],
+                rows.len()
+            )));
+        }
+        let v = numbers(&f[1..], origin, n)?;
+        if let Some(prev) = rows.last().map(|r| r.t1) {
+            if v[0] != prev {
+                return Err(Error::Invalid(format!("{origin}:{n}: t0 = {} is not the t1 of the pair before ({prev}): each pair starts at the frame where the one before ended, as a run writes them", v[0])));
+            }
+        }
+        rows.push(NumberedRow {
+            line: n,
+            t0: v[0],
+            t1: v[1],
+            values: v[2..].to_vec(),
+        });
+    }
+    if rows.is_empty() {
+        return Err(Error::Invalid(format!("{origin}: no pairs")));
+    }
+    Ok(rows)
+}
+
+/// Parses `motions.csv`: per pair its stamps and mean (t, r) in the NED frame (the std is
+/// checked to be numbers, not returned: covariances.csv holds the spread).
+pub fn parse_motions_csv(text: &str, origin: &str) -> Result<Vec<PairRow<[f64; 6]>>> {
+    let header = "pair,t0,t1,tx,ty,tz,rx,ry,rz,std_tx,std_ty,std_tz,std_rx,std_ry,std_rz";
+    Ok(parse_pair_rows(text, origin, header, 12)?
+        .into_iter()
+        .map(|r| PairRow {
+            t0: r.t0,
+            t1: r.t1,
+            value: std::array::from_fn(|k| r.values[k]),
+        })
+        .collect())
+}
+
+/// Parses `covariances.csv`: per pair its stamps and covariance (camera frame). A covariance
+/// must have no negative variance and be symmetric to 1e-9 of its largest variance (it is
+/// then made exactly symmetric).
+pub fn parse_covariances_csv(text: &str, origin: &str) -> Result<Vec<PairRow<Mat6>>> {
+    let all = (0..6).flat_map(|i| (0..6).map(move |j| (i, j)));
+    let header = format!("pair,t0,t1,{}", uncertainty::column_names(all).join(","));
+    let mut out = Vec::new();
+    for row in parse_pair_rows(text, origin, &header, 36)? {
+        let (n, v) = (row.line, &row.values);
+        let c: Mat6 = std::array::from_fn(|i| std::array::from_fn(|j| v[6 * i + j]));
+        let largest = (0..6).map(|k| c[k][k]).fold(0.0, f64::max);
+        for i in 0..6 {
+            if c[i][i] < 0.0 {
+                return Err(Error::Invalid(format!(
+                    "{origin}:{n}: c_{a}_{a} = {}: a variance cannot be negative",
+                    c[i][i],
+                    a = AXES[i]
+                )));
+            }
+            for j in i + 1..6 {
+                if (c[i][j] - c[j][i]).abs() > 1e-9 * largest {
+                    return Err(Error::Invalid(format!(
+                        "{origin}:{n}: c_{a}_{b} = {} but c_{b}_{a} = {}: a covariance is symmetric",
+                        c[i][j],
+                        c[j][i],
+                        a = AXES[i],
+                        b = AXES[j]
+                    )));
+                }
+            }
+        }
+        out.push(PairRow {
+            t0: row.t0,
+            t1: row.t1,
+            value: std::array::from_fn(|i| std::array::from_fn(|j| (c[i][j] + c[j][i]) / 2.0)),
+        });
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -404,10 +592,31 @@ mod tests {
         assert!(csv.starts_with("pair,t0,t1,tx,ty,tz,rx,ry,rz,std_tx,std_ty,std_tz,std_rx,std_ry,std_rz\n0,0,0.1,1,"), "{csv}");
         let back = parse_samples_csv(&r.samples_csv(), "s").unwrap();
         assert_eq!(back, motions);
-        let covs = r.position_covariances();
+        let covs = r.trajectory_covariances();
         assert_eq!(covs.len(), 6);
-        assert!(covs[5].determinant() >= 0.0 && covs[5].col(0).x > covs[1].col(0).x);
+        assert_eq!(covs[0], [[0.0; 6]; 6]);
+        assert!(covs[5][0][0] > covs[1][0][0] && covs[5][5][5] >= covs[1][5][5]);
         assert!(r.plot_png().unwrap().starts_with(b"\x89PNG"));
+        // The uncertainty of the raw motions against the ground truth is in metrics.json.
+        let json: serde_json::Value = serde_json::from_str(&r.metrics_json().unwrap()).unwrap();
+        assert_eq!(json["uncertainty"]["pairs"], 5);
+        // covariances.csv reads back exactly, and its diagonal is motions.csv's std squared.
+        let back = parse_covariances_csv(&r.covariances_csv(), "c").unwrap();
+        let rows = parse_motions_csv(&r.motions_csv(), "m").unwrap();
+        for ((c, m), motion) in back.iter().zip(&rows).zip(&motions) {
+            assert_eq!(c.value, motion.covariance(Frame::Camera));
+            assert_eq!((c.t0, c.t1, m.value), (m.t0, m.t1, motion.mean));
+            let ned = motion.covariance(Frame::Ned);
+            assert!((0..6).all(|k| (ned[k][k].sqrt() - motion.std[k]).abs() <= 1e-15));
+        }
+        assert_eq!(r.trajectory_cov_csv().lines().count(), 7);
+        assert_eq!(
+            r.posegraph_g2o()
+                .lines()
+                .filter(|l| l.starts_with("EDGE_SE3:QUAT"))
+                .count(),
+            5
+        );
         assert!(Results::from_parts("s".into(), vec![0.0], motions, None).is_err());
     }
 }
