@@ -5,7 +5,7 @@ mod common;
 
 use common::{ctx, errors, golden, repo};
 use posefm::engine::intrinsics_layer;
-use posefm::gpu::{GpuTensor, KernelSet, Plan};
+use posefm::gpu::{GpuTensor, KernelSet, Kernels, Plan};
 use posefm::io::image::Image;
 use posefm::model::fmnet::{SamplerBuffers, VectorField};
 use posefm::model::sampler::POSE_STD;
@@ -60,9 +60,23 @@ fn intrinsics_layer_matches_reference() {
 
 #[test]
 fn encoder_and_ode_from_flow_match_reference() {
+    for kernels in common::kernel_choices(&ctx()) {
+        check_encoder_and_ode(kernels);
+    }
+}
+
+/// The encoder and the ODE from the golden flow with `kernels`.
+fn check_encoder_and_ode(kernels: Kernels) {
+    println!(
+        "{} kernels ({} convolutions)",
+        kernels.set.name(),
+        kernels.conv_name()
+    );
     let g = golden("tests/golden/fmnet.safetensors");
     let weights = synth::synth_weights(ModelKind::PoseFm, 7);
-    let mut engine = Engine::new(ctx(), &weights, given_x0(&g)).unwrap();
+    let mut ctx = ctx();
+    ctx.kernels = kernels;
+    let mut engine = Engine::new(ctx, &weights, given_x0(&g)).unwrap();
     let motion = engine
         .estimate_from_flow(&g["flow"].1, (640, 480), &k())
         .unwrap();
@@ -134,9 +148,23 @@ fn vector_field_evaluations_match_reference() {
 
 #[test]
 fn tartanvo_regression_matches_reference() {
+    for kernels in common::kernel_choices(&ctx()) {
+        check_tartanvo(kernels);
+    }
+}
+
+/// TartanVO's encoder and regression heads from the golden flow with `kernels`.
+fn check_tartanvo(kernels: Kernels) {
+    println!(
+        "{} kernels ({} convolutions)",
+        kernels.set.name(),
+        kernels.conv_name()
+    );
     let g = golden("tests/golden/fmnet.safetensors");
     let weights = synth::synth_weights(ModelKind::TartanVo, 7);
-    let mut engine = Engine::new(ctx(), &weights, SamplerConfig::default()).unwrap();
+    let mut ctx = ctx();
+    ctx.kernels = kernels;
+    let mut engine = Engine::new(ctx, &weights, SamplerConfig::default()).unwrap();
     assert_eq!(engine.model(), ModelKind::TartanVo);
     let motion = engine
         .estimate_from_flow(&g["flow"].1, (640, 480), &k())
