@@ -99,10 +99,11 @@ mod tests {
     use crate::gpu::uniform::check_layout;
 
     #[test]
-    fn params_match_the_shaders() {
+    fn params_match_the_shaders() -> std::result::Result<(), String> {
         for kernel in [Kernel::Corr, Kernel::Warp] {
-            check_layout::<PlaneParams>(kernel).unwrap();
+            check_layout::<PlaneParams>(kernel)?;
         }
-        check_layout::<CopyParams>(Kernel::Copy).unwrap();
+        check_layout::<CopyParams>(Kernel::Copy)?;
+        Ok(())
     }
 }

@@ -158,9 +158,10 @@ mod tests {
     use crate::gpu::uniform::check_layout;
 
     #[test]
-    fn params_match_the_shaders() {
+    fn params_match_the_shaders() -> std::result::Result<(), String> {
         for kernel in [Kernel::Deconv, Kernel::DeconvSubgroup] {
-            check_layout::<Params>(kernel).unwrap();
+            check_layout::<Params>(kernel)?;
         }
+        Ok(())
     }
 }

@@ -346,11 +346,12 @@ mod tests {
     use crate::gpu::uniform::check_layout;
 
     #[test]
-    fn params_match_the_shaders() {
+    fn params_match_the_shaders() -> std::result::Result<(), String> {
         for kernel in [Kernel::Linear, Kernel::LinearSubgroup, Kernel::LinearGpu] {
-            check_layout::<LinearParams>(kernel).unwrap();
+            check_layout::<LinearParams>(kernel)?;
         }
-        check_layout::<EmbedParams>(Kernel::Embed).unwrap();
-        check_layout::<StepParams>(Kernel::HeadStep).unwrap();
+        check_layout::<EmbedParams>(Kernel::Embed)?;
+        check_layout::<StepParams>(Kernel::HeadStep)?;
+        Ok(())
     }
 }

@@ -197,7 +197,8 @@ mod tests {
     use crate::gpu::uniform::check_layout;
 
     #[test]
-    fn params_match_the_shader() {
-        check_layout::<Params>(Kernel::Preprocess).unwrap();
+    fn params_match_the_shader() -> std::result::Result<(), String> {
+        check_layout::<Params>(Kernel::Preprocess)?;
+        Ok(())
     }
 }

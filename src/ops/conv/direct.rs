@@ -192,8 +192,8 @@ mod tests {
     use crate::gpu::uniform::check_layout;
 
     #[test]
-    fn params_match_the_shaders() {
-        check_layout::<Params>(Kernel::Conv { half: false }).unwrap();
+    fn params_match_the_shaders() -> std::result::Result<(), String> {
+        check_layout::<Params>(Kernel::Conv { half: false })?;
         for kernel in [
             Kernel::ConvVec4 {
                 dil: 1,
@@ -205,7 +205,8 @@ mod tests {
                 half: false,
             },
         ] {
-            check_layout::<Vec4Params>(kernel).unwrap();
+            check_layout::<Vec4Params>(kernel)?;
         }
+        Ok(())
     }
 }

@@ -238,10 +238,11 @@ mod tests {
     use crate::gpu::uniform::check_layout;
 
     #[test]
-    fn params_match_the_shaders() {
+    fn params_match_the_shaders() -> std::result::Result<(), String> {
         for tile in TILES {
-            check_layout::<GemmParams>(Kernel::ConvGemm { tile, half: false }).unwrap();
+            check_layout::<GemmParams>(Kernel::ConvGemm { tile, half: false })?;
         }
-        check_layout::<ReduceParams>(Kernel::ConvReduce).unwrap();
+        check_layout::<ReduceParams>(Kernel::ConvReduce)?;
+        Ok(())
     }
 }

@@ -379,13 +379,14 @@ mod tests {
     use crate::gpu::uniform::check_layout;
 
     #[test]
-    fn params_match_the_shaders() {
-        check_layout::<InputParams>(Kernel::WinogradInput).unwrap();
+    fn params_match_the_shaders() -> std::result::Result<(), String> {
+        check_layout::<InputParams>(Kernel::WinogradInput)?;
         let gemm = Kernel::WinogradGemm {
             half: false,
             channels: 16,
         };
-        check_layout::<GemmParams>(gemm).unwrap();
-        check_layout::<OutputParams>(Kernel::WinogradOutput).unwrap();
+        check_layout::<GemmParams>(gemm)?;
+        check_layout::<OutputParams>(Kernel::WinogradOutput)?;
+        Ok(())
     }
 }
