@@ -465,3 +465,36 @@ fn adapters_verbose_names_the_kernel_set() {
         assert!(text.contains("kernel set auto: cpu"), "{text}");
     }
 }
+
+/// `inspect` takes `--weights FILE` as every other command does, and the positional form.
+#[test]
+fn inspect_takes_weights_as_a_flag_too() {
+    let tmp = TempDir::new("cli", "inspect");
+    let w = tmp.0.join("w.safetensors");
+    synth::synth_weights(ModelKind::TartanVo, 3)
+        .save(&w)
+        .unwrap();
+    let (flag, positional) = (
+        posefm(&["inspect", "--weights", s(&w)]),
+        posefm(&["inspect", s(&w)]),
+    );
+    assert!(
+        flag.status.success(),
+        "{}",
+        String::from_utf8_lossy(&flag.stderr)
+    );
+    assert_eq!(flag.stdout, positional.stdout);
+    let none = posefm(&["inspect"]);
+    assert!(!none.status.success(), "no weights file is a usage error");
+    let help = String::from_utf8(posefm(&["synth-weights", "--help"]).stdout).unwrap();
+    for option in ["--seed", "--variant"] {
+        let line = help
+            .lines()
+            .find(|l| l.trim_start().starts_with(option))
+            .unwrap();
+        assert!(
+            line.trim().len() > option.len() + 8,
+            "{option} has help text: {line}"
+        );
+    }
+}

@@ -200,12 +200,18 @@ enum Command {
     /// List and validate the tensors of a weights file.
     Inspect {
         /// Weights file (.safetensors).
-        weights: PathBuf,
+        #[arg(value_name = "FILE", required_unless_present = "weights_flag")]
+        weights: Option<PathBuf>,
+        /// The same, as `--weights` elsewhere.
+        #[arg(long = "weights", value_name = "FILE", conflicts_with = "weights")]
+        weights_flag: Option<PathBuf>,
     },
     /// Write deterministic synthetic weights (fan-in scaled), for tests and benchmarks.
     SynthWeights {
+        /// Seed of the generator (weights-format/synth.py makes the same tensors from it).
         #[arg(long, default_value_t = 7)]
         seed: u64,
+        /// Which network: posefm (flowNet + poseNet) or tartanvo (flowNet + flowPoseNet).
         #[arg(long, value_enum, default_value_t = SynthVariant::Posefm)]
         variant: SynthVariant,
         /// Output .safetensors file.
@@ -493,7 +499,10 @@ fn run(cli: Cli) -> Result<()> {
             json,
             BenchMode::of(profile, plan, tiles),
         ),
-        Command::Inspect { weights } => cmd_inspect(weights),
+        Command::Inspect {
+            weights,
+            weights_flag,
+        } => cmd_inspect(weights.or(weights_flag).unwrap_or_default()),
         Command::SynthWeights { seed, variant, out } => cmd_synth_weights(seed, variant, out),
         Command::Adapters { verbose } => cmd_adapters(verbose),
     }
@@ -674,9 +683,10 @@ fn cmd_run(args: RunArgs) -> Result<()> {
     let r = &summary.results;
     let frames = r.timestamps.len();
     eprintln!(
-        "{}: {frames} frames, {} pairs in {:.1} s ({:.2} frames/s) on {}; wrote {}",
+        "{}: {frames} frames, {} pair{} in {:.1} s ({:.2} frames/s) on {}; wrote {}",
         r.name,
         r.motions.len(),
+        if r.motions.len() == 1 { "" } else { "s" },
         summary.seconds,
         frames as f64 / summary.seconds.max(1e-9),
         summary.device,
