@@ -65,13 +65,7 @@ const CURVE_COLORS: [[u8; 3]; 3] = [EST_COLOR, SIGMA_COLOR, [44, 160, 44]];
 
 /// Renders the reliability diagram as PNG bytes.
 pub fn reliability_png(input: &ReliabilityInput) -> Result<Vec<u8>> {
-    let mut c = Canvas {
-        img: RgbImage::from_pixel(W, H, Rgb(WHITE)),
-    };
-    c.text(&input.title, 20, 12, 2, INK);
-    if let Some(note) = &input.note {
-        c.text(note, 20, 36, 2, INK);
-    }
+    let mut c = Canvas::with_heading(&input.title, input.note.as_deref());
     let panel = Rect {
         x0: 130.0,
         y0: 110.0,
@@ -151,9 +145,7 @@ fn view_axes(points: &[DVec3]) -> (usize, usize) {
 }
 
 pub fn render(input: &PlotInput) -> RgbImage {
-    let mut c = Canvas {
-        img: RgbImage::from_pixel(W, H, Rgb(WHITE)),
-    };
+    let mut c = Canvas::with_heading(&input.title, input.note.as_deref());
     let basis: Vec<DVec3> = input
         .ground_truth
         .filter(|g| !g.is_empty())
@@ -180,10 +172,6 @@ pub fn render(input: &PlotInput) -> RgbImage {
         .filter(|(_, s)| s.iter().flatten().all(|v| v.is_finite()))
         .collect();
 
-    c.text(&input.title, 20, 12, 2, INK);
-    if let Some(note) = &input.note {
-        c.text(note, 20, 36, 2, INK);
-    }
     // Main panel: the top view, equal scale on both axes.
     let panel = Rect {
         x0: 90.0,
@@ -474,6 +462,18 @@ struct Canvas {
 }
 
 impl Canvas {
+    /// A white canvas with the title and an optional note line at the top.
+    fn with_heading(title: &str, note: Option<&str>) -> Self {
+        let mut c = Canvas {
+            img: RgbImage::from_pixel(W, H, Rgb(WHITE)),
+        };
+        c.text(title, 20, 12, 2, INK);
+        if let Some(note) = note {
+            c.text(note, 20, 36, 2, INK);
+        }
+        c
+    }
+
     fn blend(&mut self, x: i64, y: i64, color: [u8; 3], a: f64) {
         if x < 0 || y < 0 || x >= W as i64 || y >= H as i64 || a <= 0.0 {
             return;

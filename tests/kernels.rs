@@ -409,8 +409,9 @@ fn kernels_match_pytorch_reference() {
         run_case(&ctx, &g, case, &mut failures);
     }
     // Every kernel set the adapter runs, convs with f32 and f16-stored weights (deconv weights
-    // stay f32: its variants differ by set only).
+    // stay f32 and its variants differ by set only: once per set).
     let default = ctx.kernels;
+    let mut deconv_sets = vec![default.set];
     for kernels in common::kernel_choices(&ctx) {
         for half_weights in [false, true] {
             ctx.kernels = Kernels {
@@ -420,10 +421,14 @@ fn kernels_match_pytorch_reference() {
             if ctx.kernels == default {
                 continue;
             }
-            let ops = if half_weights {
-                &["conv"][..]
-            } else {
+            let deconv = !half_weights && !deconv_sets.contains(&kernels.set);
+            if deconv {
+                deconv_sets.push(kernels.set);
+            }
+            let ops = if deconv {
                 &["conv", "deconv"][..]
+            } else {
+                &["conv"][..]
             };
             for case in cases.iter().filter(|c| ops.iter().any(|op| c["op"] == *op)) {
                 run_case(&ctx, &g, case, &mut failures);

@@ -194,17 +194,9 @@ mod tests {
     #[test]
     fn params_match_the_shaders() -> std::result::Result<(), String> {
         check_layout::<Params>(Kernel::Conv { half: false })?;
-        for kernel in [
-            Kernel::ConvVec4 {
-                dil: 1,
-                half: false,
-            },
-            Kernel::ConvVec4Subgroup {
-                dil: 1,
-                second_row: 1,
-                half: false,
-            },
-        ] {
+        let vec4 =
+            |k: &Kernel| matches!(k, Kernel::ConvVec4 { .. } | Kernel::ConvVec4Subgroup { .. });
+        for kernel in Kernel::ALL.into_iter().filter(vec4) {
             check_layout::<Vec4Params>(kernel)?;
         }
         Ok(())
