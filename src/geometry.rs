@@ -2,15 +2,41 @@
 
 use glam::{DMat3, DQuat, DVec3};
 
-/// Pinhole intrinsics in pixels of the original image, with optional radial-tangential
-/// distortion (k1, k2, p1, p2, k3; OpenCV's model), undone on the GPU before the crop.
+/// A lens model in OpenCV's conventions, undone on the GPU before the crop.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Distortion {
+    /// A pinhole camera.
+    None,
+    /// OpenCV's radial-tangential model (ROS `plumb_bob`, Kalibr `radtan`): k1, k2, p1, p2, k3.
+    RadialTangential([f64; 5]),
+    /// OpenCV's rational polynomial model (ROS `rational_polynomial`), in OpenCV's order
+    /// k1, k2, p1, p2, k3, k4, k5, k6.
+    RationalPolynomial([f64; 8]),
+    /// OpenCV's `cv::fisheye` equidistant model (Kannala-Brandt; ROS `equidistant`, Kalibr
+    /// `equidistant`): k1, k2, k3, k4.
+    Equidistant([f64; 4]),
+}
+
+impl Distortion {
+    /// The model's coefficients in OpenCV's order.
+    pub fn coefficients(&self) -> &[f64] {
+        match self {
+            Distortion::None => &[],
+            Distortion::RadialTangential(d) => d,
+            Distortion::RationalPolynomial(d) => d,
+            Distortion::Equidistant(d) => d,
+        }
+    }
+}
+
+/// Pinhole intrinsics in pixels of the original image, with an optional lens [`Distortion`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Intrinsics {
     pub fx: f64,
     pub fy: f64,
     pub cx: f64,
     pub cy: f64,
-    pub distortion: [f64; 5],
+    pub distortion: Distortion,
 }
 
 impl Intrinsics {
@@ -29,25 +55,24 @@ impl Intrinsics {
             fy,
             cx,
             cy,
-            distortion: [0.0; 5],
+            distortion: Distortion::None,
         })
     }
 
-    /// The same camera with distortion coefficients k1, k2, p1, p2, k3.
-    pub fn with_distortion(self, d: [f64; 5]) -> crate::Result<Self> {
+    /// The same camera with a lens model; its coefficients must be finite.
+    pub fn with_distortion(self, distortion: Distortion) -> crate::Result<Self> {
+        let d = distortion.coefficients();
         if d.iter().any(|v| !v.is_finite()) {
             return Err(crate::Error::Invalid(format!(
                 "distortion coefficients {d:?} must be finite"
             )));
         }
-        Ok(Intrinsics {
-            distortion: d,
-            ..self
-        })
+        Ok(Intrinsics { distortion, ..self })
     }
 
+    /// Whether the lens model moves any pixel (all-zero coefficients do not).
     pub fn is_distorted(&self) -> bool {
-        self.distortion.iter().any(|v| *v != 0.0)
+        self.distortion.coefficients().iter().any(|v| *v != 0.0)
     }
 }
 

@@ -35,6 +35,6 @@ pub mod weights;
 
 pub use engine::{Engine, Odometry};
 pub use error::{Error, Result};
-pub use geometry::{Intrinsics, Pose, Trajectory};
+pub use geometry::{Distortion, Intrinsics, Pose, Trajectory};
 pub use model::sampler::{InitialSamples, Motion, SamplerConfig};
 pub use weights::Weights;

@@ -185,7 +185,10 @@ fn tum_sequence() {
     );
     let k = seq.intrinsics;
     assert_eq!((k.fx, k.fy, k.cx, k.cy), (517.3, 516.5, 318.6, 255.3));
-    assert_eq!(k.distortion, [0.2624, -0.9531, -0.0054, 0.0026, 1.1633]);
+    assert_eq!(
+        k.distortion,
+        posefm::Distortion::RadialTangential([0.2624, -0.9531, -0.0054, 0.0026, 1.1633])
+    );
     // Frame 1 (t = .211214) takes the nearest ground-truth line, t = .2160 (4.8 ms away, not .2060).
     let gt = trajectory::read(&root.join("groundtruth.txt"), None).unwrap();
     let stamps = gt.stamps.as_ref().unwrap();
@@ -334,7 +337,13 @@ fn euroc_sequence() {
     );
     assert_eq!(
         k.distortion,
-        [-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05, 0.0]
+        posefm::Distortion::RadialTangential([
+            -0.28340811,
+            0.07395907,
+            0.00019359,
+            1.76187114e-05,
+            0.0
+        ])
     );
     // Ground truth: body pose at the nearest stamp (frame 0 = row 3, t0) times T_BS.
     let gt = seq.gt.unwrap();

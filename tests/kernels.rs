@@ -373,7 +373,9 @@ fn run_case(ctx: &Context, g: &Golden, case: &Value, failures: &mut Vec<String>)
                 let d = &case["dist"];
                 posefm::Intrinsics::new(v(k, 0), v(k, 1), v(k, 2), v(k, 3))
                     .unwrap()
-                    .with_distortion([0, 1, 2, 3, 4].map(|i| v(d, i)))
+                    .with_distortion(posefm::Distortion::RadialTangential(
+                        [0, 1, 2, 3, 4].map(|i| v(d, i)),
+                    ))
                     .unwrap()
             });
             ops::preprocess(ctx, &mut plan, name, &up, &crop, camera.as_ref(), &out).unwrap();

@@ -7,7 +7,7 @@ use std::path::Path;
 use glam::{DMat3, DVec3};
 
 use crate::error::{Error, Result};
-use crate::geometry::{Intrinsics, Pose};
+use crate::geometry::{Distortion, Intrinsics, Pose};
 use crate::io::trajectory::{data_lines, numbers};
 
 /// Intrinsics from `fx fy cx cy [k1 k2 p1 p2 [k3]]` values (4, 8 or 9 numbers).
@@ -24,7 +24,7 @@ pub fn from_values(v: &[f64], origin: &str) -> Result<Intrinsics> {
         return Ok(k);
     }
     let k3 = v.get(8).copied().unwrap_or(0.0);
-    k.with_distortion([v[4], v[5], v[6], v[7], k3])
+    k.with_distortion(Distortion::RadialTangential([v[4], v[5], v[6], v[7], k3]))
         .map_err(|e| Error::Invalid(format!("{origin}: {e}")))
 }
 
@@ -199,7 +199,13 @@ pub fn parse_euroc_sensor(text: &str, origin: &str) -> Result<EurocCamera> {
             return Err(Error::Invalid(format!("{origin}:{line}: distortion_coefficients needs 4 or 5 values (k1, k2, p1, p2[, k3]), got {}", d.len())));
         }
         intrinsics = intrinsics
-            .with_distortion([d[0], d[1], d[2], d[3], d.get(4).copied().unwrap_or(0.0)])
+            .with_distortion(Distortion::RadialTangential([
+                d[0],
+                d[1],
+                d[2],
+                d[3],
+                d.get(4).copied().unwrap_or(0.0),
+            ]))
             .map_err(|e| Error::Invalid(format!("{origin}:{line}: {e}")))?;
     }
     let tbs_at = text.find("T_BS").ok_or_else(|| {
@@ -247,7 +253,7 @@ pub fn tum_camera(freiburg: u8) -> Option<Intrinsics> {
         _ => return None,
     };
     Intrinsics::new(k[0], k[1], k[2], k[3])
-        .and_then(|i| i.with_distortion(d))
+        .and_then(|i| i.with_distortion(Distortion::RadialTangential(d)))
         .ok()
 }
 
@@ -274,7 +280,7 @@ pub fn tartanair_camera() -> Intrinsics {
         fy: 320.0,
         cx: 320.0,
         cy: 240.0,
-        distortion: [0.0; 5],
+        distortion: Distortion::None,
     }
 }
 
@@ -291,12 +297,15 @@ mod tests {
             "c.txt",
         )
         .unwrap();
-        assert_eq!(k.distortion, [0.2624, -0.9531, -0.0054, 0.0026, 1.1633]);
+        assert_eq!(
+            k.distortion,
+            Distortion::RadialTangential([0.2624, -0.9531, -0.0054, 0.0026, 1.1633])
+        );
         assert_eq!(
             parse_calib("1,2,3,4,0.1,0.2,0.3,0.4", "c")
                 .unwrap()
                 .distortion,
-            [0.1, 0.2, 0.3, 0.4, 0.0]
+            Distortion::RadialTangential([0.1, 0.2, 0.3, 0.4, 0.0])
         );
         let e = parse_calib("\n320 320 abc 240\n", "c.txt")
             .unwrap_err()
@@ -328,7 +337,11 @@ mod tests {
         let yaml = "T_BS:\r\n  cols: 4\r\n  data: [1, 0, 0, 0.5,\r\n    0, 1, 0, 0, 0, 0, 1, 0,\r\n    0, 0, 0, 1]\r\nintrinsics: [458.654, 457.296, 367.215, 248.375] # fu\r\ndistortion_coefficients: [-0.28, 0.07, 0.0002, 1.7e-05]\r\n";
         let c = parse_euroc_sensor(yaml, "s.yaml").unwrap();
         assert_eq!(
-            (c.intrinsics.fx, c.t_bs.t.x, c.intrinsics.distortion[3]),
+            (
+                c.intrinsics.fx,
+                c.t_bs.t.x,
+                c.intrinsics.distortion.coefficients()[3]
+            ),
             (458.654, 0.5, 1.7e-05)
         );
         let e = parse_euroc_sensor(&yaml.replace("[1, 0, 0, 0.5,", "[1, 0, 0, 0.5"), "s.yaml")

@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use super::expect_shape;
 use crate::error::{Error, Result};
-use crate::geometry::Intrinsics;
+use crate::geometry::{Distortion, Intrinsics};
 use crate::gpu::{uniform, Context, Gpu, GpuTensor, Kernel, Plan, Workload};
 
 /// Where the network's window sits in an image: enlargement s = num / den (when > 1) and the
@@ -156,10 +156,21 @@ pub fn preprocess(
         )));
     }
     expect_shape(label, "output", out, 3, crop.out_h, crop.out_w)?;
-    let [fx, fy, cx, cy, k1, k2, p1, p2, k3] = camera.map_or([0.0; 9], |k| {
-        let d = k.distortion;
-        [k.fx, k.fy, k.cx, k.cy, d[0], d[1], d[2], d[3], d[4]].map(|v| v as f32)
-    });
+    let [fx, fy, cx, cy, k1, k2, p1, p2, k3] = match camera {
+        None => [0.0; 9],
+        Some(k) => {
+            let d = match k.distortion {
+                Distortion::None => [0.0; 5],
+                Distortion::RadialTangential(d) => d,
+                other => {
+                    return Err(Error::Invalid(format!(
+                        "{label}: the {other:?} lens model is not undone on the GPU yet"
+                    )))
+                }
+            };
+            [k.fx, k.fy, k.cx, k.cy, d[0], d[1], d[2], d[3], d[4]].map(|v| v as f32)
+        }
+    };
     let params = Params {
         src_w: crop.src_w,
         src_h: crop.src_h,
