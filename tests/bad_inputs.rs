@@ -1220,3 +1220,119 @@ fn skip_bad_frames_prescan_and_skipped_csv() {
         "1 of 5 frames can be read: at least 2 are needed (with --skip-bad-frames)"
     );
 }
+
+// ------------------------------------------------------------------------------ calibration files
+
+/// Every malformed variant of the `--calib` formats (the good files are the fixtures of
+/// tests/fixtures/calib, written by the tools; tests/calib_files.rs reads them), each with its
+/// exact error; then the same through the CLI for a stated image size of another aspect ratio.
+#[test]
+fn bad_calibration_files_table() {
+    let fixture = |name: &str| {
+        std::fs::read_to_string(common::repo(&format!("tests/fixtures/calib/{name}"))).unwrap()
+    };
+    let parse = |text: &str, origin: &str, camera: Option<&str>| {
+        err(calib::parse_camera_file(text, origin, camera).map(|c| c.intrinsics))
+    };
+    let edits = |name: &str, changes: &[(&str, &str)]| {
+        changes.iter().fold(fixture(name), |text, (from, to)| {
+            assert!(text.contains(from), "{name} holds '{from}'");
+            text.replacen(from, to, 1)
+        })
+    };
+    let edit = |name: &str, from: &str, to: &str| edits(name, &[(from, to)]);
+    let (cv_yml, cv_xml, ros, kalibr) = ("c.yml", "c.xml", "ros.yaml", "camchain.yaml");
+    let yml = |from: &str, to: &str| parse(&edit("opencv_radtan.yml", from, to), cv_yml, None);
+    let xml = |from: &str, to: &str| parse(&edit("opencv_radtan.xml", from, to), cv_xml, None);
+    let ros_edit = |from: &str, to: &str| parse(&edit("ros_plumb_bob.yaml", from, to), ros, None);
+    let chain = |from: &str, to: &str, camera: Option<&str>| {
+        parse(&edit("kalibr_camchain.yaml", from, to), kalibr, camera)
+    };
+    let formats = calib::FORMATS;
+    let rows = vec![
+        ("OpenCV YAML: no camera_matrix", yml("camera_matrix:", "camera_matrx:"), "c.yml: OpenCV FileStorage YAML: no camera_matrix".to_string()),
+        ("OpenCV YAML: 8 values for 3x3", yml(" 0., 0., 1. ]", " 0., 0. ]"), "c.yml:9: OpenCV FileStorage YAML: camera_matrix.data: rows x cols = 3 x 3 needs 9 values, got 8".into()),
+        ("OpenCV YAML: not a number", yml("457.29613999999998", "457.29.6"), "c.yml:9: OpenCV FileStorage YAML: camera_matrix.data: '457.29.6' is not a finite number".into()),
+        ("OpenCV YAML: no rows", yml("   rows: 1\n", ""), "c.yml: OpenCV FileStorage YAML: no distortion_coefficients.rows".into()),
+        (
+            "OpenCV YAML: 7 coefficients",
+            parse(&edits("opencv_radtan.yml", &[("cols: 5", "cols: 7"), ("0.0012340000000000001 ]", "0.0012340000000000001, 0., 0. ]")]), cv_yml, None),
+            "c.yml:11: OpenCV FileStorage YAML: distortion_coefficients: 7 coefficients: posefm reads 4 or 5 (k1 k2 p1 p2 [k3]), 8 (k1 k2 p1 p2 k3 k4 k5 k6), or 12 or 14 whose thin prism and tilt terms are zero".into(),
+        ),
+        ("OpenCV YAML: skew", yml("data: [ 458.65431999999998, 0.,", "data: [ 458.65431999999998, 0.5,"), "c.yml:5: OpenCV FileStorage YAML: camera_matrix: [458.65432 0.5 367.21532 0 457.29614 248.37541 0 0 1] is not a pinhole camera matrix [fx 0 cx, 0 fy cy, 0 0 1] (no skew)".into()),
+        ("OpenCV YAML: width without height", yml("image_height: 480\n", ""), "c.yml: OpenCV FileStorage YAML: no image_height".into()),
+        ("OpenCV YAML: unknown model", parse(&format!("{}distortion_model: kannala_brandt8\n", fixture("opencv_radtan.yml")), cv_yml, None), "c.yml:17: OpenCV FileStorage YAML: distortion_model: unknown model 'kannala_brandt8' (posefm reads plumb_bob, rational_polynomial, equidistant)".into()),
+        ("OpenCV YAML: unclosed list", yml("0.0012340000000000001 ]", "0.0012340000000000001"), "c.yml:15: YAML: a '[' or '{' that is never closed".into()),
+        ("OpenCV XML: not a number", xml("<dt>d</dt>\n  <data>\n    458.65431999999998", "<dt>d</dt>\n  <data>\n    fx"), "c.xml:9: OpenCV FileStorage XML: camera_matrix.data: 'fx' is not a finite number".into()),
+        (
+            "OpenCV XML: no data",
+            parse(&edits("opencv_radtan.xml", &[("<data>\n    -0.28", "<dat>\n    -0.28"), ("</data></distortion_coefficients>", "</dat></distortion_coefficients>")]), cv_xml, None),
+            "c.xml: OpenCV FileStorage XML: no distortion_coefficients.data".into(),
+        ),
+        ("OpenCV XML: width 0", xml("<image_width>752</image_width>", "<image_width>0</image_width>"), "c.xml:3: OpenCV FileStorage XML: image_width: '0' is not a positive whole number of pixels".into()),
+        ("OpenCV XML: element not closed", xml("</camera_matrix>", "</camera_matrx>"), "c.xml:11: XML: </camera_matrx> closes <camera_matrix>".into()),
+        ("XML: another root", parse("<?xml version=\"1.0\"?>\n<calibration><fx>1</fx></calibration>\n", cv_xml, None), format!("c.xml: an XML file whose root is <calibration>, not OpenCV FileStorage's <opencv_storage>; --calib reads {formats}")),
+        ("ROS: no image_height", ros_edit("image_height: 480\n", ""), "ros.yaml: ROS camera_info YAML: no image_height".into()),
+        ("ROS: no camera_matrix.data", ros_edit("  data: [458.65432,", "  dat: [458.65432,"), "ros.yaml: ROS camera_info YAML: no camera_matrix.data".into()),
+        ("ROS: 8 camera_matrix values", ros_edit("  0.     ,   1.     ]", "  0.     ]"), "ros.yaml:7: ROS camera_info YAML: camera_matrix.data: expected 9 values (3 x 3, row-major), got 8".into()),
+        ("ROS: not a number", ros_edit("0.073959", "0.07x3959"), "ros.yaml:14: ROS camera_info YAML: distortion_coefficients.data: '0.07x3959' is not a finite number".into()),
+        ("ROS: unknown model", ros_edit("distortion_model: plumb_bob", "distortion_model: fisheye62"), "ros.yaml:10: ROS camera_info YAML: distortion_model: unknown model 'fisheye62' (posefm reads plumb_bob, rational_polynomial, equidistant)".into()),
+        ("ROS: plumb_bob with 3", ros_edit("data: [-0.283408, 0.073959, 0.000194, 0.000018, 0.001234]", "data: [-0.283408, 0.073959, 0.000194]"), "ros.yaml:14: ROS camera_info YAML: distortion_coefficients.data: distortion model plumb_bob takes k1 k2 p1 p2 [k3] (4 or 5 values), got 3 values".into()),
+        ("ROS: rational with 5", ros_edit("distortion_model: plumb_bob", "distortion_model: rational_polynomial"), "ros.yaml:14: ROS camera_info YAML: distortion_coefficients.data: distortion model rational_polynomial takes k1 k2 p1 p2 k3 k4 k5 k6 (8 values), got 5 values".into()),
+        ("ROS: zero focal length", ros_edit("data: [458.65432,", "data: [0.,"), "ros.yaml:7: ROS camera_info YAML: camera_matrix.data: intrinsics fx=0 fy=457.29614 cx=367.21532 cy=248.37541: focal lengths must be positive and all values finite".into()),
+        ("Kalibr: two cameras, no --camera", parse(&fixture("kalibr_camchain.yaml"), kalibr, None), "camchain.yaml: a Kalibr camchain with 2 cameras (cam0, cam1): choose one with --camera".into()),
+        ("Kalibr: --camera not there", parse(&fixture("kalibr_camchain.yaml"), kalibr, Some("cam2")), "--camera cam2: camchain.yaml has cam0, cam1".into()),
+        ("Kalibr: omni camera", chain("camera_model: pinhole", "camera_model: omni", Some("cam0")), "camchain.yaml:4: Kalibr camchain YAML: cam0.camera_model: 'omni' is not supported (posefm reads pinhole cameras)".into()),
+        ("Kalibr: fov distortion", chain("distortion_model: radtan", "distortion_model: fov", Some("cam0")), "camchain.yaml:10: Kalibr camchain YAML: cam0.distortion_model: unknown model 'fov' (posefm reads radtan, equidistant, none)".into()),
+        ("Kalibr: 3 intrinsics", chain("  - 248.37541\n", "", Some("cam0")), "camchain.yaml:11: Kalibr camchain YAML: cam0.intrinsics: expected 4 values (fu fv pu pv), got 3".into()),
+        ("Kalibr: equidistant with 3", chain("  - 0.00658\n  distortion_model: equidistant", "  distortion_model: equidistant", Some("cam1")), "camchain.yaml:41: Kalibr camchain YAML: cam1.distortion_coeffs: distortion model equidistant takes k1 k2 k3 k4 (4 values), got 3 values".into()),
+        ("Kalibr: no resolution", chain("  resolution:\n  - 752\n  - 480\n", "", Some("cam0")), "camchain.yaml: Kalibr camchain YAML: no cam0.resolution".into()),
+        ("Kalibr: resolution 752.5", chain("  - 752\n", "  - 752.5\n", Some("cam0")), "camchain.yaml:16: Kalibr camchain YAML: cam0.resolution: [752.5 480] is not a width and height in whole pixels".into()),
+        ("Kalibr: not a number", chain("  - 457.29614\n", "  - 457.29614x\n", Some("cam0")), "camchain.yaml:13: Kalibr camchain YAML: cam0.intrinsics: '457.29614x' is not a finite number".into()),
+        ("--camera with one camera", parse(&fixture("ros_plumb_bob.yaml"), ros, Some("cam1")), "--camera cam1: ros.yaml is a ROS camera_info YAML file, which holds one camera (--camera picks one camera of a Kalibr camchain)".into()),
+        ("first line not numbers", parse("fx = 320\nfy = 320\n", "calib.txt", None), format!("calib.txt:1: 'fx = 320' is not a line of numbers (fx fy cx cy [k1 k2 p1 p2 [k3]]), and the file is none of the other formats --calib reads: {formats}")),
+        ("JSON camera", parse("{\"fx\": 320, \"fy\": 320}\n", "calib.json", None), format!("calib.json:1: '{{\"fx\": 320, \"fy\": 320}}' is not a line of numbers (fx fy cx cy [k1 k2 p1 p2 [k3]]), and the file is none of the other formats --calib reads: {formats}")),
+        ("YAML of something else", parse("fx: 320\nfy: 320\n", "calib.yaml", None), format!("calib.yaml:1: 'fx: 320' is not a line of numbers (fx fy cx cy [k1 k2 p1 p2 [k3]]), and the file is none of the other formats --calib reads: {formats}")),
+    ];
+    let mut rows = rows;
+    // Through the CLI, before the weights are read: 32x24 frames, a 752x480 calibration.
+    let tmp = TempDir::new("calib");
+    let seq = tmp.path("seq");
+    frames(&seq);
+    let ros_file = tmp.path("ros.yaml");
+    std::fs::write(&ros_file, fixture("ros_plumb_bob.yaml")).unwrap();
+    let chain_file = tmp.path("camchain.yaml");
+    std::fs::write(&chain_file, fixture("kalibr_camchain.yaml")).unwrap();
+    let out = tmp.path("out");
+    let run = |extra: &[&str]| {
+        let base = [
+            "run",
+            "--weights",
+            "/nonexistent/w.safetensors",
+            "--images",
+            s(&seq),
+            "--out",
+            s(&out),
+        ];
+        cli_error(&posefm(&[&base[..], extra].concat()))
+    };
+    rows.push((
+        "CLI: calibrated at another aspect ratio",
+        run(&["--calib", s(&ros_file)]),
+        format!("error: {} (ROS camera_info YAML image_width/image_height) states 752x480 but the frames are 32x24: another aspect ratio, so the intrinsics cannot be scaled to the frames", s(&ros_file)),
+    ));
+    rows.push((
+        "CLI: camchain of two without --camera",
+        run(&["--calib", s(&chain_file)]),
+        format!(
+            "error: {}: a Kalibr camchain with 2 cameras (cam0, cam1): choose one with --camera",
+            s(&chain_file)
+        ),
+    ));
+    rows.push((
+        "CLI: unknown --intrinsics name",
+        run(&["--intrinsics", "published-euroc"]),
+        "error: --intrinsics 'published-euroc': expected fx,fy,cx,cy[,k1,k2,p1,p2[,k3]] or one of published-kitti, published-tum, published-tartanair".into(),
+    ));
+    check_table(&rows);
+}

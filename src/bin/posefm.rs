@@ -251,13 +251,24 @@ struct RunArgs {
     /// truth mav0/state_groundtruth_estimate0/data.csv).
     #[arg(long, num_args = 2, value_names = ["KIND", "PATH"])]
     dataset: Option<Vec<String>>,
-    /// Calibration file: one line `fx fy cx cy [k1 k2 p1 p2 [k3]]` (the DPVO / DROID-SLAM
-    /// format), in pixels of the original images; distortion is undone before the crop.
-    /// Overrides a dataset's camera.
+    /// Calibration file, its format told from its content: one line `fx fy cx cy [k1 k2 p1 p2
+    /// [k3]]` (the DPVO / DROID-SLAM format), KITTI calib.txt (P2), EuRoC sensor.yaml, OpenCV
+    /// FileStorage YAML or XML (camera_matrix, distortion_coefficients, image_width/height),
+    /// ROS camera_info YAML (camera_calibration's output; plumb_bob, rational_polynomial,
+    /// equidistant) or Kalibr camchain YAML (pinhole; radtan, equidistant). Distortion is
+    /// undone before the crop. When the file states an image size other than the frames',
+    /// the intrinsics are scaled to the frames if the aspect ratio is the same, else it is an
+    /// error. Overrides a dataset's camera.
     #[arg(long, value_name = "FILE", conflicts_with = "intrinsics")]
     calib: Option<PathBuf>,
-    /// Camera as fx,fy,cx,cy[,k1,k2,p1,p2[,k3]] in pixels. Overrides a dataset's camera.
-    #[arg(long, value_name = "FX,FY,CX,CY", allow_hyphen_values = true)]
+    /// The camera of a Kalibr camchain with several (cam0, cam1, ...) to use.
+    #[arg(long, value_name = "camN", requires = "calib")]
+    camera: Option<String>,
+    /// Camera as fx,fy,cx,cy[,k1,k2,p1,p2[,k3]] in pixels, or the fixed camera the published
+    /// PoseFM code uses: published-kitti (707.0912,707.0912,601.8873,183.1104 for every KITTI
+    /// sequence), published-tum (525,525,319.5,239.5 for fr1, fr2 and fr3), published-tartanair
+    /// (320,320,320,240). Overrides a dataset's camera.
+    #[arg(long, value_name = "FX,FY,CX,CY|NAME", allow_hyphen_values = true)]
     intrinsics: Option<String>,
     /// Samples per pair (m) [default: 10, or the number of rows of --x0].
     #[arg(long, value_name = "M")]
@@ -623,10 +634,13 @@ fn cmd_run(args: RunArgs) -> Result<()> {
             ))
         }
     };
-    let intrinsics = match (&args.calib, &args.intrinsics) {
-        (Some(f), _) => Some(calib::load_calib(f)?),
-        (None, Some(s)) => Some(calib::parse_intrinsics_arg(s)?),
-        (None, None) => None,
+    let (intrinsics, calibrated_size) = match (&args.calib, &args.intrinsics) {
+        (Some(f), _) => {
+            let file = calib::load_camera_file(f, args.camera.as_deref())?;
+            (Some(file.intrinsics), file.size)
+        }
+        (None, Some(s)) => (Some(calib::parse_intrinsics_arg(s)?), None),
+        (None, None) => (None, None),
     };
     let init = match &args.x0 {
         Some(f) => {
@@ -655,6 +669,7 @@ fn cmd_run(args: RunArgs) -> Result<()> {
     let opts = RunOptions {
         source,
         intrinsics,
+        calibrated_size,
         weights: args.weights,
         out: args.out,
         sampler: SamplerConfig {

@@ -1,6 +1,17 @@
 //! Camera calibration files: the one-line format of DPVO and DROID-SLAM, `--intrinsics`
-//! values, KITTI's calib.txt (P2), EuRoC's sensor.yaml, and the published TUM-RGBD and
-//! TartanAir cameras.
+//! values (and the fixed cameras of the published code), KITTI's calib.txt (P2), EuRoC's
+//! sensor.yaml, and the published TUM-RGBD and TartanAir cameras. `files` reads `--calib` in
+//! every format, OpenCV's, ROS's and Kalibr's included, through the small YAML and XML
+//! readers beside it.
+
+mod files;
+mod tree;
+mod xml;
+mod yaml;
+
+pub use files::{
+    load_camera_file, parse_camera_file, CalibFormat, CalibratedSize, CameraFile, FORMATS,
+};
 
 use std::path::Path;
 
@@ -51,8 +62,31 @@ pub fn load_calib(path: &Path) -> Result<Intrinsics> {
     parse_calib(&text, &path.display().to_string())
 }
 
-/// Parses `--intrinsics fx,fy,cx,cy[,k1,k2,p1,p2[,k3]]`.
+/// The fixed cameras of the published PoseFM code (../shared/posefm-spec.md section 9), by
+/// their `--intrinsics` names: it uses KITTI's 707.0912 camera for every sequence and one
+/// camera for TUM fr1, fr2 and fr3 alike, neither with distortion.
+pub const PUBLISHED_INTRINSICS: [(&str, [f64; 4]); 3] = [
+    ("published-kitti", [707.0912, 707.0912, 601.8873, 183.1104]),
+    ("published-tum", [525.0, 525.0, 319.5, 239.5]),
+    ("published-tartanair", [320.0, 320.0, 320.0, 240.0]),
+];
+
+/// Parses `--intrinsics fx,fy,cx,cy[,k1,k2,p1,p2[,k3]]` or a name of
+/// [`PUBLISHED_INTRINSICS`].
 pub fn parse_intrinsics_arg(s: &str) -> Result<Intrinsics> {
+    if !s.contains(',') && s.starts_with(|c: char| c.is_ascii_alphabetic()) {
+        let names: Vec<&str> = PUBLISHED_INTRINSICS.iter().map(|(n, _)| *n).collect();
+        let (_, k) = PUBLISHED_INTRINSICS
+            .iter()
+            .find(|(name, _)| *name == s)
+            .ok_or_else(|| {
+                Error::Invalid(format!(
+                    "--intrinsics '{s}': expected fx,fy,cx,cy[,k1,k2,p1,p2[,k3]] or one of {}",
+                    names.join(", ")
+                ))
+            })?;
+        return Intrinsics::new(k[0], k[1], k[2], k[3]);
+    }
     let v: Result<Vec<f64>> = s
         .split(',')
         .map(|f| {

@@ -27,6 +27,7 @@ use results::write_outputs;
 use crate::error::{Error, Result};
 use crate::geometry::Intrinsics;
 use crate::gpu::Context;
+use crate::io::calib::CalibratedSize;
 use crate::io::dataset::{self, DatasetKind, FrameRange, Sequence};
 use crate::io::write_atomic;
 use crate::model::sampler::SamplerConfig;
@@ -59,6 +60,10 @@ pub struct RunOptions {
     pub source: Source,
     /// Overrides the dataset's camera; required for [`Source::Images`].
     pub intrinsics: Option<Intrinsics>,
+    /// The image size `intrinsics` were calibrated at (a `--calib` file's): the intrinsics
+    /// are scaled to the frames when their size differs with the same aspect ratio, else the
+    /// run is refused before the GPU starts.
+    pub calibrated_size: Option<CalibratedSize>,
     pub weights: PathBuf,
     pub out: PathBuf,
     pub sampler: SamplerConfig,
@@ -255,6 +260,19 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
             s.reason
         )));
     }
+    let intrinsics = match &opts.calibrated_size {
+        Some(stated) if opts.intrinsics.is_some() => {
+            let k = stated.adapt(seq.intrinsics, size)?;
+            if k != seq.intrinsics {
+                events(Event::Note(format!(
+                    "{} states {}x{}, the frames are {}x{}: intrinsics scaled to fx={} fy={} cx={} cy={}",
+                    stated.source, stated.width, stated.height, size.0, size.1, k.fx, k.fy, k.cx, k.cy
+                )));
+            }
+            k
+        }
+        _ => seq.intrinsics,
+    };
     opts.sampler.validate()?;
     let flow_dir = check_output_dirs(&opts.out, opts.save_flow)?;
     let weights = Weights::load(&opts.weights)?;
@@ -265,7 +283,7 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
     let engine = Engine::new(ctx, &weights, opts.sampler.clone())?;
     drop(weights);
     let device = engine.ctx.gpu.describe();
-    let mut odometry = engine.odometry(seq.intrinsics);
+    let mut odometry = engine.odometry(intrinsics);
     let start = Instant::now();
     let n = seq.frames.len();
     let mut motions = Vec::with_capacity(n - 1);

@@ -1,0 +1,604 @@
+//! `--calib FILE` in any of the formats calibration tools write, told apart by content: the
+//! one-line format, KITTI's calib.txt, EuRoC's sensor.yaml, OpenCV FileStorage YAML and XML,
+//! ROS camera_info YAML (camera_calibration) and Kalibr camchain YAML.
+
+use std::path::Path;
+
+use super::tree::{Node, Value};
+use super::{parse_calib, parse_euroc_sensor, parse_kitti_p2, xml, yaml};
+use crate::error::{Error, Result};
+use crate::geometry::{Distortion, Intrinsics};
+use crate::io::trajectory::data_lines;
+
+/// The formats `--calib` reads.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CalibFormat {
+    OneLine,
+    KittiCalib,
+    EurocSensor,
+    OpenCvYaml,
+    OpenCvXml,
+    RosCameraInfo,
+    KalibrCamchain,
+}
+
+impl CalibFormat {
+    pub fn name(self) -> &'static str {
+        match self {
+            CalibFormat::OneLine => "one-line calibration",
+            CalibFormat::KittiCalib => "KITTI calib.txt",
+            CalibFormat::EurocSensor => "EuRoC sensor.yaml",
+            CalibFormat::OpenCvYaml => "OpenCV FileStorage YAML",
+            CalibFormat::OpenCvXml => "OpenCV FileStorage XML",
+            CalibFormat::RosCameraInfo => "ROS camera_info YAML",
+            CalibFormat::KalibrCamchain => "Kalibr camchain YAML",
+        }
+    }
+}
+
+/// Every format `--calib` reads, for messages.
+pub const FORMATS: &str = "one line `fx fy cx cy [k1 k2 p1 p2 [k3]]`, KITTI calib.txt (P2), EuRoC sensor.yaml, OpenCV FileStorage YAML or XML (camera_matrix, distortion_coefficients), ROS camera_info YAML (camera_calibration's output) and Kalibr camchain YAML (cam0, cam1, ...)";
+
+/// The image size a calibration was made at, as its file states it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CalibratedSize {
+    pub width: u32,
+    pub height: u32,
+    /// The file and the fields that state it, for messages.
+    pub source: String,
+}
+
+impl CalibratedSize {
+    /// The intrinsics for frames of `frame` (width, height): unchanged at the stated size;
+    /// scaled per axis when the aspect ratio is the same to within a pixel; else an error
+    /// with both sizes. Pixel centres sit at integer coordinates (OpenCV's convention, and
+    /// the one of a half-pixel resize), so c' = (c + 1/2) s - 1/2; the lens coefficients act
+    /// on normalised coordinates and stay.
+    pub fn adapt(&self, k: Intrinsics, frame: (u32, u32)) -> Result<Intrinsics> {
+        let (w, h) = (frame.0 as f64, frame.1 as f64);
+        let (cw, ch) = (self.width as f64, self.height as f64);
+        if frame == (self.width, self.height) {
+            return Ok(k);
+        }
+        let (sx, sy) = (w / cw, h / ch);
+        if (cw * sy - w).abs() > 1.0 || (ch * sx - h).abs() > 1.0 {
+            return Err(Error::Invalid(format!(
+                "{} states {}x{} but the frames are {}x{}: another aspect ratio, so the intrinsics cannot be scaled to the frames",
+                self.source, self.width, self.height, frame.0, frame.1
+            )));
+        }
+        let scaled = Intrinsics::new(
+            k.fx * sx,
+            k.fy * sy,
+            (k.cx + 0.5) * sx - 0.5,
+            (k.cy + 0.5) * sy - 0.5,
+        )?;
+        scaled.with_distortion(k.distortion)
+    }
+}
+
+/// What a calibration file says about the camera.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CameraFile {
+    pub format: CalibFormat,
+    pub intrinsics: Intrinsics,
+    /// The image size the calibration was made at, when the file states one.
+    pub size: Option<CalibratedSize>,
+}
+
+/// Reads a calibration file of any format `--calib` takes (see [`parse_camera_file`]).
+pub fn load_camera_file(path: &Path, camera: Option<&str>) -> Result<CameraFile> {
+    let text = crate::io::read_text(path)?;
+    parse_camera_file(&text, &path.display().to_string(), camera)
+}
+
+/// Parses a calibration file, its format told from its content; `camera` picks one camera
+/// of a Kalibr camchain (`cam1`), which must name one when it holds several.
+pub fn parse_camera_file(text: &str, origin: &str, camera: Option<&str>) -> Result<CameraFile> {
+    let body = text.trim_start_matches('\u{feff}').trim_start();
+    let first = data_lines(text).next();
+    let file = if body.starts_with('<') {
+        let (root_name, root) = xml::parse(body, origin)?;
+        if root_name != "opencv_storage" {
+            return Err(Error::Invalid(format!("{origin}: an XML file whose root is <{root_name}>, not OpenCV FileStorage's <opencv_storage>; --calib reads {FORMATS}")));
+        }
+        opencv(&root, CalibFormat::OpenCvXml, origin)?
+    } else if first.as_ref().is_none_or(|(_, fields)| {
+        fields[0]
+            .split(',')
+            .next()
+            .is_some_and(|v| v.parse::<f64>().is_ok())
+    }) {
+        one_camera_only(CalibFormat::OneLine, origin, camera)?;
+        let intrinsics = parse_calib(text, origin)?;
+        return Ok(CameraFile {
+            format: CalibFormat::OneLine,
+            intrinsics,
+            size: None,
+        });
+    } else if data_lines(text).any(|(_, f)| f[0] == "P2:") {
+        CameraFile {
+            format: CalibFormat::KittiCalib,
+            intrinsics: parse_kitti_p2(text, origin)?,
+            size: None,
+        }
+    } else {
+        let (line, fields) = first.expect("checked above");
+        let shown = fields.join(" ");
+        let shown: String = match shown.chars().count() > 40 {
+            true => shown.chars().take(40).chain("...".chars()).collect(),
+            false => shown,
+        };
+        let unknown = || {
+            Error::Invalid(format!("{origin}:{line}: '{shown}' is not a line of numbers (fx fy cx cy [k1 k2 p1 p2 [k3]]), and the file is none of the other formats --calib reads: {FORMATS}"))
+        };
+        let looks_like_yaml = body.starts_with("%YAML") || fields[0].ends_with(':');
+        let root = match yaml::parse(text, origin) {
+            Ok(root) => root,
+            Err(e) if looks_like_yaml => return Err(e),
+            Err(_) => return Err(unknown()),
+        };
+        let tagged = |n: &Node| n.tag.as_deref() == Some("opencv-matrix");
+        let is_map = |n: &Node| matches!(n.value, Value::Map(_));
+        let cams = kalibr_cameras(&root);
+        if body.starts_with("%YAML") || root.get("camera_matrix").is_some_and(tagged) {
+            opencv(&root, CalibFormat::OpenCvYaml, origin)?
+        } else if root.get("camera_matrix").is_some() {
+            ros_camera_info(&root, origin)?
+        } else if !cams.is_empty() && cams.iter().all(|(_, n)| is_map(n)) {
+            return kalibr(&cams, origin, camera);
+        } else if root.get("intrinsics").is_some() && root.get("T_BS").is_some() {
+            let c = parse_euroc_sensor(text, origin)?;
+            CameraFile {
+                format: CalibFormat::EurocSensor,
+                intrinsics: c.intrinsics,
+                size: c.resolution.map(|(width, height)| CalibratedSize {
+                    width,
+                    height,
+                    source: format!("{origin} (EuRoC sensor.yaml resolution)"),
+                }),
+            }
+        } else {
+            return Err(unknown());
+        }
+    };
+    one_camera_only(file.format, origin, camera)?;
+    Ok(file)
+}
+
+fn one_camera_only(format: CalibFormat, origin: &str, camera: Option<&str>) -> Result<()> {
+    match camera {
+        Some(name) => Err(Error::Invalid(format!(
+            "--camera {name}: {origin} is a {} file, which holds one camera (--camera picks one camera of a Kalibr camchain)",
+            format.name()
+        ))),
+        None => Ok(()),
+    }
+}
+
+/// Errors of one format: `origin[:line]: FORMAT: field: message`.
+struct Fields<'a> {
+    origin: &'a str,
+    format: CalibFormat,
+}
+
+impl Fields<'_> {
+    fn bad(&self, node: &Node, field: &str, msg: &str) -> Error {
+        let (origin, format) = (self.origin, self.format.name());
+        Error::Invalid(format!("{origin}:{}: {format}: {field}: {msg}", node.line))
+    }
+
+    fn need<'n>(&self, parent: &'n Node, key: &str, field: &str) -> Result<&'n Node> {
+        parent.get(key).ok_or_else(|| {
+            Error::Invalid(format!(
+                "{}: {}: no {field}",
+                self.origin,
+                self.format.name()
+            ))
+        })
+    }
+
+    fn numbers(&self, node: &Node, field: &str) -> Result<Vec<f64>> {
+        node.numbers(&format!("{}: {field}", self.format.name()), self.origin)
+    }
+
+    fn count(&self, node: &Node, field: &str, n: usize, what: &str) -> Result<Vec<f64>> {
+        let v = self.numbers(node, field)?;
+        match v.len() == n {
+            true => Ok(v),
+            false => Err(self.bad(
+                node,
+                field,
+                &format!("expected {n} values ({what}), got {}", v.len()),
+            )),
+        }
+    }
+
+    fn whole(&self, node: &Node, field: &str) -> Result<u32> {
+        let text = node.scalar().unwrap_or("");
+        text.parse::<u32>().ok().filter(|v| *v > 0).ok_or_else(|| {
+            self.bad(
+                node,
+                field,
+                &format!("'{text}' is not a positive whole number of pixels"),
+            )
+        })
+    }
+
+    /// fx, fy, cx, cy of a row-major 3x3 camera matrix [fx 0 cx; 0 fy cy; 0 0 1].
+    fn camera_matrix(&self, node: &Node, k: &[f64], field: &str) -> Result<Intrinsics> {
+        if k[1] != 0.0 || k[3] != 0.0 || k[6] != 0.0 || k[7] != 0.0 || k[8] != 1.0 {
+            return Err(self.bad(
+                node,
+                field,
+                &format!(
+                    "[{}] is not a pinhole camera matrix [fx 0 cx, 0 fy cy, 0 0 1] (no skew)",
+                    join(k)
+                ),
+            ));
+        }
+        Intrinsics::new(k[0], k[4], k[2], k[5]).map_err(|e| self.bad(node, field, &e.to_string()))
+    }
+
+    /// The lens model named by `model` (a ROS, Kalibr or OpenCV name; `model_field` in errors)
+    /// with the coefficients `d` of `node` (`field`).
+    fn lens(
+        &self,
+        model: (&Node, &str),
+        node: &Node,
+        field: &str,
+        d: &[f64],
+    ) -> Result<Distortion> {
+        let (model_node, model_field) = model;
+        let model = model_node.scalar().unwrap_or("");
+        let count = |allowed: &[usize], what: &str| match allowed.contains(&d.len()) {
+            true => Ok(()),
+            false => Err(self.bad(
+                node,
+                field,
+                &format!(
+                    "distortion model {model} takes {what}, got {} values",
+                    d.len()
+                ),
+            )),
+        };
+        let lens = match model {
+            "plumb_bob" | "radtan" | "radial-tangential" => {
+                count(&[4, 5], "k1 k2 p1 p2 [k3] (4 or 5 values)")?;
+                Distortion::RadialTangential([
+                    d[0],
+                    d[1],
+                    d[2],
+                    d[3],
+                    d.get(4).copied().unwrap_or(0.0),
+                ])
+            }
+            "rational_polynomial" => {
+                count(&[8], "k1 k2 p1 p2 k3 k4 k5 k6 (8 values)")?;
+                Distortion::RationalPolynomial(d.try_into().expect("8 values"))
+            }
+            "equidistant" | "fisheye" => {
+                count(&[4], "k1 k2 k3 k4 (4 values)")?;
+                Distortion::Equidistant(d.try_into().expect("4 values"))
+            }
+            "none" => {
+                count(&[0], "no coefficients")?;
+                Distortion::None
+            }
+            other => {
+                let known = match self.format {
+                    CalibFormat::KalibrCamchain => "radtan, equidistant, none",
+                    _ => "plumb_bob, rational_polynomial, equidistant",
+                };
+                return Err(self.bad(
+                    model_node,
+                    model_field,
+                    &format!("unknown model '{other}' (posefm reads {known})"),
+                ));
+            }
+        };
+        Ok(match d.iter().all(|v| *v == 0.0) {
+            true => Distortion::None,
+            false => lens,
+        })
+    }
+
+    /// `image_width` and `image_height`, both or neither.
+    fn size(&self, root: &Node) -> Result<Option<CalibratedSize>> {
+        match (root.get("image_width"), root.get("image_height")) {
+            (None, None) => Ok(None),
+            (Some(w), Some(h)) => Ok(Some(CalibratedSize {
+                width: self.whole(w, "image_width")?,
+                height: self.whole(h, "image_height")?,
+                source: format!(
+                    "{} ({} image_width/image_height)",
+                    self.origin,
+                    self.format.name()
+                ),
+            })),
+            (Some(_), None) => Err(self.need(root, "image_height", "image_height").unwrap_err()),
+            (None, Some(_)) => Err(self.need(root, "image_width", "image_width").unwrap_err()),
+        }
+    }
+
+    fn with_lens(&self, node: &Node, k: Intrinsics, lens: Distortion) -> Result<Intrinsics> {
+        k.with_distortion(lens)
+            .map_err(|e| self.bad(node, "distortion_coefficients", &e.to_string()))
+    }
+}
+
+fn join(v: &[f64]) -> String {
+    v.iter()
+        .map(|x| x.to_string())
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// An `!!opencv-matrix` (rows, cols, dt, data): its values, checked against rows x cols.
+fn opencv_matrix(f: &Fields, node: &Node, field: &str) -> Result<Vec<f64>> {
+    let rows = f.whole(
+        f.need(node, "rows", &format!("{field}.rows"))?,
+        &format!("{field}.rows"),
+    )?;
+    let cols = f.whole(
+        f.need(node, "cols", &format!("{field}.cols"))?,
+        &format!("{field}.cols"),
+    )?;
+    let data = f.need(node, "data", &format!("{field}.data"))?;
+    let v = f.numbers(data, &format!("{field}.data"))?;
+    let n = rows as usize * cols as usize;
+    match v.len() == n {
+        true => Ok(v),
+        false => Err(f.bad(
+            data,
+            &format!("{field}.data"),
+            &format!(
+                "rows x cols = {rows} x {cols} needs {n} values, got {}",
+                v.len()
+            ),
+        )),
+    }
+}
+
+/// OpenCV FileStorage (calibrateCamera samples): `camera_matrix` and `distortion_coefficients`
+/// as opencv-matrix, optional `image_width`/`image_height`; the lens model from the number of
+/// coefficients (4 or 5 radial-tangential, 8 rational polynomial; 12 or 14 when the thin
+/// prism and tilt terms are zero), or from a `distortion_model` entry where the file has one
+/// (cv::fisheye's 4 coefficients need `distortion_model: equidistant` or `fisheye`).
+fn opencv(root: &Node, format: CalibFormat, origin: &str) -> Result<CameraFile> {
+    let f = Fields { origin, format };
+    let km = f.need(root, "camera_matrix", "camera_matrix")?;
+    let k = opencv_matrix(&f, km, "camera_matrix")?;
+    if k.len() != 9 {
+        return Err(f.bad(
+            km,
+            "camera_matrix",
+            &format!("expected a 3 x 3 matrix, got {} values", k.len()),
+        ));
+    }
+    let mut intrinsics = f.camera_matrix(km, &k, "camera_matrix")?;
+    if let Some(dm) = root.get("distortion_coefficients") {
+        let d = opencv_matrix(&f, dm, "distortion_coefficients")?;
+        let model_node = root.get("distortion_model");
+        let model = match model_node {
+            Some(m) => m.scalar().unwrap_or("").to_string(),
+            None => match d.len() {
+                0 => "none",
+                4 | 5 => "plumb_bob",
+                8 => "rational_polynomial",
+                12 | 14 if d[8..].iter().all(|v| *v == 0.0) => "rational_polynomial",
+                n => {
+                    return Err(f.bad(dm, "distortion_coefficients", &format!("{n} coefficients: posefm reads 4 or 5 (k1 k2 p1 p2 [k3]), 8 (k1 k2 p1 p2 k3 k4 k5 k6), or 12 or 14 whose thin prism and tilt terms are zero")))
+                }
+            }
+            .to_string(),
+        };
+        let d = if model == "rational_polynomial" {
+            &d[..d.len().min(8)]
+        } else {
+            &d[..]
+        };
+        // Without a distortion_model entry the count named the model.
+        let named = Node {
+            value: Value::Scalar(model),
+            line: dm.line,
+            tag: None,
+        };
+        let model = (model_node.unwrap_or(&named), "distortion_model");
+        let lens = f.lens(model, dm, "distortion_coefficients", d)?;
+        intrinsics = f.with_lens(dm, intrinsics, lens)?;
+    }
+    Ok(CameraFile {
+        format,
+        intrinsics,
+        size: f.size(root)?,
+    })
+}
+
+/// ROS camera_info YAML as camera_calibration writes it: `image_width`, `image_height`,
+/// `camera_matrix: {rows, cols, data}`, `distortion_model`, `distortion_coefficients: {data}`.
+fn ros_camera_info(root: &Node, origin: &str) -> Result<CameraFile> {
+    let f = Fields {
+        origin,
+        format: CalibFormat::RosCameraInfo,
+    };
+    let size = f.size(root)?;
+    if size.is_none() {
+        f.need(root, "image_width", "image_width")?;
+    }
+    let km = f.need(root, "camera_matrix", "camera_matrix")?;
+    let kd = f.need(km, "data", "camera_matrix.data")?;
+    let k = f.count(kd, "camera_matrix.data", 9, "3 x 3, row-major")?;
+    let intrinsics = f.camera_matrix(kd, &k, "camera_matrix.data")?;
+    let Some(dm) = root.get("distortion_coefficients") else {
+        return Ok(CameraFile {
+            format: f.format,
+            intrinsics,
+            size,
+        });
+    };
+    let dd = f.need(dm, "data", "distortion_coefficients.data")?;
+    let d = f.numbers(dd, "distortion_coefficients.data")?;
+    if d.is_empty() {
+        return Ok(CameraFile {
+            format: f.format,
+            intrinsics,
+            size,
+        });
+    }
+    let model = f.need(root, "distortion_model", "distortion_model")?;
+    let lens = f.lens(
+        (model, "distortion_model"),
+        dd,
+        "distortion_coefficients.data",
+        &d,
+    )?;
+    Ok(CameraFile {
+        format: f.format,
+        intrinsics: f.with_lens(dd, intrinsics, lens)?,
+        size,
+    })
+}
+
+/// The `camN` entries of a Kalibr camchain, in file order.
+fn kalibr_cameras(root: &Node) -> Vec<(&str, &Node)> {
+    let is_cam = |k: &str| {
+        k.strip_prefix("cam")
+            .is_some_and(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()))
+    };
+    match &root.value {
+        Value::Map(entries) => entries
+            .iter()
+            .filter(|(k, _)| is_cam(k))
+            .map(|(k, n)| (k.as_str(), n))
+            .collect(),
+        _ => Vec::new(),
+    }
+}
+
+/// One camera of a Kalibr camchain: `camera_model: pinhole`, `intrinsics: [fu, fv, pu, pv]`,
+/// `distortion_model` radtan / equidistant / none, `distortion_coeffs`, `resolution: [w, h]`.
+fn kalibr(cams: &[(&str, &Node)], origin: &str, camera: Option<&str>) -> Result<CameraFile> {
+    let names: Vec<&str> = cams.iter().map(|(k, _)| *k).collect();
+    let (name, cam) = match camera {
+        Some(want) => *cams.iter().find(|(k, _)| *k == want).ok_or_else(|| {
+            Error::Invalid(format!(
+                "--camera {want}: {origin} has {}",
+                names.join(", ")
+            ))
+        })?,
+        None if cams.len() == 1 => cams[0],
+        None => {
+            return Err(Error::Invalid(format!(
+                "{origin}: a Kalibr camchain with {} cameras ({}): choose one with --camera",
+                cams.len(),
+                names.join(", ")
+            )))
+        }
+    };
+    let f = Fields {
+        origin,
+        format: CalibFormat::KalibrCamchain,
+    };
+    let field = |key: &str| format!("{name}.{key}");
+    let model = f.need(cam, "camera_model", &field("camera_model"))?;
+    if model.scalar() != Some("pinhole") {
+        let m = model.scalar().unwrap_or("");
+        return Err(f.bad(
+            model,
+            &field("camera_model"),
+            &format!("'{m}' is not supported (posefm reads pinhole cameras)"),
+        ));
+    }
+    let kn = f.need(cam, "intrinsics", &field("intrinsics"))?;
+    let k = f.count(kn, &field("intrinsics"), 4, "fu fv pu pv")?;
+    let intrinsics = Intrinsics::new(k[0], k[1], k[2], k[3])
+        .map_err(|e| f.bad(kn, &field("intrinsics"), &e.to_string()))?;
+    let dist = f.need(cam, "distortion_model", &field("distortion_model"))?;
+    let coeffs = match cam.get("distortion_coeffs") {
+        Some(n) => f.numbers(n, &field("distortion_coeffs"))?,
+        None if dist.scalar() == Some("none") => Vec::new(),
+        None => {
+            return Err(f
+                .need(cam, "distortion_coeffs", &field("distortion_coeffs"))
+                .unwrap_err())
+        }
+    };
+    let dn = cam.get("distortion_coeffs").unwrap_or(dist);
+    let model = (dist, field("distortion_model"));
+    let lens = f.lens(
+        (model.0, &model.1),
+        dn,
+        &field("distortion_coeffs"),
+        &coeffs,
+    )?;
+    let rn = f.need(cam, "resolution", &field("resolution"))?;
+    let r = f.count(rn, &field("resolution"), 2, "width height")?;
+    if r.iter()
+        .any(|v| *v < 1.0 || v.fract() != 0.0 || *v > u32::MAX as f64)
+    {
+        return Err(f.bad(
+            rn,
+            &field("resolution"),
+            &format!("[{}] is not a width and height in whole pixels", join(&r)),
+        ));
+    }
+    Ok(CameraFile {
+        format: f.format,
+        intrinsics: f.with_lens(dn, intrinsics, lens)?,
+        size: Some(CalibratedSize {
+            width: r[0] as u32,
+            height: r[1] as u32,
+            source: format!("{origin} (Kalibr camchain {name}.resolution)"),
+        }),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stated_size_scales_with_the_aspect_ratio() {
+        let stated = CalibratedSize {
+            width: 1280,
+            height: 720,
+            source: "c.yaml".into(),
+        };
+        let k = Intrinsics::new(1000.0, 1002.0, 639.5, 359.5)
+            .and_then(|k| k.with_distortion(Distortion::Equidistant([0.1, 0.0, 0.0, 0.0])))
+            .unwrap();
+        assert_eq!(stated.adapt(k, (1280, 720)).unwrap(), k);
+        // Half size: the centre pixel of 1280 (639.5) is the centre of 640 (319.5).
+        let half = stated.adapt(k, (640, 360)).unwrap();
+        assert_eq!(
+            (half.fx, half.fy, half.cx, half.cy),
+            (500.0, 501.0, 319.5, 179.5)
+        );
+        assert_eq!(half.distortion, k.distortion);
+        // 1241x698 is 1280x720 to within a pixel (698.06): each axis by its own factor.
+        let odd = stated.adapt(k, (1241, 698)).unwrap();
+        assert_eq!(
+            (odd.fx, odd.fy),
+            (1000.0 * 1241.0 / 1280.0, 1002.0 * 698.0 / 720.0)
+        );
+        let e = stated.adapt(k, (640, 480)).unwrap_err().to_string();
+        assert_eq!(e, "c.yaml states 1280x720 but the frames are 640x480: another aspect ratio, so the intrinsics cannot be scaled to the frames");
+    }
+
+    #[test]
+    fn opencv4_header_and_published_cameras() {
+        let text = "%YAML:1.0\n---\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 5.0e+02, 0., 3.2e+02, 0., 5.0e+02, 2.4e+02, 0., 0., 1. ]\n";
+        let c = parse_camera_file(text, "c.yml", None).unwrap();
+        assert_eq!(
+            (c.format, c.intrinsics.fx, c.intrinsics.cy),
+            (CalibFormat::OpenCvYaml, 500.0, 240.0)
+        );
+        assert_eq!((c.intrinsics.distortion, c.size), (Distortion::None, None));
+        let k = super::super::parse_intrinsics_arg("published-kitti").unwrap();
+        assert_eq!(
+            [k.fx, k.fy, k.cx, k.cy],
+            [707.0912, 707.0912, 601.8873, 183.1104]
+        );
+    }
+}
