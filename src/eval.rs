@@ -11,7 +11,11 @@
 //! - RPE: E_i = (Q_i^-1 Q_{i+1})^-1 (P_i^-1 P_{i+1}) with inverses through the transpose (as
 //!   evo does; KITTI rotations are not quite orthonormal), on the aligned estimate; translation
 //!   ||t(E_i)||, rotation the angle of R(E_i) in degrees as SciPy's Rotation.from_matrix
-//!   (orthonormalised by SVD when not orthonormal to 1e-12) and as_rotvec compute it.
+//!   (orthonormalised by SVD when not orthonormal to 1e-12) and as_rotvec compute it, and
+//!   evo's `rotation_part` ||R(E_i) - I||_F (unitless; what the published tables call ARE).
+//!
+//! Beside the estimate as given, [`gt_scaled`] evaluates it by the paper's protocol: every
+//! relative motion's translation rescaled to the reference's norm, composed, Sim(3)-aligned.
 
 use glam::{DMat3, DVec3};
 
@@ -106,6 +110,8 @@ pub struct Metrics {
     /// Relative pose error for delta = 1 frame: translation (metres) and rotation (degrees).
     pub rpe_trans: Stats,
     pub rpe_rot_deg: Stats,
+    /// evo's `rotation_part` of the same errors: ||R - I||_F, unitless (the published "ARE").
+    pub rpe_rot_are: Stats,
     /// The alignment applied to the estimate (identity for `Align::None`).
     pub alignment: Sim3,
     /// Number of associated poses.
@@ -114,6 +120,14 @@ pub struct Metrics {
     pub ate_errors: Vec<f64>,
     pub rpe_trans_errors: Vec<f64>,
     pub rpe_rot_errors_deg: Vec<f64>,
+    pub rpe_rot_errors_are: Vec<f64>,
+    /// The paper's figure for the same estimate ([`gt_scaled`]), where it was computed.
+    pub gt_scaled: Option<Box<Metrics>>,
+    /// For a run whose trajectory was rescaled (`--scale`): its raw motions composed and
+    /// Sim(3)-aligned, the figure without any outside scale.
+    pub unscaled: Option<Box<Metrics>>,
+    /// Where a run's per-pair scale came from (`gt`, `none` or the `--scale` file).
+    pub scale_source: Option<String>,
     /// How well the covariances predict the relative-motion errors, when they were given
     /// (`posefm eval --cov` or `--run`, and every run with ground truth).
     pub uncertainty: Option<Calibration>,
@@ -121,9 +135,10 @@ pub struct Metrics {
 
 impl Metrics {
     /// The JSON of `posefm eval --json` (compact) and of `metrics.json` (pretty), keys in this
-    /// order: {"ate":{"rmse","mean","median","max","std"},"rpe":{"trans_rmse","rot_rmse_deg"},
-    /// "scale","pairs"}, then "uncertainty" ([`Calibration::json`]) when there is one. Numbers
-    /// are the shortest that read back exactly; NaN is null.
+    /// order: {"ate":{"rmse","mean","median","max","std"},"rpe":{"trans_rmse","rot_rmse_deg",
+    /// "rot_rmse_are"},"scale","pairs"}, then where present "scale_source", "gt_scaled" and
+    /// "unscaled" (each {"ate","rpe","scale","pairs"}) and "uncertainty"
+    /// ([`Calibration::json`]). Numbers are the shortest that read back exactly; NaN is null.
     pub fn json(&self, pretty: bool) -> String {
         let num = |v: f64| serde_json::to_string(&v).unwrap_or_else(|_| "null".into());
         let a = &self.ate;
@@ -153,13 +168,28 @@ impl Metrics {
                 "\"rpe\"{colon}{}",
                 obj(&[
                     ("trans_rmse", self.rpe_trans.rmse),
-                    ("rot_rmse_deg", self.rpe_rot_deg.rmse)
+                    ("rot_rmse_deg", self.rpe_rot_deg.rmse),
+                    ("rot_rmse_are", self.rpe_rot_are.rmse)
                 ])
             ),
             format!("\"scale\"{colon}{}", num(self.alignment.c)),
             format!("\"pairs\"{colon}{}", self.pairs),
         ]
         .into_iter()
+        .chain(self.scale_source.as_ref().map(|s| {
+            format!(
+                "\"scale_source\"{colon}{}",
+                serde_json::Value::from(s.as_str())
+            )
+        }))
+        .chain(
+            [("gt_scaled", &self.gt_scaled), ("unscaled", &self.unscaled)]
+                .into_iter()
+                .filter_map(|(key, m)| {
+                    m.as_ref()
+                        .map(|m| format!("\"{key}\"{colon}{}", m.figures_json(colon, sep)))
+                }),
+        )
         .chain(
             self.uncertainty
                 .as_ref()
@@ -173,6 +203,18 @@ impl Metrics {
         }
     }
 
+    /// {"ate","rpe","scale","pairs"} on one line.
+    fn figures_json(&self, colon: &str, sep: &str) -> String {
+        let num = |v: f64| serde_json::to_string(&v).unwrap_or_else(|_| "null".into());
+        let a = &self.ate;
+        format!(
+            "{{\"ate\"{colon}{{\"rmse\"{colon}{}{sep}\"mean\"{colon}{}{sep}\"median\"{colon}{}{sep}\"max\"{colon}{}{sep}\"std\"{colon}{}}}{sep}\"rpe\"{colon}{{\"trans_rmse\"{colon}{}{sep}\"rot_rmse_deg\"{colon}{}{sep}\"rot_rmse_are\"{colon}{}}}{sep}\"scale\"{colon}{}{sep}\"pairs\"{colon}{}}}",
+            num(a.rmse), num(a.mean), num(a.median), num(a.max), num(a.std),
+            num(self.rpe_trans.rmse), num(self.rpe_rot_deg.rmse), num(self.rpe_rot_are.rmse),
+            num(self.alignment.c), self.pairs
+        )
+    }
+
     /// Human-readable lines.
     pub fn summary(&self, align: Align) -> String {
         let a = &self.ate;
@@ -181,10 +223,23 @@ impl Metrics {
             Align::Se3 => "SE(3) Umeyama".to_string(),
             Align::None => "none".to_string(),
         };
-        format!(
-            "associated poses: {}\nalignment: {align}\nATE [m]: rmse {:.6}  mean {:.6}  median {:.6}  max {:.6}  std {:.6}\nRPE (delta 1 frame): translation rmse {:.6} m, rotation rmse {:.6} deg\n",
-            self.pairs, a.rmse, a.mean, a.median, a.max, a.std, self.rpe_trans.rmse, self.rpe_rot_deg.rmse
-        )
+        let mut text = format!(
+            "associated poses: {}\nalignment: {align}\nATE [m]: rmse {:.6}  mean {:.6}  median {:.6}  max {:.6}  std {:.6}\nRPE (delta 1 frame): translation rmse {:.6} m, rotation rmse {:.6} deg, ARE (||R - I||_F) rmse {:.6}\n",
+            self.pairs, a.rmse, a.mean, a.median, a.max, a.std, self.rpe_trans.rmse, self.rpe_rot_deg.rmse, self.rpe_rot_are.rmse
+        );
+        let lines = [
+            ("the paper's protocol (each pair's translation rescaled to the reference's norm, then Sim(3))", &self.gt_scaled),
+            ("the raw motions, Sim(3)-aligned without outside scale", &self.unscaled),
+        ];
+        for (what, m) in lines {
+            if let Some(m) = m {
+                text.push_str(&format!(
+                    "{what}: ATE rmse {:.6} m (scale {:.6}), RPE translation rmse {:.6} m, rotation rmse {:.6} deg, ARE rmse {:.6}\n",
+                    m.ate.rmse, m.alignment.c, m.rpe_trans.rmse, m.rpe_rot_deg.rmse, m.rpe_rot_are.rmse
+                ));
+            }
+        }
+        text
     }
 }
 
@@ -437,8 +492,39 @@ fn scipy_quaternion(m: DMat3) -> ([f64; 4], f64) {
     (q, 2.0 * ax.atan2(q[3].abs()))
 }
 
-/// ATE and RPE (delta = 1) of `estimate` against `reference`, pose i with pose i.
+/// The estimate rescaled by the paper's protocol: each relative motion's translation to the
+/// norm of the reference's between the same poses (a motion of length zero stays zero), then
+/// composed again from the estimate's first pose.
+pub fn gt_scaled(reference: &[Pose], estimate: &[Pose]) -> Vec<Pose> {
+    let mut poses = Vec::with_capacity(estimate.len());
+    let Some(first) = estimate.first() else {
+        return poses;
+    };
+    poses.push(*first);
+    for (e, r) in estimate.windows(2).zip(reference.windows(2)) {
+        let mut motion = relative(&e[0], &e[1]);
+        let (norm, want) = (motion.t.length(), relative(&r[0], &r[1]).t.length());
+        motion.t *= if norm > 0.0 { want / norm } else { 0.0 };
+        let last = poses[poses.len() - 1];
+        poses.push(last.compose(&motion));
+    }
+    poses
+}
+
+/// ATE and RPE (delta = 1) of `estimate` against `reference`, pose i with pose i, and the
+/// paper's GT-scaled figure of the same estimate ([`gt_scaled`], Sim(3)) in `gt_scaled`.
 pub fn evaluate(reference: &[Pose], estimate: &[Pose], align: Align) -> Result<Metrics> {
+    let mut m = evaluate_as_given(reference, estimate, align)?;
+    let scaled = gt_scaled(reference, estimate);
+    // Optional: an estimate that aligns as given may still collapse to a line when rescaled.
+    m.gt_scaled = evaluate_as_given(reference, &scaled, Align::Sim3)
+        .ok()
+        .map(Box::new);
+    Ok(m)
+}
+
+/// [`evaluate`] without the GT-scaled figure.
+pub fn evaluate_as_given(reference: &[Pose], estimate: &[Pose], align: Align) -> Result<Metrics> {
     if reference.len() != estimate.len() {
         return Err(Error::Invalid(format!(
             "the reference has {} poses and the estimate {}: they must correspond one to one",
@@ -468,23 +554,33 @@ pub fn evaluate(reference: &[Pose], estimate: &[Pose], align: Align) -> Result<M
         .zip(reference)
         .map(|(e, r)| (e.t - r.t).length())
         .collect();
-    let (mut rpe_t, mut rpe_r) = (Vec::new(), Vec::new());
+    let (mut rpe_t, mut rpe_r, mut rpe_are) = (Vec::new(), Vec::new(), Vec::new());
     for i in 0..est.len() - 1 {
         let q_rel = relative(&reference[i], &reference[i + 1]);
         let p_rel = relative(&est[i], &est[i + 1]);
         let e = relative(&q_rel, &p_rel);
         rpe_t.push(e.t.length());
         rpe_r.push(rotation_angle(e.r).to_degrees());
+        let d = e.r - DMat3::IDENTITY;
+        rpe_are.push(
+            (d.x_axis.length_squared() + d.y_axis.length_squared() + d.z_axis.length_squared())
+                .sqrt(),
+        );
     }
     Ok(Metrics {
         ate: Stats::of(&ate_errors),
         rpe_trans: Stats::of(&rpe_t),
         rpe_rot_deg: Stats::of(&rpe_r),
+        rpe_rot_are: Stats::of(&rpe_are),
         alignment,
         pairs: est.len(),
         ate_errors,
         rpe_trans_errors: rpe_t,
         rpe_rot_errors_deg: rpe_r,
+        rpe_rot_errors_are: rpe_are,
+        gt_scaled: None,
+        unscaled: None,
+        scale_source: None,
         uncertainty: None,
     })
 }

@@ -1329,6 +1329,35 @@ fn bad_calibration_files_table() {
             s(&chain_file)
         ),
     ));
+    let k = "--intrinsics=200,200,16,12";
+    let scale_file = tmp.path("scale.txt");
+    std::fs::write(&scale_file, "0.5\n0.5\n").unwrap();
+    rows.push((
+        "CLI: --scale norms, one too few",
+        run(&[k, "--scale", s(&scale_file)]),
+        format!(
+            "error: {}: 2 translation norms for a sequence of 4 frames: one per pair (3) expected",
+            s(&scale_file)
+        ),
+    ));
+    std::fs::write(&scale_file, "0.5\n-0.5\n0.5\n").unwrap();
+    rows.push((
+        "CLI: --scale negative norm",
+        run(&[k, "--scale", s(&scale_file)]),
+        format!("error: {}:2: norm -0.5 is negative", s(&scale_file)),
+    ));
+    std::fs::write(&scale_file, "0 1.5\n10 1.5\n").unwrap();
+    rows.push((
+        "CLI: --scale speeds, image folder",
+        run(&[k, "--scale", s(&scale_file)]),
+        format!("error: {}: speeds need the frames' timestamps, and seq has none (an image folder): give one translation norm per pair instead", s(&scale_file)),
+    ));
+    std::fs::write(&scale_file, "0 1.5 2\n").unwrap();
+    rows.push((
+        "CLI: --scale 3 columns",
+        run(&[k, "--scale", s(&scale_file)]),
+        format!("error: {}:1: 3 values: a scale file has one (a pair's translation norm) or two (timestamp speed) per line", s(&scale_file)),
+    ));
     rows.push((
         "CLI: unknown --intrinsics name",
         run(&["--intrinsics", "published-euroc"]),

@@ -1,6 +1,8 @@
 //! `posefm eval` against evo on committed fixtures (tests/fixtures/eval/, made by
 //! gen_fixtures.py there with evo 1.38): TUM files that need association, KITTI files with
 //! 6-digit rotations, and a planar trajectory with a mirrored estimate (reflection guard).
+//! Also the published tables' ARE (evo's rot_part) and the paper's GT-scaled figure (each
+//! relative motion rescaled to the reference's norm with numpy, then evo's Sim(3) and APE).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -51,6 +53,7 @@ fn compare(label: &str, got: &Metrics, want: &serde_json::Value, worst: &mut Vec
         ("ate", &got.ate),
         ("rpe_trans", &got.rpe_trans),
         ("rpe_rot_deg", &got.rpe_rot_deg),
+        ("rpe_rot_are", &got.rpe_rot_are),
     ] {
         for (k, v) in stats(s) {
             check(
@@ -96,6 +99,16 @@ fn metrics_agree_with_evo() {
                 &want["results"][key],
                 &mut worst,
             );
+            if align == Align::Sim3 {
+                // The paper's protocol: numpy rescaling, evo's Sim(3) and APE.
+                let scaled = got.gt_scaled.as_ref().expect("a GT-scaled figure");
+                compare(
+                    &format!("{name} gt_scaled"),
+                    scaled,
+                    &want["results"][key]["gt_scaled"],
+                    &mut worst,
+                );
+            }
         }
     }
     println!("largest relative difference to evo, per metric (all fixtures and alignments):");
@@ -163,9 +176,21 @@ fn cli_eval_prints_the_json_and_text() {
             w["scale"].as_f64().unwrap()
         ) <= TOL
     );
+    assert!(
+        rel(
+            json["rpe"]["rot_rmse_are"].as_f64().unwrap(),
+            w["rpe_rot_are"]["rmse"].as_f64().unwrap()
+        ) <= TOL
+    );
+    assert!(
+        rel(
+            json["gt_scaled"]["ate"]["rmse"].as_f64().unwrap(),
+            w["gt_scaled"]["ate"]["rmse"].as_f64().unwrap()
+        ) <= TOL
+    );
     assert_eq!(json["pairs"], w["pairs"]);
     let keys: Vec<&String> = json.as_object().unwrap().keys().collect();
-    assert_eq!(keys, ["ate", "pairs", "rpe", "scale"]);
+    assert_eq!(keys, ["ate", "gt_scaled", "pairs", "rpe", "scale"]);
 
     // Text output, format detected (KITTI: 12 values per line).
     let out = Command::new(env!("CARGO_BIN_EXE_posefm"))
@@ -179,7 +204,9 @@ fn cli_eval_prints_the_json_and_text() {
     assert!(
         out.status.success()
             && text.contains("associated poses: 200")
-            && text.contains("ATE [m]: rmse"),
+            && text.contains("ATE [m]: rmse")
+            && text.contains("ARE (||R - I||_F) rmse")
+            && text.contains("the paper's protocol"),
         "{text}"
     );
 }

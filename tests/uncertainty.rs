@@ -312,7 +312,10 @@ fn cli_eval_reports_the_uncertainty() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let json: Value = serde_json::from_slice(&o.stdout).unwrap();
     let keys: Vec<&String> = json.as_object().unwrap().keys().collect();
-    assert_eq!(keys, ["ate", "pairs", "rpe", "scale", "uncertainty"]);
+    assert_eq!(
+        keys,
+        ["ate", "gt_scaled", "pairs", "rpe", "scale", "uncertainty"]
+    );
     compare_json("cli", &json["uncertainty"], &expected_block("consistent"));
 
     let png = Path::new(env!("CARGO_TARGET_TMPDIR")).join("reliability.png");

@@ -17,7 +17,7 @@ use posefm::io::image::Image;
 use posefm::io::trajectory::{self, TrajFormat};
 use posefm::model::sampler::parse_x0;
 use posefm::model::ModelKind;
-use posefm::run::{Event, GroundTruthChoice, ProgressBar, RunOptions, Source};
+use posefm::run::{Event, GroundTruthChoice, ProgressBar, RunOptions, ScaleChoice, Source};
 use posefm::{synth, Engine, Error, InitialSamples, Result, SamplerConfig, Weights};
 
 #[derive(Parser)]
@@ -291,6 +291,14 @@ struct RunArgs {
     /// Leave out the dataset's ground truth (no scale alignment, no metrics).
     #[arg(long)]
     no_gt: bool,
+    /// Metric scale of the monocular motions: gt (each pair's translation rescaled to the
+    /// ground truth's norm, the paper's protocol; without ground truth the network's scale),
+    /// none (the network's scale, also with ground truth: metrics after Sim(3) only), or FILE:
+    /// one translation norm in metres per pair of the whole sequence (frames - 1 lines), or
+    /// `timestamp speed` lines (s, m/s) whose interpolated speed is integrated between each
+    /// pair's frames (needs frame timestamps). metrics.json names it in "scale_source".
+    #[arg(long, value_name = "gt|none|FILE", default_value = "gt")]
+    scale: String,
     /// Only frames START..END (0-based, END excluded; `100:`, `:500` and `100:500` work).
     #[arg(long, value_name = "START:END")]
     frames: Option<String>,
@@ -345,8 +353,11 @@ struct EvalArgs {
     /// Largest timestamp difference, in seconds, for associating TUM poses (evo's default).
     #[arg(long, value_name = "SECONDS", default_value_t = eval::MAX_DIFF)]
     max_diff: f64,
-    /// Print {"ate":{"rmse","mean","median","max","std"},"rpe":{"trans_rmse","rot_rmse_deg"},
-    /// "scale","pairs"} as JSON instead of text; with --cov or --run also "uncertainty":
+    /// Print {"ate":{"rmse","mean","median","max","std"},"rpe":{"trans_rmse","rot_rmse_deg",
+    /// "rot_rmse_are"},"scale","pairs","gt_scaled":{"ate","rpe","scale","pairs"}} as JSON
+    /// instead of text (rot_rmse_are: evo's rot_part ||R - I||_F, the published tables' ARE;
+    /// gt_scaled: the paper's protocol, each relative motion of the estimate rescaled to the
+    /// reference's translation norm, composed, Sim(3)-aligned); with --cov or --run also "uncertainty":
     /// {"pairs","regularised","nees":{G:{"mean","median","chi2_mean","chi2_median"}},
     /// "coverage":{"sigma","nominal","tx".."rz",G},"spearman":{"translation","rotation"},
     /// "reliability":{"nominal",G}}, G = rotation, translation, pose.
@@ -678,6 +689,11 @@ fn cmd_run(args: RunArgs) -> Result<()> {
             init,
         },
         ground_truth,
+        scale: match args.scale.as_str() {
+            "gt" => ScaleChoice::GroundTruth,
+            "none" => ScaleChoice::None,
+            file => ScaleChoice::File(PathBuf::from(file)),
+        },
         frames: args.frames.as_deref().map(parse_frames).transpose()?,
         gpu: args.gpu.options()?,
         save_flow: args.save_flow,

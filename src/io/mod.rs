@@ -1,11 +1,12 @@
 //! Files in and out: images, Middlebury .flo, trajectories, g2o pose graphs, calibration,
-//! dataset layouts, and atomic writes.
+//! dataset layouts, scale files, and atomic writes.
 
 pub mod calib;
 pub mod dataset;
 pub mod flo;
 pub mod g2o;
 pub mod image;
+pub mod scale;
 pub mod trajectory;
 
 use std::io::{Read, Write};

@@ -12,7 +12,8 @@ mod results;
 
 pub use checks::{check_images, check_images_skipping, decode_frame, load_frame};
 pub use results::{
-    parse_covariances_csv, parse_motions_csv, parse_samples_csv, skipped_csv, PairRow, Results,
+    parse_covariances_csv, parse_motions_csv, parse_samples_csv, skipped_csv, PairRow, PairScale,
+    Results,
 };
 
 use std::io::{IsTerminal, Write};
@@ -54,6 +55,17 @@ pub enum GroundTruthChoice {
     Ignore,
 }
 
+/// Where a monocular run's metric scale comes from (`--scale`).
+#[derive(Clone, Debug, PartialEq)]
+pub enum ScaleChoice {
+    /// The ground truth's translation norm per pair, when there is ground truth.
+    GroundTruth,
+    /// None: the network's own scale, also with ground truth.
+    None,
+    /// A file of norms per pair or speeds per time ([`crate::io::scale`]).
+    File(PathBuf),
+}
+
 /// Everything `posefm run` needs.
 #[derive(Clone, Debug)]
 pub struct RunOptions {
@@ -68,6 +80,7 @@ pub struct RunOptions {
     pub out: PathBuf,
     pub sampler: SamplerConfig,
     pub ground_truth: GroundTruthChoice,
+    pub scale: ScaleChoice,
     /// Frames `start..end` only.
     pub frames: FrameRange,
     /// Adapter and kernel choices.
@@ -273,6 +286,18 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
         }
         _ => seq.intrinsics,
     };
+    // Distance travelled at each frame, when a file gives the scale: checked before the GPU.
+    let odometer = match &opts.scale {
+        ScaleChoice::File(path) => {
+            let text = crate::io::read_text(path)?;
+            Some(crate::io::scale::odometer(
+                &text,
+                &path.display().to_string(),
+                &seq,
+            )?)
+        }
+        _ => None,
+    };
     opts.sampler.validate()?;
     let flow_dir = check_output_dirs(&opts.out, opts.save_flow)?;
     let weights = Weights::load(&opts.weights)?;
@@ -415,7 +440,18 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
         .gt
         .as_ref()
         .map(|g| done.iter().map(|&i| g.poses[i]).collect());
-    let results = Results::from_parts(seq.name.clone(), timestamps, motions, gt)?;
+    let scale = match (&opts.scale, &odometer) {
+        (ScaleChoice::File(path), Some(travelled)) => PairScale::Norms {
+            source: path.display().to_string(),
+            norms: done
+                .windows(2)
+                .map(|w| travelled[w[1]] - travelled[w[0]])
+                .collect(),
+        },
+        (ScaleChoice::None, _) => PairScale::None,
+        _ => PairScale::GroundTruth,
+    };
+    let results = Results::with_scale(seq.name.clone(), timestamps, motions, gt, scale)?;
     let written = write_outputs(
         &results,
         &opts.out,

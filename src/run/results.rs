@@ -80,6 +80,17 @@ fn remove_stale(path: &Path) -> Result<()> {
     }
 }
 
+/// The translation norm each pair is rescaled to before the trajectory is composed.
+#[derive(Clone, Debug, PartialEq)]
+pub enum PairScale {
+    /// The ground truth's, when there is one (the paper's protocol; `--scale gt`).
+    GroundTruth,
+    /// None: the network's own scale (`--scale none`).
+    None,
+    /// One norm per pair from a `--scale` file (`source` names it).
+    Norms { source: String, norms: Vec<f64> },
+}
+
 /// The outputs of a run, computed from the motions.
 #[derive(Clone, Debug)]
 pub struct Results {
@@ -88,8 +99,11 @@ pub struct Results {
     pub timestamps: Vec<f64>,
     /// One per pair, as the engine returned them (NED, pose_std applied).
     pub motions: Vec<Motion>,
-    /// With ground truth: the motions rescaled to the ground-truth translation norm.
+    /// The motions rescaled per [`PairScale`] (with ground truth by default, to its
+    /// translation norms); None when they keep the network's scale.
     pub scaled: Option<Vec<Motion>>,
+    /// Where `scaled` took its norms from: `gt`, `none` or `file:PATH` (in metrics.json).
+    pub scale_source: String,
     /// Camera-frame poses composed from `scaled` (else `motions`), one per frame.
     pub poses: Vec<Pose>,
     pub ground_truth: Option<Vec<Pose>>,
@@ -108,11 +122,29 @@ impl Results {
         )
     }
 
+    /// With ground truth, the motions are rescaled to its translation norms.
     pub fn from_parts(
         name: String,
         timestamps: Vec<f64>,
         motions: Vec<Motion>,
         ground_truth: Option<Vec<Pose>>,
+    ) -> Result<Self> {
+        Self::with_scale(
+            name,
+            timestamps,
+            motions,
+            ground_truth,
+            PairScale::GroundTruth,
+        )
+    }
+
+    /// [`Results::from_parts`] with the pairs' norms from `scale`.
+    pub fn with_scale(
+        name: String,
+        timestamps: Vec<f64>,
+        motions: Vec<Motion>,
+        ground_truth: Option<Vec<Pose>>,
+        scale: PairScale,
     ) -> Result<Self> {
         if timestamps.len() != motions.len() + 1 {
             return Err(Error::Invalid(format!(
@@ -130,20 +162,52 @@ impl Results {
                 )));
             }
         }
-        let scaled: Option<Vec<Motion>> = ground_truth.as_ref().map(|gt| {
-            gt.windows(2)
+        let norms: Option<Vec<f64>> = match (&scale, &ground_truth) {
+            (PairScale::GroundTruth, Some(gt)) => Some(
+                gt.windows(2)
+                    .map(|g| g[0].inverse().compose(&g[1]).t.length())
+                    .collect(),
+            ),
+            (PairScale::Norms { norms, .. }, _) => {
+                if norms.len() != motions.len() {
+                    return Err(Error::Invalid(format!(
+                        "{} scale norms for {} motions",
+                        norms.len(),
+                        motions.len()
+                    )));
+                }
+                Some(norms.clone())
+            }
+            _ => None,
+        };
+        let scale_source = match (&scale, &norms) {
+            (PairScale::Norms { source, .. }, _) => format!("file:{source}"),
+            (_, Some(_)) => "gt".to_string(),
+            (_, None) => "none".to_string(),
+        };
+        let scaled: Option<Vec<Motion>> = norms.map(|n| {
+            n.iter()
                 .zip(&motions)
-                .map(|(g, m)| m.scaled_to(g[0].inverse().compose(&g[1]).t.length()))
+                .map(|(norm, m)| m.scaled_to(*norm))
                 .collect()
         });
-        let mut trajectory = Trajectory::new();
-        for m in scaled.as_ref().unwrap_or(&motions) {
-            trajectory.push(&m.mean);
-        }
-        let poses = trajectory.camera();
+        let compose = |motions: &[Motion]| {
+            let mut trajectory = Trajectory::new();
+            for m in motions {
+                trajectory.push(&m.mean);
+            }
+            trajectory.camera()
+        };
+        let poses = compose(scaled.as_ref().unwrap_or(&motions));
         let (metrics, metrics_error) = match &ground_truth {
             Some(gt) => match eval::evaluate(gt, &poses, Align::Sim3) {
                 Ok(mut m) => {
+                    m.scale_source = Some(scale_source.clone());
+                    if scaled.is_some() {
+                        m.unscaled = eval::evaluate_as_given(gt, &compose(&motions), Align::Sim3)
+                            .ok()
+                            .map(Box::new);
+                    }
                     // The raw motions and covariances.csv, as `posefm eval --run` reads them.
                     let estimates: Vec<(Pose, Mat6)> =
                         motions.iter().map(calibration::camera_estimate).collect();
@@ -163,6 +227,7 @@ impl Results {
             timestamps,
             motions,
             scaled,
+            scale_source,
             poses,
             ground_truth,
             metrics,
@@ -287,7 +352,11 @@ impl Results {
             format!("eigenvalue floor: before S is inverted, its eigenvalues in the network's units (translation / 0.13 m, rotation / 0.013 rad) are raised to at least {EIGENVALUE_FLOOR:e} (a std of 0.13 mm, 0.013 mrad): {raised} of {} edges needed it (fewer than 7 samples, identical samples, TartanVO's single sample)", edges.len()),
         ];
         if self.scaled.is_some() {
-            header.push("the motions and their samples are rescaled to the ground-truth translation norm of each pair, as for trajectory.tum".into());
+            let norms = match self.scale_source.strip_prefix("file:") {
+                Some(file) => format!("the translation norm {file} gives"),
+                None => "the ground-truth translation norm".into(),
+            };
+            header.push(format!("the motions and their samples are rescaled to {norms} of each pair, as for trajectory.tum"));
         }
         g2o::pose_graph_string(&header, &self.poses, &edges)
     }
@@ -336,14 +405,15 @@ impl Results {
             ),
             ground_truth: gt.as_deref(),
             estimate: &est,
-            estimate_label: if self.metrics.is_some() {
-                "estimate (ground-truth scale, Sim(3)-aligned)".into()
-            } else {
-                "estimate".into()
+            estimate_label: match (&self.metrics, self.scale_source.as_str()) {
+                (Some(_), "gt") => "estimate (ground-truth scale, Sim(3)-aligned)".into(),
+                (Some(_), "none") => "estimate (Sim(3)-aligned)".into(),
+                (Some(_), _) => "estimate (--scale file, Sim(3)-aligned)".into(),
+                (None, _) => "estimate".into(),
             },
             covariances: &covs,
             pair_std: &pair_std,
-            unit: if self.ground_truth.is_some() {
+            unit: if self.ground_truth.is_some() || self.scaled.is_some() {
                 "m".into()
             } else {
                 "model units".into()
@@ -618,5 +688,89 @@ mod tests {
             5
         );
         assert!(Results::from_parts("s".into(), vec![0.0], motions, None).is_err());
+    }
+
+    #[test]
+    fn scale_sources() {
+        let motions: Vec<Motion> = (0..5)
+            .map(|i| motion([1.0, 0.05 * i as f64, 0.1], [0.0, 0.02, 0.1]))
+            .collect();
+        let mut t = Trajectory::new();
+        for m in &motions {
+            let mut x = m.mean;
+            x[..3].iter_mut().for_each(|v| *v *= 3.0);
+            t.push(&x);
+        }
+        let gt = t.camera();
+        let stamps: Vec<f64> = (0..6).map(|i| i as f64).collect();
+        let run = |scale: PairScale| {
+            Results::with_scale(
+                "s".into(),
+                stamps.clone(),
+                motions.clone(),
+                Some(gt.clone()),
+                scale,
+            )
+            .unwrap()
+        };
+        let json = |r: &Results| -> serde_json::Value {
+            serde_json::from_str(&r.metrics_json().unwrap()).unwrap()
+        };
+        // gt: rescaled to the ground truth; the raw figure beside it.
+        let r = run(PairScale::GroundTruth);
+        let j = json(&r);
+        assert_eq!(j["scale_source"], "gt");
+        assert!(
+            j["unscaled"]["ate"]["rmse"].is_number() && j["gt_scaled"]["ate"]["rmse"].is_number()
+        );
+        // none: the network's scale, no rescaled motions, Sim(3) takes the factor 3.
+        let r = run(PairScale::None);
+        assert!(r.scaled.is_none());
+        let j = json(&r);
+        assert_eq!(j["scale_source"], "none");
+        assert!(j.get("unscaled").is_none());
+        assert!(
+            (j["scale"].as_f64().unwrap() - 3.0).abs() < 0.05,
+            "{}",
+            j["scale"]
+        );
+        // A file's norms: each pair's mean translation has (about) that length.
+        let norms = vec![0.5, 1.0, 1.5, 2.0, 2.5];
+        let r = run(PairScale::Norms {
+            source: "v.txt".into(),
+            norms: norms.clone(),
+        });
+        assert_eq!(json(&r)["scale_source"], "file:v.txt");
+        for (m, n) in r.scaled.as_ref().unwrap().iter().zip(&norms) {
+            let len = (m.mean[0].powi(2) + m.mean[1].powi(2) + m.mean[2].powi(2)).sqrt();
+            assert!((len - n).abs() < 0.01 * n, "{len} {n}");
+        }
+        assert!(r
+            .posegraph_g2o()
+            .contains("the translation norm v.txt gives"));
+        // Without ground truth, the file still scales the trajectory.
+        let r = Results::with_scale(
+            "s".into(),
+            stamps.clone(),
+            motions.clone(),
+            None,
+            PairScale::Norms {
+                source: "v.txt".into(),
+                norms,
+            },
+        )
+        .unwrap();
+        assert!(r.scaled.is_some() && r.metrics.is_none());
+        let e = Results::with_scale(
+            "s".into(),
+            stamps,
+            motions,
+            None,
+            PairScale::Norms {
+                source: "v.txt".into(),
+                norms: vec![1.0],
+            },
+        );
+        assert!(e.is_err());
     }
 }
