@@ -29,7 +29,11 @@ fn rel(got: f64, want: f64) -> f64 {
 
 /// Compares every statistic; returns the largest relative difference per metric name.
 fn compare(label: &str, got: &Metrics, want: &serde_json::Value, worst: &mut Vec<(String, f64)>) {
-    let prefix = if label.ends_with("gt_scaled") { "gt_scaled." } else { "" };
+    let prefix = if label.ends_with("gt_scaled") {
+        "gt_scaled."
+    } else {
+        ""
+    };
     let mut check = |metric: &str, g: f64, w: f64| {
         let metric = &format!("{prefix}{metric}");
         let r = rel(g, w);

@@ -97,17 +97,20 @@ enum Command {
     ///                     errors in the first camera's frame (p = p^ + dp, R = exp(dth) R^);
     ///                     the plot's ellipses are its position block
     ///
-    ///   metrics.json      with ground truth: ATE (Sim(3)-aligned), RPE (delta 1 frame) and
-    ///                     the uncertainty (NEES, coverage, Spearman of the raw motions and
-    ///                     covariances.csv), as `posefm eval --run DIR --json` prints them
+    ///   metrics.json      with ground truth: ATE (Sim(3)-aligned), RPE (delta 1 frame; also
+    ///                     ARE, ||R - I||_F) and the uncertainty (NEES, coverage, Spearman of
+    ///                     the raw motions and covariances.csv), as `posefm eval --run DIR
+    ///                     --json` prints them; "scale_source" (--scale), "gt_scaled" (the
+    ///                     paper's protocol) and, when rescaled, "unscaled" (raw motions)
     ///
     ///   trajectory.png    top view of the estimate (and ground truth) with propagated 1-sigma
     ///                     position ellipses, and the per-pair translation std
     ///
     ///   flow/NNNNNN.flo   with --save-flow: the flow of pair N (Middlebury .flo)
     ///
-    /// With ground truth, every pair's samples are first rescaled to the ground-truth
-    /// translation norm of that pair (the paper's protocol); trajectory files, pose graph,
+    /// With ground truth (and --scale gt, the default), every pair's samples are first
+    /// rescaled to the ground-truth translation norm of that pair (the paper's protocol;
+    /// --scale FILE takes the norms from a file); trajectory files, pose graph,
     /// trajectory_cov.csv, ATE, RPE and plot use the rescaled motions; motions.csv,
     /// samples.csv, covariances.csv and the uncertainty metrics keep the raw ones. The
     /// summary then prints the median NEES and the 2-sigma coverage.

@@ -95,10 +95,11 @@ pub fn load_camera_file(path: &Path, camera: Option<&str>) -> Result<CameraFile>
 /// Parses a calibration file, its format told from its content; `camera` picks one camera
 /// of a Kalibr camchain (`cam1`), which must name one when it holds several.
 pub fn parse_camera_file(text: &str, origin: &str, camera: Option<&str>) -> Result<CameraFile> {
-    let body = text.trim_start_matches('\u{feff}').trim_start();
+    let text = text.trim_start_matches('\u{feff}');
+    let body = text.trim_start();
     let first = data_lines(text).next();
     let file = if body.starts_with('<') {
-        let (root_name, root) = xml::parse(body, origin)?;
+        let (root_name, root) = xml::parse(text, origin)?;
         if root_name != "opencv_storage" {
             return Err(Error::Invalid(format!("{origin}: an XML file whose root is <{root_name}>, not OpenCV FileStorage's <opencv_storage>; --calib reads {FORMATS}")));
         }
@@ -188,14 +189,13 @@ impl Fields<'_> {
         Error::Invalid(format!("{origin}:{}: {format}: {field}: {msg}", node.line))
     }
 
+    fn missing(&self, field: &str) -> Error {
+        let (origin, format) = (self.origin, self.format.name());
+        Error::Invalid(format!("{origin}: {format}: no {field}"))
+    }
+
     fn need<'n>(&self, parent: &'n Node, key: &str, field: &str) -> Result<&'n Node> {
-        parent.get(key).ok_or_else(|| {
-            Error::Invalid(format!(
-                "{}: {}: no {field}",
-                self.origin,
-                self.format.name()
-            ))
-        })
+        parent.get(key).ok_or_else(|| self.missing(field))
     }
 
     fn numbers(&self, node: &Node, field: &str) -> Result<Vec<f64>> {
@@ -316,8 +316,8 @@ impl Fields<'_> {
                     self.format.name()
                 ),
             })),
-            (Some(_), None) => Err(self.need(root, "image_height", "image_height").unwrap_err()),
-            (None, Some(_)) => Err(self.need(root, "image_width", "image_width").unwrap_err()),
+            (Some(_), None) => Err(self.missing("image_height")),
+            (None, Some(_)) => Err(self.missing("image_width")),
         }
     }
 
@@ -518,11 +518,7 @@ fn kalibr(cams: &[(&str, &Node)], origin: &str, camera: Option<&str>) -> Result<
     let coeffs = match cam.get("distortion_coeffs") {
         Some(n) => f.numbers(n, &field("distortion_coeffs"))?,
         None if dist.scalar() == Some("none") => Vec::new(),
-        None => {
-            return Err(f
-                .need(cam, "distortion_coeffs", &field("distortion_coeffs"))
-                .unwrap_err())
-        }
+        None => return Err(f.missing(&field("distortion_coeffs"))),
     };
     let dn = cam.get("distortion_coeffs").unwrap_or(dist);
     let model = (dist, field("distortion_model"));
@@ -584,6 +580,22 @@ mod tests {
         );
         let e = stated.adapt(k, (640, 480)).unwrap_err().to_string();
         assert_eq!(e, "c.yaml states 1280x720 but the frames are 640x480: another aspect ratio, so the intrinsics cannot be scaled to the frames");
+    }
+
+    #[test]
+    fn euroc_sensor_yaml_and_a_byte_order_mark() {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/fixtures/datasets/euroc/MH_01_easy/mav0/cam0/sensor.yaml"
+        );
+        let text = std::fs::read_to_string(path).unwrap();
+        let c = parse_camera_file(&format!("\u{feff}{text}"), "sensor.yaml", None).unwrap();
+        let euroc = super::super::parse_euroc_sensor(&text, "sensor.yaml").unwrap();
+        assert_eq!(
+            (c.format, c.intrinsics),
+            (CalibFormat::EurocSensor, euroc.intrinsics)
+        );
+        assert_eq!(c.size.map(|s| (s.width, s.height)), euroc.resolution);
     }
 
     #[test]

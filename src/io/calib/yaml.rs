@@ -25,7 +25,11 @@ pub fn parse(text: &str, origin: &str) -> Result<Node> {
     let root = block(&mut lines, &mut i, indent, origin)?;
     match lines.get(i) {
         None => Ok(root),
-        Some(l) => Err(bad(origin, l.no, "indented less than the lines before it")),
+        Some(l) => Err(bad(
+            origin,
+            l.no,
+            "a line that does not continue the document at its indentation",
+        )),
     }
 }
 

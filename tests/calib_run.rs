@@ -1,0 +1,120 @@
+//! `posefm run` with a calibration file that states another image size, and with `--scale
+//! FILE`, end to end on the GPU (lavapipe): the scaled intrinsics reach the engine (the same
+//! trajectory as `--intrinsics` with the values scaled by hand), and the trajectory's pairs
+//! have the file's norms (checked against the raw samples of samples.csv, rescaled here).
+
+mod common;
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use common::{write_frames, TempDir};
+use posefm::io::trajectory;
+use posefm::model::ModelKind;
+use posefm::{synth, Pose};
+
+fn posefm(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_posefm"))
+        .args(args)
+        .output()
+        .expect("posefm runs")
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn read(p: &Path) -> String {
+    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+#[test]
+fn stated_size_and_scale_file_reach_the_run() {
+    let tmp = TempDir::new("calib", "run");
+    write_frames(&tmp.0.join("images"), 3, 160, 120);
+    let wpath = tmp.0.join("w.safetensors");
+    synth::synth_weights(ModelKind::PoseFm, 7)
+        .save(&wpath)
+        .unwrap();
+    // camera_calibration's layout, calibrated at 320x240: the frames are half that.
+    let ros = tmp.0.join("ros.yaml");
+    std::fs::write(&ros, "image_width: 320\nimage_height: 240\ncamera_name: c\ncamera_matrix:\n  rows: 3\n  cols: 3\n  data: [400., 0., 159.5,\n         0., 420., 119.5,\n         0., 0., 1.]\ndistortion_model: plumb_bob\ndistortion_coefficients:\n  rows: 1\n  cols: 5\n  data: [0., 0., 0., 0., 0.]\n").unwrap();
+    let images = tmp.0.join("images");
+    let run = |name: &str, extra: &[&str]| {
+        let out = tmp.0.join(name);
+        let base = [
+            "run",
+            "--weights",
+            s(&wpath),
+            "--images",
+            s(&images),
+            "--out",
+            s(&out),
+            "--samples",
+            "3",
+            "--steps",
+            "3",
+        ];
+        let o = posefm(&[&base[..], extra].concat());
+        let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert!(o.status.success(), "{name}: {stderr}");
+        (out, stderr)
+    };
+    let (calib_out, stderr) = run("calib", &["--calib", s(&ros)]);
+    assert!(
+        stderr.contains("states 320x240, the frames are 160x120: intrinsics scaled to fx=200 fy=210 cx=79.5 cy=59.5"),
+        "{stderr}"
+    );
+    // (c + 1/2) / 2 - 1/2: 159.5 -> 79.5, 119.5 -> 59.5.
+    let (by_hand, _) = run("by_hand", &["--intrinsics", "200,210,79.5,59.5"]);
+    assert_eq!(
+        read(&calib_out.join("trajectory.tum")),
+        read(&by_hand.join("trajectory.tum"))
+    );
+
+    // Norms from a file for the 2 pairs, with ground truth beside them for the metrics.
+    let norms = [0.5, 1.5];
+    let scale = tmp.0.join("norms.txt");
+    std::fs::write(&scale, "# metres per pair\n0.5\n1.5\n").unwrap();
+    let gt: Vec<Pose> = {
+        let mut t = posefm::Trajectory::new();
+        t.push(&[1.0, 0.1, 0.0, 0.0, 0.01, 0.05]);
+        t.push(&[1.2, 0.1, -0.05, 0.0, 0.01, 0.05]);
+        t.camera()
+    };
+    let gt_path = tmp.0.join("gt.kitti");
+    std::fs::write(&gt_path, trajectory::kitti_string(&gt)).unwrap();
+    let k = "--intrinsics=200,210,79.5,59.5";
+    let (scaled, _) = run("scaled", &[k, "--scale", s(&scale), "--gt", s(&gt_path)]);
+    let poses = trajectory::read(&scaled.join("trajectory.tum"), None)
+        .unwrap()
+        .poses;
+    let samples = read(&scaled.join("samples.csv"));
+    for (pair, norm) in norms.iter().enumerate() {
+        // Each raw sample's translation rescaled to the norm, then the mean (the paper's order).
+        let rows: Vec<Vec<f64>> = samples
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+            .filter(|v: &Vec<f64>| v[0] == pair as f64)
+            .collect();
+        let mut mean = [0.0; 3];
+        for r in &rows {
+            let n = (r[2] * r[2] + r[3] * r[3] + r[4] * r[4]).sqrt();
+            (0..3).for_each(|k| mean[k] += r[2 + k] * norm / n / rows.len() as f64);
+        }
+        let want = (mean[0] * mean[0] + mean[1] * mean[1] + mean[2] * mean[2]).sqrt();
+        let got = poses[pair].inverse().compose(&poses[pair + 1]).t.length();
+        assert!(
+            (got - want).abs() <= 1e-9 * want,
+            "pair {pair}: {got} vs {want}"
+        );
+    }
+    let metrics: serde_json::Value =
+        serde_json::from_str(&read(&scaled.join("metrics.json"))).unwrap();
+    assert_eq!(
+        metrics["scale_source"],
+        format!("file:{}", scale.display()).as_str()
+    );
+    assert!(metrics["unscaled"]["ate"]["rmse"].is_number());
+}
