@@ -1242,8 +1242,8 @@ fn bad_calibration_files_table() {
     };
     let edit = |name: &str, from: &str, to: &str| edits(name, &[(from, to)]);
     let (cv_yml, cv_xml, ros, kalibr) = ("c.yml", "c.xml", "ros.yaml", "camchain.yaml");
-    let yml = |from: &str, to: &str| parse(&edit("opencv_radtan.yml", from, to), cv_yml, None);
-    let xml = |from: &str, to: &str| parse(&edit("opencv_radtan.xml", from, to), cv_xml, None);
+    let yml = |from: &str, to: &str| parse(&edit("opencv4_radtan.yml", from, to), cv_yml, None);
+    let xml = |from: &str, to: &str| parse(&edit("opencv4_radtan.xml", from, to), cv_xml, None);
     let ros_edit = |from: &str, to: &str| parse(&edit("ros_plumb_bob.yaml", from, to), ros, None);
     let chain = |from: &str, to: &str, camera: Option<&str>| {
         parse(&edit("kalibr_camchain.yaml", from, to), kalibr, camera)
@@ -1256,17 +1256,17 @@ fn bad_calibration_files_table() {
         ("OpenCV YAML: no rows", yml("   rows: 1\n", ""), "c.yml: OpenCV FileStorage YAML: no distortion_coefficients.rows".into()),
         (
             "OpenCV YAML: 7 coefficients",
-            parse(&edits("opencv_radtan.yml", &[("cols: 5", "cols: 7"), ("0.0012340000000000001 ]", "0.0012340000000000001, 0., 0. ]")]), cv_yml, None),
+            parse(&edits("opencv4_radtan.yml", &[("cols: 5", "cols: 7"), ("0.0012340000000000001 ]", "0.0012340000000000001, 0., 0. ]")]), cv_yml, None),
             "c.yml:11: OpenCV FileStorage YAML: distortion_coefficients: 7 coefficients: posefm reads 4 or 5 (k1 k2 p1 p2 [k3]), 8 (k1 k2 p1 p2 k3 k4 k5 k6), or 12 or 14 whose thin prism and tilt terms are zero".into(),
         ),
         ("OpenCV YAML: skew", yml("data: [ 458.65431999999998, 0.,", "data: [ 458.65431999999998, 0.5,"), "c.yml:5: OpenCV FileStorage YAML: camera_matrix: [458.65432 0.5 367.21532 0 457.29614 248.37541 0 0 1] is not a pinhole camera matrix [fx 0 cx, 0 fy cy, 0 0 1] (no skew)".into()),
         ("OpenCV YAML: width without height", yml("image_height: 480\n", ""), "c.yml: OpenCV FileStorage YAML: no image_height".into()),
-        ("OpenCV YAML: unknown model", parse(&format!("{}distortion_model: kannala_brandt8\n", fixture("opencv_radtan.yml")), cv_yml, None), "c.yml:17: OpenCV FileStorage YAML: distortion_model: unknown model 'kannala_brandt8' (posefm reads plumb_bob, rational_polynomial, equidistant)".into()),
+        ("OpenCV YAML: unknown model", parse(&format!("{}distortion_model: kannala_brandt8\n", fixture("opencv4_radtan.yml")), cv_yml, None), "c.yml:17: OpenCV FileStorage YAML: distortion_model: unknown model 'kannala_brandt8' (posefm reads plumb_bob, rational_polynomial, equidistant)".into()),
         ("OpenCV YAML: unclosed list", yml("0.0012340000000000001 ]", "0.0012340000000000001"), "c.yml:15: YAML: a '[' or '{' that is never closed".into()),
         ("OpenCV XML: not a number", xml("<dt>d</dt>\n  <data>\n    458.65431999999998", "<dt>d</dt>\n  <data>\n    fx"), "c.xml:9: OpenCV FileStorage XML: camera_matrix.data: 'fx' is not a finite number".into()),
         (
             "OpenCV XML: no data",
-            parse(&edits("opencv_radtan.xml", &[("<data>\n    -0.28", "<dat>\n    -0.28"), ("</data></distortion_coefficients>", "</dat></distortion_coefficients>")]), cv_xml, None),
+            parse(&edits("opencv4_radtan.xml", &[("<data>\n    -0.28", "<dat>\n    -0.28"), ("</data></distortion_coefficients>", "</dat></distortion_coefficients>")]), cv_xml, None),
             "c.xml: OpenCV FileStorage XML: no distortion_coefficients.data".into(),
         ),
         ("OpenCV XML: width 0", xml("<image_width>752</image_width>", "<image_width>0</image_width>"), "c.xml:3: OpenCV FileStorage XML: image_width: '0' is not a positive whole number of pixels".into()),

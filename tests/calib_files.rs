@@ -1,5 +1,6 @@
 //! `--calib` files as the tools write them (tests/fixtures/calib/, made by gen_fixtures.py
-//! there with cv2.FileStorage, camera_calibration's YAML writer and Kalibr's yaml.dump): each
+//! there with cv2.FileStorage of OpenCV 4 and 5, camera_calibration's YAML writer and Kalibr's
+//! yaml.dump): each
 //! parses to the intrinsics, lens model and image size given to the writer, exactly, and to
 //! the same intrinsics as its one-line equivalent. The bad variants are in tests/bad_inputs.rs.
 
@@ -32,7 +33,7 @@ fn tool_written_files_parse_to_the_written_camera() {
     let text = std::fs::read_to_string(fixture("expected.json")).unwrap();
     let expected: serde_json::Value = serde_json::from_str(&text).unwrap();
     let cameras = expected["cameras"].as_array().unwrap();
-    assert_eq!(cameras.len(), 10);
+    assert_eq!(cameras.len(), 14);
     let nums = |v: &serde_json::Value| -> Vec<f64> {
         v.as_array()
             .unwrap()
