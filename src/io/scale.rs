@@ -83,18 +83,20 @@ fn from_speeds(rows: &[(usize, Vec<f64>)], origin: &str, seq: &Sequence) -> Resu
         }
     }
     let (t0, t1) = (samples[0].0, samples[samples.len() - 1].0);
-    // The integral of the speed from t0 to t, the speed linear between samples.
+    // The distance at each sample (trapezoids), then the integral of the speed from t0 to t,
+    // the speed linear between samples.
+    let mut at_sample = vec![0.0; samples.len()];
+    for k in 1..samples.len() {
+        let ((ta, va), (tb, vb)) = (samples[k - 1], samples[k]);
+        at_sample[k] = at_sample[k - 1] + (tb - ta) * (va + vb) / 2.0;
+    }
     let distance = |t: f64| {
         let k = samples
             .partition_point(|s| s.0 <= t)
             .clamp(1, samples.len() - 1);
-        let before: f64 = samples[..k]
-            .windows(2)
-            .map(|w| (w[1].0 - w[0].0) * (w[0].1 + w[1].1) / 2.0)
-            .sum();
         let ((ta, va), (tb, vb)) = (samples[k - 1], samples[k]);
         let v = va + (vb - va) * (t - ta) / (tb - ta);
-        before + (t - ta) * (va + v) / 2.0
+        at_sample[k - 1] + (t - ta) * (va + v) / 2.0
     };
     seq.frames
         .iter()

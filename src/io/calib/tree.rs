@@ -3,6 +3,10 @@
 
 use crate::error::{Error, Result};
 
+/// Deepest nesting the readers accept: calibration files nest three or four levels, and a
+/// limit keeps hostile input from exhausting the stack.
+pub const MAX_DEPTH: usize = 32;
+
 #[derive(Clone, Debug, PartialEq)]
 pub enum Value {
     Scalar(String),

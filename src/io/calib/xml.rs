@@ -2,13 +2,17 @@
 //! attributes (`type_id="opencv-matrix"` becomes the node's tag) and text. An element with
 //! child elements becomes a map, one without a scalar of its trimmed text.
 
-use super::tree::{Node, Value};
+use super::tree::{Node, Value, MAX_DEPTH};
 use crate::error::{Error, Result};
 
 struct Reader<'a> {
     text: &'a str,
     at: usize,
     origin: &'a str,
+    /// Elements open around the one being read.
+    depth: usize,
+    /// The line at a position at or before `at` (which only grows), so lines are counted once.
+    line_at: std::cell::Cell<(usize, usize)>,
 }
 
 /// Parses a document into the name of its root element and the root's node.
@@ -17,6 +21,8 @@ pub fn parse(text: &str, origin: &str) -> Result<(String, Node)> {
         text: text.trim_start_matches('\u{feff}'),
         at: 0,
         origin,
+        depth: 0,
+        line_at: std::cell::Cell::new((0, 1)),
     };
     r.skip_misc()?;
     let root = r.element()?;
@@ -29,7 +35,10 @@ pub fn parse(text: &str, origin: &str) -> Result<(String, Node)> {
 
 impl<'a> Reader<'a> {
     fn line(&self) -> usize {
-        self.text[..self.at].matches('\n').count() + 1
+        let (pos, line) = self.line_at.get();
+        let line = line + self.text[pos..self.at].matches('\n').count();
+        self.line_at.set((self.at, line));
+        line
     }
 
     fn bad(&self, msg: &str) -> Error {
@@ -87,6 +96,9 @@ impl<'a> Reader<'a> {
             return Err(self.bad("expected an element"));
         }
         let line = self.line();
+        if self.depth > MAX_DEPTH {
+            return Err(self.bad(&format!("elements nested deeper than {MAX_DEPTH} levels")));
+        }
         self.at += 1;
         let name = self.name()?;
         let mut tag = None;
@@ -136,7 +148,10 @@ impl<'a> Reader<'a> {
                 self.at += 2 + end + 1;
                 break;
             } else {
-                children.push(self.element()?);
+                self.depth += 1;
+                let child = self.element();
+                self.depth -= 1;
+                children.push(child?);
             }
         }
         let value = match children.is_empty() {
@@ -177,5 +192,8 @@ mod tests {
         assert_eq!(e, "c.xml:1: XML: </c> closes <b>");
         let e = parse("<a>\n<b>1</b>\n", "c.xml").unwrap_err().to_string();
         assert_eq!(e, "c.xml:1: XML: <a> is not closed");
+        let deep = "<a>".repeat(100_000);
+        let e = parse(&deep, "c.xml").unwrap_err().to_string();
+        assert_eq!(e, "c.xml:1: XML: elements nested deeper than 32 levels");
     }
 }

@@ -4,7 +4,7 @@
 //! comments, and OpenCV's `%YAML:1.0` header, which YAML libraries refuse. Anchors, aliases,
 //! multi-line plain scalars and block scalars (`|`, `>`) are not part of it.
 
-use super::tree::{Node, Value};
+use super::tree::{Node, Value, MAX_DEPTH};
 use crate::error::{Error, Result};
 
 /// A line with its comment and trailing space removed; `text` starts at `indent`.
@@ -22,7 +22,7 @@ pub fn parse(text: &str, origin: &str) -> Result<Node> {
     };
     let indent = first.indent;
     let mut i = 0;
-    let root = block(&mut lines, &mut i, indent, origin)?;
+    let root = block(&mut lines, &mut i, indent, 0, origin)?;
     match lines.get(i) {
         None => Ok(root),
         Some(l) => Err(bad(
@@ -145,8 +145,21 @@ fn key_colon(text: &str) -> Option<usize> {
 }
 
 /// The block node whose first line is `lines[*i]`, at `indent`.
-fn block(lines: &mut [Line], i: &mut usize, indent: usize, origin: &str) -> Result<Node> {
+fn block(
+    lines: &mut [Line],
+    i: &mut usize,
+    indent: usize,
+    depth: usize,
+    origin: &str,
+) -> Result<Node> {
     let start = lines[*i].no;
+    if depth > MAX_DEPTH {
+        return Err(bad(
+            origin,
+            start,
+            &format!("nested deeper than {MAX_DEPTH} levels"),
+        ));
+    }
     if is_item(&lines[*i].text) {
         let mut items = Vec::new();
         while *i < lines.len() && lines[*i].indent == indent && is_item(&lines[*i].text) {
@@ -157,7 +170,7 @@ fn block(lines: &mut [Line], i: &mut usize, indent: usize, origin: &str) -> Resu
                 items.push(match lines.get(*i) {
                     Some(next) if next.indent > indent => {
                         let deeper = next.indent;
-                        block(lines, i, deeper, origin)?
+                        block(lines, i, deeper, depth + 1, origin)?
                     }
                     _ => scalar_node(String::new(), no),
                 });
@@ -166,7 +179,7 @@ fn block(lines: &mut [Line], i: &mut usize, indent: usize, origin: &str) -> Resu
                 let at = indent + lines[*i].text.len() - rest.len();
                 lines[*i].indent = at;
                 lines[*i].text = rest;
-                items.push(block(lines, i, at, origin)?);
+                items.push(block(lines, i, at, depth + 1, origin)?);
             }
         }
         return Ok(Node {
@@ -214,7 +227,7 @@ fn block(lines: &mut [Line], i: &mut usize, indent: usize, origin: &str) -> Resu
                     if next.indent > indent || (next.indent == indent && is_item(&next.text)) =>
                 {
                     let at = next.indent;
-                    block(lines, i, at, origin)?
+                    block(lines, i, at, depth + 1, origin)?
                 }
                 _ => scalar_node(String::new(), no),
             }
@@ -261,7 +274,7 @@ fn inline(text: &str, line: usize, origin: &str) -> Result<Node> {
     }
     let chars: Vec<char> = text.chars().collect();
     let mut at = 0;
-    let node = flow(&chars, &mut at, line, origin)?;
+    let node = flow(&chars, &mut at, line, 0, origin)?;
     match chars[at..].iter().all(|c| c.is_whitespace()) {
         true => Ok(node),
         false => Err(bad(
@@ -279,7 +292,14 @@ fn skip_space(c: &[char], at: &mut usize) {
 }
 
 /// One value inside a flow collection, starting at `c[*at]`.
-fn flow(c: &[char], at: &mut usize, line: usize, origin: &str) -> Result<Node> {
+fn flow(c: &[char], at: &mut usize, line: usize, depth: usize, origin: &str) -> Result<Node> {
+    if depth > MAX_DEPTH {
+        return Err(bad(
+            origin,
+            line,
+            &format!("nested deeper than {MAX_DEPTH} levels"),
+        ));
+    }
     skip_space(c, at);
     let unclosed = || bad(origin, line, "a flow list or map that is not closed");
     let open = c.get(*at).copied();
@@ -298,7 +318,7 @@ fn flow(c: &[char], at: &mut usize, line: usize, origin: &str) -> Result<Node> {
                     }
                     _ => {}
                 }
-                let value = flow(c, at, line, origin)?;
+                let value = flow(c, at, line, depth + 1, origin)?;
                 if close == '}' {
                     skip_space(c, at);
                     if c.get(*at) != Some(&':') {
@@ -306,7 +326,7 @@ fn flow(c: &[char], at: &mut usize, line: usize, origin: &str) -> Result<Node> {
                     }
                     *at += 1;
                     let key = value.scalar().unwrap_or_default().to_string();
-                    entries.push((key, flow(c, at, line, origin)?));
+                    entries.push((key, flow(c, at, line, depth + 1, origin)?));
                 } else {
                     items.push(value);
                 }
