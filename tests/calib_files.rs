@@ -2,7 +2,8 @@
 //! there with cv2.FileStorage of OpenCV 4 and 5, camera_calibration's YAML writer and Kalibr's
 //! yaml.dump): each
 //! parses to the intrinsics, lens model and image size given to the writer, exactly, and to
-//! the same intrinsics as its one-line equivalent. The bad variants are in tests/bad_inputs.rs.
+//! the same intrinsics as its one-line equivalent; damaged copies are refused or usable, never a
+//! panic. The bad variants and their exact errors are in tests/bad_inputs.rs.
 
 use std::path::{Path, PathBuf};
 
@@ -86,4 +87,41 @@ fn one_line_files_keep_their_meaning() {
         load_calib(&fixture("oneline_radtan.txt")).unwrap()
     );
     assert!(got.size.is_none());
+}
+
+/// Every prefix of every fixture, and every fixture with one character removed or replaced
+/// by a bracket, a colon or a quote: an error or a usable camera, never a panic.
+#[test]
+fn damaged_files_are_refused_or_usable() {
+    let dir = fixture("");
+    let mut checked = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "py" || e == "json") {
+            continue;
+        }
+        let text = std::fs::read_to_string(&path).unwrap();
+        let cuts = text.char_indices().map(|(i, _)| i);
+        let mut variants: Vec<String> = cuts.clone().map(|i| text[..i].to_string()).collect();
+        for i in cuts {
+            let rest = &text[i + text[i..].chars().next().unwrap().len_utf8()..];
+            variants.push(format!("{}{rest}", &text[..i]));
+            for c in ["[", "<", ":", "\""] {
+                variants.push(format!("{}{c}{rest}", &text[..i]));
+            }
+        }
+        for v in &variants {
+            for camera in [None, Some("cam1")] {
+                if let Ok(c) = posefm::io::calib::parse_camera_file(v, "f", camera) {
+                    let k = c.intrinsics;
+                    assert!(
+                        k.fx > 0.0 && k.fy > 0.0 && k.cx.is_finite() && k.cy.is_finite(),
+                        "{v}"
+                    );
+                }
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked > 50_000, "{checked}");
 }
