@@ -1,9 +1,9 @@
 //! `--calib` files as the tools write them (tests/fixtures/calib/, made by gen_fixtures.py
 //! there with cv2.FileStorage of OpenCV 4 and 5, camera_calibration's YAML writer and Kalibr's
-//! yaml.dump): each
-//! parses to the intrinsics, lens model and image size given to the writer, exactly, and to
-//! the same intrinsics as its one-line equivalent; damaged copies are refused or usable, never a
-//! panic. The bad variants and their exact errors are in tests/bad_inputs.rs.
+//! yaml.dump): each parses to the intrinsics, lens model and image size given to the writer,
+//! exactly, and to the same intrinsics as its one-line equivalent; damaged copies are refused
+//! or usable, never a panic. The bad variants and their exact errors are in
+//! tests/bad_inputs.rs.
 
 use std::path::{Path, PathBuf};
 
