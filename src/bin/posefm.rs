@@ -17,7 +17,7 @@ use posefm::io::image::Image;
 use posefm::io::trajectory::{self, TrajFormat};
 use posefm::model::sampler::parse_x0;
 use posefm::model::ModelKind;
-use posefm::run::{Event, GroundTruthChoice, ProgressBar, RunOptions, Source};
+use posefm::run::{Event, GroundTruthChoice, ProgressBar, RunOptions, ScaleChoice, Source};
 use posefm::{synth, Engine, Error, InitialSamples, Result, SamplerConfig, Weights};
 
 #[derive(Parser)]
@@ -97,17 +97,20 @@ enum Command {
     ///                     errors in the first camera's frame (p = p^ + dp, R = exp(dth) R^);
     ///                     the plot's ellipses are its position block
     ///
-    ///   metrics.json      with ground truth: ATE (Sim(3)-aligned), RPE (delta 1 frame) and
-    ///                     the uncertainty (NEES, coverage, Spearman of the raw motions and
-    ///                     covariances.csv), as `posefm eval --run DIR --json` prints them
+    ///   metrics.json      with ground truth: ATE (Sim(3)-aligned), RPE (delta 1 frame; also
+    ///                     ARE, ||R - I||_F) and the uncertainty (NEES, coverage, Spearman of
+    ///                     the raw motions and covariances.csv), as `posefm eval --run DIR
+    ///                     --json` prints them; "scale_source" (--scale), "gt_scaled" (the
+    ///                     paper's protocol) and, when rescaled, "unscaled" (raw motions)
     ///
     ///   trajectory.png    top view of the estimate (and ground truth) with propagated 1-sigma
     ///                     position ellipses, and the per-pair translation std
     ///
     ///   flow/NNNNNN.flo   with --save-flow: the flow of pair N (Middlebury .flo)
     ///
-    /// With ground truth, every pair's samples are first rescaled to the ground-truth
-    /// translation norm of that pair (the paper's protocol); trajectory files, pose graph,
+    /// With ground truth (and --scale gt, the default), every pair's samples are first
+    /// rescaled to the ground-truth translation norm of that pair (the paper's protocol;
+    /// --scale FILE takes the norms from a file); trajectory files, pose graph,
     /// trajectory_cov.csv, ATE, RPE and plot use the rescaled motions; motions.csv,
     /// samples.csv, covariances.csv and the uncertainty metrics keep the raw ones. The
     /// summary then prints the median NEES and the 2-sigma coverage.
@@ -251,13 +254,24 @@ struct RunArgs {
     /// truth mav0/state_groundtruth_estimate0/data.csv).
     #[arg(long, num_args = 2, value_names = ["KIND", "PATH"])]
     dataset: Option<Vec<String>>,
-    /// Calibration file: one line `fx fy cx cy [k1 k2 p1 p2 [k3]]` (the DPVO / DROID-SLAM
-    /// format), in pixels of the original images; distortion is undone before the crop.
-    /// Overrides a dataset's camera.
+    /// Calibration file, its format told from its content: one line `fx fy cx cy [k1 k2 p1 p2
+    /// [k3]]` (the DPVO / DROID-SLAM format), KITTI calib.txt (P2), EuRoC sensor.yaml, OpenCV
+    /// FileStorage YAML or XML (camera_matrix, distortion_coefficients, image_width/height),
+    /// ROS camera_info YAML (camera_calibration's output; plumb_bob, rational_polynomial,
+    /// equidistant) or Kalibr camchain YAML (pinhole; radtan, equidistant). Distortion is
+    /// undone before the crop. When the file states an image size other than the frames',
+    /// the intrinsics are scaled to the frames if the aspect ratio is the same, else it is an
+    /// error. Overrides a dataset's camera.
     #[arg(long, value_name = "FILE", conflicts_with = "intrinsics")]
     calib: Option<PathBuf>,
-    /// Camera as fx,fy,cx,cy[,k1,k2,p1,p2[,k3]] in pixels. Overrides a dataset's camera.
-    #[arg(long, value_name = "FX,FY,CX,CY", allow_hyphen_values = true)]
+    /// The camera of a Kalibr camchain with several (cam0, cam1, ...) to use.
+    #[arg(long, value_name = "camN", requires = "calib")]
+    camera: Option<String>,
+    /// Camera as fx,fy,cx,cy[,k1,k2,p1,p2[,k3]] in pixels, or the fixed camera the published
+    /// PoseFM code uses: published-kitti (707.0912,707.0912,601.8873,183.1104 for every KITTI
+    /// sequence), published-tum (525,525,319.5,239.5 for fr1, fr2 and fr3), published-tartanair
+    /// (320,320,320,240). Overrides a dataset's camera.
+    #[arg(long, value_name = "FX,FY,CX,CY|NAME", allow_hyphen_values = true)]
     intrinsics: Option<String>,
     /// Samples per pair (m) [default: 10, or the number of rows of --x0].
     #[arg(long, value_name = "M")]
@@ -280,6 +294,14 @@ struct RunArgs {
     /// Leave out the dataset's ground truth (no scale alignment, no metrics).
     #[arg(long)]
     no_gt: bool,
+    /// Metric scale of the monocular motions: gt (each pair's translation rescaled to the
+    /// ground truth's norm, the paper's protocol; without ground truth the network's scale),
+    /// none (the network's scale, also with ground truth: metrics after Sim(3) only), or FILE:
+    /// one translation norm in metres per pair of the whole sequence (frames - 1 lines), or
+    /// `timestamp speed` lines (s, m/s) whose interpolated speed is integrated between each
+    /// pair's frames (needs frame timestamps). metrics.json names it in "scale_source".
+    #[arg(long, value_name = "gt|none|FILE", default_value = "gt")]
+    scale: String,
     /// Only frames START..END (0-based, END excluded; `100:`, `:500` and `100:500` work).
     #[arg(long, value_name = "START:END")]
     frames: Option<String>,
@@ -334,8 +356,11 @@ struct EvalArgs {
     /// Largest timestamp difference, in seconds, for associating TUM poses (evo's default).
     #[arg(long, value_name = "SECONDS", default_value_t = eval::MAX_DIFF)]
     max_diff: f64,
-    /// Print {"ate":{"rmse","mean","median","max","std"},"rpe":{"trans_rmse","rot_rmse_deg"},
-    /// "scale","pairs"} as JSON instead of text; with --cov or --run also "uncertainty":
+    /// Print {"ate":{"rmse","mean","median","max","std"},"rpe":{"trans_rmse","rot_rmse_deg",
+    /// "rot_rmse_are"},"scale","pairs","gt_scaled":{"ate","rpe","scale","pairs"}} as JSON
+    /// instead of text (rot_rmse_are: evo's rot_part ||R - I||_F, the published tables' ARE;
+    /// gt_scaled: the paper's protocol, each relative motion of the estimate rescaled to the
+    /// reference's translation norm, composed, Sim(3)-aligned); with --cov or --run also "uncertainty":
     /// {"pairs","regularised","nees":{G:{"mean","median","chi2_mean","chi2_median"}},
     /// "coverage":{"sigma","nominal","tx".."rz",G},"spearman":{"translation","rotation"},
     /// "reliability":{"nominal",G}}, G = rotation, translation, pose.
@@ -623,10 +648,13 @@ fn cmd_run(args: RunArgs) -> Result<()> {
             ))
         }
     };
-    let intrinsics = match (&args.calib, &args.intrinsics) {
-        (Some(f), _) => Some(calib::load_calib(f)?),
-        (None, Some(s)) => Some(calib::parse_intrinsics_arg(s)?),
-        (None, None) => None,
+    let (intrinsics, calibrated_size) = match (&args.calib, &args.intrinsics) {
+        (Some(f), _) => {
+            let file = calib::load_camera_file(f, args.camera.as_deref())?;
+            (Some(file.intrinsics), file.size)
+        }
+        (None, Some(s)) => (Some(calib::parse_intrinsics_arg(s)?), None),
+        (None, None) => (None, None),
     };
     let init = match &args.x0 {
         Some(f) => {
@@ -655,6 +683,7 @@ fn cmd_run(args: RunArgs) -> Result<()> {
     let opts = RunOptions {
         source,
         intrinsics,
+        calibrated_size,
         weights: args.weights,
         out: args.out,
         sampler: SamplerConfig {
@@ -663,6 +692,11 @@ fn cmd_run(args: RunArgs) -> Result<()> {
             init,
         },
         ground_truth,
+        scale: match args.scale.as_str() {
+            "gt" => ScaleChoice::GroundTruth,
+            "none" => ScaleChoice::None,
+            file => ScaleChoice::File(PathBuf::from(file)),
+        },
         frames: args.frames.as_deref().map(parse_frames).transpose()?,
         gpu: args.gpu.options()?,
         save_flow: args.save_flow,

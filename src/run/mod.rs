@@ -12,7 +12,8 @@ mod results;
 
 pub use checks::{check_images, check_images_skipping, decode_frame, load_frame};
 pub use results::{
-    parse_covariances_csv, parse_motions_csv, parse_samples_csv, skipped_csv, PairRow, Results,
+    parse_covariances_csv, parse_motions_csv, parse_samples_csv, skipped_csv, PairRow, PairScale,
+    Results,
 };
 
 use std::io::{IsTerminal, Write};
@@ -27,6 +28,7 @@ use results::write_outputs;
 use crate::error::{Error, Result};
 use crate::geometry::Intrinsics;
 use crate::gpu::Context;
+use crate::io::calib::CalibratedSize;
 use crate::io::dataset::{self, DatasetKind, FrameRange, Sequence};
 use crate::io::write_atomic;
 use crate::model::sampler::SamplerConfig;
@@ -53,16 +55,32 @@ pub enum GroundTruthChoice {
     Ignore,
 }
 
+/// Where a monocular run's metric scale comes from (`--scale`).
+#[derive(Clone, Debug, PartialEq)]
+pub enum ScaleChoice {
+    /// The ground truth's translation norm per pair, when there is ground truth.
+    GroundTruth,
+    /// None: the network's own scale, also with ground truth.
+    None,
+    /// A file of norms per pair or speeds per time ([`crate::io::scale`]).
+    File(PathBuf),
+}
+
 /// Everything `posefm run` needs.
 #[derive(Clone, Debug)]
 pub struct RunOptions {
     pub source: Source,
     /// Overrides the dataset's camera; required for [`Source::Images`].
     pub intrinsics: Option<Intrinsics>,
+    /// The image size `intrinsics` were calibrated at (a `--calib` file's): the intrinsics
+    /// are scaled to the frames when their size differs with the same aspect ratio, else the
+    /// run is refused before the GPU starts.
+    pub calibrated_size: Option<CalibratedSize>,
     pub weights: PathBuf,
     pub out: PathBuf,
     pub sampler: SamplerConfig,
     pub ground_truth: GroundTruthChoice,
+    pub scale: ScaleChoice,
     /// Frames `start..end` only.
     pub frames: FrameRange,
     /// Adapter and kernel choices.
@@ -255,6 +273,31 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
             s.reason
         )));
     }
+    let intrinsics = match &opts.calibrated_size {
+        Some(stated) if opts.intrinsics.is_some() => {
+            let k = stated.adapt(seq.intrinsics, size)?;
+            if k != seq.intrinsics {
+                events(Event::Note(format!(
+                    "{} states {}x{}, the frames are {}x{}: intrinsics scaled to fx={} fy={} cx={} cy={}",
+                    stated.source, stated.width, stated.height, size.0, size.1, k.fx, k.fy, k.cx, k.cy
+                )));
+            }
+            k
+        }
+        _ => seq.intrinsics,
+    };
+    // Distance travelled at each frame, when a file gives the scale: checked before the GPU.
+    let odometer = match &opts.scale {
+        ScaleChoice::File(path) => {
+            let text = crate::io::read_text(path)?;
+            Some(crate::io::scale::odometer(
+                &text,
+                &path.display().to_string(),
+                &seq,
+            )?)
+        }
+        _ => None,
+    };
     opts.sampler.validate()?;
     let flow_dir = check_output_dirs(&opts.out, opts.save_flow)?;
     let weights = Weights::load(&opts.weights)?;
@@ -265,7 +308,7 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
     let engine = Engine::new(ctx, &weights, opts.sampler.clone())?;
     drop(weights);
     let device = engine.ctx.gpu.describe();
-    let mut odometry = engine.odometry(seq.intrinsics);
+    let mut odometry = engine.odometry(intrinsics);
     let start = Instant::now();
     let n = seq.frames.len();
     let mut motions = Vec::with_capacity(n - 1);
@@ -397,7 +440,18 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
         .gt
         .as_ref()
         .map(|g| done.iter().map(|&i| g.poses[i]).collect());
-    let results = Results::from_parts(seq.name.clone(), timestamps, motions, gt)?;
+    let scale = match (&opts.scale, &odometer) {
+        (ScaleChoice::File(path), Some(travelled)) => PairScale::Norms {
+            source: path.display().to_string(),
+            norms: done
+                .windows(2)
+                .map(|w| travelled[w[1]] - travelled[w[0]])
+                .collect(),
+        },
+        (ScaleChoice::None, _) => PairScale::None,
+        _ => PairScale::GroundTruth,
+    };
+    let results = Results::with_scale(seq.name.clone(), timestamps, motions, gt, scale)?;
     let written = write_outputs(
         &results,
         &opts.out,
