@@ -1,21 +1,46 @@
-//! `trajectory.png`: a top view of the estimate and the ground truth with axes, a legend and the
-//! uncertainty (1-sigma position ellipses of the covariance propagated from the per-pair
-//! covariances, trajectory_cov.csv), and below it the per-pair translation standard deviation.
-//! And the reliability diagram of `posefm eval --plot`. Text uses a built-in 5x7 bitmap font.
+//! The two figures, drawn with plotters' bitmap backend and an embedded font (a subset of
+//! DejaVu Sans, assets/fonts/), encoded as PNG by the `image` crate:
+//! - `trajectory.png` of `posefm run`: a top view of the estimate and the ground truth with the
+//!   1-sigma position ellipses of the propagated covariance (trajectory_cov.csv), and below it
+//!   the per-pair translation standard deviation;
+//! - the reliability diagram of `posefm eval --plot`.
+
+use std::ops::Range;
+use std::sync::OnceLock;
 
 use glam::{DMat3, DVec3};
-use image::{Rgb, RgbImage};
+use image::RgbImage;
+use plotters::coord::types::RangedCoordf64;
+use plotters::coord::Shift;
+use plotters::prelude::*;
 
 use crate::error::{Error, Result};
 
+/// Size of both figures in pixels.
 const W: u32 = 1000;
 const H: u32 = 1000;
-const WHITE: [u8; 3] = [255, 255, 255];
-const INK: [u8; 3] = [30, 30, 30];
-const GRID: [u8; 3] = [225, 225, 225];
-const GT_COLOR: [u8; 3] = [40, 40, 40];
-const EST_COLOR: [u8; 3] = [31, 119, 180];
-const SIGMA_COLOR: [u8; 3] = [255, 127, 14];
+/// Height of the band at the top of both figures that holds the title and the note.
+const HEADING_H: u32 = 80;
+
+/// The family name the embedded font is registered under: plotters' default for labels.
+const FONT: &str = "sans-serif";
+static FONT_BYTES: &[u8] = include_bytes!("../assets/fonts/DejaVuSans-subset.ttf");
+
+const INK: RGBColor = RGBColor(30, 30, 30);
+const GRID: RGBColor = RGBColor(222, 222, 222);
+const LEGEND_BORDER: RGBColor = RGBColor(160, 160, 160);
+const GT_COLOR: RGBColor = RGBColor(0, 0, 0);
+const EST_COLOR: RGBColor = RGBColor(31, 119, 180);
+const SIGMA_COLOR: RGBColor = RGBColor(255, 127, 14);
+const CURVE_COLORS: [RGBColor; 3] = [EST_COLOR, SIGMA_COLOR, RGBColor(44, 160, 44)];
+const DIAGONAL_COLOR: RGBColor = RGBColor(110, 110, 110);
+
+/// Font size of the legends.
+const LEGEND_FONT: f64 = 17.0;
+
+/// At most this many ellipses are drawn (evenly spaced, and the last one) so that they stay
+/// apart on long runs.
+const MAX_ELLIPSES: usize = 40;
 
 /// What the plot shows; positions and covariances are 3-D (camera frame, metres), the view
 /// drops the axis along which the trajectory varies least.
@@ -35,9 +60,62 @@ pub struct PlotInput<'a> {
     pub note: Option<String>,
 }
 
-/// Renders the plot as PNG bytes.
+/// A reliability diagram: observed against nominal probability, one curve per entry, with the
+/// diagonal a calibrated estimator follows.
+pub struct ReliabilityInput<'a> {
+    pub title: String,
+    pub note: Option<String>,
+    /// The nominal probabilities (x).
+    pub nominal: &'a [f64],
+    /// Label and observed probability at each nominal one.
+    pub curves: Vec<(String, Vec<f64>)>,
+}
+
+/// Renders the trajectory plot as PNG bytes.
 pub fn trajectory_png(input: &PlotInput) -> Result<Vec<u8>> {
-    encode(&render(input), "trajectory plot")
+    encode(&draw_trajectory(input)?.0, "trajectory plot")
+}
+
+/// Renders the reliability diagram as PNG bytes.
+pub fn reliability_png(input: &ReliabilityInput) -> Result<Vec<u8>> {
+    encode(&draw_reliability(input)?.0, "reliability diagram")
+}
+
+type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
+type DrawResult<T> = std::result::Result<
+    T,
+    DrawingAreaErrorKind<<BitMapBackend<'static> as DrawingBackend>::ErrorType>,
+>;
+/// Data coordinates (x, y) to pixels of a figure.
+type DataToPixel = Cartesian2d<RangedCoordf64, RangedCoordf64>;
+
+/// Paints a white W x H canvas with `paint`; returns the image and what `paint` returned.
+fn canvas<T>(what: &str, paint: impl FnOnce(&Area) -> DrawResult<T>) -> Result<(RgbImage, T)> {
+    register_font()?;
+    let mut pixels = vec![255u8; (W * H * 3) as usize];
+    let painted = {
+        let root = BitMapBackend::with_buffer(&mut pixels, (W, H)).into_drawing_area();
+        paint(&root).and_then(|t| root.present().map(|()| t))
+    };
+    let t = painted.map_err(|e| Error::Invalid(format!("cannot draw the {what}: {e}")))?;
+    let img = RgbImage::from_raw(W, H, pixels)
+        .ok_or_else(|| Error::Invalid(format!("the {what} has the wrong pixel count")))?;
+    Ok((img, t))
+}
+
+/// Makes the embedded font plotters' "sans-serif" (once per process).
+fn register_font() -> Result<()> {
+    static REGISTERED: OnceLock<bool> = OnceLock::new();
+    let ok = *REGISTERED.get_or_init(|| {
+        plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES).is_ok()
+    });
+    if ok {
+        Ok(())
+    } else {
+        Err(Error::Invalid(
+            "the plots' embedded font (assets/fonts/DejaVuSans-subset.ttf) does not parse".into(),
+        ))
+    }
 }
 
 fn encode(img: &RgbImage, what: &str) -> Result<Vec<u8>> {
@@ -50,74 +128,14 @@ fn encode(img: &RgbImage, what: &str) -> Result<Vec<u8>> {
     Ok(bytes)
 }
 
-/// A reliability diagram: observed against nominal probability, one curve per entry, with the
-/// diagonal a calibrated estimator follows.
-pub struct ReliabilityInput<'a> {
-    pub title: String,
-    pub note: Option<String>,
-    /// The nominal probabilities (x).
-    pub nominal: &'a [f64],
-    /// Label and observed probability at each nominal one.
-    pub curves: Vec<(String, Vec<f64>)>,
-}
-
-const CURVE_COLORS: [[u8; 3]; 3] = [EST_COLOR, SIGMA_COLOR, [44, 160, 44]];
-
-/// Renders the reliability diagram as PNG bytes.
-pub fn reliability_png(input: &ReliabilityInput) -> Result<Vec<u8>> {
-    let mut c = Canvas::with_heading(&input.title, input.note.as_deref());
-    let panel = Rect {
-        x0: 130.0,
-        y0: 110.0,
-        x1: 910.0,
-        y1: 890.0,
-    };
-    let unit = Bounds {
-        x0: 0.0,
-        y0: 0.0,
-        x1: 1.0,
-        y1: 1.0,
-    };
-    let map = Map::stretch(unit, panel);
-    c.axes(
-        &map,
-        panel,
-        "nominal probability of the chi-square region",
-        "observed fraction of pairs",
-        false,
-    );
-    let diagonal = [[0.0, 0.0], [1.0, 1.0]];
-    c.polyline(&map, &diagonal, GT_COLOR, 1.5, 0.6);
-    let mut entries = vec![("calibrated".to_string(), GT_COLOR)];
-    for ((label, observed), color) in input.curves.iter().zip(CURVE_COLORS.iter().cycle()) {
-        let pts: Vec<[f64; 2]> = input
-            .nominal
-            .iter()
-            .zip(observed)
-            .map(|(x, y)| [*x, *y])
-            .collect();
-        c.polyline(&map, &pts, *color, 2.0, 1.0);
-        for p in &pts {
-            let (x, y) = map.to_px(*p);
-            c.disc(x, y, 4.0, *color);
-        }
-        entries.push((label.clone(), *color));
+/// The title and an optional note line in the top band; returns the area below it.
+fn heading<'a>(root: &Area<'a>, title: &str, note: Option<&str>) -> DrawResult<Area<'a>> {
+    let (band, body) = root.split_vertically(HEADING_H);
+    band.draw_text(title, &(FONT, 26).into_font().color(&INK), (20, 14))?;
+    if let Some(note) = note {
+        band.draw_text(note, &(FONT, 18).into_font().color(&INK), (20, 50))?;
     }
-    let (lx, ly) = (panel.x0 + 10.0, panel.y0 + 10.0);
-    let lw = entries
-        .iter()
-        .map(|e| e.0.len() as f64 * 12.0)
-        .fold(0.0, f64::max)
-        + 60.0;
-    let lh = 12.0 + 22.0 * entries.len() as f64;
-    c.fill_rect(lx, ly, lx + lw, ly + lh, WHITE, 0.85);
-    c.rect(lx, ly, lx + lw, ly + lh, [160, 160, 160]);
-    for (i, (label, color)) in entries.iter().enumerate() {
-        let y = ly + 17.0 + 22.0 * i as f64;
-        c.segment((lx + 10.0, y), (lx + 40.0, y), *color, 2.0, 1.0);
-        c.text(label, (lx + 50.0) as i32, (y - 7.0) as i32, 2, INK);
-    }
-    encode(&c.img, "reliability diagram")
+    Ok(body)
 }
 
 /// The two coordinate axes to show: all but the one of least spread (of the ground truth when
@@ -144,661 +162,480 @@ fn view_axes(points: &[DVec3]) -> (usize, usize) {
     }
 }
 
-pub fn render(input: &PlotInput) -> RgbImage {
-    let mut c = Canvas::with_heading(&input.title, input.note.as_deref());
-    let basis: Vec<DVec3> = input
+/// The smallest box around the finite points.
+#[derive(Clone, Copy, Debug)]
+struct Bounds {
+    lo: [f64; 2],
+    hi: [f64; 2],
+}
+
+impl Bounds {
+    /// `None` when no point is finite.
+    fn of<'a>(points: impl IntoIterator<Item = &'a (f64, f64)>) -> Option<Bounds> {
+        points
+            .into_iter()
+            .filter(|p| p.0.is_finite() && p.1.is_finite())
+            .fold(None, |b: Option<Bounds>, p| {
+                let b = b.unwrap_or(Bounds {
+                    lo: [p.0, p.1],
+                    hi: [p.0, p.1],
+                });
+                Some(Bounds {
+                    lo: [b.lo[0].min(p.0), b.lo[1].min(p.1)],
+                    hi: [b.hi[0].max(p.0), b.hi[1].max(p.1)],
+                })
+            })
+    }
+    fn span(&self, k: usize) -> f64 {
+        self.hi[k] - self.lo[k]
+    }
+    fn union(&self, o: &Bounds) -> Bounds {
+        Bounds {
+            lo: [self.lo[0].min(o.lo[0]), self.lo[1].min(o.lo[1])],
+            hi: [self.hi[0].max(o.hi[0]), self.hi[1].max(o.hi[1])],
+        }
+    }
+}
+
+/// Ranges that show `b` centred, 5% padded, at the same data units per pixel on both axes in
+/// a plotting area of `px` pixels whose top `reserved_top` pixels stay free (for the legend);
+/// a single point gets a unit square around it.
+fn equal_scale(b: &Bounds, px: (u32, u32), reserved_top: u32) -> (Range<f64>, Range<f64>) {
+    let (sx, sy) = if b.span(0).max(b.span(1)) > 0.0 {
+        (b.span(0), b.span(1))
+    } else {
+        (1.0, 1.0)
+    };
+    let (pw, ph) = (px.0.max(1) as f64, px.1.max(1) as f64);
+    let ph_data = (ph - reserved_top as f64).max(1.0);
+    let per_px = 1.1 * (sx / pw).max(sy / ph_data);
+    let c = [(b.lo[0] + b.hi[0]) / 2.0, (b.lo[1] + b.hi[1]) / 2.0];
+    let y0 = c[1] - per_px * ph_data / 2.0;
+    (
+        c[0] - per_px * pw / 2.0..c[0] + per_px * pw / 2.0,
+        y0..y0 + per_px * ph,
+    )
+}
+
+/// Pixel offset of `p` from the top left of a plotting area whose last pixel is `px` (y down),
+/// as plotters maps the ranges `x` and `y` onto it.
+fn to_px(p: (f64, f64), x: &Range<f64>, y: &Range<f64>, px: (u32, u32)) -> (f64, f64) {
+    (
+        (p.0 - x.start) / (x.end - x.start) * px.0 as f64,
+        (y.end - p.1) / (y.end - y.start) * px.1 as f64,
+    )
+}
+
+/// Size in pixels of plotters' legend box for these labels (its layout: 30 px for the marks,
+/// 10 px margins).
+fn legend_size(labels: &[&str], font_size: f64) -> Result<(f64, f64)> {
+    register_font()?;
+    let mut text = MultiLineText::<(i32, i32), &str>::new((0, 0), (FONT, font_size).into_font());
+    for l in labels {
+        text.push_line(*l);
+    }
+    let (w, h) = text
+        .estimate_dimension()
+        .map_err(|e| Error::Invalid(format!("cannot lay out the legend: {e}")))?;
+    Ok((f64::from(w + 30 + 20), f64::from(h + 20)))
+}
+
+/// The first corner of a plotting area whose last pixel is `px` where a legend of `size` (as
+/// plotters places it, 5 px from the edges, plus 5 px clearance) covers none of the pixel
+/// polylines `lines`; `None` when every corner does.
+fn free_corner(
+    lines: &[Vec<(f64, f64)>],
+    px: (u32, u32),
+    size: (f64, f64),
+) -> Option<SeriesLabelPosition> {
+    use SeriesLabelPosition::*;
+    let (w, h) = (size.0 + 10.0, size.1 + 10.0);
+    let (right, bottom) = (px.0 as f64 - w, px.1 as f64 - h);
+    let covers = |x0: f64, y0: f64| {
+        let inside = |p: (f64, f64)| (x0..=x0 + w).contains(&p.0) && (y0..=y0 + h).contains(&p.1);
+        lines.iter().any(|line| {
+            line.iter().any(|p| inside(*p))
+                || line.windows(2).any(|s| {
+                    // Points every 2 px along the segment.
+                    let n = ((s[1].0 - s[0].0).hypot(s[1].1 - s[0].1) / 2.0)
+                        .ceil()
+                        .min(2000.0);
+                    (1..n as usize).any(|i| {
+                        let t = i as f64 / n;
+                        inside((
+                            s[0].0 + t * (s[1].0 - s[0].0),
+                            s[0].1 + t * (s[1].1 - s[0].1),
+                        ))
+                    })
+                })
+        })
+    };
+    [
+        (UpperLeft, 0.0, 0.0),
+        (UpperRight, right, 0.0),
+        (LowerRight, right, bottom),
+        (LowerLeft, 0.0, bottom),
+    ]
+    .into_iter()
+    .find(|(_, x0, y0)| !covers(*x0, *y0))
+    .map(|c| c.0)
+}
+
+/// Points on the 1-sigma ellipse of the 2x2 covariance `s` around `m`; `None` when it has no
+/// extent (zero covariance, e.g. TartanVO's single sample, or the first pose).
+fn sigma_ellipse(m: (f64, f64), s: [[f64; 2]; 2]) -> Option<Vec<(f64, f64)>> {
+    let (a, b, c) = (s[0][0], s[0][1], s[1][1]);
+    let mid = (a + c) / 2.0;
+    let rad = (((a - c) / 2.0).powi(2) + b * b).sqrt();
+    let (r1, r2) = ((mid + rad).max(0.0).sqrt(), (mid - rad).max(0.0).sqrt());
+    if !(r1 > 0.0 && r1.is_finite() && m.0.is_finite() && m.1.is_finite()) {
+        return None;
+    }
+    let th = 0.5 * (2.0 * b).atan2(a - c);
+    Some(
+        (0..=48)
+            .map(|i| {
+                let t = std::f64::consts::TAU * i as f64 / 48.0;
+                let (u, v) = (r1 * t.cos(), r2 * t.sin());
+                (
+                    m.0 + u * th.cos() - v * th.sin(),
+                    m.1 + u * th.sin() + v * th.cos(),
+                )
+            })
+            .collect(),
+    )
+}
+
+/// A short horizontal line as a legend mark.
+fn legend_line(color: RGBColor) -> impl Fn((i32, i32)) -> PathElement<(i32, i32)> {
+    move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(2))
+}
+
+/// Draws the trajectory plot; also returns the top view's data-to-pixel map.
+fn draw_trajectory(input: &PlotInput) -> Result<(RgbImage, DataToPixel)> {
+    let basis = input
         .ground_truth
         .filter(|g| !g.is_empty())
-        .unwrap_or(input.estimate)
-        .to_vec();
-    let (ax, ay) = view_axes(&basis);
-    let names = ["x", "y", "z"];
-    let proj = |p: &DVec3| [p[ax], p[ay]];
-    let gt: Vec<[f64; 2]> = input.ground_truth.unwrap_or(&[]).iter().map(proj).collect();
-    let est: Vec<[f64; 2]> = input.estimate.iter().map(proj).collect();
-    let ellipses: Vec<([f64; 2], [[f64; 2]; 2])> = input
+        .unwrap_or(input.estimate);
+    let (ax, ay) = view_axes(basis);
+    let project = |p: &DVec3| (p[ax], p[ay]);
+    let finite = |p: &(f64, f64)| p.0.is_finite() && p.1.is_finite();
+    let gt: Vec<(f64, f64)> = input
+        .ground_truth
+        .unwrap_or(&[])
+        .iter()
+        .map(project)
+        .filter(finite)
+        .collect();
+    let est: Vec<(f64, f64)> = input.estimate.iter().map(project).filter(finite).collect();
+    let ellipses: Vec<Vec<(f64, f64)>> = input
         .estimate
         .iter()
         .zip(input.covariances)
-        .map(|(p, s)| {
-            (
-                proj(p),
+        .filter_map(|(p, s)| {
+            sigma_ellipse(
+                project(p),
                 [
                     [s.col(ax)[ax], s.col(ay)[ax]],
                     [s.col(ax)[ay], s.col(ay)[ay]],
                 ],
             )
         })
-        .filter(|(_, s)| s.iter().flatten().all(|v| v.is_finite()))
         .collect();
-
-    // Main panel: the top view, equal scale on both axes.
-    let panel = Rect {
-        x0: 90.0,
-        y0: 90.0,
-        x1: 970.0,
-        y1: 700.0,
-    };
-    let mut pts: Vec<[f64; 2]> = gt.iter().chain(&est).copied().collect();
-    for (m, s) in &ellipses {
-        // Keep ellipses in view unless they dwarf the trajectory.
-        let r = (s[0][0].max(s[1][1])).sqrt();
-        if r.is_finite() {
-            pts.push([m[0] + r, m[1] + r]);
-            pts.push([m[0] - r, m[1] - r]);
-        }
-    }
-    let traj_bounds = Bounds::of(gt.iter().chain(&est).copied());
-    let mut b = Bounds::of(pts.iter().copied());
-    if b.span_x() > 3.0 * traj_bounds.span_x().max(traj_bounds.span_y())
-        || b.span_y() > 3.0 * traj_bounds.span_x().max(traj_bounds.span_y())
-    {
-        b = traj_bounds;
-    }
-    let map = Map::equal(b.padded(0.05), panel);
-    c.axes(
-        &map,
-        panel,
-        &format!("{} [{}]", names[ax], input.unit),
-        &format!("{} [{}]", names[ay], input.unit),
-        false,
-    );
-    let stride = (ellipses.len() / 40).max(1);
-    for (i, (m, s)) in ellipses.iter().enumerate() {
-        if i % stride == 0 || i + 1 == ellipses.len() {
-            c.ellipse(&map, *m, *s, SIGMA_COLOR, 0.8);
-        }
-    }
-    if gt.len() > 1 {
-        c.polyline(&map, &gt, GT_COLOR, 2.0, 1.0);
-    }
-    c.polyline(&map, &est, EST_COLOR, 2.0, 1.0);
-    if let Some(p) = est.first() {
-        let (x, y) = map.to_px(*p);
-        c.disc(x, y, 4.0, EST_COLOR);
-    }
-    // Legend.
-    let mut entries = Vec::new();
-    if !gt.is_empty() {
-        entries.push(("ground truth".to_string(), GT_COLOR, false));
-    }
-    entries.push((input.estimate_label.clone(), EST_COLOR, false));
-    if !ellipses.is_empty() {
-        entries.push((
-            "1-sigma position (propagated per-pair covariance)".to_string(),
-            SIGMA_COLOR,
-            true,
-        ));
-    }
-    let lw = entries
-        .iter()
-        .map(|e| e.0.len() as f64 * 12.0)
-        .fold(0.0, f64::max)
-        + 60.0;
-    let (lx, ly) = (panel.x0 + 10.0, panel.y0 + 10.0);
-    c.fill_rect(
-        lx,
-        ly,
-        lx + lw,
-        ly + 12.0 + 22.0 * entries.len() as f64,
-        WHITE,
-        0.85,
-    );
-    c.rect(
-        lx,
-        ly,
-        lx + lw,
-        ly + 12.0 + 22.0 * entries.len() as f64,
-        [160, 160, 160],
-    );
-    for (i, (label, color, ring)) in entries.iter().enumerate() {
-        let y = ly + 17.0 + 22.0 * i as f64;
-        if *ring {
-            c.ellipse_px(lx + 25.0, y, 14.0, 6.0, *color, 0.8);
-        } else {
-            c.segment((lx + 10.0, y), (lx + 40.0, y), *color, 2.0, 1.0);
-        }
-        c.text(label, (lx + 50.0) as i32, (y - 7.0) as i32, 2, INK);
-    }
-
-    // Lower panel: per-pair translation std.
-    let lower = Rect {
-        x0: 90.0,
-        y0: 810.0,
-        x1: 970.0,
-        y1: 950.0,
-    };
-    let series: Vec<[f64; 2]> = input
-        .pair_std
+    let stride = ellipses.len().div_ceil(MAX_ELLIPSES).max(1);
+    let ellipses: Vec<&Vec<(f64, f64)>> = ellipses
         .iter()
         .enumerate()
-        .map(|(i, s)| [i as f64, *s])
+        .filter(|(i, _)| i % stride == 0 || i + 1 == ellipses.len())
+        .map(|(_, e)| e)
         .collect();
-    let mut sb = Bounds::of(series.iter().copied().chain([[0.0, 0.0]]));
-    if sb.y1 <= sb.y0 {
-        sb.y1 = sb.y0 + 1.0;
-    }
-    if sb.x1 <= sb.x0 {
-        sb.x1 = sb.x0 + 1.0;
-    }
-    sb.y1 += 0.05 * (sb.y1 - sb.y0);
-    let smap = Map::stretch(sb, lower);
-    c.text(
-        "per-pair translation std (norm of the per-axis std)",
-        lower.x0 as i32,
-        lower.y0 as i32 - 46,
-        2,
-        INK,
-    );
-    c.axes(&smap, lower, "pair", &format!("std [{}]", input.unit), true);
-    if series.len() > 1 {
-        c.polyline(&smap, &series, SIGMA_COLOR, 2.0, 1.0);
-    }
-    for p in &series {
-        let (x, y) = smap.to_px(*p);
-        if series.len() <= 200 {
-            c.disc(x, y, 2.5, SIGMA_COLOR);
-        }
-    }
-    c.img
-}
 
-#[derive(Clone, Copy)]
-struct Rect {
-    x0: f64,
-    y0: f64,
-    x1: f64,
-    y1: f64,
-}
-
-#[derive(Clone, Copy, Debug)]
-struct Bounds {
-    x0: f64,
-    y0: f64,
-    x1: f64,
-    y1: f64,
-}
-
-impl Bounds {
-    fn of(points: impl Iterator<Item = [f64; 2]>) -> Bounds {
-        let mut b = Bounds {
-            x0: f64::INFINITY,
-            y0: f64::INFINITY,
-            x1: f64::NEG_INFINITY,
-            y1: f64::NEG_INFINITY,
-        };
-        for p in points.filter(|p| p[0].is_finite() && p[1].is_finite()) {
-            b.x0 = b.x0.min(p[0]);
-            b.x1 = b.x1.max(p[0]);
-            b.y0 = b.y0.min(p[1]);
-            b.y1 = b.y1.max(p[1]);
-        }
-        if !b.x0.is_finite() {
-            b = Bounds {
-                x0: -1.0,
-                y0: -1.0,
-                x1: 1.0,
-                y1: 1.0,
-            };
-        }
-        b
-    }
-    fn span_x(&self) -> f64 {
-        self.x1 - self.x0
-    }
-    fn span_y(&self) -> f64 {
-        self.y1 - self.y0
-    }
-    fn padded(&self, f: f64) -> Bounds {
-        let s = self.span_x().max(self.span_y()).max(1e-9);
-        let p = f * s;
-        Bounds {
-            x0: self.x0 - p,
-            y0: self.y0 - p,
-            x1: self.x1 + p,
-            y1: self.y1 + p,
-        }
-    }
-}
-
-/// Data to pixel coordinates.
-struct Map {
-    sx: f64,
-    sy: f64,
-    ox: f64,
-    oy: f64,
-    b: Bounds,
-}
-
-impl Map {
-    /// Same scale on both axes, centred in `r`.
-    fn equal(b: Bounds, r: Rect) -> Map {
-        let s = ((r.x1 - r.x0) / b.span_x().max(1e-12)).min((r.y1 - r.y0) / b.span_y().max(1e-12));
-        let (cx, cy) = ((b.x0 + b.x1) / 2.0, (b.y0 + b.y1) / 2.0);
-        let (hx, hy) = ((r.x1 - r.x0) / (2.0 * s), (r.y1 - r.y0) / (2.0 * s));
-        let b = Bounds {
-            x0: cx - hx,
-            x1: cx + hx,
-            y0: cy - hy,
-            y1: cy + hy,
-        };
-        Map {
-            sx: s,
-            sy: s,
-            ox: r.x0 - b.x0 * s,
-            oy: r.y1 + b.y0 * s,
-            b,
-        }
-    }
-    fn stretch(b: Bounds, r: Rect) -> Map {
-        let (sx, sy) = ((r.x1 - r.x0) / b.span_x(), (r.y1 - r.y0) / b.span_y());
-        Map {
-            sx,
-            sy,
-            ox: r.x0 - b.x0 * sx,
-            oy: r.y1 + b.y0 * sy,
-            b,
-        }
-    }
-    fn to_px(&self, p: [f64; 2]) -> (f64, f64) {
-        (self.ox + p[0] * self.sx, self.oy - p[1] * self.sy)
-    }
-}
-
-/// 1, 2 or 5 times a power of ten, near `span / n`.
-fn tick_step(span: f64, n: f64) -> f64 {
-    let raw = (span / n).max(1e-12);
-    let mag = 10f64.powf(raw.log10().floor());
-    let f = raw / mag;
-    mag * if f < 1.5 {
-        1.0
-    } else if f < 3.5 {
-        2.0
-    } else if f < 7.5 {
-        5.0
-    } else {
-        10.0
-    }
-}
-
-/// Tick positions and the power of ten factored out of their labels (0 when none is).
-fn ticks(lo: f64, hi: f64, n: f64, integer: bool) -> (Vec<f64>, f64, i32) {
-    let mut step = tick_step(hi - lo, n);
-    if integer {
-        step = step.max(1.0).round();
-    }
-    let p = step.log10().floor() as i32;
-    let exp = if !(-3..5).contains(&p) { p } else { 0 };
-    let mut v = (lo / step).ceil() * step;
-    let mut out = Vec::new();
-    while v <= hi + 1e-9 * step && out.len() < 100 {
-        out.push(v);
-        v += step;
-    }
-    (out, step, exp)
-}
-
-fn tick_label(v: f64, step: f64, exp: i32) -> String {
-    let (v, step) = (v / 10f64.powi(exp), step / 10f64.powi(exp));
-    let decimals = (-step.log10().floor()).max(0.0) as usize;
-    let s = format!("{:.*}", decimals, v);
-    if s.starts_with('-') && s[1..].chars().all(|c| c == '0' || c == '.') {
-        s[1..].to_string()
-    } else {
-        s
-    }
-}
-
-fn with_exp(label: &str, exp: i32) -> String {
-    if exp == 0 {
-        label.to_string()
-    } else {
-        format!("{label} x 1e{exp}")
-    }
-}
-
-struct Canvas {
-    img: RgbImage,
-}
-
-impl Canvas {
-    /// A white canvas with the title and an optional note line at the top.
-    fn with_heading(title: &str, note: Option<&str>) -> Self {
-        let mut c = Canvas {
-            img: RgbImage::from_pixel(W, H, Rgb(WHITE)),
-        };
-        c.text(title, 20, 12, 2, INK);
-        if let Some(note) = note {
-            c.text(note, 20, 36, 2, INK);
-        }
-        c
-    }
-
-    fn blend(&mut self, x: i64, y: i64, color: [u8; 3], a: f64) {
-        if x < 0 || y < 0 || x >= W as i64 || y >= H as i64 || a <= 0.0 {
-            return;
-        }
-        let a = a.min(1.0);
-        let p = self.img.get_pixel_mut(x as u32, y as u32);
-        for (c, new) in p.0.iter_mut().zip(color) {
-            *c = (*c as f64 * (1.0 - a) + new as f64 * a).round() as u8;
-        }
-    }
-
-    /// An anti-aliased segment of width `w`.
-    fn segment(
-        &mut self,
-        (x0, y0): (f64, f64),
-        (x1, y1): (f64, f64),
-        color: [u8; 3],
-        w: f64,
-        alpha: f64,
-    ) {
-        if ![x0, y0, x1, y1]
-            .iter()
-            .all(|v| v.is_finite() && v.abs() < 1e6)
-        {
-            return;
-        }
-        let r = w / 2.0 + 1.0;
-        let (minx, maxx) = (
-            (x0.min(x1) - r).floor().max(0.0) as i64,
-            (x0.max(x1) + r).ceil().min(W as f64) as i64,
-        );
-        let (miny, maxy) = (
-            (y0.min(y1) - r).floor().max(0.0) as i64,
-            (y0.max(y1) + r).ceil().min(H as f64) as i64,
-        );
-        let (dx, dy) = (x1 - x0, y1 - y0);
-        let len2 = dx * dx + dy * dy;
-        for y in miny..maxy {
-            for x in minx..maxx {
-                let (px, py) = (x as f64 + 0.5, y as f64 + 0.5);
-                let t = if len2 > 0.0 {
-                    (((px - x0) * dx + (py - y0) * dy) / len2).clamp(0.0, 1.0)
-                } else {
-                    0.0
-                };
-                let d = ((px - x0 - t * dx).powi(2) + (py - y0 - t * dy).powi(2)).sqrt();
-                let cover = (w / 2.0 + 0.5 - d).clamp(0.0, 1.0);
-                if cover > 0.0 {
-                    self.blend(x, y, color, cover * alpha);
-                }
-            }
-        }
-    }
-
-    fn polyline(&mut self, map: &Map, pts: &[[f64; 2]], color: [u8; 3], w: f64, alpha: f64) {
-        let px: Vec<(f64, f64)> = pts.iter().map(|p| map.to_px(*p)).collect();
-        for s in px.windows(2) {
-            self.segment(s[0], s[1], color, w, alpha);
-        }
-    }
-
-    fn disc(&mut self, cx: f64, cy: f64, r: f64, color: [u8; 3]) {
-        for y in (cy - r - 1.0).floor() as i64..=(cy + r + 1.0).ceil() as i64 {
-            for x in (cx - r - 1.0).floor() as i64..=(cx + r + 1.0).ceil() as i64 {
-                let d = ((x as f64 + 0.5 - cx).powi(2) + (y as f64 + 0.5 - cy).powi(2)).sqrt();
-                self.blend(x, y, color, (r + 0.5 - d).clamp(0.0, 1.0));
-            }
-        }
-    }
-
-    /// The 1-sigma ellipse of a 2x2 covariance (data units).
-    fn ellipse(&mut self, map: &Map, m: [f64; 2], s: [[f64; 2]; 2], color: [u8; 3], alpha: f64) {
-        let (a, b, c) = (s[0][0], s[0][1], s[1][1]);
-        let mid = (a + c) / 2.0;
-        let rad = (((a - c) / 2.0).powi(2) + b * b).sqrt();
-        let (l1, l2) = ((mid + rad).max(0.0), (mid - rad).max(0.0));
-        let th = 0.5 * (2.0 * b).atan2(a - c);
-        let (r1, r2) = (l1.sqrt(), l2.sqrt());
-        let n = 48;
-        let pts: Vec<[f64; 2]> = (0..=n)
-            .map(|i| {
-                let t = std::f64::consts::TAU * i as f64 / n as f64;
-                let (u, v) = (r1 * t.cos(), r2 * t.sin());
-                [
-                    m[0] + u * th.cos() - v * th.sin(),
-                    m[1] + u * th.sin() + v * th.cos(),
-                ]
-            })
-            .collect();
-        self.polyline(map, &pts, color, 1.2, alpha);
-    }
-
-    fn ellipse_px(&mut self, cx: f64, cy: f64, rx: f64, ry: f64, color: [u8; 3], alpha: f64) {
-        let n = 32;
-        for i in 0..n {
-            let (t0, t1) = (
-                std::f64::consts::TAU * i as f64 / n as f64,
-                std::f64::consts::TAU * (i + 1) as f64 / n as f64,
-            );
-            self.segment(
-                (cx + rx * t0.cos(), cy + ry * t0.sin()),
-                (cx + rx * t1.cos(), cy + ry * t1.sin()),
-                color,
-                1.2,
-                alpha,
-            );
-        }
-    }
-
-    fn fill_rect(&mut self, x0: f64, y0: f64, x1: f64, y1: f64, color: [u8; 3], alpha: f64) {
-        for y in y0 as i64..y1 as i64 {
-            for x in x0 as i64..x1 as i64 {
-                self.blend(x, y, color, alpha);
-            }
-        }
-    }
-
-    fn rect(&mut self, x0: f64, y0: f64, x1: f64, y1: f64, color: [u8; 3]) {
-        for (a, b, c, d) in [
-            (x0, y0, x1, y0),
-            (x1, y0, x1, y1),
-            (x1, y1, x0, y1),
-            (x0, y1, x0, y0),
-        ] {
-            self.segment((a, b), (c, d), color, 1.0, 1.0);
-        }
-    }
-
-    /// Text from the 5x7 font (descenders below), each font pixel `scale` x `scale`, top-left at (x, y).
-    fn text(&mut self, s: &str, x: i32, y: i32, scale: i32, color: [u8; 3]) {
-        for (i, ch) in s.chars().enumerate() {
-            let code = ch as u32;
-            let glyph = if (32..127).contains(&code) {
-                FONT[(code - 32) as usize]
+    // The ellipses are kept in view unless they dwarf the trajectory.
+    let unit = Bounds {
+        lo: [-1.0, -1.0],
+        hi: [1.0, 1.0],
+    };
+    let traj = Bounds::of(gt.iter().chain(&est)).unwrap_or(unit);
+    let view = match Bounds::of(ellipses.iter().copied().flatten()) {
+        Some(e) => {
+            let all = traj.union(&e);
+            let limit = 3.0 * traj.span(0).max(traj.span(1));
+            if all.span(0).max(all.span(1)) > limit {
+                traj
             } else {
-                FONT[('?' as u32 - 32) as usize]
-            };
-            let gx = x + i as i32 * 6 * scale;
-            for (row, bits) in glyph.iter().enumerate() {
-                for col in 0..5 {
-                    if bits & (0x10 >> col) != 0 {
-                        for dy in 0..scale {
-                            for dx in 0..scale {
-                                self.blend(
-                                    (gx + col * scale + dx) as i64,
-                                    (y + row as i32 * scale + dy) as i64,
-                                    color,
-                                    1.0,
-                                );
-                            }
-                        }
-                    }
-                }
+                all
             }
         }
+        None => traj,
+    };
+    let names = ["x", "y", "z"];
+    const SIGMA_LABEL: &str = "1σ position (propagated covariance, trajectory_cov.csv)";
+    let mut labels = Vec::new();
+    if !ellipses.is_empty() {
+        labels.push(SIGMA_LABEL);
     }
+    if !gt.is_empty() {
+        labels.push("ground truth");
+    }
+    labels.push(&input.estimate_label);
+    if !est.is_empty() {
+        labels.push("start");
+    }
+    let legend = legend_size(&labels, LEGEND_FONT)?;
 
-    fn text_width(s: &str, scale: i32) -> i32 {
-        s.chars().count() as i32 * 6 * scale - scale
-    }
+    const MARGIN: u32 = 20;
+    const X_LABELS: u32 = 55;
+    const Y_LABELS: u32 = 90;
+    const LOWER_H: u32 = 230;
+    // Plotters maps a range onto the plotting area's first to last pixel.
+    let plot_px = (
+        W - 2 * MARGIN - Y_LABELS - 1,
+        H - HEADING_H - LOWER_H - 2 * MARGIN - X_LABELS - 1,
+    );
+    // The legend goes into a corner the lines leave free, else above them.
+    let (xr, yr) = equal_scale(&view, plot_px, 0);
+    let lines_px: Vec<Vec<(f64, f64)>> = ellipses
+        .iter()
+        .copied()
+        .chain([&gt, &est])
+        .map(|l| l.iter().map(|p| to_px(*p, &xr, &yr, plot_px)).collect())
+        .collect();
+    let ((xr, yr), legend_at) = match free_corner(&lines_px, plot_px, legend) {
+        Some(corner) => ((xr, yr), corner),
+        None => (
+            equal_scale(&view, plot_px, legend.1 as u32 + 10),
+            SeriesLabelPosition::UpperLeft,
+        ),
+    };
+    canvas("trajectory plot", |root| {
+        let body = heading(root, &input.title, input.note.as_deref())?;
+        let (top, lower) = body.split_vertically(H - HEADING_H - LOWER_H);
+        let mut chart = ChartBuilder::on(&top)
+            .margin(MARGIN)
+            .x_label_area_size(X_LABELS)
+            .y_label_area_size(Y_LABELS)
+            .build_cartesian_2d(xr, yr)?;
+        chart
+            .configure_mesh()
+            .bold_line_style(GRID)
+            .light_line_style(TRANSPARENT)
+            .axis_style(INK)
+            .label_style((FONT, 16).into_font().color(&INK))
+            .axis_desc_style((FONT, 18).into_font().color(&INK))
+            .x_desc(format!("{} [{}]", names[ax], input.unit))
+            .y_desc(format!("{} [{}]", names[ay], input.unit))
+            .draw()?;
 
-    /// Frame, grid, ticks with labels, and axis titles (with the power of ten factored out of
-    /// the tick labels, if any); `x_integer` keeps x ticks on whole numbers.
-    fn axes(&mut self, map: &Map, r: Rect, xlabel: &str, ylabel: &str, x_integer: bool) {
-        let b = map.b;
-        let (xs, sx, ex) = ticks(
-            b.x0,
-            b.x1,
-            ((r.x1 - r.x0) / 110.0).clamp(2.0, 10.0),
-            x_integer,
-        );
-        let (ys, sy, ey) = ticks(b.y0, b.y1, ((r.y1 - r.y0) / 50.0).clamp(2.0, 10.0), false);
-        for v in xs {
-            let (px, _) = map.to_px([v, 0.0]);
-            self.segment((px, r.y0), (px, r.y1), GRID, 1.0, 1.0);
-            self.segment((px, r.y1), (px, r.y1 + 6.0), INK, 1.0, 1.0);
-            let label = tick_label(v, sx, ex);
-            self.text(
-                &label,
-                px as i32 - Self::text_width(&label, 2) / 2,
-                r.y1 as i32 + 10,
-                2,
-                INK,
-            );
+        for e in &ellipses {
+            chart.draw_series(std::iter::once(Polygon::new(
+                e.to_vec(),
+                SIGMA_COLOR.mix(0.12).filled(),
+            )))?;
         }
-        for v in ys {
-            let (_, py) = map.to_px([0.0, v]);
-            self.segment((r.x0, py), (r.x1, py), GRID, 1.0, 1.0);
-            self.segment((r.x0 - 6.0, py), (r.x0, py), INK, 1.0, 1.0);
-            let label = tick_label(v, sy, ey);
-            self.text(
-                &label,
-                r.x0 as i32 - 10 - Self::text_width(&label, 2),
-                py as i32 - 7,
-                2,
-                INK,
-            );
+        if !ellipses.is_empty() {
+            chart
+                .draw_series(
+                    ellipses
+                        .iter()
+                        .map(|e| PathElement::new(e.to_vec(), SIGMA_COLOR.mix(0.9))),
+                )?
+                .label(SIGMA_LABEL)
+                .legend(|(x, y)| {
+                    let ring: Vec<(i32, i32)> = (0..=24)
+                        .map(|i| {
+                            let t = std::f64::consts::TAU * i as f64 / 24.0;
+                            (x + 12 + (11.0 * t.cos()) as i32, y + (5.0 * t.sin()) as i32)
+                        })
+                        .collect();
+                    PathElement::new(ring, SIGMA_COLOR)
+                });
         }
-        self.rect(r.x0, r.y0, r.x1, r.y1, INK);
-        let xlabel = with_exp(xlabel, ex);
-        self.text(
-            &xlabel,
-            ((r.x0 + r.x1) / 2.0) as i32 - Self::text_width(&xlabel, 2) / 2,
-            r.y1 as i32 + 30,
-            2,
-            INK,
-        );
-        self.text(&with_exp(ylabel, ey), 8, r.y0 as i32 - 22, 2, INK);
-    }
+        if !gt.is_empty() {
+            chart
+                .draw_series(LineSeries::new(
+                    gt.iter().copied(),
+                    GT_COLOR.stroke_width(2),
+                ))?
+                .label("ground truth")
+                .legend(legend_line(GT_COLOR));
+        }
+        chart
+            .draw_series(LineSeries::new(
+                est.iter().copied(),
+                EST_COLOR.stroke_width(2),
+            ))?
+            .label(input.estimate_label.as_str())
+            .legend(legend_line(EST_COLOR));
+        if let Some(start) = est.first() {
+            chart
+                .draw_series(std::iter::once(Circle::new(*start, 5, EST_COLOR.filled())))?
+                .label("start")
+                .legend(|(x, y)| Circle::new((x + 12, y), 5, EST_COLOR.filled()));
+        }
+        chart
+            .configure_series_labels()
+            .position(legend_at)
+            .background_style(WHITE.mix(0.85))
+            .border_style(LEGEND_BORDER)
+            .label_font((FONT, LEGEND_FONT).into_font().color(&INK))
+            .draw()?;
+        let top_view = chart.as_coord_spec().clone();
+
+        // Lower panel: the per-pair translation std against the pair index.
+        let n = input.pair_std.len() as i32;
+        let std_max = input
+            .pair_std
+            .iter()
+            .copied()
+            .filter(|s| s.is_finite())
+            .fold(0.0, f64::max);
+        let y_max = if std_max > 0.0 { 1.08 * std_max } else { 1.0 };
+        let mut chart = ChartBuilder::on(&lower)
+            .margin(MARGIN)
+            .x_label_area_size(X_LABELS)
+            .y_label_area_size(Y_LABELS)
+            .caption(
+                "per-pair translation std (norm of the per-axis std)",
+                (FONT, 18).into_font().color(&INK),
+            )
+            .build_cartesian_2d(0..(n - 1).max(1), 0.0..y_max)?;
+        chart
+            .configure_mesh()
+            .bold_line_style(GRID)
+            .light_line_style(TRANSPARENT)
+            .axis_style(INK)
+            .y_labels(5)
+            .label_style((FONT, 16).into_font().color(&INK))
+            .axis_desc_style((FONT, 18).into_font().color(&INK))
+            .x_desc("pair")
+            .y_desc(format!("std [{}]", input.unit))
+            .draw()?;
+        let series = (0..n).zip(input.pair_std.iter().copied());
+        let marker = if n <= 200 { 3 } else { 0 };
+        chart.draw_series(
+            LineSeries::new(
+                series.filter(|p| p.1.is_finite()),
+                SIGMA_COLOR.stroke_width(2),
+            )
+            .point_size(marker),
+        )?;
+        Ok(top_view)
+    })
 }
 
-/// Printable ASCII (32..=126), 5 columns (bit 4 = leftmost) by 9 rows: capitals and digits
-/// use the first 7, descenders (g j p q y ,) reach into the last 2.
-const FONT: [[u8; 9]; 95] = [
-    [0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00], // ' '
-    [0x04, 0x04, 0x04, 0x04, 0x04, 0x00, 0x04, 0x00, 0x00], // '!'
-    [0x0a, 0x0a, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00], // '"'
-    [0x0a, 0x0a, 0x1f, 0x0a, 0x1f, 0x0a, 0x0a, 0x00, 0x00], // '#'
-    [0x04, 0x0f, 0x14, 0x0e, 0x05, 0x1e, 0x04, 0x00, 0x00], // '$'
-    [0x18, 0x19, 0x02, 0x04, 0x08, 0x13, 0x03, 0x00, 0x00], // '%'
-    [0x0c, 0x12, 0x14, 0x08, 0x15, 0x12, 0x0d, 0x00, 0x00], // '&'
-    [0x04, 0x04, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00], // "'"
-    [0x02, 0x04, 0x08, 0x08, 0x08, 0x04, 0x02, 0x00, 0x00], // '('
-    [0x08, 0x04, 0x02, 0x02, 0x02, 0x04, 0x08, 0x00, 0x00], // ')'
-    [0x00, 0x04, 0x15, 0x0e, 0x15, 0x04, 0x00, 0x00, 0x00], // '*'
-    [0x00, 0x04, 0x04, 0x1f, 0x04, 0x04, 0x00, 0x00, 0x00], // '+'
-    [0x00, 0x00, 0x00, 0x00, 0x00, 0x0c, 0x0c, 0x04, 0x08], // ','
-    [0x00, 0x00, 0x00, 0x1f, 0x00, 0x00, 0x00, 0x00, 0x00], // '-'
-    [0x00, 0x00, 0x00, 0x00, 0x00, 0x0c, 0x0c, 0x00, 0x00], // '.'
-    [0x00, 0x01, 0x02, 0x04, 0x08, 0x10, 0x00, 0x00, 0x00], // '/'
-    [0x0e, 0x11, 0x13, 0x15, 0x19, 0x11, 0x0e, 0x00, 0x00], // '0'
-    [0x04, 0x0c, 0x04, 0x04, 0x04, 0x04, 0x0e, 0x00, 0x00], // '1'
-    [0x0e, 0x11, 0x01, 0x02, 0x04, 0x08, 0x1f, 0x00, 0x00], // '2'
-    [0x1f, 0x02, 0x04, 0x02, 0x01, 0x11, 0x0e, 0x00, 0x00], // '3'
-    [0x02, 0x06, 0x0a, 0x12, 0x1f, 0x02, 0x02, 0x00, 0x00], // '4'
-    [0x1f, 0x10, 0x1e, 0x01, 0x01, 0x11, 0x0e, 0x00, 0x00], // '5'
-    [0x06, 0x08, 0x10, 0x1e, 0x11, 0x11, 0x0e, 0x00, 0x00], // '6'
-    [0x1f, 0x01, 0x02, 0x04, 0x08, 0x08, 0x08, 0x00, 0x00], // '7'
-    [0x0e, 0x11, 0x11, 0x0e, 0x11, 0x11, 0x0e, 0x00, 0x00], // '8'
-    [0x0e, 0x11, 0x11, 0x0f, 0x01, 0x02, 0x0c, 0x00, 0x00], // '9'
-    [0x00, 0x0c, 0x0c, 0x00, 0x0c, 0x0c, 0x00, 0x00, 0x00], // ':'
-    [0x00, 0x0c, 0x0c, 0x00, 0x0c, 0x04, 0x08, 0x00, 0x00], // ';'
-    [0x02, 0x04, 0x08, 0x10, 0x08, 0x04, 0x02, 0x00, 0x00], // '<'
-    [0x00, 0x00, 0x1f, 0x00, 0x1f, 0x00, 0x00, 0x00, 0x00], // '='
-    [0x08, 0x04, 0x02, 0x01, 0x02, 0x04, 0x08, 0x00, 0x00], // '>'
-    [0x0e, 0x11, 0x01, 0x02, 0x04, 0x00, 0x04, 0x00, 0x00], // '?'
-    [0x0e, 0x11, 0x01, 0x0d, 0x15, 0x15, 0x0e, 0x00, 0x00], // '@'
-    [0x0e, 0x11, 0x11, 0x1f, 0x11, 0x11, 0x11, 0x00, 0x00], // 'A'
-    [0x1e, 0x11, 0x11, 0x1e, 0x11, 0x11, 0x1e, 0x00, 0x00], // 'B'
-    [0x0e, 0x11, 0x10, 0x10, 0x10, 0x11, 0x0e, 0x00, 0x00], // 'C'
-    [0x1c, 0x12, 0x11, 0x11, 0x11, 0x12, 0x1c, 0x00, 0x00], // 'D'
-    [0x1f, 0x10, 0x10, 0x1e, 0x10, 0x10, 0x1f, 0x00, 0x00], // 'E'
-    [0x1f, 0x10, 0x10, 0x1e, 0x10, 0x10, 0x10, 0x00, 0x00], // 'F'
-    [0x0e, 0x11, 0x10, 0x17, 0x11, 0x11, 0x0f, 0x00, 0x00], // 'G'
-    [0x11, 0x11, 0x11, 0x1f, 0x11, 0x11, 0x11, 0x00, 0x00], // 'H'
-    [0x0e, 0x04, 0x04, 0x04, 0x04, 0x04, 0x0e, 0x00, 0x00], // 'I'
-    [0x07, 0x02, 0x02, 0x02, 0x02, 0x12, 0x0c, 0x00, 0x00], // 'J'
-    [0x11, 0x12, 0x14, 0x18, 0x14, 0x12, 0x11, 0x00, 0x00], // 'K'
-    [0x10, 0x10, 0x10, 0x10, 0x10, 0x10, 0x1f, 0x00, 0x00], // 'L'
-    [0x11, 0x1b, 0x15, 0x15, 0x11, 0x11, 0x11, 0x00, 0x00], // 'M'
-    [0x11, 0x11, 0x19, 0x15, 0x13, 0x11, 0x11, 0x00, 0x00], // 'N'
-    [0x0e, 0x11, 0x11, 0x11, 0x11, 0x11, 0x0e, 0x00, 0x00], // 'O'
-    [0x1e, 0x11, 0x11, 0x1e, 0x10, 0x10, 0x10, 0x00, 0x00], // 'P'
-    [0x0e, 0x11, 0x11, 0x11, 0x15, 0x12, 0x0d, 0x00, 0x00], // 'Q'
-    [0x1e, 0x11, 0x11, 0x1e, 0x14, 0x12, 0x11, 0x00, 0x00], // 'R'
-    [0x0f, 0x10, 0x10, 0x0e, 0x01, 0x01, 0x1e, 0x00, 0x00], // 'S'
-    [0x1f, 0x04, 0x04, 0x04, 0x04, 0x04, 0x04, 0x00, 0x00], // 'T'
-    [0x11, 0x11, 0x11, 0x11, 0x11, 0x11, 0x0e, 0x00, 0x00], // 'U'
-    [0x11, 0x11, 0x11, 0x11, 0x11, 0x0a, 0x04, 0x00, 0x00], // 'V'
-    [0x11, 0x11, 0x11, 0x15, 0x15, 0x15, 0x0a, 0x00, 0x00], // 'W'
-    [0x11, 0x11, 0x0a, 0x04, 0x0a, 0x11, 0x11, 0x00, 0x00], // 'X'
-    [0x11, 0x11, 0x11, 0x0a, 0x04, 0x04, 0x04, 0x00, 0x00], // 'Y'
-    [0x1f, 0x01, 0x02, 0x04, 0x08, 0x10, 0x1f, 0x00, 0x00], // 'Z'
-    [0x0e, 0x08, 0x08, 0x08, 0x08, 0x08, 0x0e, 0x00, 0x00], // '['
-    [0x00, 0x10, 0x08, 0x04, 0x02, 0x01, 0x00, 0x00, 0x00], // '\\'
-    [0x0e, 0x02, 0x02, 0x02, 0x02, 0x02, 0x0e, 0x00, 0x00], // ']'
-    [0x04, 0x0a, 0x11, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00], // '^'
-    [0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x1f, 0x00, 0x00], // '_'
-    [0x08, 0x04, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00], // '`'
-    [0x00, 0x00, 0x0e, 0x01, 0x0f, 0x11, 0x0f, 0x00, 0x00], // 'a'
-    [0x10, 0x10, 0x16, 0x19, 0x11, 0x11, 0x1e, 0x00, 0x00], // 'b'
-    [0x00, 0x00, 0x0e, 0x10, 0x10, 0x11, 0x0e, 0x00, 0x00], // 'c'
-    [0x01, 0x01, 0x0d, 0x13, 0x11, 0x11, 0x0f, 0x00, 0x00], // 'd'
-    [0x00, 0x00, 0x0e, 0x11, 0x1f, 0x10, 0x0e, 0x00, 0x00], // 'e'
-    [0x06, 0x09, 0x08, 0x1c, 0x08, 0x08, 0x08, 0x00, 0x00], // 'f'
-    [0x00, 0x00, 0x0f, 0x11, 0x11, 0x11, 0x0f, 0x01, 0x0e], // 'g'
-    [0x10, 0x10, 0x16, 0x19, 0x11, 0x11, 0x11, 0x00, 0x00], // 'h'
-    [0x04, 0x00, 0x0c, 0x04, 0x04, 0x04, 0x0e, 0x00, 0x00], // 'i'
-    [0x02, 0x00, 0x06, 0x02, 0x02, 0x02, 0x02, 0x12, 0x0c], // 'j'
-    [0x10, 0x10, 0x12, 0x14, 0x18, 0x14, 0x12, 0x00, 0x00], // 'k'
-    [0x0c, 0x04, 0x04, 0x04, 0x04, 0x04, 0x0e, 0x00, 0x00], // 'l'
-    [0x00, 0x00, 0x1a, 0x15, 0x15, 0x11, 0x11, 0x00, 0x00], // 'm'
-    [0x00, 0x00, 0x16, 0x19, 0x11, 0x11, 0x11, 0x00, 0x00], // 'n'
-    [0x00, 0x00, 0x0e, 0x11, 0x11, 0x11, 0x0e, 0x00, 0x00], // 'o'
-    [0x00, 0x00, 0x1e, 0x11, 0x11, 0x11, 0x1e, 0x10, 0x10], // 'p'
-    [0x00, 0x00, 0x0f, 0x11, 0x11, 0x11, 0x0f, 0x01, 0x01], // 'q'
-    [0x00, 0x00, 0x16, 0x19, 0x10, 0x10, 0x10, 0x00, 0x00], // 'r'
-    [0x00, 0x00, 0x0e, 0x10, 0x0e, 0x01, 0x1e, 0x00, 0x00], // 's'
-    [0x08, 0x08, 0x1c, 0x08, 0x08, 0x09, 0x06, 0x00, 0x00], // 't'
-    [0x00, 0x00, 0x11, 0x11, 0x11, 0x13, 0x0d, 0x00, 0x00], // 'u'
-    [0x00, 0x00, 0x11, 0x11, 0x11, 0x0a, 0x04, 0x00, 0x00], // 'v'
-    [0x00, 0x00, 0x11, 0x11, 0x15, 0x15, 0x0a, 0x00, 0x00], // 'w'
-    [0x00, 0x00, 0x11, 0x0a, 0x04, 0x0a, 0x11, 0x00, 0x00], // 'x'
-    [0x00, 0x00, 0x11, 0x11, 0x11, 0x11, 0x0f, 0x01, 0x0e], // 'y'
-    [0x00, 0x00, 0x1f, 0x02, 0x04, 0x08, 0x1f, 0x00, 0x00], // 'z'
-    [0x02, 0x04, 0x04, 0x08, 0x04, 0x04, 0x02, 0x00, 0x00], // '{'
-    [0x04, 0x04, 0x04, 0x04, 0x04, 0x04, 0x04, 0x00, 0x00], // '|'
-    [0x08, 0x04, 0x04, 0x02, 0x04, 0x04, 0x08, 0x00, 0x00], // '}'
-    [0x00, 0x00, 0x08, 0x15, 0x02, 0x00, 0x00, 0x00, 0x00], // '~'
-];
+/// Draws the reliability diagram; also returns its data-to-pixel map.
+fn draw_reliability(input: &ReliabilityInput) -> Result<(RgbImage, DataToPixel)> {
+    let curves: Vec<(&str, Vec<(f64, f64)>)> = input
+        .curves
+        .iter()
+        .map(|(label, observed)| {
+            let pts = input.nominal.iter().copied().zip(observed.iter().copied());
+            (label.as_str(), pts.filter(|p| p.1.is_finite()).collect())
+        })
+        .collect();
+    const DIAGONAL_LABEL: &str = "calibrated (observed = nominal)";
+    let labels: Vec<&str> = std::iter::once(DIAGONAL_LABEL)
+        .chain(curves.iter().map(|c| c.0))
+        .collect();
+    // The plotting area is square: 1000 - 40 - 60 - 80 wide, 920 - 2 * 20 - 60 high.
+    let plot_px = (819, 819);
+    let unit = 0.0..1.0;
+    let lines: Vec<Vec<(f64, f64)>> = curves
+        .iter()
+        .map(|c| &c.1)
+        .chain([&vec![(0.0, 0.0), (1.0, 1.0)]])
+        .map(|l| l.iter().map(|p| to_px(*p, &unit, &unit, plot_px)).collect())
+        .collect();
+    let legend_at = free_corner(&lines, plot_px, legend_size(&labels, LEGEND_FONT)?)
+        .unwrap_or(SeriesLabelPosition::LowerRight);
+    canvas("reliability diagram", |root| {
+        let body = heading(root, &input.title, input.note.as_deref())?;
+        let mut chart = ChartBuilder::on(&body)
+            .margin(20)
+            .margin_left(40)
+            .margin_right(60)
+            .x_label_area_size(60)
+            .y_label_area_size(80)
+            .build_cartesian_2d(0.0..1.0, 0.0..1.0)?;
+        chart
+            .configure_mesh()
+            .bold_line_style(GRID)
+            .light_line_style(TRANSPARENT)
+            .axis_style(INK)
+            .x_labels(11)
+            .y_labels(11)
+            .label_style((FONT, 16).into_font().color(&INK))
+            .axis_desc_style((FONT, 18).into_font().color(&INK))
+            .x_desc("nominal probability of the chi-square region")
+            .y_desc("observed fraction of pairs")
+            .draw()?;
+        let dashed = DIAGONAL_COLOR.stroke_width(2);
+        chart
+            .draw_series(DashedLineSeries::new(
+                [(0.0, 0.0), (1.0, 1.0)],
+                10,
+                6,
+                dashed,
+            ))?
+            .label(DIAGONAL_LABEL)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], dashed));
+        for ((label, pts), color) in curves.iter().zip(CURVE_COLORS.iter().cycle()) {
+            chart
+                .draw_series(
+                    LineSeries::new(pts.iter().copied(), color.stroke_width(2)).point_size(4),
+                )?
+                .label(*label)
+                .legend(legend_line(*color));
+        }
+        chart
+            .configure_series_labels()
+            .position(legend_at)
+            .background_style(WHITE.mix(0.85))
+            .border_style(LEGEND_BORDER)
+            .label_font((FONT, LEGEND_FONT).into_font().color(&INK))
+            .draw()?;
+        Ok(chart.as_coord_spec().clone())
+    })
+}
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use plotters::coord::CoordTranslate;
 
-    #[test]
-    fn ticks_are_round() {
-        assert_eq!(tick_step(10.0, 6.0), 2.0);
-        assert_eq!(tick_step(0.3, 6.0), 0.05);
-        assert_eq!(tick_label(-0.0001, 0.05, 0), "0.00");
-        assert_eq!(tick_label(2.5, 0.5, 0), "2.5");
-        let (t, step, exp) = ticks(0.0, 4.1e-4, 3.0, false);
-        assert_eq!((t.len(), step, exp), (5, 1e-4, -4));
-        assert_eq!(tick_label(t[3], step, exp), "3");
-        assert_eq!(ticks(0.0, 2.0, 8.0, true).0, [0.0, 1.0, 2.0]);
+    fn rgb(c: RGBColor) -> [u8; 3] {
+        [c.0, c.1, c.2]
+    }
+
+    /// Whether a pixel within `r` of `(x, y)` is `want` (or passes `want`).
+    fn color_near(
+        img: &RgbImage,
+        (x, y): (i32, i32),
+        r: i32,
+        want: impl Fn([u8; 3]) -> bool,
+    ) -> bool {
+        (y - r..=y + r).any(|y| {
+            (x - r..=x + r).any(|x| {
+                x >= 0
+                    && y >= 0
+                    && img
+                        .get_pixel_checked(x as u32, y as u32)
+                        .is_some_and(|p| want(p.0))
+            })
+        })
+    }
+
+    fn input<'a>(gt: Option<&'a [DVec3]>, est: &'a [DVec3], covs: &'a [DMat3]) -> PlotInput<'a> {
+        PlotInput {
+            title: "posefm: test (5 frames, 10 samples per pair), top view".into(),
+            ground_truth: gt,
+            estimate: est,
+            estimate_label: "estimate".into(),
+            covariances: covs,
+            pair_std: &[0.1, 0.3, 0.2, 0.4],
+            unit: "m".into(),
+            note: Some("ATE rmse 1.0000 m".into()),
+        }
     }
 
     #[test]
@@ -807,5 +644,199 @@ mod tests {
         assert_eq!(view_axes(&pts), (0, 2));
         let pts = [DVec3::new(0.0, 0.0, 0.0), DVec3::new(5.0, 3.0, 0.1)];
         assert_eq!(view_axes(&pts), (0, 1));
+    }
+
+    #[test]
+    fn trajectory_and_ground_truth_are_drawn_where_they_project() {
+        // A 10 m square loop of ground truth in the x-z plane (y is the flat axis) and a 6 m
+        // square estimate inside it, 1-sigma 0.5 m at its third pose.
+        let square = |lo: f64, hi: f64| {
+            [(lo, lo), (hi, lo), (hi, hi), (lo, hi), (lo, lo)].map(|(x, z)| DVec3::new(x, 0.3, z))
+        };
+        let (gt, est) = (square(0.0, 10.0), square(2.0, 8.0));
+        let mut covs = [DMat3::ZERO; 5];
+        covs[2] = DMat3::from_diagonal(DVec3::splat(0.25));
+        let (img, map) = draw_trajectory(&input(Some(&gt), &est, &covs)).unwrap();
+        assert_eq!(img.dimensions(), (W, H));
+        let px = |x: f64, z: f64| map.translate(&(x, z));
+
+        for (x, z) in [(5.0, 0.0), (10.0, 5.0), (5.0, 10.0), (0.0, 5.0)] {
+            assert!(
+                color_near(&img, px(x, z), 1, |c| c == rgb(GT_COLOR)),
+                "ground truth at {x} {z}"
+            );
+        }
+        for ((x, z), inwards) in [(5.0, 2.0), (8.0, 5.0), (5.0, 8.0), (2.0, 5.0)]
+            .into_iter()
+            .zip([(0.0, 1.0), (-1.0, 0.0), (0.0, -1.0), (1.0, 0.0)])
+        {
+            assert!(
+                color_near(&img, px(x, z), 1, |c| c == rgb(EST_COLOR)),
+                "estimate at {x} {z}"
+            );
+            let inside = px(x + inwards.0, z + inwards.1);
+            assert!(!color_near(&img, inside, 2, |c| c == rgb(EST_COLOR)
+                || c == rgb(GT_COLOR)));
+        }
+        // The ellipse around (8, 8): its outline 0.5 m to the side, orange over the background.
+        let orange = |c: [u8; 3]| c[0] > 230 && (120..170).contains(&c[1]) && c[2] < 90;
+        assert!(color_near(&img, px(8.5, 8.0), 1, orange));
+        assert!(color_near(&img, px(8.0, 8.5), 1, orange));
+        assert!(
+            !color_near(&img, px(2.5, 2.0), 3, orange),
+            "no ellipse where the covariance is zero"
+        );
+        // Same scale on both axes, z up.
+        let ((x0, y0), (x1, y1)) = (px(0.0, 0.0), px(10.0, 10.0));
+        assert!(
+            (x1 - x0 - (y0 - y1)).abs() <= 1 && x1 - x0 > 300,
+            "{x0} {y0} {x1} {y1}"
+        );
+        // The square fills every corner, so the legend gets a strip above it.
+        assert!(px(0.0, 10.0).1 > HEADING_H as i32 + 20 + 4 * 22);
+    }
+
+    #[test]
+    fn title_and_note_are_rendered() {
+        let est = [DVec3::ZERO, DVec3::X];
+        let ink = |img: &RgbImage| {
+            (0..HEADING_H)
+                .flat_map(|y| (0..W).map(move |x| (x, y)))
+                .filter(|&(x, y)| img.get_pixel(x, y).0.iter().any(|&v| v < 128))
+                .count()
+        };
+        let mut plot = input(None, &est, &[]);
+        let (with_text, _) = draw_trajectory(&plot).unwrap();
+        plot.title.clear();
+        plot.note = None;
+        let (without, _) = draw_trajectory(&plot).unwrap();
+        assert_eq!(ink(&without), 0);
+        assert!(ink(&with_text) > 1000, "{}", ink(&with_text));
+    }
+
+    #[test]
+    fn degenerate_trajectories_still_plot() {
+        let point = [DVec3::new(1.0, 2.0, 3.0)];
+        let still = [DVec3::new(1.0, 2.0, 3.0); 5];
+        let zero = [DMat3::ZERO; 5];
+        let mut one_frame = input(None, &point, &zero[..1]);
+        one_frame.pair_std = &[];
+        let all_equal = input(Some(&still), &still, &zero);
+        let one_gt_pose = input(Some(&point), &still, &zero);
+        for (what, plot) in [
+            ("one frame", one_frame),
+            ("all poses equal", all_equal),
+            ("one ground-truth pose", one_gt_pose),
+        ] {
+            let png = trajectory_png(&plot).unwrap();
+            let img = image::load_from_memory(&png).unwrap().to_rgb8();
+            assert_eq!(img.dimensions(), (W, H), "{what}");
+            let (_, map) = draw_trajectory(&plot).unwrap();
+            let at = map.translate(&(1.0, 3.0));
+            assert!(
+                color_near(&img, at, 1, |c| c == rgb(EST_COLOR)),
+                "{what}: start marker"
+            );
+        }
+    }
+
+    #[test]
+    fn reliability_diagram_shows_each_curve_and_the_diagonal() {
+        let nominal: Vec<f64> = (0..10).map(|i| 0.05 + 0.1 * i as f64).collect();
+        let curves = vec![
+            (
+                "rotation".to_string(),
+                nominal.iter().map(|p| p * p).collect(),
+            ),
+            (
+                "translation".to_string(),
+                nominal.iter().map(|p| p.sqrt()).collect(),
+            ),
+            (
+                "pose".to_string(),
+                nominal.iter().map(|p| p.powf(1.5)).collect::<Vec<f64>>(),
+            ),
+        ];
+        let plot = ReliabilityInput {
+            title: "reliability".into(),
+            note: None,
+            nominal: &nominal,
+            curves: curves.clone(),
+        };
+        let png = reliability_png(&plot).unwrap();
+        let img = image::load_from_memory(&png).unwrap().to_rgb8();
+        assert_eq!(img.dimensions(), (W, H));
+        let (img, map) = draw_reliability(&plot).unwrap();
+        let ((x0, y0), (x1, y1)) = (map.translate(&(0.0, 0.0)), map.translate(&(1.0, 1.0)));
+        assert_eq!((x1 - x0, y0 - y1), (819, 819), "square");
+        for ((_, observed), color) in curves.iter().zip(CURVE_COLORS) {
+            for (x, y) in nominal.iter().zip(observed) {
+                assert!(color_near(&img, map.translate(&(*x, *y)), 1, |c| c == rgb(color)));
+            }
+        }
+        // The dashed diagonal: some of the pixels along it (dashes of 10 px, gaps of 6).
+        let on_diagonal = (0..=20)
+            .filter(|i| {
+                let t = 0.4 + 0.01 * *i as f64;
+                color_near(&img, map.translate(&(t, t)), 1, |c| {
+                    c == rgb(DIAGONAL_COLOR)
+                })
+            })
+            .count();
+        assert!((8..=20).contains(&on_diagonal), "{on_diagonal}");
+    }
+
+    #[test]
+    fn legend_goes_where_no_line_is() {
+        use SeriesLabelPosition::*;
+        let px = (800, 600);
+        let size = (300.0, 100.0);
+        let rising = vec![(0.0, 600.0), (800.0, 0.0)];
+        assert!(matches!(
+            free_corner(std::slice::from_ref(&rising), px, size),
+            Some(UpperLeft)
+        ));
+        // A segment with no point inside the upper-left box still covers it.
+        let across_top = vec![(0.0, 50.0), (800.0, 50.0)];
+        assert!(matches!(
+            free_corner(std::slice::from_ref(&across_top), px, size),
+            Some(LowerRight)
+        ));
+        let box_ = vec![
+            (0.0, 0.0),
+            (800.0, 0.0),
+            (800.0, 600.0),
+            (0.0, 600.0),
+            (0.0, 0.0),
+        ];
+        assert!(free_corner(&[box_], px, size).is_none());
+        assert!(free_corner(
+            &[rising, vec![(0.0, 550.0), (800.0, 550.0)], across_top],
+            px,
+            size
+        )
+        .is_none());
+    }
+
+    #[test]
+    fn equal_scale_is_centred_and_keeps_the_reserved_strip_free() {
+        let b = Bounds {
+            lo: [0.0, 0.0],
+            hi: [10.0, 5.0],
+        };
+        let (x, y) = equal_scale(&b, (100, 200), 0);
+        assert!((x.end - x.start - 11.0).abs() < 1e-12 && (y.end - y.start - 22.0).abs() < 1e-12);
+        assert!((x.start + x.end - 10.0).abs() < 1e-12 && (y.start + y.end - 5.0).abs() < 1e-12);
+        let (x, y) = equal_scale(&b, (100, 100), 60);
+        // 5 m in the 40 px left is what limits: 1.1 * 5 / 40 m per pixel.
+        assert!((x.end - x.start - 13.75).abs() < 1e-12 && (y.end - y.start - 13.75).abs() < 1e-12);
+        assert!((x.start + x.end - 10.0).abs() < 1e-12 && (y.start + 0.25).abs() < 1e-12);
+        assert!(to_px((0.0, 5.0), &x, &y, (100, 100)).1 >= 60.0);
+        let point = Bounds {
+            lo: [2.0, 3.0],
+            hi: [2.0, 3.0],
+        };
+        let (x, y) = equal_scale(&point, (100, 100), 0);
+        assert!((x.start - 1.45).abs() < 1e-12 && (y.end - 3.55).abs() < 1e-12);
     }
 }

@@ -101,8 +101,11 @@ enum Command {
     ///                     the uncertainty (NEES, coverage, Spearman of the raw motions and
     ///                     covariances.csv), as `posefm eval --run DIR --json` prints them
     ///
-    ///   trajectory.png    top view of the estimate (and ground truth) with propagated 1-sigma
-    ///                     position ellipses, and the per-pair translation std
+    ///   trajectory.png    1000x1000: top view (equal scale, the flattest axis dropped) of
+    ///                     the estimate (Sim(3)-aligned when there is ground truth) and the
+    ///                     ground truth, the start, and up to 40 1-sigma position ellipses
+    ///                     of trajectory_cov.csv; below it the per-pair translation std;
+    ///                     a title with the sequence, frames, samples per pair, ATE and RPE
     ///
     ///   flow/NNNNNN.flo   with --save-flow: the flow of pair N (Middlebury .flo)
     ///
@@ -319,9 +322,9 @@ struct EvalArgs {
     /// --est, and the uncertainty of the raw motions of motions.csv with covariances.csv.
     #[arg(long, value_name = "DIR")]
     run: Option<PathBuf>,
-    /// Write the reliability diagram of the covariances as PNG: observed against nominal
-    /// probability of the NEES regions at 10 levels, rotation, translation and pose (needs
-    /// --cov or --run).
+    /// Write the reliability diagram of the covariances as a 1000x1000 PNG: observed against
+    /// nominal probability of the NEES regions at 10 levels, rotation, translation and pose,
+    /// with the diagonal a calibrated estimator follows (needs --cov or --run).
     #[arg(long, value_name = "FILE")]
     plot: Option<PathBuf>,
     /// Format of both files [default: from the first data line: 8 values TUM, 12 KITTI].

@@ -330,9 +330,14 @@ impl Results {
         });
         let input = PlotInput {
             title: format!(
-                "posefm: {} ({} frames), top view",
+                "posefm: {} ({} frames{}), top view",
                 self.name,
-                self.timestamps.len()
+                self.timestamps.len(),
+                match self.motions.first().map(|m| m.samples.len()) {
+                    Some(1) => ", 1 sample per pair".to_string(),
+                    Some(m) => format!(", {m} samples per pair"),
+                    None => String::new(),
+                }
             ),
             ground_truth: gt.as_deref(),
             estimate: &est,
