@@ -712,6 +712,10 @@ mod tests {
         let (without, _) = draw_trajectory(&plot).unwrap();
         assert_eq!(ink(&without), 0);
         assert!(ink(&with_text) > 1000, "{}", ink(&with_text));
+        // Characters outside the embedded subset are drawn as its box glyph, not dropped.
+        plot.title = "東京".into();
+        let (boxes, _) = draw_trajectory(&plot).unwrap();
+        assert!(ink(&boxes) > 40, "{}", ink(&boxes));
     }
 
     #[test]
