@@ -306,6 +306,26 @@ fn sigma_ellipse(m: (f64, f64), s: [[f64; 2]; 2]) -> Option<Vec<(f64, f64)>> {
     )
 }
 
+/// Tick labels with the same number of decimals along an axis spanning `range`: enough for
+/// plotters' 1-2-5 steps (at times one more), and "0" rather than "-0".
+fn tick_format(range: &Range<f64>) -> impl Fn(&f64) -> String {
+    let span = (range.end - range.start).abs();
+    let decimals = if span > 0.0 {
+        (1.0 - span.log10().floor()).max(0.0) as usize
+    } else {
+        1
+    };
+    move |v| {
+        let s = format!("{v:.decimals$}");
+        let unsigned = s.trim_start_matches('-');
+        if unsigned.chars().all(|c| c == '0' || c == '.') {
+            unsigned.to_string()
+        } else {
+            s
+        }
+    }
+}
+
 /// A short horizontal line as a legend mark.
 fn legend_line(color: RGBColor) -> impl Fn((i32, i32)) -> PathElement<(i32, i32)> {
     move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(2))
@@ -407,6 +427,7 @@ fn draw_trajectory(input: &PlotInput) -> Result<(RgbImage, DataToPixel)> {
             SeriesLabelPosition::UpperLeft,
         ),
     };
+    let (x_ticks, y_ticks) = (tick_format(&xr), tick_format(&yr));
     canvas("trajectory plot", |root| {
         let body = heading(root, &input.title, input.note.as_deref())?;
         let (top, lower) = body.split_vertically(H - HEADING_H - LOWER_H);
@@ -422,6 +443,8 @@ fn draw_trajectory(input: &PlotInput) -> Result<(RgbImage, DataToPixel)> {
             .axis_style(INK)
             .label_style((FONT, 16).into_font().color(&INK))
             .axis_desc_style((FONT, 18).into_font().color(&INK))
+            .x_label_formatter(&x_ticks)
+            .y_label_formatter(&y_ticks)
             .x_desc(format!("{} [{}]", names[ax], input.unit))
             .y_desc(format!("{} [{}]", names[ay], input.unit))
             .draw()?;
@@ -507,6 +530,7 @@ fn draw_trajectory(input: &PlotInput) -> Result<(RgbImage, DataToPixel)> {
             .y_labels(5)
             .label_style((FONT, 16).into_font().color(&INK))
             .axis_desc_style((FONT, 18).into_font().color(&INK))
+            .y_label_formatter(&tick_format(&(0.0..y_max)))
             .x_desc("pair")
             .y_desc(format!("std [{}]", input.unit))
             .draw()?;
@@ -566,6 +590,8 @@ fn draw_reliability(input: &ReliabilityInput) -> Result<(RgbImage, DataToPixel)>
             .y_labels(11)
             .label_style((FONT, 16).into_font().color(&INK))
             .axis_desc_style((FONT, 18).into_font().color(&INK))
+            .x_label_formatter(&tick_format(&unit))
+            .y_label_formatter(&tick_format(&unit))
             .x_desc("nominal probability of the chi-square region")
             .y_desc("observed fraction of pairs")
             .draw()?;
@@ -788,6 +814,20 @@ mod tests {
             })
             .count();
         assert!((8..=20).contains(&on_diagonal), "{on_diagonal}");
+    }
+
+    #[test]
+    fn tick_labels_share_their_decimals() {
+        let labels = |r: Range<f64>, ticks: &[f64]| -> Vec<String> {
+            ticks.iter().map(tick_format(&r)).collect()
+        };
+        assert_eq!(labels(0.0..0.0648, &[0.0, 0.02]), ["0.000", "0.020"]);
+        assert_eq!(
+            labels(-2.6..2.4, &[-0.0, 0.5, -2.5]),
+            ["0.0", "0.5", "-2.5"]
+        );
+        assert_eq!(labels(-4.8..14.9, &[-1e-17, 12.0]), ["0", "12"]);
+        assert_eq!(labels(0.0..1.0, &[0.1, 1.0]), ["0.1", "1.0"]);
     }
 
     #[test]
