@@ -10,7 +10,7 @@ use std::sync::OnceLock;
 
 use glam::{DMat3, DVec3};
 use image::RgbImage;
-use plotters::coord::types::RangedCoordf64;
+use plotters::coord::types::{RangedCoordf64, RangedCoordi32};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -88,6 +88,14 @@ type DrawResult<T> = std::result::Result<
 >;
 /// Data coordinates (x, y) to pixels of a figure.
 type DataToPixel = Cartesian2d<RangedCoordf64, RangedCoordf64>;
+
+/// Where the trajectory plot put its data: the top view's (x, y) and the lower panel's
+/// (pair, std) to pixels; the tests look up the drawn pixels through it.
+#[cfg_attr(not(test), allow(dead_code))]
+struct TrajectoryMaps {
+    top_view: DataToPixel,
+    pair_std: Cartesian2d<RangedCoordi32, RangedCoordf64>,
+}
 
 /// Paints a white W x H canvas with `paint`; returns the image and what `paint` returned.
 fn canvas<T>(what: &str, paint: impl FnOnce(&Area) -> DrawResult<T>) -> Result<(RgbImage, T)> {
@@ -331,8 +339,8 @@ fn legend_line(color: RGBColor) -> impl Fn((i32, i32)) -> PathElement<(i32, i32)
     move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(2))
 }
 
-/// Draws the trajectory plot; also returns the top view's data-to-pixel map.
-fn draw_trajectory(input: &PlotInput) -> Result<(RgbImage, DataToPixel)> {
+/// Draws the trajectory plot; also returns where it put the data.
+fn draw_trajectory(input: &PlotInput) -> Result<(RgbImage, TrajectoryMaps)> {
     let basis = input
         .ground_truth
         .filter(|g| !g.is_empty())
@@ -449,12 +457,11 @@ fn draw_trajectory(input: &PlotInput) -> Result<(RgbImage, DataToPixel)> {
             .y_desc(format!("{} [{}]", names[ay], input.unit))
             .draw()?;
 
-        for e in &ellipses {
-            chart.draw_series(std::iter::once(Polygon::new(
-                e.to_vec(),
-                SIGMA_COLOR.mix(0.12).filled(),
-            )))?;
-        }
+        chart.draw_series(
+            ellipses
+                .iter()
+                .map(|e| Polygon::new(e.to_vec(), SIGMA_COLOR.mix(0.12).filled())),
+        )?;
         if !ellipses.is_empty() {
             chart
                 .draw_series(
@@ -543,7 +550,10 @@ fn draw_trajectory(input: &PlotInput) -> Result<(RgbImage, DataToPixel)> {
             )
             .point_size(marker),
         )?;
-        Ok(top_view)
+        Ok(TrajectoryMaps {
+            top_view,
+            pair_std: chart.as_coord_spec().clone(),
+        })
     })
 }
 
@@ -684,7 +694,7 @@ mod tests {
         covs[2] = DMat3::from_diagonal(DVec3::splat(0.25));
         let (img, map) = draw_trajectory(&input(Some(&gt), &est, &covs)).unwrap();
         assert_eq!(img.dimensions(), (W, H));
-        let px = |x: f64, z: f64| map.translate(&(x, z));
+        let px = |x: f64, z: f64| map.top_view.translate(&(x, z));
 
         for (x, z) in [(5.0, 0.0), (10.0, 5.0), (5.0, 10.0), (0.0, 5.0)] {
             assert!(
@@ -718,6 +728,16 @@ mod tests {
             (x1 - x0 - (y0 - y1)).abs() <= 1 && x1 - x0 > 300,
             "{x0} {y0} {x1} {y1}"
         );
+        // The lower panel: the per-pair std at each pair.
+        for (i, std) in [0.1, 0.3, 0.2, 0.4].into_iter().enumerate() {
+            let at = map.pair_std.translate(&(i as i32, std));
+            assert!(
+                color_near(&img, at, 1, |c| c == rgb(SIGMA_COLOR)),
+                "pair {i}"
+            );
+        }
+        let between = map.pair_std.translate(&(1, 0.1));
+        assert!(!color_near(&img, between, 3, |c| c == rgb(SIGMA_COLOR)));
         // The square fills every corner, so the legend gets a strip above it.
         assert!(px(0.0, 10.0).1 > HEADING_H as i32 + 20 + 4 * 22);
     }
@@ -762,7 +782,7 @@ mod tests {
             let img = image::load_from_memory(&png).unwrap().to_rgb8();
             assert_eq!(img.dimensions(), (W, H), "{what}");
             let (_, map) = draw_trajectory(&plot).unwrap();
-            let at = map.translate(&(1.0, 3.0));
+            let at = map.top_view.translate(&(1.0, 3.0));
             assert!(
                 color_near(&img, at, 1, |c| c == rgb(EST_COLOR)),
                 "{what}: start marker"
