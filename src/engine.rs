@@ -11,7 +11,7 @@ use crate::io::image::Image;
 use crate::model::fmnet::{Encoder, EncoderBuffers, Regression, SamplerBuffers, VectorField};
 use crate::model::sampler::{InitialSamples, Motion, SamplerConfig, X0Generator};
 use crate::model::{FlowBuffers, FlowNet, ModelKind};
-use crate::ops::{self, Crop, ImageUpload};
+use crate::ops::{self, Crop, ImageUpload, LinearTap, Undistort};
 use crate::weights::Weights;
 
 /// Network input size (rows, cols) of the published models.
@@ -20,11 +20,11 @@ pub const NET_W: u32 = 640;
 /// The flow network's output is in pixels / 20.
 pub const FLOW_SCALE: f32 = 20.0;
 
-/// Preprocessing for one input image size (and camera, when it undistorts): two upload slots
+/// Preprocessing for one input image size (and lens, when it undistorts): two upload slots
 /// and a plan for each.
 struct Prep {
     crop: Crop,
-    camera: Option<Intrinsics>,
+    undistort: Option<Undistort>,
     uploads: [ImageUpload; 2],
     plans: [Plan; 2],
 }
@@ -60,6 +60,10 @@ pub struct Engine {
     pose: Option<PoseStage>,
     config: SamplerConfig,
     x0: X0Generator,
+    /// The horizontal field of view (degrees) of the pinhole camera a lens is undone to; None
+    /// keeps the lens's focal lengths.
+    undistort_fov: Option<f64>,
+    /// The crop and network camera of the intrinsics layer in the pose input.
     intrinsics_written: Option<(Crop, Intrinsics)>,
     timer: Option<Timer>,
     /// CPU milliseconds of the last upload (queue writes) and readback (map and copy).
@@ -101,6 +105,7 @@ impl Engine {
             pose: None,
             config,
             x0,
+            undistort_fov: None,
             intrinsics_written: None,
             timer: None,
             cpu_ms: (0.0, 0.0),
@@ -284,6 +289,13 @@ impl Engine {
         Ok(out)
     }
 
+    /// Undoes lens models to a pinhole camera with this horizontal field of view in degrees
+    /// (None: the lens's own focal lengths and centre), see [`Undistort::new`]; the network's
+    /// intrinsics are then those of that camera.
+    pub fn set_undistort_fov(&mut self, fov_deg: Option<f64>) {
+        self.undistort_fov = fov_deg;
+    }
+
     /// Starts a stream: frames go one at a time into [`Odometry::push`].
     pub fn odometry(self, k: Intrinsics) -> Odometry {
         Odometry {
@@ -340,7 +352,10 @@ impl Engine {
     /// it has distortion coefficients; returns its crop.
     fn prepare(&mut self, w: u32, h: u32, camera: Option<&Intrinsics>) -> Result<Crop> {
         self.alive()?;
-        let camera = camera.filter(|k| k.is_distorted()).copied();
+        let undistort = match camera {
+            Some(k) => Undistort::new(k, w, self.undistort_fov)?,
+            None => None,
+        };
         // The upload buffer holds the image as RGBA8; say so plainly when it cannot exist.
         let bytes = 4 * w as u64 * h as u64;
         let limit = self
@@ -358,7 +373,7 @@ impl Engine {
         if self
             .prep
             .as_ref()
-            .is_none_or(|p| (p.crop.src_w, p.crop.src_h) != (w, h) || p.camera != camera)
+            .is_none_or(|p| (p.crop.src_w, p.crop.src_h) != (w, h) || p.undistort != undistort)
         {
             let crop = Crop::new(w, h, NET_W, NET_H)?;
             let uploads = [
@@ -373,13 +388,13 @@ impl Engine {
                     &format!("preprocess{i}"),
                     &uploads[i],
                     &crop,
-                    camera.as_ref(),
+                    undistort.as_ref(),
                     &self.flow_bufs.input[i],
                 )?;
             }
             self.prep = Some(Prep {
                 crop,
-                camera,
+                undistort,
                 uploads,
                 plans,
             });
@@ -398,17 +413,19 @@ impl Engine {
         Ok(())
     }
 
-    /// Writes the intrinsics layer (when it changed) and this pair's x0.
+    /// Writes the intrinsics layer (when it changed; of the undistorted camera when a lens is
+    /// undone) and this pair's x0.
     fn prepare_pose(&mut self, crop: &Crop, k: &Intrinsics) -> Result<()> {
         let Some(pose) = &self.pose else {
             return Err(Error::Invalid(
                 "these weights hold only flowNet.*: no pose network to run".into(),
             ));
         };
-        if self.intrinsics_written != Some((*crop, *k)) {
+        let k = Undistort::network_camera(k, crop.src_w, self.undistort_fov)?;
+        if self.intrinsics_written != Some((*crop, k)) {
             let layer = intrinsics_layer(
                 crop,
-                k,
+                &k,
                 self.flow_bufs.pose_input.h,
                 self.flow_bufs.pose_input.w,
             );
@@ -416,7 +433,7 @@ impl Engine {
                 .pose_input
                 .channels(2, 2)
                 .write(&self.ctx.gpu, &layer)?;
-            self.intrinsics_written = Some((*crop, *k));
+            self.intrinsics_written = Some((*crop, k));
         }
         if let Head::FlowMatching(_) = pose.head {
             let x0 = match &self.config.init {
@@ -576,20 +593,93 @@ impl Engine {
     }
 }
 
-/// The intrinsics layer (spec 2.3) at network resolution: channel 0 at column j is
-/// (x1 + 4j + 1.5 - cx + 0.5) / fx, channel 1 at row i is (y1 + 4i + 1.5 - cy + 0.5) / fy, with
-/// intrinsics scaled by the enlargement.
+/// The intrinsics layer (spec 2.3) at network resolution `h x w`, built as PoseFM's loader
+/// builds it: L(u, v) = ((u - cx + 0.5) / fx, (v - cy + 0.5) / fy) in f32 at every pixel of the
+/// original image, enlarged with the image (OpenCV's float `INTER_LINEAR`, f32 arithmetic),
+/// cropped, then shrunk by torchvision's antialiased bilinear `Resize`.
 pub fn intrinsics_layer(crop: &Crop, k: &Intrinsics, h: u32, w: u32) -> Vec<f32> {
-    let [fx, fy, cx, cy] = crop.scale_intrinsics([k.fx, k.fy, k.cx, k.cy]);
+    let along = |n: u32, f: f64, c: f64| -> Vec<f32> {
+        (0..n)
+            .map(|u| (u as f32 - c as f32 + 0.5) / f as f32)
+            .collect()
+    };
+    let (lu, lv) = (along(crop.src_w, k.fx, k.cx), along(crop.src_h, k.fy, k.cy));
+    let (cols, rows) = (crop.column_taps(), crop.row_taps());
     let mut out = Vec::with_capacity(2 * (h * w) as usize);
-    for _ in 0..h {
-        out.extend((0..w).map(|j| ((crop.x1 as f64 + 4.0 * j as f64 + 2.0 - cx) / fx) as f32));
-    }
-    for i in 0..h {
-        let v = ((crop.y1 as f64 + 4.0 * i as f64 + 2.0 - cy) / fy) as f32;
-        out.extend((0..w).map(|_| v));
+    let channels: [&dyn Fn(u32, u32) -> f32; 2] = [&|u, _| lu[u as usize], &|_, v| lv[v as usize]];
+    for channel in channels {
+        let resized = float_resize(&cols, &rows, channel);
+        out.extend(antialiased_shrink(&resized, crop.out_h, crop.out_w, h, w));
     }
     out
+}
+
+/// OpenCV's float `INTER_LINEAR` resize of `value(u, v)` at the crop's taps: each row's
+/// horizontal sum, then the vertical pass, in f32. Row-major, rows x columns.
+fn float_resize(
+    cols: &[LinearTap],
+    rows: &[LinearTap],
+    value: &dyn Fn(u32, u32) -> f32,
+) -> Vec<f32> {
+    let horizontal =
+        |v: u32, c: &LinearTap| value(c.i0, v) * (1.0 - c.frac) + value(c.i1, v) * c.frac;
+    rows.iter()
+        .flat_map(|r| {
+            cols.iter()
+                .map(move |c| horizontal(r.i0, c) * (1.0 - r.frac) + horizontal(r.i1, c) * r.frac)
+        })
+        .collect()
+}
+
+/// PyTorch's antialiased bilinear resize (`interpolate(..., antialias=True)`, what torchvision's
+/// `Resize` does to a tensor) of an `in_h x in_w` plane to `out_h x out_w`, separable, in f64.
+fn antialiased_shrink(plane: &[f32], in_h: u32, in_w: u32, out_h: u32, out_w: u32) -> Vec<f32> {
+    let (tx, ty) = (antialiased_taps(in_w, out_w), antialiased_taps(in_h, out_h));
+    let apply = |(first, weights): &(usize, Vec<f64>), at: &dyn Fn(usize) -> f64| -> f64 {
+        weights
+            .iter()
+            .enumerate()
+            .map(|(j, wt)| wt * at(first + j))
+            .sum()
+    };
+    let horizontal: Vec<f64> = (0..in_h as usize)
+        .flat_map(|y| {
+            let row = &plane[y * in_w as usize..(y + 1) * in_w as usize];
+            tx.iter().map(move |t| apply(t, &|x| row[x] as f64))
+        })
+        .collect();
+    let ow = out_w as usize;
+    ty.iter()
+        .flat_map(|t| {
+            (0..ow)
+                .map(|x| apply(t, &|y| horizontal[y * ow + x]) as f32)
+                .collect::<Vec<_>>()
+        })
+        .collect()
+}
+
+/// The taps of PyTorch's antialiased bilinear filter from `n_in` to `n_out` samples: for each
+/// output, its first input and normalised triangle weights (support scale, at least 1).
+fn antialiased_taps(n_in: u32, n_out: u32) -> Vec<(usize, Vec<f64>)> {
+    let scale = n_in as f64 / n_out as f64;
+    let (support, inv_scale) = if scale >= 1.0 {
+        (scale, 1.0 / scale)
+    } else {
+        (1.0, 1.0)
+    };
+    (0..n_out)
+        .map(|i| {
+            let center = scale * (i as f64 + 0.5);
+            // C++'s truncating casts, as in ATen's _compute_indices_min_size_weights_aa.
+            let first = ((center - support + 0.5) as i64).max(0) as usize;
+            let end = ((center + support + 0.5) as i64).min(n_in as i64) as usize;
+            let weights: Vec<f64> = (first..end)
+                .map(|j| (1.0 - ((j as f64 - center + 0.5) * inv_scale).abs()).max(0.0))
+                .collect();
+            let total: f64 = weights.iter().sum();
+            (first, weights.into_iter().map(|v| v / total).collect())
+        })
+        .collect()
 }
 
 /// Streaming odometry: one frame at a time; the previous frame's upload and feature pyramid

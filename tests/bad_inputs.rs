@@ -516,6 +516,17 @@ fn bad_cli_inputs_table() {
         format!("error: {}:1: {}", s(&calib), focal("-200")),
     ));
 
+    rows.push((
+        "--undistort-fov without a lens model",
+        run(&[k, "--undistort-fov", "90"]),
+        "error: --undistort-fov: undistortion field of view 90 degrees given, but the camera has no distortion coefficients to undo".into(),
+    ));
+    rows.push((
+        "--undistort-fov of 180 degrees",
+        run(&["--intrinsics=200,200,16,12,0.1,0,0,0", "--undistort-fov", "180"]),
+        "error: --undistort-fov: undistortion field of view 180 degrees: it must lie strictly between 0 and 180".into(),
+    ));
+
     // A corrupt image in the middle of the sequence: found before the GPU starts.
     std::fs::write(&f[2], b"\x89PNG\r\n\x1a\ngarbage").unwrap();
     rows.push((
@@ -1088,8 +1099,8 @@ fn gpu_cli_image_beyond_limits() {
 }
 
 /// The preprocessing of unusual images: RGBA with varying alpha, grayscale and 16-bit images
-/// give the same network input as the RGB8 image they convert to (alpha is ignored), and an
-/// image smaller than 448x640 is enlarged exactly as the spec's reference does it.
+/// give the same network input as the RGB8 image they convert to (alpha is ignored). (The
+/// enlargement itself is checked against OpenCV in tests/preprocess.rs and tests/kernels.rs.)
 #[test]
 fn gpu_preprocessing_of_converted_and_small_images() {
     use posefm::gpu::{GpuTensor, Plan};
@@ -1136,35 +1147,6 @@ fn gpu_preprocessing_of_converted_and_small_images() {
         prep(&Image::decode(&png(grey_rgb.into())).unwrap()),
         "grayscale"
     );
-
-    // The spec's enlargement (weights-format/reference.py, preprocess) in f64.
-    let (w, h, s) = (97usize, 61usize, 448.0 / 61.0);
-    let (nw, nh) = (
-        (w as f64 * s + 0.5).floor() as usize,
-        (h as f64 * s + 0.5).floor() as usize,
-    );
-    let (x1, y1) = ((nw - 640) / 2, (nh - 448) / 2);
-    let taps = |d: usize, n_in: usize| {
-        let src = ((d as f64 + 0.5) / s - 0.5).clamp(0.0, (n_in - 1) as f64);
-        let i0 = src.floor() as usize;
-        (i0, (i0 + 1).min(n_in - 1), src - i0 as f64)
-    };
-    let mut worst = 0f64;
-    for c in 0..3 {
-        for y in 0..448 {
-            let (ya, yb, wy) = taps(y + y1, h);
-            for x in 0..640 {
-                let (xa, xb, wx) = taps(x + x1, w);
-                let p = |xx: usize, yy: usize| rgb.get_pixel(xx as u32, yy as u32)[2 - c] as f64; // BGR
-                let top = (1.0 - wx) * p(xa, ya) + wx * p(xb, ya);
-                let bottom = (1.0 - wx) * p(xa, yb) + wx * p(xb, yb);
-                let want = ((1.0 - wy) * top + wy * bottom) / 255.0;
-                worst = worst.max((base[(c * 448 + y) * 640 + x] as f64 - want).abs());
-            }
-        }
-    }
-    println!("97x61 enlarged: max abs error {worst:.2e} against the spec");
-    assert!(worst < 1e-5, "{worst}");
 }
 
 /// `--skip-bad-frames` before the GPU starts: frames whose header does not read, or whose size

@@ -69,3 +69,43 @@ fn check_flow(mut engine: Engine) {
         e.max_abs
     );
 }
+
+/// The whole PWC-Net on KITTI-size frames (1241x376, enlarged by the published 8-bit resize)
+/// within 1e-3 px of the reference fed by the published loader (tests/golden/kitti_size, made
+/// from tests/data/frame{0,1}.png: rows 52..428, columns mirrored about 639). The adapter's
+/// default kernels only: the other sets are checked on the same network above.
+#[test]
+fn flow_of_kitti_size_frames_matches_reference() {
+    let kitti_frame = |path: &str| {
+        let img = Image::load(&repo(path)).unwrap();
+        let rgb: Vec<u8> = (52..428)
+            .flat_map(|y| (0..1241).map(move |x| (x, y)))
+            .flat_map(|(x, y)| {
+                let sx = if x < 640 { x } else { 1278 - x };
+                let p = 4 * (y * img.width + sx) as usize;
+                [img.rgba[p], img.rgba[p + 1], img.rgba[p + 2]]
+            })
+            .collect();
+        Image::from_rgb8(1241, 376, &rgb).unwrap()
+    };
+    let (a, b) = (
+        kitti_frame("tests/data/frame0.png"),
+        kitti_frame("tests/data/frame1.png"),
+    );
+    let weights = posefm::synth::synth_weights(ModelKind::PoseFm, 7);
+    let mut engine = Engine::new(ctx(), &weights, SamplerConfig::default()).unwrap();
+    let flow = engine.flow(&a, &b).unwrap();
+    let want: Vec<f32> = golden("tests/golden/kitti_size.safetensors")["flow"]
+        .1
+        .iter()
+        .map(|v| v * 20.0)
+        .collect();
+    let e = errors(&flow.data, &want);
+    println!(
+        "1241x376 flow ({} kernels): max abs {:.3e} px  max|ref| {:.3e} px",
+        engine.ctx.kernels.set.name(),
+        e.max_abs,
+        e.max_ref
+    );
+    assert!(e.max_abs <= 1e-3, "{:.3e} px", e.max_abs);
+}

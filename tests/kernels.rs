@@ -10,12 +10,17 @@ use posefm::ops::conv::{self, ConvAlgorithm};
 use posefm::ops::deconv::DeconvAlgorithm;
 use posefm::ops::{
     self, Act, Conv, ConvInput, ConvSpec, Crop, Deconv, DeconvSpec, ImageUpload, InputKind,
-    SharedInput, Workspace,
+    SharedInput, Undistort, Workspace,
 };
 use posefm::weights::Tensor;
+use posefm::{Distortion, Intrinsics};
 use serde_json::Value;
 
 const TOL: f32 = 1e-5;
+/// Undistorting preprocessing: the lens models' f32 arithmetic places a sample up to 1.5e-5 px
+/// from OpenCV's f32 map (about 6 ulp at 30-60 px from the centre: fisheye_c, 150 degrees), and
+/// the goldens' white-noise images change by up to 1 (255 levels) per pixel.
+const TOL_LENS: f32 = 2e-5;
 /// Convs with f16-stored weights (f16 rounds to 2^-11 relative; the sums average it down).
 const TOL_HALF_WEIGHTS: f32 = 1e-3;
 /// Marks channels outside a view, to prove kernels write only their channel range.
@@ -368,26 +373,100 @@ fn run_case(ctx: &Context, g: &Golden, case: &Value, failures: &mut Vec<String>)
             let up = ImageUpload::new(&ctx.gpu, w, h).unwrap();
             up.write(&ctx.gpu, &img.rgba).unwrap();
             let out = embedded(ctx, 3, th, tw, None);
-            let camera = case.get("k").map(|k| {
-                let v = |a: &Value, i: usize| a[i].as_f64().unwrap();
-                let d = &case["dist"];
-                posefm::Intrinsics::new(v(k, 0), v(k, 1), v(k, 2), v(k, 3))
-                    .unwrap()
-                    .with_distortion(posefm::Distortion::RadialTangential(
-                        [0, 1, 2, 3, 4].map(|i| v(d, i)),
-                    ))
-                    .unwrap()
-            });
-            ops::preprocess(ctx, &mut plan, name, &up, &crop, camera.as_ref(), &out).unwrap();
+            let undistort = case.get("k").map(|k| undistort_of(case, k, w));
+            ops::preprocess(ctx, &mut plan, name, &up, &crop, undistort.as_ref(), &out).unwrap();
             plan.run(&ctx.gpu).unwrap();
-            check(
+            let tol = if undistort.is_some() { TOL_LENS } else { TOL };
+            check_tol(
                 name,
                 &read_checked(ctx, &out, name),
                 &tensor(g, &key("output")).data,
+                tol,
                 failures,
             );
+            if let Some(u) = &undistort {
+                check_positions(ctx, g, name, &crop, u, failures);
+            }
         }
         op => panic!("unknown op {op}"),
+    }
+}
+
+/// The lens of an undistortion case and the pinhole it is undone to (the case's `fov`, else the
+/// lens's own camera matrix), checked against the generator's pinhole.
+fn undistort_of(case: &Value, k: &Value, w: u32) -> Undistort {
+    let v = |a: &Value, i: usize| a[i].as_f64().unwrap();
+    let d = &case["dist"];
+    let distortion = match case["model"].as_str().unwrap() {
+        "radial_tangential" => Distortion::RadialTangential([0, 1, 2, 3, 4].map(|i| v(d, i))),
+        "rational_polynomial" => {
+            Distortion::RationalPolynomial([0, 1, 2, 3, 4, 5, 6, 7].map(|i| v(d, i)))
+        }
+        "equidistant" => Distortion::Equidistant([0, 1, 2, 3].map(|i| v(d, i))),
+        other => panic!("unknown lens model {other}"),
+    };
+    let lens = Intrinsics::new(v(k, 0), v(k, 1), v(k, 2), v(k, 3))
+        .unwrap()
+        .with_distortion(distortion)
+        .unwrap();
+    let u = Undistort::new(&lens, w, case["fov"].as_f64())
+        .unwrap()
+        .unwrap();
+    let p = &case["pinhole"];
+    let got = [u.pinhole.fx, u.pinhole.fy, u.pinhole.cx, u.pinhole.cy];
+    for (i, g) in got.iter().enumerate() {
+        assert!(
+            (g - v(p, i)).abs() < 1e-9 * v(p, i).abs().max(1.0),
+            "{}: pinhole {got:?}",
+            case["name"]
+        );
+    }
+    u
+}
+
+/// The sampling positions of an undistortion against OpenCV's float maps, within 1e-3 px: an
+/// image whose red channel is x and green is y returns the position where all four bilinear
+/// taps lie inside the image (images are at most 256 pixels wide and high).
+fn check_positions(
+    ctx: &Context,
+    g: &Golden,
+    name: &str,
+    crop: &Crop,
+    u: &Undistort,
+    failures: &mut Vec<String>,
+) {
+    let (w, h) = (crop.src_w, crop.src_h);
+    let ramp: Vec<u8> = (0..h)
+        .flat_map(|y| (0..w).flat_map(move |x| [x as u8, y as u8, 0]))
+        .collect();
+    let img = posefm::io::image::Image::from_rgb8(w, h, &ramp).unwrap();
+    let up = ImageUpload::new(&ctx.gpu, w, h).unwrap();
+    up.write(&ctx.gpu, &img.rgba).unwrap();
+    let out = embedded(ctx, 3, crop.out_h, crop.out_w, None);
+    let mut plan = Plan::default();
+    ops::preprocess(ctx, &mut plan, name, &up, crop, Some(u), &out).unwrap();
+    plan.run(&ctx.gpu).unwrap();
+    let got = read_checked(ctx, &out, name);
+    let plane = (crop.out_w * crop.out_h) as usize;
+    let (map_x, map_y) = (
+        tensor(g, &format!("{name}.map_x")).data,
+        tensor(g, &format!("{name}.map_y")).data,
+    );
+    let inside = |p: f32, n: u32| (0.01..=n as f32 - 1.01).contains(&p);
+    let (mut worst, mut checked) = (0f32, 0);
+    for i in 0..plane {
+        if inside(map_x[i], w) && inside(map_y[i], h) {
+            // Channel 2 is red (BGR), channel 1 green.
+            let (x, y) = (got[2 * plane + i] * 255.0, got[plane + i] * 255.0);
+            worst = worst.max((x - map_x[i]).abs()).max((y - map_y[i]).abs());
+            checked += 1;
+        }
+    }
+    println!("{name:10} positions: max abs {worst:.3e} px over {checked} of {plane} pixels");
+    if worst > 1e-3 || checked < plane / 4 {
+        failures.push(format!(
+            "{name}: positions off by {worst} px ({checked} checked)"
+        ));
     }
 }
 

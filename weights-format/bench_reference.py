@@ -27,7 +27,7 @@ def main():
     dev = torch.device(args.device)
     model = ref.build("posefm", synth_state_dict("posefm", 7), dtype=torch.float32).to(dev)
     frames = [ref.preprocess(f)[0].float()[None].to(dev) for f in load_frames()]
-    k = ref.intrinsics_layer(320.0, 320.0, 320.0, 240.0, 0, 16, 1.0).float()[None].to(dev)
+    k = ref.intrinsics_layer(320.0, 320.0, 320.0, 240.0, 480, 640).float()[None].to(dev)
     x0 = ref.draw_x0(args.samples, torch.Generator().manual_seed(0), torch.float32).to(dev)
 
     def pair():

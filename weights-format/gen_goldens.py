@@ -1,16 +1,19 @@
 """Regenerate the golden files of the Rust tests (see SPEC.md, "Golden files").
 
-    python3 weights-format/gen_goldens.py
+    python3 weights-format/gen_goldens.py [kernels] [images] [flow] [fmnet] [enlarge]
 
 Writes tests/data/frame{0,1}.png and tests/golden/{kernels.safetensors, kernels.json,
-flow_448x640.safetensors, fmnet.safetensors}. Computation is in float64 on float32 inputs;
-results are stored as float32.
+flow_448x640.safetensors, fmnet.safetensors, enlarge.json, kitti_size.safetensors} (only the
+named parts; all without arguments). Computation is in float64 on float32 inputs; results are
+stored as float32.
 """
 
 import json
 import math
+import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -53,10 +56,33 @@ DECONV_CASES = [("deconv_a", 2, 2, 7, 10), ("deconv_b", 37, 2, 5, 6), ("deconv_c
 CORR_CASES = [("corr_a", 3, 7, 9), ("corr_b", 13, 12, 15), ("corr_c", 1, 3, 4)]
 PRE_CASES = [("pre_a", 30, 50), ("pre_b", 20, 23), ("pre_c", 28, 40), ("pre_d", 9, 31),
              ("pre_e", 17, 17)]
-# Undistortion while preprocessing: name, h, w, (fx, fy, cx, cy), (k1, k2, p1, p2, k3).
-UNDISTORT_CASES = [("undist_a", 30, 50, (38.0, 41.0, 24.3, 14.8), (-0.28, 0.07, 0.0012, -0.0009, 0.01)),
-                   ("undist_b", 20, 23, (21.0, 22.5, 11.2, 9.7), (0.12, -0.03, -0.002, 0.0015, 0.0))]
+# Undistortion while preprocessing: name, h, w, (th, tw), lens (fx, fy, cx, cy), model and its
+# coefficients in OpenCV's order, horizontal field of view of the output pinhole (None: the lens's
+# own camera matrix). Images at most 256 wide and high, so that a ramp image encodes positions.
+# Cases after the first two are drawn after all other cases, so those stay unchanged.
+UNDISTORT_CASES = [
+    ("undist_a", 30, 50, (28, 40), (38.0, 41.0, 24.3, 14.8), "radial_tangential",
+     (-0.28, 0.07, 0.0012, -0.0009, 0.01), None),
+    ("undist_b", 20, 23, (28, 40), (21.0, 22.5, 11.2, 9.7), "radial_tangential",
+     (0.12, -0.03, -0.002, 0.0015, 0.0), None),
+    ("fisheye_a", 60, 80, (48, 64), (50.0, 52.0, 40.3, 29.1), "equidistant",
+     (0.1, -0.05, 0.01, -0.002), None),
+    ("fisheye_b", 30, 41, (48, 64), (14.0, 14.5, 20.2, 15.1), "equidistant",
+     (-0.02, 0.005, -0.001, 0.0003), 100.0),
+    ("fisheye_c", 72, 96, (48, 64), (31.0, 30.5, 47.4, 35.8), "equidistant",
+     (0.05, -0.01, 0.002, -0.0004), 150.0),
+    ("rational_a", 60, 80, (48, 64), (60.0, 61.0, 39.7, 30.2), "rational_polynomial",
+     (0.3, -0.1, 0.001, -0.002, 0.02, 0.35, -0.08, 0.015), None),
+    ("rational_b", 30, 41, (48, 64), (30.0, 29.0, 20.6, 14.9), "rational_polynomial",
+     (-0.2, 0.05, -0.0015, 0.001, -0.004, 0.1, 0.01, -0.002), 90.0),
+]
 PRE_TARGET = (28, 40)
+# Enlargement goldens (item: frames smaller than 448x640): (w, h, seed) of procedural 8-bit
+# images whose cv2 enlargement and crop are stored as one FNV-1a digest per crop row.
+ENLARGE_CASES = [(1241, 376, 1), (1226, 370, 2), (320, 240, 3), (500, 400, 4)]
+# KITTI cameras (calib P2 of sequences 00-02 and 04-10) for the intrinsics layer goldens.
+KITTI_LAYERS = [("1241x376", 1241, 376, (718.856, 718.856, 607.1928, 185.2157)),
+                ("1226x370", 1226, 370, (707.0912, 707.0912, 601.8873, 183.1104))]
 ACTIVATIONS = {"leaky": lambda x: F.leaky_relu(x, 0.1), "relu": F.relu, "none": lambda x: x}
 
 
@@ -159,6 +185,24 @@ def conv_case(gen, tensors, cases, name, cin, cout, h, w, k, stride, pad, dil, a
                       stride=stride, pad=pad, dil=dil, act=act))
 
 
+def undistort_case(gen, tensors, cases, name, h, w, target, k, model, dist, fov):
+    """One undistortion golden: random image, OpenCV's maps of its crop, the sampled crop."""
+    img = torch.randint(0, 256, (h, w, 3), generator=gen, dtype=torch.uint8).numpy()
+    # The documented --undistort-fov camera: fx' = w / (2 tan(fov / 2)), fy' = fx' fy / fx.
+    focal = None if fov is None else w / (2 * math.tan(math.radians(fov) / 2))
+    pinhole = k if fov is None else (focal, focal * k[1] / k[0], k[2], k[3])
+    cv_model = "equidistant" if model == "equidistant" else "rational"
+    out, (s, x1, y1), (mx, my) = ref.undistort_preprocess(img, k, cv_model, dist, pinhole, target)
+    tensors.update({f"{name}.image": torch.from_numpy(img.astype(np.float64)),
+                    f"{name}.output": out, f"{name}.map_x": torch.from_numpy(mx.astype(np.float64)),
+                    f"{name}.map_y": torch.from_numpy(my.astype(np.float64))})
+    case = dict(name=name, op="preprocess", h=h, w=w, th=target[0], tw=target[1], s=s, x1=x1,
+                y1=y1, k=list(k), model=model, dist=list(dist), pinhole=list(pinhole))
+    if fov is not None:
+        case["fov"] = fov
+    cases.append(case)
+
+
 def kernel_goldens():
     """Small per-kernel cases: {tensor name: array} and the json case list."""
     tensors, cases = {}, []
@@ -198,15 +242,12 @@ def kernel_goldens():
         tensors.update({f"{name}.image": torch.from_numpy(img.astype(np.float64)),
                         f"{name}.output": out})
         cases.append(dict(name=name, op="preprocess", h=h, w=w, th=th, tw=tw, s=s, x1=x1, y1=y1))
-    for name, h, w, k, dist in UNDISTORT_CASES:
-        img = torch.randint(0, 256, (h, w, 3), generator=gen, dtype=torch.uint8).numpy()
-        out, (s, x1, y1) = ref.undistort_preprocess(img, k, dist, PRE_TARGET)
-        tensors.update({f"{name}.image": torch.from_numpy(img.astype(np.float64)),
-                        f"{name}.output": out})
-        cases.append(dict(name=name, op="preprocess", h=h, w=w, th=th, tw=tw, s=s, x1=x1, y1=y1,
-                          k=list(k), dist=list(dist)))
+    for case in UNDISTORT_CASES[:2]:
+        undistort_case(gen, tensors, cases, *case)
     for case in CONV_VEC4_CASES:
         conv_case(gen, tensors, cases, *case)
+    for case in UNDISTORT_CASES[2:]:
+        undistort_case(gen, tensors, cases, *case)
     return {k: f32(v) for k, v in tensors.items()}, cases
 
 
@@ -272,7 +313,7 @@ def flow_golden():
 def fmnet_golden():
     """FMNet encoder, vector field, ODE sampling (posefm) and regression (tartanvo) on the golden flow."""
     flow = load_file(str(GOLDEN / "flow_448x640.safetensors"))["flow"].to(F64)
-    intr = ref.intrinsics_layer(320.0, 320.0, 320.0, 240.0, x1=0, y1=16, s=1.0)
+    intr = ref.intrinsics_layer(320.0, 320.0, 320.0, 240.0, 480, 640)
     inp = torch.cat([flow, intr])[None]
     gen = torch.Generator().manual_seed(SEED)
     x = randn(gen, 5, 6)
@@ -305,7 +346,8 @@ def fmnet_golden():
                "x0": x0, "samples": samples, "samples_loop": samples_loop,
                "tartanvo_motion": motion, "tartanvo_features": t_features}
     meta = {"weights": f"synthetic posefm / tartanvo seed {SEED}",
-            "intrinsics": "fx=fy=320 cx=320 cy=240 x1=0 y1=16 s=1", "num_t": "5",
+            "intrinsics": "fx=fy=320 cx=320 cy=240 of a 640x480 image, as the published loader builds it",
+            "num_t": "5",
             "samples": "batched midpoint ODE, before pose_std",
             "batched_vs_loop_max_abs": f"{diff:.6g}",
             "torch_f32_vs_f64_max_abs_features": f"{f_err:.6g}",
@@ -313,18 +355,92 @@ def fmnet_golden():
     save_file({k: f32(v) for k, v in tensors.items()}, GOLDEN / "fmnet.safetensors", meta)
 
 
-def main():
+# --------------------------------------------------------------------------- KITTI-size goldens
+
+def procedural_image(w, h, seed):
+    """(h, w, 3) uint8 noise from an integer hash of the pixel index (the Rust tests build the same
+    image): v = hash(((y * w + x) * 3 + c) + seed * 2^24) >> 24."""
+    idx = (np.arange(h * w * 3, dtype=np.uint64) + np.uint64(seed) * np.uint64(1 << 24)) % (1 << 32)
+    v = idx.astype(np.uint32)
+    v = v * np.uint32(0x9E3779B1)
+    v ^= v >> np.uint32(15)
+    v = v * np.uint32(0x85EBCA77)
+    v ^= v >> np.uint32(13)
+    return (v >> np.uint32(24)).astype(np.uint8).reshape(h, w, 3)
+
+
+def fnv1a64(data):
+    h = 0xCBF29CE484222325
+    for byte in data:
+        h = ((h ^ byte) * 0x100000001B3) & 0xFFFFFFFFFFFFFFFF
+    return h
+
+
+def kitti_frame(frame):
+    """A 1241x376 frame from a 640x480 test image: rows 52..428, columns mirrored about 639."""
+    x = np.arange(1241)
+    return np.ascontiguousarray(frame[52:428][:, np.where(x < 640, x, 1278 - x)])
+
+
+def enlarge_goldens():
+    """cv2's 8-bit enlargement + crop of procedural images (per-row digests of the network input
+    bytes, BGR planes), the intrinsics layers of KITTI cameras, and the flow of two 1241x376
+    frames, all through the published loader (reference.preprocess, reference.intrinsics_layer)."""
+    cases = []
+    for w, h, seed in ENLARGE_CASES:
+        img = procedural_image(w, h, seed)
+        s, nh, nw, x1, y1 = ref.crop_geometry(h, w)
+        crop = cv2.resize(img, (nw, nh), interpolation=cv2.INTER_LINEAR)[y1:y1 + 448, x1:x1 + 640]
+        planes = np.ascontiguousarray(crop[..., ::-1].transpose(2, 0, 1))  # BGR, (3, 448, 640)
+        net, _ = ref.preprocess(img)
+        assert (np.rint(net.numpy() * 255) == planes).all()
+        digests = [f"{fnv1a64(planes[:, y].tobytes()):016x}" for y in range(448)]
+        cases.append(dict(w=w, h=h, seed=seed, enlarged_w=nw, enlarged_h=nh, x1=x1, y1=y1,
+                          row_fnv1a64=digests))
+    (GOLDEN / "enlarge.json").write_text(json.dumps(cases, indent=1) + "\n")
+
+    tensors = {}
+    for name, w, h, k in KITTI_LAYERS:
+        tensors[f"intrinsics_{name}"] = f32(ref.intrinsics_layer(*k, h, w).to(F64))
+    frames = [kitti_frame(f) for f in load_frames()]
+    (im1, (s, x1, y1)), (im2, _) = [ref.preprocess(f) for f in frames]
+    weights = synth_state_dict("posefm", SEED)
+    model = ref.build("posefm", weights, torch.float64)
+    with torch.no_grad():
+        flow, _ = model.flowNet(im1[None], im2[None])
+    tensors["flow"] = f32(flow[0])
+    print(f"kitti-size flow: range [{flow.min():.4g}, {flow.max():.4g}] (x20 px), s={s:.6g} x1={x1} y1={y1}")
+    meta = {"weights": f"synthetic posefm seed {SEED}",
+            "images": "tests/data/frame{0,1}.png rows 52..428, columns x < 640 ? x : 1278 - x",
+            "crop": f"s={s} x1={x1} y1={y1}", "units": "flow: pixels of the 448x640 crop / 20",
+            "intrinsics": "; ".join(f"{n}: fx fy cx cy = {k}" for n, _, _, k in KITTI_LAYERS)}
+    save_file(tensors, GOLDEN / "kitti_size.safetensors", meta)
+
+
+PARTS = ("kernels", "images", "flow", "fmnet", "enlarge")
+
+
+def main(parts):
     GOLDEN.mkdir(parents=True, exist_ok=True)
-    tensors, cases = kernel_goldens()
-    save_file(tensors, GOLDEN / "kernels.safetensors", {"format": "posefm-kernel-goldens"})
-    (GOLDEN / "kernels.json").write_text(json.dumps(cases, indent=1) + "\n")
-    print(f"kernels: {len(cases)} cases, {len(tensors)} tensors")
-    write_images()
-    flow_golden()
-    fmnet_golden()
+    unknown = set(parts) - set(PARTS)
+    if unknown:
+        sys.exit(f"unknown parts {sorted(unknown)}; choose from {PARTS}")
+    if "kernels" in parts:
+        tensors, cases = kernel_goldens()
+        save_file(tensors, GOLDEN / "kernels.safetensors", {"format": "posefm-kernel-goldens"})
+        (GOLDEN / "kernels.json").write_text(json.dumps(cases, indent=1) + "\n")
+        print(f"kernels: {len(cases)} cases, {len(tensors)} tensors")
+    if "images" in parts:
+        write_images()
+    if "flow" in parts:
+        flow_golden()
+    if "fmnet" in parts:
+        fmnet_golden()
+    if "enlarge" in parts:
+        enlarge_goldens()
     for path in sorted(list(GOLDEN.iterdir()) + list(DATA.iterdir())):
         print(f"{path.relative_to(ROOT)}\t{path.stat().st_size} bytes")
 
 
 if __name__ == "__main__":
-    main()
+    main(sys.argv[1:] or PARTS)

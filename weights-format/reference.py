@@ -11,10 +11,12 @@ import argparse
 import math
 from pathlib import Path
 
+import cv2
 import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
+from torchvision.transforms import v2
 
 TSV_PATH = Path(__file__).with_name("state_dict.tsv")
 VARIANTS = ("posefm", "tartanvo")
@@ -56,14 +58,6 @@ def variant_names(variant):
 
 # --------------------------------------------------------------------------- preprocessing
 
-def _bilinear_taps(n_out, n_in, s):
-    """Source indices and weights of the half-pixel-centre bilinear enlargement along one axis."""
-    src = np.clip((np.arange(n_out, dtype=np.float64) + 0.5) / s - 0.5, 0.0, n_in - 1)
-    i0 = np.floor(src).astype(np.int64)
-    i1 = np.minimum(i0 + 1, n_in - 1)
-    return i0, i1, src - i0
-
-
 def crop_geometry(h, w, target=TARGET):
     """(s, enlarged height, enlarged width, x1, y1) of the spec's enlarge-then-centre-crop rule."""
     th, tw = target
@@ -78,49 +72,53 @@ def crop_geometry(h, w, target=TARGET):
 def preprocess(img_rgb_u8, target=TARGET):
     """RGB uint8 (H, W, 3) -> float64 tensor (3, th, tw) in BGR order / 255, and (s, x1, y1).
 
-    Enlarges by s = max(th/H, tw/W) when s > 1 (bilinear, half-pixel centres, clamped edges,
-    no re-quantisation), then centre-crops.
+    The published loader (voloader's CropCenter): when s = max(th/H, tw/W) > 1 the 8-bit image
+    is enlarged by OpenCV's cv2.resize(INTER_LINEAR) and only then divided by 255; then the
+    centre crop.
     """
-    img = np.asarray(img_rgb_u8, dtype=np.float64)
+    img = np.asarray(img_rgb_u8, dtype=np.uint8)
     h, w = img.shape[:2]
     th, tw = target
     s, nh, nw, cx1, cy1 = crop_geometry(h, w, target)
     if s > 1:
-        y0, y1, wy = _bilinear_taps(nh, h, s)
-        x0, x1, wx = _bilinear_taps(nw, w, s)
-        wx, wy = wx[None, :, None], wy[:, None, None]
-        top = (1 - wx) * img[y0][:, x0] + wx * img[y0][:, x1]
-        bottom = (1 - wx) * img[y1][:, x0] + wx * img[y1][:, x1]
-        img = (1 - wy) * top + wy * bottom
-    crop = img[cy1:cy1 + th, cx1:cx1 + tw, ::-1] / 255.0
+        img = cv2.resize(img, (nw, nh), interpolation=cv2.INTER_LINEAR)
+    crop = img[cy1:cy1 + th, cx1:cx1 + tw, ::-1].astype(np.float64) / 255.0
     return torch.from_numpy(np.ascontiguousarray(crop.transpose(2, 0, 1))), (s, cx1, cy1)
 
 
-def undistort_preprocess(img_rgb_u8, k, dist, target=TARGET):
-    """preprocess() of an image with radial-tangential distortion (OpenCV's model, k1 k2 p1 p2 k3),
-    undistorted to the same camera matrix k = (fx, fy, cx, cy) in the same resampling: every
-    network pixel maps to an undistorted image position (the enlargement's half-pixel rule when
-    s > 1), then through the distortion model to the source image, sampled bilinearly with
-    zeros outside (cv2.undistort's border)."""
+def undistortion_maps(h, w, k, model, dist, pinhole=None, target=TARGET):
+    """OpenCV's float maps (CV_32FC1) of the crop of the enlarged undistorted image: for each network
+    pixel, its position in the distorted source image, and (s, x1, y1).
+
+    The undistorted image is the pinhole camera `pinhole` = (fx, fy, cx, cy) (default: k) at the
+    source's size; the crop's pixels sit in it where the enlargement puts them (cv2.resize's
+    positions, (d + 0.5) W / W' - 0.5, affine in d), so the maps are those of
+    cv2.initUndistortRectifyMap (model "rational": k1 k2 p1 p2 k3 [k4 k5 k6]) or
+    cv2.fisheye.initUndistortRectifyMap ("equidistant": k1..k4) for the pinhole camera with that
+    affine map folded into its matrix, at the crop's size."""
+    th, tw = target
+    s, nh, nw, x1, y1 = crop_geometry(h, w, target)
+    fx, fy, cx, cy = pinhole or k
+    ax, ay = 1.0 / (nw / w), 1.0 / (nh / h)       # cv2.resize's scale_x, scale_y
+    bx, by = 0.5 * ax - 0.5 + ax * x1, 0.5 * ay - 0.5 + ay * y1
+    new_k = np.array([[fx / ax, 0, (cx - bx) / ax], [0, fy / ay, (cy - by) / ay], [0, 0, 1]])
+    cam = np.array([[k[0], 0, k[2]], [0, k[1], k[3]], [0, 0, 1]])
+    d = np.array(dist, dtype=np.float64)
+    if model == "equidistant":
+        mx, my = cv2.fisheye.initUndistortRectifyMap(cam, d, np.eye(3), new_k, (tw, th), cv2.CV_32FC1)
+    else:
+        mx, my = cv2.initUndistortRectifyMap(cam, d, None, new_k, (tw, th), cv2.CV_32FC1)
+    return mx, my, (s, x1, y1)
+
+
+def bilinear_zero(img_rgb_u8, mx, my):
+    """float64 bilinear sampling of an RGB uint8 image at positions (mx, my), zero outside (the
+    constant border of cv2.remap), -> (3, h, w) in BGR order / 255."""
     img = np.asarray(img_rgb_u8, dtype=np.float64)
     h, w = img.shape[:2]
-    th, tw = target
-    s, nh, nw, cx1, cy1 = crop_geometry(h, w, target)
-    ex = np.arange(tw, dtype=np.float64) + cx1
-    ey = np.arange(th, dtype=np.float64) + cy1
-    if s > 1:
-        ex, ey = (ex + 0.5) / s - 0.5, (ey + 0.5) / s - 0.5
-    u, v = np.meshgrid(ex, ey)
-    fx, fy, cx, cy = k
-    k1, k2, p1, p2, k3 = dist
-    xn, yn = (u - cx) / fx, (v - cy) / fy
-    r2 = xn * xn + yn * yn
-    radial = 1 + k1 * r2 + k2 * r2 * r2 + k3 * r2 * r2 * r2
-    xd = xn * radial + 2 * p1 * xn * yn + p2 * (r2 + 2 * xn * xn)
-    yd = yn * radial + p1 * (r2 + 2 * yn * yn) + 2 * p2 * xn * yn
-    ud, vd = fx * xd + cx, fy * yd + cy
+    ud, vd = mx.astype(np.float64), my.astype(np.float64)
     x0, y0 = np.floor(ud), np.floor(vd)
-    out = np.zeros((th, tw, 3))
+    out = np.zeros(mx.shape + (3,))
     for dy in (0, 1):
         for dx in (0, 1):
             xi, yi = x0 + dx, y0 + dy
@@ -130,18 +128,36 @@ def undistort_preprocess(img_rgb_u8, k, dist, target=TARGET):
             yi = np.clip(yi, 0, h - 1).astype(np.int64)
             out += (wgt * inside)[..., None] * img[yi, xi]
     crop = out[..., ::-1] / 255.0
-    return torch.from_numpy(np.ascontiguousarray(crop.transpose(2, 0, 1))), (s, cx1, cy1)
+    return torch.from_numpy(np.ascontiguousarray(crop.transpose(2, 0, 1)))
 
 
-def intrinsics_layer(fx, fy, cx, cy, x1, y1, s, size=(TARGET[0] // 4, TARGET[1] // 4)):
-    """Intrinsics layer (2, h, w) in float64 (spec 2.3); fx..cy in original-image pixels."""
-    fx, fy, cx, cy = fx * s, fy * s, cx * s, cy * s
-    h, w = size
-    j = torch.arange(w, dtype=torch.float64)
-    i = torch.arange(h, dtype=torch.float64)
-    ch0 = ((x1 + 4 * j + 1.5 - cx + 0.5) / fx).expand(h, w)
-    ch1 = ((y1 + 4 * i + 1.5 - cy + 0.5) / fy)[:, None].expand(h, w)
-    return torch.stack([ch0, ch1])
+def undistort_preprocess(img_rgb_u8, k, model, dist, pinhole=None, target=TARGET):
+    """preprocess() of an image through a lens: the crop of the enlarged undistorted image in one
+    float bilinear resampling of the source at OpenCV's map positions; also the maps."""
+    h, w = img_rgb_u8.shape[:2]
+    mx, my, geometry = undistortion_maps(h, w, k, model, dist, pinhole, target)
+    return bilinear_zero(img_rgb_u8, mx, my), geometry, (mx, my)
+
+
+def make_intrinsics_layer(w, h, fx, fy, ox, oy):
+    """TartanVO's / PoseFM's intrinsics layer at full resolution, (h, w, 2) float32."""
+    ww, hh = np.meshgrid(range(w), range(h))
+    ww = (ww.astype(np.float32) - np.float32(ox) + np.float32(0.5)) / np.float32(fx)
+    hh = (hh.astype(np.float32) - np.float32(oy) + np.float32(0.5)) / np.float32(fy)
+    return np.stack((ww, hh)).transpose(1, 2, 0)
+
+
+def intrinsics_layer(fx, fy, cx, cy, h, w, target=TARGET):
+    """Intrinsics layer (2, th/4, tw/4) of an h x w image as the published loader builds it (spec
+    2.3): at full resolution in float32, enlarged with the image by cv2's float INTER_LINEAR,
+    cropped, then shrunk by torchvision's transforms.v2.Resize (bilinear, antialiased)."""
+    th, tw = target
+    s, nh, nw, x1, y1 = crop_geometry(h, w, target)
+    layer = make_intrinsics_layer(w, h, fx, fy, cx, cy)
+    if s > 1:
+        layer = cv2.resize(layer, (nw, nh), interpolation=cv2.INTER_LINEAR)
+    crop = torch.from_numpy(np.ascontiguousarray(layer[y1:y1 + th, x1:x1 + tw].transpose(2, 0, 1)))
+    return v2.Resize((th // 4, tw // 4), antialias=True)(crop)
 
 
 # --------------------------------------------------------------------------- PWC kernels

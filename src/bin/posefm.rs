@@ -259,6 +259,12 @@ struct RunArgs {
     /// Camera as fx,fy,cx,cy[,k1,k2,p1,p2[,k3]] in pixels. Overrides a dataset's camera.
     #[arg(long, value_name = "FX,FY,CX,CY", allow_hyphen_values = true)]
     intrinsics: Option<String>,
+    /// Undo the lens model to a pinhole camera with this horizontal field of view in degrees
+    /// across the image width (fx' = width / (2 tan(DEG / 2)), fy' = fx' fy / fx, same centre)
+    /// instead of one with the calibration's own focal lengths and centre; the network is given
+    /// that camera's intrinsics. Needs a camera with distortion coefficients.
+    #[arg(long, value_name = "DEG")]
+    undistort_fov: Option<f64>,
     /// Samples per pair (m) [default: 10, or the number of rows of --x0].
     #[arg(long, value_name = "M")]
     samples: Option<usize>,
@@ -655,6 +661,7 @@ fn cmd_run(args: RunArgs) -> Result<()> {
     let opts = RunOptions {
         source,
         intrinsics,
+        undistort_fov: args.undistort_fov,
         weights: args.weights,
         out: args.out,
         sampler: SamplerConfig {

@@ -1,5 +1,7 @@
-//! Image bytes to network input (shaders/preprocess.wgsl): BGR / 255, enlarged when smaller than
-//! the network size, centre-cropped (spec section 2).
+//! Image bytes to network input (shaders/preprocess.wgsl): BGR / 255 of the centre crop of the
+//! image, enlarged first when smaller than the network size exactly as the published loader
+//! does it (OpenCV's 8-bit `INTER_LINEAR` resize, spec section 2), and undistorted on the way
+//! when the camera has a lens model.
 
 use std::sync::Arc;
 
@@ -8,41 +10,90 @@ use crate::error::{Error, Result};
 use crate::geometry::{Distortion, Intrinsics};
 use crate::gpu::{uniform, Context, Gpu, GpuTensor, Kernel, Plan, Workload};
 
-/// Where the network's window sits in an image: enlargement s = num / den (when > 1) and the
-/// top-left corner (x1, y1) of the crop in the enlarged image.
+/// OpenCV's fixed-point weight scale in its 8-bit resize (`INTER_RESIZE_COEF_BITS` = 11).
+const FIXED_ONE: f32 = 2048.0;
+
+/// Where the network's window sits in an image: the enlarged size (the image's own size when it
+/// is large enough) and the top-left corner (x1, y1) of the crop in the enlarged image.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Crop {
     pub src_w: u32,
     pub src_h: u32,
     pub out_w: u32,
     pub out_h: u32,
-    num: u32,
-    den: u32,
-    /// Enlargement factor (1 when the image is large enough).
+    pub enlarged_w: u32,
+    pub enlarged_h: u32,
+    /// Enlargement factor s (1 when the image is large enough).
     pub scale: f64,
     pub x1: u32,
     pub y1: u32,
 }
 
+/// One output column (or row) of OpenCV's `INTER_LINEAR` resize, in cv::resize's own
+/// arithmetic: `pos` is the output pixel's position in the source, (`i0`, `i1`) the two source
+/// pixels it reads and `frac` the weight of `i1` (the weight of `i0` is `1 - frac`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LinearTap {
+    pub pos: f32,
+    pub i0: u32,
+    pub i1: u32,
+    pub frac: f32,
+}
+
+impl LinearTap {
+    /// The 11-bit weights of `i0` and `i1` in OpenCV's 8-bit resize (rounded half to even).
+    pub fn fixed_weights(&self) -> (i32, i32) {
+        (
+            ((1.0 - self.frac) * FIXED_ONE).round_ties_even() as i32,
+            (self.frac * FIXED_ONE).round_ties_even() as i32,
+        )
+    }
+}
+
+/// The taps of outputs `range` of a resize from `n_in` to `n_out` pixels along one axis. OpenCV
+/// zeroes the fraction of columns past either edge but not of rows (only their indices clamp),
+/// which is `zero_edge_fraction`.
+pub fn linear_taps(
+    n_in: u32,
+    n_out: u32,
+    range: std::ops::Range<u32>,
+    zero_edge_fraction: bool,
+) -> Vec<LinearTap> {
+    // cv::resize: scale = 1 / inv_scale with inv_scale = n_out / n_in, both in f64.
+    let scale = 1.0 / (n_out as f64 / n_in as f64);
+    let last = n_in as i64 - 1;
+    range
+        .map(|d| {
+            let pos = ((d as f64 + 0.5) * scale - 0.5) as f32;
+            let mut s = pos.floor() as i64;
+            let mut frac = pos - pos.floor();
+            if zero_edge_fraction && s < 0 {
+                (s, frac) = (0, 0.0);
+            }
+            if zero_edge_fraction && s >= last {
+                (s, frac) = (last, 0.0);
+            }
+            LinearTap {
+                pos,
+                i0: s.clamp(0, last) as u32,
+                i1: (s + 1).clamp(0, last) as u32,
+                frac,
+            }
+        })
+        .collect()
+}
+
 impl Crop {
-    /// The published rule for an `src_w x src_h` image and an `out_w x out_h` network input.
+    /// The published rule for an `src_w x src_h` image and an `out_w x out_h` network input:
+    /// s = max(out_h / src_h, out_w / src_w), applied only when > 1, to round(src s).
     pub fn new(src_w: u32, src_h: u32, out_w: u32, out_h: u32) -> Result<Self> {
         if src_w == 0 || src_h == 0 {
             return Err(Error::Invalid(format!("image of size {src_w}x{src_h}")));
         }
-        // s = max(out_h / src_h, out_w / src_w), compared exactly in integers.
-        let (num, den) = if out_h as u64 * src_w as u64 >= out_w as u64 * src_h as u64 {
-            (out_h, src_h)
-        } else {
-            (out_w, src_w)
-        };
-        let (scale, ew, eh) = if num > den {
-            let s = f64::max(out_h as f64 / src_h as f64, out_w as f64 / src_w as f64);
-            (
-                s,
-                (src_w as f64 * s + 0.5).floor() as u32,
-                (src_h as f64 * s + 0.5).floor() as u32,
-            )
+        let s = f64::max(out_h as f64 / src_h as f64, out_w as f64 / src_w as f64);
+        let (scale, ew, eh) = if s > 1.0 {
+            let round = |n: u32| (n as f64 * s + 0.5).floor() as u32;
+            (s, round(src_w), round(src_h))
         } else {
             (1.0, src_w, src_h)
         };
@@ -56,17 +107,91 @@ impl Crop {
             src_h,
             out_w,
             out_h,
-            num,
-            den,
+            enlarged_w: ew,
+            enlarged_h: eh,
             scale,
             x1: (ew - out_w) / 2,
             y1: (eh - out_h) / 2,
         })
     }
 
-    /// Intrinsics (fx, fy, cx, cy) of the original image, expressed in the enlarged image.
-    pub fn scale_intrinsics(&self, k: [f64; 4]) -> [f64; 4] {
-        k.map(|v| v * self.scale)
+    /// The taps of the crop's columns (the identity without enlargement).
+    pub fn column_taps(&self) -> Vec<LinearTap> {
+        linear_taps(
+            self.src_w,
+            self.enlarged_w,
+            self.x1..self.x1 + self.out_w,
+            true,
+        )
+    }
+
+    /// The taps of the crop's rows.
+    pub fn row_taps(&self) -> Vec<LinearTap> {
+        linear_taps(
+            self.src_h,
+            self.enlarged_h,
+            self.y1..self.y1 + self.out_h,
+            false,
+        )
+    }
+}
+
+/// A lens model undone while preprocessing: the camera the images were taken with, and the
+/// pinhole camera the network sees instead (same image size; pixels of the original image).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Undistort {
+    pub lens: Intrinsics,
+    pub pinhole: Intrinsics,
+}
+
+impl Undistort {
+    /// What undoes `lens` for images `width` pixels wide: `None` when it has no distortion. The
+    /// pinhole keeps the lens's focal lengths and centre, unless `fov_deg` gives its horizontal
+    /// field of view across the image width: fx' = width / (2 tan(fov / 2)), fy' = fx' fy / fx,
+    /// same centre.
+    pub fn new(lens: &Intrinsics, width: u32, fov_deg: Option<f64>) -> Result<Option<Self>> {
+        if let Some(fov) = fov_deg {
+            if !(fov > 0.0 && fov < 180.0) {
+                return Err(Error::Invalid(format!(
+                    "undistortion field of view {fov} degrees: it must lie strictly between 0 and 180"
+                )));
+            }
+            if !lens.is_distorted() {
+                return Err(Error::Invalid(format!(
+                    "undistortion field of view {fov} degrees given, but the camera has no distortion coefficients to undo"
+                )));
+            }
+        }
+        if !lens.is_distorted() {
+            return Ok(None);
+        }
+        let pinhole = match fov_deg {
+            None => Intrinsics::new(lens.fx, lens.fy, lens.cx, lens.cy)?,
+            Some(fov) => {
+                let fx = width as f64 / (2.0 * (fov.to_radians() / 2.0).tan());
+                Intrinsics::new(fx, fx * lens.fy / lens.fx, lens.cx, lens.cy)?
+            }
+        };
+        Ok(Some(Undistort {
+            lens: *lens,
+            pinhole,
+        }))
+    }
+
+    /// The pinhole camera the network sees for `camera`: the undistorted camera, or `camera`
+    /// itself when it has no distortion.
+    pub fn network_camera(
+        camera: &Intrinsics,
+        width: u32,
+        fov_deg: Option<f64>,
+    ) -> Result<Intrinsics> {
+        Ok(match Undistort::new(camera, width, fov_deg)? {
+            Some(u) => u.pinhole,
+            None => Intrinsics {
+                distortion: Distortion::None,
+                ..*camera
+            },
+        })
     }
 }
 
@@ -113,40 +238,59 @@ impl ImageUpload {
     }
 }
 
+/// `Params::lens_model`: how the shader maps an undistorted position to the source image.
+const LENS_NONE: u32 = 0;
+/// OpenCV's rational model (radial-tangential is the case k4 = k5 = k6 = 0).
+const LENS_RATIONAL: u32 = 1;
+/// OpenCV's cv::fisheye equidistant model.
+const LENS_EQUIDISTANT: u32 = 2;
+
 uniform! {
     struct Params {
         src_w: u32,
         src_h: u32,
-        x1: u32,
-        y1: u32,
         out_w: u32,
         out_h: u32,
-        num: u32,
-        den: u32,
-        enlarge: u32,
         out_off: u32,
-        distort: u32,
+        lens_model: u32,
+        pinhole_fx: f32,
+        pinhole_fy: f32,
+        pinhole_cx: f32,
+        pinhole_cy: f32,
         fx: f32,
         fy: f32,
         cx: f32,
         cy: f32,
-        k1: f32,
-        k2: f32,
-        p1: f32,
-        p2: f32,
-        k3: f32,
+        d0: f32,
+        d1: f32,
+        d2: f32,
+        d3: f32,
+        d4: f32,
+        d5: f32,
+        d6: f32,
+        d7: f32,
     }
 }
 
-/// out (3 x out_h x out_w) = crop(enlarge(img)) in BGR / 255, undistorted first when `camera`
-/// has distortion coefficients (intrinsics in pixels of the original image).
+/// The shader's `Tap` records: the crop's columns, then its rows.
+fn tap_words(crop: &Crop) -> Vec<u32> {
+    let taps = crop.column_taps().into_iter().chain(crop.row_taps());
+    taps.flat_map(|t| {
+        let (w0, w1) = t.fixed_weights();
+        [t.pos.to_bits(), t.i0, t.i1, w0 as u32, w1 as u32]
+    })
+    .collect()
+}
+
+/// out (3 x out_h x out_w) = crop(enlarge(img)) in BGR / 255, or, with `undistort`, the crop of
+/// the enlarged undistorted image, sampled from `img` in one bilinear pass.
 pub fn preprocess(
     ctx: &Context,
     plan: &mut Plan,
     label: &str,
     img: &ImageUpload,
     crop: &Crop,
-    camera: Option<&Intrinsics>,
+    undistort: Option<&Undistort>,
     out: &GpuTensor,
 ) -> Result<()> {
     if (img.w, img.h) != (crop.src_w, crop.src_h) {
@@ -156,50 +300,64 @@ pub fn preprocess(
         )));
     }
     expect_shape(label, "output", out, 3, crop.out_h, crop.out_w)?;
-    let [fx, fy, cx, cy, k1, k2, p1, p2, k3] = match camera {
-        None => [0.0; 9],
-        Some(k) => {
-            let d = match k.distortion {
-                Distortion::None => [0.0; 5],
-                Distortion::RadialTangential(d) => d,
-                other => {
-                    return Err(Error::Invalid(format!(
-                        "{label}: the {other:?} lens model is not undone on the GPU yet"
-                    )))
+    let (lens_model, pinhole, lens, d) = match undistort {
+        None => (LENS_NONE, [0.0; 4], [0.0; 4], [0.0; 8]),
+        Some(u) => {
+            let (model, d) = match u.lens.distortion {
+                Distortion::None => (LENS_NONE, [0.0; 8]),
+                Distortion::RadialTangential([k1, k2, p1, p2, k3]) => {
+                    (LENS_RATIONAL, [k1, k2, p1, p2, k3, 0.0, 0.0, 0.0])
+                }
+                Distortion::RationalPolynomial(d) => (LENS_RATIONAL, d),
+                Distortion::Equidistant([k1, k2, k3, k4]) => {
+                    (LENS_EQUIDISTANT, [k1, k2, k3, k4, 0.0, 0.0, 0.0, 0.0])
                 }
             };
-            [k.fx, k.fy, k.cx, k.cy, d[0], d[1], d[2], d[3], d[4]].map(|v| v as f32)
+            let camera = |k: &Intrinsics| [k.fx, k.fy, k.cx, k.cy];
+            (model, camera(&u.pinhole), camera(&u.lens), d)
         }
     };
+    let (pinhole, lens, d) = (
+        pinhole.map(|v| v as f32),
+        lens.map(|v| v as f32),
+        d.map(|v| v as f32),
+    );
     let params = Params {
         src_w: crop.src_w,
         src_h: crop.src_h,
-        x1: crop.x1,
-        y1: crop.y1,
         out_w: crop.out_w,
         out_h: crop.out_h,
-        num: crop.num,
-        den: crop.den,
-        enlarge: (crop.scale > 1.0) as u32,
         out_off: out.off,
-        distort: camera.is_some_and(|k| k.is_distorted()) as u32,
-        fx,
-        fy,
-        cx,
-        cy,
-        k1,
-        k2,
-        p1,
-        p2,
-        k3,
+        lens_model,
+        pinhole_fx: pinhole[0],
+        pinhole_fy: pinhole[1],
+        pinhole_cx: pinhole[2],
+        pinhole_cy: pinhole[3],
+        fx: lens[0],
+        fy: lens[1],
+        cx: lens[2],
+        cy: lens[3],
+        d0: d[0],
+        d1: d[1],
+        d2: d[2],
+        d3: d[3],
+        d4: d[4],
+        d5: d[5],
+        d6: d[6],
+        d7: d[7],
     };
+    let taps = ctx.gpu.buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some("preprocess taps"),
+        contents: bytemuck::cast_slice(&tap_words(crop)),
+        usage: wgpu::BufferUsages::STORAGE,
+    });
     let pixels = (crop.out_w * crop.out_h) as u64;
     let work = Workload::linear(Kernel::Preprocess, crop.out_w * crop.out_h).with_cost(
         0,
         0,
         4 * (img.w * img.h) as u64 + 12 * pixels,
     );
-    plan.push(ctx, label, work, &params, &[&img.buf, &out.buf])
+    plan.push(ctx, label, work, &params, &[&img.buf, &taps, &out.buf])
 }
 
 #[cfg(test)]
@@ -210,6 +368,61 @@ mod tests {
     #[test]
     fn params_match_the_shader() -> std::result::Result<(), String> {
         check_layout::<Params>(Kernel::Preprocess)?;
+        Ok(())
+    }
+
+    fn fisheye() -> Intrinsics {
+        Intrinsics::new(300.0, 310.0, 322.0, 241.0)
+            .and_then(|k| k.with_distortion(Distortion::Equidistant([0.1, -0.02, 0.0, 0.0])))
+            .expect("valid camera")
+    }
+
+    #[test]
+    fn undistorted_camera_keeps_the_lens_matrix_or_takes_the_field_of_view() -> Result<()> {
+        let lens = fisheye();
+        let same = Undistort::network_camera(&lens, 640, None)?;
+        assert_eq!(
+            (same.fx, same.fy, same.cx, same.cy),
+            (300.0, 310.0, 322.0, 241.0)
+        );
+        assert!(!same.is_distorted());
+        // 90 degrees across 640 pixels: fx' = 320; fy' keeps the aspect fy / fx.
+        let wide = Undistort::network_camera(&lens, 640, Some(90.0))?;
+        assert!((wide.fx - 320.0).abs() < 1e-9 && (wide.fy - 320.0 * 310.0 / 300.0).abs() < 1e-9);
+        assert_eq!((wide.cx, wide.cy), (322.0, 241.0));
+        let pinhole = Intrinsics::new(300.0, 310.0, 322.0, 241.0)?;
+        assert_eq!(Undistort::new(&pinhole, 640, None)?, None);
+        assert_eq!(Undistort::network_camera(&pinhole, 640, None)?, pinhole);
+        Ok(())
+    }
+
+    #[test]
+    fn bad_fields_of_view_are_refused_by_name() {
+        let message = |camera: &Intrinsics, fov: f64| match Undistort::new(camera, 640, Some(fov)) {
+            Err(e) => e.to_string(),
+            Ok(u) => panic!("{fov} degrees accepted: {u:?}"),
+        };
+        for fov in [0.0, 180.0, -5.0, f64::NAN] {
+            assert!(
+                message(&fisheye(), fov).contains("strictly between 0 and 180"),
+                "{fov}"
+            );
+        }
+        let pinhole = Intrinsics::new(300.0, 310.0, 322.0, 241.0).expect("valid camera");
+        assert!(message(&pinhole, 90.0).contains("no distortion coefficients"));
+    }
+
+    #[test]
+    fn taps_without_enlargement_are_the_identity() -> Result<()> {
+        let crop = Crop::new(700, 500, 640, 448)?;
+        let cols = crop.column_taps();
+        assert_eq!((cols.len(), crop.x1, crop.y1), (640, 30, 26));
+        for (j, t) in cols.iter().enumerate() {
+            assert_eq!(
+                (t.pos, t.i0, t.fixed_weights().1),
+                ((j + 30) as f32, (j + 30) as u32, 0)
+            );
+        }
         Ok(())
     }
 }

@@ -59,6 +59,9 @@ pub struct RunOptions {
     pub source: Source,
     /// Overrides the dataset's camera; required for [`Source::Images`].
     pub intrinsics: Option<Intrinsics>,
+    /// Undo the lens to a pinhole camera of this horizontal field of view (degrees) instead of
+    /// the lens's own focal lengths ([`crate::ops::Undistort::new`]).
+    pub undistort_fov: Option<f64>,
     pub weights: PathBuf,
     pub out: PathBuf,
     pub sampler: SamplerConfig,
@@ -256,13 +259,16 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
         )));
     }
     opts.sampler.validate()?;
+    crate::ops::Undistort::new(&seq.intrinsics, size.0, opts.undistort_fov)
+        .map_err(|e| Error::Invalid(format!("--undistort-fov: {e}")))?;
     let flow_dir = check_output_dirs(&opts.out, opts.save_flow)?;
     let weights = Weights::load(&opts.weights)?;
     if weights.model == ModelKind::FlowOnly {
         return Err(Error::Weights { path: opts.weights.clone(), msg: "holds only flowNet.*: `posefm run` needs PoseFM (poseNet.*) or TartanVO (flowPoseNet.*) weights".into() });
     }
     let ctx = Context::with_options(&opts.gpu)?;
-    let engine = Engine::new(ctx, &weights, opts.sampler.clone())?;
+    let mut engine = Engine::new(ctx, &weights, opts.sampler.clone())?;
+    engine.set_undistort_fov(opts.undistort_fov);
     drop(weights);
     let device = engine.ctx.gpu.describe();
     let mut odometry = engine.odometry(seq.intrinsics);
