@@ -1,7 +1,8 @@
 //! Preprocessing of frames smaller than 448x640 against the published loader (spec section 2):
 //! OpenCV's 8-bit enlargement byte for byte (tests/golden/enlarge.json) and the intrinsics layer
 //! of KITTI cameras (tests/golden/kitti_size.safetensors), both from weights-format/gen_goldens.py
-//! with cv2 and torchvision.
+//! with cv2 and torchvision; and the intrinsics layer the engine gives the network when it
+//! undoes a lens. (The lens models themselves are kernel goldens: tests/kernels.rs.)
 
 mod common;
 
@@ -133,4 +134,32 @@ fn intrinsics_layer_of_enlarged_frames_matches_published_loader() {
         );
         assert!(e.max_abs <= 1e-6, "{name}: {:.3e}", e.max_abs);
     }
+}
+
+/// With a lens undone to `--undistort-fov`'s pinhole camera, the network's intrinsics layer is
+/// that camera's: a lens of focal length 500 undone to the field of view whose focal length is
+/// KITTI 00's 718.856 gets the published loader's layer of KITTI 00.
+#[test]
+fn undistorting_engine_gives_the_network_the_output_pinhole() {
+    let g = golden("tests/golden/kitti_size.safetensors");
+    let weights = posefm::synth::synth_weights(posefm::model::ModelKind::PoseFm, 7);
+    let config = posefm::SamplerConfig {
+        samples: 2,
+        ..Default::default()
+    };
+    let mut engine = posefm::Engine::new(ctx(), &weights, config).unwrap();
+    let lens = Intrinsics::new(500.0, 500.0, 607.1928, 185.2157)
+        .and_then(|k| k.with_distortion(posefm::Distortion::Equidistant([0.05, -0.01, 0.0, 0.0])))
+        .unwrap();
+    let fov = 2.0 * (1241.0f64 / (2.0 * 718.856)).atan().to_degrees();
+    engine.set_undistort_fov(Some(fov));
+    let flow = vec![0.0; 2 * 112 * 160];
+    engine
+        .estimate_from_flow(&flow, (1241, 376), &lens)
+        .unwrap();
+    let layer = engine.flow_buffers().pose_input.channels(2, 2);
+    let got = layer.read(&engine.ctx.gpu).unwrap();
+    let e = errors(&got, &g["intrinsics_1241x376"].1);
+    println!("layer of the undistorted camera: max abs {:.3e}", e.max_abs);
+    assert!(e.max_abs <= 1e-6, "{:.3e}", e.max_abs);
 }
