@@ -259,8 +259,15 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
         )));
     }
     opts.sampler.validate()?;
-    crate::ops::Undistort::new(&seq.intrinsics, size.0, opts.undistort_fov)
+    let undistort = crate::ops::Undistort::new(&seq.intrinsics, size.0, opts.undistort_fov)
         .map_err(|e| Error::Invalid(format!("--undistort-fov: {e}")))?;
+    if let Some(u) = undistort {
+        let p = u.pinhole;
+        events(Event::Note(format!(
+            "undoing the lens {:?}: the network sees a pinhole camera fx={} fy={} cx={} cy={}",
+            u.lens.distortion, p.fx, p.fy, p.cx, p.cy
+        )));
+    }
     let flow_dir = check_output_dirs(&opts.out, opts.save_flow)?;
     let weights = Weights::load(&opts.weights)?;
     if weights.model == ModelKind::FlowOnly {
