@@ -53,7 +53,7 @@ impl LinearTap {
 /// The taps of outputs `range` of a resize from `n_in` to `n_out` pixels along one axis. OpenCV
 /// zeroes the fraction of columns past either edge but not of rows (only their indices clamp),
 /// which is `zero_edge_fraction`.
-pub fn linear_taps(
+fn linear_taps(
     n_in: u32,
     n_out: u32,
     range: std::ops::Range<u32>,
