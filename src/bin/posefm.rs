@@ -276,6 +276,12 @@ struct RunArgs {
     /// (320,320,320,240). Overrides a dataset's camera.
     #[arg(long, value_name = "FX,FY,CX,CY|NAME", allow_hyphen_values = true)]
     intrinsics: Option<String>,
+    /// Undo the lens model to a pinhole camera with this horizontal field of view in degrees
+    /// across the image width (fx' = width / (2 tan(DEG / 2)), fy' = fx' fy / fx, same centre)
+    /// instead of one with the calibration's own focal lengths and centre; the network is given
+    /// that camera's intrinsics. Needs a camera with distortion coefficients.
+    #[arg(long, value_name = "DEG")]
+    undistort_fov: Option<f64>,
     /// Samples per pair (m) [default: 10, or the number of rows of --x0].
     #[arg(long, value_name = "M")]
     samples: Option<usize>,
@@ -687,6 +693,7 @@ fn cmd_run(args: RunArgs) -> Result<()> {
         source,
         intrinsics,
         calibrated_size,
+        undistort_fov: args.undistort_fov,
         weights: args.weights,
         out: args.out,
         sampler: SamplerConfig {

@@ -76,6 +76,9 @@ pub struct RunOptions {
     /// are scaled to the frames when their size differs with the same aspect ratio, else the
     /// run is refused before the GPU starts.
     pub calibrated_size: Option<CalibratedSize>,
+    /// Undo the lens to a pinhole camera of this horizontal field of view (degrees) instead of
+    /// the lens's own focal lengths ([`crate::ops::Undistort::new`]).
+    pub undistort_fov: Option<f64>,
     pub weights: PathBuf,
     pub out: PathBuf,
     pub sampler: SamplerConfig,
@@ -299,13 +302,23 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
         _ => None,
     };
     opts.sampler.validate()?;
+    let undistort = crate::ops::Undistort::new(&intrinsics, size.0, opts.undistort_fov)
+        .map_err(|e| Error::Invalid(format!("--undistort-fov: {e}")))?;
+    if let Some(u) = undistort {
+        let p = u.pinhole;
+        events(Event::Note(format!(
+            "undoing the lens {:?}: the network sees a pinhole camera fx={} fy={} cx={} cy={}",
+            u.lens.distortion, p.fx, p.fy, p.cx, p.cy
+        )));
+    }
     let flow_dir = check_output_dirs(&opts.out, opts.save_flow)?;
     let weights = Weights::load(&opts.weights)?;
     if weights.model == ModelKind::FlowOnly {
         return Err(Error::Weights { path: opts.weights.clone(), msg: "holds only flowNet.*: `posefm run` needs PoseFM (poseNet.*) or TartanVO (flowPoseNet.*) weights".into() });
     }
     let ctx = Context::with_options(&opts.gpu)?;
-    let engine = Engine::new(ctx, &weights, opts.sampler.clone())?;
+    let mut engine = Engine::new(ctx, &weights, opts.sampler.clone())?;
+    engine.set_undistort_fov(opts.undistort_fov);
     drop(weights);
     let device = engine.ctx.gpu.describe();
     let mut odometry = engine.odometry(intrinsics);
