@@ -264,6 +264,7 @@ fn bad_text_inputs_table() {
         ("covariances: pairs not chained", covs(&[good.clone(), cov_row("1", "2", "3", &|_| {})]), "cov.csv:3: t0 = 2 is not the t1 of the pair before (1): each pair starts at the frame where the one before ended, as a run writes them".into()),
         ("covariances: no pairs", covs(&[]), "cov.csv: no pairs".into()),
         ("motions: 14 values", motions(&format!("{motions_header}\n0,0,1,1,0,0,0,0,0,0,0,0,0,0\n")), "motions.csv:2: expected 15 values (pair,t0,t1 and 12 more), got 14".into()),
+        ("motions: frame columns, 16 values", motions(&format!("{motions_header},frame0,frame1\n0,0,1,1,0,0,0,0,0,0,0,0,0,0,0,1\n")), "motions.csv:2: expected 17 values (pair,t0,t1 and 14 more), got 16".into()),
         ("calib: zero focal length", calib("0 320 320 240\n"), format!("calib.txt:1: {}", focal("0", "320"))),
         ("calib: negative focal length", calib("# cam\n320 -320 320 240\n"), format!("calib.txt:2: {}", focal("320", "-320"))),
         ("calib: NaN", calib("nan 320 320 240"), "calib.txt:1: 'nan' is not a finite number".into()),
@@ -1165,6 +1166,70 @@ fn gpu_preprocessing_of_converted_and_small_images() {
     }
     println!("97x61 enlarged: max abs error {worst:.2e} against the spec");
     assert!(worst < 1e-5, "{worst}");
+}
+
+/// Bad ROS 2 bags (tests/fixtures/bags/gen_bags.py): every error names the bag, and where a
+/// message is at fault its topic and index; all found before the weights are read.
+#[test]
+fn bad_bags_table() {
+    let tmp = TempDir::new("bags");
+    let bags = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/bags");
+    let (single, bad, cameras, none) = (
+        bags.join("single.mcap"),
+        bags.join("bad.mcap"),
+        bags.join("cameras.mcap"),
+        bags.join("none.mcap"),
+    );
+    let out = tmp.path("out");
+    let k = "--intrinsics=200,210,16,12";
+    let run = |bag: &Path, extra: &[&str]| {
+        let args = [
+            "run",
+            "--weights",
+            "/nonexistent/w.safetensors",
+            "--out",
+            s(&out),
+        ];
+        cli_error(&posefm(&[&args[..], &["--bag", s(bag)], extra].concat()))
+    };
+    let cut = tmp.path("cut.mcap");
+    std::fs::write(&cut, &std::fs::read(&single).unwrap()[..6000]).unwrap();
+    let not_mcap = tmp.path("frame.mcap");
+    std::fs::write(
+        &not_mcap,
+        png(image::DynamicImage::ImageRgb8(rgb_pattern(4, 4))),
+    )
+    .unwrap();
+    let two = tmp.path("split");
+    std::fs::create_dir_all(&two).unwrap();
+    for name in ["a_0.mcap", "a_1.mcap"] {
+        std::fs::copy(&single, two.join(name)).unwrap();
+    }
+    let image_topics = "/garbled/image_raw (sensor_msgs/msg/Image, 3 messages), /yuv/image_raw (sensor_msgs/msg/Image, 3 messages), /short/image_raw (sensor_msgs/msg/Image, 3 messages), /tiff/image_raw/compressed (sensor_msgs/msg/CompressedImage, 3 messages)";
+    let (b, c) = (s(&bad), s(&cut));
+    let rows = vec![
+        // The camera is given where the bag has one: its note would be a second line.
+        ("truncated bag", run(&cut, &[k]), format!("error: {c}: frame 2: /cam/image_raw message 2: the bag ends here, truncated or corrupt: MCAP file ended in the middle of a record")),
+        ("truncated bag (bag-info)", cli_error(&posefm(&["bag-info", c])), format!("error: {c}: truncated or corrupt after message 1 of /cam/image_raw: MCAP file ended in the middle of a record")),
+        ("unknown encoding", run(&bad, &["--topic", "/yuv/image_raw", k]), format!("error: {b}: frame 1: /yuv/image_raw message 1: encoding 'yuv422' is not supported (rgb8, bgr8, rgba8, bgra8, mono8 or mono16)")),
+        ("data shorter than the image", run(&bad, &["--topic", "/short/image_raw", k]), format!("error: {b}: frame 1: /short/image_raw message 1: data holds 2299 bytes, but 24 rows of step 96 are 2304 bytes")),
+        ("CDR that does not parse", run(&bad, &["--topic", "/garbled/image_raw", k]), format!("error: {b}: frame 1: /garbled/image_raw message 1: CDR: header.frame_id claims 1000 element(s) of 1 byte(s) at byte 12, but only 3 bytes follow")),
+        ("unknown compressed format", run(&bad, &["--topic", "/tiff/image_raw/compressed", k]), format!("error: {b}: frame 1: /tiff/image_raw/compressed message 1: format 'tiff' is not supported (jpeg or png)")),
+        ("no camera info", run(&bad, &["--topic", "/short/image_raw"]), format!("error: {b}: no sensor_msgs/msg/CameraInfo on /short/camera_info (CameraInfo topics: /yuv/camera_info): pass the camera with --calib FILE or --intrinsics fx,fy,cx,cy")),
+        ("no such topic", run(&bad, &["--topic", "/nope"]), format!("error: {b}: no topic /nope; image topics: {image_topics}")),
+        ("topic of another type", run(&bad, &["--topic", "/yuv/camera_info"]), format!("error: {b}: topic /yuv/camera_info holds sensor_msgs/msg/CameraInfo, not sensor_msgs/msg/Image or CompressedImage; image topics: {image_topics}")),
+        ("several image topics", run(&cameras, &[]), format!("error: {}: 9 image topics: /rgb8/image_raw (sensor_msgs/msg/Image, 3 messages), /bgr8/image_raw (sensor_msgs/msg/Image, 3 messages), /rgba8/image_raw (sensor_msgs/msg/Image, 3 messages), /bgra8/image_raw (sensor_msgs/msg/Image, 3 messages), /mono8/image_raw (sensor_msgs/msg/Image, 3 messages), /mono16/image_raw (sensor_msgs/msg/Image, 3 messages), /mono16be/image_raw (sensor_msgs/msg/Image, 3 messages), /jpeg/image_raw/compressed (sensor_msgs/msg/CompressedImage, 3 messages), /png/image_raw/compressed (sensor_msgs/msg/CompressedImage, 3 messages); choose one with --topic", s(&cameras))),
+        ("no image topic", run(&none, &[]), format!("error: {}: no sensor_msgs/msg/Image or CompressedImage topic in CDR (topics: /cam/camera_info (sensor_msgs/msg/CameraInfo))", s(&none))),
+        ("not an MCAP file", run(&not_mcap, &[]), format!("error: {}: not an MCAP file (it does not start with the MCAP magic; a ROS 2 bag in the sqlite3 format converts with `ros2 bag convert`)", s(&not_mcap))),
+        ("folder of a split bag", run(&two, &[]), format!("error: {}: 2 .mcap files (a split bag): pass one of them", s(&two))),
+        ("--odometry-out a folder", run(&single, &[k, "--odometry-out", s(&two)]), format!("error: {}: --odometry-out is a folder, not a .mcap file", s(&two))),
+        ("--topic without --bag", cli_error(&posefm(&["run", "--weights", "w", "--out", s(&out), "--images", s(&two), "--topic", "/x"])), "error: --topic chooses the image topic of a bag: it needs --bag FILE".into()),
+    ];
+    check_table(&rows);
+    assert!(
+        !out.exists() || std::fs::read_dir(&out).unwrap().next().is_none(),
+        "nothing written on error"
+    );
 }
 
 /// `--skip-bad-frames` before the GPU starts: frames whose header does not read, or whose size

@@ -260,6 +260,7 @@ fn run_writes_every_output_as_the_library_computes_it() {
         [
             "covariances.csv",
             "flow",
+            "frames.csv",
             "metrics.json",
             "motions.csv",
             "posegraph.g2o",

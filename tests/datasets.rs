@@ -411,12 +411,15 @@ fn image_folders_ground_truth_files_and_image_checks() {
     for (from, to) in [
         ("000000.png", "f10.png"),
         ("000001.png", "f9.png"),
-        ("000002.png", "f100.png"),
+        ("000002.png", "F100.png"),
         ("000003.png", "f0.PNG"),
     ] {
         std::fs::rename(dir.join(from), dir.join(to)).unwrap();
     }
     std::fs::write(dir.join("notes.txt"), "not an image").unwrap();
+    // What macOS leaves on foreign file systems: AppleDouble metadata beside each image.
+    std::fs::write(dir.join("._f9.png"), b"\x00\x05\x16\x07").unwrap();
+    std::fs::write(dir.join(".DS_Store"), b"").unwrap();
     let k = Intrinsics::new(100.0, 100.0, 4.0, 4.0).unwrap();
     let seq = run::load_sequence(
         &Source::Images(dir.clone()),
@@ -425,8 +428,17 @@ fn image_folders_ground_truth_files_and_image_checks() {
         None,
     )
     .unwrap();
-    assert_eq!(names(&seq), ["f0.PNG", "f9.png", "f10.png", "f100.png"]);
+    // Natural order, and regardless of case.
+    assert_eq!(names(&seq), ["f0.PNG", "f9.png", "f10.png", "F100.png"]);
     assert_eq!(run::check_images(&seq.frames).unwrap(), (8, 8));
+    let d = dir.display();
+    assert_eq!(
+        seq.notes,
+        [
+            format!("{d}: 1 file(s) that are not .png/.jpg left out: notes.txt"),
+            format!("{d}: 2 hidden file(s) left out (names starting with '.', such as macOS's AppleDouble '._' files): ._f9.png, .DS_Store"),
+        ]
+    );
     let e = run::load_sequence(
         &Source::Images(dir.clone()),
         None,
@@ -466,7 +478,7 @@ fn image_folders_ground_truth_files_and_image_checks() {
     .unwrap_err()
     .to_string();
     assert!(
-        e.contains("gt.tum") && e.contains("does not cover frame 3") && e.contains("f100.png"),
+        e.contains("gt.tum") && e.contains("does not cover frame 3") && e.contains("F100.png"),
         "{e}"
     );
     let kitti = s.path("gt.kitti");

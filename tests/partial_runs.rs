@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 
 use posefm::io::trajectory;
 use posefm::model::ModelKind;
-use posefm::run::{self, Results};
+use posefm::run::{self, FrameRecord, Results};
 use posefm::synth;
 
 fn s(p: &Path) -> &str {
@@ -72,7 +72,25 @@ fn check_outputs(out: &Path, frames: &[usize]) {
         .iter()
         .all(|m| m.samples.len() == 2 && m.mean.iter().all(|v| v.is_finite())));
     let stamps: Vec<f64> = frames.iter().map(|&i| i as f64).collect();
-    let results = Results::from_parts("images".into(), stamps.clone(), motions, None).unwrap();
+    // motions.csv and samples.csv name the frames by index (frames.csv has their files).
+    let records = frames
+        .iter()
+        .map(|&index| FrameRecord {
+            index,
+            path: PathBuf::new(),
+            message: None,
+        })
+        .collect();
+    let results = Results::from_parts("images".into(), stamps.clone(), motions, None)
+        .unwrap()
+        .with_frames(records)
+        .unwrap();
+    let listed: Vec<usize> = read(&out.join("frames.csv"))
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(listed, frames, "frames.csv lists the frames done");
     assert_eq!(read(&out.join("samples.csv")), results.samples_csv());
     assert_eq!(read(&out.join("motions.csv")), results.motions_csv());
     assert_eq!(read(&out.join("trajectory.tum")), results.trajectory_tum());

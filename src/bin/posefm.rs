@@ -59,8 +59,8 @@ enum Command {
     },
     /// Visual odometry over an image sequence: trajectory, uncertainty, metrics.
     ///
-    /// Input: a folder of images (--images DIR with --calib or --intrinsics) or a dataset in its
-    /// published layout (--dataset KIND PATH). Frames stream through the GPU one at a time; each
+    /// Input: a folder of images (--images DIR with --calib or --intrinsics), a dataset in its
+    /// published layout (--dataset KIND PATH) or a ROS 2 bag (--bag FILE). Frames stream through the GPU one at a time; each
     /// pair of consecutive frames gives m samples of the relative motion: their mean is the
     /// estimate, their standard deviation its uncertainty.
     ///
@@ -72,11 +72,18 @@ enum Command {
     ///
     ///   trajectory.kitti  12 values of [R | t] per frame, row-major
     ///
-    ///   motions.csv       per pair: pair,t0,t1,tx,ty,tz,rx,ry,rz,std_tx,...,std_rz: mean and
-    ///                     standard deviation of the samples, NED body frame (x forward, y right,
-    ///                     z down), pose_std applied, before any ground-truth scale alignment
+    ///   frames.csv        frame,timestamp,file,topic,message per frame of the trajectory (row
+    ///                     i is pose i): its index in the sequence (as --frames counts), the
+    ///                     timestamp of trajectory.tum, and its image: the file, or the bag with
+    ///                     the topic and the message's index on it
     ///
-    ///   samples.csv       pair,sample,tx,ty,tz,rx,ry,rz: every sample, same frame and units
+    ///   motions.csv       per pair: pair,t0,t1,tx,ty,tz,rx,ry,rz,std_tx,...,std_rz,frame0,frame1:
+    ///                     mean and standard deviation of the samples, NED body frame (x forward,
+    ///                     y right, z down), pose_std applied, before any ground-truth scale
+    ///                     alignment; the pair's frames by their index in frames.csv
+    ///
+    ///   samples.csv       pair,sample,tx,ty,tz,rx,ry,rz,frame0,frame1: every sample, same frame
+    ///                     and units
     ///
     ///   covariances.csv   pair,t0,t1,c_tx_tx,c_tx_ty,...,c_rz_rz: per pair the 6x6 covariance
     ///                     of the samples (ddof 0: the diagonal is motions.csv's std squared),
@@ -122,7 +129,7 @@ enum Command {
     /// frame is finished first, a second interrupt quits at once), still writes the outputs of
     /// the frames finished so far and exits with 1 (130 after an interrupt).
     #[command(verbatim_doc_comment)]
-    Run(RunArgs),
+    Run(Box<RunArgs>),
     /// ATE and RPE of an estimated trajectory against a reference, as evo computes them; with
     /// covariances, how well they predict the errors.
     ///
@@ -218,6 +225,13 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// List the topics of a ROS 2 bag (MCAP): message type, count and rate (from the log
+    /// times); image topics are marked, for `posefm run --bag FILE --topic TOPIC`.
+    BagInfo {
+        /// The bag (.mcap).
+        #[arg(value_name = "FILE")]
+        bag: PathBuf,
+    },
     /// List the GPU adapters wgpu can see (names usable with --adapter).
     Adapters {
         /// Per adapter: backend, driver, device type, subgroup sizes, features, key limits and
@@ -235,13 +249,14 @@ struct RunArgs {
     /// Output folder (created when missing); existing output files are replaced.
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
-    /// Folder of .png/.jpg/.jpeg images, taken in natural order (img2 before img10); other
-    /// files are ignored. Needs --calib or --intrinsics.
+    /// Folder of .png/.jpg/.jpeg images, taken in natural order regardless of case (img2
+    /// before IMG10); other files, hidden ones and macOS's AppleDouble ._* files are left out
+    /// with a note. Needs --calib or --intrinsics.
     #[arg(
         long,
         value_name = "DIR",
-        conflicts_with = "dataset",
-        required_unless_present = "dataset"
+        conflicts_with_all = ["dataset", "bag"],
+        required_unless_present_any = ["dataset", "bag"]
     )]
     images: Option<PathBuf>,
     /// A dataset in its published layout. KIND: kitti (PATH = dataset/sequences/NN: image_2/,
@@ -249,8 +264,28 @@ struct RunArgs {
     /// camera fr1/fr2/fr3 from the folder name), tartanair (image_left/, pose_left.txt in NED;
     /// fx = fy = 320, cx = 320, cy = 240), euroc (mav0/cam0/data.csv and sensor.yaml; ground
     /// truth mav0/state_groundtruth_estimate0/data.csv).
-    #[arg(long, num_args = 2, value_names = ["KIND", "PATH"])]
+    #[arg(long, num_args = 2, value_names = ["KIND", "PATH"], conflicts_with = "bag")]
     dataset: Option<Vec<String>>,
+    /// A ROS 2 bag (MCAP, e.g. from `ros2 bag record -s mcap`): the frames are the messages of
+    /// an image topic, sensor_msgs/Image (rgb8, bgr8, rgba8, bgra8, mono8, mono16) or
+    /// sensor_msgs/CompressedImage (jpeg, png), timestamped by their header stamps; the
+    /// camera is the first sensor_msgs/CameraInfo on the topic beside it (/cam/camera_info for
+    /// /cam/image_raw) unless --calib or --intrinsics is given. `posefm bag-info` lists a bag.
+    #[arg(long, value_name = "FILE")]
+    bag: Option<PathBuf>,
+    /// The image topic of --bag (needed when the bag has several).
+    #[arg(long, value_name = "TOPIC")]
+    topic: Option<String>,
+    /// Also write the odometry as a ROS 2 bag (MCAP, CDR with the message definitions
+    /// embedded): per frame a nav_msgs/Odometry on /posefm/odometry (the pose of trajectory.tum
+    /// with the covariance of trajectory_cov.csv; the twist of the pair ending at the frame,
+    /// its mean motion over the time between the frames, with its covariance scaled alike;
+    /// frame 0 has no pair: twist 0, covariance -1 on the diagonal) and a
+    /// geometry_msgs/PoseStamped on /posefm/pose, then the whole nav_msgs/Path on
+    /// /posefm/path; frame_id odom (the first camera), child_frame_id camera. Frames of a bag
+    /// keep their header stamps.
+    #[arg(long, value_name = "FILE.mcap")]
+    odometry_out: Option<PathBuf>,
     /// Calibration file: one line `fx fy cx cy [k1 k2 p1 p2 [k3]]` (the DPVO / DROID-SLAM
     /// format), in pixels of the original images; distortion is undone before the crop.
     /// Overrides a dataset's camera.
@@ -474,7 +509,7 @@ fn run(cli: Cli) -> Result<()> {
             png,
             gpu,
         } => cmd_flow(weights, img1, img2, out, png, gpu),
-        Command::Run(args) => cmd_run(args),
+        Command::Run(args) => cmd_run(*args),
         Command::Eval(args) => cmd_eval(args),
         Command::Bench {
             weights,
@@ -504,6 +539,7 @@ fn run(cli: Cli) -> Result<()> {
             weights_flag,
         } => cmd_inspect(weights.or(weights_flag).unwrap_or_default()),
         Command::SynthWeights { seed, variant, out } => cmd_synth_weights(seed, variant, out),
+        Command::BagInfo { bag } => out(&posefm::io::bag::info_text(&bag)?),
         Command::Adapters { verbose } => cmd_adapters(verbose),
     }
 }
@@ -601,8 +637,17 @@ fn interrupt_flag() -> Result<Arc<AtomicBool>> {
 }
 
 fn cmd_run(args: RunArgs) -> Result<()> {
+    if args.topic.is_some() && args.bag.is_none() {
+        return Err(Error::Invalid(
+            "--topic chooses the image topic of a bag: it needs --bag FILE".into(),
+        ));
+    }
     let source = match (&args.images, &args.dataset) {
         (Some(dir), _) => Source::Images(dir.clone()),
+        (None, None) if args.bag.is_some() => Source::Bag {
+            path: args.bag.clone().unwrap_or_default(),
+            topic: args.topic.clone(),
+        },
         (None, Some(d)) => {
             let kind = match d[0].to_lowercase().as_str() {
                 "kitti" => DatasetKind::Kitti,
@@ -619,7 +664,7 @@ fn cmd_run(args: RunArgs) -> Result<()> {
         }
         (None, None) => {
             return Err(Error::Invalid(
-                "give --images DIR or --dataset KIND PATH".into(),
+                "give --images DIR, --dataset KIND PATH or --bag FILE".into(),
             ))
         }
     };
@@ -668,6 +713,7 @@ fn cmd_run(args: RunArgs) -> Result<()> {
         save_flow: args.save_flow,
         skip_bad_frames: args.skip_bad_frames,
         stop: Some(interrupt_flag()?),
+        odometry_out: args.odometry_out,
     };
     let mut bar: Option<ProgressBar> = None;
     let result = posefm::run::run(&opts, &mut |event| match event {

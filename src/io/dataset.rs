@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 use crate::error::{Error, Result};
 use crate::eval::MAX_DIFF;
 use crate::geometry::{Intrinsics, Pose};
+use crate::io::bag::BagMessage;
 use crate::io::calib;
 use crate::io::trajectory::{self, data_lines, numbers, TrajFormat};
 
@@ -41,9 +42,12 @@ impl DatasetKind {
 /// One image of a sequence.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Frame {
+    /// The image file, or the bag that holds the image.
     pub path: PathBuf,
     /// Seconds, when the dataset has timestamps.
     pub timestamp: Option<f64>,
+    /// In a bag: the message that holds the image.
+    pub message: Option<BagMessage>,
 }
 
 /// Ground-truth camera poses (camera frame, x right, y down, z forward), one per frame.
@@ -84,7 +88,10 @@ impl Sequence {
 pub type FrameRange = Option<(usize, Option<usize>)>;
 
 /// Applies a range: (selected frames, index of the first, total).
-fn apply_range(frames: Vec<Frame>, range: FrameRange) -> Result<(Vec<Frame>, usize, usize)> {
+pub(crate) fn apply_range(
+    frames: Vec<Frame>,
+    range: FrameRange,
+) -> Result<(Vec<Frame>, usize, usize)> {
     let n = frames.len();
     let Some((start, end)) = range else {
         return Ok((frames, 0, n));
@@ -135,8 +142,9 @@ fn read_text(path: &Path) -> Result<String> {
     crate::io::read_text(path)
 }
 
-/// Orders names with their digit runs compared as numbers (`img2` before `img10`); names with
-/// zero-padded numbers come out as in a plain sort.
+/// Orders names with their digit runs compared as numbers (`img2` before `img10`) and the rest
+/// without regard to case (`b.png` before `C.png`); names with zero-padded numbers come out as
+/// in a plain sort. Names equal but for case or zero padding are ordered as plain strings.
 pub fn natural_cmp(a: &str, b: &str) -> Ordering {
     fn runs(s: &str) -> Vec<(bool, &str)> {
         let mut out = Vec::new();
@@ -157,7 +165,14 @@ pub fn natural_cmp(a: &str, b: &str) -> Ordering {
                 let (tx, ty) = (x.1.trim_start_matches('0'), y.1.trim_start_matches('0'));
                 tx.len().cmp(&ty.len()).then_with(|| tx.cmp(ty))
             }
-            _ => x.1.cmp(y.1),
+            _ => {
+                let lower = |t: &str| {
+                    t.bytes()
+                        .map(|b| b.to_ascii_lowercase())
+                        .collect::<Vec<_>>()
+                };
+                lower(x.1).cmp(&lower(y.1))
+            }
         };
         if o != Ordering::Equal {
             return o;
@@ -181,14 +196,21 @@ pub fn image_folder(dir: &Path) -> Result<Vec<Frame>> {
 /// [`image_folder`], adding a note about the files it leaves out.
 fn image_folder_noting(dir: &Path, notes: &mut Vec<String>) -> Result<Vec<Frame>> {
     let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
-    let (mut paths, mut others) = (Vec::new(), Vec::new());
+    let (mut paths, mut others, mut hidden) = (Vec::new(), Vec::new(), Vec::new());
     for entry in entries {
         let entry = entry.map_err(|e| Error::io(dir, e))?;
         let path = entry.path();
-        if is_image(&path) && path.is_file() {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        // Hidden files, among them the AppleDouble `._NAME` files macOS leaves beside images on
+        // foreign file systems (metadata, not images).
+        if name.starts_with('.') {
+            if path.is_file() {
+                hidden.push(name);
+            }
+        } else if is_image(&path) && path.is_file() {
             paths.push(path);
         } else if path.is_file() {
-            others.push(entry.file_name().to_string_lossy().into_owned());
+            others.push(name);
         }
     }
     if paths.is_empty() {
@@ -198,22 +220,19 @@ fn image_folder_noting(dir: &Path, notes: &mut Vec<String>) -> Result<Vec<Frame>
         )));
     }
     if !others.is_empty() {
-        others.sort_by(|a, b| natural_cmp(a, b));
-        let shown = others
-            .iter()
-            .take(3)
-            .cloned()
-            .collect::<Vec<_>>()
-            .join(", ");
-        let more = if others.len() > 3 {
-            format!(" and {} more", others.len() - 3)
-        } else {
-            String::new()
-        };
         notes.push(format!(
-            "{}: {} file(s) that are not .png/.jpg left out: {shown}{more}",
+            "{}: {} file(s) that are not .png/.jpg left out: {}",
             dir.display(),
-            others.len()
+            others.len(),
+            first_names(&mut others)
+        ));
+    }
+    if !hidden.is_empty() {
+        notes.push(format!(
+            "{}: {} hidden file(s) left out (names starting with '.', such as macOS's AppleDouble '._' files): {}",
+            dir.display(),
+            hidden.len(),
+            first_names(&mut hidden)
         ));
     }
     paths.sort_by(|a, b| {
@@ -227,8 +246,19 @@ fn image_folder_noting(dir: &Path, notes: &mut Vec<String>) -> Result<Vec<Frame>
         .map(|path| Frame {
             path,
             timestamp: None,
+            message: None,
         })
         .collect())
+}
+
+/// The first three of `names` in natural order, and how many more there are.
+fn first_names(names: &mut [String]) -> String {
+    names.sort_by(|a, b| natural_cmp(a, b));
+    let shown = names.iter().take(3).cloned().collect::<Vec<_>>().join(", ");
+    match names.len() {
+        n if n > 3 => format!("{shown} and {} more", n - 3),
+        _ => shown,
+    }
 }
 
 /// A folder of images with a given camera; no timestamps, no ground truth.
@@ -319,6 +349,7 @@ fn listed_frames(entries: Vec<ListEntry>, dir: &Path, origin: &str) -> Result<Ve
         frames.push(Frame {
             path: image,
             timestamp: Some(t),
+            message: None,
         });
     }
     if frames.is_empty() {
@@ -683,5 +714,25 @@ mod tests {
         let mut z = vec!["000010.png", "000002.png", "000001.png"];
         z.sort_by(|a, b| natural_cmp(a, b));
         assert_eq!(z, ["000001.png", "000002.png", "000010.png"]);
+        let mut c = vec![
+            "IMG_10.JPG",
+            "b.png",
+            "img_9.jpg",
+            "C.png",
+            "a.PNG",
+            "A.png",
+        ];
+        c.sort_by(|a, b| natural_cmp(a, b));
+        assert_eq!(
+            c,
+            [
+                "A.png",
+                "a.PNG",
+                "b.png",
+                "C.png",
+                "img_9.jpg",
+                "IMG_10.JPG"
+            ]
+        );
     }
 }

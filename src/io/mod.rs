@@ -1,6 +1,9 @@
 //! Files in and out: images, Middlebury .flo, trajectories, g2o pose graphs, calibration,
-//! dataset layouts, and atomic writes.
+//! dataset layouts, ROS 2 bags (MCAP), and atomic writes.
 
+pub mod bag;
+pub mod bag_cdr;
+pub mod bag_write;
 pub mod calib;
 pub mod dataset;
 pub mod flo;

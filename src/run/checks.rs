@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use super::Skipped;
 use crate::error::{Error, Result};
+use crate::io::bag::BagImages;
 use crate::io::check_writable_dir;
 use crate::io::dataset::Frame;
 use crate::io::image::Image;
@@ -18,12 +19,12 @@ pub(super) fn reason(e: &Error) -> String {
     }
 }
 
-/// Reads every image header: each must exist, be a PNG or JPEG, and have the size of the
-/// first. Returns that size.
+/// Reads every image header: each must exist, be a PNG or JPEG (or a readable image message of
+/// a bag), and have the size of the first. Returns that size.
 pub fn check_images(frames: &[Frame]) -> Result<(u32, u32)> {
     let mut first: Option<(u32, u32, &Path)> = None;
     for (i, f) in frames.iter().enumerate() {
-        let dims = image_size(&f.path, i)?;
+        let dims = frame_size(f, i)?;
         match first {
             None => first = Some((dims.0, dims.1, &f.path)),
             Some((w, h, p)) if (w, h) != dims => {
@@ -40,7 +41,18 @@ pub fn check_images(frames: &[Frame]) -> Result<(u32, u32)> {
         .ok_or_else(|| Error::Invalid("no frames".into()))
 }
 
-/// The size in the header of frame `i`.
+/// The size in the header of frame `i`: its image file's, or what listing its bag message found.
+fn frame_size(frame: &Frame, i: usize) -> Result<(u32, u32)> {
+    match &frame.message {
+        Some(m) => m.header.clone().map_err(|msg| Error::Image {
+            path: frame.path.clone(),
+            msg: format!("frame {i}: {msg}"),
+        }),
+        None => image_size(&frame.path, i),
+    }
+}
+
+/// The size in the header of image file `i`.
 fn image_size(path: &Path, i: usize) -> Result<(u32, u32)> {
     if std::fs::metadata(path).is_ok_and(|m| m.len() == 0) {
         return Err(Error::Image {
@@ -66,7 +78,7 @@ pub fn check_images_skipping(frames: &[Frame], first: usize) -> Result<((u32, u3
     let mut size: Option<(u32, u32, usize)> = None;
     let mut skipped = Vec::new();
     for (i, f) in frames.iter().enumerate() {
-        let bad = match (image_size(&f.path, i), size) {
+        let bad = match (frame_size(f, i), size) {
             (Err(e), _) => reason(&e),
             (Ok(d), None) => {
                 size = Some((d.0, d.1, i));
@@ -112,29 +124,63 @@ pub fn decode_frame(bytes: &[u8]) -> std::result::Result<Image, String> {
     Image::decode(bytes)
 }
 
-/// Checks that the output folder, and with `save_flow` its `flow` folder, can be written.
-/// Returns the flow folder.
-pub(super) fn check_output_dirs(out: &Path, save_flow: bool) -> Result<PathBuf> {
+/// Checks that the output folder, with `save_flow` its `flow` folder, and the folder of the
+/// `odometry` bag can be written. Returns the flow folder.
+pub(super) fn check_output_dirs(
+    out: &Path,
+    save_flow: bool,
+    odometry: Option<&Path>,
+) -> Result<PathBuf> {
     check_writable_dir(out, "output folder")?;
     let flow_dir = out.join("flow");
     if save_flow {
         check_writable_dir(&flow_dir, "flow folder")?;
     }
+    if let Some(bag) = odometry {
+        if bag.is_dir() {
+            return Err(Error::Invalid(format!(
+                "{}: --odometry-out is a folder, not a .mcap file",
+                bag.display()
+            )));
+        }
+        let dir = bag
+            .parent()
+            .filter(|d| !d.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        check_writable_dir(dir, "folder of --odometry-out")?;
+    }
     Ok(flow_dir)
 }
 
-/// [`load_frame`] for frame `i` of the stream, which must decode to `size`, the size its header
-/// said.
-pub(super) fn load_frame_sized(path: &Path, i: usize, size: (u32, u32)) -> Result<Image> {
-    match load_frame(path) {
-        Ok(img) if (img.width, img.height) == size => Ok(img),
-        Ok(img) => Err(Error::Image {
-            path: path.to_path_buf(),
-            msg: format!(
-                "frame {i} decodes to {}x{}, but its header says {}x{}",
-                img.width, img.height, size.0, size.1
-            ),
-        }),
-        Err(e) => Err(e),
+/// Decodes the frames of a stream in order: image files one by one, bag messages in one pass
+/// over the bag (opened at its first frame).
+#[derive(Default)]
+pub(super) struct FrameReader {
+    bag: Option<BagImages>,
+}
+
+impl FrameReader {
+    /// Frame `i`, which must decode to `size`, the size its header said.
+    pub(super) fn load(&mut self, frame: &Frame, i: usize, size: (u32, u32)) -> Result<Image> {
+        let img = match &frame.message {
+            None => load_frame(&frame.path)?,
+            Some(m) => {
+                let bag = match &mut self.bag {
+                    Some(bag) => bag,
+                    None => self.bag.insert(BagImages::open(&frame.path, &m.topic)?),
+                };
+                bag.load(m.index)?
+            }
+        };
+        if (img.width, img.height) != size {
+            return Err(Error::Image {
+                path: frame.path.clone(),
+                msg: format!(
+                    "frame {i} decodes to {}x{}, but its header says {}x{}",
+                    img.width, img.height, size.0, size.1
+                ),
+            });
+        }
+        Ok(img)
     }
 }

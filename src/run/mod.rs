@@ -12,7 +12,8 @@ mod results;
 
 pub use checks::{check_images, check_images_skipping, decode_frame, load_frame};
 pub use results::{
-    parse_covariances_csv, parse_motions_csv, parse_samples_csv, skipped_csv, PairRow, Results,
+    parse_covariances_csv, parse_motions_csv, parse_samples_csv, skipped_csv, FrameRecord, PairRow,
+    Results,
 };
 
 use std::io::{IsTerminal, Write};
@@ -21,14 +22,14 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
 
-use checks::{check_output_dirs, load_frame_sized, reason};
+use checks::{check_output_dirs, reason, FrameReader};
 use results::write_outputs;
 
 use crate::error::{Error, Result};
 use crate::geometry::Intrinsics;
 use crate::gpu::Context;
 use crate::io::dataset::{self, DatasetKind, FrameRange, Sequence};
-use crate::io::write_atomic;
+use crate::io::{bag, write_atomic};
 use crate::model::sampler::SamplerConfig;
 use crate::model::ModelKind;
 use crate::{Engine, Weights};
@@ -40,6 +41,12 @@ pub enum Source {
     Images(PathBuf),
     /// A dataset in its published layout.
     Dataset(DatasetKind, PathBuf),
+    /// A ROS 2 bag (MCAP): the messages of an image topic (`topic`, needed when the bag has
+    /// several), the camera from its CameraInfo unless intrinsics are given.
+    Bag {
+        path: PathBuf,
+        topic: Option<String>,
+    },
 }
 
 /// Which ground truth to use.
@@ -75,6 +82,8 @@ pub struct RunOptions {
     /// When set (e.g. by a SIGINT handler), the run stops before the next frame and writes the
     /// outputs of the frames finished so far.
     pub stop: Option<Arc<AtomicBool>>,
+    /// Also write the odometry as a ROS 2 bag (MCAP) to this file.
+    pub odometry_out: Option<PathBuf>,
 }
 
 /// A frame left out by [`RunOptions::skip_bad_frames`].
@@ -110,6 +119,7 @@ pub fn load_sequence(
             *gt == GroundTruthChoice::Dataset,
             frames,
         )?,
+        Source::Bag { path, topic } => bag::sequence(path, topic.as_deref(), intrinsics, frames)?,
     };
     match gt {
         GroundTruthChoice::Dataset => {}
@@ -256,7 +266,7 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
         )));
     }
     opts.sampler.validate()?;
-    let flow_dir = check_output_dirs(&opts.out, opts.save_flow)?;
+    let flow_dir = check_output_dirs(&opts.out, opts.save_flow, opts.odometry_out.as_deref())?;
     let weights = Weights::load(&opts.weights)?;
     if weights.model == ModelKind::FlowOnly {
         return Err(Error::Weights { path: opts.weights.clone(), msg: "holds only flowNet.*: `posefm run` needs PoseFM (poseNet.*) or TartanVO (flowPoseNet.*) weights".into() });
@@ -287,8 +297,9 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
         let header_bad = &header_bad;
         let sequence = &seq.frames;
         scope.spawn(move || {
+            let mut reader = FrameReader::default();
             for (i, frame) in sequence.iter().enumerate() {
-                let img = (!header_bad[i]).then(|| load_frame_sized(&frame.path, i, size));
+                let img = (!header_bad[i]).then(|| reader.load(frame, i, size));
                 if decoded.send((i, img)).is_err() {
                     break;
                 }
@@ -397,12 +408,17 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
         .gt
         .as_ref()
         .map(|g| done.iter().map(|&i| g.poses[i]).collect());
-    let results = Results::from_parts(seq.name.clone(), timestamps, motions, gt)?;
+    let frames = (done.iter())
+        .map(|&i| FrameRecord::of(&seq.frames[i], seq.first + i))
+        .collect();
+    let results =
+        Results::from_parts(seq.name.clone(), timestamps, motions, gt)?.with_frames(frames)?;
     let written = write_outputs(
         &results,
         &opts.out,
         opts.skip_bad_frames.then_some(&skipped[..]),
         opts.save_flow.then_some(flow_dir.as_path()),
+        opts.odometry_out.as_deref(),
     );
     let files = match (written, stopped) {
         (Ok(files), None) => files,

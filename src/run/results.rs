@@ -12,7 +12,9 @@ use crate::calibration;
 use crate::error::{Error, Result};
 use crate::eval::{self, Align, Metrics};
 use crate::geometry::{Frame, Pose, Trajectory};
-use crate::io::dataset::Sequence;
+use crate::io::bag::BagMessage;
+use crate::io::bag_write::{self, OdometryFrame};
+use crate::io::dataset::{Frame as SequenceFrame, Sequence};
 use crate::io::g2o::{self, Edge};
 use crate::io::trajectory::{fmt_f64, kitti_string, numbers, tum_string};
 use crate::io::write_atomic;
@@ -20,38 +22,51 @@ use crate::model::sampler::Motion;
 use crate::plot::{self, PlotInput};
 use crate::uncertainty::{self, Mat6, AXES, EIGENVALUE_FLOOR};
 
+/// A CSV field, quoted when it holds a comma, quote or line break.
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+/// motions.csv's columns before the frame indices (the whole header of earlier runs).
+const MOTIONS_HEADER: &str =
+    "pair,t0,t1,tx,ty,tz,rx,ry,rz,std_tx,std_ty,std_tz,std_rx,std_ry,std_rz";
+/// The last columns of motions.csv and samples.csv: the pair's frames, by index in frames.csv.
+const FRAME_COLUMNS: &str = "frame0,frame1";
+
 /// `skipped.csv`: `frame,path,reason`, one row per frame left out.
 pub fn skipped_csv(skipped: &[Skipped]) -> String {
-    fn field(s: &str) -> String {
-        if s.contains([',', '"', '\n', '\r']) {
-            format!("\"{}\"", s.replace('"', "\"\""))
-        } else {
-            s.to_string()
-        }
-    }
     let mut out = String::from("frame,path,reason\n");
     for s in skipped {
         out.push_str(&format!(
             "{},{},{}\n",
             s.frame,
-            field(&s.path.display().to_string()),
-            field(&s.reason)
+            csv_field(&s.path.display().to_string()),
+            csv_field(&s.reason)
         ));
     }
     out
 }
 
 /// Writes the outputs of a run into `out`: the files of `results`; `skipped.csv` when
-/// `skipped` is given (`--skip-bad-frames`), else an earlier run's is removed; and with
-/// `flow_dir` (`--save-flow`) the flow files of pairs this run did not reach are removed.
-/// Returns the paths written.
+/// `skipped` is given (`--skip-bad-frames`), else an earlier run's is removed; with
+/// `flow_dir` (`--save-flow`) the flow files of pairs this run did not reach are removed; and
+/// with `odometry` (`--odometry-out`) the odometry bag. Returns the paths written.
 pub(super) fn write_outputs(
     results: &Results,
     out: &Path,
     skipped: Option<&[Skipped]>,
     flow_dir: Option<&Path>,
+    odometry: Option<&Path>,
 ) -> Result<Vec<PathBuf>> {
     let mut files = results.write(out)?;
+    if let Some(path) = odometry {
+        write_atomic(path, &results.odometry_mcap()?)?;
+        files.push(path.to_path_buf());
+    }
     let csv = out.join("skipped.csv");
     if let Some(skipped) = skipped {
         write_atomic(&csv, skipped_csv(skipped).as_bytes())?;
@@ -80,12 +95,37 @@ fn remove_stale(path: &Path) -> Result<()> {
     }
 }
 
+/// A frame of the trajectory: a row of frames.csv.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FrameRecord {
+    /// Index in the whole sequence (as in skipped.csv and `--frames`).
+    pub index: usize,
+    /// The image file, or the bag; empty where unknown (results recomputed from samples.csv).
+    pub path: PathBuf,
+    /// In a bag: the message of the image.
+    pub message: Option<BagMessage>,
+}
+
+impl FrameRecord {
+    /// `frame` as frame `index` of its sequence.
+    pub fn of(frame: &SequenceFrame, index: usize) -> Self {
+        FrameRecord {
+            index,
+            path: frame.path.clone(),
+            message: frame.message.clone(),
+        }
+    }
+}
+
 /// The outputs of a run, computed from the motions.
 #[derive(Clone, Debug)]
 pub struct Results {
     pub name: String,
     /// One per frame: the dataset's timestamps, else the frame index.
     pub timestamps: Vec<f64>,
+    /// One per frame: its index and image (frames.csv); motions.csv and samples.csv name a
+    /// pair's frames by these indices.
+    pub frames: Vec<FrameRecord>,
     /// One per pair, as the engine returned them (NED, pose_std applied).
     pub motions: Vec<Motion>,
     /// With ground truth: the motions rescaled to the ground-truth translation norm.
@@ -98,14 +138,31 @@ pub struct Results {
 }
 
 impl Results {
-    /// From a sequence (timestamps, ground truth) and its motions (one per pair).
+    /// From a sequence (timestamps, ground truth, frames) and its motions (one per pair).
     pub fn new(seq: &Sequence, motions: Vec<Motion>) -> Result<Self> {
+        let frames = (seq.frames.iter().enumerate())
+            .map(|(i, f)| FrameRecord::of(f, seq.first + i))
+            .collect();
         Self::from_parts(
             seq.name.clone(),
             seq.timestamps(),
             motions,
             seq.gt.as_ref().map(|g| g.poses.clone()),
-        )
+        )?
+        .with_frames(frames)
+    }
+
+    /// The same results with the frames' indices and images (from [`Results::from_parts`],
+    /// frame i is index i of an unknown image).
+    pub fn with_frames(self, frames: Vec<FrameRecord>) -> Result<Self> {
+        if frames.len() != self.timestamps.len() {
+            return Err(Error::Invalid(format!(
+                "{} frames for {} timestamps",
+                frames.len(),
+                self.timestamps.len()
+            )));
+        }
+        Ok(Results { frames, ..self })
     }
 
     pub fn from_parts(
@@ -158,9 +215,17 @@ impl Results {
             },
             None => (None, None),
         };
+        let frames = (0..timestamps.len())
+            .map(|index| FrameRecord {
+                index,
+                path: PathBuf::new(),
+                message: None,
+            })
+            .collect();
         Ok(Results {
             name,
             timestamps,
+            frames,
             motions,
             scaled,
             poses,
@@ -175,11 +240,15 @@ impl Results {
         self.scaled.as_deref().unwrap_or(&self.motions)
     }
 
-    /// `motions.csv`: per pair, the mean and std of the samples (NED, before scale alignment).
+    /// `frame0,frame1` of pair `i`: its frames' indices (frames.csv).
+    fn pair_frames(&self, i: usize) -> String {
+        format!("{},{}", self.frames[i].index, self.frames[i + 1].index)
+    }
+
+    /// `motions.csv`: per pair, the mean and std of the samples (NED, before scale alignment)
+    /// and the indices of its frames.
     pub fn motions_csv(&self) -> String {
-        let mut s = String::from(
-            "pair,t0,t1,tx,ty,tz,rx,ry,rz,std_tx,std_ty,std_tz,std_rx,std_ry,std_rz\n",
-        );
+        let mut s = format!("{MOTIONS_HEADER},{FRAME_COLUMNS}\n");
         for (i, m) in self.motions.iter().enumerate() {
             let vals: Vec<String> = [self.timestamps[i], self.timestamps[i + 1]]
                 .iter()
@@ -187,21 +256,83 @@ impl Results {
                 .chain(&m.std)
                 .map(|v| fmt_f64(*v))
                 .collect();
-            s.push_str(&format!("{i},{}\n", vals.join(",")));
+            s.push_str(&format!("{i},{},{}\n", vals.join(","), self.pair_frames(i)));
         }
         s
     }
 
-    /// `samples.csv`: every sample of every pair (NED, pose_std applied, before scale alignment).
+    /// `samples.csv`: every sample of every pair (NED, pose_std applied, before scale
+    /// alignment), with the indices of the pair's frames.
     pub fn samples_csv(&self) -> String {
-        let mut s = String::from("pair,sample,tx,ty,tz,rx,ry,rz\n");
+        let mut s = format!("pair,sample,tx,ty,tz,rx,ry,rz,{FRAME_COLUMNS}\n");
         for (i, m) in self.motions.iter().enumerate() {
+            let frames = self.pair_frames(i);
             for (j, x) in m.samples.iter().enumerate() {
                 let vals: Vec<String> = x.iter().map(|v| fmt_f64(*v)).collect();
-                s.push_str(&format!("{i},{j},{}\n", vals.join(",")));
+                s.push_str(&format!("{i},{j},{},{frames}\n", vals.join(",")));
             }
         }
         s
+    }
+
+    /// `frames.csv`: per frame of the trajectory (row i is pose i of trajectory.tum), its index
+    /// in the sequence, timestamp, and image: the file, or the bag with topic and message index.
+    pub fn frames_csv(&self) -> String {
+        let mut s = String::from("frame,timestamp,file,topic,message\n");
+        for (f, t) in self.frames.iter().zip(&self.timestamps) {
+            let (topic, message) = match &f.message {
+                Some(m) => (csv_field(&m.topic), m.index.to_string()),
+                None => (String::new(), String::new()),
+            };
+            s.push_str(&format!(
+                "{},{},{},{topic},{message}\n",
+                f.index,
+                fmt_f64(*t),
+                csv_field(&f.path.display().to_string())
+            ));
+        }
+        s
+    }
+
+    /// The odometry as ROS messages: per frame the pose of trajectory.tum with the covariance
+    /// of trajectory_cov.csv, and the velocity of the pair ending there (its mean motion in the
+    /// camera frame over the time between the frames; with ground truth the rescaled motion).
+    /// Frames of a bag keep their header stamps exactly.
+    pub fn odometry_frames(&self) -> Vec<OdometryFrame> {
+        let covariances = self.trajectory_covariances();
+        let used = self.used_motions();
+        (0..self.poses.len())
+            .map(|i| {
+                let twist = i.checked_sub(1).map(|p| {
+                    let dt = self.timestamps[i] - self.timestamps[p];
+                    // Frames without a positive time between them: the motion per frame.
+                    let dt = if dt > 0.0 { dt } else { 1.0 };
+                    let m = &used[p];
+                    let v = m.mean_in(Frame::Camera).map(|x| x / dt);
+                    let c = m
+                        .covariance(Frame::Camera)
+                        .map(|row| row.map(|x| x / (dt * dt)));
+                    (v, c)
+                });
+                OdometryFrame {
+                    stamp: match &self.frames[i].message {
+                        Some(m) => m.stamp,
+                        None => bag_write::stamp_of(self.timestamps[i]),
+                    },
+                    pose: self.poses[i],
+                    // Exactly symmetric: the upper triangle (trajectory_cov.csv's) mirrored.
+                    pose_covariance: std::array::from_fn(|r| {
+                        std::array::from_fn(|c| covariances[i][r.min(c)][r.max(c)])
+                    }),
+                    twist,
+                }
+            })
+            .collect()
+    }
+
+    /// The `--odometry-out` bag: [`Results::odometry_frames`] as MCAP.
+    pub fn odometry_mcap(&self) -> Result<Vec<u8>> {
+        bag_write::odometry_mcap(&self.odometry_frames())
     }
 
     pub fn trajectory_tum(&self) -> String {
@@ -359,6 +490,7 @@ impl Results {
         let mut files = vec![
             ("trajectory.tum", self.trajectory_tum().into_bytes()),
             ("trajectory.kitti", self.trajectory_kitti().into_bytes()),
+            ("frames.csv", self.frames_csv().into_bytes()),
             ("motions.csv", self.motions_csv().into_bytes()),
             ("samples.csv", self.samples_csv().into_bytes()),
             ("covariances.csv", self.covariances_csv().into_bytes()),
@@ -380,7 +512,8 @@ impl Results {
     }
 }
 
-/// Parses `samples.csv` back into motions (one per pair), e.g. to recompute the outputs.
+/// Parses `samples.csv` back into motions (one per pair), e.g. to recompute the outputs; the
+/// frame columns are optional (earlier runs wrote none).
 pub fn parse_samples_csv(text: &str, origin: &str) -> Result<Vec<Motion>> {
     let mut pairs: Vec<Vec<[f64; 6]>> = Vec::new();
     for (i, line) in text.lines().enumerate().skip(1) {
@@ -394,7 +527,7 @@ pub fn parse_samples_csv(text: &str, origin: &str) -> Result<Vec<Motion>> {
                 i + 1
             ))
         };
-        if f.len() != 8 {
+        if f.len() != 8 && f.len() != 10 {
             return Err(bad());
         }
         let pair: usize = f[0].parse().map_err(|_| bad())?;
@@ -494,11 +627,16 @@ fn parse_pair_rows(
     Ok(rows)
 }
 
-/// Parses `motions.csv`: per pair its stamps and mean (t, r) in the NED frame (the std is
-/// checked to be numbers, not returned: covariances.csv holds the spread).
+/// Parses `motions.csv`: per pair its stamps and mean (t, r) in the NED frame (the std and
+/// frame indices are checked to be numbers, not returned: covariances.csv holds the spread).
+/// Files of earlier runs, without the frame columns, are read too.
 pub fn parse_motions_csv(text: &str, origin: &str) -> Result<Vec<PairRow<[f64; 6]>>> {
-    let header = "pair,t0,t1,tx,ty,tz,rx,ry,rz,std_tx,std_ty,std_tz,std_rx,std_ry,std_rz";
-    Ok(parse_pair_rows(text, origin, header, 12)?
+    let with_frames = format!("{MOTIONS_HEADER},{FRAME_COLUMNS}");
+    let (header, width) = match text.lines().next().map(str::trim) {
+        Some(h) if h == MOTIONS_HEADER => (MOTIONS_HEADER, 12),
+        _ => (with_frames.as_str(), 14),
+    };
+    Ok(parse_pair_rows(text, origin, header, width)?
         .into_iter()
         .map(|r| PairRow {
             t0: r.t0,
@@ -589,7 +727,7 @@ mod tests {
             assert!((a - b).abs() < 0.05 * a, "{a} {b}");
         }
         let csv = r.motions_csv();
-        assert!(csv.starts_with("pair,t0,t1,tx,ty,tz,rx,ry,rz,std_tx,std_ty,std_tz,std_rx,std_ry,std_rz\n0,0,0.1,1,"), "{csv}");
+        assert!(csv.starts_with("pair,t0,t1,tx,ty,tz,rx,ry,rz,std_tx,std_ty,std_tz,std_rx,std_ry,std_rz,frame0,frame1\n0,0,0.1,1,"), "{csv}");
         let back = parse_samples_csv(&r.samples_csv(), "s").unwrap();
         assert_eq!(back, motions);
         let covs = r.trajectory_covariances();
@@ -618,5 +756,75 @@ mod tests {
             5
         );
         assert!(Results::from_parts("s".into(), vec![0.0], motions, None).is_err());
+    }
+
+    #[test]
+    fn frames_csv_and_the_frame_columns() {
+        let motions: Vec<Motion> = (0..3)
+            .map(|_| motion([1.0, 0.0, 0.0], [0.0, 0.0, 0.1]))
+            .collect();
+        let file = |index: usize, path: &str| FrameRecord {
+            index,
+            path: PathBuf::from(path),
+            message: None,
+        };
+        let in_bag = FrameRecord {
+            message: Some(BagMessage {
+                topic: "/cam/image_raw".into(),
+                index: 4,
+                stamp: (1, 500_000_000),
+                header: Ok((32, 24)),
+            }),
+            ..file(4, "b.mcap")
+        };
+        // Frame 2 was skipped: pair 1 is frames 1 and 3.
+        let frames = vec![
+            file(0, "a.png"),
+            file(1, "x,y.png"),
+            file(3, "c.png"),
+            in_bag,
+        ];
+        let r = Results::from_parts("s".into(), vec![0.0, 1.0, 3.0, 1.5], motions.clone(), None)
+            .unwrap()
+            .with_frames(frames)
+            .unwrap();
+        assert_eq!(
+            r.frames_csv(),
+            "frame,timestamp,file,topic,message\n0,0,a.png,,\n1,1,\"x,y.png\",,\n3,3,c.png,,\n4,1.5,b.mcap,/cam/image_raw,4\n"
+        );
+        let csv = r.motions_csv();
+        let pairs: Vec<&str> = csv.lines().skip(1).map(|l| &l[l.len() - 4..]).collect();
+        assert_eq!(pairs, [",0,1", ",1,3", ",3,4"]);
+        assert!(r.samples_csv().lines().nth(3).unwrap().ends_with(",1,3"));
+        assert_eq!(parse_samples_csv(&r.samples_csv(), "s").unwrap(), motions);
+        // motions.csv of earlier runs, without the frame columns, reads the same.
+        let old: String = r
+            .motions_csv()
+            .lines()
+            .map(|l| l.rsplitn(3, ',').nth(2).unwrap().to_string() + "\n")
+            .collect();
+        assert!(old.starts_with(&format!("{MOTIONS_HEADER}\n")));
+        assert_eq!(
+            parse_motions_csv(&old, "m").unwrap(),
+            parse_motions_csv(&r.motions_csv(), "m").unwrap()
+        );
+        // The odometry keeps a bag frame's stamp; the twist is the motion over the time between.
+        let odometry = r.odometry_frames();
+        assert_eq!(odometry[3].stamp, (1, 500_000_000));
+        assert_eq!(odometry[1].stamp, (1, 0));
+        assert!(odometry[0].twist.is_none());
+        let (v, c) = odometry[2].twist.unwrap();
+        let (m, cov) = (
+            motions[1].mean_in(Frame::Camera),
+            motions[1].covariance(Frame::Camera),
+        );
+        assert_eq!(v, m.map(|x| x / 2.0));
+        assert_eq!(c[0][0], cov[0][0] / 4.0);
+        assert!(
+            Results::from_parts("s".into(), vec![0.0, 1.0], motions[..1].to_vec(), None)
+                .unwrap()
+                .with_frames(vec![file(0, "a.png")])
+                .is_err()
+        );
     }
 }
