@@ -1205,7 +1205,7 @@ fn bad_bags_table() {
     for name in ["a_0.mcap", "a_1.mcap"] {
         std::fs::copy(&single, two.join(name)).unwrap();
     }
-    let image_topics = "/garbled/image_raw (sensor_msgs/msg/Image, 3 messages), /yuv/image_raw (sensor_msgs/msg/Image, 3 messages), /short/image_raw (sensor_msgs/msg/Image, 3 messages), /tiff/image_raw/compressed (sensor_msgs/msg/CompressedImage, 3 messages)";
+    let image_topics = "/garbled/image_raw (sensor_msgs/msg/Image, 3 messages), /yuv/image_raw (sensor_msgs/msg/Image, 3 messages), /short/image_raw (sensor_msgs/msg/Image, 3 messages), /tiff/image_raw/compressed (sensor_msgs/msg/CompressedImage, 3 messages), /cutjpeg/image_raw/compressed (sensor_msgs/msg/CompressedImage, 3 messages)";
     let (b, c) = (s(&bad), s(&cut));
     let rows = vec![
         // The camera is given where the bag has one: its note would be a second line.

@@ -339,3 +339,62 @@ fn gpu_bag_run_gives_the_motions_of_the_same_frames_from_a_folder() {
         bag_out.display()
     );
 }
+
+/// `--skip-bad-frames` on a bag as on a folder: a message whose header reads but whose pixels
+/// do not (a JPEG cut short) is left out when the stream reaches it, listed in skipped.csv,
+/// and the pair after it spans the gap.
+#[test]
+fn gpu_bag_run_skips_a_message_that_does_not_decode() {
+    let tmp = common::TempDir::new("bags", "skip");
+    let weights = tmp.0.join("w.safetensors");
+    posefm::synth::synth_weights(posefm::model::ModelKind::PoseFm, 7)
+        .save(&weights)
+        .unwrap();
+    let (bad, out) = (fixture("bad.mcap"), tmp.0.join("out"));
+    let topic = "/cutjpeg/image_raw/compressed";
+    let o = posefm(&[
+        "run",
+        "--weights",
+        s(&weights),
+        "--out",
+        s(&out),
+        "--bag",
+        s(&bad),
+        "--topic",
+        topic,
+        "--intrinsics=200,210,16,12",
+        "--samples",
+        "2",
+        "--steps",
+        "2",
+        "--skip-bad-frames",
+    ]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    let why = format!("frame 1: {topic} message 1: truncated JPEG: no end-of-image marker");
+    assert_eq!(
+        read(&out.join("skipped.csv")),
+        format!("frame,path,reason\n1,{},{why}\n", s(&bad))
+    );
+    assert!(
+        stderr.contains(&format!("note: skipped {}: {why}", s(&bad))),
+        "{stderr}"
+    );
+    let frames: Vec<String> = read(&out.join("frames.csv"))
+        .lines()
+        .skip(1)
+        .map(String::from)
+        .collect();
+    assert_eq!(
+        frames,
+        [
+            format!("0,1700000000,{},{topic},0", s(&bad)),
+            format!("2,1700000000.2,{},{topic},2", s(&bad)),
+        ]
+    );
+    let motions = read(&out.join("motions.csv"));
+    assert!(
+        motions.lines().nth(1).unwrap().ends_with(",0,2"),
+        "{motions}"
+    );
+}

@@ -1,5 +1,6 @@
-//! The checks of the frames: every image header (present, PNG or JPEG, one size) and the output
-//! folders before the GPU starts, and each frame's decoding as the stream reaches it.
+//! The checks of the frames: every image header (present, PNG or JPEG or a readable bag
+//! message, one size) and the output folders before the GPU starts, and each frame's decoding
+//! as the stream reaches it (`FrameReader`: files, or one pass over a bag).
 
 use std::path::{Path, PathBuf};
 
