@@ -1209,7 +1209,7 @@ fn bad_bags_table() {
     let (b, c) = (s(&bad), s(&cut));
     let rows = vec![
         // The camera is given where the bag has one: its note would be a second line.
-        ("truncated bag", run(&cut, &[k]), format!("error: {c}: frame 2: /cam/image_raw message 2: the bag ends here, truncated or corrupt: MCAP file ended in the middle of a record")),
+        ("truncated bag", run(&cut, &[k]), format!("error: {c}: frame 2: /cam/image_raw message 2: the bag cannot be read from here on (truncated or corrupt): MCAP file ended in the middle of a record")),
         ("truncated bag (bag-info)", cli_error(&posefm(&["bag-info", c])), format!("error: {c}: truncated or corrupt after message 1 of /cam/image_raw: MCAP file ended in the middle of a record")),
         ("unknown encoding", run(&bad, &["--topic", "/yuv/image_raw", k]), format!("error: {b}: frame 1: /yuv/image_raw message 1: encoding 'yuv422' is not supported (rgb8, bgr8, rgba8, bgra8, mono8 or mono16)")),
         ("data shorter than the image", run(&bad, &["--topic", "/short/image_raw", k]), format!("error: {b}: frame 1: /short/image_raw message 1: data holds 2299 bytes, but 24 rows of step 96 are 2304 bytes")),

@@ -133,6 +133,61 @@ fn skip_bad_frames_sets_bad_messages_aside() {
     assert_eq!(got, [(1, bad.as_path(), why)]);
 }
 
+/// Reads a bag as a run does: the sequence, then every readable frame's pixels.
+fn read_bag(path: &Path) -> Result<usize, String> {
+    let k = Intrinsics::new(200.0, 210.0, 16.0, 12.0).unwrap();
+    let seq = bag::sequence(path, None, Some(k), None).map_err(|e| e.to_string())?;
+    let mut images = BagImages::open(path, "/cam/image_raw").map_err(|e| e.to_string())?;
+    let mut decoded = 0;
+    for f in &seq.frames {
+        let m = f.message.as_ref().unwrap();
+        if m.header.is_ok() {
+            decoded += images.load(m.index).is_ok() as usize;
+        }
+    }
+    Ok(decoded)
+}
+
+/// Truncated and corrupted bags give frames or errors, never a panic (the MCAP reader, the CDR
+/// decoder, the image checks and `bag-info` together).
+#[test]
+fn corrupt_bags_give_errors_not_panics() {
+    let tmp = common::TempDir::new("bags", "corrupt");
+    let good = std::fs::read(fixture("single.mcap")).unwrap();
+    let path = tmp.0.join("b.mcap");
+    let mut outcomes = [0usize; 2];
+    // Every byte of the first KiB (magic, header, schemas, channels), then every 16th.
+    let positions: Vec<usize> = (0..good.len())
+        .filter(|&p| p < 1024 || p % 16 == 0)
+        .collect();
+    for (p, cut) in positions.iter().flat_map(|&p| [(p, true), (p, false)]) {
+        let mut bytes = good.clone();
+        match cut {
+            true => bytes.truncate(p),
+            false => bytes[p] ^= 0x5a,
+        }
+        std::fs::write(&path, &bytes).unwrap();
+        let read = || {
+            let _ = bag::info_text(&path);
+            read_bag(&path)
+        };
+        match std::panic::catch_unwind(read) {
+            Ok(r) => outcomes[r.is_ok() as usize] += 1,
+            Err(_) => panic!(
+                "{} at byte {p}: a panic",
+                ["corrupted", "cut"][cut as usize]
+            ),
+        }
+    }
+    println!(
+        "{} corrupt bags: {} listed (frames that cannot be read marked as such), {} refused",
+        2 * positions.len(),
+        outcomes[1],
+        outcomes[0]
+    );
+    assert!(outcomes[0] > 0 && outcomes[1] > 0);
+}
+
 fn posefm(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_posefm"))
         .args(args)

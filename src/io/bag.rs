@@ -121,7 +121,8 @@ impl Messages {
             .map_err(|e| Error::io(path, e))?;
         // Non-chunk records (a message) larger than an image file may be are corrupt lengths.
         let options = LinearReaderOptions::default()
-            .with_record_length_limit(super::MAX_IMAGE_BYTES as usize);
+            .with_record_length_limit(super::MAX_IMAGE_BYTES as usize)
+            .with_validate_chunk_crcs(true);
         Ok(Messages {
             file,
             reader: LinearReader::new_with_options(options),
@@ -702,7 +703,7 @@ pub fn sequence(
             stamp: list.last().map_or((0, 0), |l| l.stamp),
             zero_stamp: false,
             header: Err(format!(
-                "{} message {}: the bag ends here, truncated or corrupt: {e}",
+                "{} message {}: the bag cannot be read from here on (truncated or corrupt): {e}",
                 channel.topic,
                 list.len()
             )),
@@ -837,7 +838,7 @@ impl BagImages {
             let topic = &self.topic;
             let found = self.messages.next(|c| c.topic == *topic).map_err(|e| {
                 bad(format!(
-                    "{} message {}: the bag ends here, truncated or corrupt: {e}",
+                    "{} message {}: the bag cannot be read from here on (truncated or corrupt): {e}",
                     self.topic, self.next
                 ))
             })?;
@@ -847,7 +848,10 @@ impl BagImages {
                     self.topic, self.next
                 )));
             };
-            let channel = &self.messages.channels[&id];
+            // Messages of unknown channels (a corrupt bag) are not the topic's, as listing found.
+            let Some(channel) = self.messages.channels.get(&id) else {
+                continue;
+            };
             let kind = match ImageType::of(&channel.schema) {
                 Some(kind) if channel.topic == self.topic && channel.encoding == "cdr" => kind,
                 _ => continue,
