@@ -60,15 +60,16 @@ enum Command {
     /// Visual odometry over an image sequence: trajectory, uncertainty, metrics.
     ///
     /// Input: a folder of images (--images DIR with --calib or --intrinsics), a dataset in its
-    /// published layout (--dataset KIND PATH) or a ROS 2 bag (--bag FILE). Frames stream through the GPU one at a time; each
-    /// pair of consecutive frames gives m samples of the relative motion: their mean is the
+    /// published layout (--dataset KIND PATH) or a ROS 2 bag (--bag FILE). Frames stream
+    /// through the GPU one at a time; each pair of consecutive frames gives m samples of the relative motion: their mean is the
     /// estimate, their standard deviation its uncertainty.
     ///
     /// Files written to --out DIR (poses in the camera frame, x right, y down, z forward, unless
     /// named otherwise):
     ///
-    ///   trajectory.tum    `timestamp tx ty tz qx qy qz qw` per frame (dataset timestamps in
-    ///                     seconds, else the frame index); evo: `evo_ape tum GT trajectory.tum -as`
+    ///   trajectory.tum    `timestamp tx ty tz qx qy qz qw` per frame (dataset timestamps or a
+    ///                     bag's header stamps in seconds, else the frame index); evo:
+    ///                     `evo_ape tum GT trajectory.tum -as`
     ///
     ///   trajectory.kitti  12 values of [R | t] per frame, row-major
     ///
@@ -120,6 +121,9 @@ enum Command {
     /// summary then prints the median NEES and the 2-sigma coverage.
     ///
     ///   skipped.csv       with --skip-bad-frames: frame,path,reason of every frame left out
+    ///
+    /// With --odometry-out FILE.mcap the odometry is also written as a ROS 2 bag (see the
+    /// option).
     ///
     /// A progress bar (frames done, frames per second, time left) is drawn on stderr when it is
     /// a terminal.
