@@ -130,6 +130,7 @@ mod tests {
                 .map(|t| Frame {
                     path: "f.png".into(),
                     timestamp: *t,
+                    message: None,
                 })
                 .collect(),
             first,
