@@ -1,0 +1,32 @@
+"""posefm: PoseFM and TartanVO visual odometry on the GPU (wgpu + WGSL), NumPy in and out.
+
+The Rust library does all the work; this package only names it:
+
+- :class:`Engine` -- weights loaded once; ``flow``, ``estimate`` and ``odometry``;
+- :class:`Odometry` -- a stream of frames: ``push``, ``poses``, ``motions``;
+- :class:`Motion` -- one pair's samples, mean, std and covariance;
+- :mod:`posefm.eval` -- ATE and RPE as ``posefm eval`` computes them;
+- :class:`PosefmError`, with :class:`InputError` (bad input) and :class:`GpuError`.
+"""
+
+from ._posefm import (
+    Engine,
+    GpuError,
+    InputError,
+    Motion,
+    Odometry,
+    PosefmError,
+    __version__,
+)
+from . import eval
+
+__all__ = [
+    "Engine",
+    "GpuError",
+    "InputError",
+    "Motion",
+    "Odometry",
+    "PosefmError",
+    "eval",
+    "__version__",
+]

@@ -1,0 +1,167 @@
+"""Type stubs of the Rust extension (python/src/lib.rs)."""
+
+import os
+from typing import Any, Optional, Sequence, Tuple, Union
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+Path = Union[str, "os.PathLike[str]"]
+#: HxWx3 uint8 (RGB, or BGR with bgr=True), HxW uint8 grey, or an image file (PNG, JPEG).
+ImageLike = Union[npt.NDArray[np.uint8], Path]
+#: (fx, fy, cx, cy[, k1, k2, p1, p2[, k3]]) in pixels of the original images, a 3x3 camera
+#: matrix, or a one-line calibration file (as `posefm run --calib`).
+IntrinsicsLike = Union[Sequence[float], npt.NDArray[Any], Path]
+#: (n, 4, 4) or (n, 3, 4) camera poses, or a TUM / KITTI trajectory file.
+TrajectoryLike = Union[npt.NDArray[Any], Path]
+
+class PosefmError(Exception):
+    """Every error posefm raises; the message is the one the posefm command line prints."""
+
+class InputError(PosefmError):
+    """Bad input: files, weights, images, intrinsics, array shapes or dtypes, settings."""
+
+class GpuError(PosefmError):
+    """No adapter, no device, or an error the GPU reported."""
+
+class Motion:
+    """One pair's estimate. Arrays are in the network's NED body frame (x forward, y right,
+    z down), as motions.csv and samples.csv of `posefm run`; `*_camera` in the camera frame."""
+
+    @property
+    def mean(self) -> npt.NDArray[np.float64]:
+        """(6,): tx, ty, tz, rx, ry, rz (translation, rotation vector)."""
+    @property
+    def std(self) -> npt.NDArray[np.float64]:
+        """(6,): standard deviation of the samples (ddof 0)."""
+    @property
+    def samples(self) -> npt.NDArray[np.float64]:
+        """(m, 6): every sample (one for TartanVO)."""
+    @property
+    def covariance(self) -> npt.NDArray[np.float64]:
+        """(6, 6): covariance of the samples (ddof 0); zero for TartanVO."""
+    @property
+    def mean_camera(self) -> npt.NDArray[np.float64]:
+        """(6,): the mean in the camera frame (x right, y down, z forward)."""
+    @property
+    def covariance_camera(self) -> npt.NDArray[np.float64]:
+        """(6, 6): the covariance in the camera frame, as covariances.csv."""
+
+class Engine:
+    """PoseFM or TartanVO on the GPU: weights loaded, buffers and pipelines built once.
+
+    weights: a .safetensors file (PoseFM, TartanVO or flow-only). samples: m, samples per pair.
+    num_t: points of the ODE time grid (num_t - 1 midpoint steps). seed: of the initial
+    samples (each pair draws a fresh set from the seeded stream, as `posefm run --seed`).
+    adapter: the adapter whose name contains this (default POSEFM_ADAPTER, else the
+    high-performance one). kernels: auto, cpu, gpu or portable. half_weights: f16 conv weights.
+    """
+
+    def __init__(
+        self,
+        weights: Path,
+        samples: int = 10,
+        num_t: int = 5,
+        seed: int = 0,
+        adapter: Optional[str] = None,
+        kernels: str = "auto",
+        half_weights: bool = False,
+    ) -> None: ...
+    @property
+    def adapter(self) -> str: ...
+    @property
+    def kernels(self) -> str: ...
+    @property
+    def model(self) -> str: ...
+    @property
+    def samples(self) -> int: ...
+    @property
+    def num_t(self) -> int: ...
+    def flow(
+        self, img1: ImageLike, img2: ImageLike, *, bgr: bool = False
+    ) -> npt.NDArray[np.float32]:
+        """(112, 160, 2) float32: (u, v) in pixels of the 448x640 network crop."""
+    def estimate(
+        self, img1: ImageLike, img2: ImageLike, K: IntrinsicsLike, *, bgr: bool = False
+    ) -> Motion:
+        """The motion from img1 to img2 (same size)."""
+    def odometry(self, K: IntrinsicsLike) -> "Odometry":
+        """A stream of frames; it holds the engine until it is closed."""
+
+class Odometry:
+    """Streaming odometry from Engine.odometry; a context manager (closes on exit)."""
+
+    def push(self, img: ImageLike, *, bgr: bool = False) -> Optional[Motion]:
+        """The motion from the previous frame; None for the first frame."""
+    @property
+    def poses(self) -> npt.NDArray[np.float64]:
+        """(n, 4, 4): one camera-frame pose per frame pushed, the first the identity."""
+    @property
+    def motions(self) -> list[Motion]: ...
+    @property
+    def frames(self) -> int: ...
+    def close(self) -> None:
+        """Gives the engine back; poses and motions stay readable."""
+    def __enter__(self) -> "Odometry": ...
+    def __exit__(self, *args: object) -> None: ...
+
+class Stats:
+    """Error statistics as evo reports them."""
+
+    @property
+    def rmse(self) -> float: ...
+    @property
+    def mean(self) -> float: ...
+    @property
+    def median(self) -> float: ...
+    @property
+    def max(self) -> float: ...
+    @property
+    def min(self) -> float: ...
+    @property
+    def std(self) -> float: ...
+    @property
+    def errors(self) -> npt.NDArray[np.float64]: ...
+
+class Metrics:
+    """Everything `posefm eval` reports."""
+
+    @property
+    def ate(self) -> Stats: ...
+    @property
+    def rpe_trans(self) -> Stats: ...
+    @property
+    def rpe_rot_deg(self) -> Stats: ...
+    @property
+    def scale(self) -> float: ...
+    @property
+    def alignment(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def pairs(self) -> int: ...
+    def json(self) -> str:
+        """What `posefm eval --json` prints."""
+
+def evaluate(
+    ref: TrajectoryLike,
+    est: TrajectoryLike,
+    align: str = "sim3",
+    max_diff: float = 0.01,
+    format: Optional[str] = None,
+) -> Metrics: ...
+def ate(
+    ref: TrajectoryLike,
+    est: TrajectoryLike,
+    align: str = "sim3",
+    max_diff: float = 0.01,
+    format: Optional[str] = None,
+) -> Stats: ...
+def rpe(
+    ref: TrajectoryLike,
+    est: TrajectoryLike,
+    align: str = "sim3",
+    max_diff: float = 0.01,
+    format: Optional[str] = None,
+) -> Tuple[Stats, Stats]: ...
+def _frame_rgba(img: ImageLike, *, bgr: bool = False) -> Tuple[int, int, bytes]: ...

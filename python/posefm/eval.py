@@ -1,0 +1,11 @@
+"""Trajectory metrics exactly as ``posefm eval`` (and evo) computes them.
+
+``ref`` and ``est`` are (n, 4, 4) or (n, 3, 4) arrays of camera poses, one per frame (as
+``Odometry.poses``), or trajectory files (TUM, associated by timestamp; KITTI, one pose per
+frame). ``align`` is ``"sim3"`` (Umeyama with scale, ``evo_ape -a -s``), ``"se3"`` or
+``"none"``.
+"""
+
+from ._posefm import Metrics, Stats, ate, evaluate, rpe
+
+__all__ = ["Metrics", "Stats", "ate", "evaluate", "rpe"]
