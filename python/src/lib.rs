@@ -530,12 +530,11 @@ impl Engine {
     #[allow(non_snake_case)]
     fn odometry(&self, py: Python<'_>, K: &Bound<'_, PyAny>) -> PyResult<Odometry> {
         let k = intrinsics_arg(K)?;
-        let slot = self.slot.clone();
-        let engine = run_detached(py, move || {
-            lock(&slot)?
-                .take()
-                .ok_or_else(|| Error::Invalid(STREAMING.into()))
-        })?;
+        // Taken here, not on a worker: an interrupt must not drop the engine on its way.
+        let engine = py
+            .detach(|| lock(&self.slot).map(|mut slot| slot.take()))
+            .map_err(to_py)?
+            .ok_or_else(|| bad(STREAMING.into()))?;
         Ok(Odometry {
             slot: self.slot.clone(),
             stream: Arc::new(Mutex::new(Stream {

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import posefm
-from conftest import cli_eval_json
+from conftest import cli, cli_eval_json, read_flo
 
 
 def test_odometry_gives_the_cli_run(engine, data):
@@ -96,3 +96,12 @@ def test_pose_arrays_of_every_dtype_and_layout(data):
     ints[:, 0, 3] = [0, 1, 3]
     ints[:, 1, 3] = [0, 2, 1]
     posefm.eval.evaluate(ints, est)
+
+
+def test_kernel_set_and_half_weights_reach_the_engine_as_the_cli_flags(data):
+    engine = posefm.Engine(data["weights"], kernels="portable", half_weights=True)
+    assert engine.kernels == "portable" and engine.model == "posefm"
+    out = data["dir"] / "half.flo"
+    cli("flow", "--weights", data["weights"], "--img1", data["paths"][0], "--img2", data["paths"][1],
+        "--out", out, "--kernels", "portable", "--half-weights")
+    np.testing.assert_array_equal(engine.flow(*data["paths"][:2]), read_flo(out))

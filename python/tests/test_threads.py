@@ -66,9 +66,12 @@ def test_ctrl_c_interrupts_a_call_and_the_engine_goes_on(data):
         def interrupt():
             sent.append(time.perf_counter())
             os.kill(os.getpid(), signal.SIGINT)
+        # Python installs no handler where SIGINT was ignored at start (a background job).
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         threading.Timer(0.5, interrupt).start()
+        start = time.perf_counter()
         try:
-            for _ in range(1000):
+            while time.perf_counter() - start < 120:
                 engine.flow(a, b)
             print("not interrupted")
         except KeyboardInterrupt:
