@@ -1,21 +1,36 @@
 """Type stubs of the Rust extension (python/src/lib.rs)."""
 
 import os
-from typing import Any, Optional, Sequence, Tuple, Union
+from typing import Any, List, Optional, Sequence, Tuple, Union, final
 
 import numpy as np
 import numpy.typing as npt
 
 __version__: str
+__all__ = [
+    "Engine",
+    "GpuError",
+    "InputError",
+    "Metrics",
+    "Motion",
+    "Odometry",
+    "PosefmError",
+    "Stats",
+    "__version__",
+    "_frame_rgba",
+    "ate",
+    "evaluate",
+    "rpe",
+]
 
-Path = Union[str, "os.PathLike[str]"]
+_Path = Union[str, "os.PathLike[str]"]
 #: HxWx3 uint8 (RGB, or BGR with bgr=True), HxW uint8 grey, or an image file (PNG, JPEG).
-ImageLike = Union[npt.NDArray[np.uint8], Path]
+_ImageLike = Union[npt.NDArray[np.uint8], _Path]
 #: (fx, fy, cx, cy[, k1, k2, p1, p2[, k3]]) in pixels of the original images, a 3x3 camera
 #: matrix, or a one-line calibration file (as `posefm run --calib`).
-IntrinsicsLike = Union[Sequence[float], npt.NDArray[Any], Path]
+_IntrinsicsLike = Union[Sequence[float], npt.NDArray[Any], _Path]
 #: (n, 4, 4) or (n, 3, 4) camera poses, or a TUM / KITTI trajectory file.
-TrajectoryLike = Union[npt.NDArray[Any], Path]
+_TrajectoryLike = Union[npt.NDArray[Any], _Path]
 
 class PosefmError(Exception):
     """Every error posefm raises; the message is the one the posefm command line prints."""
@@ -26,6 +41,7 @@ class InputError(PosefmError):
 class GpuError(PosefmError):
     """No adapter, no device, or an error the GPU reported."""
 
+@final
 class Motion:
     """One pair's estimate. Arrays are in the network's NED body frame (x forward, y right,
     z down), as motions.csv and samples.csv of `posefm run`; `*_camera` in the camera frame."""
@@ -49,6 +65,7 @@ class Motion:
     def covariance_camera(self) -> npt.NDArray[np.float64]:
         """(6, 6): the covariance in the camera frame, as covariances.csv."""
 
+@final
 class Engine:
     """PoseFM or TartanVO on the GPU: weights loaded, buffers and pipelines built once.
 
@@ -59,16 +76,16 @@ class Engine:
     high-performance one). kernels: auto, cpu, gpu or portable. half_weights: f16 conv weights.
     """
 
-    def __init__(
-        self,
-        weights: Path,
+    def __new__(
+        cls,
+        weights: _Path,
         samples: int = 10,
         num_t: int = 5,
         seed: int = 0,
         adapter: Optional[str] = None,
         kernels: str = "auto",
         half_weights: bool = False,
-    ) -> None: ...
+    ) -> "Engine": ...
     @property
     def adapter(self) -> str: ...
     @property
@@ -80,26 +97,27 @@ class Engine:
     @property
     def num_t(self) -> int: ...
     def flow(
-        self, img1: ImageLike, img2: ImageLike, *, bgr: bool = False
+        self, img1: _ImageLike, img2: _ImageLike, *, bgr: bool = False
     ) -> npt.NDArray[np.float32]:
         """(112, 160, 2) float32: (u, v) in pixels of the 448x640 network crop."""
     def estimate(
-        self, img1: ImageLike, img2: ImageLike, K: IntrinsicsLike, *, bgr: bool = False
+        self, img1: _ImageLike, img2: _ImageLike, K: _IntrinsicsLike, *, bgr: bool = False
     ) -> Motion:
         """The motion from img1 to img2 (same size)."""
-    def odometry(self, K: IntrinsicsLike) -> "Odometry":
+    def odometry(self, K: _IntrinsicsLike) -> "Odometry":
         """A stream of frames; it holds the engine until it is closed."""
 
+@final
 class Odometry:
     """Streaming odometry from Engine.odometry; a context manager (closes on exit)."""
 
-    def push(self, img: ImageLike, *, bgr: bool = False) -> Optional[Motion]:
+    def push(self, img: _ImageLike, *, bgr: bool = False) -> Optional[Motion]:
         """The motion from the previous frame; None for the first frame."""
     @property
     def poses(self) -> npt.NDArray[np.float64]:
         """(n, 4, 4): one camera-frame pose per frame pushed, the first the identity."""
     @property
-    def motions(self) -> list[Motion]: ...
+    def motions(self) -> List[Motion]: ...
     @property
     def frames(self) -> int: ...
     def close(self) -> None:
@@ -107,6 +125,7 @@ class Odometry:
     def __enter__(self) -> "Odometry": ...
     def __exit__(self, *args: object) -> None: ...
 
+@final
 class Stats:
     """Error statistics as evo reports them."""
 
@@ -125,6 +144,7 @@ class Stats:
     @property
     def errors(self) -> npt.NDArray[np.float64]: ...
 
+@final
 class Metrics:
     """Everything `posefm eval` reports."""
 
@@ -144,24 +164,24 @@ class Metrics:
         """What `posefm eval --json` prints."""
 
 def evaluate(
-    ref: TrajectoryLike,
-    est: TrajectoryLike,
+    ref: _TrajectoryLike,
+    est: _TrajectoryLike,
     align: str = "sim3",
     max_diff: float = 0.01,
     format: Optional[str] = None,
 ) -> Metrics: ...
 def ate(
-    ref: TrajectoryLike,
-    est: TrajectoryLike,
+    ref: _TrajectoryLike,
+    est: _TrajectoryLike,
     align: str = "sim3",
     max_diff: float = 0.01,
     format: Optional[str] = None,
 ) -> Stats: ...
 def rpe(
-    ref: TrajectoryLike,
-    est: TrajectoryLike,
+    ref: _TrajectoryLike,
+    est: _TrajectoryLike,
     align: str = "sim3",
     max_diff: float = 0.01,
     format: Optional[str] = None,
 ) -> Tuple[Stats, Stats]: ...
-def _frame_rgba(img: ImageLike, *, bgr: bool = False) -> Tuple[int, int, bytes]: ...
+def _frame_rgba(img: _ImageLike, *, bgr: bool = False) -> Tuple[int, int, bytes]: ...

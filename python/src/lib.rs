@@ -853,9 +853,12 @@ fn trajectory_arg(
     Ok((file, format!("the {name} array")))
 }
 
+// The default of `max_diff` below, written out so that Python's signature shows it.
+const _: () = assert!(eval::MAX_DIFF == 0.01);
+
 /// ATE and RPE of `est` against `ref`, as `posefm eval` computes them.
 #[pyfunction]
-#[pyo3(signature = (r#ref, est, align="sim3", max_diff=eval::MAX_DIFF, format=None))]
+#[pyo3(signature = (r#ref, est, align="sim3", max_diff=0.01, format=None))]
 fn evaluate(
     py: Python<'_>,
     r#ref: &Bound<'_, PyAny>,
@@ -894,7 +897,7 @@ fn evaluate(
 
 /// The ATE statistics of [`evaluate`].
 #[pyfunction]
-#[pyo3(signature = (r#ref, est, align="sim3", max_diff=eval::MAX_DIFF, format=None))]
+#[pyo3(signature = (r#ref, est, align="sim3", max_diff=0.01, format=None))]
 fn ate(
     py: Python<'_>,
     r#ref: &Bound<'_, PyAny>,
@@ -908,7 +911,7 @@ fn ate(
 
 /// The RPE statistics of [`evaluate`]: (translation in metres, rotation in degrees).
 #[pyfunction]
-#[pyo3(signature = (r#ref, est, align="sim3", max_diff=eval::MAX_DIFF, format=None))]
+#[pyo3(signature = (r#ref, est, align="sim3", max_diff=0.01, format=None))]
 fn rpe(
     py: Python<'_>,
     r#ref: &Bound<'_, PyAny>,
