@@ -463,7 +463,7 @@ impl Engine {
         &self.kernels
     }
 
-    /// The network of the weights: PoseFM, TartanVO or flow-only.
+    /// The network of the weights: "posefm", "tartanvo" or "flow" (flow-only weights).
     #[getter]
     fn model(&self) -> &str {
         &self.model

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import posefm
-from conftest import cli, cli_eval_json, read_flo
+from conftest import cli, cli_eval_json, read_csv, read_flo
 
 
 def test_odometry_gives_the_cli_run(engine, data):
@@ -105,3 +105,21 @@ def test_kernel_set_and_half_weights_reach_the_engine_as_the_cli_flags(data):
     cli("flow", "--weights", data["weights"], "--img1", data["paths"][0], "--img2", data["paths"][1],
         "--out", out, "--kernels", "portable", "--half-weights")
     np.testing.assert_array_equal(engine.flow(*data["paths"][:2]), read_flo(out))
+
+
+def test_tartanvo_gives_the_cli_motion_with_one_sample(data):
+    d = data["dir"]
+    weights = d / "tartanvo.safetensors"
+    cli("synth-weights", "--variant", "tartanvo", "--seed", 3, "--out", weights)
+    pair = d / "pair"
+    pair.mkdir()
+    for p in data["paths"][:2]:
+        (pair / p.name).write_bytes(p.read_bytes())
+    out = d / "tartanvo_out"
+    cli("run", "--weights", weights, "--images", pair, "--calib", data["calib"], "--out", out)
+    motion = posefm.Engine(weights).estimate(*data["frames"][:2], data["calib"])
+    _, rows = read_csv(out / "samples.csv")
+    assert motion.samples.shape == (1, 6)
+    np.testing.assert_array_equal(motion.samples, np.array(rows)[:, 2:])
+    np.testing.assert_array_equal(motion.mean, motion.samples[0])
+    assert not motion.covariance.any() and not motion.std.any()
