@@ -240,6 +240,25 @@ fn run_writes_every_output_as_the_library_computes_it() {
         );
     }
     assert_eq!(eval["pairs"], 4);
+    // The ground truth the run used, frame by frame beside the estimate: the README's example
+    // `posefm eval --ref OUT/groundtruth.tum --run OUT` gives metrics.json's numbers.
+    let written_gt = trajectory::read(&out.join("groundtruth.kitti"), None).unwrap();
+    assert_eq!(written_gt.poses, gt);
+    let written_tum = trajectory::read(&out.join("groundtruth.tum"), None).unwrap();
+    assert_eq!(written_tum.stamps.unwrap(), [0.0, 1.0, 2.0, 3.0]);
+    let o = posefm(&[
+        "eval",
+        "--ref",
+        s(&out.join("groundtruth.tum")),
+        "--run",
+        s(&out),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let from_written: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    // The same to rounding: groundtruth.tum's rotations are quaternions, read back.
+    assert_close(&from_written["ate"], &metrics["ate"]);
+    assert_close(&from_written["uncertainty"], &metrics["uncertainty"]);
     // The uncertainty block of metrics.json is what `posefm eval --run` says about the folder.
     let o = posefm(&["eval", "--ref", s(&gt_path), "--run", s(&out), "--json"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -260,6 +279,8 @@ fn run_writes_every_output_as_the_library_computes_it() {
         [
             "covariances.csv",
             "flow",
+            "groundtruth.kitti",
+            "groundtruth.tum",
             "metrics.json",
             "motions.csv",
             "posegraph.g2o",
@@ -270,6 +291,26 @@ fn run_writes_every_output_as_the_library_computes_it() {
             "trajectory_cov.csv"
         ]
     );
+}
+
+/// Equal JSON, numbers to 1e-9 relative.
+fn assert_close(a: &serde_json::Value, b: &serde_json::Value) {
+    use serde_json::Value;
+    match (a, b) {
+        (Value::Number(x), Value::Number(y)) => {
+            let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
+            assert!((x - y).abs() <= 1e-9 * y.abs().max(1e-9), "{x} vs {y}");
+        }
+        (Value::Array(x), Value::Array(y)) => {
+            assert_eq!(x.len(), y.len());
+            x.iter().zip(y).for_each(|(x, y)| assert_close(x, y));
+        }
+        (Value::Object(x), Value::Object(y)) => {
+            assert!(x.keys().eq(y.keys()), "{a} vs {b}");
+            x.values().zip(y.values()).for_each(|(x, y)| assert_close(x, y));
+        }
+        _ => assert_eq!(a, b),
+    }
 }
 
 /// One `error: ...` line and exit code 1.

@@ -107,7 +107,9 @@ fn check_outputs(out: &Path, frames: &[usize]) {
     assert!(!out
         .join(format!("flow/{:06}.flo", frames.len() - 1))
         .exists());
-    assert!(!out.join("metrics.json").exists());
+    for no_gt in ["metrics.json", "groundtruth.tum", "groundtruth.kitti"] {
+        assert!(!out.join(no_gt).exists(), "{no_gt} without ground truth");
+    }
     for dir in [out.to_path_buf(), out.join("flow")] {
         for e in std::fs::read_dir(&dir).unwrap() {
             let name = e.unwrap().file_name().to_string_lossy().into_owned();
@@ -143,6 +145,7 @@ fn run_stopping_on_a_bad_frame_writes_the_frames_done() {
     std::fs::create_dir_all(out.join("flow")).unwrap();
     for stale in [
         "metrics.json",
+        "groundtruth.tum",
         "skipped.csv",
         "flow/000001.flo",
         "flow/000002.flo",

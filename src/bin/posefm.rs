@@ -101,6 +101,11 @@ enum Command {
     ///                     the uncertainty (NEES, coverage, Spearman of the raw motions and
     ///                     covariances.csv), as `posefm eval --run DIR --json` prints them
     ///
+    ///   groundtruth.tum, groundtruth.kitti
+    ///                     with ground truth: its pose at every frame of the trajectory, in
+    ///                     the trajectory's formats (what metrics.json was computed against;
+    ///                     `posefm eval --ref DIR/groundtruth.tum --run DIR`)
+    ///
     ///   trajectory.png    top view of the estimate (and ground truth) with propagated 1-sigma
     ///                     position ellipses, and the per-pair translation std
     ///

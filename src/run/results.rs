@@ -369,6 +369,18 @@ impl Results {
             Some(json) => files.push(("metrics.json", json.into_bytes())),
             None => remove_stale(&dir.join("metrics.json"))?,
         }
+        // The ground truth of the frames done, pose by pose beside the estimate, so that
+        // `posefm eval` compares exactly what the run did.
+        match &self.ground_truth {
+            Some(gt) => {
+                files.push(("groundtruth.tum", tum_string(&self.timestamps, gt).into_bytes()));
+                files.push(("groundtruth.kitti", kitti_string(gt).into_bytes()));
+            }
+            None => {
+                remove_stale(&dir.join("groundtruth.tum"))?;
+                remove_stale(&dir.join("groundtruth.kitti"))?;
+            }
+        }
         files.push(("trajectory.png", self.plot_png()?));
         let mut paths = Vec::new();
         for (name, bytes) in files {
