@@ -106,8 +106,13 @@ pub struct Metrics {
     /// Relative pose error for delta = 1 frame: translation (metres) and rotation (degrees).
     pub rpe_trans: Stats,
     pub rpe_rot_deg: Stats,
-    /// The alignment applied to the estimate (identity for `Align::None`).
+    /// The alignment applied to the estimate (identity for `Align::None`, and when the
+    /// alignment was skipped).
     pub alignment: Sim3,
+    /// Why the alignment asked for was not applied: the reference positions are static or
+    /// collinear (e.g. two frames), so no rotation is determined. ATE and RPE are then of the
+    /// unaligned estimate.
+    pub alignment_skipped: Option<String>,
     /// Number of associated poses.
     pub pairs: usize,
     /// Per-pose ATE errors and per-pair RPE errors (for plots and checks).
@@ -160,6 +165,12 @@ impl Metrics {
             format!("\"pairs\"{colon}{}", self.pairs),
         ]
         .into_iter()
+        .chain(self.alignment_skipped.as_ref().map(|why| {
+            format!(
+                "\"alignment_skipped\"{colon}{}",
+                serde_json::Value::from(why.as_str())
+            )
+        }))
         .chain(
             self.uncertainty
                 .as_ref()
@@ -176,10 +187,11 @@ impl Metrics {
     /// Human-readable lines.
     pub fn summary(&self, align: Align) -> String {
         let a = &self.ate;
-        let align = match align {
-            Align::Sim3 => format!("Sim(3) Umeyama, scale {:.6}", self.alignment.c),
-            Align::Se3 => "SE(3) Umeyama".to_string(),
-            Align::None => "none".to_string(),
+        let align = match (align, &self.alignment_skipped) {
+            (_, Some(why)) => format!("none ({why})"),
+            (Align::Sim3, None) => format!("Sim(3) Umeyama, scale {:.6}", self.alignment.c),
+            (Align::Se3, None) => "SE(3) Umeyama".to_string(),
+            (Align::None, None) => "none".to_string(),
         };
         format!(
             "associated poses: {}\nalignment: {align}\nATE [m]: rmse {:.6}  mean {:.6}  median {:.6}  max {:.6}  std {:.6}\nRPE (delta 1 frame): translation rmse {:.6} m, rotation rmse {:.6} deg\n",
@@ -454,15 +466,20 @@ pub fn evaluate(reference: &[Pose], estimate: &[Pose], align: Align) -> Result<M
     }
     let x: Vec<DVec3> = estimate.iter().map(|p| p.t).collect();
     let y: Vec<DVec3> = reference.iter().map(|p| p.t).collect();
-    let alignment = match align {
-        Align::Sim3 => umeyama(&x, &y, true)?,
-        Align::Se3 => umeyama(&x, &y, false)?,
-        Align::None => Sim3::IDENTITY,
+    // The point sets are equally long and not empty, so Umeyama fails only on a degenerate
+    // configuration: the errors are then taken without alignment, and the reason is kept.
+    let (alignment, alignment_skipped) = match align {
+        Align::Sim3 | Align::Se3 => match umeyama(&x, &y, align == Align::Sim3) {
+            Ok(a) => (Some(a), None),
+            Err(e) => (None, Some(format!("alignment skipped: {e}"))),
+        },
+        Align::None => (None, None),
     };
-    let est: Vec<Pose> = match align {
-        Align::None => estimate.to_vec(),
-        _ => estimate.iter().map(|p| alignment.apply(p)).collect(),
+    let est: Vec<Pose> = match alignment {
+        Some(a) => estimate.iter().map(|p| a.apply(p)).collect(),
+        None => estimate.to_vec(),
     };
+    let alignment = alignment.unwrap_or(Sim3::IDENTITY);
     let ate_errors: Vec<f64> = est
         .iter()
         .zip(reference)
@@ -481,6 +498,7 @@ pub fn evaluate(reference: &[Pose], estimate: &[Pose], align: Align) -> Result<M
         rpe_trans: Stats::of(&rpe_t),
         rpe_rot_deg: Stats::of(&rpe_r),
         alignment,
+        alignment_skipped,
         pairs: est.len(),
         ate_errors,
         rpe_trans_errors: rpe_t,

@@ -343,7 +343,10 @@ struct EvalArgs {
     /// "scale","pairs"} as JSON instead of text; with --cov or --run also "uncertainty":
     /// {"pairs","regularised","nees":{G:{"mean","median","chi2_mean","chi2_median"}},
     /// "coverage":{"sigma","nominal","tx".."rz",G},"spearman":{"translation","rotation"},
-    /// "reliability":{"nominal",G}}, G = rotation, translation, pose.
+    /// "reliability":{"nominal",G}}, G = rotation, translation, pose. When the reference
+    /// positions are static or collinear (two poses, a straight line) no alignment is
+    /// possible: the errors are then of the unaligned estimate, "scale" is 1 and
+    /// "alignment_skipped" says why (a warning too; the exit code stays 0).
     #[arg(long)]
     json: bool,
 }
@@ -713,6 +716,7 @@ fn cmd_run(args: RunArgs) -> Result<()> {
         );
     }
     if let Some(m) = &r.metrics {
+        warn_if_unaligned(m);
         out(&m.summary(Align::Sim3))?;
         if let Some(u) = &m.uncertainty {
             out(&u.brief())?;
@@ -781,6 +785,7 @@ fn cmd_eval(args: EvalArgs) -> Result<()> {
         }
         metrics.uncertainty = Some(u);
     }
+    warn_if_unaligned(&metrics);
     if args.json {
         out(&format!("{}\n", metrics.json(false)))?;
     } else {
@@ -791,6 +796,14 @@ fn cmd_eval(args: EvalArgs) -> Result<()> {
         out(&text)?;
     }
     Ok(())
+}
+
+/// A ground truth too degenerate to align to (static, collinear, two frames) still gives
+/// metrics, of the unaligned estimate; the user hears why.
+fn warn_if_unaligned(metrics: &eval::Metrics) {
+    if let Some(why) = &metrics.alignment_skipped {
+        eprintln!("warning: {why}; ATE and RPE are of the unaligned estimate");
+    }
 }
 
 /// What `posefm bench` does: time frames, or one of its other reports.

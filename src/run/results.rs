@@ -322,10 +322,18 @@ impl Results {
             .iter()
             .map(|m| (m.std[0].powi(2) + m.std[1].powi(2) + m.std[2].powi(2)).sqrt())
             .collect();
+        let aligned = self
+            .metrics
+            .as_ref()
+            .is_some_and(|m| m.alignment_skipped.is_none());
         let note = self.metrics.as_ref().map(|m| {
+            let alignment = match aligned {
+                true => format!("Sim(3), scale {:.4}", m.alignment.c),
+                false => "unaligned: ground truth static or collinear".into(),
+            };
             format!(
-                "ATE rmse {:.4} m (Sim(3), scale {:.4})   RPE rmse {:.4} m, {:.4} deg",
-                m.ate.rmse, m.alignment.c, m.rpe_trans.rmse, m.rpe_rot_deg.rmse
+                "ATE rmse {:.4} m ({alignment})   RPE rmse {:.4} m, {:.4} deg",
+                m.ate.rmse, m.rpe_trans.rmse, m.rpe_rot_deg.rmse
             )
         });
         let input = PlotInput {
@@ -336,10 +344,10 @@ impl Results {
             ),
             ground_truth: gt.as_deref(),
             estimate: &est,
-            estimate_label: if self.metrics.is_some() {
-                "estimate (ground-truth scale, Sim(3)-aligned)".into()
-            } else {
-                "estimate".into()
+            estimate_label: match (&self.metrics, aligned) {
+                (Some(_), true) => "estimate (ground-truth scale, Sim(3)-aligned)".into(),
+                (Some(_), false) => "estimate (ground-truth scale)".into(),
+                (None, _) => "estimate".into(),
             },
             covariances: &covs,
             pair_std: &pair_std,
