@@ -275,3 +275,74 @@ fn skip_bad_frames_then_interrupt() {
         "{motions}"
     );
 }
+
+/// A second SIGINT does not wait for the frame in progress: it drops that frame and writes the
+/// outputs of every frame finished before it, complete, then exits with 130.
+#[cfg(unix)]
+#[test]
+fn second_interrupt_writes_the_frames_finished_at_once() {
+    let tmp = TempDir::new("partial", "twice");
+    let images = tmp.0.join("images");
+    write_frames(&images, 8, 160, 120);
+    let w = weights(&tmp.0);
+    let out = tmp.0.join("out");
+    let t = Instant::now();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_posefm"))
+        .args(args(&w, &images, &out))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let second_pair = out.join("flow/000001.flo");
+    while !second_pair.exists() {
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "posefm ended before pair 1: {}",
+            stderr_of(&child.wait_with_output().unwrap())
+        );
+        assert!(
+            t.elapsed() < Duration::from_secs(600),
+            "no second pair after 10 minutes"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let interrupt = || {
+        let kill = Command::new("kill")
+            .args(["-INT", &child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(kill.success());
+    };
+    interrupt();
+    std::thread::sleep(Duration::from_millis(200));
+    interrupt();
+    let sent = t.elapsed().as_secs_f64();
+    let o = child.wait_with_output().unwrap();
+    let err = stderr_of(&o);
+    println!(
+        "two SIGINTs at {sent:.1} s, exit at {:.1} s:\n{err}",
+        t.elapsed().as_secs_f64()
+    );
+    assert_eq!(o.status.code(), Some(130), "{err}");
+    let lines: Vec<&str> = err.lines().filter(|l| !l.is_empty()).collect();
+    assert!(
+        lines[0].starts_with("note: interrupted: finishing the current frame"),
+        "{err}"
+    );
+    // The frames finished when the second interrupt came: pairs 0 and 1, or one more.
+    let prefix = "error: interrupted again: the frame in progress was dropped; the outputs of the ";
+    let last = lines[1]
+        .strip_prefix(prefix)
+        .unwrap_or_else(|| panic!("{err}"));
+    let frames: usize = last.split(' ').next().unwrap().parse().unwrap();
+    assert!((3..=4).contains(&frames), "{err}");
+    let want = format!(
+        "{frames} frames finished ({} pairs, frames 0 to {}) were written to {}",
+        frames - 1,
+        frames - 1,
+        s(&out)
+    );
+    assert_eq!(last, want);
+    assert_eq!(lines.len(), 2, "{err}");
+    check_outputs(&out, &(0..frames).collect::<Vec<_>>());
+}

@@ -4,7 +4,6 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 use clap::{Parser, Subcommand, ValueEnum};
@@ -17,7 +16,7 @@ use posefm::io::image::Image;
 use posefm::io::trajectory::{self, TrajFormat};
 use posefm::model::sampler::parse_x0;
 use posefm::model::ModelKind;
-use posefm::run::{Event, GroundTruthChoice, ProgressBar, RunOptions, Source};
+use posefm::run::{Event, GroundTruthChoice, Interrupt, ProgressBar, RunOptions, Source};
 use posefm::{synth, Engine, Error, InitialSamples, Result, SamplerConfig, Weights};
 
 #[derive(Parser)]
@@ -124,8 +123,8 @@ enum Command {
     ///
     /// Every output file is written atomically (temporary file, then rename). A run that stops
     /// early, on a frame that cannot be read or on an interrupt (Ctrl-C, SIGTERM; the current
-    /// frame is finished first, a second interrupt quits at once), still writes the outputs of
-    /// the frames finished so far and exits with 1 (130 after an interrupt).
+    /// frame is finished first; a second interrupt drops it and writes at once), still writes
+    /// the outputs of the frames finished so far and exits with 1 (130 after an interrupt).
     #[command(verbatim_doc_comment)]
     Run(RunArgs),
     /// ATE and RPE of an estimated trajectory against a reference, as evo computes them; with
@@ -591,18 +590,21 @@ fn parse_frames(s: &str) -> Result<(usize, Option<usize>)> {
     Ok((start, end))
 }
 
-/// A flag set by the first SIGINT / SIGTERM (the run then stops after the current frame and
-/// writes its outputs); a second one quits at once (the files written so far are complete:
-/// every output is written atomically).
-fn interrupt_flag() -> Result<Arc<AtomicBool>> {
-    let stop = Arc::new(AtomicBool::new(false));
-    let flag = stop.clone();
+/// The first SIGINT / SIGTERM stops the run after the current frame (it then writes its
+/// outputs); a second one writes the outputs of the frames finished at once, dropping the frame
+/// in progress, and quits.
+fn interrupt_handler() -> Result<Arc<Interrupt>> {
+    let stop = Arc::new(Interrupt::default());
+    let handler = stop.clone();
     ctrlc::set_handler(move || {
-        if flag.swap(true, Ordering::SeqCst) {
-            eprintln!("\nerror: interrupted again: quitting without finishing the frame");
+        if handler.request() {
+            eprintln!(
+                "\nerror: interrupted again: the frame in progress was dropped; {}",
+                handler.quit()
+            );
             std::process::exit(130);
         }
-        eprintln!("\nnote: interrupted: finishing the current frame, then writing the outputs of the frames done (interrupt again to quit now)");
+        eprintln!("\nnote: interrupted: finishing the current frame, then writing the outputs of the frames done (interrupt again to drop the frame in progress and write them now)");
     })
     .map_err(|e| Error::Invalid(format!("cannot install the interrupt handler: {e}")))?;
     Ok(stop)
@@ -675,7 +677,7 @@ fn cmd_run(args: RunArgs) -> Result<()> {
         gpu: args.gpu.options()?,
         save_flow: args.save_flow,
         skip_bad_frames: args.skip_bad_frames,
-        stop: Some(interrupt_flag()?),
+        stop: Some(interrupt_handler()?),
     };
     let mut bar: Option<ProgressBar> = None;
     let result = posefm::run::run(&opts, &mut |event| match event {

@@ -8,21 +8,22 @@
 //! frames); `checks` the frame and output-folder checks, `results` the output files.
 
 mod checks;
+mod interrupt;
 mod results;
 
 pub use checks::{check_images, check_images_skipping, decode_frame, load_frame};
+pub use interrupt::Interrupt;
 pub use results::{
     parse_covariances_csv, parse_motions_csv, parse_samples_csv, skipped_csv, PairRow, Results,
 };
 
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
 
 use checks::{check_output_dirs, load_frame_sized, reason};
-use results::write_outputs;
+use interrupt::{stop_error, Finished};
 
 use crate::error::{Error, Result};
 use crate::geometry::Intrinsics;
@@ -72,9 +73,9 @@ pub struct RunOptions {
     /// first readable frame, instead of stopping; each is listed in `skipped.csv`, and the
     /// stream goes on from the last good frame.
     pub skip_bad_frames: bool,
-    /// When set (e.g. by a SIGINT handler), the run stops before the next frame and writes the
-    /// outputs of the frames finished so far.
-    pub stop: Option<Arc<AtomicBool>>,
+    /// Set by a SIGINT handler: [`Interrupt::request`] stops the run before the next frame,
+    /// [`Interrupt::quit`] writes the outputs of the frames finished at once.
+    pub stop: Option<Arc<Interrupt>>,
 }
 
 /// A frame left out by [`RunOptions::skip_bad_frames`].
@@ -268,15 +269,21 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
     let mut odometry = engine.odometry(seq.intrinsics);
     let start = Instant::now();
     let n = seq.frames.len();
-    let mut motions = Vec::with_capacity(n - 1);
-    // Indices (into seq.frames) of the frames that went through the stream.
-    let mut pushed: Vec<usize> = Vec::with_capacity(n);
-    let mut stopped: Option<Error> = None;
-    let interrupted = || opts.stop.as_ref().is_some_and(|s| s.load(Ordering::SeqCst));
     let mut header_bad = vec![false; n];
     skipped
         .iter()
         .for_each(|s| header_bad[s.frame - seq.first] = true);
+    // The frames finished, where an interrupt can write them from another thread.
+    let stop = opts.stop.clone().unwrap_or_default();
+    *stop.lock() = Some(Finished::new(
+        &seq,
+        opts.out.clone(),
+        opts.skip_bad_frames,
+        opts.save_flow.then(|| flow_dir.clone()),
+        std::mem::take(&mut skipped),
+    ));
+    let mut stopped: Option<Error> = None;
+    let interrupted = || stop.is_requested();
     // The stream is pipelined (frame n + 1 submitted before frame n's samples are read) unless
     // --save-flow needs each pair's flow before the next pair overwrites it.
     let pipelined = !opts.save_flow;
@@ -314,7 +321,7 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
                         s.path.display(),
                         s.reason
                     )));
-                    skipped.push(s);
+                    stop.update(|f| f.skipped.push(s));
                     continue;
                 }
                 Err(e) => {
@@ -327,24 +334,27 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
                 false => odometry.push(&img),
             };
             match motion {
-                Ok(motion) => {
-                    pushed.push(i);
-                    if let Some(m) = motion {
-                        motions.push(m);
-                        if opts.save_flow {
-                            let saved = odometry.last_flow().and_then(|flow| {
-                                write_atomic(
-                                    &flow_dir.join(format!("{:06}.flo", motions.len() - 1)),
-                                    &flow.to_flo(),
-                                )
-                            });
-                            if let Err(e) = saved {
-                                stopped = Some(at_frame(e, i, &frame.path));
-                                break;
-                            }
-                        }
+                // Under the lock, so that an interrupt writes all of a pair or none of it.
+                Ok(motion) => match stop.update(|f| {
+                    f.pushed.push(i);
+                    let Some(m) = motion else { return Ok(()) };
+                    f.motions.push(m);
+                    match opts.save_flow {
+                        true => odometry.last_flow().and_then(|flow| {
+                            write_atomic(
+                                &flow_dir.join(format!("{:06}.flo", f.motions.len() - 1)),
+                                &flow.to_flo(),
+                            )
+                        }),
+                        false => Ok(()),
                     }
-                }
+                }) {
+                    Ok(()) => {}
+                    Err(e) => {
+                        stopped = Some(at_frame(e, i, &frame.path));
+                        break;
+                    }
+                },
                 Err(e) => {
                     stopped = Some(at_frame(e, i, &frame.path));
                     break;
@@ -357,60 +367,37 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
         }
     });
     // The pair in flight: the frame in progress is finished, also after an interrupt.
-    if let Some(&last) = pushed.last() {
+    if let Some(last) = stop.update(|f| f.pushed.last().copied()) {
         match odometry.finish() {
-            Ok(motion) => motions.extend(motion),
+            Ok(motion) => stop.update(|f| f.motions.extend(motion)),
             Err(e) if stopped.is_none() => {
                 stopped = Some(at_frame(e, last, &seq.frames[last].path))
             }
             Err(_) => {}
         }
     }
-    // The frames whose pairs were read (a pair that failed ends the stream).
-    let done = &pushed[..pushed.len().min(motions.len() + 1)];
     let seconds = start.elapsed().as_secs_f64();
-    skipped.sort_by_key(|s| s.frame);
     if stopped.is_none() && interrupted() {
         // Interrupted during the last frame: everything was done, but the user asked to stop.
         stopped = Some(Error::Interrupted(String::new()));
     }
 
-    // The outputs of the frames done, also when the run stopped early.
-    let stop_error = |cause: Error, outputs: String| match cause {
-        Error::Interrupted(_) => Error::Interrupted(outputs),
-        cause => Error::Stopped {
-            cause: Box::new(cause),
-            outputs,
-        },
-    };
-    if motions.is_empty() {
-        let cause =
-            stopped.unwrap_or_else(|| Error::Invalid("fewer than 2 frames could be read".into()));
-        return Err(stop_error(
-            cause,
-            "no pair of frames was finished: no outputs written".into(),
-        ));
-    }
-    let all = seq.timestamps();
-    let timestamps = done.iter().map(|&i| all[i]).collect();
-    let gt = seq
-        .gt
-        .as_ref()
-        .map(|g| done.iter().map(|&i| g.poses[i]).collect());
-    let results = Results::from_parts(seq.name.clone(), timestamps, motions, gt)?;
-    let written = write_outputs(
-        &results,
-        &opts.out,
-        opts.skip_bad_frames.then_some(&skipped[..]),
-        opts.save_flow.then_some(flow_dir.as_path()),
-    );
-    let files = match (written, stopped) {
-        (Ok(files), None) => files,
-        (Ok(_), Some(cause)) => {
-            let (first, last) = (seq.first + done[0], seq.first + done[done.len() - 1]);
-            let pairs = results.motions.len();
-            let outputs = format!("the outputs of the {} frames finished ({pairs} pair{}, frames {first} to {last}) were written to {}", done.len(), if pairs == 1 { "" } else { "s" }, opts.out.display());
-            return Err(stop_error(cause, outputs));
+    // The outputs of the frames done (a pair that failed ends the stream), also when the run
+    // stopped early; held under the lock, so that a second interrupt does not write them too.
+    let mut finished = stop.lock();
+    let f = finished.as_mut().expect("set before the stream");
+    let written = f.write();
+    f.written = true;
+    let ((results, files), skipped) = match (written, stopped) {
+        (Ok(Some(w)), None) => (w, f.skipped.clone()),
+        (Ok(Some(_)), Some(cause)) => return Err(stop_error(cause, f.description())),
+        (Ok(None), cause) => {
+            let cause =
+                cause.unwrap_or_else(|| Error::Invalid("fewer than 2 frames could be read".into()));
+            return Err(stop_error(
+                cause,
+                "no pair of frames was finished: no outputs written".into(),
+            ));
         }
         (Err(e), None) => return Err(e),
         (Err(e), Some(cause)) => {

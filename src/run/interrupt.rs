@@ -1,0 +1,167 @@
+//! Interrupting a run from another thread (the CLI's SIGINT handler): a first request stops it
+//! after the frame in progress; [`Interrupt::quit`] writes the outputs of the frames finished
+//! at once, dropping the frame in progress. The frames finished live here, behind a lock the
+//! run loop takes only between frames, so that `quit` never waits for the GPU.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Mutex, MutexGuard};
+
+use super::results::write_outputs;
+use super::{Results, Skipped};
+use crate::error::{Error, Result};
+use crate::geometry::Pose;
+use crate::io::dataset::Sequence;
+use crate::model::sampler::Motion;
+
+/// Stops a [`super::run`] that holds it in [`super::RunOptions::stop`].
+#[derive(Debug, Default)]
+pub struct Interrupt {
+    requested: AtomicBool,
+    finished: Mutex<Option<Finished>>,
+}
+
+impl Interrupt {
+    /// Stop after the frame in progress; the run then writes the outputs of every frame
+    /// finished and returns [`Error::Interrupted`]. Returns whether a stop had been requested
+    /// before.
+    pub fn request(&self) -> bool {
+        self.requested.swap(true, Ordering::SeqCst)
+    }
+
+    pub fn is_requested(&self) -> bool {
+        self.requested.load(Ordering::SeqCst)
+    }
+
+    /// Writes the outputs of the frames finished so far, now (the frame in progress is
+    /// dropped), unless the run has written them already; says what was written. The caller
+    /// then ends the process: the run must not write after this.
+    pub fn quit(&self) -> String {
+        let mut finished = self.lock();
+        match finished.as_mut() {
+            None => "no frame was finished: no outputs written".into(),
+            Some(f) if f.written => format!("the outputs were written to {}", f.out.display()),
+            Some(f) => {
+                let text = match f.write() {
+                    Ok(Some(_)) => f.description(),
+                    Ok(None) => "no pair of frames was finished: no outputs written".into(),
+                    Err(e) => format!("the outputs could not be written: {e}"),
+                };
+                // Whatever happened, nothing more is written.
+                f.written = true;
+                text
+            }
+        }
+    }
+
+    /// Runs `f` on the frames finished, which the run sets before its stream starts.
+    pub(super) fn update<R>(&self, f: impl FnOnce(&mut Finished) -> R) -> R {
+        f(self
+            .lock()
+            .as_mut()
+            .expect("a run sets its frames before it streams"))
+    }
+
+    /// The frames finished; the run loop holds it only between frames.
+    pub(super) fn lock(&self) -> MutexGuard<'_, Option<Finished>> {
+        // A panic while it was held leaves complete values: each update is a push.
+        self.finished.lock().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+/// What a run has finished, and all it needs to write its outputs.
+#[derive(Debug)]
+pub(super) struct Finished {
+    name: String,
+    /// Of every frame of the sequence (the run takes those of `pushed`).
+    timestamps: Vec<f64>,
+    ground_truth: Option<Vec<Pose>>,
+    /// Index of the sequence's first frame in the whole sequence.
+    first: usize,
+    out: PathBuf,
+    /// --skip-bad-frames: skipped.csv is written.
+    skip_bad_frames: bool,
+    flow_dir: Option<PathBuf>,
+    /// Indices (into the sequence's frames) of the frames that went through the stream.
+    pub pushed: Vec<usize>,
+    /// One per pair read back.
+    pub motions: Vec<Motion>,
+    pub skipped: Vec<Skipped>,
+    /// The outputs are written: nothing may write them again.
+    pub written: bool,
+}
+
+impl Finished {
+    pub fn new(
+        seq: &Sequence,
+        out: PathBuf,
+        skip_bad_frames: bool,
+        flow_dir: Option<PathBuf>,
+        skipped: Vec<Skipped>,
+    ) -> Self {
+        Finished {
+            name: seq.name.clone(),
+            timestamps: seq.timestamps(),
+            ground_truth: seq.gt.as_ref().map(|g| g.poses.clone()),
+            first: seq.first,
+            out,
+            skip_bad_frames,
+            flow_dir,
+            pushed: Vec::with_capacity(seq.frames.len()),
+            motions: Vec::with_capacity(seq.frames.len()),
+            skipped,
+            written: false,
+        }
+    }
+
+    /// The frames whose pairs were read (a pipelined stream has one more frame in flight).
+    pub fn done(&self) -> &[usize] {
+        &self.pushed[..self.pushed.len().min(self.motions.len() + 1)]
+    }
+
+    /// Writes the outputs of the frames done; None when no pair was finished.
+    pub fn write(&mut self) -> Result<Option<(Results, Vec<PathBuf>)>> {
+        if self.motions.is_empty() {
+            return Ok(None);
+        }
+        self.skipped.sort_by_key(|s| s.frame);
+        let done = self.done();
+        let timestamps = done.iter().map(|&i| self.timestamps[i]).collect();
+        let gt = self
+            .ground_truth
+            .as_ref()
+            .map(|g| done.iter().map(|&i| g[i]).collect());
+        let results = Results::from_parts(self.name.clone(), timestamps, self.motions.clone(), gt)?;
+        let files = write_outputs(
+            &results,
+            &self.out,
+            self.skip_bad_frames.then_some(&self.skipped[..]),
+            self.flow_dir.as_deref(),
+        )?;
+        Ok(Some((results, files)))
+    }
+
+    /// "the outputs of the N frames finished (P pairs, frames A to B) were written to OUT".
+    pub fn description(&self) -> String {
+        let done = self.done();
+        let (first, last) = (self.first + done[0], self.first + done[done.len() - 1]);
+        let pairs = self.motions.len();
+        format!(
+            "the outputs of the {} frames finished ({pairs} pair{}, frames {first} to {last}) were written to {}",
+            done.len(),
+            if pairs == 1 { "" } else { "s" },
+            self.out.display()
+        )
+    }
+}
+
+/// The error of a run that stopped on `cause` after writing (or failing to write) `outputs`.
+pub(super) fn stop_error(cause: Error, outputs: String) -> Error {
+    match cause {
+        Error::Interrupted(_) => Error::Interrupted(outputs),
+        cause => Error::Stopped {
+            cause: Box::new(cause),
+            outputs,
+        },
+    }
+}
