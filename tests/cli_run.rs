@@ -100,8 +100,19 @@ fn run_writes_every_output_as_the_library_computes_it() {
         "{stdout}"
     );
 
-    // The samples as the CLI wrote them (exact: shortest round-trip numbers).
-    let motions = run::parse_samples_csv(&read(&out.join("samples.csv")), "samples.csv").unwrap();
+    // The samples as the CLI wrote them (exact: shortest round-trip numbers). Each is an f32
+    // in f32's shortest digits (0.1, not 0.10000000149011612); motions.csv's statistics are
+    // f64 in f64's.
+    let samples_text = read(&out.join("samples.csv"));
+    for field in samples_text.lines().skip(1).flat_map(|l| l.split(',').skip(2)) {
+        let v: f32 = field.parse().unwrap();
+        assert_eq!(trajectory::fmt_f32(v), field, "samples.csv");
+    }
+    for field in read(&out.join("motions.csv")).lines().skip(1).flat_map(|l| l.split(',')) {
+        let v: f64 = field.parse().unwrap();
+        assert_eq!(trajectory::fmt_f64(v), field, "motions.csv");
+    }
+    let motions = run::parse_samples_csv(&samples_text, "samples.csv").unwrap();
     assert_eq!(motions.len(), 3);
     assert!(motions.iter().all(|m| m.samples.len() == 4));
 

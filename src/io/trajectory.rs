@@ -194,6 +194,16 @@ pub fn fmt_f64(v: f64) -> String {
     }
 }
 
+/// [`fmt_f64`] for an f32: the shortest text that reads back (as f32) to `v`.
+pub fn fmt_f32(v: f32) -> String {
+    let a = v.abs();
+    if a == 0.0 || (1e-5..1e16).contains(&a) {
+        format!("{v}")
+    } else {
+        format!("{v:e}")
+    }
+}
+
 /// Appends `vals` as one line of round-trip numbers separated by spaces.
 fn push_line(out: &mut String, vals: &[f64]) {
     let line: Vec<String> = vals.iter().map(|v| fmt_f64(*v)).collect();
@@ -251,6 +261,46 @@ mod tests {
         }
         assert_eq!(fmt_f64(1e-20).parse::<f64>().unwrap(), 1e-20);
         assert_eq!(fmt_f64(0.1), "0.1");
+    }
+
+    /// Every number written is the shortest text that reads back to the same value of its own
+    /// type: f64 for poses and statistics, f32 for samples (0.1f32 is "0.1", not the
+    /// "0.10000000149011612" of its f64 value).
+    #[test]
+    fn numbers_round_trip_in_their_own_type() {
+        let mut bits = 0x9E37_79B9_7F4A_7C15u64;
+        for _ in 0..100_000 {
+            bits ^= bits << 13;
+            bits ^= bits >> 7;
+            bits ^= bits << 17;
+            let (x, y) = (f64::from_bits(bits), f32::from_bits(bits as u32));
+            if x.is_finite() {
+                assert_eq!(fmt_f64(x).parse::<f64>().unwrap().to_bits(), x.to_bits());
+            }
+            if y.is_finite() {
+                let text = fmt_f32(y);
+                assert_eq!(
+                    text.parse::<f32>().unwrap().to_bits(),
+                    y.to_bits(),
+                    "{text}"
+                );
+                // At most 9 significant digits: an f32 never needs more.
+                let digits = text
+                    .split('e')
+                    .next()
+                    .unwrap()
+                    .trim_start_matches(['-', '0', '.'])
+                    .trim_end_matches(['0', '.'])
+                    .chars()
+                    .filter(char::is_ascii_digit)
+                    .count();
+                assert!(digits <= 9, "{text}");
+            }
+        }
+        assert_eq!(fmt_f32(0.1), "0.1");
+        assert_eq!(fmt_f32(-0.013), "-0.013");
+        assert_eq!(fmt_f32(1e-7), "1e-7");
+        assert_eq!(fmt_f64(0.1f32 as f64), "0.10000000149011612");
     }
 
     #[test]

@@ -123,7 +123,9 @@ impl X0Generator {
 }
 
 /// One pair's estimate: samples with pose_std applied, their mean and standard deviation
-/// (population, ddof = 0), in the NED frame: (tx, ty, tz, rx, ry, rz).
+/// (population, ddof = 0), in the NED frame: (tx, ty, tz, rx, ry, rz). The engine's samples
+/// are f32 values (the network's precision; samples.csv prints them as f32), held as f64 like
+/// the statistics computed from them.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Motion {
     pub samples: Vec<[f64; 6]>,
@@ -132,11 +134,12 @@ pub struct Motion {
 }
 
 impl Motion {
-    /// From normalised network outputs (before pose_std).
+    /// From normalised network outputs (before pose_std). pose_std is applied in f32, so each
+    /// sample stays an f32 value: samples.csv then holds it exactly in f32's shortest digits.
     pub fn from_normalised(raw: &[[f32; 6]]) -> Self {
         Self::from_samples(
             raw.iter()
-                .map(|s| std::array::from_fn(|k| s[k] as f64 * POSE_STD[k]))
+                .map(|s| std::array::from_fn(|k| (s[k] * POSE_STD[k] as f32) as f64))
                 .collect(),
         )
     }

@@ -14,7 +14,7 @@ use crate::eval::{self, Align, Metrics};
 use crate::geometry::{Frame, Pose, Trajectory};
 use crate::io::dataset::Sequence;
 use crate::io::g2o::{self, Edge};
-use crate::io::trajectory::{fmt_f64, kitti_string, numbers, tum_string};
+use crate::io::trajectory::{fmt_f32, fmt_f64, kitti_string, numbers, tum_string};
 use crate::io::write_atomic;
 use crate::model::sampler::Motion;
 use crate::plot::{self, PlotInput};
@@ -192,12 +192,13 @@ impl Results {
         s
     }
 
-    /// `samples.csv`: every sample of every pair (NED, pose_std applied, before scale alignment).
+    /// `samples.csv`: every sample of every pair (NED, pose_std applied, before scale alignment),
+    /// as f32, the samples' precision ([`Motion::from_normalised`]).
     pub fn samples_csv(&self) -> String {
         let mut s = String::from("pair,sample,tx,ty,tz,rx,ry,rz\n");
         for (i, m) in self.motions.iter().enumerate() {
             for (j, x) in m.samples.iter().enumerate() {
-                let vals: Vec<String> = x.iter().map(|v| fmt_f64(*v)).collect();
+                let vals: Vec<String> = x.iter().map(|v| fmt_f32(*v as f32)).collect();
                 s.push_str(&format!("{i},{j},{}\n", vals.join(",")));
             }
         }
@@ -381,7 +382,10 @@ impl Results {
         // `posefm eval` compares exactly what the run did.
         match &self.ground_truth {
             Some(gt) => {
-                files.push(("groundtruth.tum", tum_string(&self.timestamps, gt).into_bytes()));
+                files.push((
+                    "groundtruth.tum",
+                    tum_string(&self.timestamps, gt).into_bytes(),
+                ));
                 files.push(("groundtruth.kitti", kitti_string(gt).into_bytes()));
             }
             None => {
@@ -400,7 +404,8 @@ impl Results {
     }
 }
 
-/// Parses `samples.csv` back into motions (one per pair), e.g. to recompute the outputs.
+/// Parses `samples.csv` back into motions (one per pair), e.g. to recompute the outputs: the
+/// samples are read as the f32 values they were written from, so the motions are the run's.
 pub fn parse_samples_csv(text: &str, origin: &str) -> Result<Vec<Motion>> {
     let mut pairs: Vec<Vec<[f64; 6]>> = Vec::new();
     for (i, line) in text.lines().enumerate().skip(1) {
@@ -420,7 +425,7 @@ pub fn parse_samples_csv(text: &str, origin: &str) -> Result<Vec<Motion>> {
         let pair: usize = f[0].parse().map_err(|_| bad())?;
         let v: Vec<f64> = f[2..]
             .iter()
-            .map(|s| s.parse::<f64>())
+            .map(|s| s.parse::<f32>().map(f64::from))
             .collect::<std::result::Result<_, _>>()
             .map_err(|_| bad())?;
         if pair == pairs.len() {
@@ -572,10 +577,12 @@ pub fn parse_covariances_csv(text: &str, origin: &str) -> Result<Vec<PairRow<Mat
 mod tests {
     use super::*;
 
+    /// Samples of f32 values, as the engine's are.
     fn motion(t: [f64; 3], r: [f64; 3]) -> Motion {
+        let f32s = |s: [f64; 6]| s.map(|v| v as f32 as f64);
         Motion::from_samples(vec![
-            [t[0] * 0.9, t[1], t[2], r[0], r[1], r[2]],
-            [t[0] * 1.1, t[1] + 0.01, t[2], r[0], r[1], r[2] + 0.001],
+            f32s([t[0] * 0.9, t[1], t[2], r[0], r[1], r[2]]),
+            f32s([t[0] * 1.1, t[1] + 0.01, t[2], r[0], r[1], r[2] + 0.001]),
         ])
     }
 
