@@ -451,12 +451,21 @@ fn posefm_env(args: &[&str], env: &[(&str, &str)]) -> Output {
 
 /// What the CLI printed on stderr, checked to be one `error:` line, exit code 1, no panic.
 fn cli_error(o: &Output) -> String {
+    cli_error_with_code(o, 1)
+}
+
+/// [`cli_error`] for a command line that does not parse: exit code 2, as clap's own.
+fn usage_error(o: &Output) -> String {
+    cli_error_with_code(o, 2)
+}
+
+fn cli_error_with_code(o: &Output, code: i32) -> String {
     let err = String::from_utf8_lossy(&o.stderr).into_owned();
     assert!(
         !err.contains("panicked") && o.status.code() != Some(101),
         "a panic: {err}"
     );
-    assert_eq!(o.status.code(), Some(1), "exit code of: {err}");
+    assert_eq!(o.status.code(), Some(code), "exit code of: {err}");
     assert!(
         err.starts_with("error: ") && err.ends_with('\n') && err.lines().count() == 1,
         "one line 'error: ...': {err:?}"
@@ -825,9 +834,18 @@ fn bad_cli_inputs_table() {
         ),
     ));
 
-    // Usage errors: one line and exit code 1 as well.
-    rows.push(("unknown option", cli_error(&posefm(&["run", "--weights", w, "--bogus"])), "error: unexpected argument '--bogus' found (usage: posefm run --weights <FILE> --out <DIR>; see --help)".into()));
-    rows.push(("invalid number", run(&[k, "--samples", "ten"]), "error: invalid value 'ten' for '--samples <M>': invalid digit found in string (see --help)".into()));
+    // Usage errors: one line as well, exit code 2.
+    rows.push(("unknown option", usage_error(&posefm(&["run", "--weights", w, "--bogus"])), "error: unexpected argument '--bogus' found (usage: posefm run --weights <FILE> --out <DIR>; see --help)".into()));
+    let usage = |extra: &[&str]| {
+        usage_error(&posefm(
+            &[
+                &["run", "--weights", w, "--images", s(&seq), "--out", s(&out)][..],
+                extra,
+            ]
+            .concat(),
+        ))
+    };
+    rows.push(("invalid number", usage(&[k, "--samples", "ten"]), "error: invalid value 'ten' for '--samples <M>': invalid digit found in string (see --help)".into()));
 
     check_table(&rows);
     assert!(

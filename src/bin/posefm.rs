@@ -1,9 +1,10 @@
 //! The posefm command line. Every failure prints one line `error: ...` and exits with 1 (130
-//! after an interrupt).
+//! after an interrupt, 2 when the command line does not parse).
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 use clap::{Parser, Subcommand, ValueEnum};
@@ -28,6 +29,9 @@ use posefm::{synth, Engine, Error, InitialSamples, Result, SamplerConfig, Weight
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// Print nothing on stderr but warnings and errors: no notes, progress or `wrote` lines.
+    #[arg(long, short, global = true)]
+    quiet: bool,
 }
 
 #[derive(Subcommand)]
@@ -39,7 +43,7 @@ enum Command {
     /// 448x640 crop (the network output x 20).
     Flow {
         /// Weights file (.safetensors; see weights-format/SPEC.md).
-        #[arg(long)]
+        #[arg(long, short, value_name = "FILE")]
         weights: PathBuf,
         /// First image (PNG or JPEG).
         #[arg(long)]
@@ -47,11 +51,12 @@ enum Command {
         /// Second image, same size as the first.
         #[arg(long)]
         img2: PathBuf,
-        /// Output .flo file.
-        #[arg(long)]
-        out: PathBuf,
-        /// Also write a colour-coded PNG of the flow.
-        #[arg(long)]
+        /// Output .flo file (Middlebury); needed unless --png is given.
+        #[arg(long, short, value_name = "FILE", required_unless_present = "png")]
+        out: Option<PathBuf>,
+        /// Write a colour-coded PNG of the flow (Middlebury colour wheel: hue the direction,
+        /// saturation the length, relative to the largest flow), at the flow's 160x112.
+        #[arg(long, value_name = "FILE")]
         png: Option<PathBuf>,
         #[command(flatten)]
         gpu: GpuArgs,
@@ -165,7 +170,7 @@ enum Command {
     /// of every dispatch.
     Bench {
         /// Weights file (.safetensors); default: synthetic weights.
-        #[arg(long, value_name = "FILE")]
+        #[arg(long, short, value_name = "FILE")]
         weights: Option<PathBuf>,
         /// Timed frames.
         #[arg(long, default_value_t = 5)]
@@ -207,7 +212,12 @@ enum Command {
         #[arg(value_name = "FILE", required_unless_present = "weights_flag")]
         weights: Option<PathBuf>,
         /// The same, as `--weights` elsewhere.
-        #[arg(long = "weights", value_name = "FILE", conflicts_with = "weights")]
+        #[arg(
+            long = "weights",
+            short,
+            value_name = "FILE",
+            conflicts_with = "weights"
+        )]
         weights_flag: Option<PathBuf>,
     },
     /// Write deterministic synthetic weights (fan-in scaled), for tests and benchmarks.
@@ -219,7 +229,7 @@ enum Command {
         #[arg(long, value_enum, default_value_t = SynthVariant::Posefm)]
         variant: SynthVariant,
         /// Output .safetensors file.
-        #[arg(long)]
+        #[arg(long, short, value_name = "FILE")]
         out: PathBuf,
     },
     /// List the GPU adapters wgpu can see (names usable with --adapter).
@@ -234,15 +244,16 @@ enum Command {
 #[derive(clap::Args)]
 struct RunArgs {
     /// Weights file (.safetensors): PoseFM (poseNet.*) or TartanVO (flowPoseNet.*).
-    #[arg(long, value_name = "FILE")]
+    #[arg(long, short, value_name = "FILE")]
     weights: PathBuf,
     /// Output folder (created when missing); existing output files are replaced.
-    #[arg(long, value_name = "DIR")]
+    #[arg(long, short, value_name = "DIR")]
     out: PathBuf,
     /// Folder of .png/.jpg/.jpeg images, taken in natural order (img2 before img10); other
     /// files are ignored. Needs --calib or --intrinsics.
     #[arg(
         long,
+        short,
         value_name = "DIR",
         conflicts_with = "dataset",
         required_unless_present = "dataset"
@@ -253,12 +264,12 @@ struct RunArgs {
     /// camera fr1/fr2/fr3 from the folder name), tartanair (image_left/, pose_left.txt in NED;
     /// fx = fy = 320, cx = 320, cy = 240), euroc (mav0/cam0/data.csv and sensor.yaml; ground
     /// truth mav0/state_groundtruth_estimate0/data.csv).
-    #[arg(long, num_args = 2, value_names = ["KIND", "PATH"])]
+    #[arg(long, short, num_args = 2, value_names = ["KIND", "PATH"])]
     dataset: Option<Vec<String>>,
     /// Calibration file: one line `fx fy cx cy [k1 k2 p1 p2 [k3]]` (the DPVO / DROID-SLAM
     /// format), in pixels of the original images; distortion is undone before the crop.
     /// Overrides a dataset's camera.
-    #[arg(long, value_name = "FILE", conflicts_with = "intrinsics")]
+    #[arg(long, short, value_name = "FILE", conflicts_with = "intrinsics")]
     calib: Option<PathBuf>,
     /// Camera as fx,fy,cx,cy[,k1,k2,p1,p2[,k3]] in pixels. Overrides a dataset's camera.
     #[arg(long, value_name = "FX,FY,CX,CY", allow_hyphen_values = true)]
@@ -303,11 +314,12 @@ struct RunArgs {
 #[derive(clap::Args)]
 struct EvalArgs {
     /// Reference (ground-truth) trajectory.
-    #[arg(long = "ref", value_name = "FILE")]
+    #[arg(long = "ref", short, value_name = "FILE")]
     reference: PathBuf,
     /// Estimated trajectory.
     #[arg(
         long,
+        short,
         value_name = "FILE",
         required_unless_present = "run",
         conflicts_with = "run"
@@ -425,15 +437,29 @@ fn main() -> ExitCode {
         } // --help, --version, bare `posefm`
         Err(e) => {
             eprintln!("error: {}", one_line_usage_error(&e.render().to_string()));
-            return ExitCode::FAILURE;
+            return ExitCode::from(USAGE_ERROR);
         }
     };
+    QUIET.store(cli.quiet, Ordering::Relaxed);
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e}");
             ExitCode::from(e.exit_code())
         }
+    }
+}
+
+/// The exit code of a command line that does not parse, as clap's own.
+const USAGE_ERROR: u8 = 2;
+
+/// `--quiet`: no notes, progress or `wrote` lines on stderr.
+static QUIET: AtomicBool = AtomicBool::new(false);
+
+/// A line on stderr for the user (a note, what was written), unless `--quiet`.
+fn inform(line: &str) {
+    if !QUIET.load(Ordering::Relaxed) {
+        eprintln!("{line}");
     }
 }
 
@@ -519,7 +545,7 @@ fn cmd_flow(
     weights: PathBuf,
     img1: PathBuf,
     img2: PathBuf,
-    out: PathBuf,
+    out: Option<PathBuf>,
     png: Option<PathBuf>,
     gpu: GpuArgs,
 ) -> Result<()> {
@@ -536,7 +562,7 @@ fn cmd_flow(
             b.height
         )));
     }
-    for p in std::iter::once(&out).chain(&png) {
+    for p in out.iter().chain(&png) {
         let dir = p
             .parent()
             .filter(|d| !d.as_os_str().is_empty())
@@ -546,8 +572,10 @@ fn cmd_flow(
     let weights = Weights::load(&weights)?;
     let mut engine = Engine::new(gpu.ctx()?, &weights, SamplerConfig::default())?;
     let flow = engine.flow(&a, &b)?;
-    posefm::io::write_atomic(&out, &flow.to_flo())?;
-    if let Some(png) = png {
+    if let Some(out) = &out {
+        posefm::io::write_atomic(out, &flow.to_flo())?;
+    }
+    if let Some(png) = &png {
         let mut bytes = Vec::new();
         flow.to_color()
             .write_to(
@@ -557,15 +585,20 @@ fn cmd_flow(
             .map_err(|e| {
                 posefm::Error::Invalid(format!("{}: cannot encode PNG: {e}", png.display()))
             })?;
-        posefm::io::write_atomic(&png, &bytes)?;
+        posefm::io::write_atomic(png, &bytes)?;
     }
-    eprintln!(
+    let written: Vec<String> = out
+        .iter()
+        .chain(&png)
+        .map(|p| p.display().to_string())
+        .collect();
+    inform(&format!(
         "wrote {} ({}x{} flow) on {}",
-        out.display(),
+        written.join(", "),
         flow.width,
         flow.height,
         engine.ctx.gpu.describe()
-    );
+    ));
     Ok(())
 }
 
@@ -604,7 +637,7 @@ fn interrupt_handler() -> Result<Arc<Interrupt>> {
             );
             std::process::exit(130);
         }
-        eprintln!("\nnote: interrupted: finishing the current frame, then writing the outputs of the frames done (interrupt again to drop the frame in progress and write them now)");
+        inform("\nnote: interrupted: finishing the current frame, then writing the outputs of the frames done (interrupt again to drop the frame in progress and write them now)");
     })
     .map_err(|e| Error::Invalid(format!("cannot install the interrupt handler: {e}")))?;
     Ok(stop)
@@ -681,7 +714,8 @@ fn cmd_run(args: RunArgs) -> Result<()> {
     };
     let mut bar: Option<ProgressBar> = None;
     let result = posefm::run::run(&opts, &mut |event| match event {
-        Event::Note(n) => eprintln!("note: {n}"),
+        Event::Note(n) => inform(&format!("note: {n}")),
+        Event::Progress { .. } if QUIET.load(Ordering::Relaxed) => {}
         Event::Progress { done, total } => bar
             .get_or_insert_with(|| ProgressBar::new(total))
             .update(done),
@@ -692,7 +726,19 @@ fn cmd_run(args: RunArgs) -> Result<()> {
     let summary = result?;
     let r = &summary.results;
     let frames = r.timestamps.len();
-    eprintln!(
+    // Every output by its name in --out; folders (flow/) with a slash.
+    let written: Vec<String> = summary
+        .files
+        .iter()
+        .map(|p| {
+            let name = p.file_name().unwrap_or_default().to_string_lossy();
+            match p.is_dir() {
+                true => format!("{name}/"),
+                false => name.into_owned(),
+            }
+        })
+        .collect();
+    inform(&format!(
         "{}: {frames} frames, {} pair{} in {:.1} s ({:.2} frames/s) on {}; wrote {}",
         r.name,
         r.motions.len(),
@@ -700,22 +746,13 @@ fn cmd_run(args: RunArgs) -> Result<()> {
         summary.seconds,
         frames as f64 / summary.seconds.max(1e-9),
         summary.device,
-        summary
-            .files
-            .iter()
-            .map(|p| p
-                .file_name()
-                .unwrap_or_default()
-                .to_string_lossy()
-                .into_owned())
-            .collect::<Vec<_>>()
-            .join(", ")
-    );
+        written.join(", ")
+    ));
     if !summary.skipped.is_empty() {
-        eprintln!(
+        inform(&format!(
             "note: {} frame(s) skipped, listed in skipped.csv",
             summary.skipped.len()
-        );
+        ));
     }
     if let Some(m) = &r.metrics {
         warn_if_unaligned(m);
@@ -887,11 +924,11 @@ fn cmd_synth_weights(seed: u64, variant: SynthVariant, out: PathBuf) -> Result<(
         SynthVariant::Tartanvo => ModelKind::TartanVo,
     };
     synth::synth_weights(variant, seed).save(&out)?;
-    eprintln!(
+    inform(&format!(
         "wrote {} ({} weights, seed {seed})",
         out.display(),
         variant.name()
-    );
+    ));
     Ok(())
 }
 
@@ -907,6 +944,6 @@ fn cmd_adapters(verbose: bool) -> Result<()> {
         return Err(posefm::Error::NoAdapter);
     }
     out(&adapters.concat())?;
-    eprintln!("(choose one with --adapter NAME or POSEFM_ADAPTER=NAME)");
+    inform("(choose one with --adapter NAME or POSEFM_ADAPTER=NAME)");
     Ok(())
 }

@@ -385,6 +385,33 @@ pub fn parse_euroc_groundtruth(
     Ok((stamps, poses))
 }
 
+/// A KITTI path without image_2/: most often a folder above the sequence (dataset/ or
+/// dataset/sequences/); the error names the sequence folder to pass when there is one.
+fn kitti_folder_error(path: &Path) -> Error {
+    let sequences = [
+        path.join("sequences"),
+        path.join("dataset/sequences"),
+        path.to_path_buf(),
+    ];
+    let example = sequences.iter().find_map(|dir| {
+        let mut found: Vec<PathBuf> = std::fs::read_dir(dir)
+            .ok()?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.join("image_2").is_dir())
+            .collect();
+        found.sort();
+        found.into_iter().next()
+    });
+    let hint = match example {
+        Some(seq) => format!(": pass the sequence folder, e.g. {}", seq.display()),
+        None => String::new(),
+    };
+    Error::Invalid(format!(
+        "{}: no image_2/ folder: --dataset kitti takes one sequence, dataset/sequences/NN (the folder with image_2/, calib.txt and times.txt){hint}",
+        path.display()
+    ))
+}
+
 /// KITTI odometry: `path` is `dataset/sequences/NN`.
 pub fn kitti(
     path: &Path,
@@ -394,6 +421,9 @@ pub fn kitti(
 ) -> Result<Sequence> {
     let name = folder_name(path);
     let mut notes = Vec::new();
+    if !path.join("image_2").is_dir() {
+        return Err(kitti_folder_error(path));
+    }
     let mut frames = image_folder_noting(&path.join("image_2"), &mut notes)?;
     let intrinsics = match intrinsics {
         Some(k) => k,

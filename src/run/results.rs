@@ -42,9 +42,9 @@ pub fn skipped_csv(skipped: &[Skipped]) -> String {
 }
 
 /// Writes the outputs of a run into `out`: the files of `results`; `skipped.csv` when
-/// `skipped` is given (`--skip-bad-frames`), else an earlier run's is removed; and with
-/// `flow_dir` (`--save-flow`) the flow files of pairs this run did not reach are removed.
-/// Returns the paths written.
+/// `skipped` is given (`--skip-bad-frames`), else an earlier run's is removed; with
+/// `flow_dir` (`--save-flow`) the flow files of pairs this run did not reach are removed, and
+/// without it an earlier run's `flow/` is. Returns the paths written, `flow_dir` included.
 pub(super) fn write_outputs(
     results: &Results,
     out: &Path,
@@ -59,17 +59,43 @@ pub(super) fn write_outputs(
     } else {
         remove_stale(&csv)?;
     }
-    if let Some(flow_dir) = flow_dir {
-        // Flow files of pairs this run did not reach are from an earlier run.
-        for p in results.motions.len().. {
-            let f = flow_dir.join(format!("{p:06}.flo"));
-            if !f.exists() {
-                break;
+    match flow_dir {
+        Some(flow_dir) => {
+            // Flow files of pairs this run did not reach are from an earlier run.
+            for p in results.motions.len().. {
+                let f = flow_dir.join(format!("{p:06}.flo"));
+                if !f.exists() {
+                    break;
+                }
+                remove_stale(&f)?;
             }
-            remove_stale(&f)?;
+            files.push(flow_dir.to_path_buf());
         }
+        None => remove_stale_flow(&out.join("flow"))?,
     }
     Ok(files)
+}
+
+/// Removes the `flow/` folder of an earlier run with --save-flow: its NNNNNN.flo files, then the
+/// folder if nothing else is in it (files that are not a run's are left alone).
+fn remove_stale_flow(dir: &Path) -> Result<()> {
+    if !dir.is_dir() {
+        return Ok(());
+    }
+    let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
+    for entry in entries {
+        let path = entry.map_err(|e| Error::io(dir, e))?.path();
+        let name = path.file_name().unwrap_or_default().to_string_lossy();
+        let is_flow = name
+            .strip_suffix(".flo")
+            .is_some_and(|n| n.len() == 6 && n.bytes().all(|b| b.is_ascii_digit()));
+        if is_flow {
+            remove_stale(&path)?;
+        }
+    }
+    // Not empty (someone else's files): keep it.
+    let _ = std::fs::remove_dir(dir);
+    Ok(())
 }
 
 /// Removes an output file an earlier run left that this run does not write.

@@ -1,0 +1,211 @@
+//! The command line's conventions: usage errors exit with 2 as clap's do, short forms of the
+//! common options, `--quiet`, the KITTI folder hint, `flow` with only `--png`, and the
+//! `wrote` line of `run` listing flow/ (a stale flow/ removed).
+
+mod common;
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use common::{write_frames, TempDir};
+use posefm::model::ModelKind;
+use posefm::synth;
+
+fn posefm(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_posefm"))
+        .args(args)
+        .output()
+        .expect("posefm runs")
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// One `error:` line with exit code `code`.
+fn fails_with(o: &Output, code: i32, needles: &[&str]) {
+    let err = stderr(o);
+    assert_eq!(o.status.code(), Some(code), "{err}");
+    assert!(
+        err.starts_with("error: ") && err.lines().count() == 1,
+        "{err}"
+    );
+    for n in needles {
+        assert!(err.contains(n), "'{n}' not in: {err}");
+    }
+}
+
+#[test]
+fn usage_errors_exit_2() {
+    fails_with(&posefm(&["run", "--bogus"]), 2, &["'--bogus'"]);
+    fails_with(&posefm(&["eval", "--est", "x.tum"]), 2, &["--ref"]);
+    // flow needs something to write: --out, --png or both.
+    let flow = [
+        "flow",
+        "-w",
+        "w.safetensors",
+        "--img1",
+        "a.png",
+        "--img2",
+        "b.png",
+    ];
+    fails_with(&posefm(&flow), 2, &["--out"]);
+    // A bad value of an option this program checks itself is exit code 1.
+    fails_with(
+        &posefm(&["eval", "-r", "x.tum", "-e", "y.tum", "--max-diff=-1"]),
+        1,
+        &["--max-diff"],
+    );
+}
+
+#[test]
+fn short_forms_and_quiet() {
+    let tmp = TempDir::new("surface", "short");
+    let w = tmp.0.join("w.safetensors");
+    let o = posefm(&["synth-weights", "-q", "--variant", "tartanvo", "-o", s(&w)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(stderr(&o), "", "--quiet prints nothing on success");
+    let o = posefm(&["synth-weights", "--variant", "tartanvo", "-o", s(&w)]);
+    assert!(stderr(&o).starts_with(&format!("wrote {}", s(&w))));
+    let o = posefm(&["inspect", "-w", s(&w)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("tartanvo checkpoint"));
+    let help = |command: &str| String::from_utf8(posefm(&[command, "--help"]).stdout).unwrap();
+    let (run, eval, flow) = (help("run"), help("eval"), help("flow"));
+    for (text, option) in [
+        (&run, "-w, --weights"),
+        (&run, "-o, --out"),
+        (&run, "-i, --images"),
+        (&run, "-d, --dataset"),
+        (&run, "-c, --calib"),
+        (&run, "-q, --quiet"),
+        (&eval, "-r, --ref"),
+        (&eval, "-e, --est"),
+        (&flow, "-w, --weights"),
+        (&flow, "-o, --out"),
+    ] {
+        assert!(
+            text.lines().any(|l| l.trim_start().starts_with(option)),
+            "{option} in:\n{text}"
+        );
+    }
+}
+
+/// KITTI given the folder above a sequence (dataset/, dataset/sequences/) says which folder to
+/// pass; checked before any weights or GPU.
+#[test]
+fn kitti_at_the_wrong_folder_level_names_the_sequence() {
+    let tmp = TempDir::new("surface", "kitti");
+    let sequence = tmp.0.join("dataset/sequences/00");
+    write_frames(&sequence.join("image_2"), 2, 32, 24);
+    let out = tmp.0.join("out");
+    for wrong in [
+        tmp.0.clone(),
+        tmp.0.join("dataset"),
+        tmp.0.join("dataset/sequences"),
+    ] {
+        let o = posefm(&[
+            "run",
+            "-w",
+            "/nonexistent/w.safetensors",
+            "-d",
+            "kitti",
+            s(&wrong),
+            "-o",
+            s(&out),
+        ]);
+        fails_with(
+            &o,
+            1,
+            &[
+                &format!("{}: no image_2/ folder", s(&wrong)),
+                "dataset/sequences/NN",
+                &format!("pass the sequence folder, e.g. {}", s(&sequence)),
+            ],
+        );
+    }
+}
+
+/// `flow` with only `--png` writes the picture and no .flo; the `wrote` line names it.
+#[test]
+fn flow_with_only_a_png() {
+    let tmp = TempDir::new("surface", "flow");
+    let frames = write_frames(&tmp.0.join("images"), 2, 160, 120);
+    let w = tmp.0.join("w.safetensors");
+    synth::synth_weights(ModelKind::PoseFm, 7).save(&w).unwrap();
+    let png = tmp.0.join("ab.png");
+    let o = posefm(&[
+        "flow",
+        "-w",
+        s(&w),
+        "--img1",
+        s(&frames[0]),
+        "--img2",
+        s(&frames[1]),
+        "--png",
+        s(&png),
+    ]);
+    let err = stderr(&o);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        err.starts_with(&format!("wrote {} (160x112 flow) on ", s(&png))),
+        "{err}"
+    );
+    let picture = image::open(&png).unwrap();
+    assert_eq!((picture.width(), picture.height()), (160, 112));
+    let written: Vec<String> = std::fs::read_dir(&tmp.0)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".flo"))
+        .collect();
+    assert!(written.is_empty(), "{written:?}");
+}
+
+/// The `wrote` line of `run` lists flow/ with the files; a later run without --save-flow
+/// removes that flow/ as it removes the other outputs it does not write.
+#[test]
+fn run_lists_flow_and_removes_a_stale_one() {
+    let tmp = TempDir::new("surface", "run");
+    write_frames(&tmp.0.join("images"), 2, 160, 120);
+    let w = tmp.0.join("w.safetensors");
+    synth::synth_weights(ModelKind::PoseFm, 7).save(&w).unwrap();
+    let out = tmp.0.join("out");
+    let images = tmp.0.join("images");
+    let run = |extra: &[&str]| {
+        let base = [
+            "run",
+            "-w",
+            s(&w),
+            "-i",
+            s(&images),
+            "--intrinsics",
+            "200,210,80,60",
+            "-o",
+            s(&out),
+            "--samples",
+            "2",
+            "--steps",
+            "2",
+        ];
+        posefm(&[&base[..], extra].concat())
+    };
+    let o = run(&["--save-flow"]);
+    let err = stderr(&o);
+    assert!(o.status.success(), "{err}");
+    let wrote = err.trim_end().split("; wrote ").nth(1).unwrap();
+    assert_eq!(
+        wrote,
+        "trajectory.tum, trajectory.kitti, motions.csv, samples.csv, covariances.csv, trajectory_cov.csv, posegraph.g2o, trajectory.png, flow/"
+    );
+    assert!(out.join("flow/000000.flo").is_file());
+    std::fs::write(out.join("flow/000007.flo"), "from an even earlier run").unwrap();
+    let o = run(&["-q"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(stderr(&o), "", "--quiet");
+    assert!(!out.join("flow").exists(), "stale flow/ removed");
+    assert!(out.join("samples.csv").is_file());
+}
