@@ -1,6 +1,6 @@
 //! The command line's conventions: usage errors exit with 2 as clap's do, short forms of the
-//! common options, `--quiet`, the KITTI folder hint, `flow` with only `--png`, and the
-//! `wrote` line of `run` listing flow/ (a stale flow/ removed).
+//! common options, `--quiet`, the KITTI folder hint, `flow` with only `--png` (at the crop's
+//! size with a legend), and the `wrote` line of `run` listing flow/ (a stale flow/ removed).
 
 mod common;
 
@@ -54,6 +54,11 @@ fn usage_errors_exit_2() {
         "b.png",
     ];
     fails_with(&posefm(&flow), 2, &["--out"]);
+    fails_with(
+        &posefm(&[&flow[..], &["-o", "x.flo", "--png-crop"]].concat()),
+        2,
+        &["--png"],
+    );
     // A bad value of an option this program checks itself is exit code 1.
     fails_with(
         &posefm(&["eval", "-r", "x.tum", "-e", "y.tum", "--max-diff=-1"]),
@@ -130,9 +135,10 @@ fn kitti_at_the_wrong_folder_level_names_the_sequence() {
     }
 }
 
-/// `flow` with only `--png` writes the picture and no .flo; the `wrote` line names it.
+/// `flow` with only `--png` writes the picture and no .flo; with `--png-crop` it has the
+/// crop's size; the `wrote` line names it.
 #[test]
-fn flow_with_only_a_png() {
+fn flow_with_only_a_png_at_the_crop_size() {
     let tmp = TempDir::new("surface", "flow");
     let frames = write_frames(&tmp.0.join("images"), 2, 160, 120);
     let w = tmp.0.join("w.safetensors");
@@ -148,6 +154,7 @@ fn flow_with_only_a_png() {
         s(&frames[1]),
         "--png",
         s(&png),
+        "--png-crop",
     ]);
     let err = stderr(&o);
     assert!(o.status.success(), "{err}");
@@ -156,7 +163,7 @@ fn flow_with_only_a_png() {
         "{err}"
     );
     let picture = image::open(&png).unwrap();
-    assert_eq!((picture.width(), picture.height()), (160, 112));
+    assert_eq!((picture.width(), picture.height()), (640, 448));
     let written: Vec<String> = std::fs::read_dir(&tmp.0)
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())

@@ -58,6 +58,11 @@ enum Command {
         /// saturation the length, relative to the largest flow), at the flow's 160x112.
         #[arg(long, value_name = "FILE")]
         png: Option<PathBuf>,
+        /// Draw the --png at the size of the 640x448 network crop instead (the flow sampled
+        /// bilinearly), with the colour wheel as a legend in the lower right corner: its rim
+        /// is the largest flow.
+        #[arg(long, requires = "png")]
+        png_crop: bool,
         #[command(flatten)]
         gpu: GpuArgs,
     },
@@ -505,8 +510,9 @@ fn run(cli: Cli) -> Result<()> {
             img2,
             out,
             png,
+            png_crop,
             gpu,
-        } => cmd_flow(weights, img1, img2, out, png, gpu),
+        } => cmd_flow(weights, img1, img2, out, (png, png_crop), gpu),
         Command::Run(args) => cmd_run(args),
         Command::Eval(args) => cmd_eval(args),
         Command::Bench {
@@ -546,7 +552,7 @@ fn cmd_flow(
     img1: PathBuf,
     img2: PathBuf,
     out: Option<PathBuf>,
-    png: Option<PathBuf>,
+    (png, png_crop): (Option<PathBuf>, bool),
     gpu: GpuArgs,
 ) -> Result<()> {
     // Everything that can be checked is checked before the GPU work.
@@ -576,8 +582,12 @@ fn cmd_flow(
         posefm::io::write_atomic(out, &flow.to_flo())?;
     }
     if let Some(png) = &png {
+        let picture = match png_crop {
+            true => flow.to_color_with_legend(posefm::engine::NET_W / flow.width),
+            false => flow.to_color(),
+        };
         let mut bytes = Vec::new();
-        flow.to_color()
+        picture
             .write_to(
                 &mut std::io::Cursor::new(&mut bytes),
                 image::ImageFormat::Png,
