@@ -530,6 +530,13 @@ fn pipelined(odo: crate::Odometry, frames: &[Image], warmup: usize) -> Result<f6
 
 /// Runs the benchmark.
 pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
+    run_reporting(opts, &mut |_| {})
+}
+
+/// [`run`], saying through `status` what it does next: building the engine, each warm-up
+/// and timed frame, the pipelined stream (the warm-up alone takes about 30 s on lavapipe).
+pub fn run_reporting(opts: &BenchOptions, status: &mut dyn FnMut(&str)) -> Result<BenchReport> {
+    status("building the engine: weights, GPU buffers, kernel compilation");
     let mut engine = engine(opts)?;
     let timestamps = engine.enable_timing();
     let adapter = engine.ctx.gpu.describe();
@@ -547,6 +554,14 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     let mut per_stage: Vec<Vec<f64>> = vec![Vec::new(); STAGES.len() + 2];
     let mut totals = Vec::new();
     for (n, img) in frames.iter().enumerate() {
+        status(&match n <= opts.warmup {
+            true => format!(
+                "warm-up frame {} of {} (the first pair compiles the pipelines)",
+                n + 1,
+                opts.warmup + 1
+            ),
+            false => format!("timed frame {} of {}", n - opts.warmup, opts.frames),
+        });
         let t0 = Instant::now();
         let motion = odo.push(img)?;
         let total = t0.elapsed().as_secs_f64() * 1e3;
@@ -575,6 +590,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
         .map(|(n, v)| (n.to_string(), median(v)))
         .collect();
     let total_ms = median(totals);
+    status("the same frames as a pipelined stream");
     let pipelined_ms = pipelined(odo, &frames, opts.warmup)?;
     let decoder_macs = flow_macs - 2 * pyramid_macs;
     Ok(BenchReport {

@@ -104,11 +104,19 @@ fn run_writes_every_output_as_the_library_computes_it() {
     // in f32's shortest digits (0.1, not 0.10000000149011612); motions.csv's statistics are
     // f64 in f64's.
     let samples_text = read(&out.join("samples.csv"));
-    for field in samples_text.lines().skip(1).flat_map(|l| l.split(',').skip(2)) {
+    for field in samples_text
+        .lines()
+        .skip(1)
+        .flat_map(|l| l.split(',').skip(2))
+    {
         let v: f32 = field.parse().unwrap();
         assert_eq!(trajectory::fmt_f32(v), field, "samples.csv");
     }
-    for field in read(&out.join("motions.csv")).lines().skip(1).flat_map(|l| l.split(',')) {
+    for field in read(&out.join("motions.csv"))
+        .lines()
+        .skip(1)
+        .flat_map(|l| l.split(','))
+    {
         let v: f64 = field.parse().unwrap();
         assert_eq!(trajectory::fmt_f64(v), field, "motions.csv");
     }
@@ -318,7 +326,9 @@ fn assert_close(a: &serde_json::Value, b: &serde_json::Value) {
         }
         (Value::Object(x), Value::Object(y)) => {
             assert!(x.keys().eq(y.keys()), "{a} vs {b}");
-            x.values().zip(y.values()).for_each(|(x, y)| assert_close(x, y));
+            x.values()
+                .zip(y.values())
+                .for_each(|(x, y)| assert_close(x, y));
         }
         _ => assert_eq!(a, b),
     }
@@ -429,7 +439,20 @@ fn run_input_errors_name_the_file_line_or_frame() {
 #[test]
 fn bench_json_has_the_documented_fields() {
     let o = posefm(&["bench", "--frames", "1", "--warmup", "1", "--json"]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    // What it does during the warm-up (the pipeline compilation) is on stderr, step by step.
+    let steps: Vec<&str> = err.lines().collect();
+    assert_eq!(
+        steps,
+        [
+            "bench: building the engine: weights, GPU buffers, kernel compilation",
+            "bench: warm-up frame 1 of 2 (the first pair compiles the pipelines)",
+            "bench: warm-up frame 2 of 2 (the first pair compiles the pipelines)",
+            "bench: timed frame 1 of 1",
+            "bench: the same frames as a pipelined stream",
+        ]
+    );
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("one JSON object");
     assert!(v["adapter"].is_string());
     assert!(v["fps"].as_f64().is_some_and(|f| f > 0.0));

@@ -1,13 +1,14 @@
 //! The posefm command line. Every failure prints one line `error: ...` and exits with 1 (130
 //! after an interrupt, 2 when the command line does not parse).
 
-use std::io::Write;
+use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 use clap::{Parser, Subcommand, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
 use posefm::calibration::{self, PairEstimates};
 use posefm::eval::{self, Align};
 use posefm::gpu::{self, list_adapters, Context};
@@ -17,7 +18,7 @@ use posefm::io::image::Image;
 use posefm::io::trajectory::{self, TrajFormat};
 use posefm::model::sampler::parse_x0;
 use posefm::model::ModelKind;
-use posefm::run::{Event, GroundTruthChoice, Interrupt, ProgressBar, RunOptions, Source};
+use posefm::run::{Event, GroundTruthChoice, Interrupt, RunOptions, Source};
 use posefm::{synth, Engine, Error, InitialSamples, Result, SamplerConfig, Weights};
 
 #[derive(Parser)]
@@ -128,8 +129,8 @@ enum Command {
     ///
     ///   skipped.csv       with --skip-bad-frames: frame,path,reason of every frame left out
     ///
-    /// A progress bar (frames done, frames per second, time left) is drawn on stderr when it is
-    /// a terminal.
+    /// A progress bar (frames done, frames per second, time left; indicatif) is drawn on
+    /// stderr when it is a terminal.
     ///
     /// Every output file is written atomically (temporary file, then rename). A run that stops
     /// early, on a frame that cannot be read or on an interrupt (Ctrl-C, SIGTERM; the current
@@ -166,7 +167,9 @@ enum Command {
     /// (CPU), preprocess, pyramid (one image: the stream reuses the previous frame's), decoder,
     /// encoder, sampler (GPU timestamps where the adapter has them) and readback (CPU), with
     /// end-to-end ms, frames per second, GFLOP/s and the GPU memory allocated.
-    /// `cargo bench --bench fps` runs the same code.
+    /// `cargo bench --bench fps` runs the same code. What it does meanwhile (building the
+    /// engine, each warm-up and timed frame) is shown on stderr: a spinner on a terminal, else
+    /// a `bench: ...` line per step.
     ///
     /// GFLOP/s count the multiply-adds of direct convolutions. On CPU adapters (lavapipe) the
     /// cpu kernel set broadcasts weights between subgroup lanes and runs most 3x3 convolutions
@@ -724,14 +727,19 @@ fn cmd_run(args: RunArgs) -> Result<()> {
     };
     let mut bar: Option<ProgressBar> = None;
     let result = posefm::run::run(&opts, &mut |event| match event {
-        Event::Note(n) => inform(&format!("note: {n}")),
+        // Printed above the bar, which is then drawn again.
+        Event::Note(n) => match &bar {
+            Some(b) => b.suspend(|| inform(&format!("note: {n}"))),
+            None => inform(&format!("note: {n}")),
+        },
         Event::Progress { .. } if QUIET.load(Ordering::Relaxed) => {}
         Event::Progress { done, total } => bar
-            .get_or_insert_with(|| ProgressBar::new(total))
-            .update(done),
+            .get_or_insert_with(|| frame_bar(total))
+            .set_position(done as u64),
     });
-    if let Some(b) = &mut bar {
-        b.finish();
+    // The summary line below says what the bar said.
+    if let Some(b) = &bar {
+        b.finish_and_clear();
     }
     let summary = result?;
     let r = &summary.results;
@@ -847,11 +855,80 @@ fn cmd_eval(args: EvalArgs) -> Result<()> {
     Ok(())
 }
 
+/// The progress bar of `run` on stderr (indicatif draws it only when stderr is a terminal):
+/// frames done, frames per second, time left. The rate is measured from the frame the bar
+/// started at (the first frame has no pair to estimate).
+fn frame_bar(total: usize) -> ProgressBar {
+    use indicatif::ProgressState;
+    let rate = |state: &ProgressState| {
+        let (done, secs) = (state.pos().saturating_sub(1), state.elapsed().as_secs_f64());
+        (done > 0 && secs > 0.0).then(|| done as f64 / secs)
+    };
+    let style = ProgressStyle::with_template("[{bar:30}] {pos}/{len} frames  {fps}  {left}")
+        .expect("a valid template")
+        .progress_chars("#>.")
+        .with_key(
+            "fps",
+            move |state: &ProgressState, w: &mut dyn std::fmt::Write| {
+                let _ = match rate(state) {
+                    Some(r) => write!(w, "{r:.2} fps"),
+                    None => write!(w, "-- fps"),
+                };
+            },
+        )
+        .with_key(
+            "left",
+            move |state: &ProgressState, w: &mut dyn std::fmt::Write| {
+                let _ = match rate(state) {
+                    Some(r) => {
+                        let left =
+                            (state.len().unwrap_or(0).saturating_sub(state.pos())) as f64 / r;
+                        write!(w, "{}:{:02} left", left as u64 / 60, left as u64 % 60)
+                    }
+                    None => write!(w, "--:-- left"),
+                };
+            },
+        );
+    ProgressBar::new(total as u64).with_style(style)
+}
+
 /// A ground truth too degenerate to align to (static, collinear, two frames) still gives
 /// metrics, of the unaligned estimate; the user hears why.
 fn warn_if_unaligned(metrics: &eval::Metrics) {
     if let Some(why) = &metrics.alignment_skipped {
         eprintln!("warning: {why}; ATE and RPE are of the unaligned estimate");
+    }
+}
+
+/// What a long command is doing, on stderr: a spinner with the current step on a terminal,
+/// else a `COMMAND: STEP` line per step; nothing with --quiet.
+struct Status {
+    command: &'static str,
+    spinner: Option<ProgressBar>,
+}
+
+impl Status {
+    fn new(command: &'static str) -> Self {
+        let spinner =
+            (std::io::stderr().is_terminal() && !QUIET.load(Ordering::Relaxed)).then(|| {
+                let s = ProgressBar::new_spinner();
+                s.enable_steady_tick(std::time::Duration::from_millis(120));
+                s
+            });
+        Status { command, spinner }
+    }
+
+    fn say(&mut self, step: &str) {
+        match &self.spinner {
+            Some(s) => s.set_message(format!("{}: {step}", self.command)),
+            None => inform(&format!("{}: {step}", self.command)),
+        }
+    }
+
+    fn finish(self) {
+        if let Some(s) = self.spinner {
+            s.finish_and_clear();
+        }
     }
 }
 
@@ -900,7 +977,10 @@ fn cmd_bench(opts: posefm::bench::BenchOptions, json: bool, mode: BenchMode) -> 
             String::new()
         }
         BenchMode::Frames => {
-            let report = bench::run(&opts)?;
+            let mut status = Status::new("bench");
+            let report = bench::run_reporting(&opts, &mut |step| status.say(step));
+            status.finish();
+            let report = report?;
             match json {
                 true => format!("{}\n", report.to_json()),
                 false => report.table(),

@@ -17,7 +17,6 @@ pub use results::{
     parse_covariances_csv, parse_motions_csv, parse_samples_csv, skipped_csv, PairRow, Results,
 };
 
-use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
@@ -136,76 +135,6 @@ fn at_frame(e: Error, i: usize, path: &Path) -> Error {
         },
         Error::Image { .. } | Error::Io { .. } => e,
         other => Error::Invalid(format!("frame {i} ({}): {other}", path.display())),
-    }
-}
-
-/// A progress line on stderr (frames done, frames per second, time left), drawn only when
-/// stderr is a terminal. The rate is measured from the first frame on (the first frame has no
-/// pair to estimate).
-pub struct ProgressBar {
-    total: usize,
-    first: Option<(usize, Instant)>,
-    enabled: bool,
-    last: Option<Instant>,
-}
-
-impl ProgressBar {
-    pub fn new(total: usize) -> Self {
-        ProgressBar {
-            total,
-            first: None,
-            enabled: std::io::stderr().is_terminal(),
-            last: None,
-        }
-    }
-
-    /// The line for `done` of `total` frames, `rate` frames per second when known.
-    pub fn line(done: usize, total: usize, rate: Option<f64>) -> String {
-        let width = 30;
-        let filled = (width * done)
-            .checked_div(total)
-            .unwrap_or(width)
-            .min(width);
-        let (fps, eta) = match rate.filter(|r| *r > 0.0 && r.is_finite()) {
-            Some(r) => {
-                let left = (total - done.min(total)) as f64 / r;
-                (
-                    format!("{r:.2} fps"),
-                    format!("{}:{:02} left", left as u64 / 60, left as u64 % 60),
-                )
-            }
-            None => ("-- fps".into(), "--:-- left".into()),
-        };
-        format!(
-            "[{}{}] {done}/{total} frames  {fps}  {eta}",
-            "#".repeat(filled),
-            ".".repeat(width - filled)
-        )
-    }
-
-    pub fn update(&mut self, done: usize) {
-        let now = Instant::now();
-        let (d0, t0) = *self.first.get_or_insert((done, now));
-        if !self.enabled
-            || (done < self.total
-                && self
-                    .last
-                    .is_some_and(|l| now.duration_since(l).as_millis() < 100))
-        {
-            return;
-        }
-        self.last = Some(now);
-        let secs = now.duration_since(t0).as_secs_f64();
-        let rate = (done > d0 && secs > 0.0).then(|| (done - d0) as f64 / secs);
-        let mut err = std::io::stderr().lock();
-        let _ = write!(err, "\r{}\x1b[K", Self::line(done, self.total, rate));
-        let _ = err.flush();
-    }
-
-    pub fn finish(&mut self) {
-        if self.enabled && self.last.is_some() {
-            let _ = writeln!(std::io::stderr());
-        }
     }
 }
 
@@ -420,21 +349,4 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
         device,
         skipped,
     })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn progress_line() {
-        assert_eq!(
-            ProgressBar::line(5, 10, Some(2.5)),
-            "[###############...............] 5/10 frames  2.50 fps  0:02 left"
-        );
-        assert_eq!(
-            ProgressBar::line(1, 10, None),
-            "[###...........................] 1/10 frames  -- fps  --:-- left"
-        );
-    }
 }
