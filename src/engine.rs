@@ -579,6 +579,7 @@ impl Engine {
 /// The intrinsics layer (spec 2.3) at network resolution: channel 0 at column j is
 /// (x1 + 4j + 1.5 - cx + 0.5) / fx, channel 1 at row i is (y1 + 4i + 1.5 - cy + 0.5) / fy, with
 /// intrinsics scaled by the enlargement.
+#[doc(hidden)]
 pub fn intrinsics_layer(crop: &Crop, k: &Intrinsics, h: u32, w: u32) -> Vec<f32> {
     let [fx, fy, cx, cy] = crop.scale_intrinsics([k.fx, k.fy, k.cx, k.cy]);
     let mut out = Vec::with_capacity(2 * (h * w) as usize);

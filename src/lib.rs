@@ -1,22 +1,40 @@
 //! posefm: PoseFM and TartanVO visual odometry entirely on the GPU, through wgpu and
 //! handwritten WGSL compute shaders.
 //!
-//! Data flow (see ARCHITECTURE.md): image bytes -> [`io::image`] -> preprocessing kernel
-//! ([`ops::preprocess()`]) -> PWC-Net ([`model::pwc`]) -> FMNet encoder and m-sample midpoint ODE
-//! ([`model::fmnet`]) -> [`Motion`] (samples, mean, std) -> [`geometry::Trajectory`].
+//! Frames stream through an [`Odometry`]: each new frame and the one before it give a
+//! [`Motion`], m samples of the relative pose whose mean is the estimate and whose spread is
+//! its uncertainty; the motions compose into a [`Trajectory`]. Data flow (ARCHITECTURE.md):
+//! image bytes -> [`io::image`] -> preprocessing kernel -> PWC-Net optical flow -> FMNet
+//! encoder and m-sample midpoint ODE -> [`Motion`] -> [`Trajectory`].
 //!
 //! ```no_run
-//! use posefm::{Engine, Intrinsics, SamplerConfig, Weights, gpu::Context, io::image::Image};
+//! use posefm::{gpu::Context, io::image::Image, Engine, Intrinsics, SamplerConfig, Weights};
+//!
 //! # fn main() -> posefm::Result<()> {
 //! let weights = Weights::load("posefm.safetensors".as_ref())?;
-//! let mut engine = Engine::new(Context::new(None)?, &weights, SamplerConfig::default())?;
-//! let k = Intrinsics::new(320.0, 320.0, 320.0, 240.0)?;
-//! let (a, b) = (Image::load("a.png".as_ref())?, Image::load("b.png".as_ref())?);
-//! let motion = engine.estimate(&a, &b, &k)?;
-//! println!("motion {:?} +- {:?}", motion.mean, motion.std);
+//! // m = 10 samples per pair, num_t = 5 points of the ODE grid (the paper's defaults).
+//! let engine = Engine::new(Context::new(None)?, &weights, SamplerConfig::default())?;
+//! let mut odometry = engine.odometry(Intrinsics::new(718.856, 718.856, 607.19, 185.22)?);
+//! for path in ["000000.png", "000001.png", "000002.png"] {
+//!     // The first frame has no pair yet: None.
+//!     if let Some(motion) = odometry.push(&Image::load(path.as_ref())?)? {
+//!         // NED (tx ty tz rx ry rz), pose_std applied; std is the samples' spread.
+//!         println!("{:?} +- {:?}", motion.mean, motion.std);
+//!     }
+//! }
+//! let poses: Vec<posefm::Pose> = odometry.trajectory().camera(); // camera frame, f64
+//! println!("{} poses, last at {}", poses.len(), poses[poses.len() - 1].t);
 //! # Ok(()) }
 //! ```
+//!
+//! Public API: the items re-exported here, [`eval`] (ATE/RPE as evo), [`io`] (datasets,
+//! trajectories, calibration, images), [`uncertainty`] and [`calibration`] (covariances and how
+//! well they predict the errors), [`gpu`] (adapter and kernel options), [`run`] (`posefm run`
+//! as a call) and [`glam`], whose types [`Pose`] exposes. Modules marked hidden (`ops`, the
+//! model's layers, `bench`, the GPU plumbing) are the implementation, public only for the
+//! tests and benchmarks.
 
+#[doc(hidden)]
 pub mod bench;
 pub mod calibration;
 pub mod engine;
@@ -26,8 +44,9 @@ pub mod geometry;
 pub mod gpu;
 pub mod io;
 pub mod model;
+#[doc(hidden)]
 pub mod ops;
-pub mod plot;
+mod plot;
 pub mod run;
 pub mod synth;
 pub mod uncertainty;
@@ -36,5 +55,8 @@ pub mod weights;
 pub use engine::{Engine, Odometry};
 pub use error::{Error, Result};
 pub use geometry::{Distortion, Intrinsics, Pose, Trajectory};
+/// The vector and matrix types of [`Pose`] and the geometry ([`glam::DMat3`],
+/// [`glam::DVec3`]), so that a user needs no glam dependency of a matching version.
+pub use glam;
 pub use model::sampler::{InitialSamples, Motion, SamplerConfig};
 pub use weights::Weights;

@@ -9,11 +9,16 @@ mod timer;
 pub(crate) mod uniform;
 
 pub use context::{adapter_reports, list_adapters, Gpu};
+// The plumbing of the ops: public for the tests and benchmarks, not the API.
+#[doc(hidden)]
 pub use plan::{Cost, GemmTile, Kernel, Pipelines, Plan, Workload};
 pub use profile::{parse_kernels, DeviceClass, DeviceProfile, KernelSet, Kernels, Options};
+#[doc(hidden)]
 pub use tensor::{constant_buffer, GpuTensor};
+#[doc(hidden)]
 pub use timer::Timer;
 pub(crate) use uniform::uniform;
+#[doc(hidden)]
 pub use uniform::{Uniform, UniformField};
 
 /// A device, its compiled pipelines and the kernel choices: what every op needs.

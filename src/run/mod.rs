@@ -11,11 +11,13 @@ mod checks;
 mod interrupt;
 mod results;
 
+// The run's frame checks: public for the tests and fuzz targets, not the API.
+#[doc(hidden)]
 pub use checks::{check_images, check_images_skipping, decode_frame, load_frame};
 pub use interrupt::Interrupt;
-pub use results::{
-    parse_covariances_csv, parse_motions_csv, parse_samples_csv, skipped_csv, PairRow, Results,
-};
+#[doc(hidden)]
+pub use results::skipped_csv;
+pub use results::{parse_covariances_csv, parse_motions_csv, parse_samples_csv, PairRow, Results};
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
