@@ -597,6 +597,7 @@ impl Engine {
 /// builds it: L(u, v) = ((u - cx + 0.5) / fx, (v - cy + 0.5) / fy) in f32 at every pixel of the
 /// original image, enlarged with the image (OpenCV's float `INTER_LINEAR`, f32 arithmetic),
 /// cropped, then shrunk by torchvision's antialiased bilinear `Resize`.
+#[doc(hidden)]
 pub fn intrinsics_layer(crop: &Crop, k: &Intrinsics, h: u32, w: u32) -> Vec<f32> {
     let along = |n: u32, f: f64, c: f64| -> Vec<f32> {
         (0..n)

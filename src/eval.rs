@@ -112,8 +112,13 @@ pub struct Metrics {
     pub rpe_rot_deg: Stats,
     /// evo's `rotation_part` of the same errors: ||R - I||_F, unitless (the published "ARE").
     pub rpe_rot_are: Stats,
-    /// The alignment applied to the estimate (identity for `Align::None`).
+    /// The alignment applied to the estimate (identity for `Align::None`, and when the
+    /// alignment was skipped).
     pub alignment: Sim3,
+    /// Why the alignment asked for was not applied: the reference positions are static or
+    /// collinear (e.g. two frames), so no rotation is determined. ATE and RPE are then of the
+    /// unaligned estimate.
+    pub alignment_skipped: Option<String>,
     /// Number of associated poses.
     pub pairs: usize,
     /// Per-pose ATE errors and per-pair RPE errors (for plots and checks).
@@ -190,6 +195,12 @@ impl Metrics {
                         .map(|m| format!("\"{key}\"{colon}{}", m.figures_json(colon, sep)))
                 }),
         )
+        .chain(self.alignment_skipped.as_ref().map(|why| {
+            format!(
+                "\"alignment_skipped\"{colon}{}",
+                serde_json::Value::from(why.as_str())
+            )
+        }))
         .chain(
             self.uncertainty
                 .as_ref()
@@ -218,10 +229,11 @@ impl Metrics {
     /// Human-readable lines.
     pub fn summary(&self, align: Align) -> String {
         let a = &self.ate;
-        let align = match align {
-            Align::Sim3 => format!("Sim(3) Umeyama, scale {:.6}", self.alignment.c),
-            Align::Se3 => "SE(3) Umeyama".to_string(),
-            Align::None => "none".to_string(),
+        let align = match (align, &self.alignment_skipped) {
+            (_, Some(why)) => format!("none ({why})"),
+            (Align::Sim3, None) => format!("Sim(3) Umeyama, scale {:.6}", self.alignment.c),
+            (Align::Se3, None) => "SE(3) Umeyama".to_string(),
+            (Align::None, None) => "none".to_string(),
         };
         let mut text = format!(
             "associated poses: {}\nalignment: {align}\nATE [m]: rmse {:.6}  mean {:.6}  median {:.6}  max {:.6}  std {:.6}\nRPE (delta 1 frame): translation rmse {:.6} m, rotation rmse {:.6} deg, ARE (||R - I||_F) rmse {:.6}\n",
@@ -540,15 +552,20 @@ pub fn evaluate_as_given(reference: &[Pose], estimate: &[Pose], align: Align) ->
     }
     let x: Vec<DVec3> = estimate.iter().map(|p| p.t).collect();
     let y: Vec<DVec3> = reference.iter().map(|p| p.t).collect();
-    let alignment = match align {
-        Align::Sim3 => umeyama(&x, &y, true)?,
-        Align::Se3 => umeyama(&x, &y, false)?,
-        Align::None => Sim3::IDENTITY,
+    // The point sets are equally long and not empty, so Umeyama fails only on a degenerate
+    // configuration: the errors are then taken without alignment, and the reason is kept.
+    let (alignment, alignment_skipped) = match align {
+        Align::Sim3 | Align::Se3 => match umeyama(&x, &y, align == Align::Sim3) {
+            Ok(a) => (Some(a), None),
+            Err(e) => (None, Some(format!("alignment skipped: {e}"))),
+        },
+        Align::None => (None, None),
     };
-    let est: Vec<Pose> = match align {
-        Align::None => estimate.to_vec(),
-        _ => estimate.iter().map(|p| alignment.apply(p)).collect(),
+    let est: Vec<Pose> = match alignment {
+        Some(a) => estimate.iter().map(|p| a.apply(p)).collect(),
+        None => estimate.to_vec(),
     };
+    let alignment = alignment.unwrap_or(Sim3::IDENTITY);
     let ate_errors: Vec<f64> = est
         .iter()
         .zip(reference)
@@ -573,6 +590,7 @@ pub fn evaluate_as_given(reference: &[Pose], estimate: &[Pose], align: Align) ->
         rpe_rot_deg: Stats::of(&rpe_r),
         rpe_rot_are: Stats::of(&rpe_are),
         alignment,
+        alignment_skipped,
         pairs: est.len(),
         ate_errors,
         rpe_trans_errors: rpe_t,

@@ -100,8 +100,27 @@ fn run_writes_every_output_as_the_library_computes_it() {
         "{stdout}"
     );
 
-    // The samples as the CLI wrote them (exact: shortest round-trip numbers).
-    let motions = run::parse_samples_csv(&read(&out.join("samples.csv")), "samples.csv").unwrap();
+    // The samples as the CLI wrote them (exact: shortest round-trip numbers). Each is an f32
+    // in f32's shortest digits (0.1, not 0.10000000149011612); motions.csv's statistics are
+    // f64 in f64's.
+    let samples_text = read(&out.join("samples.csv"));
+    for field in samples_text
+        .lines()
+        .skip(1)
+        .flat_map(|l| l.split(',').skip(2))
+    {
+        let v: f32 = field.parse().unwrap();
+        assert_eq!(trajectory::fmt_f32(v), field, "samples.csv");
+    }
+    for field in read(&out.join("motions.csv"))
+        .lines()
+        .skip(1)
+        .flat_map(|l| l.split(','))
+    {
+        let v: f64 = field.parse().unwrap();
+        assert_eq!(trajectory::fmt_f64(v), field, "motions.csv");
+    }
+    let motions = run::parse_samples_csv(&samples_text, "samples.csv").unwrap();
     assert_eq!(motions.len(), 3);
     assert!(motions.iter().all(|m| m.samples.len() == 4));
 
@@ -240,6 +259,25 @@ fn run_writes_every_output_as_the_library_computes_it() {
         );
     }
     assert_eq!(eval["pairs"], 4);
+    // The ground truth the run used, frame by frame beside the estimate: the README's example
+    // `posefm eval --ref OUT/groundtruth.tum --run OUT` gives metrics.json's numbers.
+    let written_gt = trajectory::read(&out.join("groundtruth.kitti"), None).unwrap();
+    assert_eq!(written_gt.poses, gt);
+    let written_tum = trajectory::read(&out.join("groundtruth.tum"), None).unwrap();
+    assert_eq!(written_tum.stamps.unwrap(), [0.0, 1.0, 2.0, 3.0]);
+    let o = posefm(&[
+        "eval",
+        "--ref",
+        s(&out.join("groundtruth.tum")),
+        "--run",
+        s(&out),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let from_written: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    // The same to rounding: groundtruth.tum's rotations are quaternions, read back.
+    assert_close(&from_written["ate"], &metrics["ate"]);
+    assert_close(&from_written["uncertainty"], &metrics["uncertainty"]);
     // The uncertainty block of metrics.json is what `posefm eval --run` says about the folder.
     let o = posefm(&["eval", "--ref", s(&gt_path), "--run", s(&out), "--json"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -261,6 +299,8 @@ fn run_writes_every_output_as_the_library_computes_it() {
             "covariances.csv",
             "flow",
             "frames.csv",
+            "groundtruth.kitti",
+            "groundtruth.tum",
             "metrics.json",
             "motions.csv",
             "posegraph.g2o",
@@ -271,6 +311,28 @@ fn run_writes_every_output_as_the_library_computes_it() {
             "trajectory_cov.csv"
         ]
     );
+}
+
+/// Equal JSON, numbers to 1e-9 relative.
+fn assert_close(a: &serde_json::Value, b: &serde_json::Value) {
+    use serde_json::Value;
+    match (a, b) {
+        (Value::Number(x), Value::Number(y)) => {
+            let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
+            assert!((x - y).abs() <= 1e-9 * y.abs().max(1e-9), "{x} vs {y}");
+        }
+        (Value::Array(x), Value::Array(y)) => {
+            assert_eq!(x.len(), y.len());
+            x.iter().zip(y).for_each(|(x, y)| assert_close(x, y));
+        }
+        (Value::Object(x), Value::Object(y)) => {
+            assert!(x.keys().eq(y.keys()), "{a} vs {b}");
+            x.values()
+                .zip(y.values())
+                .for_each(|(x, y)| assert_close(x, y));
+        }
+        _ => assert_eq!(a, b),
+    }
 }
 
 /// One `error: ...` line and exit code 1.
@@ -378,7 +440,20 @@ fn run_input_errors_name_the_file_line_or_frame() {
 #[test]
 fn bench_json_has_the_documented_fields() {
     let o = posefm(&["bench", "--frames", "1", "--warmup", "1", "--json"]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    // What it does during the warm-up (the pipeline compilation) is on stderr, step by step.
+    let steps: Vec<&str> = err.lines().collect();
+    assert_eq!(
+        steps,
+        [
+            "bench: building the engine: weights, GPU buffers, kernel compilation",
+            "bench: warm-up frame 1 of 2 (the first pair compiles the pipelines)",
+            "bench: warm-up frame 2 of 2 (the first pair compiles the pipelines)",
+            "bench: timed frame 1 of 1",
+            "bench: the same frames as a pipelined stream",
+        ]
+    );
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("one JSON object");
     assert!(v["adapter"].is_string());
     assert!(v["fps"].as_f64().is_some_and(|f| f > 0.0));

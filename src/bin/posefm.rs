@@ -1,13 +1,14 @@
 //! The posefm command line. Every failure prints one line `error: ...` and exits with 1 (130
-//! after an interrupt).
+//! after an interrupt, 2 when the command line does not parse).
 
-use std::io::Write;
+use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 use clap::{Parser, Subcommand, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
 use posefm::calibration::{self, PairEstimates};
 use posefm::eval::{self, Align};
 use posefm::gpu::{self, list_adapters, Context};
@@ -17,7 +18,7 @@ use posefm::io::image::Image;
 use posefm::io::trajectory::{self, TrajFormat};
 use posefm::model::sampler::parse_x0;
 use posefm::model::ModelKind;
-use posefm::run::{Event, GroundTruthChoice, ProgressBar, RunOptions, ScaleChoice, Source};
+use posefm::run::{Event, GroundTruthChoice, Interrupt, RunOptions, ScaleChoice, Source};
 use posefm::{synth, Engine, Error, InitialSamples, Result, SamplerConfig, Weights};
 
 #[derive(Parser)]
@@ -29,6 +30,9 @@ use posefm::{synth, Engine, Error, InitialSamples, Result, SamplerConfig, Weight
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// Print nothing on stderr but warnings and errors: no notes, progress or `wrote` lines.
+    #[arg(long, short, global = true)]
+    quiet: bool,
 }
 
 #[derive(Subcommand)]
@@ -40,7 +44,7 @@ enum Command {
     /// 448x640 crop (the network output x 20).
     Flow {
         /// Weights file (.safetensors; see weights-format/SPEC.md).
-        #[arg(long)]
+        #[arg(long, short, value_name = "FILE")]
         weights: PathBuf,
         /// First image (PNG or JPEG).
         #[arg(long)]
@@ -48,12 +52,18 @@ enum Command {
         /// Second image, same size as the first.
         #[arg(long)]
         img2: PathBuf,
-        /// Output .flo file.
-        #[arg(long)]
-        out: PathBuf,
-        /// Also write a colour-coded PNG of the flow.
-        #[arg(long)]
+        /// Output .flo file (Middlebury); needed unless --png is given.
+        #[arg(long, short, value_name = "FILE", required_unless_present = "png")]
+        out: Option<PathBuf>,
+        /// Write a colour-coded PNG of the flow (Middlebury colour wheel: hue the direction,
+        /// saturation the length, relative to the largest flow), at the flow's 160x112.
+        #[arg(long, value_name = "FILE")]
         png: Option<PathBuf>,
+        /// Draw the --png at the size of the 640x448 network crop instead (the flow sampled
+        /// bilinearly), with the colour wheel as a legend in the lower right corner: its rim
+        /// is the largest flow.
+        #[arg(long, requires = "png")]
+        png_crop: bool,
         #[command(flatten)]
         gpu: GpuArgs,
     },
@@ -111,6 +121,11 @@ enum Command {
     ///                     --json` prints them; "scale_source" (--scale), "gt_scaled" (the
     ///                     paper's protocol) and, when rescaled, "unscaled" (raw motions)
     ///
+    ///   groundtruth.tum, groundtruth.kitti
+    ///                     with ground truth: its pose at every frame of the trajectory, in
+    ///                     the trajectory's formats (what metrics.json was computed against;
+    ///                     `posefm eval --ref DIR/groundtruth.tum --run DIR`)
+    ///
     ///   trajectory.png    1000x1000: top view (equal scale, the flattest axis dropped) of
     ///                     the estimate (Sim(3)-aligned when there is ground truth) and the
     ///                     ground truth, the start, and up to 40 1-sigma position ellipses
@@ -131,13 +146,13 @@ enum Command {
     /// With --odometry-out FILE.mcap the odometry is also written as a ROS 2 bag (see the
     /// option).
     ///
-    /// A progress bar (frames done, frames per second, time left) is drawn on stderr when it is
-    /// a terminal.
+    /// A progress bar (frames done, frames per second, time left; indicatif) is drawn on
+    /// stderr when it is a terminal.
     ///
     /// Every output file is written atomically (temporary file, then rename). A run that stops
     /// early, on a frame that cannot be read or on an interrupt (Ctrl-C, SIGTERM; the current
-    /// frame is finished first, a second interrupt quits at once), still writes the outputs of
-    /// the frames finished so far and exits with 1 (130 after an interrupt).
+    /// frame is finished first; a second interrupt drops it and writes at once), still writes
+    /// the outputs of the frames finished so far and exits with 1 (130 after an interrupt).
     #[command(verbatim_doc_comment)]
     Run(Box<RunArgs>),
     /// ATE and RPE of an estimated trajectory against a reference, as evo computes them; with
@@ -169,7 +184,9 @@ enum Command {
     /// (CPU), preprocess, pyramid (one image: the stream reuses the previous frame's), decoder,
     /// encoder, sampler (GPU timestamps where the adapter has them) and readback (CPU), with
     /// end-to-end ms, frames per second, GFLOP/s and the GPU memory allocated.
-    /// `cargo bench --bench fps` runs the same code.
+    /// `cargo bench --bench fps` runs the same code. What it does meanwhile (building the
+    /// engine, each warm-up and timed frame) is shown on stderr: a spinner on a terminal, else
+    /// a `bench: ...` line per step.
     ///
     /// GFLOP/s count the multiply-adds of direct convolutions. On CPU adapters (lavapipe) the
     /// cpu kernel set broadcasts weights between subgroup lanes and runs most 3x3 convolutions
@@ -178,7 +195,7 @@ enum Command {
     /// of every dispatch.
     Bench {
         /// Weights file (.safetensors); default: synthetic weights.
-        #[arg(long, value_name = "FILE")]
+        #[arg(long, short, value_name = "FILE")]
         weights: Option<PathBuf>,
         /// Timed frames.
         #[arg(long, default_value_t = 5)]
@@ -220,7 +237,12 @@ enum Command {
         #[arg(value_name = "FILE", required_unless_present = "weights_flag")]
         weights: Option<PathBuf>,
         /// The same, as `--weights` elsewhere.
-        #[arg(long = "weights", value_name = "FILE", conflicts_with = "weights")]
+        #[arg(
+            long = "weights",
+            short,
+            value_name = "FILE",
+            conflicts_with = "weights"
+        )]
         weights_flag: Option<PathBuf>,
     },
     /// Write deterministic synthetic weights (fan-in scaled), for tests and benchmarks.
@@ -232,7 +254,7 @@ enum Command {
         #[arg(long, value_enum, default_value_t = SynthVariant::Posefm)]
         variant: SynthVariant,
         /// Output .safetensors file.
-        #[arg(long)]
+        #[arg(long, short, value_name = "FILE")]
         out: PathBuf,
     },
     /// List the topics of a ROS 2 bag (MCAP): message type, count and rate (from the log
@@ -254,16 +276,17 @@ enum Command {
 #[derive(clap::Args)]
 struct RunArgs {
     /// Weights file (.safetensors): PoseFM (poseNet.*) or TartanVO (flowPoseNet.*).
-    #[arg(long, value_name = "FILE")]
+    #[arg(long, short, value_name = "FILE")]
     weights: PathBuf,
     /// Output folder (created when missing); existing output files are replaced.
-    #[arg(long, value_name = "DIR")]
+    #[arg(long, short, value_name = "DIR")]
     out: PathBuf,
     /// Folder of .png/.jpg/.jpeg images, taken in natural order regardless of case (img2
     /// before IMG10); other files, hidden ones and macOS's AppleDouble ._* files are left out
     /// with a note. Needs --calib or --intrinsics.
     #[arg(
         long,
+        short,
         value_name = "DIR",
         conflicts_with_all = ["dataset", "bag"],
         required_unless_present_any = ["dataset", "bag"]
@@ -274,7 +297,7 @@ struct RunArgs {
     /// camera fr1/fr2/fr3 from the folder name), tartanair (image_left/, pose_left.txt in NED;
     /// fx = fy = 320, cx = 320, cy = 240), euroc (mav0/cam0/data.csv and sensor.yaml; ground
     /// truth mav0/state_groundtruth_estimate0/data.csv).
-    #[arg(long, num_args = 2, value_names = ["KIND", "PATH"], conflicts_with = "bag")]
+    #[arg(long, short, num_args = 2, value_names = ["KIND", "PATH"], conflicts_with = "bag")]
     dataset: Option<Vec<String>>,
     /// A ROS 2 bag (MCAP, e.g. from `ros2 bag record -s mcap`): the frames are the messages of
     /// an image topic, sensor_msgs/Image (rgb8, bgr8, rgba8, bgra8, mono8, mono16) or
@@ -304,7 +327,7 @@ struct RunArgs {
     /// undone before the crop. When the file states an image size other than the frames',
     /// the intrinsics are scaled to the frames if the aspect ratio is the same, else it is an
     /// error. Overrides a dataset's camera.
-    #[arg(long, value_name = "FILE", conflicts_with = "intrinsics")]
+    #[arg(long, short, value_name = "FILE", conflicts_with = "intrinsics")]
     calib: Option<PathBuf>,
     /// The camera of a Kalibr camchain with several (cam0, cam1, ...) to use.
     #[arg(long, value_name = "camN", requires = "calib")]
@@ -369,11 +392,12 @@ struct RunArgs {
 #[derive(clap::Args)]
 struct EvalArgs {
     /// Reference (ground-truth) trajectory.
-    #[arg(long = "ref", value_name = "FILE")]
+    #[arg(long = "ref", short, value_name = "FILE")]
     reference: PathBuf,
     /// Estimated trajectory.
     #[arg(
         long,
+        short,
         value_name = "FILE",
         required_unless_present = "run",
         conflicts_with = "run"
@@ -411,7 +435,10 @@ struct EvalArgs {
     /// reference's translation norm, composed, Sim(3)-aligned); with --cov or --run also "uncertainty":
     /// {"pairs","regularised","nees":{G:{"mean","median","chi2_mean","chi2_median"}},
     /// "coverage":{"sigma","nominal","tx".."rz",G},"spearman":{"translation","rotation"},
-    /// "reliability":{"nominal",G}}, G = rotation, translation, pose.
+    /// "reliability":{"nominal",G}}, G = rotation, translation, pose. When the reference
+    /// positions are static or collinear (two poses, a straight line) no alignment is
+    /// possible: the errors are then of the unaligned estimate, "scale" is 1 and
+    /// "alignment_skipped" says why (a warning too; the exit code stays 0).
     #[arg(long)]
     json: bool,
 }
@@ -491,15 +518,29 @@ fn main() -> ExitCode {
         } // --help, --version, bare `posefm`
         Err(e) => {
             eprintln!("error: {}", one_line_usage_error(&e.render().to_string()));
-            return ExitCode::FAILURE;
+            return ExitCode::from(USAGE_ERROR);
         }
     };
+    QUIET.store(cli.quiet, Ordering::Relaxed);
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e}");
             ExitCode::from(e.exit_code())
         }
+    }
+}
+
+/// The exit code of a command line that does not parse, as clap's own.
+const USAGE_ERROR: u8 = 2;
+
+/// `--quiet`: no notes, progress or `wrote` lines on stderr.
+static QUIET: AtomicBool = AtomicBool::new(false);
+
+/// A line on stderr for the user (a note, what was written), unless `--quiet`.
+fn inform(line: &str) {
+    if !QUIET.load(Ordering::Relaxed) {
+        eprintln!("{line}");
     }
 }
 
@@ -545,8 +586,9 @@ fn run(cli: Cli) -> Result<()> {
             img2,
             out,
             png,
+            png_crop,
             gpu,
-        } => cmd_flow(weights, img1, img2, out, png, gpu),
+        } => cmd_flow(weights, img1, img2, out, (png, png_crop), gpu),
         Command::Run(args) => cmd_run(*args),
         Command::Eval(args) => cmd_eval(args),
         Command::Bench {
@@ -586,8 +628,8 @@ fn cmd_flow(
     weights: PathBuf,
     img1: PathBuf,
     img2: PathBuf,
-    out: PathBuf,
-    png: Option<PathBuf>,
+    out: Option<PathBuf>,
+    (png, png_crop): (Option<PathBuf>, bool),
     gpu: GpuArgs,
 ) -> Result<()> {
     // Everything that can be checked is checked before the GPU work.
@@ -603,7 +645,7 @@ fn cmd_flow(
             b.height
         )));
     }
-    for p in std::iter::once(&out).chain(&png) {
+    for p in out.iter().chain(&png) {
         let dir = p
             .parent()
             .filter(|d| !d.as_os_str().is_empty())
@@ -613,10 +655,16 @@ fn cmd_flow(
     let weights = Weights::load(&weights)?;
     let mut engine = Engine::new(gpu.ctx()?, &weights, SamplerConfig::default())?;
     let flow = engine.flow(&a, &b)?;
-    posefm::io::write_atomic(&out, &flow.to_flo())?;
-    if let Some(png) = png {
+    if let Some(out) = &out {
+        posefm::io::write_atomic(out, &flow.to_flo())?;
+    }
+    if let Some(png) = &png {
+        let picture = match png_crop {
+            true => flow.to_color_with_legend(posefm::engine::NET_W / flow.width),
+            false => flow.to_color(),
+        };
         let mut bytes = Vec::new();
-        flow.to_color()
+        picture
             .write_to(
                 &mut std::io::Cursor::new(&mut bytes),
                 image::ImageFormat::Png,
@@ -624,15 +672,20 @@ fn cmd_flow(
             .map_err(|e| {
                 posefm::Error::Invalid(format!("{}: cannot encode PNG: {e}", png.display()))
             })?;
-        posefm::io::write_atomic(&png, &bytes)?;
+        posefm::io::write_atomic(png, &bytes)?;
     }
-    eprintln!(
+    let written: Vec<String> = out
+        .iter()
+        .chain(&png)
+        .map(|p| p.display().to_string())
+        .collect();
+    inform(&format!(
         "wrote {} ({}x{} flow) on {}",
-        out.display(),
+        written.join(", "),
         flow.width,
         flow.height,
         engine.ctx.gpu.describe()
-    );
+    ));
     Ok(())
 }
 
@@ -657,18 +710,21 @@ fn parse_frames(s: &str) -> Result<(usize, Option<usize>)> {
     Ok((start, end))
 }
 
-/// A flag set by the first SIGINT / SIGTERM (the run then stops after the current frame and
-/// writes its outputs); a second one quits at once (the files written so far are complete:
-/// every output is written atomically).
-fn interrupt_flag() -> Result<Arc<AtomicBool>> {
-    let stop = Arc::new(AtomicBool::new(false));
-    let flag = stop.clone();
+/// The first SIGINT / SIGTERM stops the run after the current frame (it then writes its
+/// outputs); a second one writes the outputs of the frames finished at once, dropping the frame
+/// in progress, and quits.
+fn interrupt_handler() -> Result<Arc<Interrupt>> {
+    let stop = Arc::new(Interrupt::default());
+    let handler = stop.clone();
     ctrlc::set_handler(move || {
-        if flag.swap(true, Ordering::SeqCst) {
-            eprintln!("\nerror: interrupted again: quitting without finishing the frame");
+        if handler.request() {
+            eprintln!(
+                "\nerror: interrupted again: the frame in progress was dropped; {}",
+                handler.quit()
+            );
             std::process::exit(130);
         }
-        eprintln!("\nnote: interrupted: finishing the current frame, then writing the outputs of the frames done (interrupt again to quit now)");
+        inform("\nnote: interrupted: finishing the current frame, then writing the outputs of the frames done (interrupt again to drop the frame in progress and write them now)");
     })
     .map_err(|e| Error::Invalid(format!("cannot install the interrupt handler: {e}")))?;
     Ok(stop)
@@ -760,23 +816,41 @@ fn cmd_run(args: RunArgs) -> Result<()> {
         gpu: args.gpu.options()?,
         save_flow: args.save_flow,
         skip_bad_frames: args.skip_bad_frames,
-        stop: Some(interrupt_flag()?),
+        stop: Some(interrupt_handler()?),
         odometry_out: args.odometry_out,
     };
     let mut bar: Option<ProgressBar> = None;
     let result = posefm::run::run(&opts, &mut |event| match event {
-        Event::Note(n) => eprintln!("note: {n}"),
+        // Printed above the bar, which is then drawn again.
+        Event::Note(n) => match &bar {
+            Some(b) => b.suspend(|| inform(&format!("note: {n}"))),
+            None => inform(&format!("note: {n}")),
+        },
+        Event::Progress { .. } if QUIET.load(Ordering::Relaxed) => {}
         Event::Progress { done, total } => bar
-            .get_or_insert_with(|| ProgressBar::new(total))
-            .update(done),
+            .get_or_insert_with(|| frame_bar(total))
+            .set_position(done as u64),
     });
-    if let Some(b) = &mut bar {
-        b.finish();
+    // The summary line below says what the bar said.
+    if let Some(b) = &bar {
+        b.finish_and_clear();
     }
     let summary = result?;
     let r = &summary.results;
     let frames = r.timestamps.len();
-    eprintln!(
+    // Every output by its name in --out; folders (flow/) with a slash.
+    let written: Vec<String> = summary
+        .files
+        .iter()
+        .map(|p| {
+            let name = p.file_name().unwrap_or_default().to_string_lossy();
+            match p.is_dir() {
+                true => format!("{name}/"),
+                false => name.into_owned(),
+            }
+        })
+        .collect();
+    inform(&format!(
         "{}: {frames} frames, {} pair{} in {:.1} s ({:.2} frames/s) on {}; wrote {}",
         r.name,
         r.motions.len(),
@@ -784,24 +858,16 @@ fn cmd_run(args: RunArgs) -> Result<()> {
         summary.seconds,
         frames as f64 / summary.seconds.max(1e-9),
         summary.device,
-        summary
-            .files
-            .iter()
-            .map(|p| p
-                .file_name()
-                .unwrap_or_default()
-                .to_string_lossy()
-                .into_owned())
-            .collect::<Vec<_>>()
-            .join(", ")
-    );
+        written.join(", ")
+    ));
     if !summary.skipped.is_empty() {
-        eprintln!(
+        inform(&format!(
             "note: {} frame(s) skipped, listed in skipped.csv",
             summary.skipped.len()
-        );
+        ));
     }
     if let Some(m) = &r.metrics {
+        warn_if_unaligned(m);
         out(&m.summary(Align::Sim3))?;
         if let Some(u) = &m.uncertainty {
             out(&u.brief())?;
@@ -870,6 +936,7 @@ fn cmd_eval(args: EvalArgs) -> Result<()> {
         }
         metrics.uncertainty = Some(u);
     }
+    warn_if_unaligned(&metrics);
     if args.json {
         out(&format!("{}\n", metrics.json(false)))?;
     } else {
@@ -880,6 +947,83 @@ fn cmd_eval(args: EvalArgs) -> Result<()> {
         out(&text)?;
     }
     Ok(())
+}
+
+/// The progress bar of `run` on stderr (indicatif draws it only when stderr is a terminal):
+/// frames done, frames per second, time left. The rate is measured from the frame the bar
+/// started at (the first frame has no pair to estimate).
+fn frame_bar(total: usize) -> ProgressBar {
+    use indicatif::ProgressState;
+    let rate = |state: &ProgressState| {
+        let (done, secs) = (state.pos().saturating_sub(1), state.elapsed().as_secs_f64());
+        (done > 0 && secs > 0.0).then(|| done as f64 / secs)
+    };
+    let style = ProgressStyle::with_template("[{bar:30}] {pos}/{len} frames  {fps}  {left}")
+        .expect("a valid template")
+        .progress_chars("#>.")
+        .with_key(
+            "fps",
+            move |state: &ProgressState, w: &mut dyn std::fmt::Write| {
+                let _ = match rate(state) {
+                    Some(r) => write!(w, "{r:.2} fps"),
+                    None => write!(w, "-- fps"),
+                };
+            },
+        )
+        .with_key(
+            "left",
+            move |state: &ProgressState, w: &mut dyn std::fmt::Write| {
+                let _ = match rate(state) {
+                    Some(r) => {
+                        let left =
+                            (state.len().unwrap_or(0).saturating_sub(state.pos())) as f64 / r;
+                        write!(w, "{}:{:02} left", left as u64 / 60, left as u64 % 60)
+                    }
+                    None => write!(w, "--:-- left"),
+                };
+            },
+        );
+    ProgressBar::new(total as u64).with_style(style)
+}
+
+/// A ground truth too degenerate to align to (static, collinear, two frames) still gives
+/// metrics, of the unaligned estimate; the user hears why.
+fn warn_if_unaligned(metrics: &eval::Metrics) {
+    if let Some(why) = &metrics.alignment_skipped {
+        eprintln!("warning: {why}; ATE and RPE are of the unaligned estimate");
+    }
+}
+
+/// What a long command is doing, on stderr: a spinner with the current step on a terminal,
+/// else a `COMMAND: STEP` line per step; nothing with --quiet.
+struct Status {
+    command: &'static str,
+    spinner: Option<ProgressBar>,
+}
+
+impl Status {
+    fn new(command: &'static str) -> Self {
+        let spinner =
+            (std::io::stderr().is_terminal() && !QUIET.load(Ordering::Relaxed)).then(|| {
+                let s = ProgressBar::new_spinner();
+                s.enable_steady_tick(std::time::Duration::from_millis(120));
+                s
+            });
+        Status { command, spinner }
+    }
+
+    fn say(&mut self, step: &str) {
+        match &self.spinner {
+            Some(s) => s.set_message(format!("{}: {step}", self.command)),
+            None => inform(&format!("{}: {step}", self.command)),
+        }
+    }
+
+    fn finish(self) {
+        if let Some(s) = self.spinner {
+            s.finish_and_clear();
+        }
+    }
 }
 
 /// What `posefm bench` does: time frames, or one of its other reports.
@@ -927,7 +1071,10 @@ fn cmd_bench(opts: posefm::bench::BenchOptions, json: bool, mode: BenchMode) -> 
             String::new()
         }
         BenchMode::Frames => {
-            let report = bench::run(&opts)?;
+            let mut status = Status::new("bench");
+            let report = bench::run_reporting(&opts, &mut |step| status.say(step));
+            status.finish();
+            let report = report?;
             match json {
                 true => format!("{}\n", report.to_json()),
                 false => report.table(),
@@ -961,11 +1108,11 @@ fn cmd_synth_weights(seed: u64, variant: SynthVariant, out: PathBuf) -> Result<(
         SynthVariant::Tartanvo => ModelKind::TartanVo,
     };
     synth::synth_weights(variant, seed).save(&out)?;
-    eprintln!(
+    inform(&format!(
         "wrote {} ({} weights, seed {seed})",
         out.display(),
         variant.name()
-    );
+    ));
     Ok(())
 }
 
@@ -981,6 +1128,6 @@ fn cmd_adapters(verbose: bool) -> Result<()> {
         return Err(posefm::Error::NoAdapter);
     }
     out(&adapters.concat())?;
-    eprintln!("(choose one with --adapter NAME or POSEFM_ADAPTER=NAME)");
+    inform("(choose one with --adapter NAME or POSEFM_ADAPTER=NAME)");
     Ok(())
 }

@@ -16,7 +16,7 @@ use crate::io::bag::BagMessage;
 use crate::io::bag_write::{self, OdometryFrame};
 use crate::io::dataset::{Frame as SequenceFrame, Sequence};
 use crate::io::g2o::{self, Edge};
-use crate::io::trajectory::{fmt_f64, kitti_string, numbers, tum_string};
+use crate::io::trajectory::{fmt_f32, fmt_f64, kitti_string, numbers, tum_string};
 use crate::io::write_atomic;
 use crate::model::sampler::Motion;
 use crate::plot::{self, PlotInput};
@@ -53,8 +53,9 @@ pub fn skipped_csv(skipped: &[Skipped]) -> String {
 
 /// Writes the outputs of a run into `out`: the files of `results`; `skipped.csv` when
 /// `skipped` is given (`--skip-bad-frames`), else an earlier run's is removed; with
-/// `flow_dir` (`--save-flow`) the flow files of pairs this run did not reach are removed; and
-/// with `odometry` (`--odometry-out`) the odometry bag. Returns the paths written.
+/// `flow_dir` (`--save-flow`) the flow files of pairs this run did not reach are removed, and
+/// without it an earlier run's `flow/` is; with `odometry` (`--odometry-out`) the odometry bag
+/// is written. Returns the paths written, `flow_dir` included.
 pub(super) fn write_outputs(
     results: &Results,
     out: &Path,
@@ -74,17 +75,43 @@ pub(super) fn write_outputs(
     } else {
         remove_stale(&csv)?;
     }
-    if let Some(flow_dir) = flow_dir {
-        // Flow files of pairs this run did not reach are from an earlier run.
-        for p in results.motions.len().. {
-            let f = flow_dir.join(format!("{p:06}.flo"));
-            if !f.exists() {
-                break;
+    match flow_dir {
+        Some(flow_dir) => {
+            // Flow files of pairs this run did not reach are from an earlier run.
+            for p in results.motions.len().. {
+                let f = flow_dir.join(format!("{p:06}.flo"));
+                if !f.exists() {
+                    break;
+                }
+                remove_stale(&f)?;
             }
-            remove_stale(&f)?;
+            files.push(flow_dir.to_path_buf());
         }
+        None => remove_stale_flow(&out.join("flow"))?,
     }
     Ok(files)
+}
+
+/// Removes the `flow/` folder of an earlier run with --save-flow: its NNNNNN.flo files, then the
+/// folder if nothing else is in it (files that are not a run's are left alone).
+fn remove_stale_flow(dir: &Path) -> Result<()> {
+    if !dir.is_dir() {
+        return Ok(());
+    }
+    let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
+    for entry in entries {
+        let path = entry.map_err(|e| Error::io(dir, e))?.path();
+        let name = path.file_name().unwrap_or_default().to_string_lossy();
+        let is_flow = name
+            .strip_suffix(".flo")
+            .is_some_and(|n| n.len() == 6 && n.bytes().all(|b| b.is_ascii_digit()));
+        if is_flow {
+            remove_stale(&path)?;
+        }
+    }
+    // Not empty (someone else's files): keep it.
+    let _ = std::fs::remove_dir(dir);
+    Ok(())
 }
 
 /// Removes an output file an earlier run left that this run does not write.
@@ -326,14 +353,15 @@ impl Results {
         s
     }
 
-    /// `samples.csv`: every sample of every pair (NED, pose_std applied, before scale
-    /// alignment), with the indices of the pair's frames.
+    /// `samples.csv`: every sample of every pair (NED, pose_std applied, before scale alignment),
+    /// as f32, the samples' precision ([`Motion::from_normalised`]), with the indices of the
+    /// pair's frames.
     pub fn samples_csv(&self) -> String {
         let mut s = format!("pair,sample,tx,ty,tz,rx,ry,rz,{FRAME_COLUMNS}\n");
         for (i, m) in self.motions.iter().enumerate() {
             let frames = self.pair_frames(i);
             for (j, x) in m.samples.iter().enumerate() {
-                let vals: Vec<String> = x.iter().map(|v| fmt_f64(*v)).collect();
+                let vals: Vec<String> = x.iter().map(|v| fmt_f32(*v as f32)).collect();
                 s.push_str(&format!("{i},{j},{},{frames}\n", vals.join(",")));
             }
         }
@@ -522,10 +550,18 @@ impl Results {
             .iter()
             .map(|m| (m.std[0].powi(2) + m.std[1].powi(2) + m.std[2].powi(2)).sqrt())
             .collect();
+        let aligned = self
+            .metrics
+            .as_ref()
+            .is_some_and(|m| m.alignment_skipped.is_none());
         let note = self.metrics.as_ref().map(|m| {
+            let alignment = match aligned {
+                true => format!("Sim(3), scale {:.4}", m.alignment.c),
+                false => "unaligned: ground truth static or collinear".into(),
+            };
             format!(
-                "ATE rmse {:.4} m (Sim(3), scale {:.4})   RPE rmse {:.4} m, {:.4} deg",
-                m.ate.rmse, m.alignment.c, m.rpe_trans.rmse, m.rpe_rot_deg.rmse
+                "ATE rmse {:.4} m ({alignment})   RPE rmse {:.4} m, {:.4} deg",
+                m.ate.rmse, m.rpe_trans.rmse, m.rpe_rot_deg.rmse
             )
         });
         let input = PlotInput {
@@ -541,11 +577,14 @@ impl Results {
             ),
             ground_truth: gt.as_deref(),
             estimate: &est,
-            estimate_label: match (&self.metrics, self.scale_source.as_str()) {
-                (Some(_), "gt") => "estimate (ground-truth scale, Sim(3)-aligned)".into(),
-                (Some(_), "none") => "estimate (Sim(3)-aligned)".into(),
-                (Some(_), _) => "estimate (--scale file, Sim(3)-aligned)".into(),
-                (None, _) => "estimate".into(),
+            estimate_label: match (&self.metrics, self.scale_source.as_str(), aligned) {
+                (Some(_), "gt", true) => "estimate (ground-truth scale, Sim(3)-aligned)".into(),
+                (Some(_), "gt", false) => "estimate (ground-truth scale)".into(),
+                (Some(_), "none", true) => "estimate (Sim(3)-aligned)".into(),
+                (Some(_), "none", false) => "estimate (network scale)".into(),
+                (Some(_), _, true) => "estimate (--scale file, Sim(3)-aligned)".into(),
+                (Some(_), _, false) => "estimate (--scale file)".into(),
+                (None, _, _) => "estimate".into(),
             },
             covariances: &covs,
             pair_std: &pair_std,
@@ -576,6 +615,21 @@ impl Results {
             Some(json) => files.push(("metrics.json", json.into_bytes())),
             None => remove_stale(&dir.join("metrics.json"))?,
         }
+        // The ground truth of the frames done, pose by pose beside the estimate, so that
+        // `posefm eval` compares exactly what the run did.
+        match &self.ground_truth {
+            Some(gt) => {
+                files.push((
+                    "groundtruth.tum",
+                    tum_string(&self.timestamps, gt).into_bytes(),
+                ));
+                files.push(("groundtruth.kitti", kitti_string(gt).into_bytes()));
+            }
+            None => {
+                remove_stale(&dir.join("groundtruth.tum"))?;
+                remove_stale(&dir.join("groundtruth.kitti"))?;
+            }
+        }
         files.push(("trajectory.png", self.plot_png()?));
         let mut paths = Vec::new();
         for (name, bytes) in files {
@@ -587,8 +641,9 @@ impl Results {
     }
 }
 
-/// Parses `samples.csv` back into motions (one per pair), e.g. to recompute the outputs; the
-/// frame columns are optional (earlier runs wrote none).
+/// Parses `samples.csv` back into motions (one per pair), e.g. to recompute the outputs: the
+/// samples are read as the f32 values they were written from, so the motions are the run's;
+/// the frame columns are optional (earlier runs wrote none).
 pub fn parse_samples_csv(text: &str, origin: &str) -> Result<Vec<Motion>> {
     let mut pairs: Vec<Vec<[f64; 6]>> = Vec::new();
     for (i, line) in text.lines().enumerate().skip(1) {
@@ -608,7 +663,7 @@ pub fn parse_samples_csv(text: &str, origin: &str) -> Result<Vec<Motion>> {
         let pair: usize = f[0].parse().map_err(|_| bad())?;
         let v: Vec<f64> = f[2..]
             .iter()
-            .map(|s| s.parse::<f64>())
+            .map(|s| s.parse::<f32>().map(f64::from))
             .collect::<std::result::Result<_, _>>()
             .map_err(|_| bad())?;
         if pair == pairs.len() {
@@ -765,10 +820,12 @@ pub fn parse_covariances_csv(text: &str, origin: &str) -> Result<Vec<PairRow<Mat
 mod tests {
     use super::*;
 
+    /// Samples of f32 values, as the engine's are.
     fn motion(t: [f64; 3], r: [f64; 3]) -> Motion {
+        let f32s = |s: [f64; 6]| s.map(|v| v as f32 as f64);
         Motion::from_samples(vec![
-            [t[0] * 0.9, t[1], t[2], r[0], r[1], r[2]],
-            [t[0] * 1.1, t[1] + 0.01, t[2], r[0], r[1], r[2] + 0.001],
+            f32s([t[0] * 0.9, t[1], t[2], r[0], r[1], r[2]]),
+            f32s([t[0] * 1.1, t[1] + 0.01, t[2], r[0], r[1], r[2] + 0.001]),
         ])
     }
 
