@@ -206,7 +206,7 @@ fn run_lists_flow_and_removes_a_stale_one() {
     let wrote = err.trim_end().split("; wrote ").nth(1).unwrap();
     assert_eq!(
         wrote,
-        "trajectory.tum, trajectory.kitti, motions.csv, samples.csv, covariances.csv, trajectory_cov.csv, posegraph.g2o, trajectory.png, flow/"
+        "trajectory.tum, trajectory.kitti, frames.csv, motions.csv, samples.csv, covariances.csv, trajectory_cov.csv, posegraph.g2o, trajectory.png, flow/"
     );
     assert!(out.join("flow/000000.flo").is_file());
     std::fs::write(out.join("flow/000007.flo"), "from an even earlier run").unwrap();
