@@ -135,8 +135,8 @@ def data(tmp_path_factory):
         "gt": gt,
         "out": out,
         "flow": read_flo(d / "flow.flo"),
-        # (pairs, m, 6) from samples.csv: pair,sample,tx..rz
-        "samples": np.array([[r[2:] for r in samples if r[0] == p] for p in range(pairs)]),
+        # (pairs, m, 6) from samples.csv: pair,sample,tx..rz,frame0,frame1
+        "samples": np.array([[r[2:8] for r in samples if r[0] == p] for p in range(pairs)]),
         "motions": np.array(read_csv(out / "motions.csv")[1]),
         "covariances": np.array(read_csv(out / "covariances.csv")[1]),
         "trajectory": np.loadtxt(out / "trajectory.kitti", ndmin=2),

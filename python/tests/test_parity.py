@@ -120,6 +120,6 @@ def test_tartanvo_gives_the_cli_motion_with_one_sample(data):
     motion = posefm.Engine(weights).estimate(*data["frames"][:2], data["calib"])
     _, rows = read_csv(out / "samples.csv")
     assert motion.samples.shape == (1, 6)
-    np.testing.assert_array_equal(motion.samples, np.array(rows)[:, 2:])
+    np.testing.assert_array_equal(motion.samples, np.array(rows)[:, 2:8])  # tx..rz
     np.testing.assert_array_equal(motion.mean, motion.samples[0])
     assert not motion.covariance.any() and not motion.std.any()
