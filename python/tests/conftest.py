@@ -85,6 +85,13 @@ def read_csv(path):
     return lines[0].split(","), [[float(v) for v in line.split(",")] for line in lines[1:]]
 
 
+def read_samples_csv(path):
+    """samples.csv's tx..rz as (rows, 6) float64 of the f32 values the CLI wrote (in f32's
+    shortest digits, so they are parsed as f32)."""
+    lines = Path(path).read_text().splitlines()[1:]
+    return np.array([line.split(",")[2:8] for line in lines], dtype=np.float32).astype(np.float64)
+
+
 def read_flo(path):
     """A Middlebury .flo file as (h, w, 2) float32."""
     data = Path(path).read_bytes()
@@ -123,7 +130,7 @@ def data(tmp_path_factory):
     cli("run", "--weights", weights, "--images", images, "--calib", calib, "--out", out,
         "--samples", SAMPLES, "--steps", NUM_T, "--seed", SEED)
     cli("flow", "--weights", weights, "--img1", paths[0], "--img2", paths[1], "--out", d / "flow.flo")
-    _, samples = read_csv(out / "samples.csv")
+    samples = read_samples_csv(out / "samples.csv")
     pairs = FRAMES - 1
     return {
         "dir": d,
@@ -136,7 +143,7 @@ def data(tmp_path_factory):
         "out": out,
         "flow": read_flo(d / "flow.flo"),
         # (pairs, m, 6) from samples.csv: pair,sample,tx..rz,frame0,frame1
-        "samples": np.array([[r[2:8] for r in samples if r[0] == p] for p in range(pairs)]),
+        "samples": samples.reshape(pairs, -1, 6),
         "motions": np.array(read_csv(out / "motions.csv")[1]),
         "covariances": np.array(read_csv(out / "covariances.csv")[1]),
         "trajectory": np.loadtxt(out / "trajectory.kitti", ndmin=2),

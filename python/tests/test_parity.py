@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import posefm
-from conftest import cli, cli_eval_json, read_csv, read_flo
+from conftest import cli, cli_eval_json, read_csv, read_flo, read_samples_csv
 
 
 def test_odometry_gives_the_cli_run(engine, data):
@@ -118,8 +118,7 @@ def test_tartanvo_gives_the_cli_motion_with_one_sample(data):
     out = d / "tartanvo_out"
     cli("run", "--weights", weights, "--images", pair, "--calib", data["calib"], "--out", out)
     motion = posefm.Engine(weights).estimate(*data["frames"][:2], data["calib"])
-    _, rows = read_csv(out / "samples.csv")
     assert motion.samples.shape == (1, 6)
-    np.testing.assert_array_equal(motion.samples, np.array(rows)[:, 2:8])  # tx..rz
+    np.testing.assert_array_equal(motion.samples, read_samples_csv(out / "samples.csv"))
     np.testing.assert_array_equal(motion.mean, motion.samples[0])
     assert not motion.covariance.any() and not motion.std.any()
