@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import posefm
-from conftest import cli, cli_eval_json, read_csv, read_flo, read_samples_csv
+from conftest import cli, cli_eval_json, read_flo, read_samples_csv
 
 
 def test_odometry_gives_the_cli_run(engine, data):
