@@ -8,6 +8,7 @@
 //! Everything here but the `gpu_` tests runs without a GPU.
 
 mod common;
+use common::s;
 
 use common::{flow_tensors, st_file, Tensors};
 
@@ -43,10 +44,6 @@ impl Drop for TempDir {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(&self.0);
     }
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 /// Compares every row and reports all mismatches at once.

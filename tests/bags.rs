@@ -8,9 +8,10 @@
 //! Everything here but the `gpu_` test runs without a GPU.
 
 mod common;
+use common::{posefm, read, s};
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 
 use posefm::geometry::{Distortion, Intrinsics};
 use posefm::io::bag::{self, BagImages};
@@ -20,14 +21,6 @@ use posefm::run;
 
 fn fixture(name: &str) -> PathBuf {
     common::repo("tests/fixtures/bags").join(name)
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
-fn read(p: &Path) -> String {
-    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
 
 const STAMPS: [f64; 3] = [1_700_000_000.0, 1_700_000_000.1, 1_700_000_000.2];
@@ -186,13 +179,6 @@ fn corrupt_bags_give_errors_not_panics() {
         outcomes[0]
     );
     assert!(outcomes[0] > 0 && outcomes[1] > 0);
-}
-
-fn posefm(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_posefm"))
-        .args(args)
-        .output()
-        .expect("posefm runs")
 }
 
 /// A motions.csv row without its stamps (t0, t1), which a bag has and a folder has not.

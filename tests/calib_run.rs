@@ -4,29 +4,12 @@
 //! have the file's norms (checked against the raw samples of samples.csv, rescaled here).
 
 mod common;
-
-use std::path::Path;
-use std::process::{Command, Output};
+use common::{posefm, read, s};
 
 use common::{write_frames, TempDir};
 use posefm::io::trajectory;
 use posefm::model::ModelKind;
 use posefm::{synth, Pose};
-
-fn posefm(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_posefm"))
-        .args(args)
-        .output()
-        .expect("posefm runs")
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
-fn read(p: &Path) -> String {
-    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
-}
 
 #[test]
 fn stated_size_and_scale_file_reach_the_run() {

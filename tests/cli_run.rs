@@ -3,11 +3,12 @@
 //! in-process. The errors of bad input are checked too (those need no GPU).
 
 mod common;
+use common::{posefm, read, s};
 
 use common::{write_frames, TempDir};
 
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
 use posefm::geometry::Pose;
 use posefm::io::flo::FlowField;
@@ -16,21 +17,6 @@ use posefm::model::sampler::POSE_STD;
 use posefm::model::ModelKind;
 use posefm::run::{self, GroundTruthChoice, Results, Source};
 use posefm::{synth, Engine, InitialSamples, Intrinsics, Motion, SamplerConfig};
-
-fn posefm(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_posefm"))
-        .args(args)
-        .output()
-        .expect("posefm runs")
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
-fn read(p: &Path) -> String {
-    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
-}
 
 /// Largest |difference| of normalised samples (divided by pose_std).
 fn sample_diff(a: &Motion, b: &Motion) -> f64 {

@@ -3,24 +3,13 @@
 //! size with a legend), and the `wrote` line of `run` listing flow/ (a stale flow/ removed).
 
 mod common;
+use common::{posefm, s};
 
-use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
 use common::{write_frames, TempDir};
 use posefm::model::ModelKind;
 use posefm::synth;
-
-fn posefm(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_posefm"))
-        .args(args)
-        .output()
-        .expect("posefm runs")
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
 
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()

@@ -5,9 +5,9 @@
 //! formulas).
 
 mod common;
+use common::{posefm, s};
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
 use common::{write_frames, TempDir};
 use posefm::eval::{self, Align};
@@ -20,17 +20,6 @@ fn fixture(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("tests/fixtures/degenerate")
         .join(name)
-}
-
-fn posefm(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_posefm"))
-        .args(args)
-        .output()
-        .expect("posefm runs")
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 /// `got` (posefm's JSON) has `want`'s (the fixture's) ATE and RPE to 1e-12 relative.

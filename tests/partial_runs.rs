@@ -5,6 +5,7 @@
 //! samples.csv, and no temporary file is left behind.
 
 mod common;
+use common::{read, s};
 
 use common::{write_frames, TempDir};
 
@@ -16,14 +17,6 @@ use posefm::io::trajectory;
 use posefm::model::ModelKind;
 use posefm::run::{self, FrameRecord, Results};
 use posefm::synth;
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
-fn read(p: &Path) -> String {
-    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
-}
 
 /// Cuts a PNG in half: the header (and size) still reads, the pixels do not decode.
 fn truncate(p: &Path) {

@@ -3,6 +3,7 @@
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
 
 use posefm::gpu::{Context, KernelSet, Kernels};
 
@@ -159,4 +160,20 @@ pub fn flow_tensors() -> Tensors {
             )
         })
         .collect()
+}
+
+/// Runs the posefm binary of this build.
+pub fn posefm(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_posefm"))
+        .args(args)
+        .output()
+        .expect("posefm runs")
+}
+
+pub fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+pub fn read(p: &Path) -> String {
+    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
