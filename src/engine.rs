@@ -11,7 +11,7 @@ use crate::io::image::Image;
 use crate::model::fmnet::{Encoder, EncoderBuffers, Regression, SamplerBuffers, VectorField};
 use crate::model::sampler::{InitialSamples, Motion, SamplerConfig, X0Generator};
 use crate::model::{FlowBuffers, FlowNet, ModelKind};
-use crate::ops::{self, Crop, ImageUpload, LinearTap, Undistort};
+use crate::ops::{self, Crop, ImageUpload, LensMap, LinearTap, Undistort};
 use crate::weights::Weights;
 
 /// Network input size (rows, cols) of the published models.
@@ -24,7 +24,7 @@ pub const FLOW_SCALE: f32 = 20.0;
 /// and a plan for each.
 struct Prep {
     crop: Crop,
-    undistort: Option<Undistort>,
+    lens: Option<LensMap>,
     uploads: [ImageUpload; 2],
     plans: [Plan; 2],
 }
@@ -370,12 +370,12 @@ impl Engine {
                 self.ctx.gpu.info.name
             )));
         }
-        if self
-            .prep
-            .as_ref()
-            .is_none_or(|p| (p.crop.src_w, p.crop.src_h) != (w, h) || p.undistort != undistort)
-        {
+        if self.prep.as_ref().is_none_or(|p| {
+            (p.crop.src_w, p.crop.src_h) != (w, h)
+                || p.lens.as_ref().map(|m| m.undistort) != undistort
+        }) {
             let crop = Crop::new(w, h, NET_W, NET_H)?;
+            let lens = undistort.map(|u| LensMap::new(&self.ctx.gpu, &u, &crop));
             let uploads = [
                 ImageUpload::new(&self.ctx.gpu, w, h)?,
                 ImageUpload::new(&self.ctx.gpu, w, h)?,
@@ -388,13 +388,13 @@ impl Engine {
                     &format!("preprocess{i}"),
                     &uploads[i],
                     &crop,
-                    undistort.as_ref(),
+                    lens.as_ref(),
                     &self.flow_bufs.input[i],
                 )?;
             }
             self.prep = Some(Prep {
                 crop,
-                undistort,
+                lens,
                 uploads,
                 plans,
             });

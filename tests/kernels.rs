@@ -10,17 +10,13 @@ use posefm::ops::conv::{self, ConvAlgorithm};
 use posefm::ops::deconv::DeconvAlgorithm;
 use posefm::ops::{
     self, Act, Conv, ConvInput, ConvSpec, Crop, Deconv, DeconvSpec, ImageUpload, InputKind,
-    SharedInput, Undistort, Workspace,
+    LensMap, SharedInput, Undistort, Workspace,
 };
 use posefm::weights::Tensor;
 use posefm::{Distortion, Intrinsics};
 use serde_json::Value;
 
 const TOL: f32 = 1e-5;
-/// Undistorting preprocessing: the lens models' f32 arithmetic places a sample up to 1.5e-5 px
-/// from OpenCV's f32 map (about 6 ulp at 30-60 px from the centre: fisheye_c, 150 degrees), and
-/// the goldens' white-noise images change by up to 1 (255 levels) per pixel.
-const TOL_LENS: f32 = 2e-5;
 /// Convs with f16-stored weights (f16 rounds to 2^-11 relative; the sums average it down).
 const TOL_HALF_WEIGHTS: f32 = 1e-3;
 /// Marks channels outside a view, to prove kernels write only their channel range.
@@ -373,19 +369,21 @@ fn run_case(ctx: &Context, g: &Golden, case: &Value, failures: &mut Vec<String>)
             let up = ImageUpload::new(&ctx.gpu, w, h).unwrap();
             up.write(&ctx.gpu, &img.rgba).unwrap();
             let out = embedded(ctx, 3, th, tw, None);
-            let undistort = case.get("k").map(|k| undistort_of(case, k, w));
-            ops::preprocess(ctx, &mut plan, name, &up, &crop, undistort.as_ref(), &out).unwrap();
+            let lens = case.get("k").map(|k| {
+                let u = undistort_of(case, k, w);
+                check_map(g, name, &crop, &u, failures);
+                LensMap::new(&ctx.gpu, &u, &crop)
+            });
+            ops::preprocess(ctx, &mut plan, name, &up, &crop, lens.as_ref(), &out).unwrap();
             plan.run(&ctx.gpu).unwrap();
-            let tol = if undistort.is_some() { TOL_LENS } else { TOL };
-            check_tol(
+            check(
                 name,
                 &read_checked(ctx, &out, name),
                 &tensor(g, &key("output")).data,
-                tol,
                 failures,
             );
-            if let Some(u) = &undistort {
-                check_positions(ctx, g, name, &crop, u, failures);
+            if let Some(map) = &lens {
+                check_positions(ctx, g, name, map, failures);
             }
         }
         op => panic!("unknown op {op}"),
@@ -424,17 +422,45 @@ fn undistort_of(case: &Value, k: &Value, w: u32) -> Undistort {
     u
 }
 
-/// The sampling positions of an undistortion against OpenCV's float maps, within 1e-3 px: an
-/// image whose red channel is x and green is y returns the position where all four bilinear
-/// taps lie inside the image (images are at most 256 pixels wide and high).
+/// The undistortion map against OpenCV's float maps (CV_32FC1): the same f32 values, or one
+/// ulp off where OpenCV's f64 arithmetic rounds the other way.
+fn check_map(g: &Golden, name: &str, crop: &Crop, u: &Undistort, failures: &mut Vec<String>) {
+    let got = u.positions(crop);
+    let (map_x, map_y) = (
+        tensor(g, &format!("{name}.map_x")).data,
+        tensor(g, &format!("{name}.map_y")).data,
+    );
+    let (mut worst_ulp, mut worst_px, mut exact) = (0u32, 0f32, 0);
+    for (p, want) in got.iter().zip(map_x.iter().zip(&map_y)) {
+        for (a, b) in [(p[0], *want.0), (p[1], *want.1)] {
+            worst_ulp =
+                worst_ulp.max((a.to_bits() as i64 - b.to_bits() as i64).unsigned_abs() as u32);
+            worst_px = worst_px.max((a - b).abs());
+            exact += (a == b) as usize;
+        }
+    }
+    println!(
+        "{name:10} map: max {worst_ulp} ulp ({worst_px:.1e} px), {exact} of {} coordinates exact",
+        2 * got.len()
+    );
+    if got.len() != map_x.len() || worst_ulp > 1 || worst_px > 1e-3 {
+        failures.push(format!(
+            "{name}: map {worst_ulp} ulp ({worst_px} px) from OpenCV's"
+        ));
+    }
+}
+
+/// The sampling positions of an undistortion on the GPU against OpenCV's float maps, within
+/// 1e-3 px: an image whose red channel is x and green is y returns the position where all four
+/// bilinear taps lie inside the image (images are at most 256 pixels wide and high).
 fn check_positions(
     ctx: &Context,
     g: &Golden,
     name: &str,
-    crop: &Crop,
-    u: &Undistort,
+    map: &LensMap,
     failures: &mut Vec<String>,
 ) {
+    let crop = &map.crop;
     let (w, h) = (crop.src_w, crop.src_h);
     let ramp: Vec<u8> = (0..h)
         .flat_map(|y| (0..w).flat_map(move |x| [x as u8, y as u8, 0]))
@@ -444,7 +470,7 @@ fn check_positions(
     up.write(&ctx.gpu, &img.rgba).unwrap();
     let out = embedded(ctx, 3, crop.out_h, crop.out_w, None);
     let mut plan = Plan::default();
-    ops::preprocess(ctx, &mut plan, name, &up, crop, Some(u), &out).unwrap();
+    ops::preprocess(ctx, &mut plan, name, &up, crop, Some(map), &out).unwrap();
     plan.run(&ctx.gpu).unwrap();
     let got = read_checked(ctx, &out, name);
     let plane = (crop.out_w * crop.out_h) as usize;

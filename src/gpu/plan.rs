@@ -43,6 +43,8 @@ pub enum Kernel {
     Corr,
     Warp,
     Preprocess,
+    /// Preprocessing through a lens: bilinear sampling at a precomputed map.
+    Undistort,
     Copy,
     Linear,
     /// `linear` with weights broadcast between subgroup lanes.
@@ -86,7 +88,7 @@ impl GemmTile {
 }
 
 impl Kernel {
-    pub const ALL: [Kernel; 19] = [
+    pub const ALL: [Kernel; 20] = [
         Kernel::Conv { half: false },
         Kernel::ConvVec4 {
             dil: 1,
@@ -113,6 +115,7 @@ impl Kernel {
         Kernel::Corr,
         Kernel::Warp,
         Kernel::Preprocess,
+        Kernel::Undistort,
         Kernel::Copy,
         Kernel::Linear,
         Kernel::LinearSubgroup,
@@ -141,6 +144,7 @@ impl Kernel {
         const DECONV_COMMON: (&str, &str) = wgsl!("deconv_common.wgsl");
         const EPILOGUE: (&str, &str) = wgsl!("epilogue.wgsl");
         const PLANE_COMMON: (&str, &str) = wgsl!("plane_common.wgsl");
+        const IMAGE_COMMON: (&str, &str) = wgsl!("image_common.wgsl");
         match self {
             Kernel::Conv { .. } => &[EPILOGUE, CONV_WEIGHTS8, wgsl!("conv.wgsl")],
             Kernel::ConvVec4 { .. } => &[
@@ -158,7 +162,8 @@ impl Kernel {
             Kernel::DeconvSubgroup => &[DECONV_COMMON, wgsl!("deconv_sg.wgsl")],
             Kernel::Corr => &[PLANE_COMMON, wgsl!("corr.wgsl")],
             Kernel::Warp => &[PLANE_COMMON, wgsl!("warp.wgsl")],
-            Kernel::Preprocess => &[wgsl!("preprocess.wgsl")],
+            Kernel::Preprocess => &[IMAGE_COMMON, wgsl!("preprocess.wgsl")],
+            Kernel::Undistort => &[IMAGE_COMMON, wgsl!("undistort.wgsl")],
             Kernel::Copy => &[wgsl!("copy.wgsl")],
             Kernel::LinearSubgroup => &[LINEAR_COMMON, wgsl!("linear_sg.wgsl")],
             Kernel::LinearGpu => &[LINEAR_COMMON, wgsl!("linear_gpu.wgsl")],

@@ -14,7 +14,7 @@ pub mod warp;
 pub use conv::{Act, Conv, ConvInput, ConvSpec, InputKind, SharedInput, Workspace, WorkspaceSize};
 pub use corr::{copy, corr};
 pub use deconv::{Deconv, DeconvSpec};
-pub use preprocess::{preprocess, Crop, ImageUpload, LinearTap, Undistort};
+pub use preprocess::{preprocess, Crop, ImageUpload, LensMap, LinearTap, Undistort};
 pub use warp::warp;
 
 use crate::error::{Error, Result};

@@ -178,6 +178,53 @@ impl Undistort {
         }))
     }
 
+    /// Where each crop pixel (row-major) samples the source image: the crop pixel's position
+    /// in the undistorted image (cv::resize's (d + 0.5) W / W' - 0.5 when enlarging), through
+    /// the pinhole camera and the lens model to the source, in f64 and then rounded to f32, as
+    /// OpenCV's `initUndistortRectifyMap` and `fisheye::initUndistortRectifyMap` build their
+    /// CV_32FC1 maps. Built once per camera; f32 on the GPU placed fisheye samples 1.5e-5 px
+    /// off (measured and dropped, ARCHITECTURE.md).
+    pub fn positions(&self, crop: &Crop) -> Vec<[f32; 2]> {
+        let (lens, pin) = (&self.lens, &self.pinhole);
+        // cv::resize's scale and offset along each axis: source = a * d + b.
+        let axis = |n_in: u32, n_out: u32, first: u32| {
+            let a = 1.0 / (n_out as f64 / n_in as f64);
+            (a, 0.5 * a - 0.5 + a * first as f64)
+        };
+        let (ax, bx) = axis(crop.src_w, crop.enlarged_w, crop.x1);
+        let (ay, by) = axis(crop.src_h, crop.enlarged_h, crop.y1);
+        let distort = |x: f64, y: f64| -> (f64, f64) {
+            match lens.distortion {
+                Distortion::None => (x, y),
+                Distortion::RadialTangential([k1, k2, p1, p2, k3]) => {
+                    rational(x, y, [k1, k2, p1, p2, k3, 0.0, 0.0, 0.0])
+                }
+                Distortion::RationalPolynomial(d) => rational(x, y, d),
+                Distortion::Equidistant([k1, k2, k3, k4]) => {
+                    let r = (x * x + y * y).sqrt();
+                    let theta = r.atan();
+                    let (t2, t4) = (theta * theta, theta.powi(4));
+                    let theta_d = theta * (1.0 + k1 * t2 + k2 * t4 + k3 * t4 * t2 + k4 * t4 * t4);
+                    let scale = if r == 0.0 { 1.0 } else { theta_d / r };
+                    (x * scale, y * scale)
+                }
+            }
+        };
+        let mut out = Vec::with_capacity((crop.out_w * crop.out_h) as usize);
+        for i in 0..crop.out_h {
+            let y = (ay * i as f64 + by - pin.cy) / pin.fy;
+            for j in 0..crop.out_w {
+                let x = (ax * j as f64 + bx - pin.cx) / pin.fx;
+                let (xd, yd) = distort(x, y);
+                out.push([
+                    (lens.fx * xd + lens.cx) as f32,
+                    (lens.fy * yd + lens.cy) as f32,
+                ]);
+            }
+        }
+        out
+    }
+
     /// The pinhole camera the network sees for `camera`: the undistorted camera, or `camera`
     /// itself when it has no distortion.
     pub fn network_camera(
@@ -193,6 +240,20 @@ impl Undistort {
             },
         })
     }
+}
+
+/// OpenCV's rational model at normalised coordinates (radial-tangential is k4 = k5 = k6 = 0):
+/// `d` = k1 k2 p1 p2 k3 k4 k5 k6.
+fn rational(x: f64, y: f64, d: [f64; 8]) -> (f64, f64) {
+    let [k1, k2, p1, p2, k3, k4, k5, k6] = d;
+    let (x2, y2) = (x * x, y * y);
+    let r2 = x2 + y2;
+    let xy2 = 2.0 * x * y;
+    let kr = (1.0 + ((k3 * r2 + k2) * r2 + k1) * r2) / (1.0 + ((k6 * r2 + k5) * r2 + k4) * r2);
+    (
+        x * kr + p1 * xy2 + p2 * (r2 + 2.0 * x2),
+        y * kr + p1 * (r2 + 2.0 * y2) + p2 * xy2,
+    )
 }
 
 /// A GPU buffer holding one decoded RGBA8 image of a fixed size.
@@ -238,13 +299,6 @@ impl ImageUpload {
     }
 }
 
-/// `Params::lens_model`: how the shader maps an undistorted position to the source image.
-const LENS_NONE: u32 = 0;
-/// OpenCV's rational model (radial-tangential is the case k4 = k5 = k6 = 0).
-const LENS_RATIONAL: u32 = 1;
-/// OpenCV's cv::fisheye equidistant model.
-const LENS_EQUIDISTANT: u32 = 2;
-
 uniform! {
     struct Params {
         src_w: u32,
@@ -252,23 +306,6 @@ uniform! {
         out_w: u32,
         out_h: u32,
         out_off: u32,
-        lens_model: u32,
-        pinhole_fx: f32,
-        pinhole_fy: f32,
-        pinhole_cx: f32,
-        pinhole_cy: f32,
-        fx: f32,
-        fy: f32,
-        cx: f32,
-        cy: f32,
-        d0: f32,
-        d1: f32,
-        d2: f32,
-        d3: f32,
-        d4: f32,
-        d5: f32,
-        d6: f32,
-        d7: f32,
     }
 }
 
@@ -277,20 +314,45 @@ fn tap_words(crop: &Crop) -> Vec<u32> {
     let taps = crop.column_taps().into_iter().chain(crop.row_taps());
     taps.flat_map(|t| {
         let (w0, w1) = t.fixed_weights();
-        [t.pos.to_bits(), t.i0, t.i1, w0 as u32, w1 as u32]
+        [t.i0, t.i1, w0 as u32, w1 as u32]
     })
     .collect()
 }
 
-/// out (3 x out_h x out_w) = crop(enlarge(img)) in BGR / 255, or, with `undistort`, the crop of
-/// the enlarged undistorted image, sampled from `img` in one bilinear pass.
+/// An undistortion's sampling positions for one crop, on the GPU: built once per camera and
+/// image size, read by every frame's preprocessing (both upload slots share it).
+pub struct LensMap {
+    pub undistort: Undistort,
+    pub crop: Crop,
+    positions: wgpu::Buffer,
+}
+
+impl LensMap {
+    pub fn new(gpu: &Gpu, undistort: &Undistort, crop: &Crop) -> Self {
+        let words: Vec<f32> = undistort.positions(crop).into_iter().flatten().collect();
+        let positions = gpu.buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("undistortion map"),
+            contents: bytemuck::cast_slice(&words),
+            usage: wgpu::BufferUsages::STORAGE,
+        });
+        LensMap {
+            undistort: *undistort,
+            crop: *crop,
+            positions,
+        }
+    }
+}
+
+/// out (3 x out_h x out_w) = crop(enlarge(img)) in BGR / 255 (shaders/preprocess.wgsl), or,
+/// with `lens`, the crop of the enlarged undistorted image, sampled from `img` in one bilinear
+/// pass at the map's positions (shaders/undistort.wgsl).
 pub fn preprocess(
     ctx: &Context,
     plan: &mut Plan,
     label: &str,
     img: &ImageUpload,
     crop: &Crop,
-    undistort: Option<&Undistort>,
+    lens: Option<&LensMap>,
     out: &GpuTensor,
 ) -> Result<()> {
     if (img.w, img.h) != (crop.src_w, crop.src_h) {
@@ -299,65 +361,50 @@ pub fn preprocess(
             img.w, img.h, crop.src_w, crop.src_h
         )));
     }
+    if lens.is_some_and(|m| m.crop != *crop) {
+        return Err(Error::Invalid(format!(
+            "{label}: the undistortion map was built for another crop"
+        )));
+    }
     expect_shape(label, "output", out, 3, crop.out_h, crop.out_w)?;
-    let (lens_model, pinhole, lens, d) = match undistort {
-        None => (LENS_NONE, [0.0; 4], [0.0; 4], [0.0; 8]),
-        Some(u) => {
-            let (model, d) = match u.lens.distortion {
-                Distortion::None => (LENS_NONE, [0.0; 8]),
-                Distortion::RadialTangential([k1, k2, p1, p2, k3]) => {
-                    (LENS_RATIONAL, [k1, k2, p1, p2, k3, 0.0, 0.0, 0.0])
-                }
-                Distortion::RationalPolynomial(d) => (LENS_RATIONAL, d),
-                Distortion::Equidistant([k1, k2, k3, k4]) => {
-                    (LENS_EQUIDISTANT, [k1, k2, k3, k4, 0.0, 0.0, 0.0, 0.0])
-                }
-            };
-            let camera = |k: &Intrinsics| [k.fx, k.fy, k.cx, k.cy];
-            (model, camera(&u.pinhole), camera(&u.lens), d)
-        }
-    };
-    let (pinhole, lens, d) = (
-        pinhole.map(|v| v as f32),
-        lens.map(|v| v as f32),
-        d.map(|v| v as f32),
-    );
     let params = Params {
         src_w: crop.src_w,
         src_h: crop.src_h,
         out_w: crop.out_w,
         out_h: crop.out_h,
         out_off: out.off,
-        lens_model,
-        pinhole_fx: pinhole[0],
-        pinhole_fy: pinhole[1],
-        pinhole_cx: pinhole[2],
-        pinhole_cy: pinhole[3],
-        fx: lens[0],
-        fy: lens[1],
-        cx: lens[2],
-        cy: lens[3],
-        d0: d[0],
-        d1: d[1],
-        d2: d[2],
-        d3: d[3],
-        d4: d[4],
-        d5: d[5],
-        d6: d[6],
-        d7: d[7],
     };
-    let taps = ctx.gpu.buffer_init(&wgpu::util::BufferInitDescriptor {
-        label: Some("preprocess taps"),
-        contents: bytemuck::cast_slice(&tap_words(crop)),
-        usage: wgpu::BufferUsages::STORAGE,
-    });
     let pixels = (crop.out_w * crop.out_h) as u64;
-    let work = Workload::linear(Kernel::Preprocess, crop.out_w * crop.out_h).with_cost(
-        0,
-        0,
-        4 * (img.w * img.h) as u64 + 12 * pixels,
-    );
-    plan.push(ctx, label, work, &params, &[&img.buf, &taps, &out.buf])
+    let image_bytes = 4 * (img.w * img.h) as u64;
+    match lens {
+        None => {
+            let taps = ctx.gpu.buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("preprocess taps"),
+                contents: bytemuck::cast_slice(&tap_words(crop)),
+                usage: wgpu::BufferUsages::STORAGE,
+            });
+            let work = Workload::linear(Kernel::Preprocess, pixels as u32).with_cost(
+                0,
+                0,
+                image_bytes + 12 * pixels,
+            );
+            plan.push(ctx, label, work, &params, &[&img.buf, &taps, &out.buf])
+        }
+        Some(map) => {
+            let work = Workload::linear(Kernel::Undistort, pixels as u32).with_cost(
+                0,
+                0,
+                image_bytes + 20 * pixels,
+            );
+            plan.push(
+                ctx,
+                label,
+                work,
+                &params,
+                &[&img.buf, &map.positions, &out.buf],
+            )
+        }
+    }
 }
 
 #[cfg(test)]
@@ -366,8 +413,9 @@ mod tests {
     use crate::gpu::uniform::check_layout;
 
     #[test]
-    fn params_match_the_shader() -> std::result::Result<(), String> {
+    fn params_match_the_shaders() -> std::result::Result<(), String> {
         check_layout::<Params>(Kernel::Preprocess)?;
+        check_layout::<Params>(Kernel::Undistort)?;
         Ok(())
     }
 
