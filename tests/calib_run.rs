@@ -2,6 +2,7 @@
 //! FILE`, end to end on the GPU (lavapipe): the scaled intrinsics reach the engine (the same
 //! trajectory as `--intrinsics` with the values scaled by hand), and the trajectory's pairs
 //! have the file's norms (checked against the raw samples of samples.csv, rescaled here).
+//! A fisheye lens from Kalibr, camera_calibration and OpenCV files reaches the engine the same.
 
 mod common;
 use common::{posefm, read, s};
@@ -100,4 +101,53 @@ fn stated_size_and_scale_file_reach_the_run() {
         format!("file:{}", scale.display()).as_str()
     );
     assert!(metrics["unscaled"]["ate"]["rmse"].is_number());
+}
+
+/// A fisheye camera from Kalibr's camchain (`--camera cam1`, calibrated at 848x800), from
+/// camera_calibration's YAML and from OpenCV's FileStorage XML gives the same run on frames of
+/// a quarter of that size (enlarged and undistorted on the GPU); the same camera without its
+/// lens gives another.
+#[test]
+fn fisheye_calibrations_reach_the_run() {
+    let tmp = TempDir::new("calib", "fisheye");
+    write_frames(&tmp.0.join("images"), 3, 212, 200);
+    let wpath = tmp.0.join("w.safetensors");
+    synth::synth_weights(ModelKind::PoseFm, 7)
+        .save(&wpath)
+        .unwrap();
+    let fixture = |name: &str| common::repo(&format!("tests/fixtures/calib/{name}"));
+    let images = tmp.0.join("images");
+    let run = |name: &str, extra: &[&str]| {
+        let out = tmp.0.join(name);
+        let base = [
+            "run",
+            "--weights",
+            s(&wpath),
+            "--images",
+            s(&images),
+            "--out",
+            s(&out),
+            "--samples",
+            "3",
+            "--steps",
+            "3",
+        ];
+        let o = posefm(&[&base[..], extra].concat());
+        let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert!(o.status.success(), "{name}: {stderr}");
+        (read(&out.join("trajectory.tum")), stderr)
+    };
+    let kalibr = fixture("kalibr_camchain.yaml");
+    let (by_kalibr, stderr) = run("kalibr", &["--calib", s(&kalibr), "--camera", "cam1"]);
+    assert!(
+        stderr.contains("states 848x800, the frames are 212x200: intrinsics scaled to fx=71.43 fy=71.53 cx=104.225 cy=100.1125")
+            && stderr.contains("undoing the lens Equidistant([-0.00658, 0.04151, -0.03863, 0.00658])"),
+        "{stderr}"
+    );
+    for other in ["ros_equidistant.yaml", "opencv5_fisheye.xml"] {
+        let (got, _) = run(other, &["--calib", s(&fixture(other))]);
+        assert_eq!(got, by_kalibr, "{other}");
+    }
+    let (pinhole, _) = run("pinhole", &["--intrinsics=71.43,71.53,104.225,100.1125"]);
+    assert_ne!(pinhole, by_kalibr);
 }

@@ -345,6 +345,14 @@ fn euroc_sequence() {
             0.0
         ])
     );
+    // The resolution sensor.yaml states, for the run to scale the camera to the frames.
+    let stated = seq.calibrated_size.as_ref().unwrap();
+    assert_eq!((stated.width, stated.height), (752, 480));
+    assert!(
+        stated.source.ends_with("sensor.yaml (resolution)"),
+        "{}",
+        stated.source
+    );
     // Ground truth: body pose at the nearest stamp (frame 0 = row 3, t0) times T_BS.
     let gt = seq.gt.unwrap();
     let body = pose_from_tum(
@@ -559,4 +567,50 @@ fn seq_frames(dir: &Path, k: Intrinsics) -> Vec<dataset::Frame> {
                 .starts_with('f')
         })
         .collect()
+}
+
+/// `posefm run --dataset euroc` scales sensor.yaml's camera to frames of half its resolution
+/// and refuses frames of another aspect ratio (the fixture's 8x8), naming the file and sizes.
+/// The weights do not exist: both are settled before they are read.
+#[test]
+fn euroc_resolution_reaches_the_run() {
+    let s = Scratch::copy("euroc");
+    let root = s.path("euroc/MH_01_easy");
+    let run = || {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_posefm"))
+            .args([
+                "run",
+                "--weights",
+                "/nonexistent/w.safetensors",
+                "--dataset",
+                "euroc",
+            ])
+            .arg(&root)
+            .arg("--out")
+            .arg(s.path("out"))
+            .output()
+            .unwrap();
+        assert!(!o.status.success());
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    let stderr = run();
+    assert!(
+        stderr.contains(
+            "sensor.yaml (resolution) states 752x480 but the frames are 8x8: another aspect ratio"
+        ) && stderr.contains("give the camera of these frames with --calib or --intrinsics"),
+        "{stderr}"
+    );
+    let data = root.join("mav0/cam0/data");
+    for e in std::fs::read_dir(&data).unwrap() {
+        image::RgbImage::new(376, 240)
+            .save(e.unwrap().path())
+            .unwrap();
+    }
+    let stderr = run();
+    // (c + 1/2) / 2 - 1/2 for the centre.
+    assert!(
+        stderr.contains("sensor.yaml (resolution) states 752x480, the frames are 376x240: intrinsics scaled to fx=229.327 fy=228.648 cx=183.3575 cy=123.9375"),
+        "{stderr}"
+    );
+    assert!(stderr.contains("/nonexistent/w.safetensors"), "{stderr}");
 }

@@ -753,6 +753,7 @@ pub fn sequence(
         first,
         total,
         intrinsics,
+        calibrated_size: None,
         gt: None,
         notes,
     })

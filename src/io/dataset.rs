@@ -10,7 +10,7 @@ use crate::error::{Error, Result};
 use crate::eval::MAX_DIFF;
 use crate::geometry::{Intrinsics, Pose};
 use crate::io::bag::BagMessage;
-use crate::io::calib;
+use crate::io::calib::{self, CalibratedSize};
 use crate::io::trajectory::{self, data_lines, numbers, TrajFormat};
 
 /// The dataset layouts `posefm run --dataset` reads.
@@ -68,6 +68,9 @@ pub struct Sequence {
     pub first: usize,
     pub total: usize,
     pub intrinsics: Intrinsics,
+    /// The image size the dataset's own calibration states (EuRoC's sensor.yaml), when the
+    /// intrinsics come from it: they are scaled to the frames or refused as for `--calib`.
+    pub calibrated_size: Option<CalibratedSize>,
     pub gt: Option<GroundTruth>,
     /// Things a user should hear about (e.g. files of an image folder that were left out).
     pub notes: Vec<String>,
@@ -271,6 +274,7 @@ pub fn images(dir: &Path, intrinsics: Intrinsics, range: FrameRange) -> Result<S
         first,
         total,
         intrinsics,
+        calibrated_size: None,
         gt: None,
         notes,
     })
@@ -507,6 +511,7 @@ pub fn kitti(
         first,
         total,
         intrinsics,
+        calibrated_size: None,
         gt,
         notes,
     })
@@ -589,6 +594,7 @@ pub fn tum(
         first,
         total,
         intrinsics,
+        calibrated_size: None,
         gt,
         notes: Vec::new(),
     })
@@ -630,6 +636,7 @@ pub fn tartanair(
         first,
         total,
         intrinsics,
+        calibrated_size: None,
         gt,
         notes,
     })
@@ -705,6 +712,14 @@ pub fn euroc(
         frames,
         first,
         total,
+        calibrated_size: match intrinsics {
+            None => camera.resolution.map(|(width, height)| CalibratedSize {
+                width,
+                height,
+                source: format!("{} (resolution)", yaml.display()),
+            }),
+            Some(_) => None,
+        },
         intrinsics: intrinsics.unwrap_or(camera.intrinsics),
         gt,
         notes: Vec::new(),

@@ -136,6 +136,7 @@ mod tests {
             first,
             total,
             intrinsics: Intrinsics::new(1.0, 1.0, 0.0, 0.0).unwrap(),
+            calibrated_size: None,
             gt: None,
             notes: Vec::new(),
         }

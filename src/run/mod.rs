@@ -219,9 +219,21 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
             s.reason
         )));
     }
-    let intrinsics = match &opts.calibrated_size {
-        Some(stated) if opts.intrinsics.is_some() => {
-            let k = stated.adapt(seq.intrinsics, size)?;
+    // The size the camera was calibrated at: the --calib file's, else the dataset's own.
+    let stated = match opts.intrinsics {
+        Some(_) => opts.calibrated_size.as_ref(),
+        None => seq.calibrated_size.as_ref(),
+    };
+    let intrinsics = match stated {
+        Some(stated) => {
+            let k = stated
+                .adapt(seq.intrinsics, size)
+                .map_err(|e| match opts.intrinsics {
+                    Some(_) => e,
+                    None => Error::Invalid(format!(
+                        "{e}; give the camera of these frames with --calib or --intrinsics"
+                    )),
+                })?;
             if k != seq.intrinsics {
                 events(Event::Note(format!(
                     "{} states {}x{}, the frames are {}x{}: intrinsics scaled to fx={} fy={} cx={} cy={}",
