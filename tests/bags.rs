@@ -71,6 +71,14 @@ fn the_camera_comes_from_camera_info() {
     assert!(seq.notes[0].ends_with(
         "single.mcap: camera from /cam/camera_info: fx=200 fy=210 cx=16 cy=12, plumb_bob [0.01, -0.002, 0.0005, 0.0003, 0.0]"
     ), "{:?}", seq.notes);
+    // CameraInfo's size, which the run scales to the frames as a --calib file's.
+    let stated = seq.calibrated_size.as_ref().unwrap();
+    assert_eq!((stated.width, stated.height), (32, 24));
+    assert!(
+        stated.source.ends_with("single.mcap: /cam/camera_info"),
+        "{}",
+        stated.source
+    );
     let cameras = fixture("cameras.mcap");
     let rgb = bag::sequence(&cameras, Some("/rgb8/image_raw"), None, None).unwrap();
     assert_eq!(
@@ -87,6 +95,7 @@ fn the_camera_comes_from_camera_info() {
     // --calib / --intrinsics take the place of CameraInfo; --frames selects messages.
     let seq = bag::sequence(&fixture("single.mcap"), None, Some(k), Some((1, None))).unwrap();
     assert_eq!((seq.intrinsics, seq.first, seq.total), (k, 1, 3));
+    assert_eq!(seq.calibrated_size, None);
     assert_eq!(seq.frames[0].message.as_ref().unwrap().index, 1);
 }
 

@@ -16,6 +16,7 @@ use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOp
 use super::bag_cdr::{CdrReader, CdrResult};
 use crate::error::{Error, Result};
 use crate::geometry::{Distortion, Intrinsics};
+use crate::io::calib::CalibratedSize;
 use crate::io::dataset::{apply_range, Frame, FrameRange, Sequence};
 use crate::io::image::Image;
 
@@ -559,7 +560,8 @@ pub fn camera_info_topic(image_topic: &str) -> String {
 
 /// A bag's image topic as a sequence: the frames are the topic's messages in file order,
 /// timestamped by their header stamps; the camera is `intrinsics`, else the first
-/// sensor_msgs/CameraInfo on the matching camera_info topic. `topic` chooses the image topic
+/// sensor_msgs/CameraInfo on the matching camera_info topic (its size the calibrated size, which
+/// the run scales to the frames). `topic` chooses the image topic
 /// (needed when there are several). Messages that cannot be read are frames whose
 /// [`BagMessage::header`] says why (so `--skip-bad-frames` can leave them out); a bag cut short
 /// ends with one such frame.
@@ -738,9 +740,12 @@ pub fn sequence(
         )));
     }
     let info_topic = camera_info_topic(&channel.topic);
-    let intrinsics = match intrinsics {
-        Some(k) => k,
-        None => camera_from_info(path, &frames, &info_topic, &camera_infos, &mut notes)?,
+    let (intrinsics, calibrated_size) = match intrinsics {
+        Some(k) => (k, None),
+        None => {
+            let (k, size) = camera_from_info(path, &info_topic, &camera_infos, &mut notes)?;
+            (k, Some(size))
+        }
     };
     let (frames, first, total) = apply_range(frames, range)?;
     let name = path
@@ -753,7 +758,7 @@ pub fn sequence(
         first,
         total,
         intrinsics,
-        calibrated_size: None,
+        calibrated_size,
         gt: None,
         notes,
     })
@@ -762,11 +767,10 @@ pub fn sequence(
 /// The camera of the CameraInfo on `info_topic`; its size must be the images'.
 fn camera_from_info(
     path: &Path,
-    frames: &[Frame],
     info_topic: &str,
     infos: &BTreeMap<String, std::result::Result<(u32, u32, Intrinsics), String>>,
     notes: &mut Vec<String>,
-) -> Result<Intrinsics> {
+) -> Result<(Intrinsics, CalibratedSize)> {
     let (w, h, k) = match infos.get(info_topic) {
         Some(Ok(info)) => *info,
         Some(Err(e)) => return Err(Error::Invalid(format!("{}: {e}", path.display()))),
@@ -782,15 +786,6 @@ fn camera_from_info(
             )));
         }
     };
-    let size = frames
-        .iter()
-        .find_map(|f| f.message.as_ref().and_then(|m| m.header.clone().ok()));
-    if let Some((iw, ih)) = size.filter(|s| *s != (w, h)) {
-        return Err(Error::Invalid(format!(
-            "{}: {info_topic} describes {w}x{h} images, but the images are {iw}x{ih}",
-            path.display()
-        )));
-    }
     let d = k.distortion.coefficients();
     notes.push(format!(
         "{}: camera from {info_topic}: fx={} fy={} cx={} cy={}{}",
@@ -806,7 +801,13 @@ fn camera_from_info(
             Distortion::Equidistant(_) => format!(", equidistant {d:?}"),
         }
     ));
-    Ok(k)
+    // Checked against the frames by the run, as a --calib file's stated size is.
+    let size = CalibratedSize {
+        width: w,
+        height: h,
+        source: format!("{}: {info_topic}", path.display()),
+    };
+    Ok((k, size))
 }
 
 /// Decodes a bag's image messages as the stream reaches them: one linear pass over the file,
