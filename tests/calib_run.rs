@@ -12,24 +12,29 @@ use posefm::io::trajectory;
 use posefm::model::ModelKind;
 use posefm::{synth, Pose};
 
-#[test]
-fn stated_size_and_scale_file_reach_the_run() {
-    let tmp = TempDir::new("calib", "run");
-    write_frames(&tmp.0.join("images"), 3, 160, 120);
-    let wpath = tmp.0.join("w.safetensors");
-    synth::synth_weights(ModelKind::PoseFm, 7)
-        .save(&wpath)
-        .unwrap();
-    // camera_calibration's layout, calibrated at 320x240: the frames are half that.
-    let ros = tmp.0.join("ros.yaml");
-    std::fs::write(&ros, "image_width: 320\nimage_height: 240\ncamera_name: c\ncamera_matrix:\n  rows: 3\n  cols: 3\n  data: [400., 0., 159.5,\n         0., 420., 119.5,\n         0., 0., 1.]\ndistortion_model: plumb_bob\ndistortion_coefficients:\n  rows: 1\n  cols: 5\n  data: [0., 0., 0., 0., 0.]\n").unwrap();
-    let images = tmp.0.join("images");
-    let run = |name: &str, extra: &[&str]| {
-        let out = tmp.0.join(name);
+/// A folder of 3 synthetic `w x h` frames and synthetic PoseFM weights, and `posefm run` on
+/// them with 3 samples of 3 steps into `name/`: (the output folder, stderr).
+struct Scene {
+    tmp: TempDir,
+}
+
+impl Scene {
+    fn new(tag: &str, w: u32, h: u32) -> Scene {
+        let tmp = TempDir::new("calib", tag);
+        write_frames(&tmp.0.join("images"), 3, w, h);
+        synth::synth_weights(ModelKind::PoseFm, 7)
+            .save(&tmp.0.join("w.safetensors"))
+            .unwrap();
+        Scene { tmp }
+    }
+
+    fn run(&self, name: &str, extra: &[&str]) -> (std::path::PathBuf, String) {
+        let (dir, out) = (&self.tmp.0, self.tmp.0.join(name));
+        let (weights, images) = (dir.join("w.safetensors"), dir.join("images"));
         let base = [
             "run",
             "--weights",
-            s(&wpath),
+            s(&weights),
             "--images",
             s(&images),
             "--out",
@@ -43,7 +48,17 @@ fn stated_size_and_scale_file_reach_the_run() {
         let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
         assert!(o.status.success(), "{name}: {stderr}");
         (out, stderr)
-    };
+    }
+}
+
+#[test]
+fn stated_size_and_scale_file_reach_the_run() {
+    let scene = Scene::new("run", 160, 120);
+    let tmp = &scene.tmp;
+    let run = |name: &str, extra: &[&str]| scene.run(name, extra);
+    // camera_calibration's layout, calibrated at 320x240: the frames are half that.
+    let ros = tmp.0.join("ros.yaml");
+    std::fs::write(&ros, "image_width: 320\nimage_height: 240\ncamera_name: c\ncamera_matrix:\n  rows: 3\n  cols: 3\n  data: [400., 0., 159.5,\n         0., 420., 119.5,\n         0., 0., 1.]\ndistortion_model: plumb_bob\ndistortion_coefficients:\n  rows: 1\n  cols: 5\n  data: [0., 0., 0., 0., 0.]\n").unwrap();
     let (calib_out, stderr) = run("calib", &["--calib", s(&ros)]);
     assert!(
         stderr.contains("states 320x240, the frames are 160x120: intrinsics scaled to fx=200 fy=210 cx=79.5 cy=59.5"),
@@ -109,32 +124,10 @@ fn stated_size_and_scale_file_reach_the_run() {
 /// lens gives another.
 #[test]
 fn fisheye_calibrations_reach_the_run() {
-    let tmp = TempDir::new("calib", "fisheye");
-    write_frames(&tmp.0.join("images"), 3, 212, 200);
-    let wpath = tmp.0.join("w.safetensors");
-    synth::synth_weights(ModelKind::PoseFm, 7)
-        .save(&wpath)
-        .unwrap();
+    let scene = Scene::new("fisheye", 212, 200);
     let fixture = |name: &str| common::repo(&format!("tests/fixtures/calib/{name}"));
-    let images = tmp.0.join("images");
     let run = |name: &str, extra: &[&str]| {
-        let out = tmp.0.join(name);
-        let base = [
-            "run",
-            "--weights",
-            s(&wpath),
-            "--images",
-            s(&images),
-            "--out",
-            s(&out),
-            "--samples",
-            "3",
-            "--steps",
-            "3",
-        ];
-        let o = posefm(&[&base[..], extra].concat());
-        let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
-        assert!(o.status.success(), "{name}: {stderr}");
+        let (out, stderr) = scene.run(name, extra);
         (read(&out.join("trajectory.tum")), stderr)
     };
     let kalibr = fixture("kalibr_camchain.yaml");
