@@ -339,6 +339,20 @@ fn legend_line(color: RGBColor) -> impl Fn((i32, i32)) -> PathElement<(i32, i32)
     move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(2))
 }
 
+/// The series' legend in a boxed corner.
+fn draw_legend<'a>(
+    chart: &mut ChartContext<'a, BitMapBackend<'a>, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    at: SeriesLabelPosition,
+) -> DrawResult<()> {
+    chart
+        .configure_series_labels()
+        .position(at)
+        .background_style(WHITE.mix(0.85))
+        .border_style(LEGEND_BORDER)
+        .label_font((FONT, LEGEND_FONT).into_font().color(&INK))
+        .draw()
+}
+
 /// Draws the trajectory plot; also returns where it put the data.
 fn draw_trajectory(input: &PlotInput) -> Result<(RgbImage, TrajectoryMaps)> {
     let basis = input
@@ -502,13 +516,7 @@ fn draw_trajectory(input: &PlotInput) -> Result<(RgbImage, TrajectoryMaps)> {
                 .label("start")
                 .legend(|(x, y)| Circle::new((x + 12, y), 5, EST_COLOR.filled()));
         }
-        chart
-            .configure_series_labels()
-            .position(legend_at)
-            .background_style(WHITE.mix(0.85))
-            .border_style(LEGEND_BORDER)
-            .label_font((FONT, LEGEND_FONT).into_font().color(&INK))
-            .draw()?;
+        draw_legend(&mut chart, legend_at)?;
         let top_view = chart.as_coord_spec().clone();
 
         // Lower panel: the per-pair translation std against the pair index.
@@ -623,13 +631,7 @@ fn draw_reliability(input: &ReliabilityInput) -> Result<(RgbImage, DataToPixel)>
                 .label(*label)
                 .legend(legend_line(*color));
         }
-        chart
-            .configure_series_labels()
-            .position(legend_at)
-            .background_style(WHITE.mix(0.85))
-            .border_style(LEGEND_BORDER)
-            .label_font((FONT, LEGEND_FONT).into_font().color(&INK))
-            .draw()?;
+        draw_legend(&mut chart, legend_at)?;
         Ok(chart.as_coord_spec().clone())
     })
 }
