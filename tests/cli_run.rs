@@ -251,16 +251,7 @@ fn run_writes_every_output_as_the_library_computes_it() {
     assert_eq!(written_gt.poses, gt);
     let written_tum = trajectory::read(&out.join("groundtruth.tum"), None).unwrap();
     assert_eq!(written_tum.stamps.unwrap(), [0.0, 1.0, 2.0, 3.0]);
-    let o = posefm(&[
-        "eval",
-        "--ref",
-        s(&out.join("groundtruth.tum")),
-        "--run",
-        s(&out),
-        "--json",
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let from_written: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let from_written = common::eval_run(&out);
     // The same to rounding: groundtruth.tum's rotations are quaternions, read back.
     assert_close(&from_written["ate"], &metrics["ate"]);
     assert_close(&from_written["uncertainty"], &metrics["uncertainty"]);

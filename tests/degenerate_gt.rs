@@ -178,16 +178,7 @@ fn run_with_two_frames_of_ground_truth_exits_0() {
     assert!(metrics["ate"]["rmse"].as_f64().is_some(), "{metrics}");
     assert_eq!(metrics["pairs"], 2);
     // posefm eval on the written files says the same, and exits 0 too.
-    let o = posefm(&[
-        "eval",
-        "--ref",
-        s(&out.join("groundtruth.tum")),
-        "--run",
-        s(&out),
-        "--json",
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let eval: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let eval = common::eval_run(&out);
     assert_eq!(eval["ate"], metrics["ate"]);
     assert_eq!(eval["alignment_skipped"], metrics["alignment_skipped"]);
 }

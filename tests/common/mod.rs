@@ -177,3 +177,18 @@ pub fn s(p: &Path) -> &str {
 pub fn read(p: &Path) -> String {
     std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
+
+/// `posefm eval --ref OUT/groundtruth.tum --run OUT --json` on a run's outputs, which must
+/// succeed: its JSON.
+pub fn eval_run(out: &Path) -> serde_json::Value {
+    let o = posefm(&[
+        "eval",
+        "--ref",
+        s(&out.join("groundtruth.tum")),
+        "--run",
+        s(out),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_slice(&o.stdout).unwrap()
+}
