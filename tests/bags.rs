@@ -15,7 +15,7 @@ use std::process::Command;
 
 use posefm::geometry::{Distortion, Intrinsics};
 use posefm::io::bag::{self, BagImages};
-use posefm::io::bag_cdr::CdrReader;
+use posefm::io::bag_cdr::{CdrReader, CdrWriter};
 use posefm::io::trajectory;
 use posefm::run;
 
@@ -44,7 +44,8 @@ fn every_encoding_decodes_as_the_same_frame_from_a_file() {
         let seq = bag::sequence(&bag, Some(topic), Some(k), None).unwrap();
         assert_eq!(seq.timestamps(), STAMPS, "{topic}");
         assert_eq!(run::check_images(&seq.frames).unwrap(), (32, 24), "{topic}");
-        let mut images = BagImages::open(&bag, topic).unwrap();
+        let first = seq.frames[0].message.as_ref().unwrap();
+        let mut images = BagImages::open(&bag, first).unwrap();
         for (i, frame) in seq.frames.iter().enumerate() {
             let m = frame.message.as_ref().unwrap();
             assert_eq!((m.topic.as_str(), m.index), (topic, i));
@@ -139,7 +140,10 @@ fn skip_bad_frames_sets_bad_messages_aside() {
 fn read_bag(path: &Path) -> Result<usize, String> {
     let k = Intrinsics::new(200.0, 210.0, 16.0, 12.0).unwrap();
     let seq = bag::sequence(path, None, Some(k), None).map_err(|e| e.to_string())?;
-    let mut images = BagImages::open(path, "/cam/image_raw").map_err(|e| e.to_string())?;
+    let Some(first) = seq.frames[0].message.as_ref() else {
+        return Err("a bag frame without its message".into());
+    };
+    let mut images = BagImages::open(path, first).map_err(|e| e.to_string())?;
     let mut decoded = 0;
     for f in &seq.frames {
         let m = f.message.as_ref().unwrap();
@@ -447,4 +451,77 @@ fn gpu_bag_run_skips_a_message_that_does_not_decode() {
         motions.lines().nth(1).unwrap().ends_with(",0,2"),
         "{motions}"
     );
+}
+
+/// A sensor_msgs/Image in CDR: mono8, `w x h`, every pixel `value`.
+fn mono8_message(stamp: (i32, u32), w: u32, h: u32, value: u8) -> Vec<u8> {
+    let mut c = CdrWriter::new();
+    c.i32(stamp.0);
+    c.u32(stamp.1);
+    c.string("cam");
+    c.u32(h);
+    c.u32(w);
+    c.string("mono8");
+    c.u8(0);
+    c.u32(w);
+    c.bytes(&vec![value; (w * h) as usize]);
+    c.finish()
+}
+
+/// Two MCAP channels with the same image topic (as a merge of two bags can write): the frames
+/// are one channel's messages, listed and decoded alike, never the other channel's.
+#[test]
+fn one_topic_on_two_channels_reads_one_channel() {
+    let tmp = common::TempDir::new("bags", "channels");
+    let path = tmp.0.join("two.mcap");
+    let mut w = mcap::WriteOptions::new()
+        .profile("ros2")
+        .create(std::io::BufWriter::new(
+            std::fs::File::create(&path).unwrap(),
+        ))
+        .unwrap();
+    let schema = w
+        .add_schema("sensor_msgs/msg/Image", "ros2msg", b"")
+        .unwrap();
+    // Channels that differ only in their metadata (the writer merges identical ones).
+    let mut channel = |source: &str| {
+        let metadata = [("source".to_string(), source.to_string())].into();
+        w.add_channel(schema, "/cam/image_raw", "cdr", &metadata)
+            .unwrap()
+    };
+    let (first, second) = (channel("a"), channel("b"));
+    // Interleaved: channel `first` has values 10, 11, 12 at stamps 1, 2, 3 s; `second` 200+.
+    for i in 0..3u32 {
+        for (channel, value) in [(first, 10 + i), (second, 200 + i)] {
+            let header = mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence: i,
+                log_time: (i as u64 + 1) * 1_000_000_000,
+                publish_time: 0,
+            };
+            let stamp = (i as i32 + 1, value);
+            w.write_to_known_channel(&header, &mono8_message(stamp, 4, 2, value as u8))
+                .unwrap();
+        }
+    }
+    w.finish().unwrap();
+    drop(w);
+    let k = Intrinsics::new(4.0, 4.0, 2.0, 1.0).unwrap();
+    let seq = bag::sequence(&path, None, Some(k), None).unwrap();
+    let stamps: Vec<(i32, u32)> = seq
+        .frames
+        .iter()
+        .map(|f| f.message.as_ref().unwrap().stamp)
+        .collect();
+    assert_eq!(stamps, [(1, 10), (2, 11), (3, 12)]);
+    assert!(
+        seq.notes[0].ends_with(&format!("/cam/image_raw is on 2 channels: the frames are channel {first}'s messages, not those of channel {second}")),
+        "{:?}",
+        seq.notes
+    );
+    let mut images = BagImages::open(&path, seq.frames[0].message.as_ref().unwrap()).unwrap();
+    for (i, f) in seq.frames.iter().enumerate() {
+        let img = images.load(f.message.as_ref().unwrap().index).unwrap();
+        assert_eq!(img.rgba[0], 10 + i as u8, "frame {i}");
+    }
 }

@@ -24,6 +24,8 @@ use crate::io::image::Image;
 #[derive(Clone, Debug, PartialEq)]
 pub struct BagMessage {
     pub topic: String,
+    /// The MCAP channel of the topic read (a bag may hold one topic on several channels).
+    pub channel: u16,
     /// Index of the message among the topic's messages, in the order of the file.
     pub index: usize,
     /// The header stamp (seconds, nanoseconds), as written into the odometry output.
@@ -40,13 +42,28 @@ enum ImageType {
     Compressed,
 }
 
-impl ImageType {
-    fn of(schema: &str) -> Option<Self> {
+/// What posefm reads from a channel: images or the camera, in CDR (ROS 2).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Content {
+    Image(ImageType),
+    CameraInfo,
+}
+
+impl Content {
+    fn of(schema: &str, encoding: &str) -> Option<Self> {
+        if encoding != "cdr" {
+            return None;
+        }
         match normalised_type(schema).as_str() {
-            "sensor_msgs/msg/Image" => Some(ImageType::Raw),
-            "sensor_msgs/msg/CompressedImage" => Some(ImageType::Compressed),
+            "sensor_msgs/msg/Image" => Some(Content::Image(ImageType::Raw)),
+            "sensor_msgs/msg/CompressedImage" => Some(Content::Image(ImageType::Compressed)),
+            "sensor_msgs/msg/CameraInfo" => Some(Content::CameraInfo),
             _ => None,
         }
+    }
+
+    fn is_image(this: Option<Self>) -> bool {
+        matches!(this, Some(Content::Image(_)))
     }
 }
 
@@ -58,14 +75,14 @@ fn normalised_type(schema: &str) -> String {
     }
 }
 
-const CAMERA_INFO: &str = "sensor_msgs/msg/CameraInfo";
-
-/// A channel of the bag: its topic, message type (schema name) and encoding.
+/// A channel of the bag: its topic, message type (schema name) and encoding, and what of it
+/// posefm reads (decided once, when the channel record is read).
 #[derive(Clone, Debug)]
 struct Channel {
     topic: String,
     schema: String,
     encoding: String,
+    content: Option<Content>,
 }
 
 /// The messages of a bag file in file order, decompressed and owned.
@@ -154,12 +171,14 @@ impl Messages {
                         Record::Channel(c) => {
                             let schema =
                                 self.schemas.get(&c.schema_id).cloned().unwrap_or_default();
+                            let content = Content::of(&schema, &c.message_encoding);
                             self.channels.insert(
                                 c.id,
                                 Channel {
                                     topic: c.topic,
                                     schema,
                                     encoding: c.message_encoding,
+                                    content,
                                 },
                             );
                         }
@@ -437,18 +456,16 @@ pub fn summary(path: &Path) -> Result<Vec<TopicSummary>> {
             .next(|_| false)
             .map_err(|e| cut_short(path, &messages, &topics, last, &e))?;
         let Some((id, header, _)) = found else { break };
-        let channel = messages.channels.get(&id).cloned().unwrap_or(Channel {
-            topic: format!("(channel {id})"),
-            schema: String::new(),
-            encoding: String::new(),
-        });
-        let t = topics.entry(id).or_insert(TopicSummary {
-            topic: channel.topic,
-            schema: channel.schema,
-            encoding: channel.encoding,
-            messages: 0,
-            first_ns: header.log_time,
-            last_ns: header.log_time,
+        let t = topics.entry(id).or_insert_with(|| {
+            let c = messages.channels.get(&id);
+            TopicSummary {
+                topic: c.map_or(format!("(channel {id})"), |c| c.topic.clone()),
+                schema: c.map_or(String::new(), |c| c.schema.clone()),
+                encoding: c.map_or(String::new(), |c| c.encoding.clone()),
+                messages: 0,
+                first_ns: header.log_time,
+                last_ns: header.log_time,
+            }
         });
         t.messages += 1;
         t.first_ns = t.first_ns.min(header.log_time);
@@ -514,7 +531,7 @@ pub fn info_text(path: &Path) -> Result<String> {
     );
     for t in &topics {
         let rate = t.rate().map_or("-".into(), |r| format!("{r:.3}"));
-        let kind = if ImageType::of(&t.schema).is_some() && t.encoding == "cdr" {
+        let kind = if Content::is_image(Content::of(&t.schema, &t.encoding)) {
             "  (images)"
         } else {
             ""
@@ -574,13 +591,19 @@ pub fn sequence(
     let path = &bag_file(path)?;
     let mut messages = Messages::open(path)?;
     let mut listed: BTreeMap<u16, Vec<Listed>> = BTreeMap::new();
+    // Messages per image channel, for the listing in errors (the others' data is not read).
+    let mut counts: BTreeMap<u16, usize> = BTreeMap::new();
     let mut camera_infos: BTreeMap<String, std::result::Result<(u32, u32, Intrinsics), String>> =
         BTreeMap::new();
     let mut notes = Vec::new();
     let cut = loop {
-        let wanted = |c: &Channel| {
-            c.encoding == "cdr"
-                && (ImageType::of(&c.schema).is_some() || normalised_type(&c.schema) == CAMERA_INFO)
+        // Only the data read below is copied: images of the chosen topic (of every image
+        // topic when none is chosen) and each camera's first CameraInfo.
+        let chosen = |c: &Channel| topic.is_none_or(|t| c.topic == t);
+        let wanted = |c: &Channel| match c.content {
+            Some(Content::Image(_)) => chosen(c),
+            Some(Content::CameraInfo) => !camera_infos.contains_key(&c.topic),
+            None => false,
         };
         let (id, header, data) = match messages.next(wanted) {
             Ok(Some(m)) => m,
@@ -590,35 +613,36 @@ pub fn sequence(
         let Some(channel) = messages.channels.get(&id) else {
             continue;
         };
-        if channel.encoding != "cdr" {
-            continue;
-        }
-        if let Some(kind) = ImageType::of(&channel.schema) {
-            let list = listed.entry(id).or_default();
-            let log_time = (
-                (header.log_time / 1_000_000_000) as i32,
-                (header.log_time % 1_000_000_000) as u32,
-            );
-            let at = |e: String| format!("{} message {}: {e}", channel.topic, list.len());
-            let entry = match image_header(kind, &data) {
-                Ok((stamp, size)) => Listed {
-                    stamp: if stamp == (0, 0) { log_time } else { stamp },
-                    zero_stamp: stamp == (0, 0),
-                    header: Ok(size),
-                },
-                Err(e) => Listed {
-                    stamp: log_time,
-                    zero_stamp: false,
-                    header: Err(at(e)),
-                },
-            };
-            list.push(entry);
-        } else if normalised_type(&channel.schema) == CAMERA_INFO
-            && !camera_infos.contains_key(&channel.topic)
-        {
-            let info =
-                parse_camera_info(&data).map_err(|e| format!("{} message 0: {e}", channel.topic));
-            camera_infos.insert(channel.topic.clone(), info);
+        match channel.content {
+            Some(Content::Image(_)) if !chosen(channel) => *counts.entry(id).or_default() += 1,
+            Some(Content::Image(kind)) => {
+                *counts.entry(id).or_default() += 1;
+                let list = listed.entry(id).or_default();
+                let log_time = (
+                    (header.log_time / 1_000_000_000) as i32,
+                    (header.log_time % 1_000_000_000) as u32,
+                );
+                let at = |e: String| format!("{} message {}: {e}", channel.topic, list.len());
+                let entry = match image_header(kind, &data) {
+                    Ok((stamp, size)) => Listed {
+                        stamp: if stamp == (0, 0) { log_time } else { stamp },
+                        zero_stamp: stamp == (0, 0),
+                        header: Ok(size),
+                    },
+                    Err(e) => Listed {
+                        stamp: log_time,
+                        zero_stamp: false,
+                        header: Err(at(e)),
+                    },
+                };
+                list.push(entry);
+            }
+            Some(Content::CameraInfo) if !camera_infos.contains_key(&channel.topic) => {
+                let info = parse_camera_info(&data)
+                    .map_err(|e| format!("{} message 0: {e}", channel.topic));
+                camera_infos.insert(channel.topic.clone(), info);
+            }
+            _ => {}
         }
     };
     if let (Some(e), true) = (&cut, messages.data_end) {
@@ -628,17 +652,18 @@ pub fn sequence(
         ));
     }
 
-    let image_topics: Vec<(u16, &Channel)> = messages
-        .channels
-        .iter()
-        .filter(|(_, c)| ImageType::of(&c.schema).is_some() && c.encoding == "cdr")
-        .map(|(id, c)| (*id, c))
-        .collect();
+    // One channel per image topic: the first (a merged bag can hold a topic on several).
+    let mut image_topics: Vec<(u16, &Channel)> = Vec::new();
+    for (id, c) in &messages.channels {
+        if Content::is_image(c.content) && image_topics.iter().all(|(_, t)| t.topic != c.topic) {
+            image_topics.push((*id, c));
+        }
+    }
     let listing = || {
         image_topics
             .iter()
             .map(|(id, c)| {
-                let n = listed.get(id).map_or(0, Vec::len);
+                let n = counts.get(id).copied().unwrap_or(0);
                 format!("{} ({}, {n} messages)", c.topic, c.schema)
             })
             .collect::<Vec<_>>()
@@ -698,17 +723,28 @@ pub fn sequence(
             }
         },
     };
+    let others: Vec<String> = messages
+        .channels
+        .iter()
+        .filter(|(i, c)| **i != id && c.topic == channel.topic && Content::is_image(c.content))
+        .map(|(i, _)| i.to_string())
+        .collect();
+    if !others.is_empty() {
+        notes.push(format!(
+            "{}: {} is on {} channels: the frames are channel {id}'s messages, not those of channel {}",
+            path.display(),
+            channel.topic,
+            others.len() + 1,
+            others.join(", ")
+        ));
+    }
     let mut list = listed.remove(&id).unwrap_or_default();
     if let (Some(e), false) = (&cut, messages.data_end) {
         // The messages after the cut are lost: the first of them is a frame that cannot be read.
         list.push(Listed {
             stamp: list.last().map_or((0, 0), |l| l.stamp),
             zero_stamp: false,
-            header: Err(format!(
-                "{} message {}: the bag cannot be read from here on (truncated or corrupt): {e}",
-                channel.topic,
-                list.len()
-            )),
+            header: Err(cannot_read_on(&channel.topic, list.len(), e)),
         });
     }
     if list.iter().any(|l| l.zero_stamp) {
@@ -726,6 +762,7 @@ pub fn sequence(
             timestamp: Some(seconds(l.stamp)),
             message: Some(BagMessage {
                 topic: channel.topic.clone(),
+                channel: id,
                 index,
                 stamp: l.stamp,
                 header: l.header,
@@ -815,48 +852,50 @@ fn camera_from_info(
 pub struct BagImages {
     path: PathBuf,
     topic: String,
+    channel: u16,
     messages: Messages,
-    /// Index of the next message on the topic.
+    /// Index of the next message of the channel.
     next: usize,
 }
 
 impl BagImages {
-    pub fn open(path: &Path, topic: &str) -> Result<Self> {
+    /// The images of the channel `first` (a frame of the sequence) is on.
+    pub fn open(path: &Path, first: &BagMessage) -> Result<Self> {
         Ok(BagImages {
             path: path.to_path_buf(),
-            topic: topic.to_string(),
+            topic: first.topic.clone(),
+            channel: first.channel,
             messages: Messages::open(path)?,
             next: 0,
         })
     }
 
-    /// Decodes message `index` of the topic (indices must increase from call to call).
+    /// Decodes message `index` of the channel (indices must increase from call to call).
     pub fn load(&mut self, index: usize) -> Result<Image> {
         let bad = |msg: String| Error::Image {
             path: self.path.clone(),
             msg,
         };
         loop {
-            let topic = &self.topic;
-            let found = self.messages.next(|c| c.topic == *topic).map_err(|e| {
-                bad(format!(
-                    "{} message {}: the bag cannot be read from here on (truncated or corrupt): {e}",
-                    self.topic, self.next
-                ))
-            })?;
+            // Only message `index` is copied out of the file.
+            let (channel, wanted) = (self.channel, self.next == index);
+            let found = self
+                .messages
+                .next(|c| wanted && c.topic == self.topic)
+                .map_err(|e| bad(cannot_read_on(&self.topic, self.next, &e)))?;
             let Some((id, _, data)) = found else {
                 return Err(bad(format!(
                     "{} message {index}: not in the bag (it has {})",
                     self.topic, self.next
                 )));
             };
-            // Messages of unknown channels (a corrupt bag) are not the topic's, as listing found.
-            let Some(channel) = self.messages.channels.get(&id) else {
+            if id != channel {
                 continue;
-            };
-            let kind = match ImageType::of(&channel.schema) {
-                Some(kind) if channel.topic == self.topic && channel.encoding == "cdr" => kind,
-                _ => continue,
+            }
+            let Some(Content::Image(kind)) =
+                self.messages.channels.get(&id).and_then(|c| c.content)
+            else {
+                continue;
             };
             let i = self.next;
             self.next += 1;
@@ -866,6 +905,13 @@ impl BagImages {
             }
         }
     }
+}
+
+/// Why message `index` of `topic` and all after it are lost.
+fn cannot_read_on(topic: &str, index: usize, e: &str) -> String {
+    format!(
+        "{topic} message {index}: the bag cannot be read from here on (truncated or corrupt): {e}"
+    )
 }
 
 #[cfg(test)]

@@ -168,7 +168,7 @@ impl FrameReader {
             Some(m) => {
                 let bag = match &mut self.bag {
                     Some(bag) => bag,
-                    None => self.bag.insert(BagImages::open(&frame.path, &m.topic)?),
+                    None => self.bag.insert(BagImages::open(&frame.path, m)?),
                 };
                 bag.load(m.index)?
             }

@@ -987,6 +987,7 @@ mod tests {
         let in_bag = FrameRecord {
             message: Some(BagMessage {
                 topic: "/cam/image_raw".into(),
+                channel: 1,
                 index: 4,
                 stamp: (1, 500_000_000),
                 header: Ok((32, 24)),
