@@ -169,12 +169,10 @@ pub fn natural_cmp(a: &str, b: &str) -> Ordering {
                 tx.len().cmp(&ty.len()).then_with(|| tx.cmp(ty))
             }
             _ => {
-                let lower = |t: &str| {
-                    t.bytes()
-                        .map(|b| b.to_ascii_lowercase())
-                        .collect::<Vec<_>>()
-                };
-                lower(x.1).cmp(&lower(y.1))
+                let lower = u8::to_ascii_lowercase;
+                x.1.bytes()
+                    .map(|b| lower(&b))
+                    .cmp(y.1.bytes().map(|b| lower(&b)))
             }
         };
         if o != Ordering::Equal {

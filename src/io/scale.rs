@@ -82,6 +82,11 @@ fn from_speeds(rows: &[(usize, Vec<f64>)], origin: &str, seq: &Sequence) -> Resu
             )));
         }
     }
+    if samples.len() < 2 {
+        return Err(Error::Invalid(format!(
+            "{origin}: one `timestamp speed` line: at least two are needed to integrate the speed between frames"
+        )));
+    }
     let (t0, t1) = (samples[0].0, samples[samples.len() - 1].0);
     // The distance at each sample (trapezoids), then the integral of the speed from t0 to t,
     // the speed linear between samples.
@@ -105,7 +110,7 @@ fn from_speeds(rows: &[(usize, Vec<f64>)], origin: &str, seq: &Sequence) -> Resu
             let Some(t) = frame.timestamp else {
                 return Err(Error::Invalid(format!("{origin}: speeds need the frames' timestamps, and {} has none (an image folder): give one translation norm per pair instead", seq.name)));
             };
-            if samples.len() < 2 || t < t0 || t > t1 {
+            if t < t0 || t > t1 {
                 return Err(Error::Invalid(format!(
                     "{origin}: the speeds cover {t0} to {t1} s, frame {} is at {t} s",
                     seq.first + i
@@ -166,5 +171,7 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("need the frames' timestamps"), "{e}");
+        let e = odometer("0.5 2\n", "v.txt", &s).unwrap_err().to_string();
+        assert!(e.contains("at least two are needed"), "{e}");
     }
 }
