@@ -38,19 +38,14 @@ impl Interrupt {
     /// then ends the process: the run must not write after this.
     pub fn quit(&self) -> String {
         let mut finished = self.lock();
-        match finished.as_mut() {
-            None => "no frame was finished: no outputs written".into(),
-            Some(f) if f.written => format!("the outputs were written to {}", f.out.display()),
-            Some(f) => {
-                let text = match f.write() {
-                    Ok(Some(_)) => f.description(),
-                    Ok(None) => "no pair of frames was finished: no outputs written".into(),
-                    Err(e) => format!("the outputs could not be written: {e}"),
-                };
-                // Whatever happened, nothing more is written.
-                f.written = true;
-                text
-            }
+        let Some(f) = finished.as_mut() else {
+            return "no frame was finished: no outputs written".into();
+        };
+        match f.write_once() {
+            None => format!("the outputs were written to {}", f.out.display()),
+            Some(Ok(Some(_))) => f.description(),
+            Some(Ok(None)) => NO_PAIR.into(),
+            Some(Err(e)) => format!("the outputs could not be written: {e}"),
         }
     }
 
@@ -68,6 +63,11 @@ impl Interrupt {
         self.finished.lock().unwrap_or_else(|e| e.into_inner())
     }
 }
+
+/// The results written and the files written.
+pub(super) type Written = (Results, Vec<PathBuf>);
+
+pub(super) const NO_PAIR: &str = "no pair of frames was finished: no outputs written";
 
 /// What a run has finished, and all it needs to write its outputs.
 #[derive(Debug)]
@@ -93,7 +93,8 @@ pub(super) struct Finished {
     /// One per pair read back.
     pub motions: Vec<Motion>,
     pub skipped: Vec<Skipped>,
-    /// The outputs are written: nothing may write them again.
+    /// The outputs are written (or failed to be): nothing may write them again, nor flow
+    /// files beside them.
     pub written: bool,
 }
 
@@ -131,8 +132,17 @@ impl Finished {
         &self.pushed[..self.pushed.len().min(self.motions.len() + 1)]
     }
 
-    /// Writes the outputs of the frames done; None when no pair was finished.
-    pub fn write(&mut self) -> Result<Option<(Results, Vec<PathBuf>)>> {
+    /// Writes the outputs of the frames done, unless they were written already (None); Ok(None)
+    /// when no pair was finished. Whatever happens, nothing is written after this.
+    pub fn write_once(&mut self) -> Option<Result<Option<Written>>> {
+        if self.written {
+            return None;
+        }
+        self.written = true;
+        Some(self.write())
+    }
+
+    fn write(&mut self) -> Result<Option<Written>> {
         if self.motions.is_empty() {
             return Ok(None);
         }

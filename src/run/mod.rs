@@ -344,32 +344,34 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
                 true => odometry.push_pipelined(&img),
                 false => odometry.push(&img),
             };
-            match motion {
-                // Under the lock, so that an interrupt writes all of a pair or none of it.
-                Ok(motion) => match stop.update(|f| {
+            // The flow is read back before the lock is taken: an interrupt never waits for
+            // the GPU. The pair is recorded under it, so that an interrupt writes all of a
+            // pair or none of it.
+            let recorded = motion.and_then(|motion| {
+                let flo = match (&motion, opts.save_flow) {
+                    (Some(_), true) => Some(odometry.last_flow()?.to_flo()),
+                    _ => None,
+                };
+                stop.update(|f| {
+                    if f.written {
+                        // A second interrupt wrote the outputs; the process is ending.
+                        return Ok(());
+                    }
                     f.pushed.push(i);
                     let Some(m) = motion else { return Ok(()) };
                     f.motions.push(m);
-                    match opts.save_flow {
-                        true => odometry.last_flow().and_then(|flow| {
-                            write_atomic(
-                                &flow_dir.join(format!("{:06}.flo", f.motions.len() - 1)),
-                                &flow.to_flo(),
-                            )
-                        }),
-                        false => Ok(()),
+                    match flo {
+                        Some(flo) => write_atomic(
+                            &flow_dir.join(format!("{:06}.flo", f.motions.len() - 1)),
+                            &flo,
+                        ),
+                        None => Ok(()),
                     }
-                }) {
-                    Ok(()) => {}
-                    Err(e) => {
-                        stopped = Some(at_frame(e, i, &frame.path));
-                        break;
-                    }
-                },
-                Err(e) => {
-                    stopped = Some(at_frame(e, i, &frame.path));
-                    break;
-                }
+                })
+            });
+            if let Err(e) = recorded {
+                stopped = Some(at_frame(e, i, &frame.path));
+                break;
             }
             events(Event::Progress {
                 done: i + 1,
@@ -394,21 +396,20 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
     }
 
     // The outputs of the frames done (a pair that failed ends the stream), also when the run
-    // stopped early; held under the lock, so that a second interrupt does not write them too.
+    // stopped early; held under the lock, so that they are written once: here or by a second
+    // interrupt, which then ends the process.
     let mut finished = stop.lock();
     let f = finished.as_mut().expect("set before the stream");
-    let written = f.write();
-    f.written = true;
+    let Some(written) = f.write_once() else {
+        return Err(Error::Interrupted(f.description()));
+    };
     let ((results, files), skipped) = match (written, stopped) {
         (Ok(Some(w)), None) => (w, f.skipped.clone()),
         (Ok(Some(_)), Some(cause)) => return Err(stop_error(cause, f.description())),
         (Ok(None), cause) => {
             let cause =
                 cause.unwrap_or_else(|| Error::Invalid("fewer than 2 frames could be read".into()));
-            return Err(stop_error(
-                cause,
-                "no pair of frames was finished: no outputs written".into(),
-            ));
+            return Err(stop_error(cause, interrupt::NO_PAIR.into()));
         }
         (Err(e), None) => return Err(e),
         (Err(e), Some(cause)) => {
