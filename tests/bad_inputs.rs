@@ -1321,6 +1321,16 @@ fn bad_calibration_files_table() {
             parse(&edits("opencv4_radtan.yml", &[("cols: 5", "cols: 7"), ("0.0012340000000000001 ]", "0.0012340000000000001, 0., 0. ]")]), cv_yml, None),
             "c.yml:11: OpenCV FileStorage YAML: distortion_coefficients: 7 coefficients: posefm reads 4 or 5 (k1 k2 p1 p2 [k3]), 8 (k1 k2 p1 p2 k3 k4 k5 k6), or 12 or 14 whose thin prism and tilt terms are zero".into(),
         ),
+        (
+            "OpenCV YAML: thin prism terms",
+            parse(&edits("opencv4_rational.yml", &[("cols: 8", "cols: 12"), ("0.050000000000000003 ]", "0.050000000000000003, 0.001, 0., 0., 0. ]")]), cv_yml, None),
+            "c.yml:10: OpenCV FileStorage YAML: distortion_coefficients: 12 coefficients: posefm reads 4 or 5 (k1 k2 p1 p2 [k3]), 8 (k1 k2 p1 p2 k3 k4 k5 k6), or 12 or 14 whose thin prism and tilt terms are zero".into(),
+        ),
+        (
+            "OpenCV YAML: rational_polynomial with thin prism terms",
+            parse(&edits("opencv4_rational.yml", &[("cols: 8", "cols: 12"), ("0.050000000000000003 ]", "0.050000000000000003, 0.001, 0., 0., 0. ]\ndistortion_model: rational_polynomial")]), cv_yml, None),
+            "c.yml:10: OpenCV FileStorage YAML: distortion_coefficients: distortion model rational_polynomial takes k1 k2 p1 p2 k3 k4 k5 k6 (8 values), got 12 values".into(),
+        ),
         ("OpenCV YAML: skew", yml("data: [ 458.65431999999998, 0.,", "data: [ 458.65431999999998, 0.5,"), "c.yml:5: OpenCV FileStorage YAML: camera_matrix: [458.65432 0.5 367.21532 0 457.29614 248.37541 0 0 1] is not a pinhole camera matrix [fx 0 cx, 0 fy cy, 0 0 1] (no skew)".into()),
         ("OpenCV YAML: width without height", yml("image_height: 480\n", ""), "c.yml: OpenCV FileStorage YAML: no image_height".into()),
         ("OpenCV YAML: unknown model", parse(&format!("{}distortion_model: kannala_brandt8\n", fixture("opencv4_radtan.yml")), cv_yml, None), "c.yml:17: OpenCV FileStorage YAML: distortion_model: unknown model 'kannala_brandt8' (posefm reads plumb_bob, rational_polynomial, equidistant)".into()),

@@ -125,3 +125,30 @@ fn damaged_files_are_refused_or_usable() {
     }
     assert!(checked > 50_000, "{checked}");
 }
+
+/// OpenCV writes 12 or 14 coefficients when calibrateCamera was asked for thin prism or tilt
+/// terms; zero ones are the 8-coefficient model (non-zero ones are refused: bad_inputs.rs).
+#[test]
+fn zero_thin_prism_and_tilt_terms_are_the_rational_model() {
+    let eight = load_camera_file(&fixture("opencv4_rational.yml"), None).unwrap();
+    let text = std::fs::read_to_string(fixture("opencv4_rational.yml")).unwrap();
+    let dir = std::env::temp_dir().join(format!("posefm-calib-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for (n, model) in [
+        (12, ""),
+        (14, ""),
+        (12, "distortion_model: rational_polynomial\n"),
+    ] {
+        let zeros = ", 0.".repeat(n - 8);
+        let edited = text.replacen("cols: 8", &format!("cols: {n}"), 1).replacen(
+            "0.050000000000000003 ]",
+            &format!("0.050000000000000003{zeros} ]"),
+            1,
+        ) + model;
+        let path = dir.join(format!("c{n}.yml"));
+        std::fs::write(&path, edited).unwrap();
+        let got = load_camera_file(&path, None).unwrap_or_else(|e| panic!("{n} {model}: {e}"));
+        assert_eq!(got.intrinsics, eight.intrinsics, "{n} coefficients {model}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

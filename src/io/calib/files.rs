@@ -393,11 +393,14 @@ fn opencv(root: &Node, format: CalibFormat, origin: &str) -> Result<CameraFile> 
             }
             .to_string(),
         };
-        let d = if model == "rational_polynomial" {
-            &d[..d.len().min(8)]
-        } else {
-            &d[..]
-        };
+        // OpenCV writes 12 or 14 coefficients when asked for thin prism or tilt terms; zero
+        // ones are the 8-coefficient model, others are refused by the count below.
+        let d =
+            match model == "rational_polynomial" && d.len() > 8 && d[8..].iter().all(|v| *v == 0.0)
+            {
+                true => &d[..8],
+                false => &d[..],
+            };
         // Without a distortion_model entry the count named the model.
         let named = Node {
             value: Value::Scalar(model),
