@@ -560,6 +560,11 @@ fn bad_cli_inputs_table() {
         run(&[k]),
         format!("error: {}: frame 2 is 30x24, but frame 0 ({}) is 32x24: all images of a sequence must have one size", s(&f[2]), s(&f[0])),
     ));
+    rows.push((
+        "frames of different sizes, named by their index in the sequence (as in frames.csv)",
+        run(&[k, "--frames", "1:"]),
+        format!("error: {}: frame 2 is 30x24, but frame 1 ({}) is 32x24: all images of a sequence must have one size", s(&f[2]), s(&f[1])),
+    ));
     std::fs::copy(&f[1], &f[2]).unwrap();
 
     // Output folders that cannot be written: found before the GPU starts.
@@ -1260,18 +1265,19 @@ fn skip_bad_frames_prescan_and_skipped_csv() {
     assert_eq!(
         got,
         [
-            (10, "frame 0: cannot read the image header: The image format Gif is not supported".to_string()),
-            (12, "frame 2 is 30x24, but frame 1 is 32x24: all images of a sequence must have one size".to_string()),
-            (14, "frame 4: empty file (0 bytes)".to_string()),
+            (10, "frame 10: cannot read the image header: The image format Gif is not supported".to_string()),
+            (12, format!("frame 12 is 30x24, but frame 11 ({}) is 32x24: all images of a sequence must have one size", s(&f[1]))),
+            (14, "frame 14: empty file (0 bytes)".to_string()),
         ]
     );
     let csv = posefm::run::skipped_csv(&skipped);
     assert_eq!(
         csv,
         format!(
-            "frame,path,reason\n10,{},frame 0: cannot read the image header: The image format Gif is not supported\n12,{},\"frame 2 is 30x24, but frame 1 is 32x24: all images of a sequence must have one size\"\n14,{},frame 4: empty file (0 bytes)\n",
+            "frame,path,reason\n10,{},frame 10: cannot read the image header: The image format Gif is not supported\n12,{},\"frame 12 is 30x24, but frame 11 ({}) is 32x24: all images of a sequence must have one size\"\n14,{},frame 14: empty file (0 bytes)\n",
             s(&f[0]),
             s(&f[2]),
+            s(&f[1]),
             s(&extra)
         )
     );

@@ -43,7 +43,11 @@ fn every_encoding_decodes_as_the_same_frame_from_a_file() {
     for (topic, file) in topics {
         let seq = bag::sequence(&bag, Some(topic), Some(k), None).unwrap();
         assert_eq!(seq.timestamps(), STAMPS, "{topic}");
-        assert_eq!(run::check_images(&seq.frames).unwrap(), (32, 24), "{topic}");
+        assert_eq!(
+            run::check_images(&seq.frames, seq.first).unwrap(),
+            (32, 24),
+            "{topic}"
+        );
         let first = seq.frames[0].message.as_ref().unwrap();
         let mut images = BagImages::open(&bag, first).unwrap();
         for (i, frame) in seq.frames.iter().enumerate() {

@@ -21,44 +21,85 @@ pub(super) fn reason(e: &Error) -> String {
 }
 
 /// Reads every image header: each must exist, be a PNG or JPEG (or a readable image message of
-/// a bag), and have the size of the first. Returns that size.
-pub fn check_images(frames: &[Frame]) -> Result<(u32, u32)> {
-    let mut first: Option<(u32, u32, &Path)> = None;
-    for (i, f) in frames.iter().enumerate() {
-        let dims = frame_size(f, i)?;
-        match first {
-            None => first = Some((dims.0, dims.1, &f.path)),
-            Some((w, h, p)) if (w, h) != dims => {
-                return Err(Error::Image {
-                    path: f.path.clone(),
-                    msg: format!("frame {i} is {}x{}, but frame 0 ({}) is {w}x{h}: all images of a sequence must have one size", dims.0, dims.1, p.display()),
-                });
-            }
-            _ => {}
+/// a bag), and have the size of the first. Returns that size. `first` is the index of
+/// `frames[0]` in the sequence: errors name frames as frames.csv does.
+pub fn check_images(frames: &[Frame], first: usize) -> Result<(u32, u32)> {
+    let mut size = None;
+    for (k, f) in frames.iter().enumerate() {
+        if let Some(e) = header_error(f, first + k, &mut size) {
+            return Err(e);
         }
     }
-    first
-        .map(|(w, h, _)| (w, h))
+    size.map(|(w, h, ..)| (w, h))
         .ok_or_else(|| Error::Invalid("no frames".into()))
 }
 
-/// The size in the header of frame `i`: its image file's, or what listing its bag message found.
-fn frame_size(frame: &Frame, i: usize) -> Result<(u32, u32)> {
-    match &frame.message {
-        Some(m) => m.header.clone().map_err(|msg| Error::Image {
-            path: frame.path.clone(),
-            msg: format!("frame {i}: {msg}"),
-        }),
-        None => image_size(&frame.path, i),
+/// [`check_images`] for `--skip-bad-frames`: frames whose header cannot be read, or whose size
+/// differs from the first readable frame, are returned as skipped. Errors when fewer than two
+/// frames are left.
+pub fn check_images_skipping(frames: &[Frame], first: usize) -> Result<((u32, u32), Vec<Skipped>)> {
+    let mut size = None;
+    let skipped: Vec<Skipped> = (frames.iter().enumerate())
+        .filter_map(|(k, f)| {
+            let e = header_error(f, first + k, &mut size)?;
+            Some(Skipped {
+                frame: first + k,
+                path: f.path.clone(),
+                reason: reason(&e),
+            })
+        })
+        .collect();
+    let good = frames.len() - skipped.len();
+    match size {
+        Some((w, h, ..)) if good >= 2 => Ok(((w, h), skipped)),
+        _ => Err(Error::Invalid(format!(
+            "{good} of {} frames can be read: at least 2 are needed (with --skip-bad-frames)",
+            frames.len()
+        ))),
     }
 }
 
-/// The size in the header of image file `i`.
-fn image_size(path: &Path, i: usize) -> Result<(u32, u32)> {
+/// The size of the first readable frame, its index and its path.
+type FirstSize<'a> = Option<(u32, u32, usize, &'a Path)>;
+
+/// What is wrong with the header of frame `index`, if anything; `size` is set by the first
+/// frame that is readable.
+fn header_error<'a>(frame: &'a Frame, index: usize, size: &mut FirstSize<'a>) -> Option<Error> {
+    let dims = match frame_size(frame, index) {
+        Ok(dims) => dims,
+        Err(e) => return Some(e),
+    };
+    match *size {
+        None => *size = Some((dims.0, dims.1, index, &frame.path)),
+        Some((w, h, j, first)) if (w, h) != dims => {
+            return Some(Error::Image {
+                path: frame.path.clone(),
+                msg: format!("frame {index} is {}x{}, but frame {j} ({}) is {w}x{h}: all images of a sequence must have one size", dims.0, dims.1, first.display()),
+            })
+        }
+        Some(_) => {}
+    }
+    None
+}
+
+/// The size in the header of frame `index`: its image file's, or what listing its bag message
+/// found.
+fn frame_size(frame: &Frame, index: usize) -> Result<(u32, u32)> {
+    match &frame.message {
+        Some(m) => m.header.clone().map_err(|msg| Error::Image {
+            path: frame.path.clone(),
+            msg: format!("frame {index}: {msg}"),
+        }),
+        None => image_size(&frame.path, index),
+    }
+}
+
+/// The size in the header of the image file of frame `index`.
+fn image_size(path: &Path, index: usize) -> Result<(u32, u32)> {
     if std::fs::metadata(path).is_ok_and(|m| m.len() == 0) {
         return Err(Error::Image {
             path: path.to_path_buf(),
-            msg: format!("frame {i}: empty file (0 bytes)"),
+            msg: format!("frame {index}: empty file (0 bytes)"),
         });
     }
     image::ImageReader::open(path)
@@ -68,40 +109,8 @@ fn image_size(path: &Path, i: usize) -> Result<(u32, u32)> {
         .into_dimensions()
         .map_err(|e| Error::Image {
             path: path.to_path_buf(),
-            msg: format!("frame {i}: cannot read the image header: {e}"),
+            msg: format!("frame {index}: cannot read the image header: {e}"),
         })
-}
-
-/// [`check_images`] for `--skip-bad-frames`: frames whose header cannot be read, or whose size
-/// differs from the first readable frame, are returned as skipped (`first` is the index of
-/// `frames[0]` in the sequence). Errors when fewer than two frames are left.
-pub fn check_images_skipping(frames: &[Frame], first: usize) -> Result<((u32, u32), Vec<Skipped>)> {
-    let mut size: Option<(u32, u32, usize)> = None;
-    let mut skipped = Vec::new();
-    for (i, f) in frames.iter().enumerate() {
-        let bad = match (frame_size(f, i), size) {
-            (Err(e), _) => reason(&e),
-            (Ok(d), None) => {
-                size = Some((d.0, d.1, i));
-                continue;
-            }
-            (Ok(d), Some((w, h, j))) if d != (w, h) => format!("frame {i} is {}x{}, but frame {j} is {w}x{h}: all images of a sequence must have one size", d.0, d.1),
-            (Ok(_), Some(_)) => continue,
-        };
-        skipped.push(Skipped {
-            frame: first + i,
-            path: f.path.clone(),
-            reason: bad,
-        });
-    }
-    let good = frames.len() - skipped.len();
-    match size {
-        Some((w, h, _)) if good >= 2 => Ok(((w, h), skipped)),
-        _ => Err(Error::Invalid(format!(
-            "{good} of {} frames can be read: at least 2 are needed (with --skip-bad-frames)",
-            frames.len()
-        ))),
-    }
 }
 
 /// Decodes a frame; a JPEG without its end-of-image marker is reported as truncated (the
@@ -161,8 +170,8 @@ pub(super) struct FrameReader {
 }
 
 impl FrameReader {
-    /// Frame `i`, which must decode to `size`, the size its header said.
-    pub(super) fn load(&mut self, frame: &Frame, i: usize, size: (u32, u32)) -> Result<Image> {
+    /// A frame, which must decode to `size`, the size its header said.
+    pub(super) fn load(&mut self, frame: &Frame, size: (u32, u32)) -> Result<Image> {
         let img = match &frame.message {
             None => load_frame(&frame.path)?,
             Some(m) => {
@@ -177,7 +186,7 @@ impl FrameReader {
             return Err(Error::Image {
                 path: frame.path.clone(),
                 msg: format!(
-                    "frame {i} decodes to {}x{}, but its header says {}x{}",
+                    "decodes to {}x{}, but its header says {}x{}",
                     img.width, img.height, size.0, size.1
                 ),
             });

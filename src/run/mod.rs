@@ -119,6 +119,13 @@ pub struct Skipped {
     pub reason: String,
 }
 
+impl Skipped {
+    /// The note a run prints for it.
+    fn note(&self) -> String {
+        format!("skipped {}: {}", self.path.display(), self.reason)
+    }
+}
+
 /// Lists the frames, camera and ground truth of a run, checking what can be checked without
 /// decoding images.
 pub fn load_sequence(
@@ -160,15 +167,16 @@ pub fn load_sequence(
     Ok(seq)
 }
 
-fn at_frame(e: Error, i: usize, path: &Path) -> Error {
+/// `e` as an error of frame `index` (the sequence's index, as in frames.csv and skipped.csv).
+fn at_frame(e: Error, index: usize, path: &Path) -> Error {
     match e {
-        Error::Gpu(m) => Error::Gpu(format!("frame {i} ({}): {m}", path.display())),
-        Error::Image { path, msg } if !msg.starts_with("frame ") => Error::Image {
+        Error::Gpu(m) => Error::Gpu(format!("frame {index} ({}): {m}", path.display())),
+        Error::Image { path, msg } => Error::Image {
             path,
-            msg: format!("frame {i}: {msg}"),
+            msg: format!("frame {index}: {msg}"),
         },
-        Error::Image { .. } | Error::Io { .. } => e,
-        other => Error::Invalid(format!("frame {i} ({}): {other}", path.display())),
+        Error::Io { .. } => e,
+        other => Error::Invalid(format!("frame {index} ({}): {other}", path.display())),
     }
 }
 
@@ -191,11 +199,12 @@ pub enum Event {
     Progress { done: usize, total: usize },
 }
 
-/// Runs `posefm run`: loads and checks everything, streams the frames through the engine,
-/// writes the outputs into `opts.out`, reporting notes and progress through `events`.
 /// Frames decoded ahead of the stream: enough to hide a decode behind a GPU frame, few enough
 /// that a stream of large images stays small in memory.
 const DECODE_AHEAD: usize = 3;
+
+/// Runs `posefm run`: loads and checks everything, streams the frames through the engine,
+/// writes the outputs into `opts.out`, reporting notes and progress through `events`.
 
 pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummary> {
     let seq = load_sequence(
@@ -210,14 +219,10 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
     let (size, mut skipped) = if opts.skip_bad_frames {
         check_images_skipping(&seq.frames, seq.first)?
     } else {
-        (check_images(&seq.frames)?, Vec::new())
+        (check_images(&seq.frames, seq.first)?, Vec::new())
     };
     for s in &skipped {
-        events(Event::Note(format!(
-            "skipped {}: {}",
-            s.path.display(),
-            s.reason
-        )));
+        events(Event::Note(s.note()));
     }
     // The size the camera was calibrated at: the --calib file's, else the dataset's own.
     let stated = match opts.intrinsics {
@@ -306,7 +311,7 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
         scope.spawn(move || {
             let mut reader = FrameReader::default();
             for (i, frame) in sequence.iter().enumerate() {
-                let img = (!header_bad[i]).then(|| reader.load(frame, i, size));
+                let img = (!header_bad[i]).then(|| reader.load(frame, size));
                 if decoded.send((i, img)).is_err() {
                     break;
                 }
@@ -325,18 +330,14 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
                     let s = Skipped {
                         frame: seq.first + i,
                         path: frame.path.clone(),
-                        reason: reason(&at_frame(e, i, &frame.path)),
+                        reason: reason(&at_frame(e, seq.first + i, &frame.path)),
                     };
-                    events(Event::Note(format!(
-                        "skipped {}: {}",
-                        s.path.display(),
-                        s.reason
-                    )));
+                    events(Event::Note(s.note()));
                     stop.update(|f| f.skipped.push(s));
                     continue;
                 }
                 Err(e) => {
-                    stopped = Some(at_frame(e, i, &frame.path));
+                    stopped = Some(at_frame(e, seq.first + i, &frame.path));
                     break;
                 }
             };
@@ -370,7 +371,7 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
                 })
             });
             if let Err(e) = recorded {
-                stopped = Some(at_frame(e, i, &frame.path));
+                stopped = Some(at_frame(e, seq.first + i, &frame.path));
                 break;
             }
             events(Event::Progress {
@@ -384,7 +385,7 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
         match odometry.finish() {
             Ok(motion) => stop.update(|f| f.motions.extend(motion)),
             Err(e) if stopped.is_none() => {
-                stopped = Some(at_frame(e, last, &seq.frames[last].path))
+                stopped = Some(at_frame(e, seq.first + last, &seq.frames[last].path))
             }
             Err(_) => {}
         }
