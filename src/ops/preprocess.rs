@@ -30,11 +30,10 @@ pub struct Crop {
 }
 
 /// One output column (or row) of OpenCV's `INTER_LINEAR` resize, in cv::resize's own
-/// arithmetic: `pos` is the output pixel's position in the source, (`i0`, `i1`) the two source
-/// pixels it reads and `frac` the weight of `i1` (the weight of `i0` is `1 - frac`).
+/// arithmetic: (`i0`, `i1`) are the two source pixels it reads and `frac` the weight of `i1`
+/// (the weight of `i0` is `1 - frac`).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LinearTap {
-    pub pos: f32,
     pub i0: u32,
     pub i1: u32,
     pub frac: f32,
@@ -59,11 +58,11 @@ fn linear_taps(
     range: std::ops::Range<u32>,
     zero_edge_fraction: bool,
 ) -> Vec<LinearTap> {
-    // cv::resize: scale = 1 / inv_scale with inv_scale = n_out / n_in, both in f64.
-    let scale = 1.0 / (n_out as f64 / n_in as f64);
+    let scale = cv_resize_scale(n_in, n_out);
     let last = n_in as i64 - 1;
     range
         .map(|d| {
+            // f32, as in cv::resize's 8-bit path.
             let pos = ((d as f64 + 0.5) * scale - 0.5) as f32;
             let mut s = pos.floor() as i64;
             let mut frac = pos - pos.floor();
@@ -74,13 +73,18 @@ fn linear_taps(
                 (s, frac) = (last, 0.0);
             }
             LinearTap {
-                pos,
                 i0: s.clamp(0, last) as u32,
                 i1: (s + 1).clamp(0, last) as u32,
                 frac,
             }
         })
         .collect()
+}
+
+/// cv::resize's source step per output pixel: 1 / inv_scale with inv_scale = n_out / n_in,
+/// both in f64 (not n_in / n_out, which rounds differently).
+fn cv_resize_scale(n_in: u32, n_out: u32) -> f64 {
+    1.0 / (n_out as f64 / n_in as f64)
 }
 
 impl Crop {
@@ -188,7 +192,7 @@ impl Undistort {
         let (lens, pin) = (&self.lens, &self.pinhole);
         // cv::resize's scale and offset along each axis: source = a * d + b.
         let axis = |n_in: u32, n_out: u32, first: u32| {
-            let a = 1.0 / (n_out as f64 / n_in as f64);
+            let a = cv_resize_scale(n_in, n_out);
             (a, 0.5 * a - 0.5 + a * first as f64)
         };
         let (ax, bx) = axis(crop.src_w, crop.enlarged_w, crop.x1);
@@ -466,10 +470,7 @@ mod tests {
         let cols = crop.column_taps();
         assert_eq!((cols.len(), crop.x1, crop.y1), (640, 30, 26));
         for (j, t) in cols.iter().enumerate() {
-            assert_eq!(
-                (t.pos, t.i0, t.fixed_weights().1),
-                ((j + 30) as f32, (j + 30) as u32, 0)
-            );
+            assert_eq!((t.i0, t.fixed_weights().1), ((j + 30) as u32, 0));
         }
         Ok(())
     }
