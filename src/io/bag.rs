@@ -403,6 +403,11 @@ fn parse_camera_info(bytes: &[u8]) -> CdrResult<(u32, u32, Intrinsics)> {
     };
     let distortion = match model.as_str() {
         "" | "none" if d.iter().all(|v| *v == 0.0) => Distortion::None,
+        "" | "none" => {
+            return Err(format!(
+                "distortion_model '{model}' names no lens model, but d holds {d:?} (plumb_bob, rational_polynomial or equidistant)"
+            ))
+        }
         "plumb_bob" => Distortion::RadialTangential(coefficients(5)?.try_into().expect("5")),
         "rational_polynomial" => {
             Distortion::RationalPolynomial(coefficients(8)?.try_into().expect("8"))
@@ -952,6 +957,51 @@ mod tests {
         assert_eq!(
             parse_raw(&short).err().unwrap(),
             "data holds 11 bytes, but 2 rows of step 6 are 12 bytes"
+        );
+    }
+
+    fn camera_info(model: &str, d: &[f64]) -> Vec<u8> {
+        let mut c = CdrWriter::new();
+        c.i32(5);
+        c.u32(7);
+        c.string("cam");
+        c.u32(480);
+        c.u32(640);
+        c.string(model);
+        c.u32(d.len() as u32);
+        c.f64s(d);
+        c.f64s(&[500.0, 0.0, 320.0, 0.0, 501.0, 240.0, 0.0, 0.0, 1.0]);
+        c.f64s(&[0.0; 9 + 12]);
+        // binning_x, binning_y, roi (x_offset, y_offset, height, width, do_rectify).
+        (0..6).for_each(|_| c.u32(0));
+        c.u8(0);
+        c.finish()
+    }
+
+    #[test]
+    fn camera_info_lens_models() {
+        let lens = |model: &str, d: &[f64]| {
+            parse_camera_info(&camera_info(model, d)).map(|c| c.2.distortion)
+        };
+        let d5 = [0.1, -0.2, 0.001, 0.002, 0.05];
+        assert_eq!(lens("plumb_bob", &d5), Ok(Distortion::RadialTangential(d5)));
+        // An empty d is an uncalibrated lens: all coefficients zero.
+        assert_eq!(
+            lens("plumb_bob", &[]),
+            Ok(Distortion::RadialTangential([0.0; 5]))
+        );
+        assert_eq!(lens("", &[0.0; 5]), Ok(Distortion::None));
+        assert_eq!(
+            lens("", &d5),
+            Err("distortion_model '' names no lens model, but d holds [0.1, -0.2, 0.001, 0.002, 0.05] (plumb_bob, rational_polynomial or equidistant)".into())
+        );
+        assert_eq!(
+            lens("equidistant", &d5),
+            Err("distortion_model 'equidistant' has 4 coefficients, d holds 5".into())
+        );
+        assert_eq!(
+            lens("fisheye62", &d5),
+            Err("distortion_model 'fisheye62' is not supported (plumb_bob, rational_polynomial or equidistant)".into())
         );
     }
 
