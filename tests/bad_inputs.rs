@@ -278,7 +278,7 @@ fn bad_text_inputs_table() {
         (
             "EuRoC: negative focal",
             err(calib::parse_euroc_sensor("T_BS:\n  data: [1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,1]\nintrinsics: [-458.6, 457.3, 367.2, 248.4]\n", "sensor.yaml").map(|c| c.intrinsics)),
-            "sensor.yaml:3: intrinsics fx=-458.6 fy=457.3 cx=367.2 cy=248.4: focal lengths must be positive and all values finite".into(),
+            "sensor.yaml:3: EuRoC sensor.yaml: intrinsics: intrinsics fx=-458.6 fy=457.3 cx=367.2 cy=248.4: focal lengths must be positive and all values finite".into(),
         ),
         ("library: Intrinsics::new(0, ..)", err(Intrinsics::new(0.0, 320.0, 320.0, 240.0)), focal("0", "320")),
         ("TUM: zero quaternion", err(trajectory::parse_tum("0 1 2 3 0 0 0 0\n", "gt.tum")), "gt.tum:1: the quaternion is zero".into()),

@@ -296,8 +296,8 @@ struct RunArgs {
     /// calib.txt P2, times.txt; ground truth dataset/poses/NN.txt), tum (rgb.txt, groundtruth.txt;
     /// camera fr1/fr2/fr3 from the folder name), tartanair (image_left/, pose_left.txt in NED;
     /// fx = fy = 320, cx = 320, cy = 240), euroc (mav0/cam0/data.csv and sensor.yaml, its
-    /// intrinsics scaled when its resolution is another size of the same aspect ratio; ground
-    /// truth mav0/state_groundtruth_estimate0/data.csv).
+    /// radial-tangential or equidistant camera scaled when its resolution is another size of
+    /// the same aspect ratio; ground truth mav0/state_groundtruth_estimate0/data.csv).
     #[arg(long, short, num_args = 2, value_names = ["KIND", "PATH"], conflicts_with = "bag")]
     dataset: Option<Vec<String>>,
     /// A ROS 2 bag (MCAP, e.g. from `ros2 bag record -s mcap`): the frames are the messages of

@@ -15,8 +15,6 @@ pub use files::{
 
 use std::path::Path;
 
-use glam::{DMat3, DVec3};
-
 use crate::error::{Error, Result};
 use crate::geometry::{Distortion, Intrinsics, Pose};
 use crate::io::trajectory::{data_lines, numbers};
@@ -132,144 +130,10 @@ pub struct EurocCamera {
     pub resolution: Option<(u32, u32)>,
 }
 
-/// The numbers of a YAML flow list `key: [a, b, ...]` (possibly over several lines) at or after
-/// byte `from`; returns the 1-based line of the key too.
-fn yaml_list(
-    text: &str,
-    key: &str,
-    from: usize,
-    origin: &str,
-) -> Result<Option<(usize, Vec<f64>)>> {
-    let lines: Vec<(usize, &str)> = text
-        .split_inclusive('\n')
-        .scan(0usize, |offset, l| {
-            let start = *offset;
-            *offset += l.len();
-            Some((start, l))
-        })
-        .collect();
-    for (i, &(start, line)) in lines.iter().enumerate() {
-        if start < from {
-            continue;
-        }
-        let code = line.split('#').next().unwrap_or("").trim();
-        let Some(rest) = code
-            .strip_prefix(key)
-            .and_then(|r| r.trim_start().strip_prefix(':'))
-        else {
-            continue;
-        };
-        let mut body = rest.trim().to_string();
-        let mut more = lines[i + 1..].iter();
-        while !body.contains(']') {
-            match more.next() {
-                Some((_, l)) => body.push_str(l.split('#').next().unwrap_or("")),
-                None => {
-                    return Err(Error::Invalid(format!(
-                        "{origin}:{}: '{key}' list is not closed with ']'",
-                        i + 1
-                    )))
-                }
-            }
-        }
-        let inner = body
-            .trim()
-            .strip_prefix('[')
-            .and_then(|b| b.split(']').next());
-        let Some(inner) = inner else {
-            return Err(Error::Invalid(format!(
-                "{origin}:{}: expected '{key}: [ ... ]'",
-                i + 1
-            )));
-        };
-        let fields: Vec<&str> = inner
-            .split(',')
-            .map(str::trim)
-            .filter(|f| !f.is_empty())
-            .collect();
-        return Ok(Some((i + 1, numbers(&fields, origin, i + 1)?)));
-    }
-    Ok(None)
-}
-
-fn yaml_scalar<'a>(text: &'a str, key: &str) -> Option<&'a str> {
-    text.lines().find_map(|l| {
-        let code = l.split('#').next().unwrap_or("").trim();
-        code.strip_prefix(key)
-            .and_then(|r| r.trim_start().strip_prefix(':'))
-            .map(|v| v.trim())
-    })
-}
-
-/// Parses EuRoC's mav0/cam0/sensor.yaml: `intrinsics: [fu, fv, cu, cv]`,
-/// `distortion_model: radial-tangential`, `distortion_coefficients: [k1, k2, p1, p2]` and
-/// `T_BS: {data: [16 values]}`.
+/// Parses EuRoC's mav0/cam0/sensor.yaml: the camera (pinhole; radial-tangential or
+/// equidistant lens), `T_BS` and the resolution.
 pub fn parse_euroc_sensor(text: &str, origin: &str) -> Result<EurocCamera> {
-    let need = |key: &str| Error::Invalid(format!("{origin}: no '{key}: [...]' entry"));
-    let (line, k) = yaml_list(text, "intrinsics", 0, origin)?.ok_or_else(|| need("intrinsics"))?;
-    if k.len() != 4 {
-        return Err(Error::Invalid(format!(
-            "{origin}:{line}: intrinsics needs 4 values (fu, fv, cu, cv), got {}",
-            k.len()
-        )));
-    }
-    let mut intrinsics = Intrinsics::new(k[0], k[1], k[2], k[3])
-        .map_err(|e| Error::Invalid(format!("{origin}:{line}: {e}")))?;
-    if let Some(model) = yaml_scalar(text, "camera_model") {
-        if model != "pinhole" {
-            return Err(Error::Invalid(format!(
-                "{origin}: camera_model '{model}' is not supported (only pinhole)"
-            )));
-        }
-    }
-    if let Some((line, d)) = yaml_list(text, "distortion_coefficients", 0, origin)? {
-        let model = yaml_scalar(text, "distortion_model").unwrap_or("radial-tangential");
-        if model != "radial-tangential" && model != "radtan" {
-            return Err(Error::Invalid(format!(
-                "{origin}: distortion_model '{model}' is not supported (only radial-tangential)"
-            )));
-        }
-        if d.len() != 4 && d.len() != 5 {
-            return Err(Error::Invalid(format!("{origin}:{line}: distortion_coefficients needs 4 or 5 values (k1, k2, p1, p2[, k3]), got {}", d.len())));
-        }
-        intrinsics = intrinsics
-            .with_distortion(Distortion::RadialTangential([
-                d[0],
-                d[1],
-                d[2],
-                d[3],
-                d.get(4).copied().unwrap_or(0.0),
-            ]))
-            .map_err(|e| Error::Invalid(format!("{origin}:{line}: {e}")))?;
-    }
-    let tbs_at = text.find("T_BS").ok_or_else(|| {
-        Error::Invalid(format!(
-            "{origin}: no 'T_BS' entry (camera pose in the body frame)"
-        ))
-    })?;
-    let (line, m) = yaml_list(text, "data", tbs_at, origin)?.ok_or_else(|| need("T_BS data"))?;
-    if m.len() != 16 {
-        return Err(Error::Invalid(format!(
-            "{origin}:{line}: T_BS data needs 16 values (4x4, row-major), got {}",
-            m.len()
-        )));
-    }
-    let r = DMat3::from_cols(
-        DVec3::new(m[0], m[4], m[8]),
-        DVec3::new(m[1], m[5], m[9]),
-        DVec3::new(m[2], m[6], m[10]),
-    );
-    let t_bs = Pose {
-        r,
-        t: DVec3::new(m[3], m[7], m[11]),
-    };
-    let resolution = yaml_list(text, "resolution", 0, origin)?
-        .and_then(|(_, v)| (v.len() == 2).then(|| (v[0] as u32, v[1] as u32)));
-    Ok(EurocCamera {
-        intrinsics,
-        t_bs,
-        resolution,
-    })
+    files::euroc_sensor(&yaml::parse(text, origin)?, origin)
 }
 
 /// The published RGB calibration of the TUM-RGBD Freiburg 1, 2 and 3 cameras (k1 k2 p1 p2 k3).
@@ -386,7 +250,19 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("s.yaml:6") && e.contains("'x'"), "{e}");
-        assert!(parse_euroc_sensor("intrinsics: [1, 2, 3, 4]\ndistortion_model: equidistant\ndistortion_coefficients: [0, 0, 0, 0]\n", "s").is_err());
+        // TUM-VI's sequences in EuRoC's layout have a fisheye lens.
+        let fisheye = "T_BS:\n  data: [1,0,0,0, 0,1,0,0, 0,0,1,0, 0,0,0,1]\nintrinsics: [190.9, 190.9, 254.9, 256.9]\ndistortion_model: equidistant\ndistortion_coefficients: [0.0034, 0.0007, -0.002, 0.0002]\n";
+        assert_eq!(
+            parse_euroc_sensor(fisheye, "s")
+                .unwrap()
+                .intrinsics
+                .distortion,
+            Distortion::Equidistant([0.0034, 0.0007, -0.002, 0.0002])
+        );
+        let e = parse_euroc_sensor(&fisheye.replace("equidistant", "omni"), "s")
+            .unwrap_err()
+            .to_string();
+        assert_eq!(e, "s:4: EuRoC sensor.yaml: distortion_model: unknown model 'omni' (posefm reads radial-tangential, equidistant)");
     }
 
     #[test]

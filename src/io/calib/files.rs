@@ -4,10 +4,12 @@
 
 use std::path::Path;
 
+use glam::{DMat3, DVec3};
+
 use super::tree::{Node, Value};
-use super::{parse_calib, parse_euroc_sensor, parse_kitti_p2, xml, yaml};
+use super::{parse_calib, parse_kitti_p2, xml, yaml, EurocCamera};
 use crate::error::{Error, Result};
-use crate::geometry::{Distortion, Intrinsics};
+use crate::geometry::{Distortion, Intrinsics, Pose};
 use crate::io::trajectory::data_lines;
 
 /// The formats `--calib` reads.
@@ -149,7 +151,7 @@ pub fn parse_camera_file(text: &str, origin: &str, camera: Option<&str>) -> Resu
         } else if !cams.is_empty() && cams.iter().all(|(_, n)| is_map(n)) {
             return kalibr(&cams, origin, camera);
         } else if root.get("intrinsics").is_some() && root.get("T_BS").is_some() {
-            let c = parse_euroc_sensor(text, origin)?;
+            let c = euroc_sensor(&root, origin)?;
             CameraFile {
                 format: CalibFormat::EurocSensor,
                 intrinsics: c.intrinsics,
@@ -288,6 +290,7 @@ impl Fields<'_> {
             other => {
                 let known = match self.format {
                     CalibFormat::KalibrCamchain => "radtan, equidistant, none",
+                    CalibFormat::EurocSensor => "radial-tangential, equidistant",
                     _ => "plumb_bob, rational_polynomial, equidistant",
                 };
                 return Err(self.bad(
@@ -319,6 +322,21 @@ impl Fields<'_> {
             (Some(_), None) => Err(self.missing("image_height")),
             (None, Some(_)) => Err(self.missing("image_width")),
         }
+    }
+
+    /// A `resolution: [width, height]` list in whole pixels (Kalibr's and EuRoC's).
+    fn resolution(&self, node: &Node, field: &str) -> Result<(u32, u32)> {
+        let r = self.count(node, field, 2, "width height")?;
+        if r.iter()
+            .any(|v| *v < 1.0 || v.fract() != 0.0 || *v > u32::MAX as f64)
+        {
+            return Err(self.bad(
+                node,
+                field,
+                &format!("[{}] is not a width and height in whole pixels", join(&r)),
+            ));
+        }
+        Ok((r[0] as u32, r[1] as u32))
     }
 
     fn with_lens(&self, node: &Node, k: Intrinsics, lens: Distortion) -> Result<Intrinsics> {
@@ -532,24 +550,73 @@ fn kalibr(cams: &[(&str, &Node)], origin: &str, camera: Option<&str>) -> Result<
         &coeffs,
     )?;
     let rn = f.need(cam, "resolution", &field("resolution"))?;
-    let r = f.count(rn, &field("resolution"), 2, "width height")?;
-    if r.iter()
-        .any(|v| *v < 1.0 || v.fract() != 0.0 || *v > u32::MAX as f64)
-    {
-        return Err(f.bad(
-            rn,
-            &field("resolution"),
-            &format!("[{}] is not a width and height in whole pixels", join(&r)),
-        ));
-    }
+    let (width, height) = f.resolution(rn, &field("resolution"))?;
     Ok(CameraFile {
         format: f.format,
         intrinsics: f.with_lens(dn, intrinsics, lens)?,
         size: Some(CalibratedSize {
-            width: r[0] as u32,
-            height: r[1] as u32,
+            width,
+            height,
             source: format!("{origin} (Kalibr camchain {name}.resolution)"),
         }),
+    })
+}
+
+/// EuRoC's mav0/cam0/sensor.yaml: a Kalibr camera at the top level (`camera_model: pinhole`,
+/// `intrinsics: [fu, fv, cu, cv]`, `distortion_model` radial-tangential or equidistant, as
+/// TUM-VI's EuRoC-layout sequences have it, `distortion_coefficients`, `resolution`), and the
+/// camera's pose in the body frame, `T_BS: {rows: 4, cols: 4, data: [16 values, row-major]}`.
+pub(super) fn euroc_sensor(root: &Node, origin: &str) -> Result<EurocCamera> {
+    let f = Fields {
+        origin,
+        format: CalibFormat::EurocSensor,
+    };
+    if let Some(model) = root.get("camera_model") {
+        if model.scalar() != Some("pinhole") {
+            let m = model.scalar().unwrap_or("");
+            return Err(f.bad(
+                model,
+                "camera_model",
+                &format!("'{m}' is not supported (posefm reads pinhole cameras)"),
+            ));
+        }
+    }
+    let kn = f.need(root, "intrinsics", "intrinsics")?;
+    let k = f.count(kn, "intrinsics", 4, "fu fv cu cv")?;
+    let mut intrinsics = Intrinsics::new(k[0], k[1], k[2], k[3])
+        .map_err(|e| f.bad(kn, "intrinsics", &e.to_string()))?;
+    if let Some(dn) = root.get("distortion_coefficients") {
+        let d = f.numbers(dn, "distortion_coefficients")?;
+        // EuRoC's own files always name the model; radial-tangential is what they name.
+        let named = Node {
+            value: Value::Scalar("radial-tangential".into()),
+            line: dn.line,
+            tag: None,
+        };
+        let model = root.get("distortion_model").unwrap_or(&named);
+        let lens = f.lens(
+            (model, "distortion_model"),
+            dn,
+            "distortion_coefficients",
+            &d,
+        )?;
+        intrinsics = f.with_lens(dn, intrinsics, lens)?;
+    }
+    let tn = f.need(root, "T_BS", "T_BS (the camera's pose in the body frame)")?;
+    let dn = f.need(tn, "data", "T_BS.data")?;
+    let m = f.count(dn, "T_BS.data", 16, "a 4 x 4 matrix, row-major")?;
+    let t_bs = Pose {
+        r: DMat3::from_cols_array(&[m[0], m[4], m[8], m[1], m[5], m[9], m[2], m[6], m[10]]),
+        t: DVec3::new(m[3], m[7], m[11]),
+    };
+    let resolution = match root.get("resolution") {
+        Some(rn) => Some(f.resolution(rn, "resolution")?),
+        None => None,
+    };
+    Ok(EurocCamera {
+        intrinsics,
+        t_bs,
+        resolution,
     })
 }
 
@@ -594,6 +661,7 @@ mod tests {
         let text = std::fs::read_to_string(path).unwrap();
         let c = parse_camera_file(&format!("\u{feff}{text}"), "sensor.yaml", None).unwrap();
         let euroc = super::super::parse_euroc_sensor(&text, "sensor.yaml").unwrap();
+        assert_eq!(euroc.resolution, Some((752, 480)));
         assert_eq!(
             (c.format, c.intrinsics),
             (CalibFormat::EurocSensor, euroc.intrinsics)
