@@ -2,7 +2,8 @@
 //! (PyYAML's sequences at their key's indentation included), flow lists and maps (`[a, b]`,
 //! `{k: v}`, also over several lines), plain and quoted scalars, tags (`!!opencv-matrix`),
 //! comments, and OpenCV's `%YAML:1.0` header, which YAML libraries refuse. Anchors, aliases,
-//! multi-line plain scalars and block scalars (`|`, `>`) are not part of it.
+//! multi-line plain scalars, block scalars (`|`, `>`) and escapes in quoted scalars are not
+//! part of it.
 
 use super::tree::{Node, Value, MAX_DEPTH};
 use crate::error::{Error, Result};
@@ -37,36 +38,61 @@ fn bad(origin: &str, line: usize, msg: &str) -> Error {
     Error::Invalid(format!("{origin}:{line}: YAML: {msg}"))
 }
 
+/// The characters of `text` outside quoted scalars, with their byte offsets. A quote opens a
+/// scalar only where one can start (the text's start, after `: `, `- `, `[`, `{` or `,`), so
+/// the apostrophe of `Bob's camera` is plain text. A scalar ends at its next quote, as in
+/// [`flow`]: escapes are not read (the calibration tools write none).
+fn unquoted(text: &str) -> impl Iterator<Item = (usize, char)> + '_ {
+    let mut quote = None;
+    let (mut can_open, mut prev) = (true, ' ');
+    text.char_indices().filter(move |&(_, c)| {
+        let outside = match quote {
+            Some(q) => {
+                if c == q {
+                    quote = None;
+                }
+                false
+            }
+            None if can_open && (c == '"' || c == '\'') => {
+                quote = Some(c);
+                false
+            }
+            None => true,
+        };
+        can_open = match c {
+            '[' | '{' | ',' => outside,
+            ' ' => can_open || matches!(prev, ':' | '-'),
+            _ => false,
+        };
+        prev = c;
+        outside
+    })
+}
+
 /// Text up to a `#` comment that is outside quotes and starts the line or follows a space.
 fn strip_comment(line: &str) -> &str {
-    let mut quote = None;
-    let mut prev = ' ';
-    for (at, c) in line.char_indices() {
-        match (quote, c) {
-            (None, '"' | '\'') => quote = Some(c),
-            (Some(q), _) if c == q => quote = None,
-            (None, '#') if prev.is_whitespace() => return &line[..at],
-            _ => {}
-        }
-        prev = c;
+    let comment = unquoted(line).find(|&(at, c)| {
+        c == '#'
+            && line[..at]
+                .chars()
+                .next_back()
+                .is_none_or(char::is_whitespace)
+    });
+    match comment {
+        Some((at, _)) => &line[..at],
+        None => line,
     }
-    line
 }
 
 /// Open minus closed brackets outside quotes.
 fn bracket_depth(text: &str) -> i64 {
-    let mut quote = None;
-    let mut depth = 0;
-    for c in text.chars() {
-        match (quote, c) {
-            (None, '"' | '\'') => quote = Some(c),
-            (Some(q), _) if c == q => quote = None,
-            (None, '[' | '{') => depth += 1,
-            (None, ']' | '}') => depth -= 1,
-            _ => {}
-        }
-    }
-    depth
+    unquoted(text)
+        .map(|(_, c)| match c {
+            '[' | '{' => 1,
+            ']' | '}' => -1,
+            _ => 0,
+        })
+        .sum()
 }
 
 /// The non-blank lines, without comments, directives and document markers; a flow list or
@@ -126,18 +152,13 @@ fn is_item(text: &str) -> bool {
 /// Where `key: value` splits: the first `:` outside quotes and brackets that ends the text or
 /// is followed by a space.
 fn key_colon(text: &str) -> Option<usize> {
-    let mut quote = None;
     let mut depth = 0;
     let bytes = text.as_bytes();
-    for (at, c) in text.char_indices() {
-        match (quote, c) {
-            (None, '"' | '\'') if at == 0 => quote = Some(c),
-            (Some(q), _) if c == q => quote = None,
-            (None, '[' | '{') => depth += 1,
-            (None, ']' | '}') => depth -= 1,
-            (None, ':') if depth == 0 && bytes.get(at + 1).is_none_or(|b| *b == b' ') => {
-                return Some(at)
-            }
+    for (at, c) in unquoted(text) {
+        match c {
+            '[' | '{' => depth += 1,
+            ']' | '}' => depth -= 1,
+            ':' if depth == 0 && bytes.get(at + 1).is_none_or(|b| *b == b' ') => return Some(at),
             _ => {}
         }
     }
@@ -415,6 +436,19 @@ mod tests {
         assert_eq!(m.get("data").unwrap().line, 14);
         assert_eq!(numbers(root.get("q").unwrap().get("b").unwrap()), [2.0]);
         assert_eq!(root.get("s").unwrap().scalar(), Some("x # not a comment"));
+    }
+
+    #[test]
+    fn apostrophes_in_plain_text_open_no_quote() {
+        let text = "comment: [Bob's camera] # it's the left one\nname: 'a: b' # c\nn: [1, 2]\n";
+        let root = parse(text, "t").unwrap();
+        let comment = root.get("comment").unwrap();
+        let Value::Seq(items) = &comment.value else {
+            panic!("{comment:?}")
+        };
+        assert_eq!(items[0].scalar(), Some("Bob's camera"));
+        assert_eq!(root.get("name").unwrap().scalar(), Some("a: b"));
+        assert_eq!(numbers(root.get("n").unwrap()), [1.0, 2.0]);
     }
 
     #[test]
