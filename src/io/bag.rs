@@ -227,6 +227,7 @@ struct RawImage<'a> {
     width: u32,
     height: u32,
     encoding: &'static str,
+    bytes_per_pixel: usize,
     big_endian: bool,
     step: usize,
     data: &'a [u8],
@@ -267,6 +268,7 @@ fn parse_raw(bytes: &[u8]) -> CdrResult<((i32, u32), RawImage<'_>)> {
         width,
         height,
         encoding,
+        bytes_per_pixel: bpp,
         big_endian,
         step,
         data,
@@ -302,11 +304,7 @@ fn parse_compressed(bytes: &[u8]) -> CdrResult<((i32, u32), String, &[u8])> {
 /// file (through the `image` crate's conversions).
 fn raw_to_image(raw: &RawImage) -> Image {
     use image::{DynamicImage, ImageBuffer};
-    let (w, h) = (raw.width, raw.height);
-    let bpp = ENCODINGS
-        .iter()
-        .find(|(e, _)| *e == raw.encoding)
-        .map_or(1, |e| e.1);
+    let (w, h, bpp) = (raw.width, raw.height, raw.bytes_per_pixel);
     let mut packed = Vec::with_capacity(w as usize * h as usize * bpp);
     for row in raw.data.chunks(raw.step).take(h as usize) {
         packed.extend_from_slice(&row[..w as usize * bpp]);

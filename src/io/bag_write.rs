@@ -89,13 +89,18 @@ const DEFINITIONS: [(&str, &str); 10] = [
 fn schema(fields: &str, uses: &[&str]) -> String {
     let mut s = fields.to_string();
     for name in uses {
-        let (_, text) = DEFINITIONS
-            .iter()
-            .find(|(n, _)| n == name)
-            .expect("defined");
-        s.push_str(&format!("{SEPARATOR}MSG: {name}\n{text}"));
+        s.push_str(&format!("{SEPARATOR}MSG: {name}\n{}", definition(name)));
     }
     s
+}
+
+/// The fields of the message `name` of [`DEFINITIONS`].
+fn definition(name: &str) -> &'static str {
+    let (_, text) = DEFINITIONS
+        .iter()
+        .find(|(n, _)| *n == name)
+        .expect("defined");
+    text
 }
 
 fn odometry_schema() -> String {
@@ -189,7 +194,7 @@ pub fn odometry_mcap(frames: &[OdometryFrame]) -> Result<Vec<u8>> {
     let odometry = channel("nav_msgs/msg/Odometry", odometry_schema(), ODOMETRY_TOPIC)?;
     let poses = channel(
         "geometry_msgs/msg/PoseStamped",
-        schema(DEFINITIONS[9].1, &POSE_USES),
+        schema(definition("geometry_msgs/PoseStamped"), &POSE_USES),
         POSE_TOPIC,
     )?;
     let mut path_uses = vec!["geometry_msgs/PoseStamped"];

@@ -115,9 +115,7 @@ impl Finished {
             skip_bad_frames: opts.skip_bad_frames,
             flow_dir,
             odometry_out: opts.odometry_out.clone(),
-            frames: (seq.frames.iter().enumerate())
-                .map(|(i, frame)| FrameRecord::of(frame, seq.first + i))
-                .collect(),
+            frames: FrameRecord::of_sequence(seq),
             scale: opts.scale.clone(),
             travelled,
             pushed: Vec::with_capacity(seq.frames.len()),

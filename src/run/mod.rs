@@ -205,7 +205,6 @@ const DECODE_AHEAD: usize = 3;
 
 /// Runs `posefm run`: loads and checks everything, streams the frames through the engine,
 /// writes the outputs into `opts.out`, reporting notes and progress through `events`.
-
 pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummary> {
     let seq = load_sequence(
         &opts.source,

@@ -14,7 +14,7 @@ use crate::eval::{self, Align, Metrics};
 use crate::geometry::{Frame, Pose, Trajectory};
 use crate::io::bag::BagMessage;
 use crate::io::bag_write::{self, OdometryFrame};
-use crate::io::dataset::{Frame as SequenceFrame, Sequence};
+use crate::io::dataset::Sequence;
 use crate::io::g2o::{self, Edge};
 use crate::io::trajectory::{fmt_f32, fmt_f64, kitti_string, numbers, tum_string};
 use crate::io::write_atomic;
@@ -145,13 +145,15 @@ pub struct FrameRecord {
 }
 
 impl FrameRecord {
-    /// `frame` as frame `index` of its sequence.
-    pub fn of(frame: &SequenceFrame, index: usize) -> Self {
-        FrameRecord {
-            index,
-            path: frame.path.clone(),
-            message: frame.message.clone(),
-        }
+    /// One per frame of `seq`, indexed in the whole sequence.
+    pub fn of_sequence(seq: &Sequence) -> Vec<Self> {
+        (seq.frames.iter().enumerate())
+            .map(|(i, frame)| FrameRecord {
+                index: seq.first + i,
+                path: frame.path.clone(),
+                message: frame.message.clone(),
+            })
+            .collect()
     }
 }
 
@@ -181,16 +183,13 @@ pub struct Results {
 impl Results {
     /// From a sequence (timestamps, ground truth, frames) and its motions (one per pair).
     pub fn new(seq: &Sequence, motions: Vec<Motion>) -> Result<Self> {
-        let frames = (seq.frames.iter().enumerate())
-            .map(|(i, f)| FrameRecord::of(f, seq.first + i))
-            .collect();
         Self::from_parts(
             seq.name.clone(),
             seq.timestamps(),
             motions,
             seq.gt.as_ref().map(|g| g.poses.clone()),
         )?
-        .with_frames(frames)
+        .with_frames(FrameRecord::of_sequence(seq))
     }
 
     /// The same results with the frames' indices and images (from [`Results::from_parts`],
