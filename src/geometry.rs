@@ -29,6 +29,20 @@ impl Distortion {
     }
 }
 
+/// The model's ROS name and its coefficients, as the run's notes print them:
+/// `equidistant [0.1, 0.01, -0.002, 0.0005]`.
+impl std::fmt::Display for Distortion {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let name = match self {
+            Distortion::None => return f.write_str("none"),
+            Distortion::RadialTangential(_) => "plumb_bob",
+            Distortion::RationalPolynomial(_) => "rational_polynomial",
+            Distortion::Equidistant(_) => "equidistant",
+        };
+        write!(f, "{name} {:?}", self.coefficients())
+    }
+}
+
 /// Pinhole intrinsics in pixels of the original image, with an optional lens [`Distortion`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Intrinsics {

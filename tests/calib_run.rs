@@ -133,8 +133,9 @@ fn fisheye_calibrations_reach_the_run() {
     let kalibr = fixture("kalibr_camchain.yaml");
     let (by_kalibr, stderr) = run("kalibr", &["--calib", s(&kalibr), "--camera", "cam1"]);
     assert!(
-        stderr.contains("states 848x800, the frames are 212x200: intrinsics scaled to fx=71.43 fy=71.53 cx=104.225 cy=100.1125")
-            && stderr.contains("undoing the lens Equidistant([-0.00658, 0.04151, -0.03863, 0.00658])"),
+        stderr.contains(&format!("note: {} cam1: Kalibr camchain YAML: fx=285.72 fy=286.12 cx=418.4 cy=401.95, equidistant [-0.00658, 0.04151, -0.03863, 0.00658], calibrated at 848x800\n", s(&kalibr)))
+            && stderr.contains("states 848x800, the frames are 212x200: intrinsics scaled to fx=71.43 fy=71.53 cx=104.225 cy=100.1125")
+            && stderr.contains("undoing the lens equidistant [-0.00658, 0.04151, -0.03863, 0.00658]"),
         "{stderr}"
     );
     for other in ["ros_equidistant.yaml", "opencv5_fisheye.xml"] {

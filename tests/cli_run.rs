@@ -73,10 +73,15 @@ fn run_writes_every_output_as_the_library_computes_it() {
         t.elapsed().as_secs_f64(),
         String::from_utf8_lossy(&o.stdout)
     );
-    // No progress bar when stderr is not a terminal: one summary line only.
-    assert!(
-        !stderr.contains('\r') && stderr.lines().count() == 1,
-        "{stderr}"
+    // No progress bar when stderr is not a terminal: the camera read, then one summary line.
+    let lines: Vec<&str> = stderr.lines().collect();
+    assert!(!stderr.contains('\r') && lines.len() == 2, "{stderr}");
+    assert_eq!(
+        lines[0],
+        format!(
+            "note: {}: one-line calibration: fx=200 fy=210 cx=80 cy=60",
+            s(&tmp.0.join("calib.txt"))
+        )
     );
     let stdout = String::from_utf8_lossy(&o.stdout).into_owned();
     assert!(

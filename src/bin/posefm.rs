@@ -763,13 +763,18 @@ fn cmd_run(args: RunArgs) -> Result<()> {
             ))
         }
     };
-    let (intrinsics, calibrated_size) = match (&args.calib, &args.intrinsics) {
+    let (intrinsics, calibrated_size, camera_source) = match (&args.calib, &args.intrinsics) {
         (Some(f), _) => {
             let file = calib::load_camera_file(f, args.camera.as_deref())?;
-            (Some(file.intrinsics), file.size)
+            let camera = args
+                .camera
+                .as_deref()
+                .map_or(String::new(), |c| format!(" {c}"));
+            let read = format!("{}{camera}: {}", f.display(), file.describe());
+            (Some(file.intrinsics), file.size, Some(read))
         }
-        (None, Some(s)) => (Some(calib::parse_intrinsics_arg(s)?), None),
-        (None, None) => (None, None),
+        (None, Some(s)) => (Some(calib::parse_intrinsics_arg(s)?), None, None),
+        (None, None) => (None, None, None),
     };
     let init = match &args.x0 {
         Some(f) => {
@@ -799,6 +804,7 @@ fn cmd_run(args: RunArgs) -> Result<()> {
         source,
         intrinsics,
         calibrated_size,
+        camera_source,
         undistort_fov: args.undistort_fov,
         weights: args.weights,
         out: args.out,

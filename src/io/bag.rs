@@ -826,7 +826,6 @@ fn camera_from_info(
             )));
         }
     };
-    let d = k.distortion.coefficients();
     notes.push(format!(
         "{}: camera from {info_topic}: fx={} fy={} cx={} cy={}{}",
         path.display(),
@@ -836,9 +835,7 @@ fn camera_from_info(
         k.cy,
         match k.distortion {
             Distortion::None => String::new(),
-            Distortion::RadialTangential(_) => format!(", plumb_bob {d:?}"),
-            Distortion::RationalPolynomial(_) => format!(", rational_polynomial {d:?}"),
-            Distortion::Equidistant(_) => format!(", equidistant {d:?}"),
+            lens => format!(", {lens}"),
         }
     ));
     // Checked against the frames by the run, as a --calib file's stated size is.

@@ -86,6 +86,10 @@ pub struct RunOptions {
     /// are scaled to the frames when their size differs with the same aspect ratio, else the
     /// run is refused before the GPU starts.
     pub calibrated_size: Option<CalibratedSize>,
+    /// What `intrinsics` were read from (a `--calib` file, as
+    /// [`crate::io::calib::CameraFile::describe`] says it), printed once the frames are
+    /// checked against it.
+    pub camera_source: Option<String>,
     /// Undo the lens to a pinhole camera of this horizontal field of view (degrees) instead of
     /// the lens's own focal lengths ([`crate::ops::Undistort::new`]).
     pub undistort_fov: Option<f64>,
@@ -229,25 +233,26 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
         None => seq.calibrated_size.as_ref(),
     };
     let intrinsics = match stated {
-        Some(stated) => {
-            let k = stated
-                .adapt(seq.intrinsics, size)
-                .map_err(|e| match opts.intrinsics {
-                    Some(_) => e,
-                    None => Error::Invalid(format!(
-                        "{e}; give the camera of these frames with --calib or --intrinsics"
-                    )),
-                })?;
-            if k != seq.intrinsics {
-                events(Event::Note(format!(
-                    "{} states {}x{}, the frames are {}x{}: intrinsics scaled to fx={} fy={} cx={} cy={}",
-                    stated.source, stated.width, stated.height, size.0, size.1, k.fx, k.fy, k.cx, k.cy
-                )));
-            }
-            k
-        }
-        _ => seq.intrinsics,
+        Some(stated) => stated
+            .adapt(seq.intrinsics, size)
+            .map_err(|e| match opts.intrinsics {
+                Some(_) => e,
+                None => Error::Invalid(format!(
+                    "{e}; give the camera of these frames with --calib or --intrinsics"
+                )),
+            })?,
+        None => seq.intrinsics,
     };
+    if let (Some(_), Some(source)) = (opts.intrinsics, &opts.camera_source) {
+        events(Event::Note(source.clone()));
+    }
+    if let Some(stated) = stated.filter(|_| intrinsics != seq.intrinsics) {
+        let k = &intrinsics;
+        events(Event::Note(format!(
+            "{} states {}x{}, the frames are {}x{}: intrinsics scaled to fx={} fy={} cx={} cy={}",
+            stated.source, stated.width, stated.height, size.0, size.1, k.fx, k.fy, k.cx, k.cy
+        )));
+    }
     // Distance travelled at each frame, when a file gives the scale: checked before the GPU.
     let odometer = match &opts.scale {
         ScaleChoice::File(path) => {
@@ -266,7 +271,7 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
     if let Some(u) = undistort {
         let p = u.pinhole;
         events(Event::Note(format!(
-            "undoing the lens {:?}: the network sees a pinhole camera fx={} fy={} cx={} cy={}",
+            "undoing the lens {}: the network sees a pinhole camera fx={} fy={} cx={} cy={}",
             u.lens.distortion, p.fx, p.fy, p.cx, p.cy
         )));
     }

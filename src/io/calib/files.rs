@@ -88,6 +88,29 @@ pub struct CameraFile {
     pub size: Option<CalibratedSize>,
 }
 
+impl CameraFile {
+    /// What was read, as the run's note says it: `Kalibr camchain YAML: fx=.. fy=.. cx=.. cy=..,
+    /// equidistant [..], calibrated at 848x800`.
+    pub fn describe(&self) -> String {
+        let k = &self.intrinsics;
+        let mut s = format!(
+            "{}: fx={} fy={} cx={} cy={}",
+            self.format.name(),
+            k.fx,
+            k.fy,
+            k.cx,
+            k.cy
+        );
+        if k.distortion != Distortion::None {
+            s.push_str(&format!(", {}", k.distortion));
+        }
+        if let Some(size) = &self.size {
+            s.push_str(&format!(", calibrated at {}x{}", size.width, size.height));
+        }
+        s
+    }
+}
+
 /// Reads a calibration file of any format `--calib` takes (see [`parse_camera_file`]).
 pub fn load_camera_file(path: &Path, camera: Option<&str>) -> Result<CameraFile> {
     let text = crate::io::read_text(path)?;
