@@ -3,12 +3,11 @@
 //! in-process. The errors of bad input are checked too (those need no GPU).
 
 mod common;
-use common::{posefm, read, s};
+use common::{fails_with, posefm, read, s};
 
 use common::{write_frames, TempDir};
 
 use std::path::Path;
-use std::process::Output;
 
 use posefm::geometry::Pose;
 use posefm::io::flo::FlowField;
@@ -317,19 +316,6 @@ fn assert_close(a: &serde_json::Value, b: &serde_json::Value) {
     }
 }
 
-/// One `error: ...` line and exit code 1.
-fn fails(o: &Output, needles: &[&str]) {
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(1), "{err}");
-    assert!(
-        err.starts_with("error: ") && err.lines().count() == 1,
-        "{err}"
-    );
-    for n in needles {
-        assert!(err.contains(n), "'{n}' not in: {err}");
-    }
-}
-
 #[test]
 fn run_input_errors_name_the_file_line_or_frame() {
     let tmp = TempDir::new("cli", "errors");
@@ -342,7 +328,7 @@ fn run_input_errors_name_the_file_line_or_frame() {
     );
     let calib = tmp.0.join("calib.txt");
     std::fs::write(&calib, "200 200 16\n").unwrap();
-    fails(
+    fails_with(
         &posefm(&[
             "run",
             "--weights",
@@ -354,13 +340,15 @@ fn run_input_errors_name_the_file_line_or_frame() {
             "--out",
             s(&out),
         ]),
+        1,
         &["calib.txt:1", "got 3"],
     );
-    fails(
+    fails_with(
         &posefm(&["run", "--weights", w, "--images", img, "--out", s(&out)]),
+        1,
         &["--calib", "--intrinsics"],
     );
-    fails(
+    fails_with(
         &posefm(&[
             "run",
             "--weights",
@@ -372,9 +360,10 @@ fn run_input_errors_name_the_file_line_or_frame() {
             "--out",
             s(&out),
         ]),
+        1,
         &["'x'"],
     );
-    fails(
+    fails_with(
         &posefm(&[
             "run",
             "--weights",
@@ -385,6 +374,7 @@ fn run_input_errors_name_the_file_line_or_frame() {
             "--out",
             s(&out),
         ]),
+        1,
         &["kitty", "kitti, tum, tartanair or euroc"],
     );
     // A frame of another size, a truncated frame, a missing weights file.
@@ -394,25 +384,27 @@ fn run_input_errors_name_the_file_line_or_frame() {
         posefm(&[&base[..], &k, extra].concat())
     };
     image::RgbImage::new(30, 24).save(&frames[2]).unwrap();
-    fails(
+    fails_with(
         &run(&[]),
+        1,
         &["frame2.png", "frame 2 is 30x24", "frame0.png", "32x24"],
     );
     std::fs::write(&frames[2], b"\x89PNG\r\n\x1a\n").unwrap();
-    fails(&run(&[]), &["frame2.png"]);
+    fails_with(&run(&[]), 1, &["frame2.png"]);
     std::fs::copy(&frames[1], &frames[2]).unwrap();
-    fails(&run(&[]), &["/nonexistent/weights.safetensors"]);
+    fails_with(&run(&[]), 1, &["/nonexistent/weights.safetensors"]);
     // Ground truth that does not cover the frames.
     let gt = tmp.0.join("gt.tum");
     std::fs::write(&gt, "0 0 0 0 0 0 0 1\n1 0 0 1 0 0 0 1\n").unwrap();
-    fails(
+    fails_with(
         &run(&["--gt", s(&gt)]),
+        1,
         &["gt.tum", "does not cover frame 2", "frame2.png"],
     );
-    fails(&run(&["--frames", "2:x"]), &["--frames '2:x'"]);
+    fails_with(&run(&["--frames", "2:x"]), 1, &["--frames '2:x'"]);
     let x0 = tmp.0.join("x0.txt");
     std::fs::write(&x0, "1 2 3 4 5 6\n1 2 3\n").unwrap();
-    fails(&run(&["--x0", s(&x0)]), &["x0.txt:2"]);
+    fails_with(&run(&["--x0", s(&x0)]), 1, &["x0.txt:2"]);
     assert!(
         !out.exists() || std::fs::read_dir(&out).unwrap().next().is_none(),
         "nothing written on error"

@@ -3,7 +3,7 @@
 //! size with a legend), and the `wrote` line of `run` listing flow/ (a stale flow/ removed).
 
 mod common;
-use common::{posefm, s};
+use common::{fails_with, posefm, s};
 
 use std::process::Output;
 
@@ -13,19 +13,6 @@ use posefm::synth;
 
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-/// One `error:` line with exit code `code`.
-fn fails_with(o: &Output, code: i32, needles: &[&str]) {
-    let err = stderr(o);
-    assert_eq!(o.status.code(), Some(code), "{err}");
-    assert!(
-        err.starts_with("error: ") && err.lines().count() == 1,
-        "{err}"
-    );
-    for n in needles {
-        assert!(err.contains(n), "'{n}' not in: {err}");
-    }
 }
 
 #[test]

@@ -10,7 +10,7 @@ use common::{read, s};
 use common::{write_frames, TempDir};
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use posefm::io::trajectory;
@@ -133,6 +133,31 @@ fn check_outputs(out: &Path, frames: &[usize]) {
     }
 }
 
+/// Starts `posefm ARGS` (with --save-flow into `out`) and returns once pair 1's flow is
+/// written: the run is then in the middle of its stream.
+fn start_until_pair_1(args: &[&str], out: &Path, t: Instant) -> Child {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_posefm"))
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let second_pair = out.join("flow/000001.flo");
+    while !second_pair.exists() {
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "posefm ended before pair 1: {}",
+            stderr_of(&child.wait_with_output().unwrap())
+        );
+        assert!(
+            t.elapsed() < Duration::from_secs(600),
+            "no second pair after 10 minutes"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child
+}
+
 fn stderr_of(o: &Output) -> String {
     let err = String::from_utf8_lossy(&o.stderr).into_owned();
     assert!(
@@ -204,26 +229,8 @@ fn skip_bad_frames_then_interrupt() {
     let t = Instant::now();
     let mut a = args(&w, &images, &out);
     a.push("--skip-bad-frames");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_posefm"))
-        .args(&a)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
     // Pair 1 is frames 1 -> 3 (frame 2 skipped): once its flow is written, interrupt.
-    let second_pair = out.join("flow/000001.flo");
-    while !second_pair.exists() {
-        assert!(
-            child.try_wait().unwrap().is_none(),
-            "posefm ended before pair 1: {}",
-            stderr_of(&child.wait_with_output().unwrap())
-        );
-        assert!(
-            t.elapsed() < Duration::from_secs(600),
-            "no second pair after 10 minutes"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    let child = start_until_pair_1(&a, &out, t);
     let sent = t.elapsed().as_secs_f64();
     let kill = Command::new("kill")
         .args(["-INT", &child.id().to_string()])
@@ -298,25 +305,7 @@ fn second_interrupt_writes_the_frames_finished_at_once() {
     let w = weights(&tmp.0);
     let out = tmp.0.join("out");
     let t = Instant::now();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_posefm"))
-        .args(args(&w, &images, &out))
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let second_pair = out.join("flow/000001.flo");
-    while !second_pair.exists() {
-        assert!(
-            child.try_wait().unwrap().is_none(),
-            "posefm ended before pair 1: {}",
-            stderr_of(&child.wait_with_output().unwrap())
-        );
-        assert!(
-            t.elapsed() < Duration::from_secs(600),
-            "no second pair after 10 minutes"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    let child = start_until_pair_1(&args(&w, &images, &out), &out, t);
     let interrupt = || {
         let kill = Command::new("kill")
             .args(["-INT", &child.id().to_string()])

@@ -178,6 +178,19 @@ pub fn read(p: &Path) -> String {
     std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
 
+/// One `error: ...` line on stderr, exit code `code`, and each of `needles` in the line.
+pub fn fails_with(o: &Output, code: i32, needles: &[&str]) {
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(code), "{err}");
+    assert!(
+        err.starts_with("error: ") && err.lines().count() == 1,
+        "{err}"
+    );
+    for n in needles {
+        assert!(err.contains(n), "'{n}' not in: {err}");
+    }
+}
+
 /// `posefm eval --ref OUT/groundtruth.tum --run OUT --json` on a run's outputs, which must
 /// succeed: its JSON.
 pub fn eval_run(out: &Path) -> serde_json::Value {
