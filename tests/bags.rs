@@ -529,3 +529,75 @@ fn one_topic_on_two_channels_reads_one_channel() {
         assert_eq!(img.rgba[0], 10 + i as u8, "frame {i}");
     }
 }
+
+/// Three 4x2 mono8 images (every pixel 0x77) in uncompressed chunks of `chunk_size` bytes,
+/// with one pixel of the second image changed after writing.
+fn bag_with_a_damaged_pixel(path: &Path, chunk_size: u64) {
+    let mut w = mcap::WriteOptions::new()
+        .profile("ros2")
+        .compression(None)
+        .chunk_size(Some(chunk_size))
+        .create(std::io::BufWriter::new(
+            std::fs::File::create(path).unwrap(),
+        ))
+        .unwrap();
+    let schema = w
+        .add_schema("sensor_msgs/msg/Image", "ros2msg", b"")
+        .unwrap();
+    let channel = w
+        .add_channel(schema, "/cam/image_raw", "cdr", &Default::default())
+        .unwrap();
+    for i in 0..3u32 {
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: i,
+            log_time: (i as u64 + 1) * 1_000_000_000,
+            publish_time: 0,
+        };
+        w.write_to_known_channel(&header, &mono8_message((i as i32 + 1, 0), 4, 2, 0x77))
+            .unwrap();
+    }
+    w.finish().unwrap();
+    drop(w);
+    let mut bytes = std::fs::read(path).unwrap();
+    let second_image = (bytes.windows(8).enumerate())
+        .filter(|(_, w)| *w == [0x77; 8])
+        .nth(1)
+        .unwrap()
+        .0;
+    bytes[second_image] = 0x78;
+    std::fs::write(path, &bytes).unwrap();
+}
+
+/// A damaged pixel in an uncompressed chunk is found by the chunk's CRC before its messages are
+/// listed, so the frame is one that cannot be read, not an image with a wrong pixel; when the
+/// chunk also held the channels, the error says the bag is corrupt rather than only empty.
+#[test]
+fn a_damaged_chunk_is_refused_before_its_images_are_used() {
+    let tmp = common::TempDir::new("bags", "crc");
+    let k = Intrinsics::new(4.0, 4.0, 2.0, 1.0).unwrap();
+    // A chunk per message: the first holds the schema and channel too.
+    let path = tmp.0.join("chunks.mcap");
+    bag_with_a_damaged_pixel(&path, 1);
+    let seq = bag::sequence(&path, None, Some(k), None).unwrap();
+    let headers: Vec<_> = (seq.frames.iter())
+        .map(|f| f.message.as_ref().unwrap().header.clone())
+        .collect();
+    assert_eq!(headers[0], Ok((4, 2)));
+    let e = headers[1].as_ref().unwrap_err();
+    assert!(
+        e.starts_with("/cam/image_raw message 1: the bag cannot be read from here on")
+            && e.contains("Chunk CRC failed"),
+        "{e}"
+    );
+    // One chunk for everything: no channel can be read.
+    let path = tmp.0.join("one.mcap");
+    bag_with_a_damaged_pixel(&path, 1 << 20);
+    let e = bag::sequence(&path, None, Some(k), None)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("topics: none") && e.contains("Chunk CRC failed"),
+        "{e}"
+    );
+}

@@ -138,9 +138,12 @@ impl Messages {
         file.seek(std::io::SeekFrom::Start(0))
             .map_err(|e| Error::io(path, e))?;
         // Non-chunk records (a message) larger than an image file may be are corrupt lengths.
+        // A chunk's CRC is checked before any of its messages is handed out: without that, an
+        // uncompressed chunk's damaged images would be decoded and only the chunk's end fail.
         let options = LinearReaderOptions::default()
             .with_record_length_limit(super::MAX_IMAGE_BYTES as usize)
-            .with_validate_chunk_crcs(true);
+            .with_validate_chunk_crcs(true)
+            .with_prevalidate_chunk_crcs(true);
         Ok(Messages {
             file,
             reader: LinearReader::new_with_options(options),
@@ -338,7 +341,8 @@ fn raw_to_image(raw: &RawImage) -> Image {
     Image {
         width: w,
         height: h,
-        rgba: img.to_rgba8().into_raw(),
+        // Moves the buffer of rgba8 / bgra8 images instead of copying it.
+        rgba: img.into_rgba8().into_raw(),
     }
 }
 
@@ -375,6 +379,11 @@ fn parse_camera_info(bytes: &[u8]) -> CdrResult<(u32, u32, Intrinsics)> {
     read_header(&mut r)?;
     let height = r.u32("height")?;
     let width = r.u32("width")?;
+    if width == 0 || height == 0 {
+        return Err(format!(
+            "a {width}x{height} camera: the calibrated image size must have pixels"
+        ));
+    }
     let model = r.string("distortion_model")?;
     let d = r.f64_seq("d")?;
     let k: [f64; 9] = r.f64_array("k")?;
@@ -662,6 +671,13 @@ pub fn sequence(
             image_topics.push((*id, c));
         }
     }
+    // Topics after a cut are unknown: the errors that list the topics say so.
+    let lost = match (&cut, messages.data_end) {
+        (Some(e), false) => {
+            format!("; the bag cannot be read past the records listed (truncated or corrupt): {e}")
+        }
+        _ => String::new(),
+    };
     let listing = || {
         image_topics
             .iter()
@@ -688,7 +704,7 @@ pub fn sequence(
                     None => format!("no topic {wanted}"),
                 };
                 return Err(Error::Invalid(format!(
-                    "{}: {why}; image topics: {}",
+                    "{}: {why}; image topics: {}{lost}",
                     path.display(),
                     if image_topics.is_empty() {
                         "none".into()
@@ -707,7 +723,7 @@ pub fn sequence(
                     .map(|c| format!("{} ({})", c.topic, c.schema))
                     .collect();
                 return Err(Error::Invalid(format!(
-                    "{}: no sensor_msgs/msg/Image or CompressedImage topic in CDR (topics: {})",
+                    "{}: no sensor_msgs/msg/Image or CompressedImage topic in CDR (topics: {}){lost}",
                     path.display(),
                     if all.is_empty() {
                         "none".into()
@@ -718,7 +734,7 @@ pub fn sequence(
             }
             _ => {
                 return Err(Error::Invalid(format!(
-                    "{}: {} image topics: {}; choose one with --topic",
+                    "{}: {} image topics: {}; choose one with --topic{lost}",
                     path.display(),
                     image_topics.len(),
                     listing()
@@ -993,6 +1009,13 @@ mod tests {
         assert_eq!(
             lens("equidistant", &d5),
             Err("distortion_model 'equidistant' has 4 coefficients, d holds 5".into())
+        );
+        // height sits after the CDR header (4 bytes), the stamp (8) and frame_id "cam" (8).
+        let mut no_size = camera_info("plumb_bob", &d5);
+        no_size[20..24].copy_from_slice(&0u32.to_le_bytes());
+        assert_eq!(
+            parse_camera_info(&no_size).err().unwrap(),
+            "a 640x0 camera: the calibrated image size must have pixels"
         );
         assert_eq!(
             lens("fisheye62", &d5),
