@@ -395,6 +395,14 @@ fn euroc_sequence() {
         e.contains("sensor.yaml:18") && e.contains("4 values"),
         "{e}"
     );
+    // As a Windows editor saves it: a byte order mark and CRLF line ends.
+    std::fs::write(
+        cam0.join("sensor.yaml"),
+        format!("\u{feff}{}", yaml.replace('\n', "\r\n")),
+    )
+    .unwrap();
+    let seq = load(DatasetKind::Euroc, &s.path("euroc/MH_01_easy")).unwrap();
+    assert_eq!(seq.intrinsics.fx, 458.654);
     std::fs::write(cam0.join("sensor.yaml"), &yaml).unwrap();
     let csv = std::fs::read_to_string(cam0.join("data.csv")).unwrap();
     std::fs::write(

@@ -54,13 +54,19 @@ pub fn read_file(path: &Path, limit: u64, what: &str) -> Result<Vec<u8>> {
 
 /// [`read_file`] of a UTF-8 text file (at most [`MAX_TEXT_BYTES`]).
 pub fn read_text(path: &Path) -> Result<String> {
-    String::from_utf8(read_file(path, MAX_TEXT_BYTES, "a text file")?).map_err(|e| {
-        Error::Invalid(format!(
-            "{}: not a text file (invalid UTF-8 at byte {})",
-            path.display(),
-            e.utf8_error().valid_up_to()
-        ))
-    })
+    let mut text =
+        String::from_utf8(read_file(path, MAX_TEXT_BYTES, "a text file")?).map_err(|e| {
+            Error::Invalid(format!(
+                "{}: not a text file (invalid UTF-8 at byte {})",
+                path.display(),
+                e.utf8_error().valid_up_to()
+            ))
+        })?;
+    // Windows editors start UTF-8 files with a byte order mark, which no format here has.
+    if text.starts_with('\u{feff}') {
+        text.drain(..'\u{feff}'.len_utf8());
+    }
+    Ok(text)
 }
 
 /// Writes `bytes` to `path` through a temporary file in the same folder, flushed to disk, and a

@@ -683,7 +683,8 @@ mod tests {
         );
         let text = std::fs::read_to_string(path).unwrap();
         let c = parse_camera_file(&format!("\u{feff}{text}"), "sensor.yaml", None).unwrap();
-        let euroc = super::super::parse_euroc_sensor(&text, "sensor.yaml").unwrap();
+        let euroc =
+            super::super::parse_euroc_sensor(&format!("\u{feff}{text}"), "sensor.yaml").unwrap();
         assert_eq!(euroc.resolution, Some((752, 480)));
         assert_eq!(
             (c.format, c.intrinsics),

@@ -17,7 +17,7 @@ struct Line {
 
 /// Parses a YAML document into its root node.
 pub fn parse(text: &str, origin: &str) -> Result<Node> {
-    let mut lines = logical_lines(text, origin)?;
+    let mut lines = logical_lines(text.trim_start_matches('\u{feff}'), origin)?;
     let Some(first) = lines.first() else {
         return Err(Error::Invalid(format!("{origin}: empty YAML document")));
     };
