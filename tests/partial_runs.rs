@@ -99,10 +99,13 @@ fn check_outputs(out: &Path, frames: &[usize]) {
         read(&out.join("covariances.csv")),
         results.covariances_csv()
     );
-    assert_eq!(
-        read(&out.join("trajectory_cov.csv")),
-        results.trajectory_cov_csv()
-    );
+    let trajectory_cov = read(&out.join("trajectory_cov.csv"));
+    assert_eq!(trajectory_cov, results.trajectory_cov_csv());
+    // Rows name their frames as frames.csv does (frames left out leave gaps).
+    let cov_frames: Vec<usize> = (trajectory_cov.lines().skip(1))
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(cov_frames, frames);
     assert_eq!(read(&out.join("posegraph.g2o")), results.posegraph_g2o());
     assert_eq!(
         trajectory::read(&out.join("trajectory.tum"), None)

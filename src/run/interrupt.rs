@@ -41,12 +41,9 @@ impl Interrupt {
         let Some(f) = finished.as_mut() else {
             return "no frame was finished: no outputs written".into();
         };
-        match f.write_once() {
-            None => format!("the outputs were written to {}", f.out.display()),
-            Some(Ok(Some(_))) => f.description(),
-            Some(Ok(None)) => NO_PAIR.into(),
-            Some(Err(e)) => format!("the outputs could not be written: {e}"),
-        }
+        // Written now, or by the run before this took the lock: either way, how it went.
+        let _ = f.write_once();
+        f.written.clone().unwrap_or_else(|| NO_PAIR.into())
     }
 
     /// Runs `f` on the frames finished, which the run sets before its stream starts.
@@ -93,9 +90,9 @@ pub(super) struct Finished {
     /// One per pair read back.
     pub motions: Vec<Motion>,
     pub skipped: Vec<Skipped>,
-    /// The outputs are written (or failed to be): nothing may write them again, nor flow
-    /// files beside them.
-    pub written: bool,
+    /// Once the outputs are written (or failed to be), how it went, for the run and the
+    /// interrupt alike: nothing may write them again, nor flow files beside them.
+    pub written: Option<String>,
 }
 
 impl Finished {
@@ -121,7 +118,7 @@ impl Finished {
             pushed: Vec::with_capacity(seq.frames.len()),
             motions: Vec::with_capacity(seq.frames.len()),
             skipped,
-            written: false,
+            written: None,
         }
     }
 
@@ -130,14 +127,20 @@ impl Finished {
         &self.pushed[..self.pushed.len().min(self.motions.len() + 1)]
     }
 
-    /// Writes the outputs of the frames done, unless they were written already (None); Ok(None)
-    /// when no pair was finished. Whatever happens, nothing is written after this.
+    /// Writes the outputs of the frames done, unless they were written already (None; `written`
+    /// says how that went); Ok(None) when no pair was finished. Whatever happens, nothing is
+    /// written after this.
     pub fn write_once(&mut self) -> Option<Result<Option<Written>>> {
-        if self.written {
+        if self.written.is_some() {
             return None;
         }
-        self.written = true;
-        Some(self.write())
+        let written = self.write();
+        self.written = Some(match &written {
+            Ok(Some(_)) => self.description(),
+            Ok(None) => NO_PAIR.into(),
+            Err(e) => format!("the outputs could not be written: {e}"),
+        });
+        Some(written)
     }
 
     fn write(&mut self) -> Result<Option<Written>> {

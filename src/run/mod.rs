@@ -358,7 +358,7 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
                     _ => None,
                 };
                 stop.update(|f| {
-                    if f.written {
+                    if f.written.is_some() {
                         // A second interrupt wrote the outputs; the process is ending.
                         return Ok(());
                     }
@@ -406,7 +406,7 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
     let mut finished = stop.lock();
     let f = finished.as_mut().expect("set before the stream");
     let Some(written) = f.write_once() else {
-        return Err(Error::Interrupted(f.description()));
+        return Err(Error::Interrupted(f.written.clone().unwrap_or_default()));
     };
     let ((results, files), skipped) = match (written, stopped) {
         (Ok(Some(w)), None) => (w, f.skipped.clone()),

@@ -467,14 +467,14 @@ impl Results {
         uncertainty::propagate(&self.poses, &means, &covs)
     }
 
-    /// `trajectory_cov.csv`: per frame, the 21 entries on and above the diagonal of
-    /// [`Results::trajectory_covariances`], row by row.
+    /// `trajectory_cov.csv`: per frame (by its index in frames.csv), the 21 entries on and
+    /// above the diagonal of [`Results::trajectory_covariances`], row by row.
     pub fn trajectory_cov_csv(&self) -> String {
         let upper = (0..6).flat_map(|i| (i..6).map(move |j| (i, j)));
         let mut s = format!("frame,t,{}\n", uncertainty::column_names(upper).join(","));
         for (i, c) in self.trajectory_covariances().iter().enumerate() {
             s.push_str(&csv_row(
-                &i.to_string(),
+                &self.frames[i].index.to_string(),
                 &[self.timestamps[i]],
                 uncertainty::upper_triangle(c).iter(),
             ));
