@@ -142,23 +142,56 @@ impl Metrics {
     /// The JSON of `posefm eval --json` (compact) and of `metrics.json` (pretty), keys in this
     /// order: {"ate":{"rmse","mean","median","max","std"},"rpe":{"trans_rmse","rot_rmse_deg",
     /// "rot_rmse_are"},"scale","pairs"}, then where present "scale_source", "gt_scaled" and
-    /// "unscaled" (each {"ate","rpe","scale","pairs"}) and "uncertainty"
+    /// "unscaled" (each {"ate","rpe","scale","pairs"}, and "alignment_skipped" where it could
+    /// not be aligned), "alignment_skipped" and "uncertainty"
     /// ([`Calibration::json`]). Numbers are the shortest that read back exactly; NaN is null.
     pub fn json(&self, pretty: bool) -> String {
-        let num = |v: f64| serde_json::to_string(&v).unwrap_or_else(|_| "null".into());
-        let a = &self.ate;
         let (sep, colon) = if pretty { (", ", ": ") } else { (",", ":") };
-        let obj = |fields: &[(&str, f64)]| {
-            format!(
-                "{{{}}}",
-                fields
-                    .iter()
-                    .map(|(k, v)| format!("\"{k}\"{colon}{}", num(*v)))
-                    .collect::<Vec<_>>()
-                    .join(sep)
+        let parts = (self.figure_parts(colon, sep).into_iter())
+            .chain(self.scale_source.as_ref().map(|s| {
+                format!(
+                    "\"scale_source\"{colon}{}",
+                    serde_json::Value::from(s.as_str())
+                )
+            }))
+            .chain(
+                [("gt_scaled", &self.gt_scaled), ("unscaled", &self.unscaled)]
+                    .into_iter()
+                    .filter_map(|(key, m)| {
+                        m.as_ref()
+                            .map(|m| format!("\"{key}\"{colon}{}", m.figures_json(colon, sep)))
+                    }),
             )
+            .chain(self.alignment_skipped.as_ref().map(|why| {
+                format!(
+                    "\"alignment_skipped\"{colon}{}",
+                    serde_json::Value::from(why.as_str())
+                )
+            }))
+            .chain(
+                self.uncertainty
+                    .as_ref()
+                    .map(|u| format!("\"uncertainty\"{colon}{}", u.json(pretty))),
+            )
+            .collect::<Vec<_>>();
+        if pretty {
+            format!("{{\n  {}\n}}\n", parts.join(",\n  "))
+        } else {
+            format!("{{{}}}", parts.join(","))
+        }
+    }
+
+    /// "ate", "rpe", "scale" and "pairs" as JSON members.
+    fn figure_parts(&self, colon: &str, sep: &str) -> [String; 4] {
+        let num = |v: f64| serde_json::to_string(&v).unwrap_or_else(|_| "null".into());
+        let obj = |fields: &[(&str, f64)]| {
+            let members: Vec<String> = (fields.iter())
+                .map(|(k, v)| format!("\"{k}\"{colon}{}", num(*v)))
+                .collect();
+            format!("{{{}}}", members.join(sep))
         };
-        let parts = [
+        let a = &self.ate;
+        [
             format!(
                 "\"ate\"{colon}{}",
                 obj(&[
@@ -180,50 +213,19 @@ impl Metrics {
             format!("\"scale\"{colon}{}", num(self.alignment.c)),
             format!("\"pairs\"{colon}{}", self.pairs),
         ]
-        .into_iter()
-        .chain(self.scale_source.as_ref().map(|s| {
-            format!(
-                "\"scale_source\"{colon}{}",
-                serde_json::Value::from(s.as_str())
-            )
-        }))
-        .chain(
-            [("gt_scaled", &self.gt_scaled), ("unscaled", &self.unscaled)]
-                .into_iter()
-                .filter_map(|(key, m)| {
-                    m.as_ref()
-                        .map(|m| format!("\"{key}\"{colon}{}", m.figures_json(colon, sep)))
-                }),
-        )
-        .chain(self.alignment_skipped.as_ref().map(|why| {
+    }
+
+    /// {"ate","rpe","scale","pairs"[,"alignment_skipped"]} on one line.
+    fn figures_json(&self, colon: &str, sep: &str) -> String {
+        let parts = self.figure_parts(colon, sep);
+        let skipped = self.alignment_skipped.iter().map(|why| {
             format!(
                 "\"alignment_skipped\"{colon}{}",
                 serde_json::Value::from(why.as_str())
             )
-        }))
-        .chain(
-            self.uncertainty
-                .as_ref()
-                .map(|u| format!("\"uncertainty\"{colon}{}", u.json(pretty))),
-        )
-        .collect::<Vec<_>>();
-        if pretty {
-            format!("{{\n  {}\n}}\n", parts.join(",\n  "))
-        } else {
-            format!("{{{}}}", parts.join(","))
-        }
-    }
-
-    /// {"ate","rpe","scale","pairs"} on one line.
-    fn figures_json(&self, colon: &str, sep: &str) -> String {
-        let num = |v: f64| serde_json::to_string(&v).unwrap_or_else(|_| "null".into());
-        let a = &self.ate;
-        format!(
-            "{{\"ate\"{colon}{{\"rmse\"{colon}{}{sep}\"mean\"{colon}{}{sep}\"median\"{colon}{}{sep}\"max\"{colon}{}{sep}\"std\"{colon}{}}}{sep}\"rpe\"{colon}{{\"trans_rmse\"{colon}{}{sep}\"rot_rmse_deg\"{colon}{}{sep}\"rot_rmse_are\"{colon}{}}}{sep}\"scale\"{colon}{}{sep}\"pairs\"{colon}{}}}",
-            num(a.rmse), num(a.mean), num(a.median), num(a.max), num(a.std),
-            num(self.rpe_trans.rmse), num(self.rpe_rot_deg.rmse), num(self.rpe_rot_are.rmse),
-            num(self.alignment.c), self.pairs
-        )
+        });
+        let members: Vec<String> = parts.into_iter().chain(skipped).collect();
+        format!("{{{}}}", members.join(sep))
     }
 
     /// Human-readable lines.
@@ -245,9 +247,13 @@ impl Metrics {
         ];
         for (what, m) in lines {
             if let Some(m) = m {
+                let aligned = match &m.alignment_skipped {
+                    Some(why) => format!("not aligned: {why}"),
+                    None => format!("scale {:.6}", m.alignment.c),
+                };
                 text.push_str(&format!(
-                    "{what}: ATE rmse {:.6} m (scale {:.6}), RPE translation rmse {:.6} m, rotation rmse {:.6} deg, ARE rmse {:.6}\n",
-                    m.ate.rmse, m.alignment.c, m.rpe_trans.rmse, m.rpe_rot_deg.rmse, m.rpe_rot_are.rmse
+                    "{what}: ATE rmse {:.6} m ({aligned}), RPE translation rmse {:.6} m, rotation rmse {:.6} deg, ARE rmse {:.6}\n",
+                    m.ate.rmse, m.rpe_trans.rmse, m.rpe_rot_deg.rmse, m.rpe_rot_are.rmse
                 ));
             }
         }
@@ -528,7 +534,8 @@ pub fn gt_scaled(reference: &[Pose], estimate: &[Pose]) -> Vec<Pose> {
 pub fn evaluate(reference: &[Pose], estimate: &[Pose], align: Align) -> Result<Metrics> {
     let mut m = evaluate_as_given(reference, estimate, align)?;
     let scaled = gt_scaled(reference, estimate);
-    // Optional: an estimate that aligns as given may still collapse to a line when rescaled.
+    // The same poses as the estimate's, so it cannot fail where the estimate did not; a
+    // rescaled estimate that cannot be aligned says so in its alignment_skipped.
     m.gt_scaled = evaluate_as_given(reference, &scaled, Align::Sim3)
         .ok()
         .map(Box::new);

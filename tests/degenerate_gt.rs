@@ -89,12 +89,16 @@ fn eval_of_collinear_or_two_frame_ground_truth_is_unaligned() {
                     .is_some_and(|why| why.contains("collinear")),
                 "{got}"
             );
+            // The paper's figure of the same line cannot be aligned either, and says so.
+            assert!(got["gt_scaled"]["alignment_skipped"].is_string(), "{got}");
         }
         let text = posefm(&["eval", "--ref", s(&reference), "--est", s(&estimate)]);
         assert!(text.status.success());
         let text = String::from_utf8(text.stdout).unwrap();
         assert!(
-            text.contains("alignment: none (alignment skipped: degenerate"),
+            text.contains("alignment: none (alignment skipped: degenerate")
+                && text.contains("then Sim(3)): ATE rmse")
+                && text.contains("m (not aligned: alignment skipped: degenerate"),
             "{text}"
         );
     }

@@ -66,8 +66,12 @@ pub fn load_calib(path: &Path) -> Result<Intrinsics> {
 pub const PUBLISHED_INTRINSICS: [(&str, [f64; 4]); 3] = [
     ("published-kitti", [707.0912, 707.0912, 601.8873, 183.1104]),
     ("published-tum", [525.0, 525.0, 319.5, 239.5]),
-    ("published-tartanair", [320.0, 320.0, 320.0, 240.0]),
+    ("published-tartanair", TARTANAIR),
 ];
+
+/// TartanAir's pinhole camera (fx, fy, cx, cy for 640 x 480 images), which the published code
+/// also fixes.
+const TARTANAIR: [f64; 4] = [320.0, 320.0, 320.0, 240.0];
 
 /// Parses `--intrinsics fx,fy,cx,cy[,k1,k2,p1,p2[,k3]]` or a name of
 /// [`PUBLISHED_INTRINSICS`].
@@ -173,11 +177,12 @@ pub fn tum_freiburg_from_name(name: &str) -> Option<u8> {
 
 /// TartanAir's pinhole camera: fx = fy = 320, cx = 320, cy = 240 (640 x 480 images).
 pub fn tartanair_camera() -> Intrinsics {
+    let [fx, fy, cx, cy] = TARTANAIR;
     Intrinsics {
-        fx: 320.0,
-        fy: 320.0,
-        cx: 320.0,
-        cy: 240.0,
+        fx,
+        fy,
+        cx,
+        cy,
         distortion: Distortion::None,
     }
 }

@@ -221,6 +221,8 @@ fn block(
         };
     };
     let mut entries: Vec<(String, Node)> = Vec::new();
+    // A set, so that a hostile map of many keys is not checked in quadratic time.
+    let mut keys = std::collections::HashSet::new();
     while *i < lines.len() && lines[*i].indent == indent {
         let (no, text) = (lines[*i].no, lines[*i].text.clone());
         let Some(colon) = key_colon(&text) else {
@@ -231,7 +233,7 @@ fn block(
             ));
         };
         let key = unquote(text[..colon].trim());
-        if entries.iter().any(|(k, _)| *k == key) {
+        if !keys.insert(key.clone()) {
             return Err(bad(origin, no, &format!("key '{key}' appears twice")));
         }
         let mut rest = text[colon + 1..].trim();
