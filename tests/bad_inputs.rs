@@ -1320,7 +1320,7 @@ fn bad_calibration_files_table() {
     let rows = vec![
         ("OpenCV YAML: no camera_matrix", yml("camera_matrix:", "camera_matrx:"), "c.yml: OpenCV FileStorage YAML: no camera_matrix".to_string()),
         ("OpenCV YAML: 8 values for 3x3", yml(" 0., 0., 1. ]", " 0., 0. ]"), "c.yml:9: OpenCV FileStorage YAML: camera_matrix.data: rows x cols = 3 x 3 needs 9 values, got 8".into()),
-        ("OpenCV YAML: not a number", yml("457.29613999999998", "457.29.6"), "c.yml:9: OpenCV FileStorage YAML: camera_matrix.data: '457.29.6' is not a finite number".into()),
+        ("OpenCV YAML: not a number", yml("457.29613999999998", "457.29.6"), "c.yml:10: OpenCV FileStorage YAML: camera_matrix.data: '457.29.6' is not a finite number".into()),
         ("OpenCV YAML: no rows", yml("   rows: 1\n", ""), "c.yml: OpenCV FileStorage YAML: no distortion_coefficients.rows".into()),
         (
             "OpenCV YAML: 7 coefficients",
@@ -1341,7 +1341,7 @@ fn bad_calibration_files_table() {
         ("OpenCV YAML: width without height", yml("image_height: 480\n", ""), "c.yml: OpenCV FileStorage YAML: no image_height".into()),
         ("OpenCV YAML: unknown model", parse(&format!("{}distortion_model: kannala_brandt8\n", fixture("opencv4_radtan.yml")), cv_yml, None), "c.yml:17: OpenCV FileStorage YAML: distortion_model: unknown model 'kannala_brandt8' (posefm reads plumb_bob, rational_polynomial, equidistant)".into()),
         ("OpenCV YAML: unclosed list", yml("0.0012340000000000001 ]", "0.0012340000000000001"), "c.yml:15: YAML: a '[' or '{' that is never closed".into()),
-        ("OpenCV XML: not a number", xml("<dt>d</dt>\n  <data>\n    458.65431999999998", "<dt>d</dt>\n  <data>\n    fx"), "c.xml:9: OpenCV FileStorage XML: camera_matrix.data: 'fx' is not a finite number".into()),
+        ("OpenCV XML: not a number", xml("<dt>d</dt>\n  <data>\n    458.65431999999998", "<dt>d</dt>\n  <data>\n    fx"), "c.xml:10: OpenCV FileStorage XML: camera_matrix.data: 'fx' is not a finite number".into()),
         (
             "OpenCV XML: no data",
             parse(&edits("opencv4_radtan.xml", &[("<data>\n    -0.28", "<dat>\n    -0.28"), ("</data></distortion_coefficients>", "</dat></distortion_coefficients>")]), cv_xml, None),

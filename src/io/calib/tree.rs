@@ -40,11 +40,14 @@ impl Node {
     }
 
     /// The numbers of a sequence of scalars, or of one scalar holding numbers separated by
-    /// whitespace (OpenCV's XML `<data>`); `what` names the field in errors.
+    /// whitespace (OpenCV's XML `<data>`, whose line breaks count for the line of each);
+    /// `what` names the field in errors.
     pub fn numbers(&self, what: &str, origin: &str) -> Result<Vec<f64>> {
         let at = |msg: String| Error::Invalid(format!("{origin}:{}: {what}: {msg}", self.line));
         let texts: Vec<(usize, &str)> = match &self.value {
-            Value::Scalar(s) => s.split_whitespace().map(|t| (self.line, t)).collect(),
+            Value::Scalar(s) => (s.split('\n').enumerate())
+                .flat_map(|(k, l)| l.split_whitespace().map(move |t| (self.line + k, t)))
+                .collect(),
             Value::Seq(items) => items
                 .iter()
                 .map(|n| {

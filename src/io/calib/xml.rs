@@ -154,9 +154,15 @@ impl<'a> Reader<'a> {
                 children.push(child?);
             }
         }
-        let value = match children.is_empty() {
-            true => Value::Scalar(unescape(text.trim())),
-            false => Value::Map(children),
+        let (value, line) = match children.is_empty() {
+            // A text's line is where it starts, and its tokens keep their line breaks
+            // (`Node::numbers` counts them): `<data>` is often followed by a line break.
+            true => {
+                let lead = text.len() - text.trim_start().len();
+                let line = line + text[..lead].matches('\n').count();
+                (Value::Scalar(unescape(text.trim())), line)
+            }
+            false => (Value::Map(children), line),
         };
         Ok((name, Node { value, line, tag }))
     }
@@ -188,6 +194,13 @@ mod tests {
             m.get("data").unwrap().numbers("data", "c.xml").unwrap(),
             [1.0, 250.0]
         );
+        // Each number's line: <data> on line 7, its numbers on line 8.
+        assert_eq!(m.get("data").unwrap().line, 8);
+        let (_, root) = parse("<a>\n<data>\n  1. 2.\n  3. x\n</data>\n</a>", "c.xml").unwrap();
+        let e = (root.get("data").unwrap().numbers("data", "c.xml"))
+            .unwrap_err()
+            .to_string();
+        assert_eq!(e, "c.xml:4: data: 'x' is not a finite number");
         let e = parse("<a><b>1</c></a>", "c.xml").unwrap_err().to_string();
         assert_eq!(e, "c.xml:1: XML: </c> closes <b>");
         let e = parse("<a>\n<b>1</b>\n", "c.xml").unwrap_err().to_string();

@@ -61,7 +61,7 @@ fn unquoted(text: &str) -> impl Iterator<Item = (usize, char)> + '_ {
         };
         can_open = match c {
             '[' | '{' | ',' => outside,
-            ' ' => can_open || matches!(prev, ':' | '-'),
+            c if c.is_whitespace() => can_open || matches!(prev, ':' | '-'),
             _ => false,
         };
         prev = c;
@@ -96,7 +96,7 @@ fn bracket_depth(text: &str) -> i64 {
 }
 
 /// The non-blank lines, without comments, directives and document markers; a flow list or
-/// map that spans several lines is joined into its first line.
+/// map that spans several lines is joined into its first line (with its line breaks).
 fn logical_lines(text: &str, origin: &str) -> Result<Vec<Line>> {
     let mut out: Vec<Line> = Vec::new();
     let mut open: Option<(Line, i64)> = None;
@@ -104,7 +104,8 @@ fn logical_lines(text: &str, origin: &str) -> Result<Vec<Line>> {
         let no = i + 1;
         let code = strip_comment(raw).trim_end();
         if let Some((mut line, depth)) = open.take() {
-            line.text.push(' ');
+            // The break is kept, so that each value of the collection knows its line.
+            line.text.push('\n');
             line.text.push_str(code.trim());
             let depth = depth + bracket_depth(code);
             match depth > 0 {
@@ -290,77 +291,113 @@ fn unquote(s: &str) -> String {
     }
 }
 
-/// A value written on one (logical) line: a flow collection or a scalar.
+/// A value written on one logical line (a flow collection may span several, joined with
+/// `\n`): a flow collection or a scalar.
 fn inline(text: &str, line: usize, origin: &str) -> Result<Node> {
     if !text.starts_with(['[', '{']) {
         return Ok(scalar_node(unquote(text), line));
     }
     let chars: Vec<char> = text.chars().collect();
-    let mut at = 0;
-    let node = flow(&chars, &mut at, line, 0, origin)?;
-    match chars[at..].iter().all(|c| c.is_whitespace()) {
-        true => Ok(node),
-        false => Err(bad(
+    let mut cur = Cursor {
+        c: &chars,
+        at: 0,
+        line,
+    };
+    let node = flow(&mut cur, 0, origin)?;
+    cur.skip_space();
+    match cur.peek() {
+        None => Ok(node),
+        Some(_) => Err(bad(
             origin,
-            line,
-            &format!("unexpected text after the closing bracket in '{text}'"),
+            cur.line,
+            &format!(
+                "unexpected text after the closing bracket in '{}'",
+                text.replace('\n', " ")
+            ),
         )),
     }
 }
 
-fn skip_space(c: &[char], at: &mut usize) {
-    while c.get(*at).is_some_and(|c| c.is_whitespace()) {
-        *at += 1;
+/// A position in a flow collection and its line, counted as the position moves on.
+struct Cursor<'a> {
+    c: &'a [char],
+    at: usize,
+    line: usize,
+}
+
+impl Cursor<'_> {
+    fn peek(&self) -> Option<char> {
+        self.c.get(self.at).copied()
+    }
+
+    fn bump(&mut self) {
+        if self.peek() == Some('\n') {
+            self.line += 1;
+        }
+        self.at += 1;
+    }
+
+    fn skip_space(&mut self) {
+        while self.peek().is_some_and(char::is_whitespace) {
+            self.bump();
+        }
+    }
+
+    /// The text from `begin` to here, its line breaks folded into spaces as YAML folds them.
+    fn taken(&self, begin: usize) -> String {
+        let s: String = self.c[begin..self.at].iter().collect();
+        s.replace('\n', " ")
     }
 }
 
-/// One value inside a flow collection, starting at `c[*at]`.
-fn flow(c: &[char], at: &mut usize, line: usize, depth: usize, origin: &str) -> Result<Node> {
+/// One value inside a flow collection, starting at the cursor; each node has its own line.
+fn flow(cur: &mut Cursor, depth: usize, origin: &str) -> Result<Node> {
     if depth > MAX_DEPTH {
         return Err(bad(
             origin,
-            line,
+            cur.line,
             &format!("nested deeper than {MAX_DEPTH} levels"),
         ));
     }
-    skip_space(c, at);
+    cur.skip_space();
+    let line = cur.line;
     let unclosed = || bad(origin, line, "a flow list or map that is not closed");
-    let open = c.get(*at).copied();
+    let open = cur.peek();
     match open {
         Some('[') | Some('{') => {
             let close = if open == Some('[') { ']' } else { '}' };
-            *at += 1;
+            cur.bump();
             let (mut items, mut entries) = (Vec::new(), Vec::new());
             loop {
-                skip_space(c, at);
-                match c.get(*at) {
+                cur.skip_space();
+                match cur.peek() {
                     None => return Err(unclosed()),
-                    Some(&ch) if ch == close => {
-                        *at += 1;
+                    Some(ch) if ch == close => {
+                        cur.bump();
                         break;
                     }
                     _ => {}
                 }
-                let value = flow(c, at, line, depth + 1, origin)?;
+                let value = flow(cur, depth + 1, origin)?;
                 if close == '}' {
-                    skip_space(c, at);
-                    if c.get(*at) != Some(&':') {
-                        return Err(bad(origin, line, "expected 'key: value' in a flow map"));
+                    cur.skip_space();
+                    if cur.peek() != Some(':') {
+                        return Err(bad(origin, cur.line, "expected 'key: value' in a flow map"));
                     }
-                    *at += 1;
+                    cur.bump();
                     let key = value.scalar().unwrap_or_default().to_string();
-                    entries.push((key, flow(c, at, line, depth + 1, origin)?));
+                    entries.push((key, flow(cur, depth + 1, origin)?));
                 } else {
                     items.push(value);
                 }
-                skip_space(c, at);
-                match c.get(*at) {
-                    Some(',') => *at += 1,
-                    Some(&ch) if ch == close => {}
+                cur.skip_space();
+                match cur.peek() {
+                    Some(',') => cur.bump(),
+                    Some(ch) if ch == close => {}
                     Some(other) => {
                         return Err(bad(
                             origin,
-                            line,
+                            cur.line,
                             &format!("expected ',' or '{close}', found '{other}'"),
                         ))
                     }
@@ -378,31 +415,30 @@ fn flow(c: &[char], at: &mut usize, line: usize, depth: usize, origin: &str) -> 
             })
         }
         Some(q @ ('"' | '\'')) => {
-            *at += 1;
-            let begin = *at;
-            while c.get(*at).is_some_and(|&ch| ch != q) {
-                *at += 1;
+            cur.bump();
+            let begin = cur.at;
+            while cur.peek().is_some_and(|ch| ch != q) {
+                cur.bump();
             }
-            if *at >= c.len() {
+            if cur.peek().is_none() {
                 return Err(bad(origin, line, "a quoted string that is not closed"));
             }
-            let s: String = c[begin..*at].iter().collect();
-            *at += 1;
+            let s = cur.taken(begin);
+            cur.bump();
             Ok(scalar_node(s, line))
         }
         _ => {
             // A plain scalar ends at a separator, a bracket, or a `:` that starts a value.
-            let ends = |k: usize| match c.get(k) {
+            let ends = |cur: &Cursor| match cur.peek() {
                 None | Some(',' | ']' | '}') => true,
-                Some(':') => c.get(k + 1).is_none_or(|n| *n == ' '),
+                Some(':') => cur.c.get(cur.at + 1).is_none_or(|n| n.is_whitespace()),
                 _ => false,
             };
-            let begin = *at;
-            while !ends(*at) {
-                *at += 1;
+            let begin = cur.at;
+            while !ends(cur) {
+                cur.bump();
             }
-            let s: String = c[begin..*at].iter().collect();
-            Ok(scalar_node(s.trim().to_string(), line))
+            Ok(scalar_node(cur.taken(begin).trim().to_string(), line))
         }
     }
 }
@@ -451,6 +487,33 @@ mod tests {
         assert_eq!(items[0].scalar(), Some("Bob's camera"));
         assert_eq!(root.get("name").unwrap().scalar(), Some("a: b"));
         assert_eq!(numbers(root.get("n").unwrap()), [1.0, 2.0]);
+    }
+
+    #[test]
+    fn values_of_a_list_over_several_lines_keep_their_lines() {
+        let root = parse(
+            "a: 1\ndata: [ 1., 2.,\n   3., 'x\n   y',\n   {k: 5} ]\n",
+            "t",
+        )
+        .unwrap();
+        let Value::Seq(items) = &root.get("data").unwrap().value else {
+            panic!()
+        };
+        let lines: Vec<usize> = items.iter().map(|n| n.line).collect();
+        assert_eq!(lines, [2, 2, 3, 3, 5]);
+        assert_eq!(items[3].scalar(), Some("x y"));
+        assert_eq!(items[4].get("k").unwrap().line, 5);
+        // A missing comma joins two numbers into one value, on its own line.
+        let root2 = parse("data: [ 1.,\n  2. 3.,\n  4. ]\n", "c.yaml").unwrap();
+        let e = (root2.get("data").unwrap().numbers("data", "c.yaml"))
+            .unwrap_err()
+            .to_string();
+        assert_eq!(e, "c.yaml:2: data: '2. 3.' is not a finite number");
+        let root3 = parse("data: [ 1.,\n  'x\n  y' ]\n", "t").unwrap();
+        let e = (root3.get("data").unwrap().numbers("data", "t"))
+            .unwrap_err()
+            .to_string();
+        assert_eq!(e, "t:2: data: 'x y' is not a finite number");
     }
 
     #[test]
