@@ -421,34 +421,36 @@ fn opencv(root: &Node, format: CalibFormat, origin: &str) -> Result<CameraFile> 
     if let Some(dm) = root.get("distortion_coefficients") {
         let d = opencv_matrix(&f, dm, "distortion_coefficients")?;
         let model_node = root.get("distortion_model");
-        let model = match model_node {
-            Some(m) => m.scalar().unwrap_or("").to_string(),
-            None => match d.len() {
-                0 => "none",
-                4 | 5 => "plumb_bob",
-                8 => "rational_polynomial",
-                12 | 14 if d[8..].iter().all(|v| *v == 0.0) => "rational_polynomial",
-                n => {
-                    return Err(f.bad(dm, "distortion_coefficients", &format!("{n} coefficients: posefm reads 4 or 5 (k1 k2 p1 p2 [k3]), 8 (k1 k2 p1 p2 k3 k4 k5 k6), or 12 or 14 whose thin prism and tilt terms are zero")))
-                }
+        // OpenCV writes 12 or 14 coefficients when asked for thin prism or tilt terms: zero
+        // ones are the 8-coefficient model, others are refused.
+        let zero_tail = matches!(d.len(), 12 | 14) && d[8..].iter().all(|v| *v == 0.0);
+        let rational = model_node.is_none_or(|m| m.scalar() == Some("rational_polynomial"));
+        let d = if zero_tail && rational {
+            &d[..8]
+        } else {
+            &d[..]
+        };
+        // Without a distortion_model entry the count names the model.
+        let named;
+        let model_node = match model_node {
+            Some(m) => m,
+            None => {
+                let name = match d.len() {
+                    4 | 5 => "plumb_bob",
+                    8 => "rational_polynomial",
+                    n => {
+                        return Err(f.bad(dm, "distortion_coefficients", &format!("{n} coefficients: posefm reads 4 or 5 (k1 k2 p1 p2 [k3]), 8 (k1 k2 p1 p2 k3 k4 k5 k6), or 12 or 14 whose thin prism and tilt terms are zero")))
+                    }
+                };
+                named = Node {
+                    value: Value::Scalar(name.into()),
+                    line: dm.line,
+                    tag: None,
+                };
+                &named
             }
-            .to_string(),
         };
-        // OpenCV writes 12 or 14 coefficients when asked for thin prism or tilt terms; zero
-        // ones are the 8-coefficient model, others are refused by the count below.
-        let d =
-            match model == "rational_polynomial" && d.len() > 8 && d[8..].iter().all(|v| *v == 0.0)
-            {
-                true => &d[..8],
-                false => &d[..],
-            };
-        // Without a distortion_model entry the count named the model.
-        let named = Node {
-            value: Value::Scalar(model),
-            line: dm.line,
-            tag: None,
-        };
-        let model = (model_node.unwrap_or(&named), "distortion_model");
+        let model = (model_node, "distortion_model");
         let lens = f.lens(model, dm, "distortion_coefficients", d)?;
         intrinsics = f.with_lens(dm, intrinsics, lens)?;
     }
@@ -466,40 +468,26 @@ fn ros_camera_info(root: &Node, origin: &str) -> Result<CameraFile> {
         origin,
         format: CalibFormat::RosCameraInfo,
     };
-    let size = f.size(root)?;
-    if size.is_none() {
-        f.need(root, "image_width", "image_width")?;
-    }
+    // camera_calibration always writes the size.
+    let size = Some(f.size(root)?.ok_or_else(|| f.missing("image_width"))?);
     let km = f.need(root, "camera_matrix", "camera_matrix")?;
     let kd = f.need(km, "data", "camera_matrix.data")?;
     let k = f.count(kd, "camera_matrix.data", 9, "3 x 3, row-major")?;
-    let intrinsics = f.camera_matrix(kd, &k, "camera_matrix.data")?;
-    let Some(dm) = root.get("distortion_coefficients") else {
-        return Ok(CameraFile {
-            format: f.format,
-            intrinsics,
-            size,
-        });
-    };
-    let dd = f.need(dm, "data", "distortion_coefficients.data")?;
-    let d = f.numbers(dd, "distortion_coefficients.data")?;
-    if d.is_empty() {
-        return Ok(CameraFile {
-            format: f.format,
-            intrinsics,
-            size,
-        });
+    let mut intrinsics = f.camera_matrix(kd, &k, "camera_matrix.data")?;
+    if let Some(dm) = root.get("distortion_coefficients") {
+        let dd = f.need(dm, "data", "distortion_coefficients.data")?;
+        let d = f.numbers(dd, "distortion_coefficients.data")?;
+        // An empty list is an uncalibrated lens, whatever the model says.
+        if !d.is_empty() {
+            let model = f.need(root, "distortion_model", "distortion_model")?;
+            let field = "distortion_coefficients.data";
+            let lens = f.lens((model, "distortion_model"), dd, field, &d)?;
+            intrinsics = f.with_lens(dd, intrinsics, lens)?;
+        }
     }
-    let model = f.need(root, "distortion_model", "distortion_model")?;
-    let lens = f.lens(
-        (model, "distortion_model"),
-        dd,
-        "distortion_coefficients.data",
-        &d,
-    )?;
     Ok(CameraFile {
         format: f.format,
-        intrinsics: f.with_lens(dd, intrinsics, lens)?,
+        intrinsics,
         size,
     })
 }
