@@ -601,3 +601,37 @@ fn a_damaged_chunk_is_refused_before_its_images_are_used() {
         "{e}"
     );
 }
+
+/// A bag whose summary (after the messages) is damaged still runs, with a note, and
+/// `bag-info` lists it the same way instead of refusing it.
+#[test]
+fn a_damaged_summary_still_lists_every_message() {
+    let tmp = common::TempDir::new("bags", "summary");
+    let good = std::fs::read(fixture("single.mcap")).unwrap();
+    let path = tmp.0.join("s.mcap");
+    let k = Intrinsics::new(4.0, 4.0, 2.0, 1.0).unwrap();
+    let mut damaged = 0;
+    // The last 300 bytes hold the summary and the footer.
+    for p in good.len().saturating_sub(300)..good.len() {
+        let mut bytes = good.clone();
+        bytes[p] ^= 0x5a;
+        std::fs::write(&path, &bytes).unwrap();
+        let Ok(seq) = bag::sequence(&path, None, Some(k), None) else {
+            continue;
+        };
+        if !seq
+            .notes
+            .iter()
+            .any(|n| n.contains("the summary after the messages"))
+        {
+            continue;
+        }
+        damaged += 1;
+        let info = bag::info_text(&path).unwrap_or_else(|e| panic!("byte {p}: {e}"));
+        assert!(
+            info.contains("# note: the summary after the messages is truncated or corrupt"),
+            "byte {p}: {info}"
+        );
+    }
+    assert!(damaged > 0, "no damaged summary among the last 300 bytes");
+}

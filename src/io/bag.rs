@@ -458,15 +458,22 @@ impl TopicSummary {
 }
 
 /// The topics of a bag; a bag cut short is an error naming the topic and message where it ends.
-pub fn summary(path: &Path) -> Result<Vec<TopicSummary>> {
+pub fn summary(path: &Path) -> Result<(Vec<TopicSummary>, Option<String>)> {
     let path = &bag_file(path)?;
     let mut messages = Messages::open(path)?;
     let mut topics: BTreeMap<u16, TopicSummary> = BTreeMap::new();
     let mut last: Option<(u16, usize)> = None;
+    let mut damaged_summary = None;
     loop {
-        let found = messages
-            .next(|_| false)
-            .map_err(|e| cut_short(path, &messages, &topics, last, &e))?;
+        let found = match messages.next(|_| false) {
+            Ok(found) => found,
+            // Every message was read, as a run would read them: listed, with a note.
+            Err(e) if messages.data_end => {
+                damaged_summary = Some(summary_lost(&e));
+                break;
+            }
+            Err(e) => return Err(cut_short(path, &topics, last, &e)),
+        };
         let Some((id, header, _)) = found else { break };
         let t = topics.entry(id).or_insert_with(|| {
             let c = messages.channels.get(&id);
@@ -495,13 +502,12 @@ pub fn summary(path: &Path) -> Result<Vec<TopicSummary>> {
             last_ns: 0,
         });
     }
-    Ok(topics.into_values().collect())
+    Ok((topics.into_values().collect(), damaged_summary))
 }
 
 /// The error of a bag whose reading failed after message `last` (channel, index).
 fn cut_short(
     path: &Path,
-    messages: &Messages,
     topics: &BTreeMap<u16, TopicSummary>,
     last: Option<(u16, usize)>,
     why: &str,
@@ -513,18 +519,16 @@ fn cut_short(
         ),
         None => "before the first message".into(),
     };
-    let what = if messages.data_end {
-        "its summary is corrupt"
-    } else {
-        "truncated or corrupt"
-    };
-    Error::Invalid(format!("{}: {what} {after}: {why}", path.display()))
+    Error::Invalid(format!(
+        "{}: truncated or corrupt {after}: {why}",
+        path.display()
+    ))
 }
 
 /// `posefm bag-info`: one line per topic (type, messages, rate), then the totals.
 pub fn info_text(path: &Path) -> Result<String> {
     let path = &bag_file(path)?;
-    let topics = summary(path)?;
+    let (topics, damaged_summary) = summary(path)?;
     let width = topics
         .iter()
         .map(|t| t.topic.len())
@@ -563,6 +567,9 @@ pub fn info_text(path: &Path) -> Result<String> {
         topics.len(),
         last.saturating_sub(first) as f64 * 1e-9
     ));
+    if let Some(note) = damaged_summary {
+        s.push_str(&format!("# note: {note}\n"));
+    }
     Ok(s)
 }
 
@@ -658,10 +665,7 @@ pub fn sequence(
         }
     };
     if let (Some(e), true) = (&cut, messages.data_end) {
-        notes.push(format!(
-            "{}: the summary after the messages is truncated or corrupt (every message was read): {e}",
-            path.display()
-        ));
+        notes.push(format!("{}: {}", path.display(), summary_lost(e)));
     }
 
     // One channel per image topic: the first (a merged bag can hold a topic on several).
@@ -921,6 +925,11 @@ impl BagImages {
             }
         }
     }
+}
+
+/// Why reading stopped after every message was read.
+fn summary_lost(e: &str) -> String {
+    format!("the summary after the messages is truncated or corrupt (every message was read): {e}")
 }
 
 /// Why message `index` of `topic` and all after it are lost.
