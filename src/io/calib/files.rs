@@ -347,6 +347,29 @@ impl Fields<'_> {
         }
     }
 
+    /// The pinhole camera of a Kalibr camera map (`cam`, its fields named `prefix` + key):
+    /// `camera_model: pinhole` (which EuRoC's sensor.yaml may leave out: `model_required`)
+    /// and `intrinsics: [fu, fv, pu, pv]`.
+    fn kalibr_pinhole(&self, cam: &Node, prefix: &str, model_required: bool) -> Result<Intrinsics> {
+        let field = |key: &str| format!("{prefix}{key}");
+        match cam.get("camera_model") {
+            None if model_required => return Err(self.missing(&field("camera_model"))),
+            Some(model) if model.scalar() != Some("pinhole") => {
+                let m = model.scalar().unwrap_or("");
+                return Err(self.bad(
+                    model,
+                    &field("camera_model"),
+                    &format!("'{m}' is not supported (posefm reads pinhole cameras)"),
+                ));
+            }
+            _ => {}
+        }
+        let kn = self.need(cam, "intrinsics", &field("intrinsics"))?;
+        let k = self.count(kn, &field("intrinsics"), 4, "fu fv pu pv")?;
+        Intrinsics::new(k[0], k[1], k[2], k[3])
+            .map_err(|e| self.bad(kn, &field("intrinsics"), &e.to_string()))
+    }
+
     /// A `resolution: [width, height]` list in whole pixels (Kalibr's and EuRoC's).
     fn resolution(&self, node: &Node, field: &str) -> Result<(u32, u32)> {
         let r = self.count(node, field, 2, "width height")?;
@@ -533,29 +556,18 @@ fn kalibr(cams: &[(&str, &Node)], origin: &str, camera: Option<&str>) -> Result<
         format: CalibFormat::KalibrCamchain,
     };
     let field = |key: &str| format!("{name}.{key}");
-    let model = f.need(cam, "camera_model", &field("camera_model"))?;
-    if model.scalar() != Some("pinhole") {
-        let m = model.scalar().unwrap_or("");
-        return Err(f.bad(
-            model,
-            &field("camera_model"),
-            &format!("'{m}' is not supported (posefm reads pinhole cameras)"),
-        ));
-    }
-    let kn = f.need(cam, "intrinsics", &field("intrinsics"))?;
-    let k = f.count(kn, &field("intrinsics"), 4, "fu fv pu pv")?;
-    let intrinsics = Intrinsics::new(k[0], k[1], k[2], k[3])
-        .map_err(|e| f.bad(kn, &field("intrinsics"), &e.to_string()))?;
+    let intrinsics = f.kalibr_pinhole(cam, &format!("{name}."), true)?;
     let dist = f.need(cam, "distortion_model", &field("distortion_model"))?;
-    let coeffs = match cam.get("distortion_coeffs") {
+    let coeffs_node = cam.get("distortion_coeffs");
+    let coeffs = match coeffs_node {
         Some(n) => f.numbers(n, &field("distortion_coeffs"))?,
         None if dist.scalar() == Some("none") => Vec::new(),
         None => return Err(f.missing(&field("distortion_coeffs"))),
     };
-    let dn = cam.get("distortion_coeffs").unwrap_or(dist);
-    let model = (dist, field("distortion_model"));
+    let dn = coeffs_node.unwrap_or(dist);
+    let model_field = field("distortion_model");
     let lens = f.lens(
-        (model.0, &model.1),
+        (dist, &model_field),
         dn,
         &field("distortion_coeffs"),
         &coeffs,
@@ -582,20 +594,7 @@ pub(super) fn euroc_sensor(root: &Node, origin: &str) -> Result<EurocCamera> {
         origin,
         format: CalibFormat::EurocSensor,
     };
-    if let Some(model) = root.get("camera_model") {
-        if model.scalar() != Some("pinhole") {
-            let m = model.scalar().unwrap_or("");
-            return Err(f.bad(
-                model,
-                "camera_model",
-                &format!("'{m}' is not supported (posefm reads pinhole cameras)"),
-            ));
-        }
-    }
-    let kn = f.need(root, "intrinsics", "intrinsics")?;
-    let k = f.count(kn, "intrinsics", 4, "fu fv cu cv")?;
-    let mut intrinsics = Intrinsics::new(k[0], k[1], k[2], k[3])
-        .map_err(|e| f.bad(kn, "intrinsics", &e.to_string()))?;
+    let mut intrinsics = f.kalibr_pinhole(root, "", false)?;
     if let Some(dn) = root.get("distortion_coefficients") {
         let d = f.numbers(dn, "distortion_coefficients")?;
         // EuRoC's own files always name the model; radial-tangential is what they name.
