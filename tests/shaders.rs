@@ -1,6 +1,6 @@
 //! Every WGSL kernel parses and validates with naga; needs no GPU.
 
-use posefm::gpu::Kernel;
+use posefm::gpu::{for_naga, Kernel, ENABLE_SUBGROUPS};
 
 #[test]
 fn every_shader_validates() {
@@ -22,9 +22,8 @@ fn every_shader_validates() {
         "every .wgsl file under shaders/ is part of a kernel the library loads"
     );
     for kernel in Kernel::ALL {
-        let (name, src) = kernel.source();
-        let module = naga::front::wgsl::parse_str(&src)
-            .unwrap_or_else(|e| panic!("{name}: {}", e.emit_to_string(&src)));
+        let name = kernel.describe();
+        let module = kernel.parse().unwrap_or_else(|e| panic!("{e}"));
         // Core WGSL (unpack2x16float included); subgroups only in the subgroup variants.
         let core = naga::valid::Capabilities::SHADER_FLOAT16_IN_FLOAT32;
         let caps = match kernel.uses_subgroups() {
@@ -41,5 +40,28 @@ fn every_shader_validates() {
             "{name} has entry point {}",
             kernel.entry()
         );
+    }
+}
+
+/// The subgroup kernels are standard WGSL (Tint refuses subgroup builtins without the
+/// directive), and naga still refuses the directive, which is why `gpu::for_naga` drops it.
+/// When this fails because naga accepts it, delete `for_naga` and pass the source as it is.
+#[test]
+fn subgroup_kernels_enable_subgroups_and_naga_still_refuses_it() {
+    for kernel in Kernel::ALL {
+        let (name, src) = kernel.source();
+        assert_eq!(
+            src.starts_with(ENABLE_SUBGROUPS),
+            kernel.uses_subgroups(),
+            "{name}: `{ENABLE_SUBGROUPS}` exactly when the kernel uses subgroups"
+        );
+        if kernel.uses_subgroups() {
+            assert!(!for_naga(&src).contains(ENABLE_SUBGROUPS), "{name}");
+            let refused = naga::front::wgsl::parse_str(&src);
+            assert!(
+                refused.is_err(),
+                "{name}: naga now accepts `{ENABLE_SUBGROUPS}`: remove gpu::for_naga"
+            );
+        }
     }
 }

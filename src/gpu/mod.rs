@@ -11,7 +11,7 @@ pub(crate) mod uniform;
 pub use context::{adapter_reports, list_adapters, Gpu};
 // The plumbing of the ops: public for the tests and benchmarks, not the API.
 #[doc(hidden)]
-pub use plan::{Cost, GemmTile, Kernel, Pipelines, Plan, Workload};
+pub use plan::{for_naga, Cost, GemmTile, Kernel, Pipelines, Plan, Workload, ENABLE_SUBGROUPS};
 pub use profile::{parse_kernels, DeviceClass, DeviceProfile, KernelSet, Kernels, Options};
 #[doc(hidden)]
 pub use tensor::{constant_buffer, GpuTensor};

@@ -176,11 +176,17 @@ impl Kernel {
         }
     }
 
-    /// (name of the kernel's own file, WGSL source of its whole module): the constants some
-    /// kernels are generated with (a GEMM's tile), then [`Kernel::files`].
+    /// (name of the kernel's own file, WGSL source of its whole module) as standard WGSL, what
+    /// Tint and browsers take: `enable subgroups;` for the subgroup kernels, the constants some
+    /// kernels are generated with (a GEMM's tile), then [`Kernel::files`]. wgpu's own compiler
+    /// gets it through [`for_naga`].
     pub fn source(self) -> (&'static str, String) {
         let files = self.files();
         let name = files[files.len() - 1].0;
+        let enable = match self.uses_subgroups() {
+            true => format!("{ENABLE_SUBGROUPS}\n"),
+            false => String::new(),
+        };
         let prelude = match self {
             Kernel::ConvGemm { tile, .. } => {
                 let GemmTile { bm, bn, bk, tm, tn } = tile;
@@ -192,8 +198,15 @@ impl Kernel {
         };
         (
             name,
-            prelude + &files.iter().map(|(_, text)| *text).collect::<String>(),
+            enable + &prelude + &files.iter().map(|(_, text)| *text).collect::<String>(),
         )
+    }
+
+    /// The kernel's module as naga reads it (the text of [`for_naga`]).
+    pub fn parse(self) -> std::result::Result<naga::Module, String> {
+        let (name, src) = self.source();
+        let src = for_naga(&src);
+        naga::front::wgsl::parse_str(src).map_err(|e| format!("{name}: {}", e.emit_to_string(src)))
     }
 
     /// Entry point of this kernel in its file.
@@ -264,6 +277,18 @@ impl Kernel {
         }
         s
     }
+}
+
+/// The directive standard WGSL needs before subgroup builtins.
+pub const ENABLE_SUBGROUPS: &str = "enable subgroups;";
+
+/// `source` as naga takes it: naga 30 refuses `enable subgroups;` ("not yet supported",
+/// gfx-rs/wgpu#5555) and enables subgroups from the device's features instead, so the directive
+/// is dropped here, the one place that knows it (tests/shaders.rs fails once naga accepts it).
+pub fn for_naga(source: &str) -> &str {
+    source
+        .strip_prefix(ENABLE_SUBGROUPS)
+        .map_or(source, |rest| rest.trim_start_matches('\n'))
 }
 
 /// The work of one dispatch, for `posefm bench --plan`'s lower bound: multiply-adds executed
@@ -349,7 +374,7 @@ impl Pipelines {
             .device
             .create_shader_module(wgpu::ShaderModuleDescriptor {
                 label: Some(name),
-                source: wgpu::ShaderSource::Wgsl(src.into()),
+                source: wgpu::ShaderSource::Wgsl(for_naga(&src).into()),
             });
         let pipeline = Arc::new(gpu.device.create_compute_pipeline(
             &wgpu::ComputePipelineDescriptor {

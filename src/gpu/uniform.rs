@@ -40,8 +40,8 @@ pub(crate) use uniform;
 /// order, at the same offsets, and `P`'s size.
 #[cfg(test)]
 pub(crate) fn check_layout<P: Uniform>(kernel: super::Kernel) -> Result<(), String> {
-    let (name, src) = kernel.source();
-    let module = naga::front::wgsl::parse_str(&src).map_err(|e| e.emit_to_string(&src))?;
+    let name = kernel.describe();
+    let module = kernel.parse()?;
     let entry = module
         .entry_points
         .iter()
