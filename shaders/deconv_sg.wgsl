@@ -9,13 +9,10 @@ override WG: u32 = 64u;  // invocations per workgroup (Kernel::workgroup_size)
 
 @compute @workgroup_size(WG)
 fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
-    // Invocations past the last pixel compute a clamped one and skip only the store, so every
-    // lane takes part in the broadcasts; only subgroups wholly past the end return at once.
+    // No early return: invocations past the last pixel compute a clamped one and skip only the
+    // store, so the broadcasts run in subgroup-uniform control flow, whatever the subgroup size.
     let pixels = p.in_h * p.in_w;
     let idx = lid + WG * wid.y;
-    if (subgroupAll(idx >= pixels)) {
-        return;
-    }
     let px = min(idx, pixels - 1u);
     let o0 = 2u * wid.x;
     let o1 = min(o0 + 1u, p.out_c - 1u);

@@ -54,12 +54,10 @@ fn accumulate(acc: ptr<function, array<vec4<f32>, 8>>, x: vec4<f32>, q: f32) {
 
 @compute @workgroup_size(WG)
 fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: vec3<u32>, @builtin(subgroup_invocation_id) lane: u32) {
-    // Invocations past the end compute a clamped vec4 of tiles and skip only the store, so
-    // every lane takes part in the broadcasts; only subgroups wholly past the end return at once.
+    // No early return: invocations past the end compute a clamped vec4 of tiles and skip only
+    // the store, so the broadcasts run in subgroup-uniform control flow. WG divides the tile
+    // count where it can (ops::conv::winograd), so few invocations are past the end.
     let idx = lid + WG * wid.y;
-    if (subgroupAll(idx >= p.tile_vec4s)) {
-        return;
-    }
     let t = min(idx, p.tile_vec4s - 1u);
     let oc0 = wid.x * CHANNELS;
     let pos = p.pos0 + wid.z;

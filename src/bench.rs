@@ -381,7 +381,7 @@ pub struct TileTiming {
     /// The first layer of this shape.
     pub layer: String,
     pub spec: ConvSpec,
-    /// The tile [`gemm::choose`] takes, and its split.
+    /// The tile [`gemm::choose`] takes, and its split (direct where no tile fits the adapter).
     pub chosen: ConvAlgorithm,
     /// (tile, splits, best GPU ms of `TILE_REPS`) per tile of [`gemm::TILES`], split as
     /// `choose` would split it.
@@ -426,7 +426,7 @@ pub fn tiles(opts: &BenchOptions, mut row: impl FnMut(&TileTiming)) -> Result<Ve
         let (oh, ow) = shape.out_size()?;
         let y = GpuTensor::new(&ctx.gpu, "y", shape.out_c, oh, ow)?;
         let mut times = Vec::new();
-        for tile in gemm::TILES {
+        for tile in gemm::TILES.into_iter().filter(|t| t.fits(ctx.profile())) {
             let ConvAlgorithm::Gemm { splits, .. } = gemm::choose_with(&shape, tile) else {
                 unreachable!("choose_with gives a GEMM")
             };
@@ -453,7 +453,7 @@ pub fn tiles(opts: &BenchOptions, mut row: impl FnMut(&TileTiming)) -> Result<Ve
         let timing = TileTiming {
             layer,
             spec: shape,
-            chosen: gemm::choose(&shape),
+            chosen: gemm::choose(&shape, ctx.profile()).unwrap_or(ConvAlgorithm::Direct),
             times,
         };
         row(&timing);

@@ -14,6 +14,15 @@ pub enum Error {
     /// The adapter refused to open a device.
     #[error("could not open a device on adapter '{adapter}': {reason}")]
     Device { adapter: String, reason: String },
+    /// The device's `limit` (wgpu's name for it) is below what `what` needs.
+    #[error("{what} needs {limit} of at least {needed}; the device on '{adapter}' has {value}")]
+    Limit {
+        what: String,
+        limit: &'static str,
+        needed: u64,
+        value: u64,
+        adapter: String,
+    },
     /// A validation, out-of-memory or device-lost error reported by wgpu.
     #[error("GPU error: {0}")]
     Gpu(String),

@@ -199,7 +199,9 @@ fn run_case(ctx: &Context, g: &Golden, case: &Value, failures: &mut Vec<String>)
                 },
             );
             let expected = match (VEC4_CASES.contains(&name), set) {
-                (_, KernelSet::Gpu) => conv::gemm::choose(&spec),
+                (_, KernelSet::Gpu) => {
+                    conv::gemm::choose(&spec, ctx.profile()).unwrap_or(ConvAlgorithm::Direct)
+                }
                 (false, _) => ConvAlgorithm::Direct,
                 (true, KernelSet::Portable) => ConvAlgorithm::Vec4,
                 (true, KernelSet::Cpu) => ConvAlgorithm::Vec4Subgroup {

@@ -16,6 +16,8 @@ fn lavapipe() -> DeviceProfile {
         max_storage_binding: 128 << 20,
         storage_offset_alignment: 16,
         max_workgroups_per_dimension: 65535,
+        max_workgroup_storage: 32768,
+        max_workgroup_invocations: 1024,
     }
 }
 
@@ -91,19 +93,19 @@ const CONVS: [(&str, &str); 109] = [
     ("flowNet.conv6_2.0", "W D G32/22 D"),          // 7x10
     ("flowNet.conv6_3.0", "W D G64/28 D"),          // 7x10
     ("flowNet.conv6_4.0", "W D G32/32 D"),          // 7x10
-    ("flowNet.predict_flow6", "W D G4/34 D"),       // 7x10
+    ("flowNet.predict_flow6", "W D G4/36 D"),       // 7x10
     ("flowNet.conv5_0.0", "W S G64/14 V"),          // 14x20
     ("flowNet.conv5_1.0", "W S G64/22 V"),          // 14x20
     ("flowNet.conv5_2.0", "W S G32/30 V"),          // 14x20
     ("flowNet.conv5_3.0", "W S G64/36 V"),          // 14x20
     ("flowNet.conv5_4.0", "W S G32/40 V"),          // 14x20
-    ("flowNet.predict_flow5", "W S G4/42 V"),       // 14x20
+    ("flowNet.predict_flow5", "W S G4/44 V"),       // 14x20
     ("flowNet.conv4_0.0", "W S G64/8 V"),           // 28x40
     ("flowNet.conv4_1.0", "W S G64/8 V"),           // 28x40
     ("flowNet.conv4_2.0", "W S G32/10 V"),          // 28x40
     ("flowNet.conv4_3.0", "W S G64/15 V"),          // 28x40
     ("flowNet.conv4_4.0", "W S G32/28 V"),          // 28x40
-    ("flowNet.predict_flow4", "W S G4/40 V"),       // 28x40
+    ("flowNet.predict_flow4", "W S G4/42 V"),       // 28x40
     ("flowNet.conv3_0.0", "W S G64/2 V"),           // 56x80
     ("flowNet.conv3_1.0", "W S G64/2 V"),           // 56x80
     ("flowNet.conv3_2.0", "W S G32/3 V"),           // 56x80
@@ -265,18 +267,58 @@ fn deconv_and_linear_layers_follow_the_set() {
 }
 
 #[test]
+fn gemm_tiles_follow_the_devices_workgroup_limits() {
+    let mut layers = pwc::conv_layers((448, 640));
+    layers.extend(fmnet::conv_layers("poseNet", (4, 112, 160)));
+    let gpu_set = Kernels {
+        set: KernelSet::Gpu,
+        winograd: true,
+        half_weights: false,
+    };
+    // WebGPU's defaults: every tile fits, so the choices are those of the table.
+    let webgpu = DeviceProfile {
+        max_workgroup_storage: 16384,
+        max_workgroup_invocations: 256,
+        ..gpu()
+    };
+    for ((name, spec), (_, codes)) in layers.iter().zip(&CONVS) {
+        let code = codes.split(' ').nth(2).unwrap();
+        assert_eq!(conv::select(spec, &webgpu, &gpu_set), algorithm(code), "{name}");
+    }
+    // 8 KiB of workgroup memory: only the 64x64 tile (8,192 bytes) fits, and every GEMM layer
+    // takes it; with 4 KiB none fits and the layers run the direct kernel.
+    let small = DeviceProfile {
+        max_workgroup_storage: 8192,
+        ..webgpu.clone()
+    };
+    let none = DeviceProfile {
+        max_workgroup_storage: 4096,
+        ..webgpu
+    };
+    for (name, spec) in &layers {
+        match conv::select(spec, &small, &gpu_set) {
+            ConvAlgorithm::Gemm { tile, .. } => assert_eq!(tile, conv::gemm::WIDE, "{name}"),
+            other => panic!("{name}: {other:?}"),
+        }
+        assert_eq!(conv::select(spec, &none, &gpu_set), ConvAlgorithm::Direct, "{name}");
+    }
+}
+
+#[test]
 fn auto_takes_the_cpu_set_only_where_it_runs() {
     assert_eq!(KernelSet::auto(&lavapipe()), KernelSet::Cpu);
+    assert_eq!(KernelSet::auto(&gpu()), KernelSet::Gpu);
+    // SwiftShader: 4-lane subgroups, where the portable set ran 4.6x faster than the gpu set.
     let narrow = DeviceProfile {
         subgroup_sizes: Some((4, 4)),
         ..lavapipe()
     };
-    assert_eq!(KernelSet::auto(&narrow), KernelSet::Gpu);
+    assert_eq!(KernelSet::auto(&narrow), KernelSet::Portable);
     let none = DeviceProfile {
         subgroup_sizes: None,
         ..lavapipe()
     };
-    assert_eq!(KernelSet::auto(&none), KernelSet::Gpu);
+    assert_eq!(KernelSet::auto(&none), KernelSet::Portable);
     assert!(!KernelSet::Cpu.runs_on(&narrow));
     let options = posefm::gpu::Options {
         kernels: Some(KernelSet::Cpu),
@@ -308,11 +350,18 @@ fn options_come_from_the_posefm_variables() {
         ("POSEFM_ADAPTER", "llvmpipe"),
         ("POSEFM_KERNELS", "portable"),
         ("POSEFM_WINOGRAD", "0"),
+        ("POSEFM_LIMITS", "webgpu"),
     ]))
     .unwrap();
     assert_eq!(o.adapter.as_deref(), Some("llvmpipe"));
     assert_eq!(o.kernels, Some(KernelSet::Portable));
     assert!(!o.winograd);
+    assert_eq!(o.limits, posefm::gpu::DeviceLimits::WebGpuDefault);
+    let err = Options::from_vars(vars(&[("POSEFM_LIMITS", "browser")])).unwrap_err();
+    assert_eq!(
+        err.to_string(),
+        "POSEFM_LIMITS: unknown limits 'browser' (adapter, webgpu)"
+    );
     let auto = Options::from_vars(vars(&[("POSEFM_KERNELS", "auto")])).unwrap();
     assert_eq!(auto.kernels, None);
     let err = Options::from_vars(vars(&[("POSEFM_KERNELS", "gpu2")])).unwrap_err();

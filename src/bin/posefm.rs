@@ -480,6 +480,11 @@ struct GpuArgs {
     /// samples by 5e-4 of their range; no faster on lavapipe (see README).
     #[arg(long)]
     half_weights: bool,
+    /// Open the device with exactly WebGPU's default limits (16 KiB of workgroup memory, 8
+    /// storage buffers per stage, 128 MiB per binding) instead of the adapter's: what a browser
+    /// gives, to check that a run fits there (POSEFM_LIMITS=webgpu does the same).
+    #[arg(long)]
+    webgpu_limits: bool,
 }
 
 impl GpuArgs {
@@ -494,6 +499,9 @@ impl GpuArgs {
         }
         options.winograd &= !self.no_winograd;
         options.half_weights = self.half_weights;
+        if self.webgpu_limits {
+            options.limits = gpu::DeviceLimits::WebGpuDefault;
+        }
         Ok(options)
     }
 

@@ -6,7 +6,7 @@ use std::sync::{Arc, Mutex};
 
 use wgpu::util::DeviceExt;
 
-use super::{DeviceProfile, KernelSet};
+use super::{DeviceLimits, DeviceProfile, KernelSet};
 use crate::error::{Error, Result};
 
 /// An opened GPU device and its queue.
@@ -24,12 +24,12 @@ pub struct Gpu {
 
 impl Gpu {
     /// Opens the adapter whose name contains `name` (case-insensitive), else the
-    /// high-performance adapter.
-    pub fn new(name: Option<&str>) -> Result<Self> {
-        pollster::block_on(Self::open(name))
+    /// high-performance adapter, with `limits`.
+    pub fn new(name: Option<&str>, limits: DeviceLimits) -> Result<Self> {
+        pollster::block_on(Self::open(name, limits))
     }
 
-    async fn open(name: Option<&str>) -> Result<Self> {
+    async fn open(name: Option<&str>, limits: DeviceLimits) -> Result<Self> {
         let instance =
             wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
         let adapter = match name.filter(|n| !n.is_empty()) {
@@ -57,7 +57,10 @@ impl Gpu {
                 .map_err(|_| Error::NoAdapter)?,
         };
         let info = adapter.get_info();
-        let limits = adapter.limits();
+        let limits = match limits {
+            DeviceLimits::Adapter => adapter.limits(),
+            DeviceLimits::WebGpuDefault => wgpu::Limits::default(),
+        };
         let features =
             adapter.features() & (wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SUBGROUP);
         let (device, queue) = adapter

@@ -11,8 +11,12 @@ pub(crate) mod uniform;
 pub use context::{adapter_reports, list_adapters, Gpu};
 // The plumbing of the ops: public for the tests and benchmarks, not the API.
 #[doc(hidden)]
-pub use plan::{for_naga, Cost, GemmTile, Kernel, Pipelines, Plan, Workload, ENABLE_SUBGROUPS};
-pub use profile::{parse_kernels, DeviceClass, DeviceProfile, KernelSet, Kernels, Options};
+pub use plan::{
+    for_naga, Cost, GemmTile, Kernel, Pipelines, Plan, Requirements, Workload, ENABLE_SUBGROUPS,
+};
+pub use profile::{
+    parse_kernels, DeviceClass, DeviceLimits, DeviceProfile, KernelSet, Kernels, Options,
+};
 #[doc(hidden)]
 pub use tensor::{constant_buffer, GpuTensor};
 #[doc(hidden)]
@@ -41,7 +45,7 @@ impl Context {
     }
 
     pub fn with_options(options: &Options) -> crate::Result<Self> {
-        let gpu = Gpu::new(options.adapter.as_deref())?;
+        let gpu = Gpu::new(options.adapter.as_deref(), options.limits)?;
         let kernels = options.kernels_for(&gpu.profile, &gpu.describe())?;
         Ok(Context {
             gpu,

@@ -5,7 +5,7 @@
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
-use super::{Context, Gpu, Uniform};
+use super::{Context, DeviceProfile, Gpu, Uniform};
 use crate::error::{Error, Result};
 
 /// The kernels: an entry point of a .wgsl file under shaders/, with its pipeline constants.
@@ -55,10 +55,12 @@ pub enum Kernel {
     HeadStep,
     /// The stages of a Winograd convolution (ops::conv::winograd); the product needs subgroups.
     WinogradInput,
-    /// `channels`: output channels per invocation, 16 or (layers of up to 8) 8.
+    /// `channels`: output channels per invocation, 16 or (layers of up to 8) 8; `workgroup`:
+    /// invocations per workgroup, a divisor of the layer's tile count where one fits.
     WinogradGemm {
         half: bool,
         channels: u32,
+        workgroup: u32,
     },
     WinogradOutput,
 }
@@ -78,6 +80,17 @@ impl GemmTile {
     /// Invocations per workgroup.
     pub const fn invocations(self) -> u32 {
         (self.bm / self.tm) * (self.bn / self.tn)
+    }
+
+    /// Bytes of workgroup memory: the BK x BM weight and BK x BN patch tiles of f32.
+    pub const fn workgroup_bytes(self) -> u32 {
+        4 * self.bk * (self.bm + self.bn)
+    }
+
+    /// Whether an adapter of `profile` can run a workgroup of this tile.
+    pub fn fits(self, profile: &DeviceProfile) -> bool {
+        self.workgroup_bytes() <= profile.max_workgroup_storage
+            && self.invocations() <= profile.max_workgroup_invocations
     }
 
     /// `64x64/16 4x4`: channels x pixels / K step, per-invocation block.
@@ -126,6 +139,7 @@ impl Kernel {
         Kernel::WinogradGemm {
             half: false,
             channels: 16,
+            workgroup: 64,
         },
         Kernel::WinogradOutput,
     ];
@@ -209,6 +223,65 @@ impl Kernel {
         naga::front::wgsl::parse_str(src).map_err(|e| format!("{name}: {}", e.emit_to_string(src)))
     }
 
+    /// What this kernel's entry point needs of the device's limits.
+    pub fn requirements(self) -> std::result::Result<Requirements, String> {
+        use naga::valid::{Capabilities, ShaderStages, SubgroupOperationSet, ValidationFlags};
+        let module = self.parse()?;
+        let name = self.describe();
+        let info = naga::valid::Validator::new(ValidationFlags::all(), Capabilities::all())
+            .subgroup_stages(ShaderStages::COMPUTE)
+            .subgroup_operations(SubgroupOperationSet::all())
+            .validate(&module)
+            .map_err(|e| format!("{name}: {e:?}"))?;
+        let entry = module
+            .entry_points
+            .iter()
+            .position(|e| e.name == self.entry())
+            .ok_or(format!("{name}: no entry point {}", self.entry()))?;
+        let mut layouter = naga::proc::Layouter::default();
+        layouter
+            .update(module.to_ctx())
+            .map_err(|e| format!("{name}: {e}"))?;
+        let used = info.get_entry_point(entry);
+        let mut needs = Requirements {
+            storage_buffers: 0,
+            uniform_buffers: 0,
+            workgroup_bytes: 0,
+            invocations: self.workgroup_size(),
+        };
+        for (handle, global) in module.global_variables.iter() {
+            if used[handle].is_empty() {
+                continue;
+            }
+            match global.space {
+                naga::AddressSpace::Storage { .. } => needs.storage_buffers += 1,
+                naga::AddressSpace::Uniform => needs.uniform_buffers += 1,
+                naga::AddressSpace::WorkGroup => needs.workgroup_bytes += layouter[global.ty].size,
+                _ => {}
+            }
+        }
+        Ok(needs)
+    }
+
+    /// Fails with the first of the device's `limits` below what this kernel needs.
+    pub fn check_limits(self, limits: &wgpu::Limits, adapter: &str) -> Result<()> {
+        let needs = self.requirements().map_err(Error::Gpu)?;
+        match needs
+            .against(limits)
+            .into_iter()
+            .find(|(_, need, has)| need > has)
+        {
+            Some((limit, needed, value)) => Err(Error::Limit {
+                what: format!("kernel {}", self.describe()),
+                limit,
+                needed: needed as u64,
+                value: value as u64,
+                adapter: adapter.to_string(),
+            }),
+            None => Ok(()),
+        }
+    }
+
     /// Entry point of this kernel in its file.
     pub fn entry(self) -> &'static str {
         match self {
@@ -223,6 +296,7 @@ impl Kernel {
     pub fn workgroup_size(self) -> u32 {
         match self {
             Kernel::ConvGemm { tile, .. } => tile.invocations(),
+            Kernel::WinogradGemm { workgroup, .. } => workgroup,
             _ => 64,
         }
     }
@@ -245,7 +319,7 @@ impl Kernel {
             Kernel::Conv { half } | Kernel::ConvGemm { half, .. } => {
                 c.push(("HALF", half as u8 as f64))
             }
-            Kernel::WinogradGemm { half, channels } => {
+            Kernel::WinogradGemm { half, channels, .. } => {
                 c.extend([("HALF", half as u8 as f64), ("CHANNELS", channels as f64)])
             }
             Kernel::ConvVec4 { dil, half } => {
@@ -272,10 +346,58 @@ impl Kernel {
         if let Kernel::ConvGemm { tile, .. } = self {
             s += &format!(" {}", tile.name());
         }
-        for (name, value) in self.constants().into_iter().skip(1) {
-            s += &format!(" {name}={value}");
+        // A GEMM tile implies its workgroup size; other kernels name theirs unless it is 64.
+        for (name, value) in self.constants() {
+            let implied =
+                name == "WG" && (value == 64.0 || matches!(self, Kernel::ConvGemm { .. }));
+            if !implied {
+                s += &format!(" {name}={value}");
+            }
         }
         s
+    }
+}
+
+/// What a kernel needs of the device's limits, read from its module by naga: the bindings its
+/// entry point uses, its workgroup memory and invocations.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Requirements {
+    pub storage_buffers: u32,
+    pub uniform_buffers: u32,
+    pub workgroup_bytes: u32,
+    pub invocations: u32,
+}
+
+impl Requirements {
+    /// (wgpu's name of the limit, what is needed, what the device has) for every limit.
+    fn against(&self, limits: &wgpu::Limits) -> [(&'static str, u32, u32); 5] {
+        [
+            (
+                "max_storage_buffers_per_shader_stage",
+                self.storage_buffers,
+                limits.max_storage_buffers_per_shader_stage,
+            ),
+            (
+                "max_uniform_buffers_per_shader_stage",
+                self.uniform_buffers,
+                limits.max_uniform_buffers_per_shader_stage,
+            ),
+            (
+                "max_compute_workgroup_storage_size",
+                self.workgroup_bytes,
+                limits.max_compute_workgroup_storage_size,
+            ),
+            (
+                "max_compute_invocations_per_workgroup",
+                self.invocations,
+                limits.max_compute_invocations_per_workgroup,
+            ),
+            (
+                "max_compute_workgroup_size_x",
+                self.invocations,
+                limits.max_compute_workgroup_size_x,
+            ),
+        ]
     }
 }
 
@@ -368,6 +490,7 @@ impl Pipelines {
         if let Some(p) = cache.get(&kernel) {
             return Ok(p.clone());
         }
+        kernel.check_limits(&gpu.limits, &gpu.info.name)?;
         let (name, src) = kernel.source();
         let constants = kernel.constants();
         let module = gpu
@@ -438,12 +561,29 @@ impl Plan {
     ) -> Result<()> {
         let (gpu, label) = (&ctx.gpu, label.into());
         let pipeline = ctx.pipelines.get(gpu, work.kernel)?;
-        let max = gpu.profile.max_workgroups_per_dimension;
-        if work.groups.iter().any(|g| *g > max) {
-            return Err(Error::Gpu(format!(
-                "{label}: dispatch {:?} exceeds the adapter's {max} workgroups per dimension",
-                work.groups
-            )));
+        let limit = |limit, needed: u64, value: u64| Error::Limit {
+            what: label.clone(),
+            limit,
+            needed,
+            value,
+            adapter: gpu.info.name.clone(),
+        };
+        let max = gpu.limits.max_compute_workgroups_per_dimension;
+        if let Some(most) = work.groups.into_iter().max().filter(|g| *g > max) {
+            return Err(limit(
+                "max_compute_workgroups_per_dimension",
+                most as u64,
+                max as u64,
+            ));
+        }
+        let max_binding = gpu.limits.max_storage_buffer_binding_size;
+        if let Some(most) = buffers
+            .iter()
+            .map(|b| b.size.map_or(b.buffer.size() - b.offset, |s| s.get()))
+            .max()
+            .filter(|s| *s > max_binding)
+        {
+            return Err(limit("max_storage_buffer_binding_size", most, max_binding));
         }
         let mut contents = bytemuck::bytes_of(params).to_vec();
         contents.resize(contents.len().next_multiple_of(16), 0);
@@ -544,5 +684,71 @@ impl Plan {
             .zip(times)
             .map(|(d, (_, ms))| (d.label.clone(), d.work.kernel, ms))
             .collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ops::conv::gemm::TILES;
+
+    fn every_tile() -> impl Iterator<Item = Kernel> {
+        TILES
+            .into_iter()
+            .flat_map(|tile| [false, true].map(|half| Kernel::ConvGemm { tile, half }))
+    }
+
+    #[test]
+    fn tiles_need_the_workgroup_memory_they_are_priced_with() {
+        for kernel in every_tile() {
+            let Kernel::ConvGemm { tile, .. } = kernel else {
+                unreachable!()
+            };
+            let needs = kernel.requirements().unwrap();
+            assert_eq!(
+                needs.workgroup_bytes,
+                tile.workgroup_bytes(),
+                "{}",
+                tile.name()
+            );
+            assert_eq!(needs.invocations, tile.invocations(), "{}", tile.name());
+        }
+    }
+
+    #[test]
+    fn every_kernel_fits_webgpu_default_limits() {
+        let defaults = wgpu::Limits::default();
+        for kernel in Kernel::ALL.into_iter().chain(every_tile()) {
+            kernel.check_limits(&defaults, "WebGPU").unwrap();
+        }
+    }
+
+    #[test]
+    fn a_limit_below_a_kernels_need_is_named() {
+        let small = wgpu::Limits {
+            max_compute_workgroup_storage_size: 4096,
+            ..wgpu::Limits::default()
+        };
+        let wide = Kernel::ConvGemm {
+            tile: TILES[0],
+            half: false,
+        };
+        let err = wide.check_limits(&small, "tiny").unwrap_err().to_string();
+        assert_eq!(
+            err,
+            "kernel conv_gemm.wgsl 64x64/16 4x4 HALF=0 needs max_compute_workgroup_storage_size of at least 8192; the device on 'tiny' has 4096"
+        );
+        let few = wgpu::Limits {
+            max_storage_buffers_per_shader_stage: 3,
+            ..wgpu::Limits::default()
+        };
+        let err = Kernel::Embed
+            .check_limits(&few, "tiny")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("needs max_storage_buffers_per_shader_stage of at least"),
+            "{err}"
+        );
     }
 }

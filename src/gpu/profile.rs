@@ -25,6 +25,10 @@ pub struct DeviceProfile {
     /// Bytes a storage binding's offset must be a multiple of.
     pub storage_offset_alignment: u64,
     pub max_workgroups_per_dimension: u32,
+    /// Bytes of workgroup memory one workgroup may use (16,384 at WebGPU's defaults).
+    pub max_workgroup_storage: u32,
+    /// Invocations of a one-dimensional workgroup: the lesser of the total and the x limit.
+    pub max_workgroup_invocations: u32,
 }
 
 impl DeviceProfile {
@@ -41,6 +45,10 @@ impl DeviceProfile {
             max_storage_binding: limits.max_storage_buffer_binding_size,
             storage_offset_alignment: limits.min_storage_buffer_offset_alignment as u64,
             max_workgroups_per_dimension: limits.max_compute_workgroups_per_dimension,
+            max_workgroup_storage: limits.max_compute_workgroup_storage_size,
+            max_workgroup_invocations: limits
+                .max_compute_invocations_per_workgroup
+                .min(limits.max_compute_workgroup_size_x),
         }
     }
 
@@ -79,12 +87,14 @@ impl KernelSet {
         Self::ALL.into_iter().find(|s| s.name() == name)
     }
 
-    /// The set `auto` takes: the CPU set on CPU adapters that can run it, else the GPU set.
+    /// The set `auto` takes: on GPUs the GPU set; on CPU adapters the CPU set where it runs,
+    /// else the portable set, which SwiftShader (4-lane subgroups) ran 4.6x faster than the GPU
+    /// set (ARCHITECTURE.md, "Kernels on CPU adapters").
     pub fn auto(profile: &DeviceProfile) -> Self {
-        if profile.class == DeviceClass::Cpu && Self::Cpu.runs_on(profile) {
-            KernelSet::Cpu
-        } else {
-            KernelSet::Gpu
+        match profile.class {
+            DeviceClass::Gpu => KernelSet::Gpu,
+            DeviceClass::Cpu if Self::Cpu.runs_on(profile) => KernelSet::Cpu,
+            DeviceClass::Cpu => KernelSet::Portable,
         }
     }
 
@@ -123,6 +133,36 @@ impl Kernels {
     }
 }
 
+/// The limits a device is opened with.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum DeviceLimits {
+    /// Everything the adapter offers.
+    #[default]
+    Adapter,
+    /// Exactly WebGPU's defaults (`wgpu::Limits::default()`), what a browser gives a page
+    /// unless it asks for more: 16 KiB of workgroup memory, 8 storage buffers per stage,
+    /// 128 MiB per binding.
+    WebGpuDefault,
+}
+
+impl DeviceLimits {
+    pub const ALL: [DeviceLimits; 2] = [DeviceLimits::Adapter, DeviceLimits::WebGpuDefault];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            DeviceLimits::Adapter => "adapter",
+            DeviceLimits::WebGpuDefault => "webgpu",
+        }
+    }
+
+    pub fn parse(name: &str) -> Result<Self> {
+        Self::ALL
+            .into_iter()
+            .find(|l| l.name() == name)
+            .ok_or_else(|| Error::Invalid(format!("unknown limits '{name}' (adapter, webgpu)")))
+    }
+}
+
 /// How to open a [`super::Context`]. The library reads no environment variable: the command
 /// line turns its flags and `POSEFM_*` variables into these.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -135,6 +175,8 @@ pub struct Options {
     pub winograd: bool,
     /// See [`Kernels::half_weights`].
     pub half_weights: bool,
+    /// The adapter's limits, or WebGPU's defaults (to check that posefm runs in a browser).
+    pub limits: DeviceLimits,
 }
 
 impl Default for Options {
@@ -144,17 +186,24 @@ impl Default for Options {
             kernels: None,
             winograd: true,
             half_weights: false,
+            limits: DeviceLimits::Adapter,
         }
     }
 }
 
 impl Options {
     /// The environment variables [`Options::from_vars`] reads.
-    pub const VARS: [&'static str; 3] = ["POSEFM_ADAPTER", "POSEFM_KERNELS", "POSEFM_WINOGRAD"];
+    pub const VARS: [&'static str; 4] = [
+        "POSEFM_ADAPTER",
+        "POSEFM_KERNELS",
+        "POSEFM_WINOGRAD",
+        "POSEFM_LIMITS",
+    ];
 
     /// Options from `POSEFM_ADAPTER` (an adapter name), `POSEFM_KERNELS` (auto, cpu, gpu,
-    /// portable) and `POSEFM_WINOGRAD` (0: off), looked up with `var`: the command line passes
-    /// a lookup of the process environment; the library itself reads none.
+    /// portable), `POSEFM_WINOGRAD` (0: off) and `POSEFM_LIMITS` (adapter, webgpu), looked up
+    /// with `var`: the command line passes a lookup of the process environment; the library
+    /// itself reads none.
     pub fn from_vars(var: impl Fn(&str) -> Option<String>) -> Result<Self> {
         let mut options = Options {
             adapter: var("POSEFM_ADAPTER").filter(|s| !s.is_empty()),
@@ -165,6 +214,10 @@ impl Options {
                 parse_kernels(&name).map_err(|e| Error::Invalid(format!("POSEFM_KERNELS: {e}")))?;
         }
         options.winograd = var("POSEFM_WINOGRAD").is_none_or(|v| v != "0");
+        if let Some(name) = var("POSEFM_LIMITS").filter(|s| !s.is_empty()) {
+            options.limits = DeviceLimits::parse(&name)
+                .map_err(|e| Error::Invalid(format!("POSEFM_LIMITS: {e}")))?;
+        }
         Ok(options)
     }
 

@@ -5,7 +5,7 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use posefm::gpu::{Context, KernelSet, Kernels};
+use posefm::gpu::{Context, KernelSet, Kernels, Options};
 
 pub fn repo(path: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(path)
@@ -30,19 +30,24 @@ pub fn golden(path: &str) -> HashMap<String, (Vec<usize>, Vec<f32>)> {
         .collect()
 }
 
-/// The GPU context of the tests, on the adapter named by POSEFM_ADAPTER if set; the tests need
-/// an adapter (CI installs lavapipe).
+/// The GPU context of the tests, opened as the CLI opens it from the POSEFM_* variables
+/// (POSEFM_ADAPTER, POSEFM_KERNELS, POSEFM_LIMITS=webgpu for WebGPU's default limits); the
+/// tests need an adapter (CI installs lavapipe).
 pub fn ctx() -> Context {
-    let adapter = std::env::var("POSEFM_ADAPTER").ok();
-    Context::new(adapter.as_deref()).unwrap_or_else(|e| {
+    let options = Options::from_vars(|name| std::env::var(name).ok()).expect("POSEFM_* variables");
+    Context::with_options(&options).unwrap_or_else(|e| {
         panic!("GPU tests need a Vulkan/Metal/DX12 adapter (bash .ci/install-lavapipe): {e}")
     })
 }
 
 /// Every kernel choice the adapter runs, default first: the CPU set with and without Winograd,
-/// and the portable set.
+/// and the portable set; only the context's own where POSEFM_KERNELS names a set (CI runs the
+/// slowest goldens on SwiftShader for one set).
 pub fn kernel_choices(ctx: &Context) -> Vec<Kernels> {
     let mut choices = vec![ctx.kernels];
+    if std::env::var("POSEFM_KERNELS").is_ok_and(|s| !s.is_empty() && s != "auto") {
+        return choices;
+    }
     for set in KernelSet::ALL
         .into_iter()
         .filter(|s| s.runs_on(ctx.profile()))
@@ -204,4 +209,16 @@ pub fn eval_run(out: &Path) -> serde_json::Value {
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     serde_json::from_slice(&o.stdout).unwrap()
+}
+
+/// Every kernel the engine builds (a stand-in until the catalog lands).
+pub fn every_kernel() -> Vec<posefm::gpu::Kernel> {
+    use posefm::gpu::Kernel;
+    let mut ks: Vec<Kernel> = Kernel::ALL.to_vec();
+    for tile in posefm::ops::conv::gemm::TILES {
+        for half in [false, true] {
+            ks.push(Kernel::ConvGemm { tile, half });
+        }
+    }
+    ks
 }

@@ -33,11 +33,12 @@ pub const MEDIUM: GemmTile = GemmTile {
     tn: 4,
 };
 /// 4 channels x 256 pixels, 4 x 4 per invocation (64), for layers of a few channels
-/// (predict_flow, dc_conv7).
+/// (predict_flow, dc_conv7). K steps of 8: with 16 its tiles took 16,640 bytes of workgroup
+/// memory, over WebGPU's default and Vulkan's required 16,384.
 pub const NARROW: GemmTile = GemmTile {
     bm: 4,
     bn: 256,
-    bk: 16,
+    bk: 8,
     tm: 4,
     tn: 4,
 };
@@ -52,16 +53,16 @@ const MIN_K_PER_SPLIT: u32 = 128;
 /// The tiles, widest first.
 pub const TILES: [GemmTile; 4] = [WIDE, HALF_WIDE, MEDIUM, NARROW];
 
-/// The GEMM algorithm for `spec`: the widest tile whose channel padding wastes at most an
-/// eighth of the work (else the narrowest), and the number of K ranges the reduction is split
-/// into.
-pub fn choose(spec: &ConvSpec) -> ConvAlgorithm {
+/// The GEMM algorithm for `spec` on `profile`: of the tiles the adapter's workgroup limits
+/// allow, the widest whose channel padding wastes at most an eighth of the work (else the
+/// narrowest), and the number of K ranges the reduction is split into. None where no tile fits.
+pub fn choose(spec: &ConvSpec, profile: &DeviceProfile) -> Option<ConvAlgorithm> {
     let padded = |t: &GemmTile| spec.out_c.div_ceil(t.bm) * t.bm;
-    let tile = TILES
-        .into_iter()
+    let fitting = || TILES.into_iter().filter(|t| t.fits(profile));
+    let tile = fitting()
         .find(|t| 8 * padded(t) <= 9 * spec.out_c)
-        .unwrap_or(NARROW);
-    choose_with(spec, tile)
+        .or_else(|| fitting().next_back())?;
+    Some(choose_with(spec, tile))
 }
 
 /// The GEMM algorithm for `spec` with `tile`, split as [`choose`] splits.
@@ -88,6 +89,7 @@ pub(super) fn supports(
     let (oh, ow) = spec.out_size().unwrap_or((0, 0));
     let partials = 4 * splits as u64 * spec.out_c as u64 * (oh * ow) as u64;
     splits >= 1
+        && tile.fits(profile)
         && tile.bm.is_multiple_of(tile.tm)
         && tile.bn.is_multiple_of(tile.tn)
         && k.div_ceil(k_split(k, splits, tile.bk)) == splits

@@ -157,7 +157,7 @@ pub fn select(spec: &ConvSpec, profile: &DeviceProfile, kernels: &Kernels) -> Co
                 shared_rows: spec.h.is_multiple_of(2 * spec.dil),
             }),
         ],
-        KernelSet::Gpu => [Some(gemm::choose(spec)), None],
+        KernelSet::Gpu => [gemm::choose(spec, profile), None],
         KernelSet::Portable => [Some(ConvAlgorithm::Vec4), None],
     };
     candidates

@@ -285,6 +285,14 @@ uniform! {
     }
 }
 
+/// Invocations per workgroup of the product for `vec4s` vec4s of tiles: 64, or for fewer the
+/// power of two that covers them (at least 8, a subgroup on lavapipe). Every lane of a workgroup
+/// takes part in the broadcasts (subgroup-uniform control flow), so the lanes past the last
+/// tile cost as much as the others: the small levels would compute mostly padding.
+fn product_workgroup(vec4s: u32) -> u32 {
+    vec4s.next_power_of_two().clamp(8, 64)
+}
+
 /// out = act(conv(input) + bias [+ residual]) from the transformed tiles of the input, with the
 /// products in `ws`.
 #[allow(clippy::too_many_arguments)]
@@ -319,6 +327,7 @@ pub(super) fn record(
     let kernel = Kernel::WinogradGemm {
         half: conv.half,
         channels,
+        workgroup: product_workgroup(t_pad / 4),
     };
     let channel_groups = if channels == 16 { oc_pad / 16 } else { 1 };
     for (pos0, pos_n, binding) in input.groups(label, POSITIONS)? {
@@ -384,6 +393,7 @@ mod tests {
         let gemm = Kernel::WinogradGemm {
             half: false,
             channels: 16,
+            workgroup: 64,
         };
         check_layout::<GemmParams>(gemm)?;
         check_layout::<OutputParams>(Kernel::WinogradOutput)?;
