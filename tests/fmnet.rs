@@ -216,16 +216,28 @@ fn same_seed_gives_bit_identical_samples() {
 
 /// Images -> flow -> encoder -> ODE in one submission, and the stream that reuses the previous
 /// frame's pyramid, both equal the reference from the same x0.
-#[test]
-fn full_pipeline_and_stream_match_reference() {
-    let g = golden("tests/golden/fmnet.safetensors");
+/// The engine of the golden's x0 and the golden's two frames.
+fn golden_pair(g: &Golden) -> (Engine, Image, Image) {
     let weights = synth::synth_weights(ModelKind::PoseFm, 7);
     let a = Image::load(&repo("tests/data/frame0.png")).unwrap();
     let b = Image::load(&repo("tests/data/frame1.png")).unwrap();
-    let mut engine = Engine::new(ctx(), &weights, given_x0(&g)).unwrap();
+    (Engine::new(ctx(), &weights, given_x0(g)).unwrap(), a, b)
+}
+
+/// A sampled pair from the images, end to end (CI runs this one on SwiftShader as well).
+#[test]
+fn sampled_pair_matches_reference() {
+    let g = golden("tests/golden/fmnet.safetensors");
+    let (mut engine, a, b) = golden_pair(&g);
     let pair = engine.estimate(&a, &b, &k()).unwrap();
     assert!(report("samples from images", &normalised(&pair), &g["samples"].1) <= 1e-4);
+}
 
+#[test]
+fn stream_gives_the_pairs_motion() {
+    let g = golden("tests/golden/fmnet.safetensors");
+    let (mut engine, a, b) = golden_pair(&g);
+    let pair = engine.estimate(&a, &b, &k()).unwrap();
     let mut odo = engine.odometry(k());
     assert!(odo.push(&a).unwrap().is_none());
     let streamed = odo.push(&b).unwrap().unwrap();
