@@ -1,6 +1,7 @@
 //! GPU plumbing: device context, adapter profile and kernel sets, tensors, uniform parameter
 //! blocks, pipelines and dispatch plans.
 
+mod capture;
 mod context;
 mod plan;
 mod profile;
@@ -8,6 +9,8 @@ mod tensor;
 mod timer;
 pub(crate) mod uniform;
 
+#[doc(hidden)]
+pub use capture::{kernel_json, Capture, Expected, Tolerance};
 pub use context::{adapter_reports, list_adapters, Gpu};
 // The plumbing of the ops: public for the tests and benchmarks, not the API.
 #[doc(hidden)]
@@ -56,5 +59,10 @@ impl Context {
 
     pub fn profile(&self) -> &DeviceProfile {
         &self.gpu.profile
+    }
+
+    /// Every kernel this context has built a pipeline for, in the order they were built.
+    pub fn built_kernels(&self) -> Vec<Kernel> {
+        self.pipelines.built()
     }
 }

@@ -479,9 +479,20 @@ fn split(n: u32) -> [u32; 2] {
 #[derive(Default)]
 pub struct Pipelines {
     cache: Mutex<HashMap<Kernel, Arc<wgpu::ComputePipeline>>>,
+    /// The kernels of `cache` in the order they were built: what `posefm kernels` lists.
+    built: Mutex<Vec<Kernel>>,
 }
 
 impl Pipelines {
+    /// Every kernel built so far, in the order it was first built.
+    pub fn built(&self) -> Vec<Kernel> {
+        // A panic elsewhere cannot leave the list half-written: a push is its only change.
+        self.built
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner())
+            .clone()
+    }
+
     pub fn get(&self, gpu: &Gpu, kernel: Kernel) -> Result<Arc<wgpu::ComputePipeline>> {
         let mut cache = self
             .cache
@@ -515,21 +526,36 @@ impl Pipelines {
         gpu.check()
             .map_err(|e| Error::Gpu(format!("{name}: {e}")))?;
         cache.insert(kernel, pipeline.clone());
+        self.built
+            .lock()
+            .map_err(|_| Error::Gpu("pipeline list poisoned".into()))?
+            .push(kernel);
         Ok(pipeline)
     }
 }
 
-struct Dispatch {
-    label: String,
-    work: Workload,
+pub(super) struct Dispatch {
+    pub(super) label: String,
+    pub(super) work: Workload,
     pipeline: Arc<wgpu::ComputePipeline>,
     bind_group: wgpu::BindGroup,
+    /// What `bind_group` binds, binding 0 (the parameters) first: kept for
+    /// [`super::Capture`].
+    pub(super) bindings: Vec<Binding>,
+}
+
+/// A byte range of a buffer bound to a dispatch; `size` None: to the buffer's end.
+#[derive(Clone, Debug)]
+pub(super) struct Binding {
+    pub(super) buffer: wgpu::Buffer,
+    pub(super) offset: u64,
+    pub(super) size: Option<u64>,
 }
 
 /// A recorded sequence of dispatches with their bind groups and parameters, built once.
 #[derive(Default)]
 pub struct Plan {
-    dispatches: Vec<Dispatch>,
+    pub(super) dispatches: Vec<Dispatch>,
 }
 
 impl Plan {
@@ -590,7 +616,8 @@ impl Plan {
         let uniform = gpu.buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some(&label),
             contents: &contents,
-            usage: wgpu::BufferUsages::UNIFORM,
+            // COPY_SRC: a capture reads the parameters back.
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_SRC,
         });
         let mut entries = vec![wgpu::BindGroupEntry {
             binding: 0,
@@ -612,11 +639,23 @@ impl Plan {
         });
         gpu.check()
             .map_err(|e| Error::Gpu(format!("{label}: {e}")))?;
+        let bindings = std::iter::once(Binding {
+            buffer: uniform,
+            offset: 0,
+            size: None,
+        })
+        .chain(buffers.iter().map(|b| Binding {
+            buffer: b.buffer.clone(),
+            offset: b.offset,
+            size: b.size.map(|s| s.get()),
+        }))
+        .collect();
         self.dispatches.push(Dispatch {
             label,
             work,
             pipeline,
             bind_group,
+            bindings,
         });
         Ok(())
     }

@@ -85,33 +85,44 @@ impl GpuTensor {
 
     /// Copies this view back to the CPU (waits for the GPU).
     pub fn read(&self, gpu: &Gpu) -> Result<Vec<f32>> {
-        let bytes = self.len() as u64 * 4;
-        let staging = gpu.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("readback"),
-            size: bytes.max(4),
-            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let mut enc = gpu.device.create_command_encoder(&Default::default());
-        enc.copy_buffer_to_buffer(&self.buf, self.off as u64 * 4, &staging, 0, bytes);
-        gpu.queue.submit([enc.finish()]);
-        let (tx, rx) = std::sync::mpsc::channel();
-        staging.slice(..).map_async(wgpu::MapMode::Read, move |r| {
-            let _ = tx.send(r);
-        });
-        gpu.wait()?;
-        rx.recv()
-            .map_err(|_| Error::Gpu("readback was never answered".into()))?
-            .map_err(|e| Error::Gpu(format!("readback failed: {e}")))?;
-        let view = staging
-            .slice(..)
-            .get_mapped_range()
-            .map_err(|e| Error::Gpu(format!("readback mapping failed: {e}")))?;
-        let out = bytemuck::cast_slice(&view[..bytes as usize]).to_vec();
-        drop(view);
-        staging.unmap();
-        Ok(out)
+        let bytes = read_bytes(gpu, &self.buf, self.off as u64 * 4, self.len() as u64 * 4)?;
+        Ok(bytemuck::cast_slice(&bytes).to_vec())
     }
+}
+
+/// Copies `bytes` of `buf` from byte `offset` back to the CPU (waits for the GPU); `buf` needs
+/// COPY_SRC.
+pub(super) fn read_bytes(
+    gpu: &Gpu,
+    buf: &wgpu::Buffer,
+    offset: u64,
+    bytes: u64,
+) -> Result<Vec<u8>> {
+    let staging = gpu.device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("readback"),
+        size: bytes.max(4),
+        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    let mut enc = gpu.device.create_command_encoder(&Default::default());
+    enc.copy_buffer_to_buffer(buf, offset, &staging, 0, bytes);
+    gpu.queue.submit([enc.finish()]);
+    let (tx, rx) = std::sync::mpsc::channel();
+    staging.slice(..).map_async(wgpu::MapMode::Read, move |r| {
+        let _ = tx.send(r);
+    });
+    gpu.wait()?;
+    rx.recv()
+        .map_err(|_| Error::Gpu("readback was never answered".into()))?
+        .map_err(|e| Error::Gpu(format!("readback failed: {e}")))?;
+    let view = staging
+        .slice(..)
+        .get_mapped_range()
+        .map_err(|e| Error::Gpu(format!("readback mapping failed: {e}")))?;
+    let out = view[..bytes as usize].to_vec();
+    drop(view);
+    staging.unmap();
+    Ok(out)
 }
 
 /// A read-only storage buffer holding `data` (weights, biases).
@@ -124,6 +135,9 @@ pub fn constant_buffer<T: bytemuck::Pod>(gpu: &Gpu, label: &str, data: &[T]) -> 
     Arc::new(gpu.buffer_init(&wgpu::util::BufferInitDescriptor {
         label: Some(label),
         contents,
-        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+        // COPY_SRC: a capture (gpu::Capture) reads the weights back.
+        usage: wgpu::BufferUsages::STORAGE
+            | wgpu::BufferUsages::COPY_DST
+            | wgpu::BufferUsages::COPY_SRC,
     }))
 }

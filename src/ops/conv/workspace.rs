@@ -53,7 +53,8 @@ fn storage(gpu: &Gpu, label: &str, values: u64) -> Result<Arc<wgpu::Buffer>> {
     Ok(Arc::new(gpu.buffer(&wgpu::BufferDescriptor {
         label: Some(label),
         size: bytes,
-        usage: wgpu::BufferUsages::STORAGE,
+        // COPY_SRC: a capture (gpu::Capture) reads every buffer of a plan back.
+        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
         mapped_at_creation: false,
     })))
 }
