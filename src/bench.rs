@@ -355,7 +355,7 @@ pub fn plan(opts: &BenchOptions) -> Result<PlanReport> {
     let kernels = engine.ctx.kernels.set.name();
     let adapter = engine.ctx.gpu.describe();
     let dispatches = engine
-        .stream_dispatches(640, 480)?
+        .stream_dispatches(640, 480, None)?
         .into_iter()
         .map(|(label, work)| {
             let c = work.cost;

@@ -253,9 +253,15 @@ impl Engine {
 
     /// Every dispatch one frame of a stream of `w x h` images records (preprocessing, one
     /// pyramid, decoder, encoder, sampler or heads), with its workload: what `posefm bench
-    /// --plan` prices. Builds the preprocessing for that size; runs nothing.
-    pub fn stream_dispatches(&mut self, w: u32, h: u32) -> Result<Vec<(String, Workload)>> {
-        self.prepare(w, h, None)?;
+    /// --plan` prices. Builds the preprocessing for that size (undistorting through `camera`'s
+    /// lens, when it has one); runs nothing.
+    pub fn stream_dispatches(
+        &mut self,
+        w: u32,
+        h: u32,
+        camera: Option<&Intrinsics>,
+    ) -> Result<Vec<(String, Workload)>> {
+        self.prepare(w, h, camera)?;
         let mut plans: Vec<&Plan> = Vec::new();
         if let Some(prep) = &self.prep {
             plans.push(&prep.plans[0]);

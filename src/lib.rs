@@ -43,6 +43,8 @@ pub mod eval;
 pub mod geometry;
 pub mod gpu;
 pub mod io;
+#[doc(hidden)]
+pub mod kernel_catalog;
 pub mod model;
 #[doc(hidden)]
 pub mod ops;

@@ -271,6 +271,22 @@ enum Command {
         #[arg(long, short)]
         verbose: bool,
     },
+    /// List every kernel the engine builds on the adapter: both models streaming a 640x480
+    /// frame (with and without a lens) with every kernel set the adapter runs, f32 and f16
+    /// weights, Winograd on and off, plus every kernel family and GEMM tile. Per kernel: file,
+    /// constants, entry point, invocations per workgroup, subgroups and workgroup memory.
+    /// Compiles every pipeline; runs nothing on the GPU.
+    Kernels {
+        /// One JSON object {"adapter","kernels":[{"name","file","entry","constants",
+        /// "subgroups","wgsl","workgroup_size","workgroup_bytes"}]}: what tests/dawn/check.mjs
+        /// compiles with Dawn.
+        #[arg(long)]
+        json: bool,
+        /// Use the adapter whose name contains NAME (case-insensitive); default: the
+        /// environment variable POSEFM_ADAPTER, else the high-performance adapter.
+        #[arg(long, value_name = "NAME")]
+        adapter: Option<String>,
+    },
 }
 
 #[derive(clap::Args)]
@@ -630,6 +646,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::SynthWeights { seed, variant, out } => cmd_synth_weights(seed, variant, out),
         Command::BagInfo { bag } => out(&posefm::io::bag::info_text(&bag)?),
         Command::Adapters { verbose } => cmd_adapters(verbose),
+        Command::Kernels { json, adapter } => cmd_kernels(json, adapter),
     }
 }
 
@@ -1145,4 +1162,13 @@ fn cmd_adapters(verbose: bool) -> Result<()> {
     out(&adapters.concat())?;
     inform("(choose one with --adapter NAME or POSEFM_ADAPTER=NAME)");
     Ok(())
+}
+
+fn cmd_kernels(json: bool, adapter: Option<String>) -> Result<()> {
+    let adapter = adapter.or_else(|| std::env::var("POSEFM_ADAPTER").ok());
+    let catalog = posefm::kernel_catalog::Catalog::build(adapter.as_deref())?;
+    match json {
+        true => out(&format!("{}\n", catalog.to_json()?)),
+        false => out(&catalog.table()?),
+    }
 }
