@@ -1,7 +1,8 @@
-//! Every kernel translated by naga's back ends as wgpu translates it on each platform: MSL
+//! Every kernel the engine builds (`posefm kernels`) translated by naga's back ends as wgpu translates it on each platform: MSL
 //! (Metal, macOS and iOS), HLSL (DX12, Windows) and SPIR-V (Vulkan), with the kernel's pipeline
 //! constants applied. The SPIR-V must pass `spirv-val` for Vulkan 1.1 (Debian's spirv-tools;
-//! CI installs it). No GPU needed: this proves the translation, not a Metal or DX12 driver.
+//! CI installs it). The kernels are listed by building them on the test adapter; the
+//! translation proves the shaders' text, not a Metal or DX12 driver.
 
 use std::process::Command;
 
@@ -9,8 +10,7 @@ use naga::back::pipeline_constants::process_overrides;
 use naga::valid::{Capabilities, ModuleInfo, ShaderStages, SubgroupOperationSet, ValidationFlags};
 use naga::{Module, ShaderStage};
 use posefm::gpu::Kernel;
-
-mod common;
+use posefm::kernel_catalog::Catalog;
 
 /// The kernel's module with its override constants replaced, validated as wgpu validates it.
 fn specialised(kernel: Kernel) -> (Module, ModuleInfo) {
@@ -106,7 +106,9 @@ fn every_kernel_translates_to_msl_hlsl_and_valid_spirv() {
         );
     }
     let dir = tempfile_dir();
-    let kernels = common::every_kernel();
+    let kernels = Catalog::build(None)
+        .unwrap_or_else(|e| panic!("the catalog is built on an adapter (CI: lavapipe): {e}"))
+        .kernels;
     let mut failures = Vec::new();
     for &kernel in &kernels {
         let name = kernel.describe();

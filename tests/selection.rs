@@ -283,7 +283,11 @@ fn gemm_tiles_follow_the_devices_workgroup_limits() {
     };
     for ((name, spec), (_, codes)) in layers.iter().zip(&CONVS) {
         let code = codes.split(' ').nth(2).unwrap();
-        assert_eq!(conv::select(spec, &webgpu, &gpu_set), algorithm(code), "{name}");
+        assert_eq!(
+            conv::select(spec, &webgpu, &gpu_set),
+            algorithm(code),
+            "{name}"
+        );
     }
     // 8 KiB of workgroup memory: only the 64x64 tile (8,192 bytes) fits, and every GEMM layer
     // takes it; with 4 KiB none fits and the layers run the direct kernel.
@@ -300,7 +304,11 @@ fn gemm_tiles_follow_the_devices_workgroup_limits() {
             ConvAlgorithm::Gemm { tile, .. } => assert_eq!(tile, conv::gemm::WIDE, "{name}"),
             other => panic!("{name}: {other:?}"),
         }
-        assert_eq!(conv::select(spec, &none, &gpu_set), ConvAlgorithm::Direct, "{name}");
+        assert_eq!(
+            conv::select(spec, &none, &gpu_set),
+            ConvAlgorithm::Direct,
+            "{name}"
+        );
     }
 }
 

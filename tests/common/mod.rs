@@ -210,15 +210,3 @@ pub fn eval_run(out: &Path) -> serde_json::Value {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     serde_json::from_slice(&o.stdout).unwrap()
 }
-
-/// Every kernel the engine builds (a stand-in until the catalog lands).
-pub fn every_kernel() -> Vec<posefm::gpu::Kernel> {
-    use posefm::gpu::Kernel;
-    let mut ks: Vec<Kernel> = Kernel::ALL.to_vec();
-    for tile in posefm::ops::conv::gemm::TILES {
-        for half in [false, true] {
-            ks.push(Kernel::ConvGemm { tile, half });
-        }
-    }
-    ks
-}
