@@ -479,7 +479,8 @@ struct GpuArgs {
     /// variable POSEFM_ADAPTER, else the high-performance adapter. See `posefm adapters`.
     #[arg(long, value_name = "NAME")]
     adapter: Option<String>,
-    /// Kernel set: auto (cpu on CPU adapters such as lavapipe, gpu elsewhere), cpu (weights
+    /// Kernel set: auto (cpu on CPU adapters with 8-lane subgroups such as lavapipe, portable
+    /// on other CPU adapters such as SwiftShader, gpu on GPUs), cpu (weights
     /// broadcast between subgroup lanes and Winograd convolutions; needs subgroups of at least 8
     /// lanes), gpu (implicit-GEMM convolutions tiled through workgroup memory, split-K for small
     /// layers; any adapter) or portable (the simple kernels, any adapter). Default: the
