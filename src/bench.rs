@@ -263,6 +263,11 @@ pub const PLAN_CHAIN_PER_S: f64 = 1.7e9;
 pub const PLAN_BYTES_PER_S: f64 = 3e12;
 pub const PLAN_DISPATCH_S: f64 = 2e-6;
 
+/// The slowest GPU a dispatch should not stall for long: an integrated GPU at a quarter of its
+/// peak, 0.1 TFLOP/s. A watchdog resets a GPU whose queue hangs (Windows' TDR after 2 s), so
+/// no single dispatch may come near that there.
+pub const WATCHDOG_FLOPS_PER_S: f64 = 1e11;
+
 /// One dispatch of a frame and its lower bound on an H100-class GPU.
 #[derive(Clone, Debug)]
 pub struct PlannedDispatch {
@@ -283,6 +288,15 @@ pub struct PlanReport {
 impl PlanReport {
     pub fn bound_ms(&self) -> f64 {
         self.dispatches.iter().map(|d| d.bound_ms).sum()
+    }
+
+    /// The dispatch of the most multiply-adds, and its ms at [`WATCHDOG_FLOPS_PER_S`].
+    pub fn largest(&self) -> Option<(&PlannedDispatch, f64)> {
+        let d = self.dispatches.iter().max_by_key(|d| d.work.cost.macs)?;
+        Some((
+            d,
+            1e3 * 2.0 * d.work.cost.macs as f64 / WATCHDOG_FLOPS_PER_S,
+        ))
     }
 
     /// `{"kernels":..,"adapter":..,"bound_ms":..,"dispatches":[{..}, ..]}`.
@@ -307,8 +321,17 @@ impl PlanReport {
                 )
             })
             .collect();
+        let largest = match self.largest() {
+            Some((d, ms)) => format!(
+                "{{\"label\":{},\"kernel\":{},\"macs\":{},\"ms_at_0_1_tflops\":{ms:.3}}}",
+                json_string(&d.label),
+                json_string(&d.work.kernel.describe()),
+                d.work.cost.macs
+            ),
+            None => "null".into(),
+        };
         format!(
-            "{{\"kernels\":\"{}\",\"adapter\":{},\"bound_ms\":{:.4},\"dispatches\":[{}]}}",
+            "{{\"kernels\":\"{}\",\"adapter\":{},\"bound_ms\":{:.4},\"largest\":{largest},\"dispatches\":[{}]}}",
             self.kernels,
             json_string(&self.adapter),
             self.bound_ms(),
@@ -345,6 +368,14 @@ impl PlanReport {
             self.bound_ms(),
             1e3 / self.bound_ms()
         );
+        if let Some((d, ms)) = self.largest() {
+            out += &format!(
+                "largest dispatch: {} ({}), {:.1} GMAC: {ms:.0} ms at 0.1 TFLOP/s (an integrated GPU at a quarter of its peak; watchdogs reset a GPU after about 2 s)\n",
+                d.label,
+                d.work.kernel.describe(),
+                d.work.cost.macs as f64 / 1e9
+            );
+        }
         out
     }
 }

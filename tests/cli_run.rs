@@ -458,11 +458,13 @@ fn bench_json_has_the_documented_fields() {
 }
 
 /// `bench --plan --json`: every dispatch of a frame with its workload, and the H100 bound they
-/// add up to; the gpu set's bound is within the 3 ms per frame it was designed for.
+/// add up to; the gpu set's bound is within the 3 ms per frame it was designed for. The
+/// largest dispatch of every set takes under 0.5 s at 0.1 TFLOP/s (an integrated GPU at a
+/// quarter of its peak), a quarter of the 2 s after which Windows resets a hung GPU.
 #[test]
 fn bench_plan_prices_every_dispatch() {
     let mut bounds = Vec::new();
-    for set in ["gpu", "portable"] {
+    for set in ["gpu", "portable", "cpu"] {
         let o = posefm(&["bench", "--plan", "--json", "--kernels", set]);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("one JSON object");
@@ -488,6 +490,15 @@ fn bench_plan_prices_every_dispatch() {
             "bound_ms is the sum: {sum} vs {bound}"
         );
         bounds.push(bound);
+        let largest = &v["largest"];
+        let macs = dispatches.iter().map(|d| d["macs"].as_u64().unwrap()).max();
+        assert_eq!(largest["macs"].as_u64(), macs, "{largest}");
+        let ms = largest["ms_at_0_1_tflops"].as_f64().unwrap();
+        assert!(
+            ms < 500.0,
+            "{set}: {largest} would come near a GPU watchdog"
+        );
+        println!("{set}: largest dispatch {largest}");
     }
     assert!(bounds[0] <= 3.0, "gpu set bound {} ms", bounds[0]);
     assert!(
