@@ -491,10 +491,20 @@ fn bad_cli_inputs_table() {
     let out = tmp.path("out");
     let w = "/nonexistent/w.safetensors";
     let k = "--intrinsics=200,200,16,12";
+    // -q: the note saying which camera was read would be a second line.
     let run = |extra: &[&str]| {
         cli_error(&posefm(
             &[
-                &["run", "--weights", w, "--images", s(&seq), "--out", s(&out)][..],
+                &[
+                    "run",
+                    "-q",
+                    "--weights",
+                    w,
+                    "--images",
+                    s(&seq),
+                    "--out",
+                    s(&out),
+                ][..],
                 extra,
             ]
             .concat(),
@@ -505,15 +515,26 @@ fn bad_cli_inputs_table() {
     };
     let mut rows: Vec<(&str, String, String)> = Vec::new();
 
+    let usage = |extra: &[&str]| {
+        usage_error(&posefm(
+            &[
+                &["run", "--weights", w, "--images", s(&seq), "--out", s(&out)][..],
+                extra,
+            ]
+            .concat(),
+        ))
+    };
+    // A value of the wrong form is a usage error (exit code 2) naming the flag and the form.
+    const INTRINSICS: &str = "expected fx,fy,cx,cy[,k1,k2,p1,p2[,k3]] (separated by commas) or published-kitti, published-tum or published-tartanair";
     rows.push((
         "zero focal length",
-        run(&["--intrinsics", "0,200,16,12"]),
-        format!("error: --intrinsics '0,200,16,12': {}", focal("0")),
+        usage(&["--intrinsics", "0,200,16,12"]),
+        format!("error: invalid value '0,200,16,12' for '--intrinsics <FX,FY,CX,CY|NAME>': {INTRINSICS}; {} (see --help)", focal("0")),
     ));
     rows.push((
         "negative focal length",
-        run(&["--intrinsics", "-200,200,16,12"]),
-        format!("error: --intrinsics '-200,200,16,12': {}", focal("-200")),
+        usage(&["--intrinsics", "-200,200,16,12"]),
+        format!("error: invalid value '-200,200,16,12' for '--intrinsics <FX,FY,CX,CY|NAME>': {INTRINSICS}; {} (see --help)", focal("-200")),
     ));
     let calib = tmp.path("calib.txt");
     std::fs::write(&calib, "-200 200 16 12\n").unwrap();
@@ -530,8 +551,8 @@ fn bad_cli_inputs_table() {
     ));
     rows.push((
         "--undistort-fov of 180 degrees",
-        run(&["--intrinsics=200,200,16,12,0.1,0,0,0", "--undistort-fov", "180"]),
-        "error: --undistort-fov: undistortion field of view 180 degrees: it must lie strictly between 0 and 180".into(),
+        usage(&["--intrinsics=200,200,16,12,0.1,0,0,0", "--undistort-fov", "180"]),
+        "error: invalid value '180' for '--undistort-fov <DEG>': expected degrees strictly between 0 and 180 (see --help)".into(),
     ));
 
     // A corrupt image in the middle of the sequence: found before the GPU starts.
@@ -573,6 +594,7 @@ fn bad_cli_inputs_table() {
     let bad_out = |o: &Path| {
         cli_error(&posefm(&[
             "run",
+            "-q",
             "--weights",
             w,
             "--images",
@@ -647,6 +669,7 @@ fn bad_cli_inputs_table() {
         "weights file is a folder",
         cli_error(&posefm(&[
             "run",
+            "-q",
             "--weights",
             s(&seq),
             "--images",
@@ -674,7 +697,7 @@ fn bad_cli_inputs_table() {
         {
             t[0].3[0..4].copy_from_slice(&0.5f32.to_le_bytes());
             std::fs::write(&nan, st_file(&t)).unwrap();
-            cli_error(&posefm(&["run", "--weights", s(&nan), "--images", s(&seq), k, "--out", s(&out)]))
+            cli_error(&posefm(&["run", "-q", "--weights", s(&nan), "--images", s(&seq), k, "--out", s(&out)]))
         },
         format!("error: {}: holds only flowNet.*: `posefm run` needs PoseFM (poseNet.*) or TartanVO (flowPoseNet.*) weights", s(&nan)),
     ));
@@ -711,18 +734,23 @@ fn bad_cli_inputs_table() {
     // Other values.
     rows.push((
         "--samples 0",
-        run(&[k, "--samples", "0"]),
-        "error: samples = 0: must be between 1 and 4096".into(),
+        usage(&[k, "--samples", "0"]),
+        "error: invalid value '0' for '--samples <M>': expected a whole number of samples per pair; samples = 0: must be between 1 and 4096 (see --help)".into(),
     ));
     rows.push((
         "--steps 1",
-        run(&[k, "--steps", "1"]),
-        "error: steps (num_t) = 1: must be between 2 and 1000".into(),
+        usage(&[k, "--steps", "1"]),
+        "error: invalid value '1' for '--steps <N>': expected a whole number of points of the time grid; steps (num_t) = 1: must be between 2 and 1000 (see --help)".into(),
     ));
     rows.push((
         "--frames 3:1",
-        run(&[k, "--frames", "3:1"]),
-        "error: --frames 3:1: the sequence has frames 0..4".into(),
+        usage(&[k, "--frames", "3:1"]),
+        "error: invalid value '3:1' for '--frames <START:END>': expected START:END, START: or :END (frame indices from 0, END excluded); 3:1 holds no frame: END must be greater than START (see --help)".into(),
+    ));
+    rows.push((
+        "--frames past the end",
+        run(&[k, "--frames", "2:9"]),
+        "error: --frames 2:9: the sequence has frames 0..4".into(),
     ));
     let eval_ref = tmp.path("ref.tum");
     std::fs::write(&eval_ref, "0 0 0 0 0 0 0 1\n1 inf 0 0 0 0 0 1\n").unwrap();
@@ -739,7 +767,7 @@ fn bad_cli_inputs_table() {
     ));
     rows.push((
         "eval: --plot without covariances",
-        cli_error(&posefm(&[
+        usage_error(&posefm(&[
             "eval",
             "--ref",
             s(&eval_ref),
@@ -748,7 +776,7 @@ fn bad_cli_inputs_table() {
             "--plot",
             s(&tmp.path("r.png")),
         ])),
-        "error: --plot draws the reliability diagram of the covariances: it needs --cov FILE or --run DIR".into(),
+        "error: the following required arguments were not provided: <--cov <FILE>|--run <DIR>> (usage: posefm eval --ref <FILE> --plot <FILE> <--est <FILE>|--run <DIR>> <--cov <FILE>|--run <DIR>>; see --help)".into(),
     ));
     let eval_gt = tmp.path("gt.tum");
     std::fs::write(
@@ -797,7 +825,7 @@ fn bad_cli_inputs_table() {
     ));
     rows.push((
         "eval: --max-diff -1",
-        cli_error(&posefm(&[
+        usage_error(&posefm(&[
             "eval",
             "--ref",
             s(&eval_ref),
@@ -805,7 +833,7 @@ fn bad_cli_inputs_table() {
             s(&eval_ref),
             "--max-diff=-1",
         ])),
-        "error: --max-diff -1: must be a non-negative number of seconds".into(),
+        "error: invalid value '-1' for '--max-diff <SECONDS>': expected a non-negative number of seconds (see --help)".into(),
     ));
 
     // Files that never end, are too large, or are not text.
@@ -849,17 +877,8 @@ fn bad_cli_inputs_table() {
     ));
 
     // Usage errors: one line as well, exit code 2.
-    rows.push(("unknown option", usage_error(&posefm(&["run", "--weights", w, "--bogus"])), "error: unexpected argument '--bogus' found (usage: posefm run --weights <FILE> --out <DIR>; see --help)".into()));
-    let usage = |extra: &[&str]| {
-        usage_error(&posefm(
-            &[
-                &["run", "--weights", w, "--images", s(&seq), "--out", s(&out)][..],
-                extra,
-            ]
-            .concat(),
-        ))
-    };
-    rows.push(("invalid number", usage(&[k, "--samples", "ten"]), "error: invalid value 'ten' for '--samples <M>': invalid digit found in string (see --help)".into()));
+    rows.push(("unknown option", usage_error(&posefm(&["run", "--weights", w, "--bogus"])), "error: unexpected argument '--bogus' found (usage: posefm run --weights <FILE> --out <DIR> <--images <DIR>|--dataset <KIND> <PATH>|--bag <FILE>>; see --help)".into()));
+    rows.push(("invalid number", usage(&[k, "--samples", "ten"]), "error: invalid value 'ten' for '--samples <M>': expected a whole number of samples per pair (see --help)".into()));
 
     check_table(&rows);
     assert!(
@@ -1185,8 +1204,10 @@ fn bad_bags_table() {
     let out = tmp.path("out");
     let k = "--intrinsics=200,210,16,12";
     let run = |bag: &Path, extra: &[&str]| {
+        // -q: the note saying which camera was read would be a second line.
         let args = [
             "run",
+            "-q",
             "--weights",
             "/nonexistent/w.safetensors",
             "--out",
@@ -1207,10 +1228,11 @@ fn bad_bags_table() {
     for name in ["a_0.mcap", "a_1.mcap"] {
         std::fs::copy(&single, two.join(name)).unwrap();
     }
+    let folder_mcap = tmp.path("odometry.mcap");
+    std::fs::create_dir_all(&folder_mcap).unwrap();
     let image_topics = "/garbled/image_raw (sensor_msgs/msg/Image, 3 messages), /yuv/image_raw (sensor_msgs/msg/Image, 3 messages), /short/image_raw (sensor_msgs/msg/Image, 3 messages), /tiff/image_raw/compressed (sensor_msgs/msg/CompressedImage, 3 messages), /cutjpeg/image_raw/compressed (sensor_msgs/msg/CompressedImage, 3 messages)";
     let (b, c) = (s(&bad), s(&cut));
     let rows = vec![
-        // The camera is given where the bag has one: its note would be a second line.
         ("truncated bag", run(&cut, &[k]), format!("error: {c}: frame 2: /cam/image_raw message 2: the bag cannot be read from here on (truncated or corrupt): MCAP file ended in the middle of a record")),
         ("truncated bag (bag-info)", cli_error(&posefm(&["bag-info", c])), format!("error: {c}: truncated or corrupt after message 1 of /cam/image_raw: MCAP file ended in the middle of a record")),
         ("unknown encoding", run(&bad, &["--topic", "/yuv/image_raw", k]), format!("error: {b}: frame 1: /yuv/image_raw message 1: encoding 'yuv422' is not supported (rgb8, bgr8, rgba8, bgra8, mono8 or mono16)")),
@@ -1224,8 +1246,8 @@ fn bad_bags_table() {
         ("no image topic", run(&none, &[]), format!("error: {}: no sensor_msgs/msg/Image or CompressedImage topic in CDR (topics: /cam/camera_info (sensor_msgs/msg/CameraInfo))", s(&none))),
         ("not an MCAP file", run(&not_mcap, &[]), format!("error: {}: not an MCAP file (it does not start with the MCAP magic; a ROS 2 bag in the sqlite3 format converts with `ros2 bag convert`)", s(&not_mcap))),
         ("folder of a split bag", run(&two, &[]), format!("error: {}: 2 .mcap files (a split bag): pass one of them", s(&two))),
-        ("--odometry-out a folder", run(&single, &[k, "--odometry-out", s(&two)]), format!("error: {}: --odometry-out is a folder, not a .mcap file", s(&two))),
-        ("--topic without --bag", cli_error(&posefm(&["run", "--weights", "w", "--out", s(&out), "--images", s(&two), "--topic", "/x"])), "error: --topic chooses the image topic of a bag: it needs --bag FILE".into()),
+        ("--odometry-out a folder", run(&single, &[k, "--odometry-out", s(&folder_mcap)]), format!("error: {}: --odometry-out is a folder, not a .mcap file", s(&folder_mcap))),
+        ("--topic without --bag", usage_error(&posefm(&["run", "--weights", "w", "--out", s(&out), "--images", s(&two), "--topic", "/x"])), "error: the argument '--images <DIR>' cannot be used with '--topic <TOPIC>' (usage: posefm run --weights <FILE> --out <DIR> <--images <DIR>|--dataset <KIND> <PATH>|--bag <FILE>>; see --help)".into()),
     ];
     check_table(&rows);
     assert!(
@@ -1385,6 +1407,7 @@ fn bad_calibration_files_table() {
     let run = |extra: &[&str]| {
         let base = [
             "run",
+            "-q", // the note saying which camera was read would be a second line
             "--weights",
             "/nonexistent/w.safetensors",
             "--images",
@@ -1438,8 +1461,8 @@ fn bad_calibration_files_table() {
     ));
     rows.push((
         "CLI: unknown --intrinsics name",
-        run(&["--intrinsics", "published-euroc"]),
-        "error: --intrinsics 'published-euroc': expected fx,fy,cx,cy[,k1,k2,p1,p2[,k3]] or one of published-kitti, published-tum, published-tartanair".into(),
+        usage_error(&posefm(&["run", "-w", "w", "-o", "out", "-i", "seq", "--intrinsics", "published-euroc"])),
+        "error: invalid value 'published-euroc' for '--intrinsics <FX,FY,CX,CY|NAME>': expected fx,fy,cx,cy[,k1,k2,p1,p2[,k3]] (separated by commas) or published-kitti, published-tum or published-tartanair (see --help)".into(),
     ));
     check_table(&rows);
 }

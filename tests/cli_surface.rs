@@ -1,6 +1,9 @@
-//! The command line's conventions: usage errors exit with 2 as clap's do, short forms of the
-//! common options, `--quiet`, the KITTI folder hint, `flow` with only `--png` (at the crop's
-//! size with a legend), and the `wrote` line of `run` listing flow/ (a stale flow/ removed).
+//! The command line's conventions: usage errors (malformed values included) exit with 2 as
+//! clap's do, a missing source or file is named by its flag, short forms of the common
+//! options, `--quiet`, the KITTI folder hint, `flow` with only
+//! `--png` (at the crop's size with a legend), and the `wrote` line of `run` listing flow/ (a
+//! stale flow/ removed). The table of a malformed value for every flag is a unit test of the
+//! binary (src/bin/posefm.rs), which walks clap's definition of the command line.
 
 mod common;
 use common::{fails_with, posefm, s};
@@ -35,11 +38,90 @@ fn usage_errors_exit_2() {
         2,
         &["--png"],
     );
-    // A bad value of an option this program checks itself is exit code 1.
+    // A malformed value is a usage error too, whichever flag it is given to.
     fails_with(
         &posefm(&["eval", "-r", "x.tum", "-e", "y.tum", "--max-diff=-1"]),
+        2,
+        &[
+            "'--max-diff <SECONDS>'",
+            "expected a non-negative number of seconds",
+        ],
+    );
+    let run = ["run", "-w", "w.safetensors", "-o", "out", "-i", "frames"];
+    for (value, says) in [
+        (
+            &["--intrinsics", "525 525 319.5 239.5"][..],
+            "commas, not spaces: 525,525,319.5,239.5",
+        ),
+        (&["--frames", "3:1"], "END must be greater than START"),
+        (&["--frames", "1:1"], "1:1 holds no frame"),
+        (&["--scale", ""], "expected gt, none or a FILE"),
+        (
+            &["--samples", "abc"],
+            "expected a whole number of samples per pair",
+        ),
+        (
+            &["--kernels", "fast"],
+            "[possible values: auto, cpu, gpu, portable]",
+        ),
+    ] {
+        fails_with(&posefm(&[&run[..], value].concat()), 2, &[value[0], says]);
+    }
+    // Any of the three sources would do, and the message says so.
+    fails_with(
+        &posefm(&["run", "-w", "w.safetensors", "-o", "out"]),
+        2,
+        &["not provided: <--images <DIR>|--dataset <KIND> <PATH>|--bag <FILE>>"],
+    );
+}
+
+/// A well-formed value naming something that is not there is exit code 1, with the flag in
+/// the message: a mistyped folder, or `--scale GT` (a file, as it is no keyword).
+#[test]
+fn missing_sources_and_files_are_named_by_their_flag() {
+    let tmp = TempDir::new("surface", "missing");
+    write_frames(&tmp.0.join("images"), 2, 32, 24);
+    let run = |extra: &[&str]| {
+        let base = ["run", "-q", "-w", "/nonexistent/w.safetensors", "-o", "out"];
+        posefm(&[&base[..], extra].concat())
+    };
+    let typo = tmp.0.join("frmaes");
+    fails_with(
+        &run(&["-i", s(&typo), "--intrinsics", "200,200,16,12"]),
         1,
-        &["--max-diff"],
+        &[&format!("error: --images {}: no such folder", s(&typo))],
+    );
+    fails_with(
+        &run(&["--dataset", "kitti", s(&typo)]),
+        1,
+        &[&format!(
+            "error: --dataset kitti {}: no such folder",
+            s(&typo)
+        )],
+    );
+    fails_with(
+        &run(&["--bag", s(&typo)]),
+        1,
+        &[&format!(
+            "error: --bag {}: no such file or folder",
+            s(&typo)
+        )],
+    );
+    let images = tmp.0.join("images");
+    fails_with(
+        &run(&[
+            "-i",
+            s(&images),
+            "--intrinsics",
+            "200,200,16,12",
+            "--scale",
+            "GT",
+        ]),
+        1,
+        &[
+            "error: --scale GT: ",
+            "(--scale takes gt, none or a FILE of norms or speeds)",
+        ],
     );
 }
 

@@ -1,13 +1,16 @@
 //! The posefm command line. Every failure prints one line `error: ...` and exits with 1 (130
-//! after an interrupt, 2 when the command line does not parse).
+//! after an interrupt, 2 when the command line does not parse: an unknown option, a missing
+//! argument, or a value not of the form its flag takes).
 
+use std::ffi::OsString;
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
-use clap::{Parser, Subcommand, ValueEnum};
+use clap::builder::NonEmptyStringValueParser;
+use clap::{CommandFactory, Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use posefm::calibration::{self, PairEstimates};
 use posefm::eval::{self, Align};
@@ -19,7 +22,7 @@ use posefm::io::trajectory::{self, TrajFormat};
 use posefm::model::sampler::parse_x0;
 use posefm::model::ModelKind;
 use posefm::run::{Event, GroundTruthChoice, Interrupt, RunOptions, ScaleChoice, Source};
-use posefm::{synth, Engine, Error, InitialSamples, Result, SamplerConfig, Weights};
+use posefm::{synth, Engine, Error, InitialSamples, Intrinsics, Result, SamplerConfig, Weights};
 
 #[derive(Parser)]
 #[command(
@@ -47,10 +50,10 @@ enum Command {
         #[arg(long, short, value_name = "FILE")]
         weights: PathBuf,
         /// First image (PNG or JPEG).
-        #[arg(long)]
+        #[arg(long, value_name = "FILE")]
         img1: PathBuf,
         /// Second image, same size as the first.
-        #[arg(long)]
+        #[arg(long, value_name = "FILE")]
         img2: PathBuf,
         /// Output .flo file (Middlebury); needed unless --png is given.
         #[arg(long, short, value_name = "FILE", required_unless_present = "png")]
@@ -198,16 +201,40 @@ enum Command {
         #[arg(long, short, value_name = "FILE")]
         weights: Option<PathBuf>,
         /// Timed frames.
-        #[arg(long, default_value_t = 5)]
+        #[arg(
+            long,
+            value_name = "N",
+            default_value_t = 5,
+            value_parser = value::frame_count,
+            allow_negative_numbers = true
+        )]
         frames: usize,
         /// Untimed frames first.
-        #[arg(long, default_value_t = 2)]
+        #[arg(
+            long,
+            value_name = "N",
+            default_value_t = 2,
+            value_parser = value::whole_number,
+            allow_negative_numbers = true
+        )]
         warmup: usize,
         /// m, samples per pair.
-        #[arg(long, default_value_t = 10)]
+        #[arg(
+            long,
+            value_name = "M",
+            default_value_t = 10,
+            value_parser = value::samples,
+            allow_negative_numbers = true
+        )]
         samples: usize,
         /// num_t, points of the ODE time grid (num_t - 1 midpoint steps).
-        #[arg(long, default_value_t = 5)]
+        #[arg(
+            long,
+            value_name = "N",
+            default_value_t = 5,
+            value_parser = value::steps,
+            allow_negative_numbers = true
+        )]
         steps: usize,
         /// Print one JSON object: {"adapter","fps","pipelined_fps","ms":{..,"total"},"gflops",
         /// "gpu_mem_mb","kernels","conv_kernels",..}.
@@ -248,7 +275,13 @@ enum Command {
     /// Write deterministic synthetic weights (fan-in scaled), for tests and benchmarks.
     SynthWeights {
         /// Seed of the generator (weights-format/synth.py makes the same tensors from it).
-        #[arg(long, default_value_t = 7)]
+        #[arg(
+            long,
+            value_name = "S",
+            default_value_t = 7,
+            value_parser = value::seed,
+            allow_negative_numbers = true
+        )]
         seed: u64,
         /// Which network: posefm (flowNet + poseNet) or tartanvo (flowNet + flowPoseNet).
         #[arg(long, value_enum, default_value_t = SynthVariant::Posefm)]
@@ -274,6 +307,10 @@ enum Command {
 }
 
 #[derive(clap::Args)]
+// One source of frames, any of the three (a missing one is then named as all three).
+#[command(group(
+    clap::ArgGroup::new("source").required(true).args(["images", "dataset", "bag"])
+))]
 struct RunArgs {
     /// Weights file (.safetensors): PoseFM (poseNet.*) or TartanVO (flowPoseNet.*).
     #[arg(long, short, value_name = "FILE")]
@@ -284,13 +321,7 @@ struct RunArgs {
     /// Folder of .png/.jpg/.jpeg images, taken in natural order regardless of case (img2
     /// before IMG10); other files, hidden ones and macOS's AppleDouble ._* files are left out
     /// with a note. Needs --calib or --intrinsics.
-    #[arg(
-        long,
-        short,
-        value_name = "DIR",
-        conflicts_with_all = ["dataset", "bag"],
-        required_unless_present_any = ["dataset", "bag"]
-    )]
+    #[arg(long, short, value_name = "DIR")]
     images: Option<PathBuf>,
     /// A dataset in its published layout. KIND: kitti (PATH = dataset/sequences/NN: image_2/,
     /// calib.txt P2, times.txt; ground truth dataset/poses/NN.txt), tum (rgb.txt, groundtruth.txt;
@@ -298,7 +329,13 @@ struct RunArgs {
     /// fx = fy = 320, cx = 320, cy = 240), euroc (mav0/cam0/data.csv and sensor.yaml, its
     /// radial-tangential or equidistant camera scaled when its resolution is another size of
     /// the same aspect ratio; ground truth mav0/state_groundtruth_estimate0/data.csv).
-    #[arg(long, short, num_args = 2, value_names = ["KIND", "PATH"], conflicts_with = "bag")]
+    #[arg(
+        long,
+        short,
+        num_args = 2,
+        value_names = ["KIND", "PATH"],
+        value_parser = NonEmptyStringValueParser::new()
+    )]
     dataset: Option<Vec<String>>,
     /// A ROS 2 bag (MCAP, e.g. from `ros2 bag record -s mcap`): the frames are the messages of
     /// an image topic, sensor_msgs/Image (rgb8, bgr8, rgba8, bgra8, mono8, mono16) or
@@ -308,7 +345,13 @@ struct RunArgs {
     #[arg(long, value_name = "FILE")]
     bag: Option<PathBuf>,
     /// The image topic of --bag (needed when the bag has several).
-    #[arg(long, value_name = "TOPIC")]
+    #[arg(
+        long,
+        value_name = "TOPIC",
+        requires = "bag",
+        conflicts_with_all = ["images", "dataset"],
+        value_parser = NonEmptyStringValueParser::new()
+    )]
     topic: Option<String>,
     /// Also write the odometry as a ROS 2 bag (MCAP, CDR with the message definitions
     /// embedded): per frame a nav_msgs/Odometry on /posefm/odometry (the pose of trajectory.tum
@@ -318,7 +361,7 @@ struct RunArgs {
     /// geometry_msgs/PoseStamped on /posefm/pose, then the whole nav_msgs/Path on
     /// /posefm/path; frame_id odom (the first camera), child_frame_id camera. Frames of a bag
     /// keep their header stamps.
-    #[arg(long, value_name = "FILE.mcap")]
+    #[arg(long, value_name = "FILE.mcap", value_parser = value::mcap_file)]
     odometry_out: Option<PathBuf>,
     /// Calibration file, its format told from its content: one line `fx fy cx cy [k1 k2 p1 p2
     /// [k3]]` (the DPVO / DROID-SLAM format), KITTI calib.txt (P2), EuRoC sensor.yaml, OpenCV
@@ -331,28 +374,51 @@ struct RunArgs {
     #[arg(long, short, value_name = "FILE", conflicts_with = "intrinsics")]
     calib: Option<PathBuf>,
     /// The camera of a Kalibr camchain with several (cam0, cam1, ...) to use.
-    #[arg(long, value_name = "camN", requires = "calib")]
+    #[arg(long, value_name = "camN", requires = "calib", value_parser = value::camera)]
     camera: Option<String>,
     /// Camera as fx,fy,cx,cy[,k1,k2,p1,p2[,k3]] in pixels, or the fixed camera the published
     /// PoseFM code uses: published-kitti (707.0912,707.0912,601.8873,183.1104 for every KITTI
     /// sequence), published-tum (525,525,319.5,239.5 for fr1, fr2 and fr3), published-tartanair
     /// (320,320,320,240). Overrides a dataset's camera.
-    #[arg(long, value_name = "FX,FY,CX,CY|NAME", allow_hyphen_values = true)]
-    intrinsics: Option<String>,
+    #[arg(
+        long,
+        value_name = "FX,FY,CX,CY|NAME",
+        allow_hyphen_values = true,
+        value_parser = value::intrinsics
+    )]
+    intrinsics: Option<IntrinsicsArg>,
     /// Undo the lens model to a pinhole camera with this horizontal field of view in degrees
     /// across the image width (fx' = width / (2 tan(DEG / 2)), fy' = fx' fy / fx, same centre)
     /// instead of one with the calibration's own focal lengths and centre; the network is given
     /// that camera's intrinsics. Needs a camera with distortion coefficients.
-    #[arg(long, value_name = "DEG")]
+    #[arg(
+        long,
+        value_name = "DEG",
+        value_parser = value::field_of_view,
+        allow_negative_numbers = true
+    )]
     undistort_fov: Option<f64>,
     /// Samples per pair (m) [default: 10, or the number of rows of --x0].
-    #[arg(long, value_name = "M")]
+    #[arg(long, value_name = "M", value_parser = value::samples, allow_negative_numbers = true)]
     samples: Option<usize>,
     /// Points of the ODE time grid (num_t): N - 1 midpoint steps from tau = 0 to 1.
-    #[arg(long, value_name = "N", default_value_t = 5)]
+    #[arg(
+        long,
+        value_name = "N",
+        default_value_t = 5,
+        value_parser = value::steps,
+        allow_negative_numbers = true
+    )]
     steps: usize,
     /// Seed of the initial samples: a fresh set of m per pair, reproducible.
-    #[arg(long, value_name = "S", default_value_t = 0, conflicts_with = "x0")]
+    #[arg(
+        long,
+        value_name = "S",
+        default_value_t = 0,
+        conflicts_with = "x0",
+        value_parser = value::seed,
+        allow_negative_numbers = true
+    )]
     seed: u64,
     /// Initial samples from a file (one `tx ty tz rx ry rz` row per sample, in the network's
     /// normalised units; `#` comments), the same for every pair.
@@ -372,11 +438,11 @@ struct RunArgs {
     /// one translation norm in metres per pair of the whole sequence (frames - 1 lines), or
     /// `timestamp speed` lines (s, m/s) whose interpolated speed is integrated between each
     /// pair's frames (needs frame timestamps). metrics.json names it in "scale_source".
-    #[arg(long, value_name = "gt|none|FILE", default_value = "gt")]
-    scale: String,
+    #[arg(long, value_name = "gt|none|FILE", default_value = "gt", value_parser = value::scale)]
+    scale: ScaleChoice,
     /// Only frames START..END (0-based, END excluded; `100:`, `:500` and `100:500` work).
-    #[arg(long, value_name = "START:END")]
-    frames: Option<String>,
+    #[arg(long, value_name = "START:END", value_parser = value::frame_range)]
+    frames: Option<(usize, Option<usize>)>,
     /// Also write the flow of every pair as flow/NNNNNN.flo (Middlebury; 112x160, in pixels of
     /// the 448x640 network crop).
     #[arg(long)]
@@ -391,18 +457,15 @@ struct RunArgs {
 }
 
 #[derive(clap::Args)]
+// An estimate, --est or --run; --plot needs covariances, --cov or --run.
+#[command(group(clap::ArgGroup::new("estimate").required(true).args(["est", "run"])))]
+#[command(group(clap::ArgGroup::new("covariances").multiple(true).args(["cov", "run"])))]
 struct EvalArgs {
     /// Reference (ground-truth) trajectory.
     #[arg(long = "ref", short, value_name = "FILE")]
     reference: PathBuf,
     /// Estimated trajectory.
-    #[arg(
-        long,
-        short,
-        value_name = "FILE",
-        required_unless_present = "run",
-        conflicts_with = "run"
-    )]
+    #[arg(long, short, value_name = "FILE")]
     est: Option<PathBuf>,
     /// Covariances of the estimate's relative motions (a run's covariances.csv): evaluate the
     /// uncertainty too. The motions are the relative poses of --est between the pairs'
@@ -417,7 +480,7 @@ struct EvalArgs {
     /// Write the reliability diagram of the covariances as a 1000x1000 PNG: observed against
     /// nominal probability of the NEES regions at 10 levels, rotation, translation and pose,
     /// with the diagonal a calibrated estimator follows (needs --cov or --run).
-    #[arg(long, value_name = "FILE")]
+    #[arg(long, value_name = "FILE", requires = "covariances")]
     plot: Option<PathBuf>,
     /// Format of both files [default: from the first data line: 8 values TUM, 12 KITTI].
     #[arg(long, value_enum)]
@@ -427,7 +490,13 @@ struct EvalArgs {
     #[arg(long, value_enum, default_value_t = AlignArg::Sim3)]
     align: AlignArg,
     /// Largest timestamp difference, in seconds, for associating TUM poses (evo's default).
-    #[arg(long, value_name = "SECONDS", default_value_t = eval::MAX_DIFF)]
+    #[arg(
+        long,
+        value_name = "SECONDS",
+        default_value_t = eval::MAX_DIFF,
+        value_parser = value::seconds,
+        allow_negative_numbers = true
+    )]
     max_diff: f64,
     /// Print {"ate":{"rmse","mean","median","max","std"},"rpe":{"trans_rmse","rot_rmse_deg",
     /// "rot_rmse_are"},"scale","pairs","gt_scaled":{"ate","rpe","scale","pairs"}} as JSON
@@ -461,7 +530,7 @@ enum AlignArg {
 struct GpuArgs {
     /// Use the adapter whose name contains NAME (case-insensitive); default: the environment
     /// variable POSEFM_ADAPTER, else the high-performance adapter. See `posefm adapters`.
-    #[arg(long, value_name = "NAME")]
+    #[arg(long, value_name = "NAME", value_parser = NonEmptyStringValueParser::new())]
     adapter: Option<String>,
     /// Kernel set: auto (cpu on CPU adapters such as lavapipe, gpu elsewhere), cpu (weights
     /// broadcast between subgroup lanes and Winograd convolutions; needs subgroups of at least 8
@@ -509,16 +578,11 @@ enum SynthVariant {
 }
 
 fn main() -> ExitCode {
-    let cli = match Cli::try_parse() {
+    let cli = match parse_command_line(std::env::args_os()) {
         Ok(cli) => cli,
-        Err(e)
-            if !e.use_stderr()
-                || e.kind() == clap::error::ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand =>
-        {
-            e.exit()
-        } // --help, --version, bare `posefm`
-        Err(e) => {
-            eprintln!("error: {}", one_line_usage_error(&e.render().to_string()));
+        Err(NotParsed::Help(e)) => e.exit(),
+        Err(NotParsed::Usage(line)) => {
+            eprintln!("error: {line}");
             return ExitCode::from(USAGE_ERROR);
         }
     };
@@ -534,6 +598,213 @@ fn main() -> ExitCode {
 
 /// The exit code of a command line that does not parse, as clap's own.
 const USAGE_ERROR: u8 = 2;
+
+/// Why a command line gives no [`Cli`].
+enum NotParsed {
+    /// `--help`, `--version` or a bare `posefm`: clap prints it and exits.
+    Help(clap::Error),
+    /// A usage error as one line, for exit code [`USAGE_ERROR`].
+    Usage(String),
+}
+
+/// Parses the command line. Every value is checked here, by its flag's value parser (or, for
+/// `--dataset`'s KIND, right after), so that a malformed value is a usage error like a
+/// missing one; what is left for the commands is whether files exist and fit the data.
+fn parse_command_line(
+    args: impl IntoIterator<Item = OsString>,
+) -> std::result::Result<Cli, NotParsed> {
+    let parsed = Cli::try_parse_from(args).and_then(|cli| check_dataset_kind(&cli).map(|()| cli));
+    parsed.map_err(|e| {
+        let help = !e.use_stderr()
+            || e.kind() == clap::error::ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand;
+        match help {
+            true => NotParsed::Help(e),
+            false => NotParsed::Usage(one_line_usage_error(&e.render().to_string())),
+        }
+    })
+}
+
+/// `--dataset KIND PATH`'s KIND, which clap cannot check on its own (both values share one
+/// value parser).
+fn check_dataset_kind(cli: &Cli) -> std::result::Result<(), clap::Error> {
+    let Command::Run(args) = &cli.command else {
+        return Ok(());
+    };
+    match args.dataset.as_deref() {
+        Some([kind, _]) if dataset_kind(kind).is_none() => {
+            let mut command = Cli::command();
+            command.build(); // names the subcommand `posefm run` in the usage
+            let run = command
+                .find_subcommand_mut("run")
+                .expect("run is a subcommand");
+            Err(run.error(
+                clap::error::ErrorKind::InvalidValue,
+                format!("invalid value '{kind}' for '--dataset <KIND> <PATH>': expected KIND kitti, tum, tartanair or euroc"),
+            ))
+        }
+        _ => Ok(()),
+    }
+}
+
+/// A dataset layout by its `--dataset` name (any case).
+fn dataset_kind(name: &str) -> Option<DatasetKind> {
+    match name.to_lowercase().as_str() {
+        "kitti" => Some(DatasetKind::Kitti),
+        "tum" => Some(DatasetKind::Tum),
+        "tartanair" => Some(DatasetKind::TartanAir),
+        "euroc" => Some(DatasetKind::Euroc),
+        _ => None,
+    }
+}
+
+/// `--intrinsics` as read.
+#[derive(Clone)]
+struct IntrinsicsArg {
+    intrinsics: Intrinsics,
+}
+
+/// The value parsers of the flags whose type alone does not say what is well formed. Each
+/// error says the form expected; clap puts the flag before it ("invalid value 'x' for
+/// '--flag <FORM>': ...").
+mod value {
+    use std::path::PathBuf;
+
+    use posefm::io::calib;
+    use posefm::run::ScaleChoice;
+    use posefm::SamplerConfig;
+
+    use super::IntrinsicsArg;
+
+    pub fn whole_number(s: &str) -> Result<usize, String> {
+        s.parse()
+            .map_err(|_| "expected a whole number (0, 1, 2, ...)".to_string())
+    }
+
+    /// Timed frames of `bench`: at least one, or there is nothing to report.
+    pub fn frame_count(s: &str) -> Result<usize, String> {
+        match whole_number(s)? {
+            0 => Err("expected a whole number of frames, at least 1".into()),
+            n => Ok(n),
+        }
+    }
+
+    /// m, in the range the sampler takes ([`SamplerConfig::validate`] says it).
+    pub fn samples(s: &str) -> Result<usize, String> {
+        let m = s
+            .parse()
+            .map_err(|_| "expected a whole number of samples per pair".to_string())?;
+        let sampler = SamplerConfig {
+            samples: m,
+            ..SamplerConfig::default()
+        };
+        sampler
+            .validate()
+            .map_err(|e| format!("expected a whole number of samples per pair; {e}"))?;
+        Ok(m)
+    }
+
+    /// num_t, in the range the sampler takes.
+    pub fn steps(s: &str) -> Result<usize, String> {
+        let num_t = s
+            .parse()
+            .map_err(|_| "expected a whole number of points of the time grid".to_string())?;
+        let sampler = SamplerConfig {
+            num_t,
+            ..SamplerConfig::default()
+        };
+        sampler
+            .validate()
+            .map_err(|e| format!("expected a whole number of points of the time grid; {e}"))?;
+        Ok(num_t)
+    }
+
+    pub fn seed(s: &str) -> Result<u64, String> {
+        s.parse()
+            .map_err(|_| format!("expected a whole number from 0 to {}", u64::MAX))
+    }
+
+    pub fn seconds(s: &str) -> Result<f64, String> {
+        s.parse::<f64>()
+            .ok()
+            .filter(|v| *v >= 0.0 && v.is_finite())
+            .ok_or_else(|| "expected a non-negative number of seconds".to_string())
+    }
+
+    pub fn field_of_view(s: &str) -> Result<f64, String> {
+        s.parse::<f64>()
+            .ok()
+            .filter(|v| *v > 0.0 && *v < 180.0)
+            .ok_or_else(|| "expected degrees strictly between 0 and 180".to_string())
+    }
+
+    /// `START:END`, `START:` or `:END`: a range that holds a frame (END exclusive).
+    pub fn frame_range(s: &str) -> Result<(usize, Option<usize>), String> {
+        const FORM: &str =
+            "expected START:END, START: or :END (frame indices from 0, END excluded)";
+        let index = |t: &str| match t.trim() {
+            "" => Ok(None),
+            t => t.parse::<usize>().map(Some).map_err(|_| FORM.to_string()),
+        };
+        let (a, b) = s.split_once(':').ok_or_else(|| FORM.to_string())?;
+        let (start, end) = (index(a)?.unwrap_or(0), index(b)?);
+        match end {
+            Some(end) if end <= start => Err(format!(
+                "{FORM}; {start}:{end} holds no frame: END must be greater than START"
+            )),
+            _ => Ok((start, end)),
+        }
+    }
+
+    /// `gt`, `none`, or a file of norms or speeds (whether it exists is the run's to say).
+    pub fn scale(s: &str) -> Result<ScaleChoice, String> {
+        match s {
+            "gt" => Ok(ScaleChoice::GroundTruth),
+            "none" => Ok(ScaleChoice::None),
+            "" => Err("expected gt, none or a FILE of per-pair norms or timestamped speeds".into()),
+            file => Ok(ScaleChoice::File(PathBuf::from(file))),
+        }
+    }
+
+    /// A camera key of a Kalibr camchain.
+    pub fn camera(s: &str) -> Result<String, String> {
+        let digits = s.strip_prefix("cam").unwrap_or("");
+        match !digits.is_empty() && digits.bytes().all(|b| b.is_ascii_digit()) {
+            true => Ok(s.to_string()),
+            false => Err("expected camN, a camera of a Kalibr camchain (cam0, cam1, ...)".into()),
+        }
+    }
+
+    pub fn mcap_file(s: &str) -> Result<PathBuf, String> {
+        match s.ends_with(".mcap") && s.len() > ".mcap".len() {
+            true => Ok(PathBuf::from(s)),
+            false => Err("expected FILE.mcap, a file name ending in .mcap".into()),
+        }
+    }
+
+    /// fx,fy,cx,cy[,k1,k2,p1,p2[,k3]] or a published camera's name.
+    pub fn intrinsics(s: &str) -> Result<IntrinsicsArg, String> {
+        const FORM: &str = "expected fx,fy,cx,cy[,k1,k2,p1,p2[,k3]] (separated by commas) or published-kitti, published-tum or published-tartanair";
+        let words: Vec<&str> = s.split_whitespace().collect();
+        if !s.contains(',') && words.len() > 1 {
+            // The one-line calibration file separates its values by spaces; this flag does not.
+            return Err(format!("{FORM}; commas, not spaces: {}", words.join(",")));
+        }
+        let intrinsics = calib::parse_intrinsics_arg(s).map_err(|e| {
+            let e = e.to_string();
+            let detail = e
+                .strip_prefix(&format!("--intrinsics '{s}': "))
+                .unwrap_or(&e);
+            match detail.starts_with("expected") {
+                // The form itself was wrong: a name that is none of the published ones, or
+                // another count of values.
+                true if s.contains(',') => format!("{FORM}; {} values given", s.split(',').count()),
+                true => FORM.to_string(),
+                false => format!("{FORM}; {detail}"),
+            }
+        })?;
+        Ok(IntrinsicsArg { intrinsics })
+    }
+}
 
 /// `--quiet`: no notes, progress or `wrote` lines on stderr.
 static QUIET: AtomicBool = AtomicBool::new(false);
@@ -690,27 +961,6 @@ fn cmd_flow(
     Ok(())
 }
 
-/// `START:END`, `START:`, `:END` (END exclusive).
-fn parse_frames(s: &str) -> Result<(usize, Option<usize>)> {
-    let bad = || {
-        Error::Invalid(format!(
-            "--frames '{s}': expected START:END, START: or :END with frame indices"
-        ))
-    };
-    let (a, b) = s.split_once(':').ok_or_else(bad)?;
-    let start = if a.trim().is_empty() {
-        0
-    } else {
-        a.trim().parse().map_err(|_| bad())?
-    };
-    let end = if b.trim().is_empty() {
-        None
-    } else {
-        Some(b.trim().parse().map_err(|_| bad())?)
-    };
-    Ok((start, end))
-}
-
 /// The first SIGINT / SIGTERM stops the run after the current frame (it then writes its
 /// outputs); a second one writes the outputs of the frames finished at once, dropping the frame
 /// in progress, and quits.
@@ -732,32 +982,18 @@ fn interrupt_handler() -> Result<Arc<Interrupt>> {
 }
 
 fn cmd_run(args: RunArgs) -> Result<()> {
-    if args.topic.is_some() && args.bag.is_none() {
-        return Err(Error::Invalid(
-            "--topic chooses the image topic of a bag: it needs --bag FILE".into(),
-        ));
-    }
-    let source = match (&args.images, &args.dataset) {
-        (Some(dir), _) => Source::Images(dir.clone()),
-        (None, None) if args.bag.is_some() => Source::Bag {
-            path: args.bag.clone().unwrap_or_default(),
+    // clap requires exactly one source and has checked --dataset's KIND.
+    let source = match (&args.images, args.dataset.as_deref(), &args.bag) {
+        (Some(dir), _, _) => Source::Images(dir.clone()),
+        (None, Some([kind, path]), _) => match dataset_kind(kind) {
+            Some(kind) => Source::Dataset(kind, PathBuf::from(path)),
+            None => return Err(Error::Invalid(format!("--dataset {kind}: unknown KIND"))),
+        },
+        (None, _, Some(bag)) => Source::Bag {
+            path: bag.clone(),
             topic: args.topic.clone(),
         },
-        (None, Some(d)) => {
-            let kind = match d[0].to_lowercase().as_str() {
-                "kitti" => DatasetKind::Kitti,
-                "tum" => DatasetKind::Tum,
-                "tartanair" => DatasetKind::TartanAir,
-                "euroc" => DatasetKind::Euroc,
-                other => {
-                    return Err(Error::Invalid(format!(
-                        "--dataset '{other}': expected kitti, tum, tartanair or euroc"
-                    )))
-                }
-            };
-            Source::Dataset(kind, PathBuf::from(&d[1]))
-        }
-        (None, None) => {
+        _ => {
             return Err(Error::Invalid(
                 "give --images DIR, --dataset KIND PATH or --bag FILE".into(),
             ))
@@ -773,7 +1009,7 @@ fn cmd_run(args: RunArgs) -> Result<()> {
             let read = format!("{}{camera}: {}", f.display(), file.describe());
             (Some(file.intrinsics), file.size, Some(read))
         }
-        (None, Some(s)) => (Some(calib::parse_intrinsics_arg(s)?), None, None),
+        (None, Some(arg)) => (Some(arg.intrinsics), None, None),
         (None, None) => (None, None, None),
     };
     let init = match &args.x0 {
@@ -814,12 +1050,8 @@ fn cmd_run(args: RunArgs) -> Result<()> {
             init,
         },
         ground_truth,
-        scale: match args.scale.as_str() {
-            "gt" => ScaleChoice::GroundTruth,
-            "none" => ScaleChoice::None,
-            file => ScaleChoice::File(PathBuf::from(file)),
-        },
-        frames: args.frames.as_deref().map(parse_frames).transpose()?,
+        scale: args.scale,
+        frames: args.frames,
         gpu: args.gpu.options()?,
         save_flow: args.save_flow,
         skip_bad_frames: args.skip_bad_frames,
@@ -893,18 +1125,7 @@ fn cmd_eval(args: EvalArgs) -> Result<()> {
         AlignArg::Se3 => Align::Se3,
         AlignArg::None => Align::None,
     };
-    if !(args.max_diff >= 0.0 && args.max_diff.is_finite()) {
-        return Err(Error::Invalid(format!(
-            "--max-diff {}: must be a non-negative number of seconds",
-            args.max_diff
-        )));
-    }
     if let Some(plot) = &args.plot {
-        if args.cov.is_none() && args.run.is_none() {
-            return Err(Error::Invalid(
-                "--plot draws the reliability diagram of the covariances: it needs --cov FILE or --run DIR".into(),
-            ));
-        }
         let dir = plot
             .parent()
             .filter(|d| !d.as_os_str().is_empty())
@@ -1137,4 +1358,170 @@ fn cmd_adapters(verbose: bool) -> Result<()> {
     out(&adapters.concat())?;
     inform("(choose one with --adapter NAME or POSEFM_ADAPTER=NAME)");
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A malformed value of every argument that takes one: (subcommand, the argument as its
+    /// key says it, the arguments given, what the message must say besides the key).
+    #[rustfmt::skip]
+    const MALFORMED: &[(&str, &str, &[&str], &[&str])] = &[
+        ("flow", "--weights", &["--weights", ""], &["<FILE>"]),
+        ("flow", "--img1", &["--img1", ""], &["<FILE>"]),
+        ("flow", "--img2", &["--img2", ""], &["<FILE>"]),
+        ("flow", "--out", &["--out", ""], &["<FILE>"]),
+        ("flow", "--png", &["--png", ""], &["<FILE>"]),
+        ("flow", "--adapter", &["--adapter", ""], &["<NAME>"]),
+        ("flow", "--kernels", &["--kernels", "fast"], &["[possible values: auto, cpu, gpu, portable]"]),
+        ("run", "--weights", &["--weights", ""], &["<FILE>"]),
+        ("run", "--out", &["--out", ""], &["<DIR>"]),
+        ("run", "--images", &["--images", ""], &["<DIR>"]),
+        ("run", "--dataset", &["--dataset", "kity", "seq/00"], &["expected KIND kitti, tum, tartanair or euroc"]),
+        ("run", "--dataset", &["--dataset", "kitti", ""], &["<KIND> <PATH>"]),
+        ("run", "--bag", &["--bag", ""], &["<FILE>"]),
+        ("run", "--topic", &["--bag", "drive.mcap", "--topic", ""], &["<TOPIC>"]),
+        ("run", "--odometry-out", &["--odometry-out", "odometry.bag"], &["expected FILE.mcap"]),
+        ("run", "--calib", &["--calib", ""], &["<FILE>"]),
+        ("run", "--camera", &["--calib", "camchain.yaml", "--camera", "left"], &["expected camN", "cam0, cam1"]),
+        ("run", "--intrinsics", &["--intrinsics", "525 525 319.5 239.5"], &["expected fx,fy,cx,cy[,k1,k2,p1,p2[,k3]] (separated by commas)", "commas, not spaces: 525,525,319.5,239.5"]),
+        ("run", "--intrinsics", &["--intrinsics", "525,525,319.5"], &["expected fx,fy,cx,cy", "3 values given"]),
+        ("run", "--intrinsics", &["--intrinsics", "0,525,319.5,239.5"], &["expected fx,fy,cx,cy", "focal lengths must be positive"]),
+        ("run", "--intrinsics", &["--intrinsics", "published-euroc"], &["published-kitti, published-tum or published-tartanair"]),
+        ("run", "--undistort-fov", &["--undistort-fov", "180"], &["expected degrees strictly between 0 and 180"]),
+        ("run", "--samples", &["--samples", "ten"], &["expected a whole number of samples per pair"]),
+        ("run", "--samples", &["--samples", "0"], &["expected a whole number of samples per pair", "between 1 and 4096"]),
+        ("run", "--steps", &["--steps", "1"], &["expected a whole number of points of the time grid", "between 2 and 1000"]),
+        ("run", "--seed", &["--seed", "-1"], &["expected a whole number from 0 to 18446744073709551615"]),
+        ("run", "--x0", &["--x0", ""], &["<FILE>"]),
+        ("run", "--gt", &["--gt", ""], &["<FILE>"]),
+        ("run", "--scale", &["--scale", ""], &["expected gt, none or a FILE"]),
+        ("run", "--frames", &["--frames", "3:1"], &["expected START:END, START: or :END", "END must be greater than START"]),
+        ("run", "--frames", &["--frames", "1:1"], &["expected START:END, START: or :END", "1:1 holds no frame"]),
+        ("run", "--frames", &["--frames", "100"], &["expected START:END, START: or :END"]),
+        ("run", "--adapter", &["--adapter", ""], &["<NAME>"]),
+        ("run", "--kernels", &["--kernels", "fast"], &["[possible values: auto, cpu, gpu, portable]"]),
+        ("eval", "--ref", &["--ref", ""], &["<FILE>"]),
+        ("eval", "--est", &["--est", ""], &["<FILE>"]),
+        ("eval", "--cov", &["--cov", ""], &["<FILE>"]),
+        ("eval", "--run", &["--run", ""], &["<DIR>"]),
+        ("eval", "--plot", &["--cov", "covariances.csv", "--plot", ""], &["<FILE>"]),
+        ("eval", "--format", &["--format", "csv"], &["[possible values: tum, kitti]"]),
+        ("eval", "--align", &["--align", "sim"], &["[possible values: sim3, se3, none]"]),
+        ("eval", "--max-diff", &["--max-diff", "-1"], &["expected a non-negative number of seconds"]),
+        ("eval", "--max-diff", &["--max-diff", "inf"], &["expected a non-negative number of seconds"]),
+        ("bench", "--weights", &["--weights", ""], &["<FILE>"]),
+        ("bench", "--frames", &["--frames", "0"], &["expected a whole number of frames, at least 1"]),
+        ("bench", "--warmup", &["--warmup", "two"], &["expected a whole number"]),
+        ("bench", "--samples", &["--samples", "0"], &["between 1 and 4096"]),
+        ("bench", "--steps", &["--steps", "1"], &["between 2 and 1000"]),
+        ("bench", "--adapter", &["--adapter", ""], &["<NAME>"]),
+        ("bench", "--kernels", &["--kernels", "fast"], &["[possible values: auto, cpu, gpu, portable]"]),
+        ("inspect", "FILE", &[""], &["[FILE]"]),
+        ("inspect", "--weights", &["--weights", ""], &["<FILE>"]),
+        ("synth-weights", "--seed", &["--seed", "seven"], &["expected a whole number from 0 to"]),
+        ("synth-weights", "--variant", &["--variant", "big"], &["[possible values: posefm, tartanvo]"]),
+        ("synth-weights", "--out", &["--out", ""], &["<FILE>"]),
+        ("bag-info", "FILE", &[""], &["<FILE>"]),
+    ];
+
+    /// What a subcommand needs besides the argument under test, as groups of alternatives:
+    /// a group is left out when the row gives one of its keys (another source of frames,
+    /// `--run` for `--est`, `--weights` for inspect's FILE).
+    fn required(subcommand: &str) -> Vec<(&'static [&'static str], &'static [&'static str])> {
+        match subcommand {
+            "flow" => vec![
+                (&["--weights"], &["--weights", "w.safetensors"]),
+                (&["--img1"], &["--img1", "a.png"]),
+                (&["--img2"], &["--img2", "b.png"]),
+                (&["--out"], &["--out", "ab.flo"]),
+            ],
+            "run" => vec![
+                (&["--weights"], &["--weights", "w.safetensors"]),
+                (&["--out"], &["--out", "out"]),
+                (&["--images", "--dataset", "--bag"], &["--images", "frames"]),
+            ],
+            "eval" => vec![
+                (&["--ref"], &["--ref", "gt.tum"]),
+                (&["--est", "--run"], &["--est", "trajectory.tum"]),
+            ],
+            "inspect" => vec![(&["FILE", "--weights"], &["w.safetensors"])],
+            "synth-weights" => vec![(&["--out"], &["--out", "w.safetensors"])],
+            "bag-info" => vec![(&["FILE"], &["drive.mcap"])],
+            _ => Vec::new(),
+        }
+    }
+
+    /// `--long` for a flag, the value name for a positional argument.
+    fn key(arg: &clap::Arg) -> String {
+        match arg.get_long() {
+            Some(long) => format!("--{long}"),
+            None => arg.get_value_names().unwrap_or_default()[0].to_string(),
+        }
+    }
+
+    /// The README's rule, for every argument that takes a value (found through clap, so a new
+    /// flag is covered as soon as it exists): a malformed value does not parse, which `main`
+    /// turns into one line and exit code 2, and the line names the argument and its form.
+    #[test]
+    fn every_malformed_value_is_a_usage_error_naming_its_flag_and_form() {
+        let command = Cli::command();
+        let mut untested = Vec::new();
+        for sub in command.get_subcommands() {
+            for arg in sub.get_arguments() {
+                let takes_value = arg.get_action().takes_values();
+                let (name, key) = (sub.get_name(), key(arg));
+                if takes_value && !MALFORMED.iter().any(|r| (r.0, r.1) == (name, &key)) {
+                    untested.push(format!("{name} {key}"));
+                }
+            }
+        }
+        assert!(untested.is_empty(), "no malformed value for: {untested:?}");
+
+        let mut table =
+            String::from("| command | arguments | exit code | message |\n|---|---|---|---|\n");
+        for &(subcommand, key, given, says) in MALFORMED {
+            let mut args = vec!["posefm", subcommand];
+            for (keys, tokens) in required(subcommand) {
+                if !keys.iter().any(|k| *k == key || given.contains(k)) {
+                    args.extend(tokens);
+                }
+            }
+            args.extend(given);
+            let line = match parse_command_line(args.iter().map(OsString::from)) {
+                Ok(_) => panic!("{args:?} parsed"),
+                Err(NotParsed::Help(e)) => panic!("{args:?}: help, not an error: {e}"),
+                Err(NotParsed::Usage(line)) => line,
+            };
+            assert!(!line.contains('\n'), "{line}");
+            let flag = match key.starts_with("--") {
+                true => key.to_string(),
+                false => String::new(), // a positional argument is named by its form
+            };
+            for part in std::iter::once(flag.as_str()).chain(says.iter().copied()) {
+                assert!(line.contains(part), "{args:?}: '{part}' not in: {line}");
+            }
+            let shown: Vec<String> = given.iter().map(|t| format!("{t:?}")).collect();
+            table.push_str(&format!(
+                "| {subcommand} | {} | {USAGE_ERROR} | error: {line} |\n",
+                shown.join(" ")
+            ));
+        }
+        // The table of malformed values and their messages (`-- --nocapture` shows it).
+        println!("{table}");
+    }
+
+    /// Without a source of frames the message offers each of them.
+    #[test]
+    fn a_missing_source_lists_every_source() {
+        let args = ["posefm", "run", "-w", "w.safetensors", "-o", "out"];
+        let Err(NotParsed::Usage(line)) = parse_command_line(args.map(OsString::from)) else {
+            panic!("parsed without a source");
+        };
+        assert!(
+            line.starts_with("the following required arguments were not provided: <--images <DIR>|--dataset <KIND> <PATH>|--bag <FILE>>"),
+            "{line}"
+        );
+    }
 }

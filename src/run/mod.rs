@@ -138,6 +138,7 @@ pub fn load_sequence(
     gt: &GroundTruthChoice,
     frames: FrameRange,
 ) -> Result<Sequence> {
+    check_source_exists(source)?;
     let mut seq = match source {
         Source::Images(dir) => {
             let k = intrinsics.ok_or_else(|| {
@@ -169,6 +170,23 @@ pub fn load_sequence(
         )));
     }
     Ok(seq)
+}
+
+/// A source that is not there is named by its flag: `-i frmaes/` is a mistyped command line
+/// more often than a missing folder.
+fn check_source_exists(source: &Source) -> Result<()> {
+    let (flag, path, folder) = match source {
+        Source::Images(dir) => ("--images".to_string(), dir, true),
+        Source::Dataset(kind, dir) => (format!("--dataset {}", kind.name()), dir, true),
+        Source::Bag { path, .. } => ("--bag".to_string(), path, false),
+    };
+    let what = match (path.exists(), folder) {
+        (false, true) => "no such folder",
+        (false, false) => "no such file or folder",
+        (true, true) if !path.is_dir() => "not a folder",
+        (true, _) => return Ok(()),
+    };
+    Err(Error::Invalid(format!("{flag} {}: {what}", path.display())))
 }
 
 /// `e` as an error of frame `index` (the sequence's index, as in frames.csv and skipped.csv).
@@ -256,7 +274,14 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
     // Distance travelled at each frame, when a file gives the scale: checked before the GPU.
     let odometer = match &opts.scale {
         ScaleChoice::File(path) => {
-            let text = crate::io::read_text(path)?;
+            // A name that is not a file may be a mistyped keyword (`--scale GT`).
+            let text = crate::io::read_text(path).map_err(|e| match e {
+                Error::Io { source, .. } => Error::Invalid(format!(
+                    "--scale {}: {source} (--scale takes gt, none or a FILE of norms or speeds)",
+                    path.display()
+                )),
+                other => other,
+            })?;
             Some(crate::io::scale::odometer(
                 &text,
                 &path.display().to_string(),
