@@ -1,6 +1,6 @@
 //! The command line's conventions: usage errors (malformed values included) exit with 2 as
 //! clap's do, a missing source or file is named by its flag, short forms of the common
-//! options, `--quiet`, the KITTI folder hint, `flow` with only
+//! options, `--quiet`, the note of `--intrinsics`, the KITTI folder hint, `flow` with only
 //! `--png` (at the crop's size with a legend), and the `wrote` line of `run` listing flow/ (a
 //! stale flow/ removed). The table of a malformed value for every flag is a unit test of the
 //! binary (src/bin/posefm.rs), which walks clap's definition of the command line.
@@ -122,6 +122,37 @@ fn missing_sources_and_files_are_named_by_their_flag() {
             "error: --scale GT: ",
             "(--scale takes gt, none or a FILE of norms or speeds)",
         ],
+    );
+}
+
+/// `--intrinsics` says what was read in the run's first note, as `--calib` does.
+#[test]
+fn intrinsics_note_what_was_read() {
+    let tmp = TempDir::new("surface", "intrinsics");
+    let images = tmp.0.join("images");
+    write_frames(&images, 2, 32, 24);
+    let run = |intrinsics: &str| {
+        let o = posefm(&[
+            "run",
+            "-w",
+            "/nonexistent/w.safetensors",
+            "-o",
+            s(&tmp.0.join("out")),
+            "-i",
+            s(&images),
+            "--intrinsics",
+            intrinsics,
+        ]);
+        assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+        stderr(&o).lines().next().unwrap_or_default().to_string()
+    };
+    assert_eq!(
+        run("published-tum"),
+        "note: --intrinsics published-tum: fx=525 fy=525 cx=319.5 cy=239.5"
+    );
+    assert_eq!(
+        run("200,210,16,12,0.1,-0.05,0,0"),
+        "note: --intrinsics: fx=200 fy=210 cx=16 cy=12, plumb_bob [0.1, -0.05, 0.0, 0.0, 0.0]"
     );
 }
 

@@ -161,13 +161,17 @@ fn start_until_pair_1(args: &[&str], out: &Path, t: Instant) -> Child {
     child
 }
 
+/// The stderr of a run of [`args`] without the note saying which camera was read, which each
+/// of them prints once (these tests are about the lines around it).
 fn stderr_of(o: &Output) -> String {
     let err = String::from_utf8_lossy(&o.stderr).into_owned();
     assert!(
         !err.contains("panicked") && o.status.code() != Some(101),
         "a panic: {err}"
     );
-    err
+    let camera = "note: --intrinsics: fx=200 fy=210 cx=80 cy=60\n";
+    assert_eq!(err.matches(camera).count(), 1, "{err}");
+    err.replacen(camera, "", 1)
 }
 
 /// A frame whose header reads but whose pixels do not (a PNG cut in half) stops the run at that

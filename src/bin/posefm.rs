@@ -657,10 +657,30 @@ fn dataset_kind(name: &str) -> Option<DatasetKind> {
     }
 }
 
-/// `--intrinsics` as read.
+/// `--intrinsics` as given and as read.
 #[derive(Clone)]
 struct IntrinsicsArg {
+    given: String,
     intrinsics: Intrinsics,
+}
+
+impl IntrinsicsArg {
+    /// What was read, for the run's first note (as a `--calib` file's describe says it).
+    fn describe(&self) -> String {
+        let k = &self.intrinsics;
+        let name = match self.given.contains(',') {
+            true => String::new(),
+            false => format!(" {}", self.given),
+        };
+        let mut s = format!(
+            "--intrinsics{name}: fx={} fy={} cx={} cy={}",
+            k.fx, k.fy, k.cx, k.cy
+        );
+        if k.distortion != posefm::Distortion::None {
+            s.push_str(&format!(", {}", k.distortion));
+        }
+        s
+    }
 }
 
 /// The value parsers of the flags whose type alone does not say what is well formed. Each
@@ -802,7 +822,10 @@ mod value {
                 false => format!("{FORM}; {detail}"),
             }
         })?;
-        Ok(IntrinsicsArg { intrinsics })
+        Ok(IntrinsicsArg {
+            given: s.to_string(),
+            intrinsics,
+        })
     }
 }
 
@@ -1009,7 +1032,7 @@ fn cmd_run(args: RunArgs) -> Result<()> {
             let read = format!("{}{camera}: {}", f.display(), file.describe());
             (Some(file.intrinsics), file.size, Some(read))
         }
-        (None, Some(arg)) => (Some(arg.intrinsics), None, None),
+        (None, Some(arg)) => (Some(arg.intrinsics), None, Some(arg.describe())),
         (None, None) => (None, None, None),
     };
     let init = match &args.x0 {

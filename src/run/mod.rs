@@ -86,9 +86,9 @@ pub struct RunOptions {
     /// are scaled to the frames when their size differs with the same aspect ratio, else the
     /// run is refused before the GPU starts.
     pub calibrated_size: Option<CalibratedSize>,
-    /// What `intrinsics` were read from (a `--calib` file, as
-    /// [`crate::io::calib::CameraFile::describe`] says it), printed once the frames are
-    /// checked against it.
+    /// What `intrinsics` were read from and what was read (a `--calib` file, as
+    /// [`crate::io::calib::CameraFile::describe`] says it, or `--intrinsics`), printed once the
+    /// frames are checked against it.
     pub camera_source: Option<String>,
     /// Undo the lens to a pinhole camera of this horizontal field of view (degrees) instead of
     /// the lens's own focal lengths ([`crate::ops::Undistort::new`]).
