@@ -1,4 +1,4 @@
-"""Independent PyTorch reference of PoseFM+PWC (see /work/shared/posefm-spec.md).
+"""Independent PyTorch reference of PoseFM+PWC (see docs/spec.md).
 
 Module names reproduce the published checkpoint keys (state_dict.tsv beside this file):
 `flowNet.*` is PWC-DC (spec section 3), `poseNet.*` the FMNet vector field (section 4) and, in the

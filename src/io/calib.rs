@@ -60,7 +60,7 @@ pub fn load_calib(path: &Path) -> Result<Intrinsics> {
     parse_calib(&text, &path.display().to_string())
 }
 
-/// The fixed cameras of the published PoseFM code (../shared/posefm-spec.md section 9), by
+/// The fixed cameras of the published PoseFM code (docs/spec.md, section 9), by
 /// their `--intrinsics` names: it uses KITTI's 707.0912 camera for every sequence and one
 /// camera for TUM fr1, fr2 and fr3 alike, neither with distortion.
 pub const PUBLISHED_INTRINSICS: [(&str, [f64; 4]); 3] = [
