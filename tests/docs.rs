@@ -1,8 +1,15 @@
-//! The documents stand alone: no tracked file points outside the repository (a clone has
-//! nothing beside it), and every Markdown link and every `.md` file named exists.
+//! The documents stand alone and say what the code does: no tracked file points outside the
+//! repository (a clone has nothing beside it), every Markdown link and every `.md` file named
+//! exists, the README's examples use the weights file its own commands write, its Rust
+//! example is the crate page's, which `cargo test --doc` compiles, and its memory figures of
+//! `--half-weights` are what `posefm bench` reports.
 
 use std::collections::BTreeSet;
 use std::path::{Component, Path, PathBuf};
+
+use posefm::gpu::{self, Context, KernelSet};
+use posefm::model::ModelKind;
+use posefm::{synth, Engine, SamplerConfig};
 
 fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -109,7 +116,10 @@ fn no_tracked_file_points_outside_the_repository() {
             outside.push(format!("{}: {shared}", file.display()));
         }
     }
-    assert!(outside.is_empty(), "paths outside the repository: {outside:#?}");
+    assert!(
+        outside.is_empty(),
+        "paths outside the repository: {outside:#?}"
+    );
 }
 
 /// Every relative link of a Markdown file reaches a file or folder of the repository, and
@@ -148,4 +158,145 @@ fn every_document_link_and_name_exists() {
         }
     }
     assert!(missing.is_empty(), "not in the repository: {missing:#?}");
+}
+
+fn readme() -> String {
+    std::fs::read_to_string(root().join("README.md")).unwrap()
+}
+
+/// The fenced code blocks of a Markdown text whose info string is `lang` ("" for none).
+fn code_blocks(text: &str, lang: &str) -> Vec<String> {
+    let mut blocks = Vec::new();
+    let mut current: Option<(bool, String)> = None;
+    for line in text.lines() {
+        match (&mut current, line.strip_prefix("```")) {
+            (None, Some(info)) => current = Some((info.trim() == lang, String::new())),
+            (Some(_), Some(_)) => {
+                let (wanted, block) = current.take().unwrap();
+                if wanted {
+                    blocks.push(block);
+                }
+            }
+            (Some((_, block)), None) => {
+                block.push_str(line);
+                block.push('\n');
+            }
+            (None, None) => {}
+        }
+    }
+    blocks
+}
+
+/// A newcomer copies the README's commands in order: every weights file they use
+/// (`--weights`, `-w`, `Engine(...)`, `Weights::load`) is one that its commands write
+/// (`synth-weights --out`, the converter's output).
+#[test]
+fn readme_examples_use_weights_its_commands_write() {
+    let text = readme();
+    let blocks: Vec<String> = ["", "rust", "python"]
+        .iter()
+        .flat_map(|lang| code_blocks(&text, lang))
+        .collect();
+    let (mut written, mut used) = (BTreeSet::new(), BTreeSet::new());
+    for block in &blocks {
+        for line in block.lines() {
+            let line = line.split(" # ").next().unwrap_or(line);
+            let words: Vec<&str> = line.split_whitespace().collect();
+            for (i, w) in words.iter().enumerate() {
+                let next = words.get(i + 1).map(|n| n.trim_matches('"'));
+                match (*w, next) {
+                    ("--out" | "-o", Some(n)) if line.contains("synth-weights") => {
+                        written.insert(n.to_string());
+                    }
+                    ("--weights" | "-w", Some(n)) if n.ends_with(".safetensors") => {
+                        used.insert(n.to_string());
+                    }
+                    _ => {}
+                }
+            }
+            if line.contains("convert.py") {
+                written.extend(
+                    (words.iter())
+                        .filter(|w| w.ends_with(".safetensors"))
+                        .map(|w| w.to_string()),
+                );
+            }
+            for call in ["Engine(\"", "Weights::load(\""] {
+                if let Some(rest) = line.split(call).nth(1) {
+                    used.insert(rest.split('"').next().unwrap().to_string());
+                }
+            }
+        }
+    }
+    assert!(!used.is_empty(), "no weights in the README's examples");
+    let unwritten: Vec<&String> = used.difference(&written).collect();
+    assert!(
+        unwritten.is_empty(),
+        "used but written by no README command: {unwritten:?} (written: {written:?})"
+    );
+}
+
+/// The README's library example is the crate page's example with its hidden lines shown, so
+/// it is the code `cargo test --doc` compiles, `main` and all.
+#[test]
+fn readme_library_example_is_the_compiled_one() {
+    let lib = std::fs::read_to_string(root().join("src/lib.rs")).unwrap();
+    let docs: String = (lib.lines())
+        .map_while(|l| l.strip_prefix("//!"))
+        .map(|l| format!("{}\n", l.strip_prefix(' ').unwrap_or(l)))
+        .collect();
+    let compiled: String = (code_blocks(&docs, "no_run")
+        .first()
+        .expect("the crate example"))
+    .lines()
+    .map(|l| format!("{}\n", l.strip_prefix("# ").unwrap_or(l)))
+    .collect();
+    let shown = code_blocks(&readme(), "rust");
+    assert_eq!(shown.len(), 1, "one Rust example in the README");
+    // The same code; the README may indent and break its lines otherwise.
+    let tokens = |code: &str| code.split_whitespace().collect::<Vec<_>>().join(" ");
+    assert_eq!(
+        tokens(&shown[0]),
+        tokens(&compiled),
+        "README:\n{}",
+        shown[0]
+    );
+    assert!(compiled.contains("fn main() -> posefm::Result<()>"));
+}
+
+/// "`--half-weights` ... as f16: H MB of GPU buffers instead of F" is what `posefm bench`
+/// reports as GPU memory (its engine on the synthetic weights, measured once built) with and
+/// without the flag, for lavapipe's cpu kernel set, where the figures were taken.
+#[test]
+fn readme_half_weights_memory_is_what_bench_reports() {
+    let text = readme().replace('\n', " ");
+    let (_, after) = text
+        .split_once("as f16: ")
+        .expect("the --half-weights figures");
+    let (half, rest) =
+        (after.split_once(" MB of GPU buffers instead of ")).expect("the --half-weights figures");
+    let full = rest.split(|c: char| !c.is_ascii_digit()).next().unwrap();
+    let (half, full): (u64, u64) = (half.parse().unwrap(), full.parse().unwrap());
+    let weights = synth::synth_weights(ModelKind::PoseFm, 7);
+    let megabytes = |half_weights: bool| {
+        let options = gpu::Options {
+            adapter: std::env::var("POSEFM_ADAPTER").ok(),
+            half_weights,
+            ..gpu::Options::default()
+        };
+        let ctx = Context::with_options(&options).expect("a GPU adapter (CI installs lavapipe)");
+        let set = ctx.kernels.set;
+        let engine = Engine::new(ctx, &weights, SamplerConfig::default()).unwrap();
+        let mb = engine.ctx.gpu.allocated_bytes() as f64 / (1u64 << 20) as f64;
+        (set, mb.round() as u64)
+    };
+    let (set, got_full) = megabytes(false);
+    if set != KernelSet::Cpu {
+        println!(
+            "the {} kernel set: the README's figures are the cpu set's",
+            set.name()
+        );
+        return;
+    }
+    assert_eq!((megabytes(true).1, got_full), (half, full));
 }
