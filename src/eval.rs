@@ -119,8 +119,8 @@ pub struct Metrics {
     /// collinear (e.g. two frames), so no rotation is determined. ATE and RPE are then of the
     /// unaligned estimate.
     pub alignment_skipped: Option<String>,
-    /// Number of associated poses.
-    pub pairs: usize,
+    /// Number of associated poses ("poses" in the JSON; "pairs" there are pairs of frames).
+    pub poses: usize,
     /// Per-pose ATE errors and per-pair RPE errors (for plots and checks).
     pub ate_errors: Vec<f64>,
     pub rpe_trans_errors: Vec<f64>,
@@ -141,8 +141,8 @@ pub struct Metrics {
 impl Metrics {
     /// The JSON of `posefm eval --json` (compact) and of `metrics.json` (pretty), keys in this
     /// order: {"ate":{"rmse","mean","median","max","std"},"rpe":{"trans_rmse","rot_rmse_deg",
-    /// "rot_rmse_are"},"scale","pairs"}, then where present "scale_source", "gt_scaled" and
-    /// "unscaled" (each {"ate","rpe","scale","pairs"}, and "alignment_skipped" where it could
+    /// "rot_rmse_are"},"scale","poses"}, then where present "scale_source", "gt_scaled" and
+    /// "unscaled" (each {"ate","rpe","scale","poses"}, and "alignment_skipped" where it could
     /// not be aligned), "alignment_skipped" and "uncertainty"
     /// ([`Calibration::json`]). Numbers are the shortest that read back exactly; NaN is null.
     pub fn json(&self, pretty: bool) -> String {
@@ -181,7 +181,7 @@ impl Metrics {
         }
     }
 
-    /// "ate", "rpe", "scale" and "pairs" as JSON members.
+    /// "ate", "rpe", "scale" and "poses" as JSON members.
     fn figure_parts(&self, colon: &str, sep: &str) -> [String; 4] {
         let num = |v: f64| serde_json::to_string(&v).unwrap_or_else(|_| "null".into());
         let obj = |fields: &[(&str, f64)]| {
@@ -211,11 +211,11 @@ impl Metrics {
                 ])
             ),
             format!("\"scale\"{colon}{}", num(self.alignment.c)),
-            format!("\"pairs\"{colon}{}", self.pairs),
+            format!("\"poses\"{colon}{}", self.poses),
         ]
     }
 
-    /// {"ate","rpe","scale","pairs"[,"alignment_skipped"]} on one line.
+    /// {"ate","rpe","scale","poses"[,"alignment_skipped"]} on one line.
     fn figures_json(&self, colon: &str, sep: &str) -> String {
         let parts = self.figure_parts(colon, sep);
         let skipped = self.alignment_skipped.iter().map(|why| {
@@ -239,7 +239,7 @@ impl Metrics {
         };
         let mut text = format!(
             "associated poses: {}\nalignment: {align}\nATE [m]: rmse {:.6}  mean {:.6}  median {:.6}  max {:.6}  std {:.6}\nRPE (delta 1 frame): translation rmse {:.6} m, rotation rmse {:.6} deg, ARE (||R - I||_F) rmse {:.6}\n",
-            self.pairs, a.rmse, a.mean, a.median, a.max, a.std, self.rpe_trans.rmse, self.rpe_rot_deg.rmse, self.rpe_rot_are.rmse
+            self.poses, a.rmse, a.mean, a.median, a.max, a.std, self.rpe_trans.rmse, self.rpe_rot_deg.rmse, self.rpe_rot_are.rmse
         );
         let lines = [
             ("the paper's protocol (each pair's translation rescaled to the reference's norm, then Sim(3))", &self.gt_scaled),
@@ -598,7 +598,7 @@ pub fn evaluate_as_given(reference: &[Pose], estimate: &[Pose], align: Align) ->
         rpe_rot_are: Stats::of(&rpe_are),
         alignment,
         alignment_skipped,
-        pairs: est.len(),
+        poses: est.len(),
         ate_errors,
         rpe_trans_errors: rpe_t,
         rpe_rot_errors_deg: rpe_r,

@@ -248,7 +248,7 @@ fn run_writes_every_output_as_the_library_computes_it() {
             "ate.{key}: {a} vs {b}"
         );
     }
-    assert_eq!(eval["pairs"], 4);
+    assert_eq!(eval["poses"], 4);
     // The ground truth the run used, frame by frame beside the estimate: the README's example
     // `posefm eval --ref OUT/groundtruth.tum --run OUT` gives metrics.json's numbers.
     let written_gt = trajectory::read(&out.join("groundtruth.kitti"), None).unwrap();

@@ -48,7 +48,7 @@ fn same_errors(got: &serde_json::Value, want: &serde_json::Value) {
         want["rpe_rot_deg"]["rmse"].as_f64().unwrap(),
     );
     assert_eq!(got["scale"], 1.0);
-    assert_eq!(got["pairs"], want["pairs"]);
+    assert_eq!(got["poses"], want["poses"]);
 }
 
 #[test]
@@ -180,7 +180,7 @@ fn run_with_two_frames_of_ground_truth_exits_0() {
         serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
     assert!(metrics["alignment_skipped"].is_string(), "{metrics}");
     assert!(metrics["ate"]["rmse"].as_f64().is_some(), "{metrics}");
-    assert_eq!(metrics["pairs"], 2);
+    assert_eq!(metrics["poses"], 2);
     // posefm eval on the written files says the same, and exits 0 too.
     let eval = common::eval_run(&out);
     assert_eq!(eval["ate"], metrics["ate"]);

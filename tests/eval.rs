@@ -75,8 +75,8 @@ fn compare(label: &str, got: &Metrics, want: &serde_json::Value, worst: &mut Vec
         want["scale"].as_f64().expect("scale"),
     );
     assert_eq!(
-        got.pairs as u64,
-        want["pairs"].as_u64().expect("pairs"),
+        got.poses as u64,
+        want["poses"].as_u64().expect("poses"),
         "{label}: associated poses"
     );
 }
@@ -194,9 +194,12 @@ fn cli_eval_prints_the_json_and_text() {
             w["gt_scaled"]["ate"]["rmse"].as_f64().unwrap()
         ) <= TOL
     );
-    assert_eq!(json["pairs"], w["pairs"]);
+    assert_eq!(json["poses"], w["poses"]);
+    // Associated poses are "poses" at every level; "pairs" are pairs of frames (uncertainty).
     let keys: Vec<&String> = json.as_object().unwrap().keys().collect();
-    assert_eq!(keys, ["ate", "gt_scaled", "pairs", "rpe", "scale"]);
+    assert_eq!(keys, ["ate", "gt_scaled", "poses", "rpe", "scale"]);
+    let keys: Vec<&String> = json["gt_scaled"].as_object().unwrap().keys().collect();
+    assert_eq!(keys, ["ate", "poses", "rpe", "scale"]);
 
     // Text output, format detected (KITTI: 12 values per line).
     let out = Command::new(env!("CARGO_BIN_EXE_posefm"))

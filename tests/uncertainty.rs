@@ -314,7 +314,7 @@ fn cli_eval_reports_the_uncertainty() {
     let keys: Vec<&String> = json.as_object().unwrap().keys().collect();
     assert_eq!(
         keys,
-        ["ate", "gt_scaled", "pairs", "rpe", "scale", "uncertainty"]
+        ["ate", "gt_scaled", "poses", "rpe", "scale", "uncertainty"]
     );
     compare_json("cli", &json["uncertainty"], &expected_block("consistent"));
 

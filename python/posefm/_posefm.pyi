@@ -159,7 +159,8 @@ class Metrics:
     @property
     def alignment(self) -> npt.NDArray[np.float64]: ...
     @property
-    def pairs(self) -> int: ...
+    def poses(self) -> int:
+        """Number of associated poses."""
     def json(self) -> str:
         """What `posefm eval --json` prints."""
 

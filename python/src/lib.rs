@@ -771,8 +771,8 @@ impl Metrics {
     }
     /// Number of associated poses.
     #[getter]
-    fn pairs(&self) -> usize {
-        self.0.pairs
+    fn poses(&self) -> usize {
+        self.0.poses
     }
     /// The JSON `posefm eval --json` prints (without the newline).
     fn json(&self) -> String {
@@ -780,8 +780,8 @@ impl Metrics {
     }
     fn __repr__(&self) -> String {
         format!(
-            "Metrics(pairs={}, ate_rmse={}, rpe_trans_rmse={}, rpe_rot_rmse_deg={}, scale={})",
-            self.0.pairs,
+            "Metrics(poses={}, ate_rmse={}, rpe_trans_rmse={}, rpe_rot_rmse_deg={}, scale={})",
+            self.0.poses,
             self.0.ate.rmse,
             self.0.rpe_trans.rmse,
             self.0.rpe_rot_deg.rmse,

@@ -499,7 +499,7 @@ struct EvalArgs {
     )]
     max_diff: f64,
     /// Print {"ate":{"rmse","mean","median","max","std"},"rpe":{"trans_rmse","rot_rmse_deg",
-    /// "rot_rmse_are"},"scale","pairs","gt_scaled":{"ate","rpe","scale","pairs"}} as JSON
+    /// "rot_rmse_are"},"scale","poses","gt_scaled":{"ate","rpe","scale","poses"}} as JSON
     /// instead of text (rot_rmse_are: evo's rot_part ||R - I||_F, the published tables' ARE;
     /// gt_scaled: the paper's protocol, each relative motion of the estimate rescaled to the
     /// reference's translation norm, composed, Sim(3)-aligned); with --cov or --run also "uncertainty":
