@@ -346,10 +346,16 @@ fn cli_eval_reports_the_uncertainty() {
     );
     let img = image::open(&png).unwrap();
     assert_eq!((img.width(), img.height()), (1000, 1000));
+    // As `run` does, eval says what it wrote (on stderr; the figures are on stdout).
+    assert_eq!(
+        String::from_utf8_lossy(&o.stderr),
+        format!("wrote {} (reliability diagram, 1000x1000)\n", s(&png))
+    );
 
+    // --plot needs covariances: a usage error.
     let o = posefm(&["eval", "--ref", &gt, "--est", &gt, "--plot", &s(&png)]);
-    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains(
-        "--plot draws the reliability diagram of the covariances: it needs --cov FILE or --run DIR"
+        "the following required arguments were not provided: <--cov <FILE>|--run <DIR>>"
     ));
 }

@@ -1184,6 +1184,10 @@ fn cmd_eval(args: EvalArgs) -> Result<()> {
         if let Some(plot) = &args.plot {
             let title = format!("posefm: reliability of {}", pairs.origin);
             posefm::io::write_atomic(plot, &u.reliability_png(&title)?)?;
+            inform(&format!(
+                "wrote {} (reliability diagram, 1000x1000)",
+                plot.display()
+            ));
         }
         metrics.uncertainty = Some(u);
     }
