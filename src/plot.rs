@@ -12,6 +12,7 @@ use glam::{DMat3, DVec3};
 use image::RgbImage;
 use plotters::coord::types::{RangedCoordf64, RangedCoordi32};
 use plotters::coord::Shift;
+use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 
 use crate::error::{Error, Result};
@@ -32,7 +33,45 @@ const LEGEND_BORDER: RGBColor = RGBColor(160, 160, 160);
 const GT_COLOR: RGBColor = RGBColor(0, 0, 0);
 const EST_COLOR: RGBColor = RGBColor(31, 119, 180);
 const SIGMA_COLOR: RGBColor = RGBColor(255, 127, 14);
-const CURVE_COLORS: [RGBColor; 3] = [EST_COLOR, SIGMA_COLOR, RGBColor(44, 160, 44)];
+
+/// How a curve of the reliability diagram is drawn: its colour, the dash and gap of its line
+/// in pixels (None: solid) and its marker.
+#[derive(Clone, Copy)]
+struct CurveStyle {
+    color: RGBColor,
+    dash: Option<(u32, u32)>,
+    marker: Marker,
+}
+
+/// A curve's marker; the size is the radius or half-width in pixels.
+#[derive(Clone, Copy)]
+enum Marker {
+    Disc(i32),
+    Square(i32),
+    Cross(i32),
+}
+
+/// The reliability curves can coincide (rotation and pose of a well calibrated estimator, or
+/// a few pairs), so that one drawn over another would hide it: each has its own dash and
+/// marker, each marker smaller than those drawn before it, and the gaps of each dashed line
+/// show the lines under it.
+const CURVE_STYLES: [CurveStyle; 3] = [
+    CurveStyle {
+        color: EST_COLOR,
+        dash: None,
+        marker: Marker::Disc(7),
+    },
+    CurveStyle {
+        color: SIGMA_COLOR,
+        dash: Some((14, 6)),
+        marker: Marker::Square(4),
+    },
+    CurveStyle {
+        color: RGBColor(44, 160, 44),
+        dash: Some((4, 6)),
+        marker: Marker::Cross(3),
+    },
+];
 const DIAGONAL_COLOR: RGBColor = RGBColor(110, 110, 110);
 
 /// Font size of the legends.
@@ -339,6 +378,37 @@ fn legend_line(color: RGBColor) -> impl Fn((i32, i32)) -> PathElement<(i32, i32)
     move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(2))
 }
 
+/// The element of a marker, centred at `at` (pixels from the point it is drawn at). It owns
+/// its data ('static), as plotters' composition with `+` requires.
+fn marker_element<DB: DrawingBackend>(
+    marker: Marker,
+    at: (i32, i32),
+    color: RGBColor,
+) -> DynElement<'static, DB, (i32, i32)> {
+    let (x, y) = at;
+    match marker {
+        Marker::Disc(r) => Circle::new(at, r, color.filled()).into_dyn(),
+        Marker::Square(h) => {
+            Rectangle::new([(x - h, y - h), (x + h, y + h)], color.filled()).into_dyn()
+        }
+        Marker::Cross(h) => Cross::new(at, h, color.stroke_width(2)).into_dyn(),
+    }
+}
+
+/// A curve's line from `from` to `to` (pixels from the point it is drawn at), dashed as the
+/// style says.
+fn line_element<DB: DrawingBackend>(
+    style: CurveStyle,
+    from: (i32, i32),
+    to: (i32, i32),
+) -> DynElement<'static, DB, (i32, i32)> {
+    let stroke = style.color.stroke_width(2);
+    match style.dash {
+        Some((dash, gap)) => DashedPathElement::new(vec![from, to], dash, gap, stroke).into_dyn(),
+        None => PathElement::new(vec![from, to], stroke).into_dyn(),
+    }
+}
+
 /// The series' legend in a boxed corner.
 fn draw_legend<'a>(
     chart: &mut ChartContext<'a, BitMapBackend<'a>, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
@@ -613,24 +683,44 @@ fn draw_reliability(input: &ReliabilityInput) -> Result<(RgbImage, DataToPixel)>
             .x_desc("nominal probability of the chi-square region")
             .y_desc("observed fraction of pairs")
             .draw()?;
+        for ((label, pts), style) in curves.iter().zip(CURVE_STYLES.iter().cycle()) {
+            let stroke = style.color.stroke_width(2);
+            match style.dash {
+                Some((dash, gap)) => chart.draw_series(DashedLineSeries::new(
+                    pts.iter().copied(),
+                    dash,
+                    gap,
+                    stroke,
+                ))?,
+                None => chart.draw_series(LineSeries::new(pts.iter().copied(), stroke))?,
+            };
+            let (style, marker) = (*style, style.marker);
+            let markers = pts
+                .iter()
+                .map(|p| EmptyElement::at(*p) + marker_element(marker, (0, 0), style.color));
+            chart
+                .draw_series(markers)?
+                .label(*label)
+                .legend(move |(x, y)| {
+                    EmptyElement::at((x, y))
+                        + line_element(style, (0, 0), (24, 0))
+                        + marker_element(marker, (12, 0), style.color)
+                });
+        }
+        // The diagonal last, dashed: a calibrated curve under it shows through its gaps.
+        let (dash, gap) = (10, 6);
         let dashed = DIAGONAL_COLOR.stroke_width(2);
         chart
             .draw_series(DashedLineSeries::new(
                 [(0.0, 0.0), (1.0, 1.0)],
-                10,
-                6,
+                dash,
+                gap,
                 dashed,
             ))?
             .label(DIAGONAL_LABEL)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], dashed));
-        for ((label, pts), color) in curves.iter().zip(CURVE_COLORS.iter().cycle()) {
-            chart
-                .draw_series(
-                    LineSeries::new(pts.iter().copied(), color.stroke_width(2)).point_size(4),
-                )?
-                .label(*label)
-                .legend(legend_line(*color));
-        }
+            .legend(move |(x, y)| {
+                DashedPathElement::new(vec![(x, y), (x + 24, y)], dash / 2, gap / 2, dashed)
+            });
         draw_legend(&mut chart, legend_at)?;
         Ok(chart.as_coord_spec().clone())
     })
@@ -821,7 +911,8 @@ mod tests {
         let (img, map) = draw_reliability(&plot).unwrap();
         let ((x0, y0), (x1, y1)) = (map.translate(&(0.0, 0.0)), map.translate(&(1.0, 1.0)));
         assert_eq!((x1 - x0, y0 - y1), (819, 819), "square");
-        for ((_, observed), color) in curves.iter().zip(CURVE_COLORS) {
+        for ((_, observed), style) in curves.iter().zip(CURVE_STYLES) {
+            let color = style.color;
             for (x, y) in nominal.iter().zip(observed) {
                 assert!(color_near(&img, map.translate(&(*x, *y)), 1, |c| c == rgb(color)));
             }
@@ -836,6 +927,39 @@ mod tests {
             })
             .count();
         assert!((8..=20).contains(&on_diagonal), "{on_diagonal}");
+    }
+
+    /// Curves that coincide all stay visible: around every point each curve's colour shows,
+    /// and between the points each line shows somewhere along the segment.
+    #[test]
+    fn coinciding_reliability_curves_stay_visible() {
+        let nominal: Vec<f64> = (0..10).map(|i| 0.05 + 0.1 * i as f64).collect();
+        let observed: Vec<f64> = nominal.iter().map(|p| 0.8 * p).collect();
+        let curves = ["rotation", "translation", "pose"]
+            .map(|name| (name.to_string(), observed.clone()))
+            .to_vec();
+        let plot = ReliabilityInput {
+            title: "reliability".into(),
+            note: None,
+            nominal: &nominal,
+            curves,
+        };
+        let (img, map) = draw_reliability(&plot).unwrap();
+        for style in CURVE_STYLES {
+            let color = rgb(style.color);
+            for (x, y) in nominal.iter().zip(&observed) {
+                let at = map.translate(&(*x, *y));
+                assert!(color_near(&img, at, 7, |c| c == color), "marker at {at:?}");
+            }
+            // Along the first segment, away from its markers.
+            let seen = (0..60)
+                .filter(|i| {
+                    let t = 0.065 + 0.07 * *i as f64 / 60.0;
+                    color_near(&img, map.translate(&(t, 0.8 * t)), 1, |c| c == color)
+                })
+                .count();
+            assert!(seen > 0, "line of {:?}", style.color);
+        }
     }
 
     #[test]
