@@ -33,14 +33,17 @@ use posefm::{synth, Engine, Error, InitialSamples, Intrinsics, Result, SamplerCo
 struct Cli {
     #[command(subcommand)]
     command: Command,
-    /// Print nothing on stderr but warnings and errors: no notes, progress or `wrote` lines.
+    /// Only warnings and errors on stderr (no notes, progress or `wrote` lines).
     #[arg(long, short, global = true)]
     quiet: bool,
 }
 
 #[derive(Subcommand)]
 enum Command {
-    /// Optical flow of an image pair with the checkpoint's PWC-Net, written as Middlebury .flo.
+    /// Optical flow of an image pair, as a Middlebury .flo, a PNG or both.
+    ///
+    /// The flow is the checkpoint's PWC-Net's; --out writes it as a .flo, --png as a
+    /// colour-coded picture.
     ///
     /// Both images are preprocessed as the published models expect (centre crop to 448x640,
     /// enlarged first when smaller). The flow is at 1/4 resolution, 112x160, in pixels of the
@@ -70,7 +73,7 @@ enum Command {
         #[command(flatten)]
         gpu: GpuArgs,
     },
-    /// Visual odometry over an image sequence: trajectory, uncertainty, metrics.
+    /// Visual odometry over an image sequence: trajectory, uncertainty, metrics
     ///
     /// Input: a folder of images (--images DIR with --calib or --intrinsics), a dataset in its
     /// published layout (--dataset KIND PATH) or a ROS 2 bag (--bag FILE). Frames stream
@@ -158,8 +161,7 @@ enum Command {
     /// the outputs of the frames finished so far and exits with 1 (130 after an interrupt).
     #[command(verbatim_doc_comment)]
     Run(Box<RunArgs>),
-    /// ATE and RPE of an estimated trajectory against a reference, as evo computes them; with
-    /// covariances, how well they predict the errors.
+    /// ATE and RPE (as evo), and how well covariances predict the errors
     ///
     /// ATE: position errors after Umeyama alignment (`evo_ape -a -s` for sim3); RPE: relative
     /// pose errors for consecutive poses (`evo_rpe --delta 1 -a -s`), on the aligned estimate.
@@ -180,7 +182,7 @@ enum Command {
     /// posegraph.g2o (see `posefm run --help`); the count is reported.
     #[command(verbatim_doc_comment)]
     Eval(EvalArgs),
-    /// Frames per second: a stream of generated 640x480 frames through the whole pipeline.
+    /// Frames per second of the whole pipeline on generated 640x480 frames.
     ///
     /// Synthetic PoseFM weights (seed 7) unless --weights is given. Runs --warmup frames first
     /// (pipeline compilation), then reports the median of --frames frames per stage: upload
@@ -272,7 +274,9 @@ enum Command {
         )]
         weights_flag: Option<PathBuf>,
     },
-    /// Write deterministic synthetic weights (fan-in scaled), for tests and benchmarks.
+    /// Write deterministic synthetic weights, for tests and benchmarks.
+    ///
+    /// Each layer's weights are scaled by its fan-in.
     SynthWeights {
         /// Seed of the generator (weights-format/synth.py makes the same tensors from it).
         #[arg(
@@ -290,8 +294,10 @@ enum Command {
         #[arg(long, short, value_name = "FILE")]
         out: PathBuf,
     },
-    /// List the topics of a ROS 2 bag (MCAP): message type, count and rate (from the log
-    /// times); image topics are marked, for `posefm run --bag FILE --topic TOPIC`.
+    /// List a ROS 2 bag's topics (MCAP): type, count and rate, image topics marked.
+    ///
+    /// The rates are from the messages' log times. An image topic is what `posefm run --bag
+    /// FILE --topic TOPIC` reads.
     BagInfo {
         /// The bag (.mcap).
         #[arg(value_name = "FILE")]
@@ -1537,6 +1543,26 @@ mod tests {
         }
         // The table of malformed values and their messages (`-- --nocapture` shows it).
         println!("{table}");
+    }
+
+    /// `posefm --help` lists the commands alike: each summary one line of at most 75
+    /// characters without a final period (clap drops it from one-line summaries, so the
+    /// verbatim ones leave it out too); no line of the list is longer than 95.
+    #[test]
+    fn command_summaries_are_one_even_line() {
+        let mut command = Cli::command();
+        for sub in command.get_subcommands() {
+            let about = sub.get_about().map(|a| a.to_string()).unwrap_or_default();
+            assert!(
+                !about.ends_with('.') && !about.contains('\n') && about.len() <= 75,
+                "{}: {about:?}",
+                sub.get_name()
+            );
+        }
+        let help = command.render_help().to_string();
+        for line in help.lines() {
+            assert!(line.len() <= 95, "{} characters: {line}", line.len());
+        }
     }
 
     /// Without a source of frames the message offers each of them.
