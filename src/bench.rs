@@ -554,13 +554,18 @@ pub fn run_reporting(opts: &BenchOptions, status: &mut dyn FnMut(&str)) -> Resul
     let mut per_stage: Vec<Vec<f64>> = vec![Vec::new(); STAGES.len() + 2];
     let mut totals = Vec::new();
     for (n, img) in frames.iter().enumerate() {
-        status(&match n <= opts.warmup {
-            true => format!(
-                "warm-up frame {} of {} (the first pair compiles the pipelines)",
-                n + 1,
-                opts.warmup + 1
+        // Frame 0 only starts the stream; the warm-up and timed frames each end a pair.
+        status(&match n {
+            0 => {
+                "first frame: no pair yet (a pair ends at the next frame), its feature pyramid only"
+                    .into()
+            }
+            1 if opts.warmup > 0 => format!(
+                "warm-up frame 1 of {} (the first pair compiles the pipelines)",
+                opts.warmup
             ),
-            false => format!("timed frame {} of {}", n - opts.warmup, opts.frames),
+            n if n <= opts.warmup => format!("warm-up frame {n} of {}", opts.warmup),
+            n => format!("timed frame {} of {}", n - opts.warmup, opts.frames),
         });
         let t0 = Instant::now();
         let motion = odo.push(img)?;

@@ -413,17 +413,19 @@ fn run_input_errors_name_the_file_line_or_frame() {
 
 #[test]
 fn bench_json_has_the_documented_fields() {
-    let o = posefm(&["bench", "--frames", "1", "--warmup", "1", "--json"]);
+    let o = posefm(&["bench", "--frames", "1", "--warmup", "2", "--json"]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
-    // What it does during the warm-up (the pipeline compilation) is on stderr, step by step.
+    // What it does during the warm-up (the pipeline compilation) is on stderr, step by step,
+    // counting the frames as the options do.
     let steps: Vec<&str> = err.lines().collect();
     assert_eq!(
         steps,
         [
             "bench: building the engine: weights, GPU buffers, kernel compilation",
+            "bench: first frame: no pair yet (a pair ends at the next frame), its feature pyramid only",
             "bench: warm-up frame 1 of 2 (the first pair compiles the pipelines)",
-            "bench: warm-up frame 2 of 2 (the first pair compiles the pipelines)",
+            "bench: warm-up frame 2 of 2",
             "bench: timed frame 1 of 1",
             "bench: the same frames as a pipelined stream",
         ]

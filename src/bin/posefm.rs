@@ -184,8 +184,9 @@ enum Command {
     Eval(EvalArgs),
     /// Frames per second of the whole pipeline on generated 640x480 frames.
     ///
-    /// Synthetic PoseFM weights (seed 7) unless --weights is given. Runs --warmup frames first
-    /// (pipeline compilation), then reports the median of --frames frames per stage: upload
+    /// Synthetic PoseFM weights (seed 7) unless --weights is given. Streams a first frame (no
+    /// pair yet: a pair ends at the next frame), --warmup untimed frames (the first compiles
+    /// the pipelines), then reports the median of --frames frames per stage: upload
     /// (CPU), preprocess, pyramid (one image: the stream reuses the previous frame's), decoder,
     /// encoder, sampler (GPU timestamps where the adapter has them) and readback (CPU), with
     /// end-to-end ms, frames per second, GFLOP/s and the GPU memory allocated.
