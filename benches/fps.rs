@@ -1,54 +1,24 @@
-//! `cargo bench --bench fps [-- --frames N --samples M --steps N --weights W --adapter NAME
-//! --kernels SET --no-winograd --half-weights --json]`:
-//! the same benchmark as `posefm bench`, with the same POSEFM_* variables.
+//! `cargo bench --bench fps [-- OPTIONS]`: `posefm bench OPTIONS`, run as the posefm binary
+//! that cargo builds beside this one (in the bench profile, with the tests' dependency
+//! features), so that both have one set of options, one report and the same progress lines on
+//! stderr; `cargo bench --bench fps -- --help` lists the options.
 
-use posefm::bench::{run, BenchOptions};
-use posefm::gpu;
+use std::process::{Command, ExitCode};
 
-fn main() {
-    let mut opts = BenchOptions {
-        gpu: gpu::Options::from_vars(|name| std::env::var(name).ok())
-            .unwrap_or_else(|e| fail(&e.to_string())),
-        ..BenchOptions::default()
-    };
-    let mut json = false;
-    let mut args = std::env::args().skip(1);
-    while let Some(a) = args.next() {
-        let mut value = |name: &str| {
-            args.next()
-                .unwrap_or_else(|| fail(&format!("{name} needs a value")))
-        };
-        match a.as_str() {
-            "--frames" => opts.frames = parse(&value("--frames")),
-            "--warmup" => opts.warmup = parse(&value("--warmup")),
-            "--samples" => opts.samples = parse(&value("--samples")),
-            "--steps" => opts.num_t = parse(&value("--steps")),
-            "--weights" => opts.weights = Some(value("--weights").into()),
-            "--adapter" => opts.gpu.adapter = Some(value("--adapter")),
-            "--kernels" => {
-                opts.gpu.kernels =
-                    gpu::parse_kernels(&value("--kernels")).unwrap_or_else(|e| fail(&e.to_string()))
-            }
-            "--no-winograd" => opts.gpu.winograd = false,
-            "--half-weights" => opts.gpu.half_weights = true,
-            "--json" => json = true,
-            "--bench" => {} // passed by cargo
-            other => fail(&format!("unknown argument {other}")),
+fn main() -> ExitCode {
+    let posefm = env!("CARGO_BIN_EXE_posefm");
+    // Cargo passes --bench to a benchmark without a harness; posefm bench has no such option.
+    let args = std::env::args_os().skip(1).filter(|a| a != "--bench");
+    match Command::new(posefm).arg("bench").args(args).status() {
+        Ok(status) => ExitCode::from(
+            status
+                .code()
+                .and_then(|c| u8::try_from(c).ok())
+                .unwrap_or(1),
+        ),
+        Err(e) => {
+            eprintln!("error: cannot run {posefm}: {e}");
+            ExitCode::FAILURE
         }
     }
-    match run(&opts) {
-        Ok(r) if json => println!("{}", r.to_json()),
-        Ok(r) => print!("{}", r.table()),
-        Err(e) => fail(&e.to_string()),
-    }
-}
-
-fn parse(s: &str) -> usize {
-    s.parse()
-        .unwrap_or_else(|_| fail(&format!("not a number: {s}")))
-}
-
-fn fail(msg: &str) -> ! {
-    eprintln!("error: {msg}");
-    std::process::exit(1)
 }

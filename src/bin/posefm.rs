@@ -190,9 +190,9 @@ enum Command {
     /// (CPU), preprocess, pyramid (one image: the stream reuses the previous frame's), decoder,
     /// encoder, sampler (GPU timestamps where the adapter has them) and readback (CPU), with
     /// end-to-end ms, frames per second, GFLOP/s and the GPU memory allocated.
-    /// `cargo bench --bench fps` runs the same code. What it does meanwhile (building the
-    /// engine, each warm-up and timed frame) is shown on stderr: a spinner on a terminal, else
-    /// a `bench: ...` line per step.
+    /// `cargo bench --bench fps -- OPTIONS` runs this command. What it does meanwhile
+    /// (building the engine, each warm-up and timed frame) is shown on stderr: a spinner on a
+    /// terminal, else a `bench: ...` line per step.
     ///
     /// GFLOP/s count the multiply-adds of direct convolutions. On CPU adapters (lavapipe) the
     /// cpu kernel set broadcasts weights between subgroup lanes and runs most 3x3 convolutions
