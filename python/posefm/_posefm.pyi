@@ -30,7 +30,7 @@ _ImageLike = Union[npt.NDArray[np.uint8], _Path]
 #: matrix, or a one-line calibration file (as `posefm run --calib`).
 _IntrinsicsLike = Union[Sequence[float], npt.NDArray[Any], _Path]
 #: (n, 4, 4) or (n, 3, 4) camera poses, or a TUM / KITTI trajectory file.
-_TrajectoryLike = Union[npt.NDArray[Any], _Path]
+_TrajectoryLike = Union[npt.NDArray[Any], _Path, "Odometry"]
 
 class PosefmError(Exception):
     """Every error posefm raises; the message is the one the posefm command line prints."""
@@ -111,11 +111,17 @@ class Engine:
 class Odometry:
     """Streaming odometry from Engine.odometry; a context manager (closes on exit)."""
 
-    def push(self, img: _ImageLike, *, bgr: bool = False) -> Optional[Motion]:
-        """The motion from the previous frame; None for the first frame."""
+    def push(
+        self, img: _ImageLike, *, bgr: bool = False, stamp: Optional[float] = None
+    ) -> Optional[Motion]:
+        """The motion from the previous frame; None for the first frame. stamp: the frame's
+        time in seconds (give every frame one, or none)."""
     @property
     def poses(self) -> npt.NDArray[np.float64]:
         """(n, 4, 4): one camera-frame pose per frame pushed, the first the identity."""
+    @property
+    def stamps(self) -> npt.NDArray[np.float64]:
+        """(n,): each frame's stamp, else its index (as trajectory.tum has them)."""
     @property
     def motions(self) -> List[Motion]: ...
     @property
@@ -170,6 +176,8 @@ def evaluate(
     align: str = "sim3",
     max_diff: float = 0.01,
     format: Optional[str] = None,
+    *,
+    stamps: Optional[Sequence[float]] = None,
 ) -> Metrics: ...
 def ate(
     ref: _TrajectoryLike,
@@ -177,6 +185,8 @@ def ate(
     align: str = "sim3",
     max_diff: float = 0.01,
     format: Optional[str] = None,
+    *,
+    stamps: Optional[Sequence[float]] = None,
 ) -> Stats: ...
 def rpe(
     ref: _TrajectoryLike,
@@ -184,5 +194,7 @@ def rpe(
     align: str = "sim3",
     max_diff: float = 0.01,
     format: Optional[str] = None,
+    *,
+    stamps: Optional[Sequence[float]] = None,
 ) -> Tuple[Stats, Stats]: ...
 def _frame_rgba(img: _ImageLike, *, bgr: bool = False) -> Tuple[int, int, bytes]: ...

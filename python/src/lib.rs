@@ -541,6 +541,7 @@ impl Engine {
                 odometry: Some(engine.odometry(k)),
                 closed: None,
                 motions: Vec::new(),
+                stamps: Vec::new(),
             })),
         })
     }
@@ -558,9 +559,27 @@ struct Stream {
     /// The trajectory and frame count when the stream was closed.
     closed: Option<(Trajectory, usize)>,
     motions: Vec<posefm::Motion>,
+    /// The `stamp` of each frame pushed: all given, or none.
+    stamps: Vec<Option<f64>>,
 }
 
 impl Stream {
+    /// The frames' times: their stamps, else their indices.
+    fn stamps(&mut self) -> Vec<f64> {
+        (self.stamps.iter().enumerate())
+            .map(|(i, t)| t.unwrap_or(i as f64))
+            .collect()
+    }
+
+    /// The camera poses of the frames pushed.
+    fn poses(&mut self) -> Vec<Pose> {
+        match (&self.odometry, &self.closed) {
+            (Some(o), _) if o.frames() > 0 => o.trajectory().camera(),
+            (None, Some((t, frames))) if *frames > 0 => t.camera(),
+            _ => Vec::new(),
+        }
+    }
+
     /// Ends the stream: returns the engine and keeps the trajectory.
     fn close(&mut self) -> Option<posefm::Engine> {
         let odometry = self.odometry.take()?;
@@ -580,34 +599,57 @@ struct Odometry {
 #[pymethods]
 impl Odometry {
     /// Feeds the next frame (same size as the first); returns the motion from the previous
-    /// frame, None for the first.
-    #[pyo3(signature = (img, *, bgr=false))]
-    fn push(&self, py: Python<'_>, img: &Bound<'_, PyAny>, bgr: bool) -> PyResult<Option<Motion>> {
+    /// frame, None for the first. `stamp`: the frame's time in seconds (every frame has one,
+    /// or none has), for `posefm.eval` against a TUM reference.
+    #[pyo3(signature = (img, *, bgr=false, stamp=None))]
+    fn push(
+        &self,
+        py: Python<'_>,
+        img: &Bound<'_, PyAny>,
+        bgr: bool,
+        stamp: Option<f64>,
+    ) -> PyResult<Option<Motion>> {
         let frame = frame_arg(img, "img", bgr)?;
+        if stamp.is_some_and(|t| !t.is_finite()) {
+            return Err(bad("stamp: expected a finite time in seconds".into()));
+        }
         let stream = self.stream.clone();
         run_detached(py, move || {
             let img = frame.load()?;
             let mut s = lock(&stream)?;
+            if let Some(first) = s.stamps.first().filter(|t| t.is_some() != stamp.is_some()) {
+                return Err(Error::Invalid(format!(
+                    "frame {} has {} stamp= but frame 0 has {}: give every frame a stamp, or none",
+                    s.stamps.len(),
+                    if stamp.is_some() { "a" } else { "no" },
+                    if first.is_some() { "one" } else { "none" }
+                )));
+            }
             let odometry = s
                 .odometry
                 .as_mut()
                 .ok_or_else(|| Error::Invalid("this stream is closed".into()))?;
             let motion = odometry.push(&img)?;
             s.motions.extend(motion.clone());
+            s.stamps.push(stamp);
             Ok(motion)
         })
         .map(|m| m.map(Motion))
+    }
+
+    /// The time of each frame pushed, (n,) float64: the `stamp` given to push, else the
+    /// frame's index, as trajectory.tum of `posefm run` has them.
+    #[getter]
+    fn stamps<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let stamps = self.with_stream(py, Stream::stamps)?;
+        Ok(Array1::from_vec(stamps).into_pyarray(py))
     }
 
     /// Poses of the frames pushed so far, (n, 4, 4) float64, camera frame (x right, y down,
     /// z forward), the first the identity: trajectory.kitti of `posefm run` without ground truth.
     #[getter]
     fn poses<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray3<f64>>> {
-        let poses = self.with_stream(py, |s| match (&s.odometry, &s.closed) {
-            (Some(o), _) if o.frames() > 0 => o.trajectory().camera(),
-            (None, Some((t, frames))) if *frames > 0 => t.camera(),
-            _ => Vec::new(),
-        })?;
+        let poses = self.with_stream(py, Stream::poses)?;
         Ok(poses_array(py, &poses))
     }
 
@@ -790,17 +832,44 @@ impl Metrics {
     }
 }
 
-const TRAJ_KINDS: &str =
-    "an (n, 4, 4) or (n, 3, 4) array of camera poses or a trajectory file (TUM or KITTI)";
+const TRAJ_KINDS: &str = "an (n, 4, 4) or (n, 3, 4) array of camera poses, an Odometry stream or a trajectory file (TUM or KITTI)";
 
 /// A trajectory argument and the name errors give it: a file read as `posefm eval` reads it,
-/// or poses (one per frame, no timestamps, like a KITTI file).
+/// an Odometry stream, or poses (one per frame, like a KITTI file, unless `stamps` gives
+/// their times). A stream is timed by the stamps its frames were pushed with; without them,
+/// by the frames' indices where `timed_reference` (as `posefm eval --run` takes
+/// trajectory.tum against a TUM reference, trajectory.kitti against a KITTI one).
 fn trajectory_arg(
     obj: &Bound<'_, PyAny>,
     name: &str,
     format: Option<TrajFormat>,
+    stamps: Option<Vec<f64>>,
+    timed_reference: bool,
 ) -> PyResult<(TrajectoryFile, String)> {
+    if let Ok(stream) = obj.cast::<Odometry>() {
+        if stamps.is_some() {
+            return Err(bad(format!(
+                "{name}: an Odometry stream has its own stamps; stamps= is for an array of poses"
+            )));
+        }
+        let (poses, times, pushed) = stream.get().with_stream(obj.py(), |s| {
+            let pushed = s.stamps.first().is_some_and(Option::is_some);
+            (s.poses(), s.stamps(), pushed)
+        })?;
+        let timed = pushed || timed_reference;
+        let file = TrajectoryFile {
+            format: if timed { TrajFormat::Tum } else { TrajFormat::Kitti },
+            stamps: timed.then_some(times),
+            poses,
+        };
+        return Ok((file, format!("the {name} stream")));
+    }
     let Ok(arr) = obj.cast::<PyUntypedArray>() else {
+        if stamps.is_some() {
+            return Err(bad(format!(
+                "{name}: a file has its own timestamps (or none); stamps= is for an array of poses"
+            )));
+        }
         let path = obj.extract::<PathBuf>().map_err(|_| {
             bad(format!(
                 "{name}: expected {TRAJ_KINDS}, got {}",
@@ -845,9 +914,24 @@ fn trajectory_arg(
             })
         })
         .collect::<PyResult<Vec<Pose>>>()?;
+    if let Some(t) = &stamps {
+        if t.len() != poses.len() {
+            return Err(bad(format!(
+                "stamps: {} times for the {} poses of {name}",
+                t.len(),
+                poses.len()
+            )));
+        }
+        if let Some(i) = t.iter().position(|v| !v.is_finite()) {
+            return Err(bad(format!("stamps[{i}]: not a finite time")));
+        }
+    }
     let file = TrajectoryFile {
-        format: TrajFormat::Kitti,
-        stamps: None,
+        format: match stamps {
+            Some(_) => TrajFormat::Tum,
+            None => TrajFormat::Kitti,
+        },
+        stamps,
         poses,
     };
     Ok((file, format!("the {name} array")))
@@ -856,9 +940,10 @@ fn trajectory_arg(
 // The default of `max_diff` below, written out so that Python's signature shows it.
 const _: () = assert!(eval::MAX_DIFF == 0.01);
 
-/// ATE and RPE of `est` against `ref`, as `posefm eval` computes them.
+/// ATE and RPE of `est` against `ref`, as `posefm eval` computes them. `stamps`: the times
+/// (seconds) of the poses of an `est` array, for a TUM reference.
 #[pyfunction]
-#[pyo3(signature = (r#ref, est, align="sim3", max_diff=0.01, format=None))]
+#[pyo3(signature = (r#ref, est, align="sim3", max_diff=0.01, format=None, *, stamps=None))]
 fn evaluate(
     py: Python<'_>,
     r#ref: &Bound<'_, PyAny>,
@@ -866,6 +951,7 @@ fn evaluate(
     align: &str,
     max_diff: f64,
     format: Option<&str>,
+    stamps: Option<Vec<f64>>,
 ) -> PyResult<Metrics> {
     let align = match align {
         "sim3" => Align::Sim3,
@@ -888,8 +974,29 @@ fn evaluate(
             )))
         }
     };
-    let (reference, r) = trajectory_arg(r#ref, "ref", format)?;
-    let (estimate, e) = trajectory_arg(est, "est", format)?;
+    let (reference, r) = trajectory_arg(r#ref, "ref", format, None, false)?;
+    let timed = reference.stamps.is_some();
+    let (estimate, e) = trajectory_arg(est, "est", format, stamps, timed)?;
+    // An array has no timestamps of its own: say how to give them (or leave them out).
+    let is_array = |obj: &Bound<'_, PyAny>| obj.cast::<PyUntypedArray>().is_ok();
+    match (reference.stamps.is_some(), estimate.stamps.is_some()) {
+        (true, false) if is_array(est) => {
+            return Err(bad(format!(
+                "{r} is TUM, associated by timestamp, but {e} has none: give stamps= (one time in seconds per pose), or the Odometry stream itself (its frames' stamps, else their indices)"
+            )))
+        }
+        (false, true) if is_array(est) => {
+            return Err(bad(format!(
+                "{r} is KITTI, one pose per frame without timestamps: leave out stamps= to compare {e} pose by pose"
+            )))
+        }
+        (false, true) if is_array(r#ref) => {
+            return Err(bad(format!(
+                "{e} is TUM, with timestamps, but {r} has none: give the reference as a TUM file"
+            )))
+        }
+        _ => {}
+    }
     py.detach(|| eval::evaluate_files(&reference, &estimate, align, max_diff, (&r, &e)))
         .map(Metrics)
         .map_err(to_py)
@@ -897,7 +1004,7 @@ fn evaluate(
 
 /// The ATE statistics of [`evaluate`].
 #[pyfunction]
-#[pyo3(signature = (r#ref, est, align="sim3", max_diff=0.01, format=None))]
+#[pyo3(signature = (r#ref, est, align="sim3", max_diff=0.01, format=None, *, stamps=None))]
 fn ate(
     py: Python<'_>,
     r#ref: &Bound<'_, PyAny>,
@@ -905,13 +1012,14 @@ fn ate(
     align: &str,
     max_diff: f64,
     format: Option<&str>,
+    stamps: Option<Vec<f64>>,
 ) -> PyResult<Stats> {
-    evaluate(py, r#ref, est, align, max_diff, format).map(|m| m.ate())
+    evaluate(py, r#ref, est, align, max_diff, format, stamps).map(|m| m.ate())
 }
 
 /// The RPE statistics of [`evaluate`]: (translation in metres, rotation in degrees).
 #[pyfunction]
-#[pyo3(signature = (r#ref, est, align="sim3", max_diff=0.01, format=None))]
+#[pyo3(signature = (r#ref, est, align="sim3", max_diff=0.01, format=None, *, stamps=None))]
 fn rpe(
     py: Python<'_>,
     r#ref: &Bound<'_, PyAny>,
@@ -919,8 +1027,10 @@ fn rpe(
     align: &str,
     max_diff: f64,
     format: Option<&str>,
+    stamps: Option<Vec<f64>>,
 ) -> PyResult<(Stats, Stats)> {
-    evaluate(py, r#ref, est, align, max_diff, format).map(|m| (m.rpe_trans(), m.rpe_rot_deg()))
+    evaluate(py, r#ref, est, align, max_diff, format, stamps)
+        .map(|m| (m.rpe_trans(), m.rpe_rot_deg()))
 }
 
 /// The pixels (width, height, RGBA8 bytes) the engine uploads for an image argument; for

@@ -6,7 +6,7 @@ import pytest
 
 import posefm
 from posefm._posefm import _frame_rgba
-from conftest import INTRINSICS, NUM_T, SAMPLES, cli_error
+from conftest import INTRINSICS, NUM_T, SAMPLES, cli, cli_error
 
 
 def rgba(img):
@@ -156,11 +156,14 @@ def test_bad_weights_give_the_cli_message(data):
 
 
 def test_bad_settings_give_the_cli_message(data):
-    want = cli_error("run", "--weights", data["weights"], "--images", data["dir"] / "images", "--calib",
-                     data["calib"], "--out", data["dir"] / "bad_out", "--samples", "0")
+    # The CLI refuses --samples 0 as a usage error, whose message holds the library's.
+    code, _, err = cli("run", "--weights", data["weights"], "--images", data["dir"] / "images", "--calib",
+                       data["calib"], "--out", data["dir"] / "bad_out", "--samples", "0", check=False)
+    assert code == 2, err
     with pytest.raises(posefm.InputError) as e:
         posefm.Engine(data["weights"], samples=0)
-    assert str(e.value) == want
+    assert str(e.value) == "samples = 0: must be between 1 and 4096"
+    assert f"'--samples <M>': expected a whole number of samples per pair; {e.value} (see --help)" in err
     with pytest.raises(posefm.InputError, match=r"steps \(num_t\) = 1: must be between 2 and 1000"):
         posefm.Engine(data["weights"], num_t=1)
     with pytest.raises(posefm.InputError, match="kernels='fast': expected auto, cpu, gpu, portable"):
@@ -185,7 +188,7 @@ def test_an_unknown_adapter_is_a_gpu_error_with_the_cli_message(data):
         (np.full((3, 3, 4), np.inf), "ref[0]: not every value is finite"),
         (np.tile(np.eye(4), (2, 1, 1)), "the ref array has 2 poses and the est array has 3"),
         (np.zeros((3, 4, 4), complex), "ref: a complex128 array; expected real numbers"),
-        (3.0, "ref: expected an (n, 4, 4) or (n, 3, 4) array of camera poses or a trajectory file (TUM or KITTI), got float"),
+        (3.0, "ref: expected an (n, 4, 4) or (n, 3, 4) array of camera poses, an Odometry stream or a trajectory file (TUM or KITTI), got float"),
     ],
 )
 def test_bad_trajectories_are_refused_by_name(data, ref, message):
@@ -206,10 +209,48 @@ def test_bad_eval_files_and_settings_give_the_cli_messages(data):
         posefm.eval.rpe(d / "gt.tum", d / "gt.kitti")
     assert str(e.value) == want
     with pytest.raises(posefm.InputError, match="both must have timestamps"):
-        posefm.eval.evaluate(d / "gt.tum", data["gt"])
+        posefm.eval.evaluate(d / "gt.kitti", d / "gt.tum")
     with pytest.raises(posefm.InputError, match="align='sim2': expected sim3, se3 or none"):
         posefm.eval.evaluate(data["gt"], data["gt"], align="sim2")
     with pytest.raises(posefm.InputError, match="max_diff=-1: must be a non-negative number of seconds"):
         posefm.eval.evaluate(data["gt"], data["gt"], max_diff=-1)
     with pytest.raises(posefm.InputError, match="format='csv'"):
         posefm.eval.evaluate(data["gt"], data["gt"], format="csv")
+
+
+def test_an_array_against_a_tum_reference_takes_stamps(data):
+    d, est = data["dir"], data["trajectory"].reshape(-1, 3, 4)
+    # An array has no timestamps of its own: the message says how to give them.
+    with pytest.raises(posefm.InputError) as e:
+        posefm.eval.ate(d / "gt.tum", est)
+    assert str(e.value) == (
+        f"{d / 'gt.tum'} is TUM, associated by timestamp, but the est array has none: give stamps= "
+        "(one time in seconds per pose), or the Odometry stream itself (its frames' stamps, else their indices)"
+    )
+    # With the frames' times, the run's poses give the figures of its trajectory.tum (whose
+    # quaternions round the rotations a little).
+    got = posefm.eval.evaluate(d / "gt.tum", est, stamps=[0, 1, 2])
+    want = posefm.eval.evaluate(d / "gt.tum", data["out"] / "trajectory.tum")
+    for a, b in [(got.ate, want.ate), (got.rpe_trans, want.rpe_trans), (got.rpe_rot_deg, want.rpe_rot_deg)]:
+        assert a.rmse == pytest.approx(b.rmse, rel=1e-9, abs=1e-12)
+    assert got.poses == want.poses == 3
+    with pytest.raises(posefm.InputError, match=r"^stamps: 2 times for the 3 poses of est$"):
+        posefm.eval.ate(d / "gt.tum", est, stamps=[0, 1])
+    with pytest.raises(posefm.InputError, match=r"^stamps\[1\]: not a finite time$"):
+        posefm.eval.ate(d / "gt.tum", est, stamps=[0, float("nan"), 2])
+    with pytest.raises(posefm.InputError, match="KITTI, one pose per frame without timestamps: leave out stamps="):
+        posefm.eval.ate(d / "gt.kitti", est, stamps=[0, 1, 2])
+    with pytest.raises(posefm.InputError, match="est: a file has its own timestamps"):
+        posefm.eval.ate(d / "gt.tum", d / "gt.tum", stamps=[0, 1, 2])
+
+
+def test_stamps_are_given_to_every_frame_or_none(engine, data):
+    # The first frame only starts the stream (no pair: no samples are drawn).
+    with engine.odometry(data["calib"]) as stream:
+        with pytest.raises(posefm.InputError, match=r"^stamp: expected a finite time in seconds$"):
+            stream.push(data["paths"][0], stamp=float("nan"))
+        stream.push(data["paths"][0], stamp=10.5)
+        with pytest.raises(posefm.InputError, match=r"^frame 1 has no stamp= but frame 0 has one: give every frame a stamp, or none$"):
+            stream.push(data["paths"][1])
+        np.testing.assert_array_equal(stream.stamps, [10.5])
+        assert stream.frames == 1

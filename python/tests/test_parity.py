@@ -32,6 +32,18 @@ def test_odometry_gives_the_cli_run(engine, data):
     # Closed, the stream keeps its results and the engine is free again.
     with pytest.raises(posefm.InputError, match="closed"):
         stream.push(data["paths"][0])
+    # The stream itself evaluates as `posefm eval --run` does: against a KITTI reference pose
+    # by pose (trajectory.kitti), against a TUM one timed by its frames' indices, as the run's
+    # trajectory.tum is (whose quaternions round the rotations a little).
+    d, out = data["dir"], data["out"]
+    np.testing.assert_array_equal(stream.stamps, [0.0, 1.0, 2.0])
+    want = cli_eval_json("--ref", d / "gt.kitti", "--est", out / "trajectory.kitti")
+    assert posefm.eval.evaluate(d / "gt.kitti", stream).json() == want
+    got = posefm.eval.evaluate(d / "gt.tum", stream)
+    assert got.json() == posefm.eval.evaluate(d / "gt.tum", stream.poses, stamps=stream.stamps).json()
+    want = posefm.eval.evaluate(d / "gt.tum", out / "trajectory.tum")
+    assert got.ate.rmse == pytest.approx(want.ate.rmse, rel=1e-9, abs=1e-12)
+    assert got.rpe_rot_deg.rmse == pytest.approx(want.rpe_rot_deg.rmse, rel=1e-9, abs=1e-12)
 
 
 def test_flow_gives_the_cli_flow(engine, data):
