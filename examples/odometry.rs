@@ -7,7 +7,7 @@
 //! meaningless but every stage runs; with real weights and a sequence it prints each motion.
 
 use posefm::io::image::Image;
-use posefm::{gpu::Context, model::ModelKind, synth, Engine, Intrinsics, SamplerConfig, Weights};
+use posefm::{gpu::Context, synth, Engine, Intrinsics, ModelKind, SamplerConfig, Weights};
 
 fn main() -> posefm::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();

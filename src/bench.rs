@@ -4,12 +4,12 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
+use crate::arch::ModelKind;
 use crate::engine::STAGES;
 use crate::error::Result;
 use crate::gpu::{self, Context, GpuTensor, Plan};
 use crate::io::image::Image;
 use crate::model::sampler::{InitialSamples, SamplerConfig};
-use crate::model::ModelKind;
 use crate::model::{fmnet, pwc};
 use crate::ops::conv::{gemm, ConvAlgorithm};
 use crate::ops::{Act, Conv, ConvInput, ConvSpec, InputKind, Workspace};

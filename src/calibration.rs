@@ -21,14 +21,16 @@
 
 use std::path::Path;
 
+use crate::arch::POSE_STD;
 use crate::error::{Error, Result};
 use crate::eval::{self, rotation_vector, Stats};
+use crate::geometry::matrix::{block, Mat, Mat6};
+use crate::geometry::AXES;
 use crate::geometry::{ned_to_camera_motion, Frame, Pose};
 use crate::io::read_text;
 use crate::io::trajectory::TrajectoryFile;
-use crate::model::sampler::POSE_STD;
 use crate::run::{parse_covariances_csv, parse_motions_csv};
-use crate::uncertainty::{block, regularised_inverse, Mat, Mat6, AXES};
+use crate::uncertainty::regularised_inverse;
 
 /// The k of the k-sigma coverages.
 pub const SIGMAS: [f64; 3] = [1.0, 2.0, 3.0];

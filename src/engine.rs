@@ -3,14 +3,16 @@
 //! m-sample ODE steps are recorded into a single compute pass, and only the final samples are
 //! read back.
 
+use crate::arch::ModelKind;
 use crate::error::{Error, Result};
+use crate::geometry::Motion;
 use crate::geometry::{Intrinsics, Trajectory};
 use crate::gpu::{Context, GpuTensor, Kernel, Plan, Timer, Workload};
 use crate::io::flo::FlowField;
 use crate::io::image::Image;
 use crate::model::fmnet::{Encoder, EncoderBuffers, Regression, SamplerBuffers, VectorField};
-use crate::model::sampler::{InitialSamples, Motion, SamplerConfig, X0Generator};
-use crate::model::{FlowBuffers, FlowNet, ModelKind};
+use crate::model::sampler::{motion_from_normalised, InitialSamples, SamplerConfig, X0Generator};
+use crate::model::{FlowBuffers, FlowNet};
 use crate::ops::{self, Crop, ImageUpload, LensMap, LinearTap, Undistort};
 use crate::weights::Weights;
 
@@ -589,7 +591,7 @@ impl Engine {
                 raw[i]
             )));
         }
-        Ok(Motion::from_normalised(&raw))
+        Ok(motion_from_normalised(&raw))
     }
 }
 

@@ -35,6 +35,8 @@
 //! tests and benchmarks.
 
 #[doc(hidden)]
+pub mod arch;
+#[doc(hidden)]
 pub mod bench;
 pub mod calibration;
 pub mod engine;
@@ -52,11 +54,12 @@ pub mod synth;
 pub mod uncertainty;
 pub mod weights;
 
+pub use arch::ModelKind;
 pub use engine::{Engine, Odometry};
 pub use error::{Error, Result};
-pub use geometry::{Distortion, Intrinsics, Pose, Trajectory};
+pub use geometry::{Distortion, Intrinsics, Motion, Pose, Trajectory};
 /// The vector and matrix types of [`Pose`] and the geometry ([`glam::DMat3`],
 /// [`glam::DVec3`]), so that a user needs no glam dependency of a matching version.
 pub use glam;
-pub use model::sampler::{InitialSamples, Motion, SamplerConfig};
+pub use model::sampler::{InitialSamples, SamplerConfig};
 pub use weights::Weights;

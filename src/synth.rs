@@ -4,7 +4,7 @@
 //! in weights-format/synth.py; the goldens are computed by the PyTorch reference from the Python
 //! copy, so a divergence here fails the golden tests.
 
-use crate::model::arch::{self, ModelKind};
+use crate::arch::{self, ModelKind};
 use crate::weights::{Tensor, Weights};
 
 /// splitmix64, one stream per tensor.

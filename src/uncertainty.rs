@@ -1,24 +1,18 @@
-//! Per-pair covariances and what fusion back-ends take from them: the camera frame, the
-//! eigenvalue floor that makes a singular covariance invertible, the information matrix of a
-//! g2o `EDGE_SE3:QUAT`, and the first-order propagation of the pose covariance along the
-//! trajectory.
+//! What fusion back-ends take from the per-pair covariances: the eigenvalue floor that makes a
+//! singular covariance invertible, the information matrix of a g2o `EDGE_SE3:QUAT`, and the
+//! first-order propagation of the pose covariance along the trajectory.
 //!
 //! Covariances are over (tx, ty, tz, rx, ry, rz): a motion's translation and rotation vector,
 //! the parameters the samples have (spec section 6: R = exp(r), the translation as is).
 //! Matrices are row-major arrays.
 
-use glam::{DMat3, DVec3};
+use glam::DVec3;
 
-use crate::geometry::{right_jacobian, rodrigues, skew, Pose, NED_TO_CAMERA};
-use crate::model::sampler::POSE_STD;
-
-/// A square matrix, row-major: `m[row][column]`.
-pub type Mat<const N: usize> = [[f64; N]; N];
-/// A covariance or information matrix over (tx, ty, tz, rx, ry, rz).
-pub type Mat6 = Mat<6>;
-
-/// The axis names of a motion, in the order of its parameters and of the CSV columns.
-pub const AXES: [&str; 6] = ["tx", "ty", "tz", "rx", "ry", "rz"];
+use crate::arch::POSE_STD;
+use crate::geometry::matrix::{
+    add, block_diag, congruence, identity, set_block, symmetric_eigen, transpose, Mat, Mat6,
+};
+use crate::geometry::{right_jacobian, rodrigues, skew, Pose, AXES};
 
 /// Before a covariance is inverted, its eigenvalues in the network's normalised units
 /// (translation / 0.13 m, rotation / 0.013 rad: `POSE_STD`, where both parts are of one size)
@@ -27,98 +21,6 @@ pub const AXES: [&str; 6] = ["tx", "ty", "tz", "rx", "ry", "rz"];
 /// then still has an information matrix; a covariance of 7 or more distinct samples of the
 /// network is far above it.
 pub const EIGENVALUE_FLOOR: f64 = 1e-6;
-
-pub fn identity<const N: usize>() -> Mat<N> {
-    std::array::from_fn(|i| std::array::from_fn(|j| if i == j { 1.0 } else { 0.0 }))
-}
-
-pub fn transpose<const N: usize>(a: &Mat<N>) -> Mat<N> {
-    std::array::from_fn(|i| std::array::from_fn(|j| a[j][i]))
-}
-
-pub fn mul<const N: usize>(a: &Mat<N>, b: &Mat<N>) -> Mat<N> {
-    std::array::from_fn(|i| std::array::from_fn(|j| (0..N).map(|k| a[i][k] * b[k][j]).sum()))
-}
-
-pub fn add<const N: usize>(a: &Mat<N>, b: &Mat<N>) -> Mat<N> {
-    std::array::from_fn(|i| std::array::from_fn(|j| a[i][j] + b[i][j]))
-}
-
-/// A S A^T: the covariance of A x when S is that of x.
-pub fn congruence<const N: usize>(a: &Mat<N>, s: &Mat<N>) -> Mat<N> {
-    mul(&mul(a, s), &transpose(a))
-}
-
-/// The 3x3 block of `m` whose top-left entry is (row, col).
-pub fn block(m: &Mat6, row: usize, col: usize) -> Mat<3> {
-    std::array::from_fn(|i| std::array::from_fn(|j| m[row + i][col + j]))
-}
-
-fn set_block(m: &mut Mat6, row: usize, col: usize, b: DMat3) {
-    for i in 0..3 {
-        for j in 0..3 {
-            m[row + i][col + j] = b.col(j)[i];
-        }
-    }
-}
-
-/// [[a, 0], [0, b]].
-pub fn block_diag(a: DMat3, b: DMat3) -> Mat6 {
-    let mut m = [[0.0; 6]; 6];
-    set_block(&mut m, 0, 0, a);
-    set_block(&mut m, 3, 3, b);
-    m
-}
-
-/// J S J^T with J = blockdiag(M, M), M = [`NED_TO_CAMERA`]: a covariance of NED motions as one
-/// of the same motions in the camera frame (M maps translations and rotation vectors alike).
-pub fn ned_to_camera(s: &Mat6) -> Mat6 {
-    congruence(&block_diag(NED_TO_CAMERA, NED_TO_CAMERA), s)
-}
-
-/// Eigenvalues and eigenvectors of a symmetric matrix by cyclic Jacobi rotations (accurate to
-/// rounding for the small matrices here): `vectors[i][k]` is component i of the eigenvector of
-/// `values[k]`.
-pub fn symmetric_eigen<const N: usize>(s: &Mat<N>) -> ([f64; N], Mat<N>) {
-    let mut a = *s;
-    let mut v = identity::<N>();
-    let total: f64 = a.iter().flatten().map(|x| x * x).sum();
-    for _sweep in 0..64 {
-        let off: f64 = (0..N)
-            .flat_map(|i| (0..N).filter(move |&j| j != i).map(move |j| (i, j)))
-            .map(|(i, j)| a[i][j] * a[i][j])
-            .sum();
-        if off <= 1e-36 * total {
-            break;
-        }
-        for p in 0..N {
-            for q in p + 1..N {
-                if a[p][q] == 0.0 {
-                    continue;
-                }
-                // The rotation that zeroes a[p][q] (Numerical Recipes' jacobi).
-                let theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
-                let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
-                let c = 1.0 / (t * t + 1.0).sqrt();
-                let s = t * c;
-                for row in a.iter_mut() {
-                    let (x, y) = (row[p], row[q]);
-                    row[p] = c * x - s * y;
-                    row[q] = s * x + c * y;
-                }
-                let (row_p, row_q) = (a[p], a[q]);
-                a[p] = std::array::from_fn(|k| c * row_p[k] - s * row_q[k]);
-                a[q] = std::array::from_fn(|k| s * row_p[k] + c * row_q[k]);
-                for row in v.iter_mut() {
-                    let (x, y) = (row[p], row[q]);
-                    row[p] = c * x - s * y;
-                    row[q] = s * x + c * y;
-                }
-            }
-        }
-    }
-    (std::array::from_fn(|k| a[k][k]), v)
-}
 
 /// The inverse of the covariance `s` after its eigenvalues, in the units `units` (the std of
 /// each parameter that counts as 1), are raised to at least [`EIGENVALUE_FLOOR`]; and whether
@@ -179,11 +81,6 @@ pub fn propagate(poses: &[Pose], motions: &[[f64; 6]], covariances: &[Mat6]) -> 
     out
 }
 
-/// The 21 entries on and above the diagonal, row by row.
-pub fn upper_triangle(m: &Mat6) -> Vec<f64> {
-    (0..6).flat_map(|i| (i..6).map(move |j| m[i][j])).collect()
-}
-
 /// Column names `c_A_B` of the entries (row A, column B) that `pairs` lists.
 pub fn column_names(pairs: impl Iterator<Item = (usize, usize)>) -> Vec<String> {
     pairs
@@ -194,41 +91,9 @@ pub fn column_names(pairs: impl Iterator<Item = (usize, usize)>) -> Vec<String> 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geometry::matrix::mul;
+    use crate::geometry::matrix::tests::{close, spd};
     use crate::geometry::Trajectory;
-
-    fn close<const N: usize>(a: &Mat<N>, b: &Mat<N>, tol: f64) -> bool {
-        let scale = b.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
-        a.iter()
-            .flatten()
-            .zip(b.iter().flatten())
-            .all(|(x, y)| (x - y).abs() <= tol * scale)
-    }
-
-    /// A fixed symmetric positive definite matrix with a spread of eigenvalues.
-    fn spd() -> Mat6 {
-        let l: Mat6 = std::array::from_fn(|i| {
-            std::array::from_fn(|j| {
-                if j > i {
-                    0.0
-                } else {
-                    ((i * 7 + j * 3) % 5) as f64 * 0.1 + if i == j { 0.5 + i as f64 } else { 0.0 }
-                }
-            })
-        });
-        mul(&l, &transpose(&l))
-    }
-
-    #[test]
-    fn eigen_decomposition_reconstructs() {
-        for s in [spd(), [[0.0; 6]; 6], identity::<6>()] {
-            let (values, v) = symmetric_eigen(&s);
-            let d: Mat6 = std::array::from_fn(|i| {
-                std::array::from_fn(|j| if i == j { values[i] } else { 0.0 })
-            });
-            assert!(close(&mul(&mul(&v, &d), &transpose(&v)), &s, 1e-14));
-            assert!(close(&mul(&transpose(&v), &v), &identity::<6>(), 1e-14));
-        }
-    }
 
     #[test]
     fn regularised_inverse_is_the_inverse_above_the_floor() {
@@ -249,18 +114,6 @@ mod tests {
             })
         });
         assert!(close(&inv, &want, 1e-15));
-    }
-
-    #[test]
-    fn camera_covariance_permutes_the_axes() {
-        let mut s = [[0.0; 6]; 6];
-        s[0][0] = 4.0; // NED x (forward) is camera z
-        s[5][5] = 9.0; // NED yaw (about down) is camera ry
-        s[0][5] = 1.0;
-        s[5][0] = 1.0;
-        let c = ned_to_camera(&s);
-        assert_eq!((c[2][2], c[4][4], c[2][4], c[4][2]), (4.0, 9.0, 1.0, 1.0));
-        assert_eq!(c.iter().flatten().sum::<f64>(), 15.0);
     }
 
     /// The propagated covariance against Monte Carlo: motions drawn around their means, the

@@ -8,8 +8,8 @@ use std::path::Path;
 
 use safetensors::{Dtype, SafeTensorError, SafeTensors};
 
+use crate::arch::{self, ModelKind};
 use crate::error::{Error, Result};
-use crate::model::arch::{self, ModelKind};
 
 /// Version of our file layout, written as metadata key `format_version`.
 pub const FORMAT_VERSION: &str = "1";

@@ -19,9 +19,9 @@ use posefm::io::flo::FlowField;
 use posefm::io::image::Image;
 use posefm::io::{calib, trajectory};
 use posefm::model::sampler::parse_x0;
-use posefm::model::ModelKind;
 use posefm::ops::Crop;
 use posefm::run::{parse_covariances_csv, parse_motions_csv};
+use posefm::ModelKind;
 use posefm::{synth, Engine, Intrinsics, SamplerConfig, Weights};
 use safetensors::Dtype;
 

@@ -243,7 +243,7 @@ fn gpu_bag_run_gives_the_motions_of_the_same_frames_from_a_folder() {
     let _ = std::fs::remove_dir_all(&out);
     std::fs::create_dir_all(&out).unwrap();
     let weights = out.join("w.safetensors");
-    posefm::synth::synth_weights(posefm::model::ModelKind::PoseFm, 7)
+    posefm::synth::synth_weights(posefm::ModelKind::PoseFm, 7)
         .save(&weights)
         .unwrap();
     let common_args = ["--samples", "2", "--steps", "2", "--seed", "3"];
@@ -405,7 +405,7 @@ fn gpu_bag_run_gives_the_motions_of_the_same_frames_from_a_folder() {
 fn gpu_bag_run_skips_a_message_that_does_not_decode() {
     let tmp = common::TempDir::new("bags", "skip");
     let weights = tmp.0.join("w.safetensors");
-    posefm::synth::synth_weights(posefm::model::ModelKind::PoseFm, 7)
+    posefm::synth::synth_weights(posefm::ModelKind::PoseFm, 7)
         .save(&weights)
         .unwrap();
     let (bad, out) = (fixture("bad.mcap"), tmp.0.join("out"));

@@ -9,7 +9,7 @@ use common::{posefm, read, s};
 
 use common::{write_frames, TempDir};
 use posefm::io::trajectory;
-use posefm::model::ModelKind;
+use posefm::ModelKind;
 use posefm::{synth, Pose};
 
 /// A folder of 3 synthetic `w x h` frames and synthetic PoseFM weights, and `posefm run` on

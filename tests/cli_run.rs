@@ -9,12 +9,12 @@ use common::{write_frames, TempDir};
 
 use std::path::Path;
 
+use posefm::arch::POSE_STD;
 use posefm::geometry::Pose;
 use posefm::io::flo::FlowField;
 use posefm::io::trajectory;
-use posefm::model::sampler::POSE_STD;
-use posefm::model::ModelKind;
 use posefm::run::{self, GroundTruthChoice, Results, Source};
+use posefm::ModelKind;
 use posefm::{synth, Engine, InitialSamples, Intrinsics, Motion, SamplerConfig};
 
 /// Largest |difference| of normalised samples (divided by pose_std).

@@ -8,8 +8,8 @@ use common::{fails_with, posefm, s};
 use std::process::Output;
 
 use common::{write_frames, TempDir};
-use posefm::model::ModelKind;
 use posefm::synth;
+use posefm::ModelKind;
 
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()

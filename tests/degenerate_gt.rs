@@ -12,8 +12,8 @@ use std::path::{Path, PathBuf};
 use common::{write_frames, TempDir};
 use posefm::eval::{self, Align};
 use posefm::io::trajectory;
-use posefm::model::ModelKind;
 use posefm::run::Results;
+use posefm::ModelKind;
 use posefm::{synth, Motion, Trajectory};
 
 fn fixture(name: &str) -> PathBuf {

@@ -6,7 +6,7 @@ mod common;
 
 use common::{ctx, errors, golden, kernel_choices, repo};
 use posefm::io::image::Image;
-use posefm::model::ModelKind;
+use posefm::ModelKind;
 use posefm::{Engine, SamplerConfig};
 
 /// Every kernel set the adapter runs (the CPU set with and without Winograd, the GPU set, the

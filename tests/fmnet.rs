@@ -4,13 +4,13 @@
 mod common;
 
 use common::{ctx, errors, golden, repo};
+use posefm::arch::POSE_STD;
 use posefm::engine::intrinsics_layer;
 use posefm::gpu::{GpuTensor, KernelSet, Kernels, Plan};
 use posefm::io::image::Image;
 use posefm::model::fmnet::{SamplerBuffers, VectorField};
-use posefm::model::sampler::POSE_STD;
-use posefm::model::ModelKind;
 use posefm::ops::Crop;
+use posefm::ModelKind;
 use posefm::{synth, Engine, InitialSamples, Intrinsics, Motion, SamplerConfig};
 
 type Golden = std::collections::HashMap<String, (Vec<usize>, Vec<f32>)>;

@@ -17,7 +17,7 @@ mod common;
 use std::sync::Mutex;
 
 use posefm::io::image::Image;
-use posefm::model::ModelKind;
+use posefm::ModelKind;
 use posefm::{synth, Engine, InitialSamples, Intrinsics, Motion, SamplerConfig, Weights};
 
 /// Process memory is shared by the tests of this file: they run one at a time.

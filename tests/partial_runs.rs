@@ -14,9 +14,9 @@ use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use posefm::io::trajectory;
-use posefm::model::ModelKind;
 use posefm::run::{self, FrameRecord, Results};
 use posefm::synth;
+use posefm::ModelKind;
 
 /// Cuts a PNG in half: the header (and size) still reads, the pixels do not decode.
 fn truncate(p: &Path) {

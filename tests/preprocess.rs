@@ -142,7 +142,7 @@ fn intrinsics_layer_of_enlarged_frames_matches_published_loader() {
 #[test]
 fn undistorting_engine_gives_the_network_the_output_pinhole() {
     let g = golden("tests/golden/kitti_size.safetensors");
-    let weights = posefm::synth::synth_weights(posefm::model::ModelKind::PoseFm, 7);
+    let weights = posefm::synth::synth_weights(posefm::ModelKind::PoseFm, 7);
     let config = posefm::SamplerConfig {
         samples: 2,
         ..Default::default()

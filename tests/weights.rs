@@ -9,7 +9,7 @@ use std::collections::HashMap;
 use std::path::Path;
 use std::process::Command;
 
-use posefm::model::ModelKind;
+use posefm::ModelKind;
 use posefm::{synth, Weights};
 use safetensors::Dtype;
 

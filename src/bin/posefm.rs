@@ -17,8 +17,8 @@ use posefm::io::dataset::DatasetKind;
 use posefm::io::image::Image;
 use posefm::io::trajectory::{self, TrajFormat};
 use posefm::model::sampler::parse_x0;
-use posefm::model::ModelKind;
 use posefm::run::{Event, GroundTruthChoice, Interrupt, RunOptions, ScaleChoice, Source};
+use posefm::ModelKind;
 use posefm::{synth, Engine, Error, InitialSamples, Result, SamplerConfig, Weights};
 
 #[derive(Parser)]

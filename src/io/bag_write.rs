@@ -10,8 +10,8 @@ use mcap::records::MessageHeader;
 
 use super::bag_cdr::CdrWriter;
 use crate::error::{Error, Result};
+use crate::geometry::matrix::Mat6;
 use crate::geometry::Pose;
-use crate::uncertainty::Mat6;
 
 pub const ODOMETRY_TOPIC: &str = "/posefm/odometry";
 pub const POSE_TOPIC: &str = "/posefm/pose";

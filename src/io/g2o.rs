@@ -4,9 +4,9 @@
 //! diagonal of the information matrix, row by row, per relative measurement. Lines starting
 //! with `#` are comments. Numbers are the shortest that read back exactly.
 
+use crate::geometry::matrix::{upper_triangle, Mat6};
 use crate::geometry::Pose;
 use crate::io::trajectory::fmt_f64;
-use crate::uncertainty::{upper_triangle, Mat6};
 
 /// A relative-pose measurement between two vertices: `measurement` is the pose of `to` in the
 /// frame of `from`; `information` is over g2o's error (translation, quaternion x y z).

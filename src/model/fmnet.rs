@@ -4,9 +4,9 @@
 
 use std::sync::Arc;
 
+use crate::arch::{FEATURE_DIM, FMNET_LAYERS};
 use crate::error::{Error, Result};
 use crate::gpu::{constant_buffer, Context, GpuTensor, Plan};
-use crate::model::arch::{FEATURE_DIM, FMNET_LAYERS};
 use crate::ops::mlp::{self, Linear, LinearSpec, Rows, StepMode};
 use crate::ops::{Act, Conv, ConvInput, ConvSpec, InputKind, Workspace, WorkspaceSize};
 use crate::weights::Weights;

@@ -1,11 +1,8 @@
-//! Network graphs that mirror the published modules.
+//! Network graphs that mirror the published modules, built from the tables of [`crate::arch`].
 
-#[doc(hidden)]
-pub mod arch;
 #[doc(hidden)]
 pub mod pwc;
 
-pub use arch::ModelKind;
 #[doc(hidden)]
 pub use pwc::{FlowBuffers, FlowNet};
 #[doc(hidden)]

@@ -4,16 +4,18 @@
 //! [conv4 | conv3 | conv2 | conv1 | conv0 | x0], which the block's convolutions read as a
 //! [`SharedInput`].
 
+use crate::arch::{self, CONTEXT, CORR_CHANNELS, DENSE_ADDED, DENSE_WIDTHS, PYRAMID_CHANNELS};
 use crate::error::Result;
 use crate::gpu::{Context, GpuTensor, Plan};
-use crate::model::arch::{
-    self, CONTEXT, CORR_CHANNELS, DENSE_ADDED, DENSE_WIDTHS, PYRAMID_CHANNELS,
-};
 use crate::ops::{
     self, Act, Conv, ConvInput, ConvSpec, Deconv, DeconvSpec, InputKind, SharedInput, Workspace,
     WorkspaceSize,
 };
 use crate::weights::Weights;
+
+// The published search range is the corr kernel's: the cost volume fills the channels the
+// layer tables leave for it.
+const _: () = assert!(CORR_CHANNELS == ops::corr::CHANNELS as usize);
 
 /// Scale of the upsampled flow (flow/20 units at the coarser level) when warping at levels 5..2.
 const WARP_SCALE: [(usize, f32); 4] = [(5, 0.625), (4, 1.25), (3, 2.5), (2, 5.0)];

@@ -10,9 +10,9 @@ use std::sync::{Mutex, MutexGuard};
 use super::results::write_outputs;
 use super::{FrameRecord, PairScale, Results, RunOptions, ScaleChoice, Skipped};
 use crate::error::{Error, Result};
+use crate::geometry::Motion;
 use crate::geometry::Pose;
 use crate::io::dataset::Sequence;
-use crate::model::sampler::Motion;
 
 /// Stops a [`super::run`] that holds it in [`super::RunOptions::stop`].
 #[derive(Debug, Default)]

@@ -29,6 +29,7 @@ use std::time::Instant;
 use checks::{check_output_dirs, reason, FrameReader};
 use interrupt::{stop_error, Finished};
 
+use crate::arch::ModelKind;
 use crate::error::{Error, Result};
 use crate::geometry::Intrinsics;
 use crate::gpu::Context;
@@ -36,7 +37,6 @@ use crate::io::calib::CalibratedSize;
 use crate::io::dataset::{self, DatasetKind, FrameRange, Sequence};
 use crate::io::{bag, write_atomic};
 use crate::model::sampler::SamplerConfig;
-use crate::model::ModelKind;
 use crate::{Engine, Weights};
 
 /// Where the images come from.

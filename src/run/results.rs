@@ -11,6 +11,9 @@ use super::Skipped;
 use crate::calibration;
 use crate::error::{Error, Result};
 use crate::eval::{self, Align, Metrics};
+use crate::geometry::matrix::{self, Mat6};
+use crate::geometry::Motion;
+use crate::geometry::AXES;
 use crate::geometry::{Frame, Pose, Trajectory};
 use crate::io::bag::BagMessage;
 use crate::io::bag_write::{self, OdometryFrame};
@@ -18,9 +21,8 @@ use crate::io::dataset::Sequence;
 use crate::io::g2o::{self, Edge};
 use crate::io::trajectory::{fmt_f32, fmt_f64, kitti_string, numbers, tum_string};
 use crate::io::write_atomic;
-use crate::model::sampler::Motion;
 use crate::plot::{self, PlotInput};
-use crate::uncertainty::{self, Mat6, AXES, EIGENVALUE_FLOOR};
+use crate::uncertainty::{self, EIGENVALUE_FLOOR};
 
 /// A CSV field, quoted when it holds a comma, quote or line break.
 fn csv_field(s: &str) -> String {
@@ -353,7 +355,7 @@ impl Results {
     }
 
     /// `samples.csv`: every sample of every pair (NED, pose_std applied, before scale alignment),
-    /// as f32, the samples' precision ([`Motion::from_normalised`]), with the indices of the
+    /// as f32, the samples' precision ([`crate::model::sampler::motion_from_normalised`]), with the indices of the
     /// pair's frames.
     pub fn samples_csv(&self) -> String {
         let mut s = format!("pair,sample,tx,ty,tz,rx,ry,rz,{FRAME_COLUMNS}\n");
@@ -476,7 +478,7 @@ impl Results {
             s.push_str(&csv_row(
                 &self.frames[i].index.to_string(),
                 &[self.timestamps[i]],
-                uncertainty::upper_triangle(c).iter(),
+                matrix::upper_triangle(c).iter(),
             ));
         }
         s
@@ -525,9 +527,7 @@ impl Results {
         let covs: Vec<DMat3> = self
             .trajectory_covariances()
             .iter()
-            .map(|c| {
-                DMat3::from_cols_array_2d(&uncertainty::transpose(&uncertainty::block(c, 0, 0)))
-            })
+            .map(|c| DMat3::from_cols_array_2d(&matrix::transpose(&matrix::block(c, 0, 0))))
             .collect();
         let (est, covs): (Vec<DVec3>, Vec<DMat3>) = match &self.metrics {
             Some(m) => {

@@ -148,7 +148,7 @@ pub fn st_file(tensors: &[(String, safetensors::Dtype, Vec<usize>, Vec<u8>)]) ->
 
 /// All flowNet tensors of synthetic weights (seed 1), F32.
 pub fn flow_tensors() -> Tensors {
-    posefm::model::arch::tensors(posefm::model::ModelKind::FlowOnly)
+    posefm::arch::tensors(posefm::ModelKind::FlowOnly)
         .into_iter()
         .map(|(name, shape)| {
             let data = posefm::synth::synth_tensor(1, &name, &shape);

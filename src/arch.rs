@@ -1,13 +1,15 @@
-//! The published layer tables: every tensor name and PyTorch shape of a checkpoint, derived from
-//! the architecture (spec sections 3 and 4) rather than typed out, so the graphs and the weights
-//! validation read the same numbers.
+//! The published networks as data: every tensor name and PyTorch shape of a checkpoint, derived
+//! from the architecture (spec sections 3 and 4) rather than typed out, so the graphs and the
+//! weights validation read the same numbers, and the pose normalisation of their outputs. Pure
+//! tables, below everything that reads them (weights, synth, the model, the uncertainty).
 
 /// Width of the dense-block convolutions at every decoder level (new features first).
 pub const DENSE_WIDTHS: [usize; 5] = [128, 128, 96, 64, 32];
 /// Sum of `DENSE_WIDTHS`: channels a dense block adds to its input.
 pub const DENSE_ADDED: usize = 448;
-/// Channels of the correlation cost volume (max displacement 4).
-pub const CORR_CHANNELS: usize = crate::ops::corr::CHANNELS as usize;
+/// Channels of the correlation cost volume: (2 d + 1)^2 displacements for the published maximum
+/// displacement d = 4 (the corr kernel's; `model::pwc` asserts that they agree).
+pub const CORR_CHANNELS: usize = 81;
 /// Feature-pyramid channels at levels 1..=6.
 pub const PYRAMID_CHANNELS: [usize; 6] = [16, 32, 64, 96, 128, 196];
 /// Context network (dc_conv1..7): output channels and dilations.
@@ -56,6 +58,10 @@ pub fn pyramid_convs(level: usize) -> [(String, usize, usize, usize); 3] {
         ]
     }
 }
+
+/// The networks' pose normalisation: training targets (tx, ty, tz, rx, ry, rz) were divided by
+/// this, so outputs are multiplied back.
+pub const POSE_STD: [f64; 6] = [0.13, 0.13, 0.13, 0.013, 0.013, 0.013];
 
 /// Which published network a weights file holds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -198,7 +204,7 @@ mod tests {
     /// The derived table equals the published one, name for name and shape for shape.
     #[test]
     fn posefm_table_matches_published_state_dict() {
-        let tsv = include_str!("../../weights-format/state_dict.tsv");
+        let tsv = include_str!("../weights-format/state_dict.tsv");
         let published: Vec<(String, Vec<usize>)> = tsv
             .lines()
             .filter(|l| !l.starts_with('#') && !l.trim().is_empty())

@@ -1,6 +1,15 @@
-//! Motions, poses and trajectories in f64 (spec section 6).
+//! Motions, poses and trajectories in f64 (spec section 6): cameras and lenses, rigid poses,
+//! the NED and camera frames, the samples of a motion ([`Motion`]) and the 6x6 algebra of
+//! their covariances ([`matrix`]).
+
+pub mod matrix;
+mod motion;
+
+pub use motion::{Motion, AXES};
 
 use glam::{DMat3, DQuat, DVec3};
+
+use matrix::Mat6;
 
 /// A lens model in OpenCV's conventions, undone on the GPU before the crop.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -170,6 +179,12 @@ pub fn ned_to_camera_motion(m: &[f64; 6]) -> [f64; 6] {
     [t.x, t.y, t.z, r.x, r.y, r.z]
 }
 
+/// J S J^T with J = blockdiag(M, M), M = [`NED_TO_CAMERA`]: a covariance of NED motions as one
+/// of the same motions in the camera frame (M maps translations and rotation vectors alike).
+pub fn ned_to_camera_covariance(s: &Mat6) -> Mat6 {
+    matrix::congruence(&matrix::block_diag(NED_TO_CAMERA, NED_TO_CAMERA), s)
+}
+
 /// The frame a motion, or its covariance, is expressed in.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Frame {
@@ -285,6 +300,18 @@ mod tests {
             .to_cols_array()
             .iter()
             .all(|v| v.abs() < 1e-15));
+    }
+
+    #[test]
+    fn camera_covariance_permutes_the_axes() {
+        let mut s = [[0.0; 6]; 6];
+        s[0][0] = 4.0; // NED x (forward) is camera z
+        s[5][5] = 9.0; // NED yaw (about down) is camera ry
+        s[0][5] = 1.0;
+        s[5][0] = 1.0;
+        let c = ned_to_camera_covariance(&s);
+        assert_eq!((c[2][2], c[4][4], c[2][4], c[4][2]), (4.0, 9.0, 1.0, 1.0));
+        assert_eq!(c.iter().flatten().sum::<f64>(), 15.0);
     }
 
     #[test]
