@@ -23,10 +23,11 @@ use std::path::Path;
 
 use crate::arch::POSE_STD;
 use crate::error::{Error, Result};
-use crate::eval::{self, rotation_vector, Stats};
+use crate::eval::{rotation_vector, Stats};
 use crate::geometry::matrix::{block, Mat, Mat6};
 use crate::geometry::AXES;
 use crate::geometry::{ned_to_camera_motion, Frame, Pose};
+use crate::io::association::associate;
 use crate::io::read_text;
 use crate::io::trajectory::TrajectoryFile;
 use crate::run::{parse_covariances_csv, parse_motions_csv};
@@ -245,7 +246,7 @@ fn locate(
 ) -> Result<Vec<Option<usize>>> {
     match &traj.stamps {
         Some(stamps) => {
-            let (in_frames, in_traj) = eval::associate(frames, stamps, max_diff);
+            let (in_frames, in_traj) = associate(frames, stamps, max_diff);
             let mut found = vec![None; frames.len()];
             for (f, t) in in_frames.into_iter().zip(in_traj) {
                 found[f] = Some(t);

@@ -22,10 +22,8 @@ use glam::{DMat3, DVec3};
 use crate::calibration::Calibration;
 use crate::error::{Error, Result};
 use crate::geometry::Pose;
+use crate::io::association::associate;
 use crate::io::trajectory::TrajectoryFile;
-
-/// evo's default maximum timestamp difference for association, in seconds.
-pub const MAX_DIFF: f64 = 0.01;
 
 /// How the estimate is aligned to the reference before the errors are taken.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -258,65 +256,6 @@ impl Metrics {
             }
         }
         text
-    }
-}
-
-/// evo's nearest-timestamp association of two stamp lists: returns the matched indices into
-/// `a` and into `b`, in the order of the shorter list (the second list on equal length).
-pub fn associate(a: &[f64], b: &[f64], max_diff: f64) -> (Vec<usize>, Vec<usize>) {
-    let b_longer = b.len() > a.len();
-    let (short, long) = if b_longer { (a, b) } else { (b, a) };
-    let (mut is, mut il) = (Vec::new(), Vec::new());
-    if long.is_empty() {
-        return (is, il);
-    }
-    let sorted = long.windows(2).all(|w| w[1] - w[0] >= 0.0);
-    for (i, &s) in short.iter().enumerate() {
-        let best = if sorted {
-            nearest_sorted(long, s, max_diff)
-        } else {
-            // argmin of |long - s|, first on ties.
-            let (j, d) = long
-                .iter()
-                .enumerate()
-                .map(|(j, &l)| (j, (l - s).abs()))
-                .fold((0, f64::INFINITY), |m, x| if x.1 < m.1 { x } else { m });
-            (d <= max_diff).then_some(j)
-        };
-        if let Some(j) = best {
-            is.push(i);
-            il.push(j);
-        }
-    }
-    if b_longer {
-        (is, il)
-    } else {
-        (il, is)
-    }
-}
-
-/// evo's binary-search match in sorted stamps.
-fn nearest_sorted(long: &[f64], s: f64, max_diff: f64) -> Option<usize> {
-    let (first, last) = (long[0], long[long.len() - 1]);
-    if s < first - max_diff || s > last + max_diff {
-        return None;
-    }
-    let mut j = long.partition_point(|&l| l <= s); // searchsorted side = right
-    if j >= long.len() {
-        j = long.len() - 1;
-    }
-    let ub = long[j] - s;
-    let lb = if j > 0 {
-        s - long[j - 1]
-    } else {
-        f64::INFINITY
-    };
-    if ub <= max_diff && ub < lb {
-        Some(j)
-    } else if lb <= max_diff && lb <= ub {
-        Some(j - 1)
-    } else {
-        None
     }
 }
 
@@ -712,15 +651,6 @@ mod tests {
         assert!((s.r.determinant() - 1.0).abs() < 1e-12);
         let line: Vec<DVec3> = (0..5).map(|i| DVec3::X * i as f64).collect();
         assert!(umeyama(&line, &line, true).is_err());
-    }
-
-    #[test]
-    fn association_matches_evo_rules() {
-        let a = [0.0, 1.0, 2.0, 3.0];
-        let b = [0.004, 0.995, 2.02, 2.995, 3.006, 4.0];
-        // a is shorter: each a stamp finds its nearest b stamp within 0.01.
-        assert_eq!(associate(&a, &b, 0.01), (vec![0, 1, 3], vec![0, 1, 3]));
-        assert_eq!(associate(&b, &a, 0.01), (vec![0, 1, 3], vec![0, 1, 3]));
     }
 
     #[test]

@@ -394,17 +394,17 @@ fn unusual_images_are_converted_not_refused() {
     let rows = vec![
         (
             "not an image",
-            err(posefm::run::decode_frame(b"hello").map(|i| i.width)),
+            err(posefm::io::image::decode_frame(b"hello").map(|i| i.width)),
             "cannot decode image: The image format could not be determined".into(),
         ),
         (
             "PNG signature only",
-            err(posefm::run::decode_frame(b"\x89PNG\r\n\x1a\n").map(|i| i.width)),
+            err(posefm::io::image::decode_frame(b"\x89PNG\r\n\x1a\n").map(|i| i.width)),
             "cannot decode image: unexpected end of file".into(),
         ),
         (
             "truncated JPEG",
-            err(posefm::run::decode_frame(&[0xFF, 0xD8, 0xFF, 0xE0, 0, 0]).map(|i| i.width)),
+            err(posefm::io::image::decode_frame(&[0xFF, 0xD8, 0xFF, 0xE0, 0, 0]).map(|i| i.width)),
             "truncated JPEG: no end-of-image marker".to_string(),
         ),
     ];

@@ -55,7 +55,7 @@ fn every_encoding_decodes_as_the_same_frame_from_a_file() {
             assert_eq!((m.topic.as_str(), m.index), (topic, i));
             let from_bag = images.load(m.index).unwrap();
             let path = fixture("images").join(file.replace("{i}", &i.to_string()));
-            let from_file = run::load_frame(&path).unwrap();
+            let from_file = posefm::io::image::load_frame(&path).unwrap();
             assert!(
                 from_bag.rgba == from_file.rgba,
                 "{topic} message {i} differs from {}",

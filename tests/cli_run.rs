@@ -125,8 +125,8 @@ fn run_writes_every_output_as_the_library_computes_it() {
     };
     let mut engine = Engine::new(common::ctx(), &weights, config).unwrap();
     let (a, b) = (
-        run::load_frame(&frames[0]).unwrap(),
-        run::load_frame(&frames[1]).unwrap(),
+        posefm::io::image::load_frame(&frames[0]).unwrap(),
+        posefm::io::image::load_frame(&frames[1]).unwrap(),
     );
     let m0 = engine.estimate(&a, &b, &k).unwrap();
     let flow0 = engine.last_flow().unwrap();

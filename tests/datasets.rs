@@ -5,7 +5,8 @@ use std::path::{Path, PathBuf};
 
 use glam::{DMat3, DVec3};
 use posefm::geometry::Pose;
-use posefm::io::dataset::{self, DatasetKind, Sequence};
+use posefm::io::dataset::{self, DatasetKind};
+use posefm::io::sequence::{Frame, Sequence};
 use posefm::io::trajectory::{self, pose_from_tum, TrajFormat};
 use posefm::run::{self, GroundTruthChoice, Source};
 use posefm::Intrinsics;
@@ -540,7 +541,7 @@ fn image_folders_ground_truth_files_and_image_checks() {
     assert!(e.contains("f9.png") && e.contains("frame 1"), "{e}");
     let png = std::fs::read(dir.join("f10.png")).unwrap();
     std::fs::write(dir.join("cut.png"), &png[..png.len() / 2]).unwrap();
-    let e = run::load_frame(&dir.join("cut.png"))
+    let e = posefm::io::image::load_frame(&dir.join("cut.png"))
         .unwrap_err()
         .to_string();
     assert!(e.contains("cut.png"), "{e}");
@@ -554,15 +555,20 @@ fn image_folders_ground_truth_files_and_image_checks() {
     )
     .unwrap();
     std::fs::write(dir.join("ok.jpg"), &jpg).unwrap();
-    assert_eq!(run::load_frame(&dir.join("ok.jpg")).unwrap().width, 64);
+    assert_eq!(
+        posefm::io::image::load_frame(&dir.join("ok.jpg"))
+            .unwrap()
+            .width,
+        64
+    );
     std::fs::write(dir.join("cut.jpg"), &jpg[..jpg.len() * 2 / 3]).unwrap();
-    let e = run::load_frame(&dir.join("cut.jpg"))
+    let e = posefm::io::image::load_frame(&dir.join("cut.jpg"))
         .unwrap_err()
         .to_string();
     assert!(e.contains("cut.jpg") && e.contains("truncated"), "{e}");
 }
 
-fn seq_frames(dir: &Path, k: Intrinsics) -> Vec<dataset::Frame> {
+fn seq_frames(dir: &Path, k: Intrinsics) -> Vec<Frame> {
     dataset::images(dir, k, None)
         .unwrap()
         .frames

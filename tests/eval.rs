@@ -7,7 +7,8 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use posefm::eval::{evaluate_files, Align, Metrics, Stats, MAX_DIFF};
+use posefm::eval::{evaluate_files, Align, Metrics, Stats};
+use posefm::io::association::MAX_DIFF;
 use posefm::io::trajectory;
 
 const TOL: f64 = 1e-6;

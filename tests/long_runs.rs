@@ -219,7 +219,7 @@ fn full_pipeline_memory_stays_flat_50_pairs() {
     let frames: Vec<Vec<u8>> = (0..8).map(frame_png).collect();
     let mut odo = engine.odometry(Intrinsics::new(320.0, 320.0, 320.0, 240.0).unwrap());
     let push = |i: usize, odo: &mut posefm::Odometry| {
-        let img: Image = posefm::run::decode_frame(&frames[i % frames.len()]).unwrap();
+        let img: Image = posefm::io::image::decode_frame(&frames[i % frames.len()]).unwrap();
         let m = odo.push(&img).unwrap();
         if m.is_some() {
             let f = odo.last_flow().unwrap();

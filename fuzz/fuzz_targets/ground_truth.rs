@@ -7,7 +7,9 @@ use std::path::{Path, PathBuf};
 
 use libfuzzer_sys::fuzz_target;
 use posefm::geometry::Pose;
-use posefm::io::dataset::{self, Frame};
+use posefm::io::association::associate_frames;
+use posefm::io::dataset;
+use posefm::io::sequence::Frame;
 use posefm::io::trajectory;
 
 fuzz_target!(|data: &[u8]| {
@@ -28,12 +30,12 @@ fuzz_target!(|data: &[u8]| {
         }
         for (stamps, poses) in tracks {
             assert_eq!(stamps.len(), poses.len());
-            if let Ok(assoc) = dataset::associate_frames(&frames, 0, &stamps, &poses, Path::new("gt")) {
+            if let Ok(assoc) = associate_frames(&frames, 0, &stamps, &poses, Path::new("gt")) {
                 assert_eq!(assoc.len(), frames.len());
             }
             // Frames without timestamps use their index.
             let plain: Vec<Frame> = frames.iter().map(|f| Frame { timestamp: None, ..f.clone() }).collect();
-            let _ = dataset::associate_frames(&plain, 3, &stamps, &poses, Path::new("gt"));
+            let _ = associate_frames(&plain, 3, &stamps, &poses, Path::new("gt"));
         }
     }
     if let Ok(poses) = dataset::parse_tartanair_poses(&gt, "pose_left.txt") {

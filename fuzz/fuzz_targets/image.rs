@@ -1,5 +1,5 @@
 //! Image bytes into the CPU part of preprocessing: `posefm run`'s header check, the frame
-//! decoder (`run::decode_frame`: `Image::decode` plus the truncated-JPEG check), the crop and
+//! decoder (`io::image::decode_frame`: `Image::decode` plus the truncated-JPEG check), the crop and
 //! enlargement rule (`ops::Crop`) and the intrinsics layer. No GPU.
 //!
 //! Inputs whose header declares more than 2048 x 2048 pixels are not decoded (the decoder's own
@@ -24,7 +24,7 @@ fuzz_target!(|data: &[u8]| {
     if header.is_some_and(|(w, h)| w as u64 * h as u64 > 2048 * 2048) {
         return;
     }
-    if let Ok(img) = posefm::run::decode_frame(data) {
+    if let Ok(img) = posefm::io::image::decode_frame(data) {
         assert_eq!(img.rgba.len() as u64, 4 * img.width as u64 * img.height as u64);
         // `posefm run` checks every frame's size from its header before the GPU starts.
         assert_eq!(header, Some((img.width, img.height)), "header and decoder disagree");

@@ -854,7 +854,7 @@ fn trajectory_arg(
 }
 
 // The default of `max_diff` below, written out so that Python's signature shows it.
-const _: () = assert!(eval::MAX_DIFF == 0.01);
+const _: () = assert!(posefm::io::association::MAX_DIFF == 0.01);
 
 /// ATE and RPE of `est` against `ref`, as `posefm eval` computes them.
 #[pyfunction]

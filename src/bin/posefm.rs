@@ -427,7 +427,7 @@ struct EvalArgs {
     #[arg(long, value_enum, default_value_t = AlignArg::Sim3)]
     align: AlignArg,
     /// Largest timestamp difference, in seconds, for associating TUM poses (evo's default).
-    #[arg(long, value_name = "SECONDS", default_value_t = eval::MAX_DIFF)]
+    #[arg(long, value_name = "SECONDS", default_value_t = posefm::io::association::MAX_DIFF)]
     max_diff: f64,
     /// Print {"ate":{"rmse","mean","median","max","std"},"rpe":{"trans_rmse","rot_rmse_deg",
     /// "rot_rmse_are"},"scale","pairs","gt_scaled":{"ate","rpe","scale","pairs"}} as JSON

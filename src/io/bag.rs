@@ -17,23 +17,8 @@ use super::bag_cdr::{CdrReader, CdrResult};
 use crate::error::{Error, Result};
 use crate::geometry::{Distortion, Intrinsics};
 use crate::io::calib::CalibratedSize;
-use crate::io::dataset::{apply_range, Frame, FrameRange, Sequence};
-use crate::io::image::Image;
-
-/// A frame's image in a bag: a message on an image topic.
-#[derive(Clone, Debug, PartialEq)]
-pub struct BagMessage {
-    pub topic: String,
-    /// The MCAP channel of the topic read (a bag may hold one topic on several channels).
-    pub channel: u16,
-    /// Index of the message among the topic's messages, in the order of the file.
-    pub index: usize,
-    /// The header stamp (seconds, nanoseconds), as written into the odometry output.
-    pub stamp: (i32, u32),
-    /// What the message says before its pixels are decoded: the image size, or why it cannot
-    /// be read (the reason names the topic and message).
-    pub header: std::result::Result<(u32, u32), String>,
-}
+use crate::io::image::{decode_frame, Image};
+use crate::io::sequence::{BagMessage, Frame, FrameRange, Sequence};
 
 /// The two image message types, by their ROS 2 names.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -368,7 +353,7 @@ fn decode_image(kind: ImageType, bytes: &[u8]) -> CdrResult<Image> {
         ImageType::Raw => parse_raw(bytes).map(|(_, raw)| raw_to_image(&raw)),
         ImageType::Compressed => {
             let (_, _, data) = parse_compressed(bytes)?;
-            crate::run::decode_frame(data)
+            decode_frame(data)
         }
     }
 }
@@ -807,21 +792,14 @@ pub fn sequence(
             (k, Some(size))
         }
     };
-    let (frames, first, total) = apply_range(frames, range)?;
     let name = path
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| path.display().to_string());
-    Ok(Sequence {
-        name,
-        frames,
-        first,
-        total,
-        intrinsics,
-        calibrated_size,
-        gt: None,
-        notes,
-    })
+    let mut seq = Sequence::select(name, frames, range, intrinsics)?;
+    seq.calibrated_size = calibrated_size;
+    seq.notes = notes;
+    Ok(seq)
 }
 
 /// The camera of the CameraInfo on `info_topic`; its size must be the images'.

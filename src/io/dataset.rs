@@ -7,10 +7,10 @@ use std::cmp::Ordering;
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
-use crate::eval::MAX_DIFF;
 use crate::geometry::{Intrinsics, Pose};
-use crate::io::bag::BagMessage;
+use crate::io::association::associate_frames;
 use crate::io::calib::{self, CalibratedSize};
+use crate::io::sequence::{Frame, FrameRange, GroundTruth, Sequence};
 use crate::io::trajectory::{self, data_lines, numbers, TrajFormat};
 
 /// The dataset layouts `posefm run --dataset` reads.
@@ -37,75 +37,6 @@ impl DatasetKind {
             DatasetKind::Euroc => "euroc",
         }
     }
-}
-
-/// One image of a sequence.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Frame {
-    /// The image file, or the bag that holds the image.
-    pub path: PathBuf,
-    /// Seconds, when the dataset has timestamps.
-    pub timestamp: Option<f64>,
-    /// In a bag: the message that holds the image.
-    pub message: Option<BagMessage>,
-}
-
-/// Ground-truth camera poses (camera frame, x right, y down, z forward), one per frame.
-#[derive(Clone, Debug, PartialEq)]
-pub struct GroundTruth {
-    /// The file the poses came from (for messages).
-    pub source: PathBuf,
-    pub poses: Vec<Pose>,
-}
-
-/// A sequence ready to run.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Sequence {
-    pub name: String,
-    /// The selected frames (all, unless a range was given).
-    pub frames: Vec<Frame>,
-    /// Index of `frames[0]` in the whole sequence, and the whole sequence's length.
-    pub first: usize,
-    pub total: usize,
-    pub intrinsics: Intrinsics,
-    /// The image size the dataset's own calibration states (EuRoC's sensor.yaml), when the
-    /// intrinsics come from it: they are scaled to the frames or refused as for `--calib`.
-    pub calibrated_size: Option<CalibratedSize>,
-    pub gt: Option<GroundTruth>,
-    /// Things a user should hear about (e.g. files of an image folder that were left out).
-    pub notes: Vec<String>,
-}
-
-impl Sequence {
-    /// Timestamps of the frames: the dataset's, else the frame index in the whole sequence.
-    pub fn timestamps(&self) -> Vec<f64> {
-        self.frames
-            .iter()
-            .enumerate()
-            .map(|(i, f)| f.timestamp.unwrap_or((self.first + i) as f64))
-            .collect()
-    }
-}
-
-/// Frames `start..end` of a sequence (`end` exclusive, None = to the end); None = all.
-pub type FrameRange = Option<(usize, Option<usize>)>;
-
-/// Applies a range: (selected frames, index of the first, total).
-pub(crate) fn apply_range(
-    frames: Vec<Frame>,
-    range: FrameRange,
-) -> Result<(Vec<Frame>, usize, usize)> {
-    let n = frames.len();
-    let Some((start, end)) = range else {
-        return Ok((frames, 0, n));
-    };
-    let end = end.unwrap_or(n);
-    if start >= end || end > n {
-        return Err(Error::Invalid(format!(
-            "--frames {start}:{end}: the sequence has frames 0..{n}"
-        )));
-    }
-    Ok((frames[start..end].to_vec(), start, n))
 }
 
 /// Loads a dataset; `intrinsics` overrides the dataset's camera; `with_gt` reads the ground
@@ -265,17 +196,10 @@ fn first_names(names: &mut [String]) -> String {
 /// A folder of images with a given camera; no timestamps, no ground truth.
 pub fn images(dir: &Path, intrinsics: Intrinsics, range: FrameRange) -> Result<Sequence> {
     let mut notes = Vec::new();
-    let (frames, first, total) = apply_range(image_folder_noting(dir, &mut notes)?, range)?;
-    Ok(Sequence {
-        name: folder_name(dir),
-        frames,
-        first,
-        total,
-        intrinsics,
-        calibrated_size: None,
-        gt: None,
-        notes,
-    })
+    let frames = image_folder_noting(dir, &mut notes)?;
+    let mut seq = Sequence::select(folder_name(dir), frames, range, intrinsics)?;
+    seq.notes = notes;
+    Ok(seq)
 }
 
 fn require_file(path: &Path, what: &str) -> Result<()> {
@@ -287,13 +211,6 @@ fn require_file(path: &Path, what: &str) -> Result<()> {
             path.display()
         )))
     }
-}
-
-fn count_mismatch(source: &Path, poses: usize, frames: usize) -> Error {
-    Error::Invalid(format!(
-        "{}: {poses} poses for {frames} images: the ground truth must have one pose per image",
-        source.display()
-    ))
 }
 
 /// Parses every data line of `text` ([`data_lines`]) with `parse(line, fields)`, in line order;
@@ -485,72 +402,17 @@ pub fn kitti(
             .zip(stamps)
             .for_each(|(f, s)| f.timestamp = Some(s));
     }
-    let (frames, first, total) = apply_range(frames, range)?;
     let poses = path
         .parent()
         .and_then(Path::parent)
         .map(|d| d.join("poses").join(format!("{name}.txt")));
-    let gt = match poses {
-        Some(p) if with_gt && p.is_file() => {
-            let t = trajectory::read(&p, Some(TrajFormat::Kitti))?;
-            if t.poses.len() != total {
-                return Err(count_mismatch(&p, t.poses.len(), total));
-            }
-            Some(GroundTruth {
-                source: p,
-                poses: t.poses[first..first + frames.len()].to_vec(),
-            })
-        }
-        _ => None,
-    };
-    Ok(Sequence {
-        name,
-        frames,
-        first,
-        total,
-        intrinsics,
-        calibrated_size: None,
-        gt,
-        notes,
-    })
-}
-
-/// For each frame the pose with the nearest stamp within [`MAX_DIFF`] (frames without a
-/// timestamp use their index in the whole sequence, `first + i`); an error names the first
-/// frame not covered.
-pub fn associate_frames(
-    frames: &[Frame],
-    first: usize,
-    stamps: &[f64],
-    poses: &[Pose],
-    source: &Path,
-) -> Result<Vec<Pose>> {
-    let mut order: Vec<usize> = (0..stamps.len()).collect();
-    order.sort_by(|&a, &b| stamps[a].total_cmp(&stamps[b]));
-    let sorted: Vec<f64> = order.iter().map(|&i| stamps[i]).collect();
-    let mut out = Vec::with_capacity(frames.len());
-    for (k, f) in frames.iter().enumerate() {
-        let i = first + k;
-        let t = f.timestamp.unwrap_or(i as f64);
-        let j = sorted.partition_point(|&s| s < t);
-        let best = [j.checked_sub(1), (j < sorted.len()).then_some(j)]
-            .into_iter()
-            .flatten()
-            .min_by(|&a, &b| (sorted[a] - t).abs().total_cmp(&(sorted[b] - t).abs()));
-        let Some(best) = best else {
-            return Err(Error::Invalid(format!("{}: no poses", source.display())));
-        };
-        let d = (sorted[best] - t).abs();
-        if d > MAX_DIFF {
-            return Err(Error::Invalid(format!(
-                "{}: the ground truth does not cover frame {i} ({}, t = {t} s): its nearest pose is {d:.3} s away (at most {MAX_DIFF} s); choose covered frames with --frames START:END or leave the ground truth out with --no-gt",
-                source.display(),
-                f.path.display()
-            )));
-        }
-        out.push(poses[order[best]]);
+    let mut seq = Sequence::select(name, frames, range, intrinsics)?;
+    seq.notes = notes;
+    if let Some(p) = poses.filter(|p| with_gt && p.is_file()) {
+        let t = trajectory::read(&p, Some(TrajFormat::Kitti))?;
+        seq.gt = Some(seq.ground_truth_per_frame(&t.poses, &p)?);
     }
-    Ok(out)
+    Ok(seq)
 }
 
 /// TUM-RGBD: `path` holds `rgb.txt` (`timestamp rgb/NAME.png` lines), the images, and
@@ -574,28 +436,14 @@ pub fn tum(
     require_file(&list, "TUM-RGBD image list")?;
     let origin = list.display().to_string();
     let frames = listed_frames(parse_tum_list(&read_text(&list)?, &origin)?, path, &origin)?;
-    let (frames, first, total) = apply_range(frames, range)?;
+    let mut seq = Sequence::select(name, frames, range, intrinsics)?;
     let gt_path = path.join("groundtruth.txt");
-    let gt = if with_gt && gt_path.is_file() {
+    if with_gt && gt_path.is_file() {
         let t = trajectory::read(&gt_path, Some(TrajFormat::Tum))?;
         let stamps = t.stamps.unwrap_or_default();
-        Some(GroundTruth {
-            poses: associate_frames(&frames, first, &stamps, &t.poses, &gt_path)?,
-            source: gt_path,
-        })
-    } else {
-        None
-    };
-    Ok(Sequence {
-        name,
-        frames,
-        first,
-        total,
-        intrinsics,
-        calibrated_size: None,
-        gt,
-        notes: Vec::new(),
-    })
+        seq.gt = Some(associated(&seq, &stamps, &t.poses, gt_path)?);
+    }
+    Ok(seq)
 }
 
 /// TartanAir trajectory folder (e.g. `abandonedfactory/Easy/P000`): `image_left/*.png` and
@@ -609,35 +457,17 @@ pub fn tartanair(
 ) -> Result<Sequence> {
     let name = folder_name(path);
     let mut notes = Vec::new();
-    let (frames, first, total) = apply_range(
-        image_folder_noting(&path.join("image_left"), &mut notes)?,
-        range,
-    )?;
+    let frames = image_folder_noting(&path.join("image_left"), &mut notes)?;
     let intrinsics = intrinsics.unwrap_or_else(calib::tartanair_camera);
+    let mut seq = Sequence::select(name, frames, range, intrinsics)?;
+    seq.notes = notes;
     let pose_file = path.join("pose_left.txt");
-    let gt = if with_gt && pose_file.is_file() {
+    if with_gt && pose_file.is_file() {
         let poses =
             parse_tartanair_poses(&read_text(&pose_file)?, &pose_file.display().to_string())?;
-        if poses.len() != total {
-            return Err(count_mismatch(&pose_file, poses.len(), total));
-        }
-        Some(GroundTruth {
-            source: pose_file,
-            poses: poses[first..first + frames.len()].to_vec(),
-        })
-    } else {
-        None
-    };
-    Ok(Sequence {
-        name,
-        frames,
-        first,
-        total,
-        intrinsics,
-        calibrated_size: None,
-        gt,
-        notes,
-    })
+        seq.gt = Some(seq.ground_truth_per_frame(&poses, &pose_file)?);
+    }
+    Ok(seq)
 }
 
 /// `timestamp [ns], ...` CSV rows of EuRoC: (line, seconds, the other fields).
@@ -690,38 +520,24 @@ pub fn euroc(
     let origin = list.display().to_string();
     let entries = parse_euroc_list(&read_text(&list)?, &origin)?;
     let frames = listed_frames(entries, &cam0.join("data"), &origin)?;
-    let (frames, first, total) = apply_range(frames, range)?;
+    let mut seq = Sequence::select(name, frames, range, intrinsics.unwrap_or(camera.intrinsics))?;
     let gt_path = mav0.join("state_groundtruth_estimate0").join("data.csv");
-    let gt = if with_gt && gt_path.is_file() {
+    if with_gt && gt_path.is_file() {
         let (stamps, poses) = parse_euroc_groundtruth(
             &read_text(&gt_path)?,
             &gt_path.display().to_string(),
             &camera.t_bs,
         )?;
-        Some(GroundTruth {
-            poses: associate_frames(&frames, first, &stamps, &poses, &gt_path)?,
-            source: gt_path,
-        })
-    } else {
-        None
-    };
-    Ok(Sequence {
-        name,
-        frames,
-        first,
-        total,
-        calibrated_size: match intrinsics {
-            None => camera.resolution.map(|(width, height)| CalibratedSize {
-                width,
-                height,
-                source: format!("{} (resolution)", yaml.display()),
-            }),
-            Some(_) => None,
-        },
-        intrinsics: intrinsics.unwrap_or(camera.intrinsics),
-        gt,
-        notes: Vec::new(),
-    })
+        seq.gt = Some(associated(&seq, &stamps, &poses, gt_path)?);
+    }
+    if intrinsics.is_none() {
+        seq.calibrated_size = camera.resolution.map(|(width, height)| CalibratedSize {
+            width,
+            height,
+            source: format!("{} (resolution)", yaml.display()),
+        });
+    }
+    Ok(seq)
 }
 
 /// Ground truth for `seq` from a trajectory file: a TUM file is associated by timestamp (the
@@ -729,16 +545,23 @@ pub fn euroc(
 /// of the whole sequence.
 pub fn ground_truth_file(path: &Path, seq: &Sequence) -> Result<GroundTruth> {
     let t = trajectory::read(path, None)?;
-    let poses = match &t.stamps {
-        Some(stamps) => associate_frames(&seq.frames, seq.first, stamps, &t.poses, path)?,
-        None if t.poses.len() == seq.total => {
-            t.poses[seq.first..seq.first + seq.frames.len()].to_vec()
-        }
-        None => return Err(count_mismatch(path, t.poses.len(), seq.total)),
-    };
+    match &t.stamps {
+        Some(stamps) => associated(seq, stamps, &t.poses, path.to_path_buf()),
+        None => seq.ground_truth_per_frame(&t.poses, path),
+    }
+}
+
+/// The ground truth of `seq`'s frames from timestamped `poses` (of `source`), each frame's
+/// pose the nearest in time ([`associate_frames`]).
+fn associated(
+    seq: &Sequence,
+    stamps: &[f64],
+    poses: &[Pose],
+    source: PathBuf,
+) -> Result<GroundTruth> {
     Ok(GroundTruth {
-        source: path.to_path_buf(),
-        poses,
+        poses: associate_frames(&seq.frames, seq.first, stamps, poses, &source)?,
+        source,
     })
 }
 

@@ -1,8 +1,10 @@
-//! Image decoding to RGBA8: grayscale, 16-bit and alpha images are converted, not refused.
+//! Image decoding to RGBA8: grayscale, 16-bit and alpha images are converted, not refused; a
+//! frame of a sequence, from a file or a bag's compressed message, is also checked whole.
 
 use std::path::Path;
 
 use crate::error::{Error, Result};
+use crate::io::{read_file, MAX_IMAGE_BYTES};
 
 /// A decoded image, RGBA8 row-major.
 #[derive(Clone, Debug)]
@@ -15,7 +17,7 @@ pub struct Image {
 impl Image {
     /// Decodes a PNG or JPEG file.
     pub fn load(path: &Path) -> Result<Self> {
-        let bytes = crate::io::read_file(path, crate::io::MAX_IMAGE_BYTES, "an image file")?;
+        let bytes = read_file(path, MAX_IMAGE_BYTES, "an image file")?;
         Self::decode(&bytes).map_err(|msg| Error::Image {
             path: path.to_path_buf(),
             msg,
@@ -56,4 +58,25 @@ impl Image {
             rgba,
         })
     }
+}
+
+/// Decodes a frame; a JPEG without its end-of-image marker is reported as truncated (the
+/// decoder would fill the missing part with grey).
+pub fn load_frame(path: &Path) -> Result<Image> {
+    let bytes = read_file(path, MAX_IMAGE_BYTES, "an image file")?;
+    decode_frame(&bytes).map_err(|msg| Error::Image {
+        path: path.to_path_buf(),
+        msg,
+    })
+}
+
+/// [`load_frame`] on bytes: the error says why.
+pub fn decode_frame(bytes: &[u8]) -> std::result::Result<Image, String> {
+    if bytes.starts_with(&[0xFF, 0xD8]) {
+        let tail = &bytes[bytes.len().saturating_sub(4096)..];
+        if !tail.windows(2).any(|w| w == [0xFF, 0xD9]) {
+            return Err("truncated JPEG: no end-of-image marker".into());
+        }
+    }
+    Image::decode(bytes)
 }

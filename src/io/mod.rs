@@ -1,6 +1,7 @@
 //! Files in and out: images, Middlebury .flo, trajectories, g2o pose graphs, calibration,
 //! dataset layouts, ROS 2 bags (MCAP), scale files, and atomic writes.
 
+pub mod association;
 pub mod bag;
 pub mod bag_cdr;
 pub mod bag_write;
@@ -10,6 +11,7 @@ pub mod flo;
 pub mod g2o;
 pub mod image;
 pub mod scale;
+pub mod sequence;
 pub mod trajectory;
 
 use std::io::{Read, Write};

@@ -13,7 +13,7 @@
 //! its frames', so a pair across a skipped frame gets the distance of both.
 
 use crate::error::{Error, Result};
-use crate::io::dataset::Sequence;
+use crate::io::sequence::Sequence;
 use crate::io::trajectory::{data_lines, numbers};
 
 /// The distance travelled at each frame of `seq.frames`, from the first frame of the whole
@@ -124,7 +124,7 @@ fn from_speeds(rows: &[(usize, Vec<f64>)], origin: &str, seq: &Sequence) -> Resu
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::io::dataset::Frame;
+    use crate::io::sequence::Frame;
     use crate::Intrinsics;
 
     fn seq(stamps: &[Option<f64>], first: usize, total: usize) -> Sequence {

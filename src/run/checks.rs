@@ -8,8 +8,8 @@ use super::Skipped;
 use crate::error::{Error, Result};
 use crate::io::bag::BagImages;
 use crate::io::check_writable_dir;
-use crate::io::dataset::Frame;
-use crate::io::image::Image;
+use crate::io::image::{load_frame, Image};
+use crate::io::sequence::Frame;
 
 /// Why a frame is bad, without the path (which `skipped.csv` has in its own column).
 pub(super) fn reason(e: &Error) -> String {
@@ -111,27 +111,6 @@ fn image_size(path: &Path, index: usize) -> Result<(u32, u32)> {
             path: path.to_path_buf(),
             msg: format!("frame {index}: cannot read the image header: {e}"),
         })
-}
-
-/// Decodes a frame; a JPEG without its end-of-image marker is reported as truncated (the
-/// decoder would fill the missing part with grey).
-pub fn load_frame(path: &Path) -> Result<Image> {
-    let bytes = crate::io::read_file(path, crate::io::MAX_IMAGE_BYTES, "an image file")?;
-    decode_frame(&bytes).map_err(|msg| Error::Image {
-        path: path.to_path_buf(),
-        msg,
-    })
-}
-
-/// [`load_frame`] on bytes: the error says why.
-pub fn decode_frame(bytes: &[u8]) -> std::result::Result<Image, String> {
-    if bytes.starts_with(&[0xFF, 0xD8]) {
-        let tail = &bytes[bytes.len().saturating_sub(4096)..];
-        if !tail.windows(2).any(|w| w == [0xFF, 0xD9]) {
-            return Err("truncated JPEG: no end-of-image marker".into());
-        }
-    }
-    Image::decode(bytes)
 }
 
 /// Checks that the output folder, with `save_flow` its `flow` folder, and the folder of the

@@ -12,7 +12,7 @@ use super::{FrameRecord, PairScale, Results, RunOptions, ScaleChoice, Skipped};
 use crate::error::{Error, Result};
 use crate::geometry::Motion;
 use crate::geometry::Pose;
-use crate::io::dataset::Sequence;
+use crate::io::sequence::Sequence;
 
 /// Stops a [`super::run`] that holds it in [`super::RunOptions::stop`].
 #[derive(Debug, Default)]

@@ -13,7 +13,7 @@ mod results;
 
 // The run's frame checks: public for the tests and fuzz targets, not the API.
 #[doc(hidden)]
-pub use checks::{check_images, check_images_skipping, decode_frame, load_frame};
+pub use checks::{check_images, check_images_skipping};
 pub use interrupt::Interrupt;
 #[doc(hidden)]
 pub use results::skipped_csv;
@@ -34,7 +34,8 @@ use crate::error::{Error, Result};
 use crate::geometry::Intrinsics;
 use crate::gpu::Context;
 use crate::io::calib::CalibratedSize;
-use crate::io::dataset::{self, DatasetKind, FrameRange, Sequence};
+use crate::io::dataset::{self, DatasetKind};
+use crate::io::sequence::{FrameRange, Sequence};
 use crate::io::{bag, write_atomic};
 use crate::model::sampler::SamplerConfig;
 use crate::{Engine, Weights};
