@@ -28,9 +28,9 @@ use crate::geometry::matrix::{block, Mat, Mat6};
 use crate::geometry::AXES;
 use crate::geometry::{ned_to_camera_motion, Frame, Pose};
 use crate::io::association::associate;
+use crate::io::outputs::{parse_covariances_csv, parse_motions_csv};
 use crate::io::read_text;
 use crate::io::trajectory::TrajectoryFile;
-use crate::run::{parse_covariances_csv, parse_motions_csv};
 use crate::uncertainty::regularised_inverse;
 
 /// The k of the k-sigma coverages.

@@ -12,7 +12,7 @@ use crate::arch::POSE_STD;
 use crate::geometry::matrix::{
     add, block_diag, congruence, identity, set_block, symmetric_eigen, transpose, Mat, Mat6,
 };
-use crate::geometry::{right_jacobian, rodrigues, skew, Pose, AXES};
+use crate::geometry::{right_jacobian, rodrigues, skew, Pose};
 
 /// Before a covariance is inverted, its eigenvalues in the network's normalised units
 /// (translation / 0.13 m, rotation / 0.013 rad: `POSE_STD`, where both parts are of one size)
@@ -79,13 +79,6 @@ pub fn propagate(poses: &[Pose], motions: &[[f64; 6]], covariances: &[Mat6]) -> 
         out.push(sigma);
     }
     out
-}
-
-/// Column names `c_A_B` of the entries (row A, column B) that `pairs` lists.
-pub fn column_names(pairs: impl Iterator<Item = (usize, usize)>) -> Vec<String> {
-    pairs
-        .map(|(i, j)| format!("c_{}_{}", AXES[i], AXES[j]))
-        .collect()
 }
 
 #[cfg(test)]

@@ -17,10 +17,10 @@ use std::process::{Command, Output, Stdio};
 
 use posefm::io::flo::FlowField;
 use posefm::io::image::Image;
+use posefm::io::outputs::{parse_covariances_csv, parse_motions_csv};
 use posefm::io::{calib, trajectory};
 use posefm::model::sampler::parse_x0;
 use posefm::ops::Crop;
-use posefm::run::{parse_covariances_csv, parse_motions_csv};
 use posefm::ModelKind;
 use posefm::{synth, Engine, Intrinsics, SamplerConfig, Weights};
 use safetensors::Dtype;

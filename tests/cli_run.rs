@@ -12,6 +12,7 @@ use std::path::Path;
 use posefm::arch::POSE_STD;
 use posefm::geometry::Pose;
 use posefm::io::flo::FlowField;
+use posefm::io::outputs;
 use posefm::io::trajectory;
 use posefm::run::{self, GroundTruthChoice, Results, Source};
 use posefm::ModelKind;
@@ -110,7 +111,7 @@ fn run_writes_every_output_as_the_library_computes_it() {
         let v: f64 = field.parse().unwrap();
         assert_eq!(trajectory::fmt_f64(v), field, "motions.csv");
     }
-    let motions = run::parse_samples_csv(&samples_text, "samples.csv").unwrap();
+    let motions = outputs::parse_samples_csv(&samples_text, "samples.csv").unwrap();
     assert_eq!(motions.len(), 3);
     assert!(motions.iter().all(|m| m.samples.len() == 4));
 

@@ -13,8 +13,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
+use posefm::io::outputs::{self, FrameRecord};
 use posefm::io::trajectory;
-use posefm::run::{self, FrameRecord, Results};
+use posefm::run::Results;
 use posefm::synth;
 use posefm::ModelKind;
 
@@ -55,7 +56,8 @@ fn args<'a>(w: &'a Path, images: &'a Path, out: &'a Path) -> Vec<&'a str> {
 /// The outputs in `out` are complete for `frames` (indices, the timestamps of an image folder)
 /// and agree with the library's results recomputed from samples.csv; no temporary file is left.
 fn check_outputs(out: &Path, frames: &[usize]) {
-    let motions = run::parse_samples_csv(&read(&out.join("samples.csv")), "samples.csv").unwrap();
+    let motions =
+        outputs::parse_samples_csv(&read(&out.join("samples.csv")), "samples.csv").unwrap();
     assert_eq!(
         motions.len(),
         frames.len() - 1,

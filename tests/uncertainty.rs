@@ -9,8 +9,9 @@ use std::process::Command;
 
 use posefm::calibration::{self, Calibration, PairEstimates};
 use posefm::geometry::Frame;
+use posefm::io::outputs;
 use posefm::io::trajectory;
-use posefm::run::{self, Results};
+use posefm::run::Results;
 use serde_json::Value;
 
 fn fixture(name: &str) -> PathBuf {
@@ -60,7 +61,7 @@ fn entrywise(got: &[f64], want: &[f64]) -> f64 {
 fn fixture_results() -> (Results, Value) {
     let want = expected("covariance.json");
     let text = std::fs::read_to_string(fixture("samples.csv")).unwrap();
-    let motions = run::parse_samples_csv(&text, "samples.csv").unwrap();
+    let motions = outputs::parse_samples_csv(&text, "samples.csv").unwrap();
     let stamps = numbers(&want["timestamps"]);
     let results = Results::from_parts("fixture".into(), stamps, motions, None).unwrap();
     (results, want)
@@ -84,7 +85,7 @@ fn from_upper(v: &[f64]) -> Vec<f64> {
 fn covariances_match_numpy() {
     let (results, want) = fixture_results();
     let written =
-        run::parse_covariances_csv(&results.covariances_csv(), "covariances.csv").unwrap();
+        outputs::parse_covariances_csv(&results.covariances_csv(), "covariances.csv").unwrap();
     let (mut worst, mut worst_entry) = (0.0f64, 0.0f64);
     for (i, ((m, w), row)) in results
         .motions

@@ -21,7 +21,7 @@ fuzz_target!(|data: &[u8]| {
         let back = trajectory::parse_tum(&trajectory::tum_string(stamps, &t.poses), "back").expect("written TUM reads back");
         assert_eq!(back.stamps, t.stamps);
     }
-    if let Ok(motions) = posefm::run::parse_samples_csv(&text, "samples.csv") {
+    if let Ok(motions) = posefm::io::outputs::parse_samples_csv(&text, "samples.csv") {
         assert!(motions.iter().all(|m| !m.samples.is_empty()));
     }
 });

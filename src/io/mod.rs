@@ -10,6 +10,7 @@ pub mod dataset;
 pub mod flo;
 pub mod g2o;
 pub mod image;
+pub mod outputs;
 pub mod scale;
 pub mod sequence;
 pub mod trajectory;

@@ -7,11 +7,12 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Mutex, MutexGuard};
 
-use super::results::write_outputs;
-use super::{FrameRecord, PairScale, Results, RunOptions, ScaleChoice, Skipped};
+use super::files::write_outputs;
+use super::{PairScale, Results, RunOptions, ScaleChoice, Skipped};
 use crate::error::{Error, Result};
 use crate::geometry::Motion;
 use crate::geometry::Pose;
+use crate::io::outputs::FrameRecord;
 use crate::io::sequence::Sequence;
 
 /// Stops a [`super::run`] that holds it in [`super::RunOptions::stop`].

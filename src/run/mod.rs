@@ -5,22 +5,21 @@
 //! without a GPU, so the files can be recomputed from `samples.csv` alone.
 //!
 //! This file holds the options, the sequence and the run loop (streaming, interrupts, skipped
-//! frames); `checks` the frame and output-folder checks, `results` the output files.
+//! frames); `checks` the frame and output-folder checks, `interrupt` the frames finished,
+//! `results` what is computed from the motions and `files` the files written.
 
 mod checks;
+mod files;
 mod interrupt;
 mod results;
 
 // The run's frame checks: public for the tests and fuzz targets, not the API.
 #[doc(hidden)]
 pub use checks::{check_images, check_images_skipping};
-pub use interrupt::Interrupt;
 #[doc(hidden)]
-pub use results::skipped_csv;
-pub use results::{
-    parse_covariances_csv, parse_motions_csv, parse_samples_csv, FrameRecord, PairRow, PairScale,
-    Results,
-};
+pub use files::skipped_csv;
+pub use interrupt::Interrupt;
+pub use results::{PairScale, Results};
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
