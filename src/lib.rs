@@ -27,18 +27,20 @@
 //! # Ok(()) }
 //! ```
 //!
-//! Public API: the items re-exported here, [`eval`] (ATE/RPE as evo), [`io`] (datasets,
-//! trajectories, calibration, images), [`uncertainty`] and [`calibration`] (covariances and how
-//! well they predict the errors), [`gpu`] (adapter and kernel options), [`run`] (`posefm run`
-//! as a call) and [`glam`], whose types [`Pose`] exposes. Modules marked hidden (`ops`, the
-//! model's layers, `bench`, the GPU plumbing) are the implementation, public only for the
-//! tests and benchmarks.
+//! Public API: the items re-exported here, [`eval`] (ATE/RPE as evo, and with
+//! [`eval::consistency`] how well the covariances predict the errors), [`io`] (datasets, bags,
+//! trajectories, camera calibration, images, posefm's own files), [`uncertainty`] (what
+//! back-ends take from the covariances), [`geometry`] (poses, motions, their 6x6 algebra),
+//! [`gpu`] (adapter and kernel options), [`run`] (`posefm run` as a call) and [`glam`], whose
+//! types [`Pose`] exposes. Modules marked hidden (`ops`, `arch` and the model's layers,
+//! `bench`, the GPU plumbing) are the implementation, public only for the tests and
+//! benchmarks. The layers these modules form, and the rule that keeps their imports pointing
+//! down, are in ARCHITECTURE.md.
 
 #[doc(hidden)]
 pub mod arch;
 #[doc(hidden)]
 pub mod bench;
-pub mod calibration;
 pub mod engine;
 pub mod error;
 pub mod eval;

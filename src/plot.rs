@@ -61,7 +61,7 @@ pub struct PlotInput<'a> {
 }
 
 /// A reliability diagram: observed against nominal probability, one curve per entry, with the
-/// diagonal a calibrated estimator follows.
+/// diagonal a consistent estimator follows.
 pub struct ReliabilityInput<'a> {
     pub title: String,
     pub note: Option<String>,

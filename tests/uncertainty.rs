@@ -7,7 +7,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use posefm::calibration::{self, Calibration, PairEstimates};
+use posefm::eval::consistency::{self, Consistency, PairEstimates};
 use posefm::geometry::Frame;
 use posefm::io::outputs;
 use posefm::io::trajectory;
@@ -243,7 +243,7 @@ fn compare_json(path: &str, got: &Value, want: &Value) -> f64 {
     }
 }
 
-/// The expected uncertainty block of a calibration fixture (without its notes).
+/// The expected uncertainty block of a consistency fixture (without its notes).
 fn expected_block(name: &str) -> Value {
     let mut want = expected(&format!("{name}.json"));
     for note in ["reported_covariance", "numpy", "scipy"] {
@@ -252,7 +252,7 @@ fn expected_block(name: &str) -> Value {
     want
 }
 
-fn calibration_of(name: &str, from_run: bool) -> Calibration {
+fn consistency_of(name: &str, from_run: bool) -> Consistency {
     let dir = fixture(name);
     let reference = trajectory::read(&fixture("gt.tum"), None).unwrap();
     let estimate = trajectory::read(&dir.join("trajectory.tum"), None).unwrap();
@@ -261,17 +261,17 @@ fn calibration_of(name: &str, from_run: bool) -> Calibration {
     } else {
         PairEstimates::read_covariances(&dir.join("covariances.csv")).unwrap()
     };
-    calibration::evaluate_pairs(&pairs, &estimate, &reference, 0.01, ("est", "gt")).unwrap()
+    consistency::evaluate_pairs(&pairs, &estimate, &reference, 0.01, ("est", "gt")).unwrap()
 }
 
 #[test]
-fn calibration_matches_scipy_for_the_three_fixtures() {
+fn consistency_matches_scipy_for_the_three_fixtures() {
     let mut nees_mean = Vec::new();
     for name in ["consistent", "overconfident", "underconfident"] {
         let want = expected_block(name);
         // The motions of motions.csv (--run), and those of the trajectory (--cov with --est).
         for from_run in [true, false] {
-            let got = calibration_of(name, from_run);
+            let got = consistency_of(name, from_run);
             let json: Value = serde_json::from_str(&got.json(false)).unwrap();
             let worst = compare_json(name, &json, &want);
             println!(

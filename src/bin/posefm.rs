@@ -9,7 +9,7 @@ use std::sync::Arc;
 
 use clap::{Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
-use posefm::calibration::{self, PairEstimates};
+use posefm::eval::consistency::{self, PairEstimates};
 use posefm::eval::{self, Align};
 use posefm::gpu::{self, list_adapters, Context};
 use posefm::io::calib;
@@ -936,7 +936,7 @@ fn cmd_eval(args: EvalArgs) -> Result<()> {
     };
     if let Some(pairs) = pairs {
         let u =
-            calibration::evaluate_pairs(&pairs, &estimate, &reference, args.max_diff, (&e, &r))?;
+            consistency::evaluate_pairs(&pairs, &estimate, &reference, args.max_diff, (&e, &r))?;
         if let Some(plot) = &args.plot {
             let title = format!("posefm: reliability of {}", pairs.origin);
             posefm::io::write_atomic(plot, &u.reliability_png(&title)?)?;

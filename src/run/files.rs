@@ -346,11 +346,11 @@ impl Results {
 
 #[cfg(test)]
 mod tests {
-    use crate::run::results::tests::motion;
     use super::*;
     use crate::geometry::Motion;
     use crate::io::outputs::{parse_motions_csv, parse_samples_csv, FrameRecord};
     use crate::io::sequence::BagMessage;
+    use crate::run::results::tests::motion;
 
     #[test]
     fn frames_csv_and_the_frame_columns() {

@@ -4,9 +4,8 @@
 
 use std::path::PathBuf;
 
-use crate::calibration;
 use crate::error::{Error, Result};
-use crate::eval::{self, Align, Metrics};
+use crate::eval::{self, consistency, Align, Metrics};
 use crate::geometry::matrix::Mat6;
 use crate::geometry::{Frame, Motion, Pose, Trajectory};
 use crate::io::outputs::FrameRecord;
@@ -160,12 +159,12 @@ impl Results {
                     }
                     // The raw motions and covariances.csv, as `posefm eval --run` reads them.
                     let estimates: Vec<(Pose, Mat6)> =
-                        motions.iter().map(calibration::camera_estimate).collect();
+                        motions.iter().map(consistency::camera_estimate).collect();
                     let truths: Vec<Pose> = gt
                         .windows(2)
                         .map(|g| g[0].inverse().compose(&g[1]))
                         .collect();
-                    m.uncertainty = Some(calibration::evaluate(&estimates, &truths)?);
+                    m.uncertainty = Some(consistency::evaluate(&estimates, &truths)?);
                     (Some(m), None)
                 }
                 Err(e) => (None, Some(e.to_string())),

@@ -23,7 +23,8 @@ use std::path::Path;
 
 use crate::arch::POSE_STD;
 use crate::error::{Error, Result};
-use crate::eval::{rotation_vector, Stats};
+use crate::eval::rotation_vector;
+use crate::eval::{chi2_cdf, chi2_quantile, spearman, Stats};
 use crate::geometry::matrix::{block, Mat, Mat6};
 use crate::geometry::AXES;
 use crate::geometry::{ned_to_camera_motion, Frame, Pose};
@@ -68,7 +69,7 @@ impl Nees {
 
 /// Everything `posefm eval` reports about the covariances.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Calibration {
+pub struct Consistency {
     /// Pairs evaluated.
     pub pairs: usize,
     /// Pairs whose covariance (or a block of it) needed the eigenvalue floor to be inverted.
@@ -99,7 +100,7 @@ fn fraction(hits: usize, n: usize) -> f64 {
 
 /// Evaluates estimated relative motions with their covariances (camera frame) against the
 /// ground truth's relative motions, pair by pair.
-pub fn evaluate(estimates: &[(Pose, Mat6)], truths: &[Pose]) -> Result<Calibration> {
+pub fn evaluate(estimates: &[(Pose, Mat6)], truths: &[Pose]) -> Result<Consistency> {
     if estimates.len() != truths.len() || estimates.is_empty() {
         return Err(Error::Invalid(format!(
             "{} estimated motions and {} ground-truth motions: the uncertainty needs one or more pairs, one to one",
@@ -158,7 +159,7 @@ pub fn evaluate(estimates: &[(Pose, Mat6)], truths: &[Pose]) -> Result<Calibrati
     };
     let nominal = nominal_coverage();
     let levels = reliability_levels();
-    Ok(Calibration {
+    Ok(Consistency {
         pairs: n,
         regularised,
         nees: std::array::from_fn(|g| {
@@ -273,7 +274,7 @@ pub fn evaluate_pairs(
     reference: &TrajectoryFile,
     max_diff: f64,
     origins: (&str, &str),
-) -> Result<Calibration> {
+) -> Result<Consistency> {
     let n = pairs.stamps.len();
     if pairs.covariances.len() != n || pairs.means.as_ref().is_some_and(|m| m.len() != n) {
         return Err(Error::Invalid(format!(
@@ -331,129 +332,11 @@ pub fn evaluate_pairs(
     evaluate(&estimates, &truths)
 }
 
-/// The mean ranks (1-based, ties sharing the mean of their ranks) of `x`.
-fn ranks(x: &[f64]) -> Vec<f64> {
-    let mut order: Vec<usize> = (0..x.len()).collect();
-    order.sort_by(|&a, &b| x[a].total_cmp(&x[b]));
-    let mut r = vec![0.0; x.len()];
-    let mut i = 0;
-    while i < order.len() {
-        let mut j = i;
-        while j + 1 < order.len() && x[order[j + 1]] == x[order[i]] {
-            j += 1;
-        }
-        let mean = (i + j) as f64 / 2.0 + 1.0;
-        order[i..=j].iter().for_each(|&k| r[k] = mean);
-        i = j + 1;
-    }
-    r
-}
-
-/// Spearman's rank correlation (SciPy's `spearmanr`): Pearson's correlation of the ranks;
-/// NaN when either has no spread.
-pub fn spearman(a: &[f64], b: &[f64]) -> f64 {
-    let (ra, rb) = (ranks(a), ranks(b));
-    let n = ra.len() as f64;
-    let (ma, mb) = (ra.iter().sum::<f64>() / n, rb.iter().sum::<f64>() / n);
-    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
-    for (x, y) in ra.iter().zip(&rb) {
-        sab += (x - ma) * (y - mb);
-        saa += (x - ma) * (x - ma);
-        sbb += (y - mb) * (y - mb);
-    }
-    if saa > 0.0 && sbb > 0.0 {
-        sab / (saa * sbb).sqrt()
-    } else {
-        f64::NAN
-    }
-}
-
-/// ln Gamma(a) for a positive multiple of 1/2, by Gamma(a + 1) = a Gamma(a) from Gamma(1) = 1
-/// or Gamma(1/2) = sqrt(pi).
-fn ln_gamma_half_integer(a: f64) -> f64 {
-    let (mut g, mut x) = if a.fract() == 0.0 {
-        (0.0, 1.0)
-    } else {
-        (0.5 * std::f64::consts::PI.ln(), 0.5)
-    };
-    while x < a {
-        g += x.ln();
-        x += 1.0;
-    }
-    g
-}
-
-/// P(a, x), the regularised lower incomplete gamma function (series below a + 1, Lentz's
-/// continued fraction for 1 - P above, as in Numerical Recipes' gammp).
-fn gamma_p(a: f64, x: f64) -> f64 {
-    if x <= 0.0 {
-        return 0.0;
-    }
-    let prefactor = (a * x.ln() - x - ln_gamma_half_integer(a)).exp();
-    if x < a + 1.0 {
-        let (mut term, mut sum, mut ap) = (1.0 / a, 1.0 / a, a);
-        while term > sum * 1e-17 {
-            ap += 1.0;
-            term *= x / ap;
-            sum += term;
-        }
-        sum * prefactor
-    } else {
-        let tiny = 1e-300;
-        let mut b = x + 1.0 - a;
-        let (mut c, mut d) = (1.0 / tiny, 1.0 / b);
-        let mut h = d;
-        for i in 1..10_000 {
-            let an = -(i as f64) * (i as f64 - a);
-            b += 2.0;
-            d = an * d + b;
-            if d.abs() < tiny {
-                d = tiny;
-            }
-            c = b + an / c;
-            if c.abs() < tiny {
-                c = tiny;
-            }
-            d = 1.0 / d;
-            let delta = d * c;
-            h *= delta;
-            if (delta - 1.0).abs() < 1e-16 {
-                break;
-            }
-        }
-        1.0 - prefactor * h
-    }
-}
-
-/// The chi-square distribution function of `dof` degrees of freedom.
-pub fn chi2_cdf(x: f64, dof: usize) -> f64 {
-    gamma_p(dof as f64 / 2.0, x / 2.0)
-}
-
-/// The chi-square quantile: the x with [`chi2_cdf`] = p, by bisection to the last bit.
-pub fn chi2_quantile(p: f64, dof: usize) -> f64 {
-    let (mut lo, mut hi) = (0.0, dof as f64 + 10.0);
-    while chi2_cdf(hi, dof) < p {
-        hi *= 2.0;
-    }
-    loop {
-        let mid = 0.5 * (lo + hi);
-        if mid <= lo || mid >= hi {
-            return mid;
-        }
-        if chi2_cdf(mid, dof) < p {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-}
-
 fn percent(v: f64) -> String {
     format!("{:.1}%", 100.0 * v)
 }
 
-impl Calibration {
+impl Consistency {
     /// The value of `"uncertainty"` in `posefm eval --json` and metrics.json:
     /// ```text
     /// {"pairs","regularised",
@@ -601,7 +484,7 @@ impl Calibration {
     }
 }
 
-impl Calibration {
+impl Consistency {
     /// The reliability diagram (`posefm eval --plot`): per group, the observed against the
     /// nominal probability of its NEES region at the 10 levels.
     pub fn reliability_png(&self, title: &str) -> Result<Vec<u8>> {
@@ -636,22 +519,6 @@ mod tests {
     use super::*;
 
     #[test]
-    fn chi_square_agrees_with_scipy() {
-        // scipy.stats.chi2 1.17: ppf(0.5, 3), ppf(0.5, 6), cdf(k^2, 1), ppf(0.954.., 6).
-        assert!((chi2_quantile(0.5, 3) - 2.3659738843753377).abs() < 1e-14);
-        assert!((chi2_quantile(0.5, 6) - 5.348120627447118).abs() < 1e-14);
-        let nominal = nominal_coverage();
-        for (got, want) in
-            nominal
-                .iter()
-                .zip([0.6826894921370859, 0.9544997361036415, 0.9973002039367398])
-        {
-            assert!((got - want).abs() < 1e-15, "{got} {want}");
-        }
-        assert!((chi2_quantile(nominal[1], 6) - 12.848834791793387).abs() < 1e-12);
-    }
-
-    #[test]
     fn inconsistent_pairs_are_an_error() {
         let traj = TrajectoryFile {
             format: crate::io::trajectory::TrajFormat::Kitti,
@@ -666,13 +533,5 @@ mod tests {
         };
         let e = evaluate_pairs(&pairs, &traj, &traj, 0.01, ("e", "r")).unwrap_err();
         assert_eq!(e.to_string(), "c.csv: 2 pairs but 1 covariances");
-    }
-
-    #[test]
-    fn spearman_with_ties_and_without_spread() {
-        // scipy.stats.spearmanr([1, 2, 2, 3, 5], [2, 1, 4, 4, 9]).statistic
-        let r = spearman(&[1.0, 2.0, 2.0, 3.0, 5.0], &[2.0, 1.0, 4.0, 4.0, 9.0]);
-        assert!((r - 0.7631578947368421).abs() < 1e-15, "{r}");
-        assert!(spearman(&[0.0, 0.0, 0.0], &[1.0, 2.0, 3.0]).is_nan());
     }
 }
