@@ -14,8 +14,8 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use posefm::geometry::{Distortion, Intrinsics};
+use posefm::io::bag::cdr::{CdrReader, CdrWriter};
 use posefm::io::bag::{self, BagImages};
-use posefm::io::bag_cdr::{CdrReader, CdrWriter};
 use posefm::io::trajectory;
 use posefm::run;
 

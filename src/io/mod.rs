@@ -3,8 +3,6 @@
 
 pub mod association;
 pub mod bag;
-pub mod bag_cdr;
-pub mod bag_write;
 pub mod calib;
 pub mod dataset;
 pub mod flo;

@@ -10,7 +10,7 @@ use super::{Results, Skipped};
 use crate::error::{Error, Result};
 use crate::geometry::matrix;
 use crate::geometry::{Frame, Pose};
-use crate::io::bag_write::{self, OdometryFrame};
+use crate::io::bag::odometry::{self, OdometryFrame};
 use crate::io::g2o::{self, Edge};
 use crate::io::outputs::{self, csv_field};
 use crate::io::trajectory::{kitti_string, tum_string};
@@ -142,7 +142,7 @@ impl Results {
                 OdometryFrame {
                     stamp: match &self.frames[i].message {
                         Some(m) => m.stamp,
-                        None => bag_write::stamp_of(self.timestamps[i]),
+                        None => odometry::stamp_of(self.timestamps[i]),
                     },
                     pose: self.poses[i],
                     // Exactly symmetric: the upper triangle (trajectory_cov.csv's) mirrored.
@@ -157,7 +157,7 @@ impl Results {
 
     /// The `--odometry-out` bag: [`Results::odometry_frames`] as MCAP.
     pub fn odometry_mcap(&self) -> Result<Vec<u8>> {
-        bag_write::odometry_mcap(&self.odometry_frames())
+        odometry::odometry_mcap(&self.odometry_frames())
     }
 
     pub fn trajectory_tum(&self) -> String {

@@ -8,7 +8,7 @@ use std::io::Cursor;
 
 use mcap::records::MessageHeader;
 
-use super::bag_cdr::CdrWriter;
+use super::cdr::CdrWriter;
 use crate::error::{Error, Result};
 use crate::geometry::matrix::Mat6;
 use crate::geometry::Pose;
