@@ -5,10 +5,10 @@ mod common;
 
 use common::{ctx, errors, golden, repo};
 use posefm::arch::POSE_STD;
-use posefm::engine::intrinsics_layer;
 use posefm::gpu::{GpuTensor, KernelSet, Kernels, Plan};
 use posefm::io::image::Image;
 use posefm::model::fmnet::{SamplerBuffers, VectorField};
+use posefm::ops::preprocess::intrinsics_layer;
 use posefm::ops::Crop;
 use posefm::ModelKind;
 use posefm::{synth, Engine, InitialSamples, Intrinsics, Motion, SamplerConfig};

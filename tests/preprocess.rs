@@ -7,9 +7,10 @@
 mod common;
 
 use common::{ctx, errors, golden, repo};
-use posefm::engine::{intrinsics_layer, NET_H, NET_W};
+use posefm::engine::{NET_H, NET_W};
 use posefm::gpu::{GpuTensor, Plan};
 use posefm::io::image::Image;
+use posefm::ops::preprocess::intrinsics_layer;
 use posefm::ops::{self, Crop, ImageUpload};
 use posefm::Intrinsics;
 use serde_json::Value;

@@ -9,7 +9,8 @@
 use std::io::Cursor;
 
 use libfuzzer_sys::fuzz_target;
-use posefm::engine::{intrinsics_layer, NET_H, NET_W};
+use posefm::engine::{NET_H, NET_W};
+use posefm::ops::preprocess::intrinsics_layer;
 use posefm::ops::Crop;
 use posefm::Intrinsics;
 

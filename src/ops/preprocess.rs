@@ -3,6 +3,10 @@
 //! does it (OpenCV's 8-bit `INTER_LINEAR` resize, spec section 2), and undistorted on the way
 //! when the camera has a lens model.
 
+mod resize;
+
+pub use resize::intrinsics_layer;
+
 use std::sync::Arc;
 
 use super::expect_shape;

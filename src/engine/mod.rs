@@ -1,19 +1,24 @@
 //! The embeddable entry points. Weights are loaded once into an [`Engine`]; every image pair is
 //! then one submission: preprocessing, feature pyramids, flow decoder, FMNet encoder and all
-//! m-sample ODE steps are recorded into a single compute pass, and only the final samples are
-//! read back.
+//! m-sample ODE steps are recorded into one command buffer (a compute pass per stage), and only the final samples are
+//! read back. [`Odometry`] streams frames through an engine (`odometry.rs`).
+
+mod odometry;
+
+pub use odometry::Odometry;
 
 use crate::arch::ModelKind;
 use crate::error::{Error, Result};
+use crate::geometry::Intrinsics;
 use crate::geometry::Motion;
-use crate::geometry::{Intrinsics, Trajectory};
 use crate::gpu::{Context, GpuTensor, Kernel, Plan, Timer, Workload};
 use crate::io::flo::FlowField;
 use crate::io::image::Image;
 use crate::model::fmnet::{Encoder, EncoderBuffers, Regression, SamplerBuffers, VectorField};
 use crate::model::sampler::{motion_from_normalised, InitialSamples, SamplerConfig, X0Generator};
 use crate::model::{FlowBuffers, FlowNet};
-use crate::ops::{self, Crop, ImageUpload, LensMap, LinearTap, Undistort};
+use crate::ops::preprocess::intrinsics_layer;
+use crate::ops::{self, Crop, ImageUpload, LensMap, Undistort};
 use crate::weights::Weights;
 
 /// Network input size (rows, cols) of the published models.
@@ -300,14 +305,7 @@ impl Engine {
 
     /// Starts a stream: frames go one at a time into [`Odometry::push`].
     pub fn odometry(self, k: Intrinsics) -> Odometry {
-        Odometry {
-            engine: self,
-            k,
-            frames: 0,
-            size: None,
-            trajectory: Trajectory::new(),
-            pending: None,
-        }
+        Odometry::new(self, k)
     }
 
     /// Fails when the device was lost earlier (a lost device never comes back).
@@ -592,222 +590,5 @@ impl Engine {
             )));
         }
         Ok(motion_from_normalised(&raw))
-    }
-}
-
-/// The intrinsics layer (spec 2.3) at network resolution `h x w`, built as PoseFM's loader
-/// builds it: L(u, v) = ((u - cx + 0.5) / fx, (v - cy + 0.5) / fy) in f32 at every pixel of the
-/// original image, enlarged with the image (OpenCV's float `INTER_LINEAR`, f32 arithmetic),
-/// cropped, then shrunk by torchvision's antialiased bilinear `Resize`.
-#[doc(hidden)]
-pub fn intrinsics_layer(crop: &Crop, k: &Intrinsics, h: u32, w: u32) -> Vec<f32> {
-    let along = |n: u32, f: f64, c: f64| -> Vec<f32> {
-        (0..n)
-            .map(|u| (u as f32 - c as f32 + 0.5) / f as f32)
-            .collect()
-    };
-    let (lu, lv) = (along(crop.src_w, k.fx, k.cx), along(crop.src_h, k.fy, k.cy));
-    let (cols, rows) = (crop.column_taps(), crop.row_taps());
-    let mut out = Vec::with_capacity(2 * (h * w) as usize);
-    let channels: [&dyn Fn(u32, u32) -> f32; 2] = [&|u, _| lu[u as usize], &|_, v| lv[v as usize]];
-    for channel in channels {
-        let resized = float_resize(&cols, &rows, channel);
-        out.extend(antialiased_shrink(&resized, crop.out_h, crop.out_w, h, w));
-    }
-    out
-}
-
-/// OpenCV's float `INTER_LINEAR` resize of `value(u, v)` at the crop's taps: each row's
-/// horizontal sum, then the vertical pass, in f32. Row-major, rows x columns.
-fn float_resize(
-    cols: &[LinearTap],
-    rows: &[LinearTap],
-    value: &dyn Fn(u32, u32) -> f32,
-) -> Vec<f32> {
-    let horizontal =
-        |v: u32, c: &LinearTap| value(c.i0, v) * (1.0 - c.frac) + value(c.i1, v) * c.frac;
-    rows.iter()
-        .flat_map(|r| {
-            cols.iter()
-                .map(move |c| horizontal(r.i0, c) * (1.0 - r.frac) + horizontal(r.i1, c) * r.frac)
-        })
-        .collect()
-}
-
-/// PyTorch's antialiased bilinear resize (`interpolate(..., antialias=True)`, what torchvision's
-/// `Resize` does to a tensor) of an `in_h x in_w` plane to `out_h x out_w`, separable, in f64.
-fn antialiased_shrink(plane: &[f32], in_h: u32, in_w: u32, out_h: u32, out_w: u32) -> Vec<f32> {
-    let (tx, ty) = (antialiased_taps(in_w, out_w), antialiased_taps(in_h, out_h));
-    let apply = |(first, weights): &(usize, Vec<f64>), at: &dyn Fn(usize) -> f64| -> f64 {
-        weights
-            .iter()
-            .enumerate()
-            .map(|(j, wt)| wt * at(first + j))
-            .sum()
-    };
-    let horizontal: Vec<f64> = (0..in_h as usize)
-        .flat_map(|y| {
-            let row = &plane[y * in_w as usize..(y + 1) * in_w as usize];
-            tx.iter().map(move |t| apply(t, &|x| row[x] as f64))
-        })
-        .collect();
-    let ow = out_w as usize;
-    ty.iter()
-        .flat_map(|t| {
-            (0..ow)
-                .map(|x| apply(t, &|y| horizontal[y * ow + x]) as f32)
-                .collect::<Vec<_>>()
-        })
-        .collect()
-}
-
-/// The taps of PyTorch's antialiased bilinear filter from `n_in` to `n_out` samples: for each
-/// output, its first input and normalised triangle weights (support scale, at least 1).
-fn antialiased_taps(n_in: u32, n_out: u32) -> Vec<(usize, Vec<f64>)> {
-    let scale = n_in as f64 / n_out as f64;
-    let (support, inv_scale) = if scale >= 1.0 {
-        (scale, 1.0 / scale)
-    } else {
-        (1.0, 1.0)
-    };
-    (0..n_out)
-        .map(|i| {
-            let center = scale * (i as f64 + 0.5);
-            // C++'s truncating casts, as in ATen's _compute_indices_min_size_weights_aa.
-            let first = ((center - support + 0.5) as i64).max(0) as usize;
-            let end = ((center + support + 0.5) as i64).min(n_in as i64) as usize;
-            let weights: Vec<f64> = (first..end)
-                .map(|j| (1.0 - ((j as f64 - center + 0.5) * inv_scale).abs()).max(0.0))
-                .collect();
-            let total: f64 = weights.iter().sum();
-            (first, weights.into_iter().map(|v| v / total).collect())
-        })
-        .collect()
-}
-
-/// Streaming odometry: one frame at a time; the previous frame's upload and feature pyramid
-/// stay on the GPU, so each new frame costs one pyramid, one decoder and one FMNet pass.
-pub struct Odometry {
-    engine: Engine,
-    k: Intrinsics,
-    frames: usize,
-    size: Option<(u32, u32)>,
-    trajectory: Trajectory,
-    /// In a pipelined stream, the pair submitted last and not yet read: its readback buffer
-    /// and submission.
-    pending: Option<(usize, wgpu::SubmissionIndex)>,
-}
-
-impl Odometry {
-    /// Feeds the next frame; returns the motion from the previous frame (None for the first).
-    pub fn push(&mut self, frame: &Image) -> Result<Option<Motion>> {
-        if self.pending.is_some() {
-            return Err(Error::Invalid(
-                "a pipelined stream has a pair in flight: call finish() before push()".into(),
-            ));
-        }
-        let (slot, crop) = self.upload(frame)?;
-        let result = if self.frames == 0 {
-            self.engine.submit(&[slot], None, false)?;
-            None
-        } else {
-            self.engine.prepare_pose(&crop, &self.k)?;
-            self.engine.submit(&[slot], Some(1 - slot), true)?;
-            let motion = self.engine.read_motion()?;
-            self.trajectory.push(&motion.mean);
-            Some(motion)
-        };
-        self.frames += 1;
-        Ok(result)
-    }
-
-    /// Feeds the next frame without waiting for its pair: submits the frame's work, then reads
-    /// the pair submitted before, so the GPU computes frame n + 1 while the CPU maps frame n's
-    /// samples (and, in `posefm run`, decodes the next image). Returns the motion one pair late
-    /// (None for the first two frames); [`Odometry::finish`] returns the last one. The motions,
-    /// in order, are those [`Odometry::push`] returns, bit for bit.
-    pub fn push_pipelined(&mut self, frame: &Image) -> Result<Option<Motion>> {
-        let (slot, crop) = self.upload(frame)?;
-        if self.frames == 0 {
-            self.engine.submit(&[slot], None, false)?;
-            self.frames += 1;
-            return Ok(None);
-        }
-        self.engine.prepare_pose(&crop, &self.k)?;
-        let submitted = self
-            .engine
-            .submit_pipelined(&[slot], Some(1 - slot), slot)?;
-        self.frames += 1;
-        let previous = self.pending.replace((slot, submitted));
-        self.read(previous)
-    }
-
-    /// The motion of the pair a pipelined stream has in flight, if any.
-    pub fn finish(&mut self) -> Result<Option<Motion>> {
-        let pending = self.pending.take();
-        self.read(pending)
-    }
-
-    fn read(&mut self, pair: Option<(usize, wgpu::SubmissionIndex)>) -> Result<Option<Motion>> {
-        let Some((readback, submission)) = pair else {
-            return Ok(None);
-        };
-        let motion = self.engine.read_motion_from(readback, Some(submission))?;
-        self.trajectory.push(&motion.mean);
-        Ok(Some(motion))
-    }
-
-    /// Checks the frame's size, builds (or keeps) the preprocessing and uploads the frame into
-    /// its slot: (slot, crop).
-    fn upload(&mut self, frame: &Image) -> Result<(usize, Crop)> {
-        let size = (frame.width, frame.height);
-        if self.size.is_some_and(|s| s != size) {
-            return Err(Error::Invalid(format!(
-                "frame {} is {}x{}, earlier frames were {}x{}",
-                self.frames,
-                size.0,
-                size.1,
-                self.size.unwrap_or_default().0,
-                self.size.unwrap_or_default().1
-            )));
-        }
-        let slot = self.frames % 2;
-        let crop = self.engine.prepare(size.0, size.1, Some(&self.k))?;
-        self.engine.upload(slot, frame)?;
-        self.size = Some(size);
-        Ok((slot, crop))
-    }
-
-    /// Poses so far (NED; `.camera()` for the camera frame), one per frame pushed.
-    pub fn trajectory(&self) -> &Trajectory {
-        &self.trajectory
-    }
-
-    pub fn frames(&self) -> usize {
-        self.frames
-    }
-
-    pub fn engine(&self) -> &Engine {
-        &self.engine
-    }
-
-    /// Ends the stream and returns the engine, e.g. to run the next sequence without rebuilding.
-    pub fn into_engine(self) -> Engine {
-        self.engine
-    }
-
-    /// The flow of the last pair (pixels of the 448 x 640 crop).
-    pub fn last_flow(&self) -> Result<FlowField> {
-        self.engine.last_flow()
-    }
-
-    /// GPU milliseconds per stage of the last frame (after [`Engine::enable_timing`]).
-    pub fn stage_times(&mut self) -> Result<Vec<(String, f64)>> {
-        self.engine.stage_times()
-    }
-
-    /// CPU milliseconds of the last frame's upload and readback.
-    pub fn last_cpu_ms(&self) -> (f64, f64) {
-        self.engine.cpu_ms
     }
 }
