@@ -1,42 +1,21 @@
-//! The two figures, drawn with plotters' bitmap backend and an embedded font (a subset of
-//! DejaVu Sans, assets/fonts/), encoded as PNG by the `image` crate:
-//! - `trajectory.png` of `posefm run`: a top view of the estimate and the ground truth with the
-//!   1-sigma position ellipses of the propagated covariance (trajectory_cov.csv), and below it
-//!   the per-pair translation standard deviation;
-//! - the reliability diagram of `posefm eval --plot`.
+//! `trajectory.png`: a top view of the estimate and the ground truth with the 1-sigma position
+//! ellipses of the propagated covariance (trajectory_cov.csv), and below it the per-pair
+//! translation standard deviation.
 
 use std::ops::Range;
-use std::sync::OnceLock;
 
 use glam::{DMat3, DVec3};
 use image::RgbImage;
 use plotters::coord::types::{RangedCoordf64, RangedCoordi32};
-use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::error::{Error, Result};
+use super::{
+    canvas, draw_legend, encode, free_corner, heading, legend_line, legend_size, tick_format,
+    to_px, DataToPixel, EST_COLOR, FONT, GRID, H, HEADING_H, INK, LEGEND_FONT, SIGMA_COLOR, W,
+};
+use crate::error::Result;
 
-/// Size of both figures in pixels.
-const W: u32 = 1000;
-const H: u32 = 1000;
-/// Height of the band at the top of both figures that holds the title and the note.
-const HEADING_H: u32 = 80;
-
-/// The family name the embedded font is registered under: plotters' default for labels.
-const FONT: &str = "sans-serif";
-static FONT_BYTES: &[u8] = include_bytes!("../assets/fonts/DejaVuSans-subset.ttf");
-
-const INK: RGBColor = RGBColor(30, 30, 30);
-const GRID: RGBColor = RGBColor(222, 222, 222);
-const LEGEND_BORDER: RGBColor = RGBColor(160, 160, 160);
 const GT_COLOR: RGBColor = RGBColor(0, 0, 0);
-const EST_COLOR: RGBColor = RGBColor(31, 119, 180);
-const SIGMA_COLOR: RGBColor = RGBColor(255, 127, 14);
-const CURVE_COLORS: [RGBColor; 3] = [EST_COLOR, SIGMA_COLOR, RGBColor(44, 160, 44)];
-const DIAGONAL_COLOR: RGBColor = RGBColor(110, 110, 110);
-
-/// Font size of the legends.
-const LEGEND_FONT: f64 = 17.0;
 
 /// At most this many ellipses are drawn (evenly spaced, and the last one) so that they stay
 /// apart on long runs.
@@ -60,34 +39,10 @@ pub struct PlotInput<'a> {
     pub note: Option<String>,
 }
 
-/// A reliability diagram: observed against nominal probability, one curve per entry, with the
-/// diagonal a consistent estimator follows.
-pub struct ReliabilityInput<'a> {
-    pub title: String,
-    pub note: Option<String>,
-    /// The nominal probabilities (x).
-    pub nominal: &'a [f64],
-    /// Label and observed probability at each nominal one.
-    pub curves: Vec<(String, Vec<f64>)>,
-}
-
 /// Renders the trajectory plot as PNG bytes.
 pub fn trajectory_png(input: &PlotInput) -> Result<Vec<u8>> {
     encode(&draw_trajectory(input)?.0, "trajectory plot")
 }
-
-/// Renders the reliability diagram as PNG bytes.
-pub fn reliability_png(input: &ReliabilityInput) -> Result<Vec<u8>> {
-    encode(&draw_reliability(input)?.0, "reliability diagram")
-}
-
-type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
-type DrawResult<T> = std::result::Result<
-    T,
-    DrawingAreaErrorKind<<BitMapBackend<'static> as DrawingBackend>::ErrorType>,
->;
-/// Data coordinates (x, y) to pixels of a figure.
-type DataToPixel = Cartesian2d<RangedCoordf64, RangedCoordf64>;
 
 /// Where the trajectory plot put its data: the top view's (x, y) and the lower panel's
 /// (pair, std) to pixels; the tests look up the drawn pixels through it.
@@ -95,55 +50,6 @@ type DataToPixel = Cartesian2d<RangedCoordf64, RangedCoordf64>;
 struct TrajectoryMaps {
     top_view: DataToPixel,
     pair_std: Cartesian2d<RangedCoordi32, RangedCoordf64>,
-}
-
-/// Paints a white W x H canvas with `paint`; returns the image and what `paint` returned.
-fn canvas<T>(what: &str, paint: impl FnOnce(&Area) -> DrawResult<T>) -> Result<(RgbImage, T)> {
-    register_font()?;
-    let mut pixels = vec![255u8; (W * H * 3) as usize];
-    let painted = {
-        let root = BitMapBackend::with_buffer(&mut pixels, (W, H)).into_drawing_area();
-        paint(&root).and_then(|t| root.present().map(|()| t))
-    };
-    let t = painted.map_err(|e| Error::Invalid(format!("cannot draw the {what}: {e}")))?;
-    let img = RgbImage::from_raw(W, H, pixels)
-        .ok_or_else(|| Error::Invalid(format!("the {what} has the wrong pixel count")))?;
-    Ok((img, t))
-}
-
-/// Makes the embedded font plotters' "sans-serif" (once per process).
-fn register_font() -> Result<()> {
-    static REGISTERED: OnceLock<bool> = OnceLock::new();
-    let ok = *REGISTERED.get_or_init(|| {
-        plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES).is_ok()
-    });
-    if ok {
-        Ok(())
-    } else {
-        Err(Error::Invalid(
-            "the plots' embedded font (assets/fonts/DejaVuSans-subset.ttf) does not parse".into(),
-        ))
-    }
-}
-
-fn encode(img: &RgbImage, what: &str) -> Result<Vec<u8>> {
-    let mut bytes = Vec::new();
-    img.write_to(
-        &mut std::io::Cursor::new(&mut bytes),
-        image::ImageFormat::Png,
-    )
-    .map_err(|e| Error::Invalid(format!("cannot encode the {what}: {e}")))?;
-    Ok(bytes)
-}
-
-/// The title and an optional note line in the top band; returns the area below it.
-fn heading<'a>(root: &Area<'a>, title: &str, note: Option<&str>) -> DrawResult<Area<'a>> {
-    let (band, body) = root.split_vertically(HEADING_H);
-    band.draw_text(title, &(FONT, 26).into_font().color(&INK), (20, 14))?;
-    if let Some(note) = note {
-        band.draw_text(note, &(FONT, 18).into_font().color(&INK), (20, 50))?;
-    }
-    Ok(body)
 }
 
 /// The two coordinate axes to show: all but the one of least spread (of the ground truth when
@@ -225,70 +131,6 @@ fn equal_scale(b: &Bounds, px: (u32, u32), reserved_top: u32) -> (Range<f64>, Ra
     )
 }
 
-/// Pixel offset of `p` from the top left of a plotting area whose last pixel is `px` (y down),
-/// as plotters maps the ranges `x` and `y` onto it.
-fn to_px(p: (f64, f64), x: &Range<f64>, y: &Range<f64>, px: (u32, u32)) -> (f64, f64) {
-    (
-        (p.0 - x.start) / (x.end - x.start) * px.0 as f64,
-        (y.end - p.1) / (y.end - y.start) * px.1 as f64,
-    )
-}
-
-/// Size in pixels of plotters' legend box for these labels (its layout: 30 px for the marks,
-/// 10 px margins).
-fn legend_size(labels: &[&str], font_size: f64) -> Result<(f64, f64)> {
-    register_font()?;
-    let mut text = MultiLineText::<(i32, i32), &str>::new((0, 0), (FONT, font_size).into_font());
-    for l in labels {
-        text.push_line(*l);
-    }
-    let (w, h) = text
-        .estimate_dimension()
-        .map_err(|e| Error::Invalid(format!("cannot lay out the legend: {e}")))?;
-    Ok((f64::from(w + 30 + 20), f64::from(h + 20)))
-}
-
-/// The first corner of a plotting area whose last pixel is `px` where a legend of `size` (as
-/// plotters places it, 5 px from the edges, plus 5 px clearance) covers none of the pixel
-/// polylines `lines`; `None` when every corner does.
-fn free_corner(
-    lines: &[Vec<(f64, f64)>],
-    px: (u32, u32),
-    size: (f64, f64),
-) -> Option<SeriesLabelPosition> {
-    use SeriesLabelPosition::*;
-    let (w, h) = (size.0 + 10.0, size.1 + 10.0);
-    let (right, bottom) = (px.0 as f64 - w, px.1 as f64 - h);
-    let covers = |x0: f64, y0: f64| {
-        let inside = |p: (f64, f64)| (x0..=x0 + w).contains(&p.0) && (y0..=y0 + h).contains(&p.1);
-        lines.iter().any(|line| {
-            line.iter().any(|p| inside(*p))
-                || line.windows(2).any(|s| {
-                    // Points every 2 px along the segment.
-                    let n = ((s[1].0 - s[0].0).hypot(s[1].1 - s[0].1) / 2.0)
-                        .ceil()
-                        .min(2000.0);
-                    (1..n as usize).any(|i| {
-                        let t = i as f64 / n;
-                        inside((
-                            s[0].0 + t * (s[1].0 - s[0].0),
-                            s[0].1 + t * (s[1].1 - s[0].1),
-                        ))
-                    })
-                })
-        })
-    };
-    [
-        (UpperLeft, 0.0, 0.0),
-        (UpperRight, right, 0.0),
-        (LowerRight, right, bottom),
-        (LowerLeft, 0.0, bottom),
-    ]
-    .into_iter()
-    .find(|(_, x0, y0)| !covers(*x0, *y0))
-    .map(|c| c.0)
-}
-
 /// Points on the 1-sigma ellipse of the 2x2 covariance `s` around `m`; `None` when it has no
 /// extent (zero covariance, e.g. TartanVO's single sample, or the first pose).
 fn sigma_ellipse(m: (f64, f64), s: [[f64; 2]; 2]) -> Option<Vec<(f64, f64)>> {
@@ -312,45 +154,6 @@ fn sigma_ellipse(m: (f64, f64), s: [[f64; 2]; 2]) -> Option<Vec<(f64, f64)>> {
             })
             .collect(),
     )
-}
-
-/// Tick labels with the same number of decimals along an axis spanning `range`: enough for
-/// plotters' 1-2-5 steps (at times one more), and "0" rather than "-0".
-fn tick_format(range: &Range<f64>) -> impl Fn(&f64) -> String {
-    let span = (range.end - range.start).abs();
-    let decimals = if span > 0.0 {
-        (1.0 - span.log10().floor()).max(0.0) as usize
-    } else {
-        1
-    };
-    move |v| {
-        let s = format!("{v:.decimals$}");
-        let unsigned = s.trim_start_matches('-');
-        if unsigned.chars().all(|c| c == '0' || c == '.') {
-            unsigned.to_string()
-        } else {
-            s
-        }
-    }
-}
-
-/// A short horizontal line as a legend mark.
-fn legend_line(color: RGBColor) -> impl Fn((i32, i32)) -> PathElement<(i32, i32)> {
-    move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(2))
-}
-
-/// The series' legend in a boxed corner.
-fn draw_legend<'a>(
-    chart: &mut ChartContext<'a, BitMapBackend<'a>, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
-    at: SeriesLabelPosition,
-) -> DrawResult<()> {
-    chart
-        .configure_series_labels()
-        .position(at)
-        .background_style(WHITE.mix(0.85))
-        .border_style(LEGEND_BORDER)
-        .label_font((FONT, LEGEND_FONT).into_font().color(&INK))
-        .draw()
 }
 
 /// Draws the trajectory plot; also returns where it put the data.
@@ -565,103 +368,12 @@ fn draw_trajectory(input: &PlotInput) -> Result<(RgbImage, TrajectoryMaps)> {
     })
 }
 
-/// Draws the reliability diagram; also returns its data-to-pixel map.
-fn draw_reliability(input: &ReliabilityInput) -> Result<(RgbImage, DataToPixel)> {
-    let curves: Vec<(&str, Vec<(f64, f64)>)> = input
-        .curves
-        .iter()
-        .map(|(label, observed)| {
-            let pts = input.nominal.iter().copied().zip(observed.iter().copied());
-            (label.as_str(), pts.filter(|p| p.1.is_finite()).collect())
-        })
-        .collect();
-    const DIAGONAL_LABEL: &str = "calibrated (observed = nominal)";
-    let labels: Vec<&str> = std::iter::once(DIAGONAL_LABEL)
-        .chain(curves.iter().map(|c| c.0))
-        .collect();
-    // The plotting area is square: 1000 - 40 - 60 - 80 wide, 920 - 2 * 20 - 60 high.
-    let plot_px = (819, 819);
-    let unit = 0.0..1.0;
-    let lines: Vec<Vec<(f64, f64)>> = curves
-        .iter()
-        .map(|c| &c.1)
-        .chain([&vec![(0.0, 0.0), (1.0, 1.0)]])
-        .map(|l| l.iter().map(|p| to_px(*p, &unit, &unit, plot_px)).collect())
-        .collect();
-    let legend_at = free_corner(&lines, plot_px, legend_size(&labels, LEGEND_FONT)?)
-        .unwrap_or(SeriesLabelPosition::LowerRight);
-    canvas("reliability diagram", |root| {
-        let body = heading(root, &input.title, input.note.as_deref())?;
-        let mut chart = ChartBuilder::on(&body)
-            .margin(20)
-            .margin_left(40)
-            .margin_right(60)
-            .x_label_area_size(60)
-            .y_label_area_size(80)
-            .build_cartesian_2d(0.0..1.0, 0.0..1.0)?;
-        chart
-            .configure_mesh()
-            .bold_line_style(GRID)
-            .light_line_style(TRANSPARENT)
-            .axis_style(INK)
-            .x_labels(11)
-            .y_labels(11)
-            .label_style((FONT, 16).into_font().color(&INK))
-            .axis_desc_style((FONT, 18).into_font().color(&INK))
-            .x_label_formatter(&tick_format(&unit))
-            .y_label_formatter(&tick_format(&unit))
-            .x_desc("nominal probability of the chi-square region")
-            .y_desc("observed fraction of pairs")
-            .draw()?;
-        let dashed = DIAGONAL_COLOR.stroke_width(2);
-        chart
-            .draw_series(DashedLineSeries::new(
-                [(0.0, 0.0), (1.0, 1.0)],
-                10,
-                6,
-                dashed,
-            ))?
-            .label(DIAGONAL_LABEL)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], dashed));
-        for ((label, pts), color) in curves.iter().zip(CURVE_COLORS.iter().cycle()) {
-            chart
-                .draw_series(
-                    LineSeries::new(pts.iter().copied(), color.stroke_width(2)).point_size(4),
-                )?
-                .label(*label)
-                .legend(legend_line(*color));
-        }
-        draw_legend(&mut chart, legend_at)?;
-        Ok(chart.as_coord_spec().clone())
-    })
-}
-
 #[cfg(test)]
 mod tests {
-    use super::*;
     use plotters::coord::CoordTranslate;
 
-    fn rgb(c: RGBColor) -> [u8; 3] {
-        [c.0, c.1, c.2]
-    }
-
-    /// Whether a pixel within `r` of `(x, y)` is `want` (or passes `want`).
-    fn color_near(
-        img: &RgbImage,
-        (x, y): (i32, i32),
-        r: i32,
-        want: impl Fn([u8; 3]) -> bool,
-    ) -> bool {
-        (y - r..=y + r).any(|y| {
-            (x - r..=x + r).any(|x| {
-                x >= 0
-                    && y >= 0
-                    && img
-                        .get_pixel_checked(x as u32, y as u32)
-                        .is_some_and(|p| want(p.0))
-            })
-        })
-    }
+    use super::*;
+    use crate::plot::tests::{color_near, rgb};
 
     fn input<'a>(gt: Option<&'a [DVec3]>, est: &'a [DVec3], covs: &'a [DMat3]) -> PlotInput<'a> {
         PlotInput {
@@ -790,98 +502,6 @@ mod tests {
                 "{what}: start marker"
             );
         }
-    }
-
-    #[test]
-    fn reliability_diagram_shows_each_curve_and_the_diagonal() {
-        let nominal: Vec<f64> = (0..10).map(|i| 0.05 + 0.1 * i as f64).collect();
-        let curves = vec![
-            (
-                "rotation".to_string(),
-                nominal.iter().map(|p| p * p).collect(),
-            ),
-            (
-                "translation".to_string(),
-                nominal.iter().map(|p| p.sqrt()).collect(),
-            ),
-            (
-                "pose".to_string(),
-                nominal.iter().map(|p| p.powf(1.5)).collect::<Vec<f64>>(),
-            ),
-        ];
-        let plot = ReliabilityInput {
-            title: "reliability".into(),
-            note: None,
-            nominal: &nominal,
-            curves: curves.clone(),
-        };
-        let png = reliability_png(&plot).unwrap();
-        let img = image::load_from_memory(&png).unwrap().to_rgb8();
-        assert_eq!(img.dimensions(), (W, H));
-        let (img, map) = draw_reliability(&plot).unwrap();
-        let ((x0, y0), (x1, y1)) = (map.translate(&(0.0, 0.0)), map.translate(&(1.0, 1.0)));
-        assert_eq!((x1 - x0, y0 - y1), (819, 819), "square");
-        for ((_, observed), color) in curves.iter().zip(CURVE_COLORS) {
-            for (x, y) in nominal.iter().zip(observed) {
-                assert!(color_near(&img, map.translate(&(*x, *y)), 1, |c| c == rgb(color)));
-            }
-        }
-        // The dashed diagonal: some of the pixels along it (dashes of 10 px, gaps of 6).
-        let on_diagonal = (0..=20)
-            .filter(|i| {
-                let t = 0.4 + 0.01 * *i as f64;
-                color_near(&img, map.translate(&(t, t)), 1, |c| {
-                    c == rgb(DIAGONAL_COLOR)
-                })
-            })
-            .count();
-        assert!((8..=20).contains(&on_diagonal), "{on_diagonal}");
-    }
-
-    #[test]
-    fn tick_labels_share_their_decimals() {
-        let labels = |r: Range<f64>, ticks: &[f64]| -> Vec<String> {
-            ticks.iter().map(tick_format(&r)).collect()
-        };
-        assert_eq!(labels(0.0..0.0648, &[0.0, 0.02]), ["0.000", "0.020"]);
-        assert_eq!(
-            labels(-2.6..2.4, &[-0.0, 0.5, -2.5]),
-            ["0.0", "0.5", "-2.5"]
-        );
-        assert_eq!(labels(-4.8..14.9, &[-1e-17, 12.0]), ["0", "12"]);
-        assert_eq!(labels(0.0..1.0, &[0.1, 1.0]), ["0.1", "1.0"]);
-    }
-
-    #[test]
-    fn legend_goes_where_no_line_is() {
-        use SeriesLabelPosition::*;
-        let px = (800, 600);
-        let size = (300.0, 100.0);
-        let rising = vec![(0.0, 600.0), (800.0, 0.0)];
-        assert!(matches!(
-            free_corner(std::slice::from_ref(&rising), px, size),
-            Some(UpperLeft)
-        ));
-        // A segment with no point inside the upper-left box still covers it.
-        let across_top = vec![(0.0, 50.0), (800.0, 50.0)];
-        assert!(matches!(
-            free_corner(std::slice::from_ref(&across_top), px, size),
-            Some(LowerRight)
-        ));
-        let box_ = vec![
-            (0.0, 0.0),
-            (800.0, 0.0),
-            (800.0, 600.0),
-            (0.0, 600.0),
-            (0.0, 0.0),
-        ];
-        assert!(free_corner(&[box_], px, size).is_none());
-        assert!(free_corner(
-            &[rising, vec![(0.0, 550.0), (800.0, 550.0)], across_top],
-            px,
-            size
-        )
-        .is_none());
     }
 
     #[test]
