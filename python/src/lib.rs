@@ -681,44 +681,49 @@ struct Stats {
     errors: Vec<f64>,
 }
 
-#[pymethods]
-impl Stats {
-    #[getter]
-    fn rmse(&self) -> f64 {
-        self.stats.rmse
-    }
-    #[getter]
-    fn mean(&self) -> f64 {
-        self.stats.mean
-    }
-    #[getter]
-    fn median(&self) -> f64 {
-        self.stats.median
-    }
-    #[getter]
-    fn max(&self) -> f64 {
-        self.stats.max
-    }
-    #[getter]
-    fn min(&self) -> f64 {
-        self.stats.min
-    }
+/// The `#[pymethods]` of `Stats`: a getter per statistic of `eval::Stats` (each field named once,
+/// with its doc), `errors`, and the repr listing the statistics.
+macro_rules! stats_methods {
+    ($($(#[doc = $doc:expr])* $field:ident),+) => {
+        #[pymethods]
+        impl Stats {
+            $(
+                $(#[doc = $doc])*
+                #[getter]
+                fn $field(&self) -> f64 {
+                    self.stats.$field
+                }
+            )+
+            /// Every error (per pose for ATE, per pair for RPE).
+            #[getter]
+            fn errors<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+                Array1::from_vec(self.errors.clone()).into_pyarray(py)
+            }
+            fn __repr__(&self) -> String {
+                let s = &self.stats;
+                let fields = [$(format!(concat!(stringify!($field), "={}"), s.$field)),+];
+                format!("Stats({})", fields.join(", "))
+            }
+        }
+    };
+}
+
+stats_methods!(
+    rmse,
+    mean,
+    median,
+    max,
+    min,
     /// Population standard deviation.
-    #[getter]
-    fn std(&self) -> f64 {
-        self.stats.std
-    }
-    /// Every error (per pose for ATE, per pair for RPE).
-    #[getter]
-    fn errors<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        Array1::from_vec(self.errors.clone()).into_pyarray(py)
-    }
-    fn __repr__(&self) -> String {
-        let s = &self.stats;
-        format!(
-            "Stats(rmse={}, mean={}, median={}, max={}, min={}, std={})",
-            s.rmse, s.mean, s.median, s.max, s.min, s.std
-        )
+    std
+);
+
+impl Stats {
+    fn new(stats: eval::Stats, errors: &[f64]) -> Stats {
+        Stats {
+            stats,
+            errors: errors.to_vec(),
+        }
     }
 }
 
@@ -731,26 +736,17 @@ impl Metrics {
     /// Absolute trajectory error (metres) after alignment.
     #[getter]
     fn ate(&self) -> Stats {
-        Stats {
-            stats: self.0.ate,
-            errors: self.0.ate_errors.clone(),
-        }
+        Stats::new(self.0.ate, &self.0.ate_errors)
     }
     /// Relative pose error, delta 1 frame: translation (metres).
     #[getter]
     fn rpe_trans(&self) -> Stats {
-        Stats {
-            stats: self.0.rpe_trans,
-            errors: self.0.rpe_trans_errors.clone(),
-        }
+        Stats::new(self.0.rpe_trans, &self.0.rpe_trans_errors)
     }
     /// Relative pose error, delta 1 frame: rotation (degrees).
     #[getter]
     fn rpe_rot_deg(&self) -> Stats {
-        Stats {
-            stats: self.0.rpe_rot_deg,
-            errors: self.0.rpe_rot_errors_deg.clone(),
-        }
+        Stats::new(self.0.rpe_rot_deg, &self.0.rpe_rot_errors_deg)
     }
     /// Scale of the alignment (1 unless sim3).
     #[getter]

@@ -403,6 +403,27 @@ pub fn time_grid(num_t: usize) -> Vec<(f64, f64)> {
     t.windows(2).map(|w| (w[0], w[1] - w[0])).collect()
 }
 
+/// Records `layer` on the encoder's flattened features (one row) into `out`, rows of `width`
+/// floats: the first layer of either head, once per pair.
+fn record_on_features(
+    layer: &Linear,
+    ctx: &Context,
+    plan: &mut Plan,
+    label: &str,
+    features: &GpuTensor,
+    out: &Arc<wgpu::Buffer>,
+    width: u32,
+) -> Result<()> {
+    layer.record(
+        ctx,
+        plan,
+        label,
+        &Rows::of(features),
+        &Rows::new(out, width),
+        1,
+    )
+}
+
 impl VectorField {
     /// Records W0_f f + b0', the part of emb_map.0 that depends only on the features (once per
     /// pair; every evaluation adds the sample's and the time's part).
@@ -413,9 +434,8 @@ impl VectorField {
         features: &GpuTensor,
         s: &SamplerBuffers,
     ) -> Result<()> {
-        let (f, out) = (Rows::of(features), Rows::new(&s.feature_part, D));
-        let part = &self.feature_part;
-        part.record(ctx, plan, "vf.feature_part", &f, &out, 1)
+        let (part, out) = (&self.feature_part, &s.feature_part);
+        record_on_features(part, ctx, plan, "vf.feature_part", features, out, D)
     }
 
     /// emb_map1, emb_map2 and the heads' first layer for `n` samples, from the rows `x` through
@@ -575,9 +595,8 @@ impl Regression {
         features: &GpuTensor,
         s: &SamplerBuffers,
     ) -> Result<()> {
-        let (f, h) = (Rows::of(features), Rows::new(&s.head_hidden, 256));
-        let first = &self.heads.first;
-        first.record(ctx, plan, "regression.heads0", &f, &h, 1)?;
+        let (first, out) = (&self.heads.first, &s.head_hidden);
+        record_on_features(first, ctx, plan, "regression.heads0", features, out, 256)?;
         mlp::head_step(
             ctx,
             plan,
