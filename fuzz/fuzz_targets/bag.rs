@@ -15,8 +15,8 @@ fuzz_target!(|data: &[u8]| {
     let _ = bag::sequence(&path, None, None, None);
     let k = Intrinsics::new(100.0, 100.0, 16.0, 12.0).unwrap();
     let Ok(seq) = bag::sequence(&path, None, Some(k), None) else { return };
-    let topic = &seq.frames[0].message.as_ref().unwrap().topic;
-    let Ok(mut images) = BagImages::open(&path, topic) else { return };
+    let first = seq.frames[0].message.as_ref().unwrap();
+    let Ok(mut images) = BagImages::open(&path, first) else { return };
     for f in &seq.frames {
         let m = f.message.as_ref().unwrap();
         let Ok((w, h)) = m.header else { continue };
