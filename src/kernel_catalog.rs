@@ -3,9 +3,9 @@
 
 use serde_json::{json, Value};
 
+use crate::arch::ModelKind;
 use crate::error::{Error, Result};
 use crate::gpu::{kernel_json, Context, Kernel, KernelSet, Kernels};
-use crate::model::ModelKind;
 use crate::ops::conv::gemm;
 use crate::{synth, Distortion, Engine, Intrinsics, SamplerConfig};
 

@@ -27,16 +27,20 @@
 //! # Ok(()) }
 //! ```
 //!
-//! Public API: the items re-exported here, [`eval`] (ATE/RPE as evo), [`io`] (datasets,
-//! trajectories, calibration, images), [`uncertainty`] and [`calibration`] (covariances and how
-//! well they predict the errors), [`gpu`] (adapter and kernel options), [`run`] (`posefm run`
-//! as a call) and [`glam`], whose types [`Pose`] exposes. Modules marked hidden (`ops`, the
-//! model's layers, `bench`, the GPU plumbing) are the implementation, public only for the
-//! tests and benchmarks.
+//! Public API: the items re-exported here, [`eval`] (ATE/RPE as evo, and with
+//! [`eval::consistency`] how well the covariances predict the errors), [`io`] (datasets, bags,
+//! trajectories, camera calibration, images, posefm's own files), [`uncertainty`] (what
+//! back-ends take from the covariances), [`geometry`] (poses, motions, their 6x6 algebra),
+//! [`gpu`] (adapter and kernel options), [`run`] (`posefm run` as a call) and [`glam`], whose
+//! types [`Pose`] exposes. Modules marked hidden (`ops`, `arch` and the model's layers,
+//! `bench`, the GPU plumbing) are the implementation, public only for the tests and
+//! benchmarks. The layers these modules form, and the rule that keeps their imports pointing
+//! down, are in ARCHITECTURE.md.
 
 #[doc(hidden)]
+pub mod arch;
+#[doc(hidden)]
 pub mod bench;
-pub mod calibration;
 pub mod engine;
 pub mod error;
 pub mod eval;
@@ -54,11 +58,12 @@ pub mod synth;
 pub mod uncertainty;
 pub mod weights;
 
+pub use arch::ModelKind;
 pub use engine::{Engine, Odometry};
 pub use error::{Error, Result};
-pub use geometry::{Distortion, Intrinsics, Pose, Trajectory};
+pub use geometry::{Distortion, Intrinsics, Motion, Pose, Trajectory};
 /// The vector and matrix types of [`Pose`] and the geometry ([`glam::DMat3`],
 /// [`glam::DVec3`]), so that a user needs no glam dependency of a matching version.
 pub use glam;
-pub use model::sampler::{InitialSamples, Motion, SamplerConfig};
+pub use model::sampler::{InitialSamples, SamplerConfig};
 pub use weights::Weights;

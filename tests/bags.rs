@@ -14,8 +14,8 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use posefm::geometry::{Distortion, Intrinsics};
+use posefm::io::bag::cdr::{CdrReader, CdrWriter};
 use posefm::io::bag::{self, BagImages};
-use posefm::io::bag_cdr::{CdrReader, CdrWriter};
 use posefm::io::trajectory;
 use posefm::run;
 
@@ -55,7 +55,7 @@ fn every_encoding_decodes_as_the_same_frame_from_a_file() {
             assert_eq!((m.topic.as_str(), m.index), (topic, i));
             let from_bag = images.load(m.index).unwrap();
             let path = fixture("images").join(file.replace("{i}", &i.to_string()));
-            let from_file = run::load_frame(&path).unwrap();
+            let from_file = posefm::io::image::load_frame(&path).unwrap();
             assert!(
                 from_bag.rgba == from_file.rgba,
                 "{topic} message {i} differs from {}",
@@ -243,7 +243,7 @@ fn gpu_bag_run_gives_the_motions_of_the_same_frames_from_a_folder() {
     let _ = std::fs::remove_dir_all(&out);
     std::fs::create_dir_all(&out).unwrap();
     let weights = out.join("w.safetensors");
-    posefm::synth::synth_weights(posefm::model::ModelKind::PoseFm, 7)
+    posefm::synth::synth_weights(posefm::ModelKind::PoseFm, 7)
         .save(&weights)
         .unwrap();
     let common_args = ["--samples", "2", "--steps", "2", "--seed", "3"];
@@ -405,7 +405,7 @@ fn gpu_bag_run_gives_the_motions_of_the_same_frames_from_a_folder() {
 fn gpu_bag_run_skips_a_message_that_does_not_decode() {
     let tmp = common::TempDir::new("bags", "skip");
     let weights = tmp.0.join("w.safetensors");
-    posefm::synth::synth_weights(posefm::model::ModelKind::PoseFm, 7)
+    posefm::synth::synth_weights(posefm::ModelKind::PoseFm, 7)
         .save(&weights)
         .unwrap();
     let (bad, out) = (fixture("bad.mcap"), tmp.0.join("out"));

@@ -9,12 +9,13 @@ use common::{write_frames, TempDir};
 
 use std::path::Path;
 
+use posefm::arch::POSE_STD;
 use posefm::geometry::Pose;
 use posefm::io::flo::FlowField;
+use posefm::io::outputs;
 use posefm::io::trajectory;
-use posefm::model::sampler::POSE_STD;
-use posefm::model::ModelKind;
 use posefm::run::{self, GroundTruthChoice, Results, Source};
+use posefm::ModelKind;
 use posefm::{synth, Engine, InitialSamples, Intrinsics, Motion, SamplerConfig};
 
 /// Largest |difference| of normalised samples (divided by pose_std).
@@ -110,7 +111,7 @@ fn run_writes_every_output_as_the_library_computes_it() {
         let v: f64 = field.parse().unwrap();
         assert_eq!(trajectory::fmt_f64(v), field, "motions.csv");
     }
-    let motions = run::parse_samples_csv(&samples_text, "samples.csv").unwrap();
+    let motions = outputs::parse_samples_csv(&samples_text, "samples.csv").unwrap();
     assert_eq!(motions.len(), 3);
     assert!(motions.iter().all(|m| m.samples.len() == 4));
 
@@ -125,8 +126,8 @@ fn run_writes_every_output_as_the_library_computes_it() {
     };
     let mut engine = Engine::new(common::ctx(), &weights, config).unwrap();
     let (a, b) = (
-        run::load_frame(&frames[0]).unwrap(),
-        run::load_frame(&frames[1]).unwrap(),
+        posefm::io::image::load_frame(&frames[0]).unwrap(),
+        posefm::io::image::load_frame(&frames[1]).unwrap(),
     );
     let m0 = engine.estimate(&a, &b, &k).unwrap();
     let flow0 = engine.last_flow().unwrap();

@@ -20,11 +20,11 @@ use common::{ctx, golden, repo};
 use posefm::gpu::{Capture, Context, Expected, GpuTensor, KernelSet, Plan, Tolerance};
 use posefm::kernel_catalog::Catalog;
 use posefm::model::fmnet::{SamplerBuffers, VectorField};
-use posefm::model::ModelKind;
 use posefm::ops::conv::{gemm, ConvAlgorithm};
 use posefm::ops::{Act, Conv, ConvInput, ConvSpec, InputKind, Workspace};
 use posefm::synth;
 use posefm::weights::Tensor;
+use posefm::ModelKind;
 use serde_json::Value;
 
 /// tests/kernels.rs's tolerances: of max |reference|, with f32 and with f16-stored weights.

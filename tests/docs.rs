@@ -8,7 +8,7 @@ use std::collections::BTreeSet;
 use std::path::{Component, Path, PathBuf};
 
 use posefm::gpu::{self, Context, KernelSet};
-use posefm::model::ModelKind;
+use posefm::ModelKind;
 use posefm::{synth, Engine, SamplerConfig};
 
 fn root() -> &'static Path {

@@ -7,9 +7,10 @@
 mod common;
 
 use common::{ctx, errors, golden, repo};
-use posefm::engine::{intrinsics_layer, NET_H, NET_W};
+use posefm::engine::{NET_H, NET_W};
 use posefm::gpu::{GpuTensor, Plan};
 use posefm::io::image::Image;
+use posefm::ops::preprocess::intrinsics_layer;
 use posefm::ops::{self, Crop, ImageUpload};
 use posefm::Intrinsics;
 use serde_json::Value;
@@ -142,7 +143,7 @@ fn intrinsics_layer_of_enlarged_frames_matches_published_loader() {
 #[test]
 fn undistorting_engine_gives_the_network_the_output_pinhole() {
     let g = golden("tests/golden/kitti_size.safetensors");
-    let weights = posefm::synth::synth_weights(posefm::model::ModelKind::PoseFm, 7);
+    let weights = posefm::synth::synth_weights(posefm::ModelKind::PoseFm, 7);
     let config = posefm::SamplerConfig {
         samples: 2,
         ..Default::default()

@@ -12,7 +12,7 @@ use std::sync::Arc;
 use clap::builder::NonEmptyStringValueParser;
 use clap::{CommandFactory, Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
-use posefm::calibration::{self, PairEstimates};
+use posefm::eval::consistency::{self, PairEstimates};
 use posefm::eval::{self, Align};
 use posefm::gpu::{self, list_adapters, Context};
 use posefm::io::calib;
@@ -20,8 +20,8 @@ use posefm::io::dataset::DatasetKind;
 use posefm::io::image::Image;
 use posefm::io::trajectory::{self, TrajFormat};
 use posefm::model::sampler::parse_x0;
-use posefm::model::ModelKind;
 use posefm::run::{Event, GroundTruthChoice, Interrupt, RunOptions, ScaleChoice, Source};
+use posefm::ModelKind;
 use posefm::{synth, Engine, Error, InitialSamples, Intrinsics, Result, SamplerConfig, Weights};
 
 #[derive(Parser)]
@@ -517,7 +517,7 @@ struct EvalArgs {
     #[arg(
         long,
         value_name = "SECONDS",
-        default_value_t = eval::MAX_DIFF,
+        default_value_t = posefm::io::association::MAX_DIFF,
         value_parser = value::seconds,
         allow_negative_numbers = true
     )]
@@ -1214,7 +1214,7 @@ fn cmd_eval(args: EvalArgs) -> Result<()> {
     };
     if let Some(pairs) = pairs {
         let u =
-            calibration::evaluate_pairs(&pairs, &estimate, &reference, args.max_diff, (&e, &r))?;
+            consistency::evaluate_pairs(&pairs, &estimate, &reference, args.max_diff, (&e, &r))?;
         if let Some(plot) = &args.plot {
             let title = format!("posefm: reliability of {}", pairs.origin);
             posefm::io::write_atomic(plot, &u.reliability_png(&title)?)?;

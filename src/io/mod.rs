@@ -1,15 +1,16 @@
 //! Files in and out: images, Middlebury .flo, trajectories, g2o pose graphs, calibration,
 //! dataset layouts, ROS 2 bags (MCAP), scale files, and atomic writes.
 
+pub mod association;
 pub mod bag;
-pub mod bag_cdr;
-pub mod bag_write;
 pub mod calib;
 pub mod dataset;
 pub mod flo;
 pub mod g2o;
 pub mod image;
+pub mod outputs;
 pub mod scale;
+pub mod sequence;
 pub mod trajectory;
 
 use std::io::{Read, Write};
