@@ -1228,6 +1228,8 @@ fn bad_bags_table() {
     for name in ["a_0.mcap", "a_1.mcap"] {
         std::fs::copy(&single, two.join(name)).unwrap();
     }
+    let attachment =
+        common::repo("tests/fixtures/fuzz/bag-attachment-shorter-than-its-header.mcap");
     let folder_mcap = tmp.path("odometry.mcap");
     std::fs::create_dir_all(&folder_mcap).unwrap();
     let image_topics = "/garbled/image_raw (sensor_msgs/msg/Image, 3 messages), /yuv/image_raw (sensor_msgs/msg/Image, 3 messages), /short/image_raw (sensor_msgs/msg/Image, 3 messages), /tiff/image_raw/compressed (sensor_msgs/msg/CompressedImage, 3 messages), /cutjpeg/image_raw/compressed (sensor_msgs/msg/CompressedImage, 3 messages)";
@@ -1244,6 +1246,8 @@ fn bad_bags_table() {
         ("topic of another type", run(&bad, &["--topic", "/yuv/camera_info"]), format!("error: {b}: topic /yuv/camera_info holds sensor_msgs/msg/CameraInfo, not sensor_msgs/msg/Image or CompressedImage; image topics: {image_topics}")),
         ("several image topics", run(&cameras, &[]), format!("error: {}: 9 image topics: /rgb8/image_raw (sensor_msgs/msg/Image, 3 messages), /bgr8/image_raw (sensor_msgs/msg/Image, 3 messages), /rgba8/image_raw (sensor_msgs/msg/Image, 3 messages), /bgra8/image_raw (sensor_msgs/msg/Image, 3 messages), /mono8/image_raw (sensor_msgs/msg/Image, 3 messages), /mono16/image_raw (sensor_msgs/msg/Image, 3 messages), /mono16be/image_raw (sensor_msgs/msg/Image, 3 messages), /jpeg/image_raw/compressed (sensor_msgs/msg/CompressedImage, 3 messages), /png/image_raw/compressed (sensor_msgs/msg/CompressedImage, 3 messages); choose one with --topic", s(&cameras))),
         ("no image topic", run(&none, &[]), format!("error: {}: no sensor_msgs/msg/Image or CompressedImage topic in CDR (topics: /cam/camera_info (sensor_msgs/msg/CameraInfo))", s(&none))),
+        // Found by fuzzing: mcap's parser panics on this attachment, which a bag is not read for.
+        ("attachment shorter than its header", cli_error(&posefm(&["bag-info", s(&attachment)])), format!("error: {}: truncated or corrupt before the first message: record with opcode 00 length exceeds limit: `3819052484010180608`", s(&attachment))),
         ("not an MCAP file", run(&not_mcap, &[]), format!("error: {}: not an MCAP file (it does not start with the MCAP magic; a ROS 2 bag in the sqlite3 format converts with `ros2 bag convert`)", s(&not_mcap))),
         ("folder of a split bag", run(&two, &[]), format!("error: {}: 2 .mcap files (a split bag): pass one of them", s(&two))),
         ("--odometry-out a folder", run(&single, &[k, "--odometry-out", s(&folder_mcap)]), format!("error: {}: --odometry-out is a folder, not a .mcap file", s(&folder_mcap))),

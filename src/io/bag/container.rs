@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use std::io::{Read, Seek};
 use std::path::{Path, PathBuf};
 
-use mcap::records::{MessageHeader, Record};
+use mcap::records::{op, MessageHeader, Record};
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
 use super::messages::ImageType;
@@ -137,6 +137,13 @@ impl Messages {
                         .map_err(|e| e.to_string())?;
                     self.reader.notify_read(read);
                 }
+                // Only the records read here are parsed: mcap's parser of the others panics on
+                // some damaged ones (an attachment shorter than its header, found by fuzzing).
+                LinearReadEvent::Record { opcode, .. }
+                    if !matches!(
+                        opcode,
+                        op::SCHEMA | op::CHANNEL | op::MESSAGE | op::DATA_END
+                    ) => {}
                 LinearReadEvent::Record { opcode, data } => {
                     match mcap::parse_record(opcode, data).map_err(|e| e.to_string())? {
                         Record::Schema { header, .. } => {
