@@ -361,8 +361,11 @@ fn run_input_errors_name_the_file_line_or_frame() {
             "--out",
             s(&out),
         ]),
-        1,
-        &["'x'"],
+        2,
+        &[
+            "'--intrinsics <FX,FY,CX,CY|NAME>'",
+            "'x' is not a finite number",
+        ],
     );
     fails_with(
         &posefm(&[
@@ -375,13 +378,23 @@ fn run_input_errors_name_the_file_line_or_frame() {
             "--out",
             s(&out),
         ]),
-        1,
+        2,
         &["kitty", "kitti, tum, tartanair or euroc"],
     );
     // A frame of another size, a truncated frame, a missing weights file.
     let k = ["--intrinsics", "200,200,16,12"];
+    // -q: the note saying which camera was read would be a second line.
     let run = |extra: &[&str]| {
-        let base = ["run", "--weights", w, "--images", img, "--out", s(&out)];
+        let base = [
+            "run",
+            "-q",
+            "--weights",
+            w,
+            "--images",
+            img,
+            "--out",
+            s(&out),
+        ];
         posefm(&[&base[..], &k, extra].concat())
     };
     image::RgbImage::new(30, 24).save(&frames[2]).unwrap();
@@ -402,7 +415,11 @@ fn run_input_errors_name_the_file_line_or_frame() {
         1,
         &["gt.tum", "does not cover frame 2", "frame2.png"],
     );
-    fails_with(&run(&["--frames", "2:x"]), 1, &["--frames '2:x'"]);
+    fails_with(
+        &run(&["--frames", "2:x"]),
+        2,
+        &["invalid value '2:x' for '--frames <START:END>'"],
+    );
     let x0 = tmp.0.join("x0.txt");
     std::fs::write(&x0, "1 2 3 4 5 6\n1 2 3\n").unwrap();
     fails_with(&run(&["--x0", s(&x0)]), 1, &["x0.txt:2"]);

@@ -14,10 +14,9 @@ fn usable(k: &Intrinsics) {
 
 fuzz_target!(|data: &[u8]| {
     let text = String::from_utf8_lossy(data);
-    for r in [calib::parse_calib(&text, "c.txt"), calib::parse_intrinsics_arg(&text), calib::parse_kitti_p2(&text, "calib.txt")] {
-        if let Ok(k) = r {
-            usable(&k);
-        }
+    let parsed = [calib::parse_calib(&text, "c.txt"), calib::parse_intrinsics_arg(&text), calib::parse_kitti_p2(&text, "calib.txt")];
+    for k in parsed.into_iter().flatten() {
+        usable(&k);
     }
     for camera in [None, Some("cam1")] {
         if let Ok(c) = calib::parse_camera_file(&text, "c.yaml", camera) {

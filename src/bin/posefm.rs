@@ -276,10 +276,9 @@ enum Command {
         weights_flag: Option<PathBuf>,
     },
     /// Write deterministic synthetic weights, for tests and benchmarks.
-    ///
-    /// Each layer's weights are scaled by its fan-in.
     SynthWeights {
-        /// Seed of the generator (weights-format/synth.py makes the same tensors from it).
+        /// Seed of the generator of the fan-in scaled weights (weights-format/synth.py makes
+        /// the same tensors from it).
         #[arg(
             long,
             value_name = "S",
