@@ -4,8 +4,12 @@
 //!
 //! Inputs whose header declares more than 2048 x 2048 pixels are not decoded (the decoder's own
 //! allocation limit handles those; the bad-input tests cover it): decoding them would spend the
-//! fuzzer's time zeroing buffers.
+//! fuzzer's time zeroing buffers. The intrinsics layer depends on the frame's size alone (the
+//! camera is made from it), so it is built once per size: at a few milliseconds per layer it
+//! would otherwise cap the target at a few hundred executions a second.
 #![no_main]
+use std::cell::RefCell;
+use std::collections::HashSet;
 use std::io::Cursor;
 
 use libfuzzer_sys::fuzz_target;
@@ -30,11 +34,18 @@ fuzz_target!(|data: &[u8]| {
         // `posefm run` checks every frame's size from its header before the GPU starts.
         assert_eq!(header, Some((img.width, img.height)), "header and decoder disagree");
         let crop = check_crop(img.width, img.height).expect("a decoded image has pixels");
-        let k = Intrinsics::new(0.9 * img.width as f64, 0.9 * img.width as f64, img.width as f64 / 2.0, img.height as f64 / 2.0).unwrap();
-        let layer = intrinsics_layer(&crop, &k, NET_H / 4, NET_W / 4);
-        assert!(layer.iter().all(|v| v.is_finite()));
+        if LAYER_SIZES.with(|sizes| sizes.borrow_mut().insert((img.width, img.height))) {
+            let k = Intrinsics::new(0.9 * img.width as f64, 0.9 * img.width as f64, img.width as f64 / 2.0, img.height as f64 / 2.0).unwrap();
+            let layer = intrinsics_layer(&crop, &k, NET_H / 4, NET_W / 4);
+            assert!(layer.iter().all(|v| v.is_finite()));
+        }
     }
 });
+
+thread_local! {
+    /// The frame sizes whose intrinsics layer was checked.
+    static LAYER_SIZES: RefCell<HashSet<(u32, u32)>> = RefCell::new(HashSet::new());
+}
 
 /// Crop::new is Ok for every non-empty size, and its window lies inside the enlarged image.
 fn check_crop(w: u32, h: u32) -> Option<Crop> {
