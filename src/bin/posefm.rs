@@ -742,32 +742,27 @@ mod value {
 
     /// m, in the range the sampler takes ([`SamplerConfig::validate`] says it).
     pub fn samples(s: &str) -> Result<usize, String> {
-        let m = s
-            .parse()
-            .map_err(|_| "expected a whole number of samples per pair".to_string())?;
-        let sampler = SamplerConfig {
-            samples: m,
-            ..SamplerConfig::default()
-        };
-        sampler
-            .validate()
-            .map_err(|e| format!("expected a whole number of samples per pair; {e}"))?;
-        Ok(m)
+        sampler_field(s, "samples per pair", |c, m| c.samples = m)
     }
 
     /// num_t, in the range the sampler takes.
     pub fn steps(s: &str) -> Result<usize, String> {
-        let num_t = s
-            .parse()
-            .map_err(|_| "expected a whole number of points of the time grid".to_string())?;
-        let sampler = SamplerConfig {
-            num_t,
-            ..SamplerConfig::default()
-        };
-        sampler
-            .validate()
-            .map_err(|e| format!("expected a whole number of points of the time grid; {e}"))?;
-        Ok(num_t)
+        sampler_field(s, "points of the time grid", |c, n| c.num_t = n)
+    }
+
+    /// A whole number of `what`, set into the default sampler by `set` and checked by its
+    /// `validate`, which says the range.
+    fn sampler_field(
+        s: &str,
+        what: &str,
+        set: fn(&mut SamplerConfig, usize),
+    ) -> Result<usize, String> {
+        let expected = format!("expected a whole number of {what}");
+        let n = s.parse().map_err(|_| expected.clone())?;
+        let mut sampler = SamplerConfig::default();
+        set(&mut sampler, n);
+        sampler.validate().map_err(|e| format!("{expected}; {e}"))?;
+        Ok(n)
     }
 
     pub fn seed(s: &str) -> Result<u64, String> {
