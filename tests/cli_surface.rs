@@ -3,7 +3,7 @@
 //! options, `--quiet`, the note of `--intrinsics`, the KITTI folder hint, `flow` with only
 //! `--png` (at the crop's size with a legend), and the `wrote` line of `run` listing flow/ (a
 //! stale flow/ removed). The table of a malformed value for every flag is a unit test of the
-//! binary (src/bin/posefm.rs), which walks clap's definition of the command line.
+//! binary (src/bin/posefm/tests.rs), which walks clap's definition of the command line.
 
 mod common;
 use common::{fails_with, posefm, s};

@@ -1,8 +1,9 @@
-//! GPU plumbing: device context, adapter profile and kernel sets, tensors, uniform parameter
-//! blocks, pipelines and dispatch plans.
+//! GPU plumbing: device context, adapter profile and kernel sets, kernels and their needs,
+//! tensors, uniform parameter blocks, pipelines and dispatch plans.
 
 mod capture;
 mod context;
+mod kernel;
 mod plan;
 mod profile;
 mod tensor;
@@ -14,9 +15,9 @@ pub use capture::{kernel_json, Capture, Expected, Tolerance};
 pub use context::{adapter_reports, list_adapters, Gpu};
 // The plumbing of the ops: public for the tests and benchmarks, not the API.
 #[doc(hidden)]
-pub use plan::{
-    for_naga, Cost, GemmTile, Kernel, Pipelines, Plan, Requirements, Workload, ENABLE_SUBGROUPS,
-};
+pub use kernel::{for_naga, GemmTile, Kernel, Requirements, ENABLE_SUBGROUPS};
+#[doc(hidden)]
+pub use plan::{Cost, Pipelines, Plan, Workload};
 pub use profile::{
     parse_kernels, DeviceClass, DeviceLimits, DeviceProfile, KernelSet, Kernels, Options,
 };

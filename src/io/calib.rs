@@ -1,17 +1,17 @@
 //! Camera calibration files: the one-line format of DPVO and DROID-SLAM, `--intrinsics`
 //! values (and the fixed cameras of the published code), KITTI's calib.txt (P2), EuRoC's
 //! sensor.yaml, and the published TUM-RGBD and TartanAir cameras. `files` reads `--calib` in
-//! every format, OpenCV's, ROS's and Kalibr's included, through the small YAML and XML
-//! readers beside it.
+//! every format, telling it from the content; `formats` reads OpenCV's, ROS's, Kalibr's and
+//! EuRoC's, through the small YAML and XML readers beside it.
 
 mod files;
+mod formats;
 mod tree;
 mod xml;
 mod yaml;
 
-pub use files::{
-    load_camera_file, parse_camera_file, CalibFormat, CalibratedSize, CameraFile, FORMATS,
-};
+pub use files::{load_camera_file, parse_camera_file};
+pub use formats::{CalibFormat, CalibratedSize, CameraFile, FORMATS};
 
 use std::path::Path;
 
@@ -137,7 +137,7 @@ pub struct EurocCamera {
 /// Parses EuRoC's mav0/cam0/sensor.yaml: the camera (pinhole; radial-tangential or
 /// equidistant lens), `T_BS` and the resolution.
 pub fn parse_euroc_sensor(text: &str, origin: &str) -> Result<EurocCamera> {
-    files::euroc_sensor(&yaml::parse(text, origin)?, origin)
+    formats::euroc_sensor(&yaml::parse(text, origin)?, origin)
 }
 
 /// The published RGB calibration of the TUM-RGBD Freiburg 1, 2 and 3 cameras (k1 k2 p1 p2 k3).

@@ -1,0 +1,216 @@
+//! What the dispatches of one frame are and cost: `posefm bench --profile` times each on its
+//! own, `posefm bench --plan` lists them with a lower bound on an H100-class GPU and the
+//! largest one a watchdog would see.
+
+use crate::error::Result;
+use crate::gpu::{self};
+use crate::Intrinsics;
+
+use super::{engine, frame, json_string, BenchOptions};
+
+/// Times every dispatch of one pair on its own (`posefm bench --profile`): the slowest
+/// dispatches and the totals per layer family, as a table.
+pub fn profile(opts: &BenchOptions) -> Result<String> {
+    let mut engine = engine(opts)?;
+    let k = Intrinsics::new(320.0, 320.0, 320.0, 240.0)?;
+    let (a, b) = (frame(0, 640, 480), frame(1, 640, 480));
+    engine.estimate(&a, &b, &k)?; // compiles every pipeline
+    let times = engine.profile()?;
+    let total: f64 = times.iter().map(|(_, _, ms)| ms).sum();
+    // Family: the label without digits ("decoder2.conv3" -> "decoder.conv").
+    let mut families: Vec<(String, f64, usize)> = Vec::new();
+    for (label, _, ms) in &times {
+        let family: String = label.chars().filter(|c| !c.is_ascii_digit()).collect();
+        match families.iter_mut().find(|f| f.0 == family) {
+            Some(f) => {
+                f.1 += ms;
+                f.2 += 1;
+            }
+            None => families.push((family, *ms, 1)),
+        }
+    }
+    families.sort_by(|x, y| y.1.total_cmp(&x.1));
+    let mut slowest = times.clone();
+    slowest.sort_by(|x, y| y.2.total_cmp(&x.2));
+    let mut out = format!(
+        "adapter {}, {} kernels ({} convolutions)
+{} dispatches, {total:.1} ms when each runs alone
+
+by family:
+",
+        engine.ctx.gpu.describe(),
+        engine.ctx.kernels.set.name(),
+        engine.ctx.kernels.conv_name(),
+        times.len()
+    );
+    for (family, ms, n) in &families {
+        out += &format!(
+            "{ms:10.1} ms {:5.1}%  {n:3}x  {family}
+",
+            100.0 * ms / total
+        );
+    }
+    out += "
+slowest dispatches:
+";
+    for (label, kernel, ms) in slowest.iter().take(15) {
+        out += &format!(
+            "{ms:10.1} ms  {label:32} {}
+",
+            kernel.describe()
+        );
+    }
+    Ok(out)
+}
+
+/// The H100-class machine `posefm bench --plan` prices dispatches for: multiply-adds per
+/// second (half the fp32 peak), one multiply-add per cycle along a chain, device-memory bytes
+/// per second, and the cost of one dispatch.
+pub const PLAN_MACS_PER_S: f64 = 30e12;
+pub const PLAN_CHAIN_PER_S: f64 = 1.7e9;
+pub const PLAN_BYTES_PER_S: f64 = 3e12;
+pub const PLAN_DISPATCH_S: f64 = 2e-6;
+
+/// The slowest GPU a dispatch should not stall for long: an integrated GPU at a quarter of its
+/// peak, 0.1 TFLOP/s. A watchdog resets a GPU whose queue hangs (Windows' TDR after 2 s), so
+/// no single dispatch may come near that there.
+pub const WATCHDOG_FLOPS_PER_S: f64 = 1e11;
+
+/// One dispatch of a frame and its lower bound on an H100-class GPU.
+#[derive(Clone, Debug)]
+pub struct PlannedDispatch {
+    pub label: String,
+    pub work: gpu::Workload,
+    /// max(MACs / 30e12, chain / 1.7e9, bytes / 3e12) + 2 us, in ms.
+    pub bound_ms: f64,
+}
+
+/// Every dispatch of one streamed 640x480 frame with the chosen kernels, as the engine records
+/// them, and the frame's lower bound (`posefm bench --plan`). Runs nothing on the adapter.
+pub struct PlanReport {
+    pub adapter: String,
+    pub kernels: &'static str,
+    pub dispatches: Vec<PlannedDispatch>,
+}
+
+impl PlanReport {
+    pub fn bound_ms(&self) -> f64 {
+        self.dispatches.iter().map(|d| d.bound_ms).sum()
+    }
+
+    /// The dispatch of the most multiply-adds, and its ms at [`WATCHDOG_FLOPS_PER_S`].
+    pub fn largest(&self) -> Option<(&PlannedDispatch, f64)> {
+        let d = self.dispatches.iter().max_by_key(|d| d.work.cost.macs)?;
+        Some((
+            d,
+            1e3 * 2.0 * d.work.cost.macs as f64 / WATCHDOG_FLOPS_PER_S,
+        ))
+    }
+
+    /// `{"kernels":..,"adapter":..,"bound_ms":..,"dispatches":[{..}, ..]}`.
+    pub fn to_json(&self) -> String {
+        let dispatches: Vec<String> = self
+            .dispatches
+            .iter()
+            .map(|d| {
+                let (w, c) = (&d.work, &d.work.cost);
+                format!(
+                    "{{\"label\":{},\"kernel\":{},\"workgroup_size\":{},\"workgroups\":[{},{},{}],\"macs\":{},\"chain\":{},\"bytes\":{},\"bound_ms\":{:.6}}}",
+                    json_string(&d.label),
+                    json_string(&w.kernel.describe()),
+                    w.kernel.workgroup_size(),
+                    w.groups[0],
+                    w.groups[1],
+                    w.groups[2],
+                    c.macs,
+                    c.chain,
+                    c.bytes,
+                    d.bound_ms
+                )
+            })
+            .collect();
+        let largest = match self.largest() {
+            Some((d, ms)) => format!(
+                "{{\"label\":{},\"kernel\":{},\"macs\":{},\"ms_at_0_1_tflops\":{ms:.3}}}",
+                json_string(&d.label),
+                json_string(&d.work.kernel.describe()),
+                d.work.cost.macs
+            ),
+            None => "null".into(),
+        };
+        format!(
+            "{{\"kernels\":\"{}\",\"adapter\":{},\"bound_ms\":{:.4},\"largest\":{largest},\"dispatches\":[{}]}}",
+            self.kernels,
+            json_string(&self.adapter),
+            self.bound_ms(),
+            dispatches.join(",")
+        )
+    }
+
+    /// A table: every dispatch, then the totals.
+    pub fn table(&self) -> String {
+        let mut out = format!(
+            "{} kernels, planned on {}; bound per dispatch = max(MACs / 30e12, chain / 1.7e9, bytes / 3e12) + 2 us\n\n{:<34}{:<32}{:>5}{:>18}{:>14}{:>10}{:>12}{:>10}\n",
+            self.kernels, self.adapter, "dispatch", "kernel", "wg", "workgroups", "MACs", "chain", "bytes", "bound us"
+        );
+        for d in &self.dispatches {
+            let (w, c) = (&d.work, &d.work.cost);
+            let [x, y, z] = w.groups;
+            out += &format!(
+                "{:<34}{:<32}{:>5}{:>18}{:>14}{:>10}{:>12}{:>10.2}\n",
+                d.label,
+                w.kernel.describe(),
+                w.kernel.workgroup_size(),
+                format!("{x}x{y}x{z}"),
+                c.macs,
+                c.chain,
+                c.bytes,
+                1e3 * d.bound_ms
+            );
+        }
+        let macs: u64 = self.dispatches.iter().map(|d| d.work.cost.macs).sum();
+        out += &format!(
+            "\n{} dispatches, {:.1} GMAC executed, bound {:.3} ms per frame ({:.0} FPS)\n",
+            self.dispatches.len(),
+            macs as f64 / 1e9,
+            self.bound_ms(),
+            1e3 / self.bound_ms()
+        );
+        if let Some((d, ms)) = self.largest() {
+            out += &format!(
+                "largest dispatch: {} ({}), {:.1} GMAC: {ms:.0} ms at 0.1 TFLOP/s (an integrated GPU at a quarter of its peak; watchdogs reset a GPU after about 2 s)\n",
+                d.label,
+                d.work.kernel.describe(),
+                d.work.cost.macs as f64 / 1e9
+            );
+        }
+        out
+    }
+}
+
+/// The dispatch plan of one streamed frame and its H100 lower bound.
+pub fn plan(opts: &BenchOptions) -> Result<PlanReport> {
+    let mut engine = engine(opts)?;
+    let kernels = engine.ctx.kernels.set.name();
+    let adapter = engine.ctx.gpu.describe();
+    let dispatches = engine
+        .stream_dispatches(640, 480, None)?
+        .into_iter()
+        .map(|(label, work)| {
+            let c = work.cost;
+            let s = (c.macs as f64 / PLAN_MACS_PER_S)
+                .max(c.chain as f64 / PLAN_CHAIN_PER_S)
+                .max(c.bytes as f64 / PLAN_BYTES_PER_S);
+            PlannedDispatch {
+                label,
+                work,
+                bound_ms: 1e3 * (s + PLAN_DISPATCH_S),
+            }
+        })
+        .collect();
+    Ok(PlanReport {
+        adapter,
+        kernels,
+        dispatches,
+    })
+}
