@@ -7,6 +7,7 @@
 #   benches/compare_outputs.sh OLD_BINARY NEW_BINARY [WORK_DIR]
 #
 # Prints each file that differs and a count; exits 1 when any file differs or a command fails.
+# The outputs of each binary are made once per WORK_DIR: a rerun goes on where it stopped.
 # About 10 minutes on lavapipe (2 cores): the gpu kernel set is the slow one there.
 set -euo pipefail
 old=$(realpath "$1") new=$(realpath "$2")
@@ -14,6 +15,20 @@ work=${3:-$(mktemp -d)}
 cd "$(dirname "$0")/.."
 fix=tests/fixtures
 mkdir -p "$work"
+# Frames at 212x200, the aspect ratio of the fisheye calibration (848x800): a moving pattern.
+fisheye_frames=$work/fisheye-frames
+mkdir -p "$fisheye_frames"
+python3 - "$fisheye_frames" <<'PY'
+import math, struct, sys, zlib
+def png(path, w, h, px):
+    raw = b"".join(b"\0" + bytes(px(x, y, c) for x in range(w) for c in range(3)) for y in range(h))
+    chunk = lambda t, d: struct.pack(">I", len(d)) + t + d + struct.pack(">I", zlib.crc32(t + d))
+    open(path, "wb").write(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
+                           + chunk(b"IDAT", zlib.compress(raw)) + chunk(b"IEND", b""))
+for i in range(3):
+    png(f"{sys.argv[1]}/{i:06d}.png", 212, 200,
+        lambda x, y, c: int(128 + 60 * math.sin(0.2 * (x + 3 * i) + 0.1 * c * y) + 40 * math.cos(0.13 * y)))
+PY
 
 outputs() { # BINARY DIR
   local bin=$1 dir=$2
@@ -31,16 +46,18 @@ outputs() { # BINARY DIR
   done
   "$bin" run -q -w "$w" --bag "$fix/bags/cameras.mcap" --topic /rgb8/image_raw --samples 3 \
     --odometry-out "$dir/bag-odometry.mcap" -o "$dir/bag"
-  "$bin" run -q -w "$w" --images "$fix/bags/images/rgb" --calib "$fix/calib/opencv4_fisheye.xml" \
+  "$bin" run -q -w "$w" --images "$fisheye_frames" --calib "$fix/calib/opencv4_fisheye.xml" \
     --samples 3 --seed 1 -o "$dir/fisheye"
-  "$bin" run -q -w "$w" --images "$fix/bags/images/rgb" --calib "$fix/calib/opencv4_fisheye.xml" \
+  "$bin" run -q -w "$w" --images "$fisheye_frames" --calib "$fix/calib/opencv4_fisheye.xml" \
     --undistort-fov 90 --samples 3 --seed 1 -o "$dir/fisheye-fov"
   "$bin" eval --ref "$fix/datasets/tum/rgbd_dataset_freiburg1_xyz/groundtruth.txt" \
     --run "$dir/tum-posefm-cpu" --json --plot "$dir/reliability.png" > "$dir/eval.json"
 }
 
-outputs "$old" "$work/old"
-outputs "$new" "$work/new"
+# A binary's outputs are made once per WORK_DIR (a rerun after a failure starts where it was).
+for side in old new; do
+  [ -e "$work/$side.complete" ] || { outputs "${!side}" "$work/$side"; touch "$work/$side.complete"; }
+done
 # The weights are written by each binary too, so they are compared like every other output.
 (cd "$work/old" && find . -type f | sort) > "$work/old.list"
 (cd "$work/new" && find . -type f | sort) > "$work/new.list"

@@ -23,9 +23,16 @@ pub enum Error {
         value: u64,
         adapter: String,
     },
-    /// A validation, out-of-memory or device-lost error reported by wgpu.
+    /// A validation or out-of-memory error reported by wgpu.
     #[error("GPU error: {0}")]
     Gpu(String),
+    /// A buffer could not be allocated: which, its bytes, what was allocated before it.
+    #[error("out of GPU memory: {0}")]
+    OutOfMemory(String),
+    /// The GPU device is gone (a driver reset, an unplugged GPU, `Device::destroy`), as wgpu's
+    /// device-lost callback told it: the reason and what to do.
+    #[error("GPU device lost: {0}")]
+    DeviceLost(String),
     /// A weights file that is unreadable, corrupt, or not the layout we expect.
     #[error("{}: {msg}", path.display())]
     Weights { path: PathBuf, msg: String },

@@ -59,7 +59,7 @@ pub mod uncertainty;
 pub mod weights;
 
 pub use arch::ModelKind;
-pub use engine::{Engine, Odometry};
+pub use engine::{DeviceRecovery, Engine, Odometry, RecoveryPolicy};
 pub use error::{Error, Result};
 pub use geometry::{Distortion, Intrinsics, Motion, Pose, Trajectory};
 /// The vector and matrix types of [`Pose`] and the geometry ([`glam::DMat3`],

@@ -181,10 +181,13 @@ fn run_writes_every_output_as_the_library_computes_it() {
         read(&out.join("trajectory.kitti")),
         results.trajectory_kitti()
     );
-    assert_eq!(
-        read(&out.join("metrics.json")),
-        results.metrics_json().unwrap()
-    );
+    // metrics.json is the results' metrics, and counts the run's recoveries from lost devices.
+    let mut written: serde_json::Value =
+        serde_json::from_str(&read(&out.join("metrics.json"))).unwrap();
+    let recoveries = written.as_object_mut().unwrap().remove("device_recoveries");
+    assert_eq!(recoveries, Some(0.into()), "no device was lost");
+    let want: serde_json::Value = serde_json::from_str(&results.metrics_json().unwrap()).unwrap();
+    assert_eq!(written, want);
     assert_eq!(
         read(&out.join("covariances.csv")),
         results.covariances_csv()

@@ -104,8 +104,17 @@ class Engine:
         self, img1: _ImageLike, img2: _ImageLike, K: _IntrinsicsLike, *, bgr: bool = False
     ) -> Motion:
         """The motion from img1 to img2 (same size)."""
-    def odometry(self, K: _IntrinsicsLike) -> "Odometry":
-        """A stream of frames; it holds the engine until it is closed."""
+    def odometry(
+        self,
+        K: _IntrinsicsLike,
+        *,
+        recover: bool = True,
+        max_rebuilds: int = 3,
+        fallback_adapter: Optional[str] = None,
+    ) -> "Odometry":
+        """A stream of frames; it holds the engine until it is closed. recover: on a lost GPU
+        device, rebuild (same adapter, else fallback_adapter) and go on from the last finished
+        pair, up to max_rebuilds times in a row; False raises GpuError."""
 
 @final
 class Odometry:
@@ -126,6 +135,12 @@ class Odometry:
     def motions(self) -> List[Motion]: ...
     @property
     def frames(self) -> int: ...
+    @property
+    def recoveries(self) -> List[Tuple[int, str, str]]:
+        """(frame, reason, adapter) of each recovery from a lost GPU device."""
+    def _inject_device_loss(self, at: str, times: int) -> None:
+        """Tests only: destroys the real device at the next `times` pushes reaching `at`
+        ("submit" or "readback")."""
     def close(self) -> None:
         """Gives the engine back; poses and motions stay readable."""
     def __enter__(self) -> "Odometry": ...

@@ -7,9 +7,12 @@ use numpy::ndarray::{Array1, Array2, Array3};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3};
 use pyo3::prelude::*;
 
+use posefm::engine::FaultPoint;
 use posefm::geometry::Frame;
 use posefm::gpu::{Context, KernelSet, Options};
-use posefm::{Error, InitialSamples, Pose, SamplerConfig, Trajectory, Weights};
+use posefm::{
+    DeviceRecovery, Error, InitialSamples, Pose, RecoveryPolicy, SamplerConfig, Trajectory, Weights,
+};
 
 use crate::convert::{frame_arg, intrinsics_arg, mat6, poses_array};
 use crate::{bad, lock, run_detached, to_py};
@@ -95,6 +98,8 @@ pub(crate) fn with_engine<T>(
 #[pyclass(frozen, module = "posefm")]
 pub(crate) struct Engine {
     slot: EngineSlot,
+    /// Kept for a stream's recovery from a lost device, which rebuilds from them.
+    weights: Arc<Weights>,
     adapter: String,
     kernels: String,
     model: String,
@@ -131,9 +136,9 @@ impl Engine {
             num_t,
             init: InitialSamples::Seed(seed),
         };
-        let engine = run_detached(py, move || {
+        let (engine, weights) = run_detached(py, move || {
             config.validate()?;
-            let weights = Weights::load(&weights)?;
+            let weights = Arc::new(Weights::load(&weights)?);
             // POSEFM_ADAPTER and POSEFM_WINOGRAD as the command line reads them; the kernel
             // set is the argument.
             let env = |name: &str| match name {
@@ -146,9 +151,11 @@ impl Engine {
             }
             options.kernels = set;
             options.half_weights = half_weights;
-            posefm::Engine::new(Context::with_options(&options)?, &weights, config)
+            let engine = posefm::Engine::new(Context::with_options(&options)?, &weights, config)?;
+            Ok((engine, weights))
         })?;
         Ok(Engine {
+            weights,
             adapter: engine.ctx.gpu.describe(),
             kernels: engine.ctx.kernels.set.name().into(),
             model: engine.model().name().into(),
@@ -234,21 +241,43 @@ impl Engine {
 
     /// Starts a stream of frames with intrinsics K. The stream has the engine until it is
     /// closed (`close()`, the end of a `with` block, or when it is garbage-collected).
+    /// recover: when the GPU device is lost, rebuild the engine (on the same adapter, else on
+    /// fallback_adapter) and go on from the last finished pair, up to max_rebuilds times in a
+    /// row, with the motions of an uninterrupted stream; False raises GpuError.
     #[allow(non_snake_case)]
-    fn odometry(&self, py: Python<'_>, K: &Bound<'_, PyAny>) -> PyResult<Odometry> {
+    #[pyo3(signature = (K, *, recover=true, max_rebuilds=3, fallback_adapter=None))]
+    fn odometry(
+        &self,
+        py: Python<'_>,
+        K: &Bound<'_, PyAny>,
+        recover: bool,
+        max_rebuilds: u32,
+        fallback_adapter: Option<String>,
+    ) -> PyResult<Odometry> {
         let k = intrinsics_arg(K)?;
         // Taken here, not on a worker: an interrupt must not drop the engine on its way.
         let engine = py
             .detach(|| lock(&self.slot).map(|mut slot| slot.take()))
             .map_err(to_py)?
             .ok_or_else(|| bad(STREAMING.into()))?;
+        let mut odometry = engine.odometry(k);
+        if recover {
+            let policy = RecoveryPolicy {
+                max_rebuilds,
+                fallback_adapter,
+            };
+            odometry
+                .recover(policy, self.weights.clone())
+                .map_err(to_py)?;
+        }
         Ok(Odometry {
             slot: self.slot.clone(),
             stream: Arc::new(Mutex::new(Stream {
-                odometry: Some(engine.odometry(k)),
+                odometry: Some(odometry),
                 closed: None,
                 motions: Vec::new(),
                 stamps: Vec::new(),
+                recovered: Vec::new(),
             })),
         })
     }
@@ -268,6 +297,8 @@ pub(crate) struct Stream {
     motions: Vec<posefm::Motion>,
     /// The `stamp` of each frame pushed: all given, or none.
     pub(crate) stamps: Vec<Option<f64>>,
+    /// The recoveries of the stream when it was closed.
+    recovered: Vec<DeviceRecovery>,
 }
 
 impl Stream {
@@ -291,6 +322,7 @@ impl Stream {
     fn close(&mut self) -> Option<posefm::Engine> {
         let odometry = self.odometry.take()?;
         self.closed = Some((odometry.trajectory().clone(), odometry.frames()));
+        self.recovered = odometry.recoveries().to_vec();
         Some(odometry.into_engine())
     }
 }
@@ -365,6 +397,34 @@ impl Odometry {
     fn motions(&self, py: Python<'_>) -> PyResult<Vec<Motion>> {
         let motions = self.with_stream(py, |s| s.motions.clone())?;
         Ok(motions.into_iter().map(Motion).collect())
+    }
+
+    /// The recoveries from a lost GPU device so far: (frame, reason, adapter) each, frame the
+    /// stream's index of the frame whose push lost the device.
+    #[getter]
+    fn recoveries(&self, py: Python<'_>) -> PyResult<Vec<(usize, String, String)>> {
+        self.with_stream(py, |s| {
+            (s.odometry
+                .as_ref()
+                .map_or(&[][..], |o| o.recoveries())
+                .iter())
+            .map(|r| (r.frame, r.reason.clone(), r.adapter.clone()))
+            .collect()
+        })
+    }
+
+    /// Tests only: destroys the real device at the next `times` pushes that reach `at`
+    /// ("submit" or "readback").
+    fn _inject_device_loss(&self, py: Python<'_>, at: &str, times: u32) -> PyResult<()> {
+        let at = match at {
+            "submit" => FaultPoint::Submit,
+            "readback" => FaultPoint::Readback,
+            other => return Err(bad(format!("at='{other}': expected submit or readback"))),
+        };
+        self.with_stream(py, |s| {
+            s.odometry.as_mut().map(|o| o.inject_device_loss(at, times))
+        })?;
+        Ok(())
     }
 
     /// Frames pushed so far.

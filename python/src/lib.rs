@@ -45,9 +45,11 @@ create_exception!(
 fn to_py(e: Error) -> PyErr {
     let msg = e.to_string();
     match e {
-        Error::NoAdapter | Error::AdapterNotFound { .. } | Error::Device { .. } | Error::Gpu(_) => {
-            GpuError::new_err(msg)
-        }
+        Error::NoAdapter
+        | Error::AdapterNotFound { .. }
+        | Error::Device { .. }
+        | Error::Gpu(_)
+        | Error::DeviceLost(_) => GpuError::new_err(msg),
         Error::Interrupted(_) => PyKeyboardInterrupt::new_err(msg),
         _ => InputError::new_err(msg),
     }

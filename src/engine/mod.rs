@@ -4,8 +4,12 @@
 //! read back. [`Odometry`] streams frames through an engine (`odometry.rs`).
 
 mod odometry;
+mod recovery;
 
 pub use odometry::Odometry;
+#[doc(hidden)]
+pub use recovery::FaultPoint;
+pub use recovery::{DeviceRecovery, RecoveryPolicy};
 
 use crate::arch::ModelKind;
 use crate::error::{Error, Result};
@@ -75,8 +79,8 @@ pub struct Engine {
     timer: Option<Timer>,
     /// CPU milliseconds of the last upload (queue writes) and readback (map and copy).
     cpu_ms: (f64, f64),
-    /// Set when the device was lost: every later call fails with this message at once.
-    lost: Option<String>,
+    /// Tests only: where the device is destroyed next, and how many times more.
+    fault: Option<(FaultPoint, u32)>,
 }
 
 /// The stages of one submission, each recorded as a compute pass of its own (and timed as such
@@ -86,7 +90,9 @@ pub const STAGES: [&str; 5] = ["preprocess", "pyramid", "decoder", "encoder", "s
 impl Engine {
     /// Builds everything for `weights` on `ctx`. The model kind is detected from the weights:
     /// PoseFM samples the vector field, TartanVO regresses one motion, flow-only weights run
-    /// only [`Engine::flow`].
+    /// only [`Engine::flow`]. Every kernel's needs are checked against the device's limits
+    /// before its pipeline is built, and every buffer against the binding and buffer limits
+    /// before it is allocated; an allocation that failed is an [`Error::OutOfMemory`] naming it.
     pub fn new(ctx: Context, weights: &Weights, config: SamplerConfig) -> Result<Self> {
         config.validate()?;
         let flow_net = FlowNet::new(&ctx, weights, NET_H, NET_W)?;
@@ -116,9 +122,11 @@ impl Engine {
             intrinsics_written: None,
             timer: None,
             cpu_ms: (0.0, 0.0),
-            lost: None,
+            fault: None,
         };
         engine.pose = engine.build_pose(weights)?;
+        // An allocation that failed (out of memory, over a limit) is told here, by its name.
+        engine.ctx.gpu.check()?;
         Ok(engine)
     }
 
@@ -220,8 +228,8 @@ impl Engine {
     pub fn last_flow(&self) -> Result<FlowField> {
         self.alive()?;
         let f = &self.flow_bufs.flow;
-        let data = f
-            .read(&self.ctx.gpu)?
+        let data = self
+            .note_loss(f.read(&self.ctx.gpu))?
             .into_iter()
             .map(|v| v * FLOW_SCALE)
             .collect();
@@ -314,26 +322,34 @@ impl Engine {
         Odometry::new(self, k)
     }
 
-    /// Fails when the device was lost earlier (a lost device never comes back).
+    /// Fails when the device was lost (a lost device never comes back).
     fn alive(&self) -> Result<()> {
-        match &self.lost {
-            Some(m) => Err(Error::Gpu(m.clone())),
+        match self.ctx.gpu.lost() {
+            Some(why) => Err(lost_error(&why)),
             None => Ok(()),
         }
     }
 
-    /// Remembers a device loss in `r`, so later calls fail at once with the same message.
-    fn note_loss<T>(&mut self, r: Result<T>) -> Result<T> {
-        if let Err(Error::Gpu(m)) = &r {
-            if m.contains("device lost") && self.lost.is_none() {
-                self.lost = Some(format!(
-                    "{}; the GPU device is gone: build a new Context and Engine",
-                    m.trim_end().trim_end_matches(':')
-                ));
-                return Err(Error::Gpu(self.lost.clone().unwrap_or_default()));
+    /// `r`, or the device's loss when it failed because the device is gone: told by wgpu's
+    /// device-lost callback, whatever error the failed call itself reported.
+    fn note_loss<T>(&self, r: Result<T>) -> Result<T> {
+        match r {
+            Err(e) => match self.ctx.gpu.lost_after_failure() {
+                Some(why) => Err(lost_error(&why)),
+                None => Err(e),
+            },
+            ok => ok,
+        }
+    }
+
+    /// Tests: destroys the device when the one-shot fault of `at` is due.
+    fn fault_due(&mut self, at: FaultPoint) {
+        if let Some((point, times)) = &mut self.fault {
+            if *point == at && *times > 0 {
+                *times -= 1;
+                self.ctx.gpu.destroy();
             }
         }
-        r
     }
 
     fn upload_pair(
@@ -503,6 +519,7 @@ impl Engine {
         readback: usize,
         timed: bool,
     ) -> Result<wgpu::SubmissionIndex> {
+        self.fault_due(FaultPoint::Submit);
         let prep = match (slots.is_empty(), &self.prep) {
             (true, _) => None,
             (false, Some(p)) => Some(p),
@@ -557,6 +574,7 @@ impl Engine {
         after: Option<wgpu::SubmissionIndex>,
     ) -> Result<Motion> {
         self.alive()?;
+        self.fault_due(FaultPoint::Readback);
         let t0 = std::time::Instant::now();
         let motion = self.map_samples(readback, after);
         let motion = self.note_loss(motion);
@@ -597,4 +615,11 @@ impl Engine {
         }
         Ok(motion_from_normalised(&raw))
     }
+}
+
+/// The error of a lost device, with what to do about it.
+fn lost_error(why: &str) -> Error {
+    Error::DeviceLost(format!(
+        "{why}; the device never comes back: build a new Context and Engine, or stream with Odometry::recover"
+    ))
 }

@@ -77,6 +77,8 @@ pub struct Metrics {
     /// How well the covariances predict the relative-motion errors, when they were given
     /// (`posefm eval --cov` or `--run`, and every run with ground truth).
     pub uncertainty: Option<Consistency>,
+    /// For a run: how many times it rebuilt the engine after a lost GPU device.
+    pub device_recoveries: Option<usize>,
 }
 
 impl Metrics {
@@ -84,8 +86,8 @@ impl Metrics {
     /// order: {"ate":{"rmse","mean","median","max","std"},"rpe":{"trans_rmse","rot_rmse_deg",
     /// "rot_rmse_are"},"scale","poses"}, then where present "scale_source", "gt_scaled" and
     /// "unscaled" (each {"ate","rpe","scale","poses"}, and "alignment_skipped" where it could
-    /// not be aligned), "alignment_skipped" and "uncertainty"
-    /// ([`Consistency::json`]). Numbers are the shortest that read back exactly; NaN is null.
+    /// not be aligned), "alignment_skipped", "uncertainty"
+    /// ([`Consistency::json`]) and a run's "device_recoveries". Numbers are the shortest that read back exactly; NaN is null.
     pub fn json(&self, pretty: bool) -> String {
         let (sep, colon) = if pretty { (", ", ": ") } else { (",", ":") };
         let parts = (self.figure_parts(colon, sep).into_iter())
@@ -113,6 +115,10 @@ impl Metrics {
                 self.uncertainty
                     .as_ref()
                     .map(|u| format!("\"uncertainty\"{colon}{}", u.json(pretty))),
+            )
+            .chain(
+                self.device_recoveries
+                    .map(|n| format!("\"device_recoveries\"{colon}{n}")),
             )
             .collect::<Vec<_>>();
         if pretty {
@@ -391,6 +397,7 @@ pub fn evaluate_as_given(reference: &[Pose], estimate: &[Pose], align: Align) ->
         unscaled: None,
         scale_source: None,
         uncertainty: None,
+        device_recoveries: None,
     })
 }
 

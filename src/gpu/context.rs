@@ -6,7 +6,7 @@ use std::sync::{Arc, Mutex};
 
 use wgpu::util::DeviceExt;
 
-use super::{DeviceLimits, DeviceProfile, KernelSet};
+use super::{DeviceLimits, DeviceProfile, KernelSet, Options};
 use crate::error::{Error, Result};
 
 /// An opened GPU device and its queue.
@@ -19,17 +19,34 @@ pub struct Gpu {
     /// What kernel selection reads of the adapter.
     pub profile: DeviceProfile,
     errors: Arc<Mutex<Vec<String>>>,
+    /// Set by wgpu's device-lost callback: the reason and message.
+    lost: Arc<Mutex<Option<String>>>,
     allocated: AtomicU64,
+    /// Bytes [`Gpu::buffer`] may allocate in all (a test's lower limit; None: no limit).
+    memory_budget: Option<u64>,
+    /// The first allocation that failed (out of memory, or over a limit or the budget).
+    out_of_memory: Mutex<Option<String>>,
 }
 
 impl Gpu {
     /// Opens the adapter whose name contains `name` (case-insensitive), else the
     /// high-performance adapter, with `limits`.
     pub fn new(name: Option<&str>, limits: DeviceLimits) -> Result<Self> {
-        pollster::block_on(Self::open(name, limits))
+        Self::with_options(&Options {
+            adapter: name.map(str::to_string),
+            limits,
+            ..Options::default()
+        })
     }
 
-    async fn open(name: Option<&str>, limits: DeviceLimits) -> Result<Self> {
+    /// Opens the adapter of `options` with its limits (and, in tests, its lower limits and
+    /// memory budget).
+    pub fn with_options(options: &Options) -> Result<Self> {
+        pollster::block_on(Self::open(options))
+    }
+
+    async fn open(options: &Options) -> Result<Self> {
+        let name = options.adapter.as_deref();
         let instance =
             wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
         let adapter = match name.filter(|n| !n.is_empty()) {
@@ -57,9 +74,10 @@ impl Gpu {
                 .map_err(|_| Error::NoAdapter)?,
         };
         let info = adapter.get_info();
-        let limits = match limits {
-            DeviceLimits::Adapter => adapter.limits(),
-            DeviceLimits::WebGpuDefault => wgpu::Limits::default(),
+        let limits = match (&options.custom_limits, options.limits) {
+            (Some(custom), _) => custom.clone(),
+            (None, DeviceLimits::Adapter) => adapter.limits(),
+            (None, DeviceLimits::WebGpuDefault) => wgpu::Limits::default(),
         };
         let features =
             adapter.features() & (wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SUBGROUP);
@@ -85,10 +103,20 @@ impl Gpu {
                 v.push(e.to_string());
             }
         }));
-        let lost = errors.clone();
+        // The flag a lost device is told by (wgpu's errors carry no "lost" variant); the
+        // message also goes to the error log, as the first error of the calls that failed.
+        let (log, lost) = (errors.clone(), Arc::new(Mutex::new(None)));
+        let flag = lost.clone();
         device.set_device_lost_callback(move |reason, msg| {
-            if let Ok(mut v) = lost.lock() {
-                v.push(format!("device lost ({reason:?}): {msg}"));
+            let m = match msg.is_empty() {
+                true => format!("{reason:?}"),
+                false => format!("{reason:?}: {msg}"),
+            };
+            if let Ok(mut v) = log.lock() {
+                v.push(format!("device lost ({m})"));
+            }
+            if let Ok(mut f) = flag.lock() {
+                f.get_or_insert(m);
             }
         });
         let profile = DeviceProfile::new(&info, features, &limits);
@@ -100,8 +128,38 @@ impl Gpu {
             features,
             profile,
             errors,
+            lost,
             allocated: AtomicU64::new(0),
+            memory_budget: options.memory_budget,
+            out_of_memory: Mutex::new(None),
         })
+    }
+
+    /// Why the device was lost (wgpu's reason, and its message where it has one), once wgpu's device-lost callback has said
+    /// so (wgpu calls it while polling); a lost device never comes back.
+    pub fn lost(&self) -> Option<String> {
+        // A poll runs wgpu's maintenance, which calls the callback of a device destroyed since.
+        let _ = self.device.poll(wgpu::PollType::Poll);
+        self.lost.lock().ok().and_then(|l| l.clone())
+    }
+
+    /// Whether a call that failed did so because the device is gone: waits for the work in
+    /// flight (wgpu tells a destroyed device's loss once its queue is empty; a pipelined pair
+    /// takes seconds on a busy CPU adapter, and a reset GPU fails the wait at once), then asks
+    /// [`Gpu::lost`].
+    pub fn lost_after_failure(&self) -> Option<String> {
+        let _ = self.device.poll(wgpu::PollType::Wait {
+            submission_index: None,
+            timeout: Some(std::time::Duration::from_secs(120)),
+        });
+        self.lost()
+    }
+
+    /// Destroys the device, as a driver reset or an unplugged GPU loses it: for the tests of
+    /// recovery (`Odometry::inject_fault`).
+    #[doc(hidden)]
+    pub fn destroy(&self) {
+        self.device.destroy();
     }
 
     /// "name (backend, type)", as shown by `posefm --help` examples and errors.
@@ -112,17 +170,54 @@ impl Gpu {
         )
     }
 
-    /// Creates a long-lived buffer and counts it in [`Gpu::allocated_bytes`].
+    /// Creates a long-lived buffer and counts it in [`Gpu::allocated_bytes`]. One that cannot
+    /// be had (over a limit or the memory budget, or out of memory) is noted, and
+    /// [`Gpu::check`] reports it first.
     pub fn buffer(&self, desc: &wgpu::BufferDescriptor<'_>) -> wgpu::Buffer {
-        self.allocated.fetch_add(desc.size, Ordering::Relaxed);
-        self.device.create_buffer(desc)
+        self.allocating(desc.label, desc.size, || self.device.create_buffer(desc))
     }
 
     /// Creates and fills a long-lived buffer, counted like [`Gpu::buffer`].
     pub fn buffer_init(&self, desc: &wgpu::util::BufferInitDescriptor<'_>) -> wgpu::Buffer {
-        self.allocated
-            .fetch_add(desc.contents.len() as u64, Ordering::Relaxed);
-        self.device.create_buffer_init(desc)
+        let bytes = desc.contents.len() as u64;
+        self.allocating(desc.label, bytes, || self.device.create_buffer_init(desc))
+    }
+
+    /// Checks `bytes` against the limits before `create` allocates them, and catches wgpu's
+    /// out-of-memory error when it does.
+    fn allocating(
+        &self,
+        label: Option<&str>,
+        bytes: u64,
+        create: impl FnOnce() -> wgpu::Buffer,
+    ) -> wgpu::Buffer {
+        let before = self.allocated.fetch_add(bytes, Ordering::Relaxed);
+        let over = if bytes > self.limits.max_buffer_size {
+            Some(format!(
+                "over the adapter's max_buffer_size of {}",
+                self.limits.max_buffer_size
+            ))
+        } else {
+            self.memory_budget
+                .filter(|budget| before + bytes > *budget)
+                .map(|budget| format!("over the memory budget of {budget} bytes"))
+        };
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let buffer = create();
+        let failed = pollster::block_on(scope.pop()).map(|e| e.to_string());
+        if let Some(why) = over.or(failed) {
+            let mut oom = self
+                .out_of_memory
+                .lock()
+                .unwrap_or_else(|poisoned| poisoned.into_inner());
+            oom.get_or_insert_with(|| {
+                format!(
+                    "buffer '{}' of {bytes} bytes could not be allocated ({why}) with {before} bytes allocated so far; try --half-weights (convolution weights in half the memory) or another adapter",
+                    label.unwrap_or("unnamed")
+                )
+            });
+        }
+        buffer
     }
 
     /// Bytes of all long-lived buffers created so far (weights, activations, uniforms).
@@ -130,8 +225,15 @@ impl Gpu {
         self.allocated.load(Ordering::Relaxed)
     }
 
-    /// Returns the first GPU error recorded since the last check.
+    /// Returns the first GPU error recorded since the last check; an allocation that failed
+    /// comes first, as the cause of what failed after it.
     pub fn check(&self) -> Result<()> {
+        if let Some(why) = self.lost() {
+            return Err(Error::DeviceLost(why));
+        }
+        if let Some(oom) = self.out_of_memory.lock().ok().and_then(|o| o.clone()) {
+            return Err(Error::OutOfMemory(oom));
+        }
         let mut v = self
             .errors
             .lock()

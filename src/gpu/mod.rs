@@ -36,6 +36,8 @@ pub struct Context {
     /// Read when layers are built: change it before [`crate::Engine::new`] to build for
     /// another kernel set (the tests do, to run every set on one adapter).
     pub kernels: Kernels,
+    /// What it was opened with: a rebuild after a lost device opens the same.
+    pub options: Options,
 }
 
 impl Context {
@@ -49,12 +51,13 @@ impl Context {
     }
 
     pub fn with_options(options: &Options) -> crate::Result<Self> {
-        let gpu = Gpu::new(options.adapter.as_deref(), options.limits)?;
+        let gpu = Gpu::with_options(options)?;
         let kernels = options.kernels_for(&gpu.profile, &gpu.describe())?;
         Ok(Context {
             gpu,
             pipelines: Pipelines::default(),
             kernels,
+            options: options.clone(),
         })
     }
 

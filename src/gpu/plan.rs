@@ -232,8 +232,10 @@ impl Plan {
             layout: &pipeline.get_bind_group_layout(0),
             entries: &entries,
         });
-        gpu.check()
-            .map_err(|e| Error::Gpu(format!("{label}: {e}")))?;
+        gpu.check().map_err(|e| match e {
+            Error::Gpu(m) => Error::Gpu(format!("{label}: {m}")),
+            other => other,
+        })?;
         let bindings = std::iter::once(Binding {
             buffer: uniform,
             offset: 0,

@@ -177,6 +177,14 @@ pub struct Options {
     pub half_weights: bool,
     /// The adapter's limits, or WebGPU's defaults (to check that posefm runs in a browser).
     pub limits: DeviceLimits,
+    /// Tests only: open the device with these limits (each at most the adapter's), to play
+    /// an adapter that is too small.
+    #[doc(hidden)]
+    pub custom_limits: Option<wgpu::Limits>,
+    /// Tests only: bytes the engine may allocate, beyond which an allocation fails as out of
+    /// memory (memory is never exhausted for real).
+    #[doc(hidden)]
+    pub memory_budget: Option<u64>,
 }
 
 impl Default for Options {
@@ -187,6 +195,8 @@ impl Default for Options {
             winograd: true,
             half_weights: false,
             limits: DeviceLimits::Adapter,
+            custom_limits: None,
+            memory_budget: None,
         }
     }
 }

@@ -22,7 +22,13 @@ impl GpuTensor {
         let bytes = 4 * c as u64 * h as u64 * w as u64;
         let max = gpu.limits.max_storage_buffer_binding_size;
         if bytes > max {
-            return Err(Error::Gpu(format!("tensor {label} ({c}x{h}x{w}) needs {bytes} bytes, over the adapter's {max}-byte storage binding limit")));
+            return Err(Error::Limit {
+                what: format!("tensor {label} ({c}x{h}x{w}, {bytes} bytes)"),
+                limit: "max_storage_buffer_binding_size",
+                needed: bytes,
+                value: max,
+                adapter: gpu.info.name.clone(),
+            });
         }
         let buf = gpu.buffer(&wgpu::BufferDescriptor {
             label: Some(label),

@@ -65,6 +65,7 @@ impl SamplerConfig {
 /// rotation (angle in [0, pi]). The generator is splitmix64; normals come from Box-Muller on
 /// 53-bit uniforms; the rotation from a normalised Gaussian quaternion with w >= 0. Values are
 /// computed in f64 and rounded to f32, so platforms whose libm differs by an ulp still agree.
+#[derive(Clone)]
 pub struct X0Generator {
     state: u64,
     spare: Option<f64>,

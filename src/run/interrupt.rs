@@ -91,6 +91,8 @@ pub(super) struct Finished {
     /// One per pair read back.
     pub motions: Vec<Motion>,
     pub skipped: Vec<Skipped>,
+    /// Rebuilds after a lost GPU device (metrics.json's "device_recoveries").
+    pub device_recoveries: usize,
     /// Once the outputs are written (or failed to be), how it went, for the run and the
     /// interrupt alike: nothing may write them again, nor flow files beside them.
     pub written: Option<String>,
@@ -119,6 +121,7 @@ impl Finished {
             pushed: Vec::with_capacity(seq.frames.len()),
             motions: Vec::with_capacity(seq.frames.len()),
             skipped,
+            device_recoveries: 0,
             written: None,
         }
     }
@@ -166,7 +169,7 @@ impl Finished {
             _ => PairScale::GroundTruth,
         };
         let frames = done.iter().map(|&i| self.frames[i].clone()).collect();
-        let results = Results::with_scale(
+        let mut results = Results::with_scale(
             self.name.clone(),
             timestamps,
             self.motions.clone(),
@@ -174,6 +177,9 @@ impl Finished {
             scale,
         )?
         .with_frames(frames)?;
+        if let Some(m) = results.metrics.as_mut() {
+            m.device_recoveries = Some(self.device_recoveries);
+        }
         let files = write_outputs(
             &results,
             &self.out,

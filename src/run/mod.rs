@@ -29,6 +29,7 @@ use checks::{check_output_dirs, reason, FrameReader};
 use interrupt::{stop_error, Finished};
 
 use crate::arch::ModelKind;
+use crate::engine::FaultPoint;
 use crate::error::{Error, Result};
 use crate::geometry::Intrinsics;
 use crate::gpu::Context;
@@ -37,7 +38,7 @@ use crate::io::dataset::{self, DatasetKind};
 use crate::io::sequence::{FrameRange, Sequence};
 use crate::io::{bag, write_atomic};
 use crate::model::sampler::SamplerConfig;
-use crate::{Engine, Weights};
+use crate::{Engine, Odometry, RecoveryPolicy, Weights};
 
 /// Where the images come from.
 #[derive(Clone, Debug, PartialEq)]
@@ -112,6 +113,12 @@ pub struct RunOptions {
     pub stop: Option<Arc<Interrupt>>,
     /// Also write the odometry as a ROS 2 bag (MCAP) to this file.
     pub odometry_out: Option<PathBuf>,
+    /// Survive a lost GPU device ([`crate::Odometry::recover`]); None: a loss stops the run.
+    pub recovery: Option<RecoveryPolicy>,
+    /// Tests only: before the stream's frame `.0`, destroy the device at the next `.2` calls
+    /// reaching `.1` ([`Odometry::inject_device_loss`]).
+    #[doc(hidden)]
+    pub inject_device_loss: Option<(usize, FaultPoint, u32)>,
 }
 
 /// A frame left out by [`RunOptions::skip_bad_frames`].
@@ -193,12 +200,36 @@ fn check_source_exists(source: &Source) -> Result<()> {
 fn at_frame(e: Error, index: usize, path: &Path) -> Error {
     match e {
         Error::Gpu(m) => Error::Gpu(format!("frame {index} ({}): {m}", path.display())),
+        Error::DeviceLost(m) => {
+            Error::DeviceLost(format!("frame {index} ({}): {m}", path.display()))
+        }
+        Error::OutOfMemory(m) => {
+            Error::OutOfMemory(format!("frame {index} ({}): {m}", path.display()))
+        }
         Error::Image { path, msg } => Error::Image {
             path,
             msg: format!("frame {index}: {msg}"),
         },
         Error::Io { .. } => e,
         other => Error::Invalid(format!("frame {index} ({}): {other}", path.display())),
+    }
+}
+
+/// Notes the recoveries `odometry` made in its last call (at sequence frame `frame`) and
+/// counts them for metrics.json.
+fn tell_recoveries(
+    odometry: &Odometry,
+    frame: usize,
+    stop: &Interrupt,
+    events: &mut dyn FnMut(Event),
+) {
+    let made = odometry.recoveries();
+    let told = stop.update(|f| std::mem::replace(&mut f.device_recoveries, made.len()));
+    for r in &made[told..] {
+        events(Event::Note(format!(
+            "frame {frame}: the GPU device was lost ({}); rebuilt on {} and went on from the last finished pair",
+            r.reason, r.adapter
+        )));
     }
 }
 
@@ -301,16 +332,19 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
         )));
     }
     let flow_dir = check_output_dirs(&opts.out, opts.save_flow, opts.odometry_out.as_deref())?;
-    let weights = Weights::load(&opts.weights)?;
+    let weights = Arc::new(Weights::load(&opts.weights)?);
     if weights.model == ModelKind::FlowOnly {
         return Err(Error::Weights { path: opts.weights.clone(), msg: "holds only flowNet.*: `posefm run` needs PoseFM (poseNet.*) or TartanVO (flowPoseNet.*) weights".into() });
     }
     let ctx = Context::with_options(&opts.gpu)?;
     let mut engine = Engine::new(ctx, &weights, opts.sampler.clone())?;
     engine.set_undistort_fov(opts.undistort_fov);
-    drop(weights);
     let device = engine.ctx.gpu.describe();
     let mut odometry = engine.odometry(intrinsics);
+    // Only a recovering stream keeps the weights, to rebuild from.
+    if let Some(policy) = &opts.recovery {
+        odometry.recover(policy.clone(), weights)?;
+    }
     let start = Instant::now();
     let n = seq.frames.len();
     let mut header_bad = vec![false; n];
@@ -370,10 +404,16 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
                     break;
                 }
             };
+            if let Some((at, point, times)) = opts.inject_device_loss {
+                if odometry.frames() == at {
+                    odometry.inject_device_loss(point, times);
+                }
+            }
             let motion = match pipelined {
                 true => odometry.push_pipelined(&img),
                 false => odometry.push(&img),
             };
+            tell_recoveries(&odometry, seq.first + i, &stop, events);
             // The flow is read back before the lock is taken: an interrupt never waits for
             // the GPU. The pair is recorded under it, so that an interrupt writes all of a
             // pair or none of it.
@@ -411,7 +451,9 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
     });
     // The pair in flight: the frame in progress is finished, also after an interrupt.
     if let Some(last) = stop.update(|f| f.pushed.last().copied()) {
-        match odometry.finish() {
+        let motion = odometry.finish();
+        tell_recoveries(&odometry, seq.first + last, &stop, events);
+        match motion {
             Ok(motion) => stop.update(|f| f.motions.extend(motion)),
             Err(e) if stopped.is_none() => {
                 stopped = Some(at_frame(e, seq.first + last, &seq.frames[last].path))

@@ -10,7 +10,7 @@ use posefm::io::calib;
 use posefm::io::dataset::DatasetKind;
 use posefm::model::sampler::parse_x0;
 use posefm::run::{Event, GroundTruthChoice, Interrupt, RunOptions, ScaleChoice, Source};
-use posefm::{Error, InitialSamples, Intrinsics, Result, SamplerConfig};
+use posefm::{Error, InitialSamples, Intrinsics, RecoveryPolicy, Result, SamplerConfig};
 
 use crate::console::{inform, out, quiet};
 use crate::eval::warn_if_unaligned;
@@ -163,6 +163,15 @@ pub struct RunArgs {
     /// skipped.csv lists every frame left out (frame index, path, reason).
     #[arg(long)]
     skip_bad_frames: bool,
+    /// Stop when the GPU device is lost (a driver reset, an unplugged GPU) instead of
+    /// rebuilding the engine and going on from the last finished pair (up to 3 times in a row;
+    /// metrics.json counts the recoveries in "device_recoveries").
+    #[arg(long)]
+    no_recover: bool,
+    /// After a lost device, rebuild on this adapter when the run's own can no longer be opened
+    /// (a name, as --adapter takes it).
+    #[arg(long, value_name = "NAME", conflicts_with = "no_recover", value_parser = NonEmptyStringValueParser::new())]
+    fallback_adapter: Option<String>,
     #[command(flatten)]
     gpu: GpuArgs,
 }
@@ -300,6 +309,11 @@ pub fn run(args: RunArgs) -> Result<()> {
         skip_bad_frames: args.skip_bad_frames,
         stop: Some(interrupt_handler()?),
         odometry_out: args.odometry_out,
+        recovery: (!args.no_recover).then(|| RecoveryPolicy {
+            fallback_adapter: args.fallback_adapter,
+            ..RecoveryPolicy::default()
+        }),
+        inject_device_loss: None,
     };
     let mut bar: Option<ProgressBar> = None;
     let result = posefm::run::run(&opts, &mut |event| match event {

@@ -44,6 +44,7 @@ const MALFORMED: &[(&str, &str, &[&str], &[&str])] = &[
     ("run", "--frames", &["--frames", "1:1"], &["expected START:END, START: or :END", "1:1 holds no frame"]),
     ("run", "--frames", &["--frames", "100"], &["expected START:END, START: or :END"]),
     ("run", "--adapter", &["--adapter", ""], &["<NAME>"]),
+    ("run", "--fallback-adapter", &["--fallback-adapter", ""], &["<NAME>"]),
     ("run", "--kernels", &["--kernels", "fast"], &["[possible values: auto, cpu, gpu, portable]"]),
     ("eval", "--ref", &["--ref", ""], &["<FILE>"]),
     ("eval", "--est", &["--est", ""], &["<FILE>"]),

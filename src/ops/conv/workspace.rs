@@ -68,10 +68,13 @@ impl Workspace {
             ("split-K partial sums", size.partials),
         ] {
             if 4 * values > max {
-                return Err(Error::Gpu(format!(
-                    "{what} need {} bytes, over the adapter's {max}-byte storage binding limit",
-                    4 * values
-                )));
+                return Err(Error::Limit {
+                    what: what.into(),
+                    limit: "max_storage_buffer_binding_size",
+                    needed: 4 * values,
+                    value: max,
+                    adapter: gpu.info.name.clone(),
+                });
             }
         }
         Ok(Workspace {
