@@ -54,9 +54,14 @@ outputs() { # BINARY DIR
     --run "$dir/tum-posefm-cpu" --json --plot "$dir/reliability.png" > "$dir/eval.json"
 }
 
-# A binary's outputs are made once per WORK_DIR (a rerun after a failure starts where it was).
+# A binary's outputs are made once per WORK_DIR (a rerun after a failure starts where it was),
+# both in the same folder, since outputs may name their paths (eval --plot's title does).
 for side in old new; do
-  [ -e "$work/$side.complete" ] || { outputs "${!side}" "$work/$side"; touch "$work/$side.complete"; }
+  if [ ! -e "$work/$side.complete" ]; then
+    rm -rf "$work/outputs"
+    outputs "${!side}" "$work/outputs"
+    rm -rf "$work/$side" && mv "$work/outputs" "$work/$side" && touch "$work/$side.complete"
+  fi
 done
 # The weights are written by each binary too, so they are compared like every other output.
 (cd "$work/old" && find . -type f | sort) > "$work/old.list"

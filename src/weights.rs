@@ -200,16 +200,38 @@ impl Weights {
                 Ok((n.as_str(), view))
             })
             .collect::<Result<Vec<_>>>()?;
-        let metadata = HashMap::from([
-            ("format".to_string(), "posefm-weights".to_string()),
-            ("format_version".to_string(), FORMAT_VERSION.to_string()),
-            ("variant".to_string(), self.model.name().to_string()),
-            ("source".to_string(), self.source.clone()),
+        let metadata = std::collections::BTreeMap::from([
+            ("format", "posefm-weights"),
+            ("format_version", FORMAT_VERSION),
+            ("variant", self.model.name()),
+            ("source", &self.source),
         ]);
-        let bytes = safetensors::serialize(views, Some(metadata))
+        let bytes = safetensors::serialize(views, None::<HashMap<String, String>>)
             .map_err(|e| Error::weights(path, e.to_string()))?;
-        crate::io::write_atomic(path, &bytes)
+        crate::io::write_atomic(path, &with_metadata(&bytes, &metadata))
     }
+}
+
+/// A serialized safetensors file with `metadata` as the header's first entry, keys in order:
+/// the crate takes metadata as a HashMap, whose order differs from run to run, and the same
+/// weights must give the same bytes. The data's offsets are relative to its start, so only the
+/// header (padded with spaces to 8 bytes, as the format wants) changes.
+fn with_metadata(file: &[u8], metadata: &std::collections::BTreeMap<&str, &str>) -> Vec<u8> {
+    let n = u64::from_le_bytes(file[..8].try_into().expect("8-byte header length")) as usize;
+    let header = std::str::from_utf8(&file[8..8 + n]).expect("the crate writes UTF-8 JSON");
+    let meta = serde_json::to_string(metadata).expect("strings serialize");
+    let rest = header.trim_end().trim_start_matches('{');
+    let mut header = format!(
+        "{{\"__metadata__\":{meta}{}{rest}",
+        if rest == "}" { "" } else { "," }
+    );
+    while header.len() % 8 != 0 {
+        header.push(' ');
+    }
+    let mut out = (header.len() as u64).to_le_bytes().to_vec();
+    out.extend_from_slice(header.as_bytes());
+    out.extend_from_slice(&file[8 + n..]);
+    out
 }
 
 /// The 8-byte length prefix and the JSON header must fit in the file; checked before parsing so

@@ -156,3 +156,31 @@ fn cli_reports_bad_weights_in_one_line_with_exit_code_1() {
     assert_eq!(out.status.code(), Some(1));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The same weights always give the same bytes (the metadata in one order, not a HashMap's of
+/// the moment), and the file loads back with its metadata and every tensor.
+#[test]
+fn saved_weights_are_the_same_bytes_every_time() {
+    let dir = common::TempDir::new("posefm-weights", "save");
+    let weights = synth::synth_weights(ModelKind::TartanVo, 3);
+    let paths = [dir.0.join("a.safetensors"), dir.0.join("b.safetensors")];
+    for p in &paths {
+        weights.save(p).unwrap();
+    }
+    let bytes = paths.each_ref().map(|p| std::fs::read(p).unwrap());
+    assert_eq!(bytes[0], bytes[1]);
+    let header_len = u64::from_le_bytes(bytes[0][..8].try_into().unwrap()) as usize;
+    assert_eq!(header_len % 8, 0, "the data starts 8-byte aligned");
+    let header = std::str::from_utf8(&bytes[0][8..8 + header_len]).unwrap();
+    assert!(
+        header.starts_with(r#"{"__metadata__":{"format":"posefm-weights","format_version":"1","source":"synthetic seed 3","variant":"tartanvo"},"#),
+        "{}",
+        &header[..120]
+    );
+    let back = Weights::load(&paths[0]).unwrap();
+    assert_eq!(
+        (back.model, back.source.as_str()),
+        (ModelKind::TartanVo, "synthetic seed 3")
+    );
+    assert_eq!(back.parameter_count(), weights.parameter_count());
+}
