@@ -1,7 +1,7 @@
 //! The benchmark behind `posefm bench` and `cargo bench --bench fps`: a stream of generated
 //! frames through [`Odometry`](crate::Odometry), warm-up first, then per-stage medians.
 //!
-//! [`profile`] and [`plan`] report on the dispatches of one frame (dispatches.rs), [`tiles`]
+//! [`profile`] and [`plan`] report on the dispatches of one frame (dispatches.rs), [`tiles()`]
 //! times the GEMM tiles (tiles.rs).
 
 mod dispatches;
