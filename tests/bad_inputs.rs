@@ -1073,10 +1073,9 @@ fn gpu_device_trouble_gives_clear_errors() {
         let mut engine = engine;
         engine.ctx.gpu.device.destroy();
         let first = err(engine.estimate_from_flow(&flow, (640, 480), &k));
-        assert!(
-            first.starts_with("GPU error: device lost")
-                && first.ends_with("; the GPU device is gone: build a new Context and Engine"),
-            "{first}"
+        assert_eq!(
+            first,
+            "GPU device lost: Destroyed; the device never comes back: build a new Context and Engine, or stream with Odometry::recover"
         );
         assert_eq!(err(engine.estimate_from_flow(&flow, (640, 480), &k)), first);
         assert_eq!(err(engine.flow(&a, &a).map(|f| f.width)), first);
@@ -1088,7 +1087,7 @@ fn gpu_device_trouble_gives_clear_errors() {
     let e = within(60, "a stream on a lost device", move || {
         err(odo.push(&Image::from_rgb8(64, 48, &vec![9; 64 * 48 * 3]).unwrap()))
     });
-    assert!(e.starts_with("GPU error: device lost"), "{e}");
+    assert!(e.starts_with("GPU device lost: Destroyed"), "{e}");
 }
 
 /// The CLI on an image beyond the adapter's limits: one line, exit code 1.
