@@ -157,14 +157,12 @@ fn capture_conv_gemm(ctx: &Context, dir: &Path, name: &str, splits: u32) -> Path
     x.write(&ctx.gpu, &input.data).unwrap();
     let (oh, ow) = conv.out_size();
     let out = GpuTensor::new(&ctx.gpu, "output", spec.out_c, oh, ow).unwrap();
-    // WebGPU forbids two writable bindings of overlapping ranges of one buffer, and a conv
-    // without a residual binds its output as the residual too: Dawn refuses that dispatch. A
-    // residual of zeros in a buffer of its own leaves the output exactly the golden's.
-    let zeros = GpuTensor::new(&ctx.gpu, "zero residual", spec.out_c, oh, ow).unwrap();
     let ws = Workspace::new(&ctx.gpu, conv.workspace()).unwrap();
     let mut plan = Plan::default();
     let input = ConvInput::Activation(&x, &ws);
-    conv.record(ctx, &mut plan, name, input, &out, Some(&zeros))
+    // Without a residual the conv binds the context's absent-input buffer, not its output:
+    // WebGPU refuses a buffer bound twice in a dispatch where one binding is writable.
+    conv.record(ctx, &mut plan, name, input, &out, None)
         .unwrap();
     let half = ctx.kernels.half_weights;
     let case = format!(

@@ -18,6 +18,10 @@ pub struct Gpu {
     pub features: wgpu::Features,
     /// What kernel selection reads of the adapter.
     pub profile: DeviceProfile,
+    /// A 16-byte storage buffer bound where a kernel's optional input is absent (a conv
+    /// without a residual): WebGPU refuses one buffer bound twice in a dispatch where one
+    /// binding is writable, so the output cannot stand in for it. Never read.
+    pub absent: Arc<wgpu::Buffer>,
     errors: Arc<Mutex<Vec<String>>>,
     /// Set by wgpu's device-lost callback: the reason and message.
     lost: Arc<Mutex<Option<String>>>,
@@ -120,6 +124,13 @@ impl Gpu {
             }
         });
         let profile = DeviceProfile::new(&info, features, &limits);
+        let absent = Arc::new(device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("absent input"),
+            size: 16,
+            // COPY_SRC: a capture reads every bound buffer back.
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+            mapped_at_creation: false,
+        }));
         Ok(Gpu {
             device,
             queue,
@@ -127,6 +138,7 @@ impl Gpu {
             limits,
             features,
             profile,
+            absent,
             errors,
             lost,
             allocated: AtomicU64::new(0),
@@ -135,8 +147,9 @@ impl Gpu {
         })
     }
 
-    /// Why the device was lost (wgpu's reason, and its message where it has one), once wgpu's device-lost callback has said
-    /// so (wgpu calls it while polling); a lost device never comes back.
+    /// Why the device was lost (wgpu's reason, and its message where it has one), once wgpu's
+    /// device-lost callback has said so (wgpu calls it while polling); a lost device never
+    /// comes back.
     pub fn lost(&self) -> Option<String> {
         // A poll runs wgpu's maintenance, which calls the callback of a device destroyed since.
         let _ = self.device.poll(wgpu::PollType::Poll);

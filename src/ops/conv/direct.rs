@@ -69,15 +69,16 @@ uniform! {
     }
 }
 
-/// The bindings every direct kernel takes: input, weights, bias, residual (the output when
-/// there is none), output.
+/// The bindings every direct kernel takes: input, weights, bias, residual (the context's
+/// absent-input buffer when there is none), output.
 fn buffers<'a>(
+    ctx: &'a Context,
     conv: &'a Conv,
     input: &'a GpuTensor,
     out: &'a GpuTensor,
     residual: Option<&'a GpuTensor>,
 ) -> [&'a wgpu::Buffer; 5] {
-    let res = residual.map_or(&out.buf, |r| &r.buf);
+    let res = residual.map_or(&ctx.gpu.absent, |r| &r.buf);
     [&input.buf, &conv.weights, &conv.bias, res, &out.buf]
 }
 
@@ -127,7 +128,7 @@ pub(super) fn record(
         64 * k,
         bytes(conv, input, out, residual),
     );
-    let bufs = buffers(conv, input, out, residual);
+    let bufs = buffers(ctx, conv, input, out, residual);
     plan.push(ctx, label, work, &params, &bufs)
 }
 
@@ -182,7 +183,7 @@ pub(super) fn record_vec4(
             64 * k,
             bytes(conv, input, out, residual),
         );
-    let bufs = buffers(conv, input, out, residual);
+    let bufs = buffers(ctx, conv, input, out, residual);
     plan.push(ctx, label, work, &params, &bufs)
 }
 

@@ -210,7 +210,7 @@ pub(super) fn record(
         (k_split * tile.tm * tile.tn) as u64,
         in_bytes + weight_bytes + splits as u64 * out_bytes + if split { 0 } else { res_bytes },
     );
-    let res = residual.map_or(&out.buf, |r| &r.buf);
+    let res = residual.map_or(&ctx.gpu.absent, |r| &r.buf);
     let target = if split { &ws.partials } else { &out.buf };
     let bufs = [&*input.buf, &*conv.weights, &*conv.bias, res, &**target];
     plan.push(ctx, label, work, &params, &bufs)?;

@@ -370,7 +370,7 @@ pub(super) fn record(
         act: s.act as u32,
         res_off: residual.map_or(u32::MAX, |r| r.off),
     };
-    let res = residual.map_or(&out.buf, |r| &r.buf);
+    let res = residual.map_or(&ctx.gpu.absent, |r| &r.buf);
     let out_values = (s.out_c * h * w) as u64;
     let res_values = residual.map_or(0, |_| out_values);
     let work = Workload::linear(Kernel::WinogradOutput, s.out_c * t_pad).with_cost(
