@@ -15,7 +15,8 @@ def stream_motions(data, recover, fault=None):
             if fault is not None and i == 1:
                 stream._inject_device_loss(*fault)
             stream.push(path)
-    return [m.samples for m in stream.motions], stream.recoveries
+        recoveries = stream.recoveries
+    return [m.samples for m in stream.motions], recoveries
 
 
 @pytest.mark.parametrize("fault", [("readback", 1), ("submit", 2)])
