@@ -399,14 +399,15 @@ impl Odometry {
         Ok(motions.into_iter().map(Motion).collect())
     }
 
-    /// The recoveries from a lost GPU device so far: (frame, reason, adapter) each, frame the
-    /// stream's index of the frame whose push lost the device.
+    /// The recoveries from a lost GPU device so far (or, once closed, of the whole stream):
+    /// (frame, reason, adapter) each, frame the stream's index of the frame whose push lost
+    /// the device.
     #[getter]
     fn recoveries(&self, py: Python<'_>) -> PyResult<Vec<(usize, String, String)>> {
         self.with_stream(py, |s| {
             (s.odometry
                 .as_ref()
-                .map_or(&[][..], |o| o.recoveries())
+                .map_or(&s.recovered[..], |o| o.recoveries())
                 .iter())
             .map(|r| (r.frame, r.reason.clone(), r.adapter.clone()))
             .collect()

@@ -16,6 +16,8 @@ def stream_motions(data, recover, fault=None):
                 stream._inject_device_loss(*fault)
             stream.push(path)
         recoveries = stream.recoveries
+    # A closed stream keeps its record.
+    assert stream.recoveries == recoveries
     return [m.samples for m in stream.motions], recoveries
 
 
