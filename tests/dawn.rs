@@ -3,10 +3,11 @@
 //! - Every kernel the engine builds (`posefm kernels --json`) compiles without an error or a
 //!   warning and makes a pipeline, on Dawn's null backend (WebGPU's default limits) and on its
 //!   Vulkan backend over lavapipe (tests/dawn/check.mjs).
-//! - Captured plans of conv_gemm (whole and split-K, f16 weights) and of the vector field's
-//!   evaluation (its head_step) run through Dawn on lavapipe match the committed PyTorch
-//!   goldens within the tolerances of tests/kernels.rs and tests/fmnet.rs
-//!   (tests/dawn/replay.mjs).
+//! - Captured plans of conv_gemm (whole and split-K, f16 weights), of conv_gemm, conv and
+//!   conv_vec4 reading and writing one buffer as a dense block does (disjoint byte ranges),
+//!   and of the vector field's evaluation (its head_step) run through Dawn on lavapipe match
+//!   the committed PyTorch goldens within the tolerances of tests/kernels.rs and
+//!   tests/fmnet.rs (tests/dawn/replay.mjs).
 //!
 //! Without tests/dawn/node_modules these tests say so and pass, unless `CI` is set.
 
@@ -102,20 +103,51 @@ fn dawn_runs_captured_kernels_like_the_goldens() {
     let dir = work_dir("captures");
     let mut cases = Vec::new();
     let mut ctx = ctx();
+    let gemm_of = |splits| ConvAlgorithm::Gemm {
+        tile: gemm::WIDE,
+        splits,
+    };
     for (splits, half_weights) in [(1, false), (3, false), (1, true)] {
         ctx.kernels.half_weights = half_weights;
-        cases.push(capture_conv_gemm(&ctx, &dir, "conv_g", splits));
+        cases.push(capture_conv(
+            &ctx,
+            &dir,
+            "conv_g",
+            gemm_of(splits),
+            Layout::Own,
+        ));
     }
     ctx.kernels.half_weights = false;
+    // A dense block's layout, which WebGPU accepts only as disjoint byte ranges: the kernels
+    // of the gpu and portable sets' dense convs.
+    for algorithm in [gemm_of(1), ConvAlgorithm::Direct, ConvAlgorithm::Vec4] {
+        cases.push(capture_conv(&ctx, &dir, "conv_i", algorithm, Layout::Dense));
+    }
     cases.push(capture_vector_field(ctx, &dir));
     let cases: Vec<&Path> = cases.iter().map(PathBuf::as_path).collect();
     node("replay.mjs", &cases);
 }
 
-/// The conv case `name` of tests/golden/kernels.json as one conv_gemm dispatch of the widest
-/// tile with its reduction in `splits` ranges (and conv_reduce when split), f16 weights when
-/// the context stores them so; the capture's folder.
-fn capture_conv_gemm(ctx: &Context, dir: &Path, name: &str, splits: u32) -> PathBuf {
+/// Where a captured conv's input and output live.
+#[derive(Clone, Copy, PartialEq)]
+enum Layout {
+    /// A buffer each.
+    Own,
+    /// One buffer, the output's channels first and the input's after them, as PWC-Net's dense
+    /// blocks concatenate (each conv writes its channels in front of those it reads).
+    Dense,
+}
+
+/// The conv case `name` of tests/golden/kernels.json run by `algorithm` (conv_gemm: its
+/// reduction in `splits` ranges, and conv_reduce when split), f16 weights when the context
+/// stores them so, its input and output laid out as `layout` says; the capture's folder.
+fn capture_conv(
+    ctx: &Context,
+    dir: &Path,
+    name: &str,
+    algorithm: ConvAlgorithm,
+    layout: Layout,
+) -> PathBuf {
     let g = golden("tests/golden/kernels.safetensors");
     let cases: Vec<Value> =
         serde_json::from_str(&common::read(&repo("tests/golden/kernels.json"))).unwrap();
@@ -142,10 +174,6 @@ fn capture_conv_gemm(ctx: &Context, dir: &Path, name: &str, splits: u32) -> Path
         w: u("w"),
         input: InputKind::Activation,
     };
-    let algorithm = ConvAlgorithm::Gemm {
-        tile: gemm::WIDE,
-        splits,
-    };
     assert!(
         algorithm.supports(&spec, ctx.profile()),
         "{name}: {algorithm:?}"
@@ -153,10 +181,27 @@ fn capture_conv_gemm(ctx: &Context, dir: &Path, name: &str, splits: u32) -> Path
     let (weight, bias) = (tensor("weight"), tensor("bias"));
     let conv = Conv::with_algorithm(ctx, name, &weight, &bias, spec, algorithm).unwrap();
     let input = tensor("input");
-    let x = GpuTensor::new(&ctx.gpu, "input", spec.in_c, spec.h, spec.w).unwrap();
-    x.write(&ctx.gpu, &input.data).unwrap();
     let (oh, ow) = conv.out_size();
-    let out = GpuTensor::new(&ctx.gpu, "output", spec.out_c, oh, ow).unwrap();
+    let (x, out) = match layout {
+        Layout::Own => (
+            GpuTensor::new(&ctx.gpu, "input", spec.in_c, spec.h, spec.w).unwrap(),
+            GpuTensor::new(&ctx.gpu, "output", spec.out_c, oh, ow).unwrap(),
+        ),
+        Layout::Dense => {
+            assert_eq!(
+                (oh, ow),
+                (spec.h, spec.w),
+                "{name}: a dense block keeps the size"
+            );
+            let c = spec.out_c + spec.in_c;
+            let both = GpuTensor::new(&ctx.gpu, "concat", c, oh, ow).unwrap();
+            (
+                both.channels(spec.out_c, spec.in_c),
+                both.channels(0, spec.out_c),
+            )
+        }
+    };
+    x.write(&ctx.gpu, &input.data).unwrap();
     let ws = Workspace::new(&ctx.gpu, conv.workspace()).unwrap();
     let mut plan = Plan::default();
     let input = ConvInput::Activation(&x, &ws);
@@ -165,10 +210,18 @@ fn capture_conv_gemm(ctx: &Context, dir: &Path, name: &str, splits: u32) -> Path
     conv.record(ctx, &mut plan, name, input, &out, None)
         .unwrap();
     let half = ctx.kernels.half_weights;
+    let kernel = match algorithm {
+        ConvAlgorithm::Gemm { tile, splits } => format!("gemm {}/{splits}", tile.name()),
+        other => other.name().to_string(),
+    };
     let case = format!(
-        "{name}/gemm {}/{splits}{}",
-        gemm::WIDE.name(),
-        if half { "/f16w" } else { "" }
+        "{name}/{kernel}{}{}",
+        if half { "/f16w" } else { "" },
+        if layout == Layout::Dense {
+            "/dense"
+        } else {
+            ""
+        }
     );
     let expected = Expected {
         name: case.clone(),

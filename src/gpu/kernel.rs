@@ -220,6 +220,27 @@ impl Kernel {
         naga::front::wgsl::parse_str(src).map_err(|e| format!("{name}: {}", e.emit_to_string(src)))
     }
 
+    /// Whether each binding of group 0 (by binding number) is a storage buffer the kernel may
+    /// write (`read_write`): WebGPU refuses a dispatch that binds one buffer both writable and
+    /// read-only, or writable twice at overlapping ranges ([`super::Plan::push_ranges`]).
+    pub fn writable_bindings(self) -> std::result::Result<Vec<bool>, String> {
+        let module = self.parse()?;
+        let mut writable = Vec::new();
+        for (_, global) in module.global_variables.iter() {
+            let (Some(binding), naga::AddressSpace::Storage { access }) =
+                (&global.binding, global.space)
+            else {
+                continue;
+            };
+            let i = binding.binding as usize;
+            if writable.len() <= i {
+                writable.resize(i + 1, false);
+            }
+            writable[i] = access.contains(naga::StorageAccess::STORE);
+        }
+        Ok(writable)
+    }
+
     /// What this kernel's entry point needs of the device's limits.
     pub fn requirements(self) -> std::result::Result<Requirements, String> {
         use naga::valid::{Capabilities, ShaderStages, SubgroupOperationSet, ValidationFlags};

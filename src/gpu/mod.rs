@@ -17,7 +17,7 @@ pub use context::{adapter_reports, list_adapters, Gpu};
 #[doc(hidden)]
 pub use kernel::{for_naga, GemmTile, Kernel, Requirements, ENABLE_SUBGROUPS};
 #[doc(hidden)]
-pub use plan::{Cost, Pipelines, Plan, Workload};
+pub use plan::{Compiled, Cost, Pipelines, Plan, Workload};
 pub use profile::{
     parse_kernels, DeviceClass, DeviceLimits, DeviceProfile, KernelSet, Kernels, Options,
 };

@@ -70,10 +70,17 @@ fn split(n: u32) -> [u32; 2] {
     [x, n.div_ceil(x)]
 }
 
+/// A kernel's pipeline and which of its bindings it may write.
+pub struct Compiled {
+    pub pipeline: wgpu::ComputePipeline,
+    /// By binding number: see [`Kernel::writable_bindings`].
+    pub writable: Vec<bool>,
+}
+
 /// Compiled pipelines, created on first use and shared by every plan.
 #[derive(Default)]
 pub struct Pipelines {
-    cache: Mutex<HashMap<Kernel, Arc<wgpu::ComputePipeline>>>,
+    cache: Mutex<HashMap<Kernel, Arc<Compiled>>>,
     /// The kernels of `cache` in the order they were built: what `posefm kernels` lists.
     built: Mutex<Vec<Kernel>>,
 }
@@ -88,7 +95,7 @@ impl Pipelines {
             .clone()
     }
 
-    pub fn get(&self, gpu: &Gpu, kernel: Kernel) -> Result<Arc<wgpu::ComputePipeline>> {
+    pub fn get(&self, gpu: &Gpu, kernel: Kernel) -> Result<Arc<Compiled>> {
         let mut cache = self
             .cache
             .lock()
@@ -105,8 +112,10 @@ impl Pipelines {
                 label: Some(name),
                 source: wgpu::ShaderSource::Wgsl(for_naga(&src).into()),
             });
-        let pipeline = Arc::new(gpu.device.create_compute_pipeline(
-            &wgpu::ComputePipelineDescriptor {
+        let writable = kernel.writable_bindings().map_err(Error::Gpu)?;
+        let pipeline = gpu
+            .device
+            .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                 label: Some(name),
                 layout: None,
                 module: &module,
@@ -116,23 +125,58 @@ impl Pipelines {
                     ..Default::default()
                 },
                 cache: None,
-            },
-        ));
+            });
         gpu.check()
             .map_err(|e| Error::Gpu(format!("{name}: {e}")))?;
-        cache.insert(kernel, pipeline.clone());
+        let compiled = Arc::new(Compiled { pipeline, writable });
+        cache.insert(kernel, compiled.clone());
         self.built
             .lock()
             .map_err(|_| Error::Gpu("pipeline list poisoned".into()))?
             .push(kernel);
-        Ok(pipeline)
+        Ok(compiled)
     }
+}
+
+/// Refuses what WebGPU refuses in one dispatch (the "writable resource aliasing" and usage
+/// scope rules): a buffer bound writable and read-only, or writable twice at overlapping
+/// byte ranges. `buffers[i]` is binding i + 1; `writable` is indexed by binding number.
+fn check_aliasing(
+    label: &str,
+    writable: &[bool],
+    buffers: &[wgpu::BufferBinding<'_>],
+) -> Result<()> {
+    let is_writable = |i: usize| writable.get(i + 1).copied().unwrap_or(false);
+    let range = |b: &wgpu::BufferBinding<'_>| {
+        let end = b.size.map_or(b.buffer.size(), |s| b.offset + s.get());
+        b.offset..end
+    };
+    for (i, a) in buffers.iter().enumerate() {
+        for (j, b) in buffers.iter().enumerate().skip(i + 1) {
+            if a.buffer != b.buffer || !(is_writable(i) || is_writable(j)) {
+                continue;
+            }
+            let (ra, rb) = (range(a), range(b));
+            let overlap = ra.start < rb.end && rb.start < ra.end;
+            if is_writable(i) != is_writable(j) || overlap {
+                return Err(Error::Gpu(format!(
+                    "{label}: bindings {} (bytes {ra:?}{}) and {} (bytes {rb:?}{}) are one buffer{}: WebGPU refuses such a dispatch",
+                    i + 1,
+                    if is_writable(i) { ", writable" } else { ", read-only" },
+                    j + 1,
+                    if is_writable(j) { ", writable" } else { ", read-only" },
+                    if overlap { ", overlapping" } else { "" },
+                )));
+            }
+        }
+    }
+    Ok(())
 }
 
 pub(super) struct Dispatch {
     pub(super) label: String,
     pub(super) work: Workload,
-    pipeline: Arc<wgpu::ComputePipeline>,
+    compiled: Arc<Compiled>,
     bind_group: wgpu::BindGroup,
     /// What `bind_group` binds, binding 0 (the parameters) first: kept for
     /// [`super::Capture`].
@@ -181,7 +225,7 @@ impl Plan {
         buffers: &[wgpu::BufferBinding<'_>],
     ) -> Result<()> {
         let (gpu, label) = (&ctx.gpu, label.into());
-        let pipeline = ctx.pipelines.get(gpu, work.kernel)?;
+        let compiled = ctx.pipelines.get(gpu, work.kernel)?;
         let limit = |limit, needed: u64, value: u64| Error::Limit {
             what: label.clone(),
             limit,
@@ -206,6 +250,7 @@ impl Plan {
         {
             return Err(limit("max_storage_buffer_binding_size", most, max_binding));
         }
+        check_aliasing(&label, &compiled.writable, buffers)?;
         let mut contents = bytemuck::bytes_of(params).to_vec();
         contents.resize(contents.len().next_multiple_of(16), 0);
         let uniform = gpu.buffer_init(&wgpu::util::BufferInitDescriptor {
@@ -229,7 +274,7 @@ impl Plan {
         );
         let bind_group = gpu.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some(&label),
-            layout: &pipeline.get_bind_group_layout(0),
+            layout: &compiled.pipeline.get_bind_group_layout(0),
             entries: &entries,
         });
         gpu.check().map_err(|e| match e {
@@ -250,7 +295,7 @@ impl Plan {
         self.dispatches.push(Dispatch {
             label,
             work,
-            pipeline,
+            compiled,
             bind_group,
             bindings,
         });
@@ -273,7 +318,7 @@ impl Plan {
     /// Records every dispatch into `pass`.
     pub fn record(&self, pass: &mut wgpu::ComputePass<'_>) {
         for d in &self.dispatches {
-            pass.set_pipeline(&d.pipeline);
+            pass.set_pipeline(&d.compiled.pipeline);
             pass.set_bind_group(0, &d.bind_group, &[]);
             let [x, y, z] = d.work.groups;
             pass.dispatch_workgroups(x, y, z);
@@ -305,7 +350,7 @@ impl Plan {
                 label: Some(&d.label),
                 timestamp_writes: timer.pass(&d.label),
             });
-            pass.set_pipeline(&d.pipeline);
+            pass.set_pipeline(&d.compiled.pipeline);
             pass.set_bind_group(0, &d.bind_group, &[]);
             let [x, y, z] = d.work.groups;
             pass.dispatch_workgroups(x, y, z);

@@ -61,6 +61,27 @@ impl GpuTensor {
         }
     }
 
+    /// This view as a binding of its own bytes: from its first element, rounded down to the
+    /// device's storage offset alignment (and a whole vec4, for the kernels that read vec4s),
+    /// to its last (rounded up to a whole vec4 where the
+    /// buffer has it), and the view's element offset within that binding. Two views of one
+    /// buffer (a dense block's input and output channels) then bind disjoint ranges, as
+    /// WebGPU needs of a buffer bound writable twice in one dispatch.
+    pub fn binding(&self, gpu: &Gpu) -> (wgpu::BufferBinding<'_>, u32) {
+        let align = (gpu.limits.min_storage_buffer_offset_alignment as u64).max(16);
+        let start = 4 * self.off as u64;
+        let offset = start - start % align;
+        let end = (start + 4 * self.len().max(1) as u64)
+            .next_multiple_of(16)
+            .min(self.buf.size());
+        let binding = wgpu::BufferBinding {
+            buffer: &self.buf,
+            offset,
+            size: wgpu::BufferSize::new(end - offset),
+        };
+        (binding, ((start - offset) / 4) as u32)
+    }
+
     pub fn plane(&self) -> u32 {
         self.h * self.w
     }

@@ -70,16 +70,26 @@ uniform! {
 }
 
 /// The bindings every direct kernel takes: input, weights, bias, residual (the context's
-/// absent-input buffer when there is none), output.
-fn buffers<'a>(
+/// absent-input buffer when there is none), output; each view bound as its own bytes
+/// ([`GpuTensor::binding`]), with its element offset there: input, output, residual.
+fn bindings<'a>(
     ctx: &'a Context,
     conv: &'a Conv,
     input: &'a GpuTensor,
     out: &'a GpuTensor,
     residual: Option<&'a GpuTensor>,
-) -> [&'a wgpu::Buffer; 5] {
-    let res = residual.map_or(&ctx.gpu.absent, |r| &r.buf);
-    [&input.buf, &conv.weights, &conv.bias, res, &out.buf]
+) -> ([wgpu::BufferBinding<'a>; 5], [u32; 3]) {
+    let (input, in_off) = input.binding(&ctx.gpu);
+    let (out, out_off) = out.binding(&ctx.gpu);
+    let (res, res_off) = residual.map_or(
+        (ctx.gpu.absent.as_entire_buffer_binding(), NO_RESIDUAL),
+        |r| r.binding(&ctx.gpu),
+    );
+    let (weights, bias) = (
+        conv.weights.as_entire_buffer_binding(),
+        conv.bias.as_entire_buffer_binding(),
+    );
+    ([input, weights, bias, res, out], [in_off, out_off, res_off])
 }
 
 /// Bytes a direct convolution reads and writes: input, weights, bias, residual, output.
@@ -102,15 +112,16 @@ pub(super) fn record(
     let s = &conv.spec;
     let (oh, ow) = conv.out_size();
     let x_tiles = ow.div_ceil(8);
+    let (bufs, [in_off, out_off, res_off]) = bindings(ctx, conv, input, out, residual);
     let params = Params {
         in_c: s.in_c,
         in_h: s.h,
         in_w: s.w,
-        in_off: input.off,
+        in_off,
         out_c: s.out_c,
         out_h: oh,
         out_w: ow,
-        out_off: out.off,
+        out_off,
         stride: s.stride,
         pad: s.pad,
         dil: s.dil,
@@ -118,7 +129,7 @@ pub(super) fn record(
         act: s.act as u32,
         oc_vec4: padded(s.out_c) / 4,
         x_tiles,
-        res_off: residual.map_or(NO_RESIDUAL, |r| r.off),
+        res_off,
     };
     let kernel = Kernel::Conv { half: conv.half };
     // Each invocation: 8 channels x 8 pixels of a row.
@@ -128,8 +139,7 @@ pub(super) fn record(
         64 * k,
         bytes(conv, input, out, residual),
     );
-    let bufs = buffers(ctx, conv, input, out, residual);
-    plan.push(ctx, label, work, &params, &bufs)
+    plan.push_ranges(ctx, label, work, &params, &bufs)
 }
 
 /// conv_vec4.wgsl or conv_vec4_sg.wgsl: 2 rows x 4 pixels x 8 output channels per invocation.
@@ -164,16 +174,17 @@ pub(super) fn record_vec4(
             )));
         }
     }
+    let (bufs, [in_off, out_off, res_off]) = bindings(ctx, conv, input, out, residual);
     let params = Vec4Params {
         in_c: s.in_c,
         h: s.h,
         w4: s.w / 4,
-        in_off4: input.off / 4,
+        in_off4: in_off / 4,
         out_c: s.out_c,
-        out_off: out.off,
+        out_off,
         act: s.act as u32,
         oc_vec4: padded(s.out_c) / 4,
-        res_off: residual.map_or(NO_RESIDUAL, |r| r.off),
+        res_off,
     };
     // Each invocation: 8 channels x 2 rows x 4 pixels.
     let k = (s.in_c * 9) as u64;
@@ -183,8 +194,7 @@ pub(super) fn record_vec4(
             64 * k,
             bytes(conv, input, out, residual),
         );
-    let bufs = buffers(ctx, conv, input, out, residual);
-    plan.push(ctx, label, work, &params, &bufs)
+    plan.push_ranges(ctx, label, work, &params, &bufs)
 }
 
 #[cfg(test)]

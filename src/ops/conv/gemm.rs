@@ -171,7 +171,14 @@ pub(super) fn record(
     let (k, pixels) = (k_total(s), oh * ow);
     let k_split = k_split(k, splits, tile.bk);
     let split = splits > 1;
-    let res_off = residual.map_or(u32::MAX, |r| r.off);
+    // Each view bound as its own bytes, with its element offset there.
+    let gpu = &ctx.gpu;
+    let (in_binding, in_off) = input.binding(gpu);
+    let (out_binding, out_off) = out.binding(gpu);
+    let (res_binding, res_off) = residual
+        .map_or((gpu.absent.as_entire_buffer_binding(), u32::MAX), |r| {
+            r.binding(gpu)
+        });
     let need = workspace(s, splits).partials;
     if need > ws.partial_len {
         return Err(Error::Invalid(format!(
@@ -183,11 +190,11 @@ pub(super) fn record(
         in_c: s.in_c,
         in_h: s.h,
         in_w: s.w,
-        in_off: input.off,
+        in_off,
         out_c: s.out_c,
         out_h: oh,
         out_w: ow,
-        out_off: out.off,
+        out_off,
         stride: s.stride,
         pad: s.pad,
         dil: s.dil,
@@ -210,17 +217,29 @@ pub(super) fn record(
         (k_split * tile.tm * tile.tn) as u64,
         in_bytes + weight_bytes + splits as u64 * out_bytes + if split { 0 } else { res_bytes },
     );
-    let res = residual.map_or(&ctx.gpu.absent, |r| &r.buf);
-    let target = if split { &ws.partials } else { &out.buf };
-    let bufs = [&*input.buf, &*conv.weights, &*conv.bias, res, &**target];
-    plan.push(ctx, label, work, &params, &bufs)?;
+    let target = match split {
+        true => ws.partials.as_entire_buffer_binding(),
+        false => out_binding.clone(),
+    };
+    let (weights, bias) = (
+        conv.weights.as_entire_buffer_binding(),
+        conv.bias.as_entire_buffer_binding(),
+    );
+    let bufs = [
+        in_binding,
+        weights,
+        bias.clone(),
+        res_binding.clone(),
+        target,
+    ];
+    plan.push_ranges(ctx, label, work, &params, &bufs)?;
     if !split {
         return Ok(());
     }
     let params = ReduceParams {
         out_c: s.out_c,
         pixels,
-        out_off: out.off,
+        out_off,
         res_off,
         splits,
         act: s.act as u32,
@@ -230,8 +249,13 @@ pub(super) fn record(
         splits as u64,
         (splits as u64 + 1) * out_bytes + res_bytes,
     );
-    let bufs = [&*ws.partials, &*conv.bias, res, &*out.buf];
-    plan.push(ctx, format!("{label}.reduce"), work, &params, &bufs)
+    let bufs = [
+        ws.partials.as_entire_buffer_binding(),
+        bias,
+        res_binding,
+        out_binding,
+    ];
+    plan.push_ranges(ctx, format!("{label}.reduce"), work, &params, &bufs)
 }
 
 #[cfg(test)]
