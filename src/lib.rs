@@ -39,6 +39,7 @@
 
 #[doc(hidden)]
 pub mod arch;
+#[cfg(not(target_arch = "wasm32"))]
 #[doc(hidden)]
 pub mod bench;
 pub mod engine;
@@ -47,12 +48,15 @@ pub mod eval;
 pub mod geometry;
 pub mod gpu;
 pub mod io;
+#[cfg(not(target_arch = "wasm32"))]
 #[doc(hidden)]
 pub mod kernel_catalog;
 pub mod model;
 #[doc(hidden)]
 pub mod ops;
+#[cfg(not(target_arch = "wasm32"))]
 mod plot;
+#[cfg(not(target_arch = "wasm32"))]
 pub mod run;
 pub mod synth;
 pub mod uncertainty;

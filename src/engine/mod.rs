@@ -15,7 +15,7 @@ use crate::arch::ModelKind;
 use crate::error::{Error, Result};
 use crate::geometry::Intrinsics;
 use crate::geometry::Motion;
-use crate::gpu::{Context, GpuTensor, Kernel, Plan, Timer, Workload};
+use crate::gpu::{map_read, Context, GpuTensor, Kernel, Plan, Timer, Workload};
 use crate::io::flo::FlowField;
 use crate::io::image::Image;
 use crate::model::fmnet::{Encoder, EncoderBuffers, Regression, SamplerBuffers, VectorField};
@@ -24,6 +24,12 @@ use crate::model::{FlowBuffers, FlowNet};
 use crate::ops::preprocess::intrinsics_layer;
 use crate::ops::{self, Crop, ImageUpload, LensMap, Undistort};
 use crate::weights::Weights;
+
+// std's Instant panics on wasm32-unknown-unknown; web-time's reads the page's clock.
+#[cfg(not(target_arch = "wasm32"))]
+use std::time::Instant;
+#[cfg(target_arch = "wasm32")]
+use web_time::Instant;
 
 /// Network input size (rows, cols) of the published models.
 pub const NET_H: u32 = 448;
@@ -218,18 +224,30 @@ impl Engine {
     }
 
     /// Flow in pixels of the 448 x 640 crop, at 1/4 resolution (112 x 160).
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn flow(&mut self, img1: &Image, img2: &Image) -> Result<FlowField> {
+        pollster::block_on(self.flow_async(img1, img2))
+    }
+
+    /// [`Engine::flow`] without blocking.
+    pub async fn flow_async(&mut self, img1: &Image, img2: &Image) -> Result<FlowField> {
         self.upload_pair(img1, img2, None)?;
         self.submit(&[0, 1], Some(0), false)?;
-        self.last_flow()
+        self.last_flow_async().await
     }
 
     /// The flow of the last pair run (pixels of the 448 x 640 crop), e.g. for `--save-flow`.
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn last_flow(&self) -> Result<FlowField> {
+        pollster::block_on(self.last_flow_async())
+    }
+
+    /// [`Engine::last_flow`] without blocking.
+    pub async fn last_flow_async(&self) -> Result<FlowField> {
         self.alive()?;
         let f = &self.flow_bufs.flow;
         let data = self
-            .note_loss(f.read(&self.ctx.gpu))?
+            .note_loss(f.read_async(&self.ctx.gpu).await)?
             .into_iter()
             .map(|v| v * FLOW_SCALE)
             .collect();
@@ -241,16 +259,39 @@ impl Engine {
     }
 
     /// The motion from `img1` to `img2` (same size), with intrinsics of the original images.
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn estimate(&mut self, img1: &Image, img2: &Image, k: &Intrinsics) -> Result<Motion> {
+        pollster::block_on(self.estimate_async(img1, img2, k))
+    }
+
+    /// [`Engine::estimate`] without blocking: awaits the GPU (on the web, the browser's event
+    /// loop runs meanwhile).
+    pub async fn estimate_async(
+        &mut self,
+        img1: &Image,
+        img2: &Image,
+        k: &Intrinsics,
+    ) -> Result<Motion> {
         let crop = self.upload_pair(img1, img2, Some(k))?;
         self.prepare_pose(&crop, k)?;
         self.submit(&[0, 1], Some(0), true)?;
-        self.read_motion()
+        self.read_motion().await
     }
 
     /// The motion from a given flow (2 x 112 x 160, flow/20 units, channel 0 = x, e.g. from
     /// another flow estimator) of images of `image_size` (w, h), skipping PWC-Net.
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn estimate_from_flow(
+        &mut self,
+        flow: &[f32],
+        image_size: (u32, u32),
+        k: &Intrinsics,
+    ) -> Result<Motion> {
+        pollster::block_on(self.estimate_from_flow_async(flow, image_size, k))
+    }
+
+    /// [`Engine::estimate_from_flow`] without blocking.
+    pub async fn estimate_from_flow_async(
         &mut self,
         flow: &[f32],
         image_size: (u32, u32),
@@ -263,7 +304,7 @@ impl Engine {
             .map_err(|e| Error::Invalid(format!("flow: {e} (expected 2x112x160)")))?;
         self.prepare_pose(&crop, k)?;
         self.submit(&[], None, true)?;
-        self.read_motion()
+        self.read_motion().await
     }
 
     /// Every dispatch one frame of a stream of `w x h` images records (preprocessing, one
@@ -425,7 +466,7 @@ impl Engine {
     }
 
     fn upload(&mut self, slot: usize, img: &Image) -> Result<()> {
-        let t0 = std::time::Instant::now();
+        let t0 = Instant::now();
         let prep = self
             .prep
             .as_ref()
@@ -563,39 +604,36 @@ impl Engine {
     }
 
     /// The samples in readback buffer 0 (after [`Engine::submit`]).
-    fn read_motion(&mut self) -> Result<Motion> {
-        self.read_motion_from(0, None)
+    async fn read_motion(&mut self) -> Result<Motion> {
+        self.read_motion_from(0, None).await
     }
 
     /// The samples in readback buffer `readback` once submission `after` is done (None: all).
-    fn read_motion_from(
+    async fn read_motion_from(
         &mut self,
         readback: usize,
         after: Option<wgpu::SubmissionIndex>,
     ) -> Result<Motion> {
         self.alive()?;
         self.fault_due(FaultPoint::Readback);
-        let t0 = std::time::Instant::now();
-        let motion = self.map_samples(readback, after);
+        let t0 = Instant::now();
+        let motion = self.map_samples(readback, after).await;
         let motion = self.note_loss(motion);
         self.cpu_ms.1 = t0.elapsed().as_secs_f64() * 1e3;
         motion
     }
 
-    fn map_samples(&self, readback: usize, after: Option<wgpu::SubmissionIndex>) -> Result<Motion> {
+    async fn map_samples(
+        &self,
+        readback: usize,
+        after: Option<wgpu::SubmissionIndex>,
+    ) -> Result<Motion> {
         let p = self
             .pose
             .as_ref()
             .ok_or_else(|| Error::Invalid("no pose network".into()))?;
         let rb = &p.readback[readback];
-        let (tx, rx) = std::sync::mpsc::channel();
-        rb.slice(..).map_async(wgpu::MapMode::Read, move |r| {
-            let _ = tx.send(r);
-        });
-        self.ctx.gpu.wait_for(after)?;
-        rx.recv()
-            .map_err(|_| Error::Gpu("readback never answered".into()))?
-            .map_err(|e| Error::Gpu(format!("readback failed: {e}")))?;
+        map_read(&self.ctx.gpu, rb.slice(..), after).await?;
         let raw: Vec<[f32; 6]> = {
             let view = rb
                 .slice(..)

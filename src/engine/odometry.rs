@@ -8,6 +8,7 @@ use super::recovery::{DeviceRecovery, FaultPoint, KeptFrame, Recovery, RecoveryP
 use super::Engine;
 use crate::error::{Error, Result};
 use crate::geometry::{Intrinsics, Motion, Trajectory};
+#[cfg(not(target_arch = "wasm32"))]
 use crate::io::flo::FlowField;
 use crate::io::image::Image;
 use crate::ops::Crop;
@@ -85,13 +86,20 @@ impl Odometry {
     }
 
     /// Feeds the next frame; returns the motion from the previous frame (None for the first).
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn push(&mut self, frame: &Image) -> Result<Option<Motion>> {
+        pollster::block_on(self.push_async(frame))
+    }
+
+    /// [`Odometry::push`] without blocking: awaits the GPU (on the web, the browser's event
+    /// loop runs meanwhile).
+    pub async fn push_async(&mut self, frame: &Image) -> Result<Option<Motion>> {
         if self.pending.is_some() {
             return Err(Error::Invalid(
                 "a pipelined stream has a pair in flight: call finish() before push()".into(),
             ));
         }
-        self.recovering(Some(frame), Mode::Sync)
+        self.recovering(Some(frame), Mode::Sync).await
     }
 
     /// Feeds the next frame without waiting for its pair: submits the frame's work, then reads
@@ -99,18 +107,30 @@ impl Odometry {
     /// samples (and, in `posefm run`, decodes the next image). Returns the motion one pair late
     /// (None for the first two frames); [`Odometry::finish`] returns the last one. The motions,
     /// in order, are those [`Odometry::push`] returns, bit for bit.
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn push_pipelined(&mut self, frame: &Image) -> Result<Option<Motion>> {
-        self.recovering(Some(frame), Mode::Pipelined)
+        pollster::block_on(self.push_pipelined_async(frame))
+    }
+
+    /// [`Odometry::push_pipelined`] without blocking.
+    pub async fn push_pipelined_async(&mut self, frame: &Image) -> Result<Option<Motion>> {
+        self.recovering(Some(frame), Mode::Pipelined).await
     }
 
     /// The motion of the pair a pipelined stream has in flight, if any.
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn finish(&mut self) -> Result<Option<Motion>> {
-        self.recovering(None, Mode::Pipelined)
+        pollster::block_on(self.finish_async())
+    }
+
+    /// [`Odometry::finish`] without blocking.
+    pub async fn finish_async(&mut self) -> Result<Option<Motion>> {
+        self.recovering(None, Mode::Pipelined).await
     }
 
     /// One call (a frame, or the end of a pipelined stream), recovering from lost devices
     /// when told to.
-    fn recovering(&mut self, frame: Option<&Image>, mode: Mode) -> Result<Option<Motion>> {
+    async fn recovering(&mut self, frame: Option<&Image>, mode: Mode) -> Result<Option<Motion>> {
         if let (Some(r), Some(image)) = (&mut self.recovery, frame) {
             r.kept.push_back(KeptFrame {
                 index: self.frames,
@@ -120,7 +140,7 @@ impl Odometry {
         }
         let frame_index = self.frames;
         loop {
-            let result = self.step(frame, mode);
+            let result = self.step(frame, mode).await;
             let Some(r) = &mut self.recovery else {
                 return result;
             };
@@ -143,7 +163,7 @@ impl Odometry {
             r.in_a_row += 1;
             let why = reason.split("; the device never comes back").next();
             let why = why.unwrap_or(&reason).to_string();
-            if let Err(e) = self.replay(frame.is_some(), mode) {
+            if let Err(e) = self.replay(frame.is_some(), mode).await {
                 match e {
                     // Lost again while replaying: counted, and tried again.
                     Error::DeviceLost(_) => {}
@@ -163,7 +183,7 @@ impl Odometry {
 
     /// After a loss: a new engine, the x0 generator as it was before the first unfinished
     /// pair, and the kept frames before the call's own pushed again, in the call's mode.
-    fn replay(&mut self, with_current: bool, mode: Mode) -> Result<()> {
+    async fn replay(&mut self, with_current: bool, mode: Mode) -> Result<()> {
         let Some(r) = &self.recovery else {
             return Ok(());
         };
@@ -175,7 +195,7 @@ impl Odometry {
         let Some(first) = replayed.first() else {
             return Ok(());
         };
-        let mut engine = self.engine.rebuild(&weights, fallback.as_deref())?;
+        let mut engine = self.engine.rebuild(&weights, fallback.as_deref()).await?;
         engine.x0 = replayed.get(1).unwrap_or(first).2.clone();
         self.engine = engine;
         self.frames = first.0;
@@ -183,16 +203,16 @@ impl Odometry {
         self.pending = None;
         let through = replayed.len() - usize::from(with_current);
         for (_, image, _) in &replayed[..through] {
-            self.step(Some(image), mode)?;
+            self.step(Some(image), mode).await?;
         }
         Ok(())
     }
 
     /// One call without recovery: a frame pushed in `mode`, or (None) a pipelined stream's end.
-    fn step(&mut self, frame: Option<&Image>, mode: Mode) -> Result<Option<Motion>> {
+    async fn step(&mut self, frame: Option<&Image>, mode: Mode) -> Result<Option<Motion>> {
         let Some(frame) = frame else {
             let pending = self.pending.take();
-            return self.read(pending);
+            return self.read(pending).await;
         };
         let (slot, crop) = self.upload(frame)?;
         if !self.primed {
@@ -204,7 +224,7 @@ impl Odometry {
         self.engine.prepare_pose(&crop, &self.k)?;
         if mode == Mode::Sync {
             self.engine.submit(&[slot], Some(1 - slot), true)?;
-            let motion = self.engine.read_motion()?;
+            let motion = self.engine.read_motion().await?;
             self.trajectory.push(&motion.mean);
             self.frames += 1;
             return Ok(Some(motion));
@@ -214,14 +234,19 @@ impl Odometry {
             .submit_pipelined(&[slot], Some(1 - slot), slot)?;
         self.frames += 1;
         let previous = self.pending.replace((slot, submitted));
-        self.read(previous)
+        self.read(previous).await
     }
 
-    fn read(&mut self, pair: Option<(usize, wgpu::SubmissionIndex)>) -> Result<Option<Motion>> {
+    async fn read(
+        &mut self,
+        pair: Option<(usize, wgpu::SubmissionIndex)>,
+    ) -> Result<Option<Motion>> {
         let Some((readback, submission)) = pair else {
             return Ok(None);
         };
-        let motion = self.engine.read_motion_from(readback, Some(submission))?;
+        let motion = (self.engine)
+            .read_motion_from(readback, Some(submission))
+            .await?;
         self.trajectory.push(&motion.mean);
         Ok(Some(motion))
     }
@@ -266,6 +291,7 @@ impl Odometry {
     }
 
     /// The flow of the last pair (pixels of the 448 x 640 crop).
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn last_flow(&self) -> Result<FlowField> {
         self.engine.last_flow()
     }

@@ -87,14 +87,21 @@ impl Recovery {
 impl Engine {
     /// A new engine like this one (options, kernels, sampler, lens, timing, pending faults)
     /// on a new device: the adapter's again, or `fallback` when that one cannot be opened.
-    pub(super) fn rebuild(&mut self, weights: &Weights, fallback: Option<&str>) -> Result<Engine> {
+    pub(super) async fn rebuild(
+        &mut self,
+        weights: &Weights,
+        fallback: Option<&str>,
+    ) -> Result<Engine> {
         let options = self.ctx.options.clone();
-        let ctx = match (Context::with_options(&options), fallback) {
+        let ctx = match (Context::open(&options).await, fallback) {
             (Ok(ctx), _) => ctx,
-            (Err(_), Some(other)) => Context::with_options(&crate::gpu::Options {
-                adapter: Some(other.to_string()),
-                ..options
-            })?,
+            (Err(_), Some(other)) => {
+                let other = crate::gpu::Options {
+                    adapter: Some(other.to_string()),
+                    ..options
+                };
+                Context::open(&other).await?
+            }
             (Err(e), None) => return Err(e),
         };
         let mut ctx = ctx;

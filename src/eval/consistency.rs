@@ -487,6 +487,7 @@ impl Consistency {
 impl Consistency {
     /// The reliability diagram (`posefm eval --plot`): per group, the observed against the
     /// nominal probability of its NEES region at the 10 levels.
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn reliability_png(&self, title: &str) -> Result<Vec<u8>> {
         let curves = GROUPS
             .iter()

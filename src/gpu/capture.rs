@@ -95,7 +95,8 @@ impl Capture {
                 let buffer = match capture.buffers.iter().position(|c| c.buffer == b.buffer) {
                     Some(index) => index,
                     None => {
-                        let contents = read_bytes(gpu, &b.buffer, 0, b.buffer.size())?;
+                        let contents =
+                            pollster::block_on(read_bytes(gpu, &b.buffer, 0, b.buffer.size()))?;
                         capture.buffers.push(CapturedBuffer {
                             buffer: b.buffer.clone(),
                             contents,

@@ -35,6 +35,7 @@ pub struct Gpu {
 impl Gpu {
     /// Opens the adapter whose name contains `name` (case-insensitive), else the
     /// high-performance adapter, with `limits`.
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn new(name: Option<&str>, limits: DeviceLimits) -> Result<Self> {
         Self::with_options(&Options {
             adapter: name.map(str::to_string),
@@ -45,11 +46,13 @@ impl Gpu {
 
     /// Opens the adapter of `options` with its limits (and, in tests, its lower limits and
     /// memory budget).
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn with_options(options: &Options) -> Result<Self> {
         pollster::block_on(Self::open(options))
     }
 
-    async fn open(options: &Options) -> Result<Self> {
+    /// [`Gpu::with_options`] without blocking (the web's way).
+    pub async fn open(options: &Options) -> Result<Self> {
         let name = options.adapter.as_deref();
         let instance =
             wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
@@ -215,9 +218,19 @@ impl Gpu {
                 .filter(|budget| before + bytes > *budget)
                 .map(|budget| format!("over the memory budget of {budget} bytes"))
         };
-        let scope = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-        let buffer = create();
-        let failed = pollster::block_on(scope.pop()).map(|e| e.to_string());
+        #[cfg(not(target_arch = "wasm32"))]
+        let (buffer, failed) = {
+            let scope = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+            let buffer = create();
+            (
+                buffer,
+                pollster::block_on(scope.pop()).map(|e| e.to_string()),
+            )
+        };
+        // The web cannot wait for the scope: an out-of-memory error there reaches the error
+        // log as an uncaptured one, which the next check reports.
+        #[cfg(target_arch = "wasm32")]
+        let (buffer, failed) = (create(), None::<String>);
         if let Some(why) = over.or(failed) {
             let mut oom = self
                 .out_of_memory

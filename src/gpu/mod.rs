@@ -4,6 +4,7 @@
 mod capture;
 mod context;
 mod kernel;
+mod mapping;
 mod plan;
 mod profile;
 mod tensor;
@@ -13,6 +14,7 @@ pub(crate) mod uniform;
 #[doc(hidden)]
 pub use capture::{kernel_json, Capture, Expected, Tolerance};
 pub use context::{adapter_reports, list_adapters, Gpu};
+pub use mapping::map_read;
 // The plumbing of the ops: public for the tests and benchmarks, not the API.
 #[doc(hidden)]
 pub use kernel::{for_naga, GemmTile, Kernel, Requirements, ENABLE_SUBGROUPS};
@@ -43,6 +45,7 @@ pub struct Context {
 impl Context {
     /// Opens the adapter whose name contains `adapter` (else the high-performance one) with the
     /// default [`Options`].
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn new(adapter: Option<&str>) -> crate::Result<Self> {
         Self::with_options(&Options {
             adapter: adapter.map(str::to_string),
@@ -50,8 +53,14 @@ impl Context {
         })
     }
 
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn with_options(options: &Options) -> crate::Result<Self> {
-        let gpu = Gpu::with_options(options)?;
+        pollster::block_on(Self::open(options))
+    }
+
+    /// [`Context::with_options`] without blocking (the web's way).
+    pub async fn open(options: &Options) -> crate::Result<Self> {
+        let gpu = Gpu::open(options).await?;
         let kernels = options.kernels_for(&gpu.profile, &gpu.describe())?;
         Ok(Context {
             gpu,

@@ -111,15 +111,21 @@ impl GpuTensor {
     }
 
     /// Copies this view back to the CPU (waits for the GPU).
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn read(&self, gpu: &Gpu) -> Result<Vec<f32>> {
-        let bytes = read_bytes(gpu, &self.buf, self.off as u64 * 4, self.len() as u64 * 4)?;
+        pollster::block_on(self.read_async(gpu))
+    }
+
+    /// Copies this view back to the CPU once the GPU is done with it.
+    pub async fn read_async(&self, gpu: &Gpu) -> Result<Vec<f32>> {
+        let bytes = read_bytes(gpu, &self.buf, self.off as u64 * 4, self.len() as u64 * 4).await?;
         Ok(bytemuck::cast_slice(&bytes).to_vec())
     }
 }
 
-/// Copies `bytes` of `buf` from byte `offset` back to the CPU (waits for the GPU); `buf` needs
-/// COPY_SRC.
-pub(super) fn read_bytes(
+/// Copies `bytes` of `buf` from byte `offset` back to the CPU once the GPU is done with it;
+/// `buf` needs COPY_SRC.
+pub(super) async fn read_bytes(
     gpu: &Gpu,
     buf: &wgpu::Buffer,
     offset: u64,
@@ -133,15 +139,8 @@ pub(super) fn read_bytes(
     });
     let mut enc = gpu.device.create_command_encoder(&Default::default());
     enc.copy_buffer_to_buffer(buf, offset, &staging, 0, bytes);
-    gpu.queue.submit([enc.finish()]);
-    let (tx, rx) = std::sync::mpsc::channel();
-    staging.slice(..).map_async(wgpu::MapMode::Read, move |r| {
-        let _ = tx.send(r);
-    });
-    gpu.wait()?;
-    rx.recv()
-        .map_err(|_| Error::Gpu("readback was never answered".into()))?
-        .map_err(|e| Error::Gpu(format!("readback failed: {e}")))?;
+    let submission = gpu.queue.submit([enc.finish()]);
+    super::mapping::map_read(gpu, staging.slice(..), Some(submission)).await?;
     let view = staging
         .slice(..)
         .get_mapped_range()

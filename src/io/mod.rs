@@ -2,6 +2,7 @@
 //! dataset layouts, ROS 2 bags (MCAP), scale files, and atomic writes.
 
 pub mod association;
+#[cfg(not(target_arch = "wasm32"))]
 pub mod bag;
 pub mod calib;
 pub mod dataset;
