@@ -75,6 +75,14 @@ fn every_dispatch_of_every_kernel_choice_binds_as_webgpu_allows() {
     }
 }
 
+/// A tensor of `shape` holding `value` everywhere (the refusals need no real weights).
+fn filled(shape: &[usize], value: f32) -> Tensor {
+    Tensor {
+        shape: shape.to_vec(),
+        data: vec![value; shape.iter().product()],
+    }
+}
+
 /// A 3x3 conv on a 8x8 tensor of 4 channels, with the direct kernel.
 fn conv(ctx: &Context) -> Conv {
     let spec = ConvSpec {
@@ -89,14 +97,7 @@ fn conv(ctx: &Context) -> Conv {
         w: 8,
         input: InputKind::Activation,
     };
-    let weight = Tensor {
-        shape: vec![4, 4, 3, 3],
-        data: vec![0.1; 144],
-    };
-    let bias = Tensor {
-        shape: vec![4],
-        data: vec![0.0; 4],
-    };
+    let (weight, bias) = (filled(&[4, 4, 3, 3], 0.1), filled(&[4], 0.0));
     Conv::with_algorithm(ctx, "probe", &weight, &bias, spec, ConvAlgorithm::Direct).unwrap()
 }
 
@@ -169,14 +170,7 @@ fn a_dispatch_binding_one_buffer_writable_and_read_only_is_refused() {
         h: 8,
         w: 8,
     };
-    let weight = Tensor {
-        shape: vec![2, 2, 4, 4],
-        data: vec![0.1; 64],
-    };
-    let bias = Tensor {
-        shape: vec![2],
-        data: vec![0.0; 2],
-    };
+    let (weight, bias) = (filled(&[2, 2, 4, 4], 0.1), filled(&[2], 0.0));
     let deconv =
         Deconv::with_algorithm(&ctx, "up", &weight, &bias, spec, DeconvAlgorithm::Direct).unwrap();
     // The deconv reads its input read-only: from the buffer it writes, even at disjoint bytes,
