@@ -49,6 +49,15 @@ impl Weights {
         Self::parse(&bytes, path)
     }
 
+    /// Fails unless these weights estimate motion (PoseFM or TartanVO, not the flow network
+    /// alone); `path` names the file in the error.
+    pub fn check_odometry(&self, path: &Path) -> Result<()> {
+        match self.model {
+            ModelKind::FlowOnly => Err(Error::weights(path, "holds only flowNet.*: `posefm run` needs PoseFM (poseNet.*) or TartanVO (flowPoseNet.*) weights")),
+            _ => Ok(()),
+        }
+    }
+
     /// Validates safetensors bytes; `path` only names the file in errors.
     pub fn parse(bytes: &[u8], path: &Path) -> Result<Self> {
         check_header(bytes, path)?;

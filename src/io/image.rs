@@ -1,6 +1,7 @@
 //! Image decoding to RGBA8: grayscale, 16-bit and alpha images are converted, not refused; a
 //! frame of a sequence, from a file or a bag's compressed message, is also checked whole.
 
+use std::io::{BufRead, Seek};
 use std::path::Path;
 
 use crate::error::{Error, Result};
@@ -79,4 +80,52 @@ pub fn decode_frame(bytes: &[u8]) -> std::result::Result<Image, String> {
         }
     }
     Image::decode(bytes)
+}
+
+/// The size in the header of frame `index`'s image (its format guessed by `reader`), without
+/// decoding it: how a sequence is checked before the GPU starts.
+pub fn header_size<R: BufRead + Seek>(
+    reader: image::ImageReader<R>,
+    index: usize,
+) -> std::result::Result<(u32, u32), String> {
+    reader
+        .into_dimensions()
+        .map_err(|e| format!("frame {index}: cannot read the image header: {e}"))
+}
+
+/// [`header_size`] of frame `index`'s bytes (a page's file or a bag's message) named `name`:
+/// the format is told from the content, else from the name's extension, as from a file; an
+/// empty one is refused as `posefm run` refuses an empty file.
+pub fn frame_header(
+    bytes: &[u8],
+    name: &str,
+    index: usize,
+) -> std::result::Result<(u32, u32), String> {
+    if bytes.is_empty() {
+        return Err(format!("frame {index}: empty file (0 bytes)"));
+    }
+    let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes))
+        .with_guessed_format()
+        .map_err(|e| format!("frame {index}: {e}"))?;
+    if reader.format().is_none() {
+        if let Ok(format) = image::ImageFormat::from_path(name) {
+            reader.set_format(format);
+        }
+    }
+    header_size(reader, index)
+}
+
+/// Why frame `index` (`dims`) cannot follow frame `first` (`first_name`, `first_dims`).
+pub fn size_mismatch(
+    index: usize,
+    dims: (u32, u32),
+    first: usize,
+    first_name: &str,
+    first_dims: (u32, u32),
+) -> String {
+    let (w, h) = first_dims;
+    format!(
+        "frame {index} is {}x{}, but frame {first} ({first_name}) is {w}x{h}: all images of a sequence must have one size",
+        dims.0, dims.1
+    )
 }

@@ -8,7 +8,7 @@ use super::Skipped;
 use crate::error::{Error, Result};
 use crate::io::bag::BagImages;
 use crate::io::check_writable_dir;
-use crate::io::image::{load_frame, Image};
+use crate::io::image::{header_size, load_frame, size_mismatch, Image};
 use crate::io::sequence::Frame;
 
 /// Why a frame is bad, without the path (which `skipped.csv` has in its own column).
@@ -74,7 +74,7 @@ fn header_error<'a>(frame: &'a Frame, index: usize, size: &mut FirstSize<'a>) ->
         Some((w, h, j, first)) if (w, h) != dims => {
             return Some(Error::Image {
                 path: frame.path.clone(),
-                msg: format!("frame {index} is {}x{}, but frame {j} ({}) is {w}x{h}: all images of a sequence must have one size", dims.0, dims.1, first.display()),
+                msg: size_mismatch(index, dims, j, &first.display().to_string(), (w, h)),
             })
         }
         Some(_) => {}
@@ -105,11 +105,12 @@ fn image_size(path: &Path, index: usize) -> Result<(u32, u32)> {
     image::ImageReader::open(path)
         .map_err(|e| Error::io(path, e))?
         .with_guessed_format()
-        .map_err(|e| Error::io(path, e))?
-        .into_dimensions()
-        .map_err(|e| Error::Image {
-            path: path.to_path_buf(),
-            msg: format!("frame {index}: cannot read the image header: {e}"),
+        .map_err(|e| Error::io(path, e))
+        .and_then(|reader| {
+            header_size(reader, index).map_err(|msg| Error::Image {
+                path: path.to_path_buf(),
+                msg,
+            })
         })
 }
 

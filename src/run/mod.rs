@@ -28,7 +28,6 @@ use std::time::Instant;
 use checks::{check_output_dirs, reason, FrameReader};
 use interrupt::{stop_error, Finished};
 
-use crate::arch::ModelKind;
 use crate::engine::FaultPoint;
 use crate::error::{Error, Result};
 use crate::geometry::Intrinsics;
@@ -333,9 +332,7 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
     }
     let flow_dir = check_output_dirs(&opts.out, opts.save_flow, opts.odometry_out.as_deref())?;
     let weights = Arc::new(Weights::load(&opts.weights)?);
-    if weights.model == ModelKind::FlowOnly {
-        return Err(Error::Weights { path: opts.weights.clone(), msg: "holds only flowNet.*: `posefm run` needs PoseFM (poseNet.*) or TartanVO (flowPoseNet.*) weights".into() });
-    }
+    weights.check_odometry(&opts.weights)?;
     let ctx = Context::with_options(&opts.gpu)?;
     let mut engine = Engine::new(ctx, &weights, opts.sampler.clone())?;
     engine.set_undistort_fov(opts.undistort_fov);
