@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# Builds the page into web/dist/ from a clean checkout: `bash web/build.sh`, then serve it with
+# `python3 -m http.server -d web/dist` (no bundler) and open http://localhost:8000/.
+# - The wasm32 toolchain: rustup's wasm32 target, else Debian's rustc-web (web/cargo-wasm; its
+#   --install sets it up with apt).
+# - wasm-bindgen-cli at the version Cargo.toml pins (the CLI and the crate must match), built
+#   from the registry into cargo's bin folder when missing.
+set -euo pipefail
+web="$(cd "$(dirname "$0")" && pwd)"
+cd "$web"
+version=$(sed -n 's/^wasm-bindgen = "=\([0-9.]*\)".*/\1/p' Cargo.toml)
+bindgen="${CARGO_HOME:-$HOME/.cargo}/bin/wasm-bindgen"
+if [ "$("$bindgen" --version 2>/dev/null)" != "wasm-bindgen $version" ]; then
+  echo "web/build.sh: installing wasm-bindgen-cli $version" >&2
+  cargo install -q wasm-bindgen-cli --version "$version"
+fi
+# CARGO_TARGET_DIR, where given, keeps the wasm32 build (CI keeps it across clean clones).
+export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$web/target/wasm}"
+bash cargo-wasm build --release --lib
+wasm="$CARGO_TARGET_DIR/wasm32-unknown-unknown/release/posefm_web.wasm"
+rm -rf dist.new
+mkdir -p dist.new
+"$bindgen" --target web --no-typescript --out-dir dist.new "$wasm"
+cp index.html app.js plot.js style.css dist.new/
+rm -rf dist
+mv dist.new dist
+size=$(stat -c %s dist/posefm_web_bg.wasm)
+gz=$(gzip -9 -c dist/posefm_web_bg.wasm | wc -c)
+echo "web/dist: posefm_web_bg.wasm $size bytes ($gz gzipped)"
