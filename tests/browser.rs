@@ -122,6 +122,7 @@ fn page_gives_the_cli_samples() {
         for (g, w) in got.iter().zip(&want.samples) {
             for k in 0..6 {
                 let d = (g[k].as_f64().unwrap() - w[k]) / POSE_STD[k];
+                assert!(d.is_finite(), "page {g:?}, CLI {w:?}");
                 max_diff = max_diff.max(d.abs());
             }
         }
@@ -134,8 +135,9 @@ fn page_gives_the_cli_samples() {
     assert!(max_diff <= 1e-4, "{max_diff}");
 }
 
-/// A weights file that is not safetensors, a frame that is not an image and a frame of another
-/// size: the page shows the CLI's message for each, and ends (no stuck page).
+/// A weights file that is not safetensors, a frame that is not an image, a frame of another
+/// size and a camchain without the camera asked for: the page shows the CLI's message for
+/// each, and ends (no stuck page).
 #[test]
 #[ignore = "needs web/dist, Chromium and web/test/node_modules (CI runs it)"]
 fn page_tells_bad_input_as_the_cli() {
@@ -199,5 +201,35 @@ fn page_tells_bad_input_as_the_cli() {
     );
     assert_eq!(outcome["state"], "error", "{outcome:#}");
     assert_eq!(outcome["error"].as_str().unwrap(), want);
-    println!("bad weights, a frame that is no image, a frame of another size: the page said what the CLI says");
+
+    // A Kalibr camchain without the camera asked for (the page's camera= is --camera).
+    std::fs::copy(
+        repo("tests/fixtures/calib/kalibr_camchain.yaml"),
+        tmp.0.join("chain.yaml"),
+    )
+    .unwrap();
+    let want = cli_error(
+        &[
+            "run",
+            "--weights",
+            s(&tmp.0.join("w.safetensors")),
+            "--images",
+            s(&tmp.0.join("frames")),
+            "--calib",
+            s(&tmp.0.join("chain.yaml")),
+            "--camera",
+            "cam7",
+            "--out",
+            s(&out),
+        ],
+        &tmp.0,
+    );
+    assert!(want.contains("cam7"), "{want}");
+    let outcome = page(
+        &tmp.0,
+        &format!("weights=/data/w.safetensors&frames={frames}&calib=/data/chain.yaml&camera=cam7"),
+    );
+    assert_eq!(outcome["state"], "error", "{outcome:#}");
+    assert_eq!(outcome["error"].as_str().unwrap(), want);
+    println!("bad weights, a frame that is no image, a frame of another size, a camera the calibration lacks: the page said what the CLI says");
 }

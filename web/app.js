@@ -4,7 +4,8 @@
 //
 // Query (all URLs fetched from the page's origin or a CORS-enabled one):
 //   ?weights=URL&frames=URL,URL,...&intrinsics=fx,fy,cx,cy&samples=m&seed=s
-//   optional: calib=URL (instead of intrinsics), kernels=gpu|portable|cpu
+//   optional: calib=URL (instead of intrinsics), camera=camN (of a Kalibr camchain),
+//   kernels=gpu|portable|cpu
 // When done, #result holds {"adapter", "kernels", "frames", "seconds_per_pair", "ms", "motions"}
 // as JSON; on failure #error holds the message (the CLI's for the same input). body's
 // data-state is then "done" or "error".
@@ -22,6 +23,27 @@ const NO_WEBGPU = `This browser has no WebGPU (navigator.gpu is missing), so pos
 - The page must come from https:// or from localhost (WebGPU needs a secure context).`;
 
 let stopRequested = false;
+// Rejected when the wasm module traps (a panic is a bug: its message is on the console): every
+// wait of a run races it, so a run always ends.
+let abortRun = () => {};
+let aborted = Promise.resolve();
+// Rejected with STOP by the Stop button: a frame's load (a video seek may never end) races it;
+// a push in flight is let finish, so that its pair is kept.
+const STOP = new Error('stopped');
+let stopRun = () => {};
+let stopped = Promise.resolve();
+function newRun() {
+  aborted = new Promise((_, reject) => { abortRun = reject; });
+  stopped = new Promise((_, reject) => { stopRun = reject; });
+  aborted.catch(() => {});
+  stopped.catch(() => {});
+}
+const guarded = promise => Promise.race([promise, aborted]);
+const trapped = why => abortRun(new Error(`posefm stopped: ${why} (a bug, reported on the console); reload the page to run again`));
+window.addEventListener('error', e => trapped(e.message));
+window.addEventListener('unhandledrejection', e => trapped(e.reason?.message ?? String(e.reason)));
+// The last run's session: freed (its GPU device and weights) when the next run starts.
+let lastSession = null;
 
 function setState(state) { document.body.dataset.state = state; }
 
@@ -52,15 +74,20 @@ const IMAGE = /\.(png|jpe?g)$/i;
 function videoFrames(file, fps) {
   const video = document.createElement('video');
   video.muted = true;
+  video.preload = 'auto';
   video.src = URL.createObjectURL(file);
+  const cannot = () => new Error(`${file.name}: this browser cannot decode the video`);
   const ready = new Promise((resolve, reject) => {
     video.onloadedmetadata = resolve;
-    video.onerror = () => reject(new Error(`${file.name}: this browser cannot decode the video`));
+    video.onerror = () => reject(cannot());
   });
-  let count = null;
   const frame = i => async () => {
-    await ready;
-    await new Promise(resolve => { video.onseeked = resolve; video.currentTime = i / fps; });
+    await guarded(ready);
+    await guarded(new Promise((resolve, reject) => {
+      video.onseeked = resolve;
+      video.onerror = () => reject(cannot());
+      video.currentTime = i / fps;
+    }));
     const canvas = new OffscreenCanvas(video.videoWidth, video.videoHeight);
     const g = canvas.getContext('2d');
     g.drawImage(video, 0, 0);
@@ -69,8 +96,12 @@ function videoFrames(file, fps) {
   };
   return {
     async list() {
-      await ready;
-      count = Math.max(0, Math.floor(video.duration * fps));
+      await guarded(ready);
+      if (!Number.isFinite(video.duration)) {
+        throw new Error(`${file.name}: the video states no duration (a live recording?): convert it, or give its frames as images`);
+      }
+      if (!(fps > 0)) throw new Error(`video frames per second '${fps}': expected a number above 0`);
+      const count = Math.floor(video.duration * fps);
       return Array.from({ length: count }, (_, i) => ({ name: `${file.name}#${i}`, load: frame(i) }));
     },
   };
@@ -86,8 +117,9 @@ function fromQuery(query) {
     camera: async () => calib
       ? { text: new TextDecoder().decode(await fetchBytes(calib)), name: baseName(calib) }
       : { text: query.get('intrinsics') ?? '', name: undefined },
+    cameraId: query.get('camera') ?? '',
     frames: async () => urls.map(url => ({ name: baseName(url), load: async () => ({ bytes: await fetchBytes(url) }) })),
-    samples: Number(query.get('samples') ?? 10),
+    samples: query.get('samples') ?? '10',
     seed: query.get('seed') ?? '0',
     kernels: query.get('kernels') ?? '',
   };
@@ -112,13 +144,17 @@ function fromForm() {
       if (k.some(v => v === '')) throw new Error('give the camera: fx, fy, cx and cy, or a calibration file');
       return { text: k.join(','), name: undefined };
     },
+    cameraId: $('camera-id').value.trim(),
     frames: async () => {
       if (video) return videoFrames(video, Number($('video-fps').value)).list();
-      const files = images.filter(f => IMAGE.test(f.name) && !f.name.startsWith('.'));
+      // A folder's own files only, as posefm run --images reads one (webkitdirectory lists
+      // the subfolders' too: EuRoC's mav0 would run cam0 then cam1).
+      const direct = f => (f.webkitRelativePath.match(/\//g) ?? []).length <= 1;
+      const files = images.filter(f => direct(f) && IMAGE.test(f.name) && !f.name.startsWith('.'));
       files.sort((a, b) => naturalOrder(a.webkitRelativePath || a.name, b.webkitRelativePath || b.name));
       return files.map(f => ({ name: f.webkitRelativePath || f.name, load: async () => ({ bytes: new Uint8Array(await f.arrayBuffer()) }) }));
     },
-    samples: Number($('samples').value),
+    samples: $('samples').value,
     seed: $('seed').value || '0',
     kernels: $('kernels').value,
   };
@@ -160,26 +196,44 @@ function offerDownloads(session) {
   }));
 }
 
+const MAX_SEED = 2n ** 64n - 1n;
+
+function clearOutputs() {
+  for (const a of $('downloads').querySelectorAll('a')) URL.revokeObjectURL(a.href);
+  $('downloads').replaceChildren();
+  for (const id of ['error', 'result', 'progress-text', 'device', 'stages']) $(id).textContent = '';
+  $('progress').value = 0;
+  for (const id of ['top-view', 'pair-std']) $(id).getContext('2d').clearRect(0, 0, $(id).width, $(id).height);
+}
+
 async function run(inputs) {
   stopRequested = false;
+  newRun();
   setState('running');
-  $('error').textContent = '';
-  $('result').textContent = '';
+  clearOutputs();
+  lastSession?.free();
+  lastSession = null;
   $('run').disabled = true;
   $('stop').disabled = false;
   let session = null;
   try {
     if (!navigator.gpu) throw new Error(NO_WEBGPU);
-    const [weights, camera, frames] = await Promise.all([inputs.weights(), inputs.camera(), inputs.frames()]);
+    if (!/^\d+$/.test(String(inputs.samples))) throw new Error(`--samples '${inputs.samples}': expected a whole number`);
+    if (!/^\d+$/.test(String(inputs.seed)) || BigInt(inputs.seed) > MAX_SEED) {
+      throw new Error(`--seed '${inputs.seed}': expected a whole number from 0 to ${MAX_SEED}`);
+    }
+    const [weights, camera, frames] = await guarded(Promise.all([inputs.weights(), inputs.camera(), inputs.frames()]));
     if (frames.length < 2) throw new Error(`${frames.length} frames: at least 2 are needed`);
-    if (!/^\d+$/.test(String(inputs.seed))) throw new Error(`--seed '${inputs.seed}': expected a whole number`);
     // The browser's own words for its adapter (wgpu's name of it is empty on the web).
-    const gpu = await navigator.gpu.requestAdapter();
+    const gpu = await guarded(navigator.gpu.requestAdapter());
     const info = gpu?.info ?? {};
     const browserAdapter = [info.vendor, info.architecture, info.device, info.description].filter(Boolean).join(' ');
     $('progress-text').textContent = 'building the engine...';
-    session = await Session.open(weights.bytes, weights.name, camera.text, camera.name,
-      inputs.samples, BigInt(inputs.seed), inputs.kernels);
+    // Above u32 it is refused as the CLI refuses it (the library checks the count).
+    const samples = Math.min(Number(inputs.samples), 2 ** 32 - 1);
+    session = await guarded(Session.open(weights.bytes, weights.name, camera.text, camera.name,
+      inputs.cameraId || undefined, samples, BigInt(inputs.seed), inputs.kernels));
+    lastSession = session;
     $('device').textContent = `${browserAdapter || session.adapter}, ${session.kernels} kernels`;
     const stages = { read: [], decode: [], upload: [], submit: [], readback: [] };
     const start = performance.now();
@@ -187,9 +241,15 @@ async function run(inputs) {
     for (const [i, frame] of frames.entries()) {
       if (stopRequested) break;
       const t0 = performance.now();
-      const data = await frame.load();
+      let data;
+      try {
+        data = await Promise.race([guarded(frame.load()), stopped]);
+      } catch (e) {
+        if (e === STOP) break;
+        throw e;
+      }
       stages.read.push(performance.now() - t0);
-      const json = await (data.bytes ? session.push(data.bytes, frame.name)
+      const json = await guarded(data.bytes ? session.push(data.bytes, frame.name)
         : session.push_rgba(data.rgba, data.width, data.height, frame.name));
       if (first === null) first = performance.now();
       if (json) {
@@ -222,10 +282,15 @@ async function run(inputs) {
   } catch (e) {
     fail(e);
   } finally {
-    // What finished stays downloadable, also after an error or a stop.
-    if (session) offerDownloads(session);
     $('run').disabled = false;
     $('stop').disabled = true;
+    // What finished stays downloadable, also after an error or a stop (not after a trap: the
+    // module is gone then).
+    try {
+      if (session) offerDownloads(session);
+    } catch (e) {
+      console.error(e);
+    }
   }
 }
 
@@ -234,9 +299,15 @@ async function main() {
     $('nowebgpu').textContent = NO_WEBGPU;
     $('nowebgpu').hidden = false;
   }
+  // The form is wired before the module loads (Run stays disabled until it has), so a click
+  // meanwhile never submits the form natively (a reload that loses the picked files).
+  $('inputs').addEventListener('submit', e => { e.preventDefault(); if (!$('run').disabled) run(fromForm()); });
+  $('stop').addEventListener('click', () => {
+    stopRequested = true;
+    stopRun(STOP);
+  });
   await init();
-  $('inputs').addEventListener('submit', e => { e.preventDefault(); run(fromForm()); });
-  $('stop').addEventListener('click', () => { stopRequested = true; });
+  $('run').disabled = false;
   const scripted = fromQuery(new URLSearchParams(location.search));
   if (scripted) await run(scripted);
   else setState('ready');

@@ -9,6 +9,10 @@ set -euo pipefail
 web="$(cd "$(dirname "$0")" && pwd)"
 cd "$web"
 version=$(sed -n 's/^wasm-bindgen = "=\([0-9.]*\)".*/\1/p' Cargo.toml)
+if [ -z "$version" ]; then
+  echo 'web/build.sh: web/Cargo.toml must pin wasm-bindgen exactly (wasm-bindgen = "=X.Y.Z")' >&2
+  exit 1
+fi
 bindgen="${CARGO_HOME:-$HOME/.cargo}/bin/wasm-bindgen"
 if [ "$("$bindgen" --version 2>/dev/null)" != "wasm-bindgen $version" ]; then
   echo "web/build.sh: installing wasm-bindgen-cli $version" >&2

@@ -14,13 +14,13 @@ function viewAxes(points) {
   return drop === 0 ? [2, 1] : drop === 1 ? [0, 2] : [0, 1];
 }
 
-// Points on the 1-sigma ellipse of the 2x2 covariance [[a, b], [b, c]] around m.
+// Points on the 1-sigma ellipse of the 2x2 covariance [[a, b], [b, c]] around m; null when it
+// has no extent or is not finite (as sigma_ellipse: a rank-1 covariance, 2 samples, is a line).
 function sigmaEllipse(m, a, b, c) {
   const half = (a + c) / 2, d = Math.sqrt(((a - c) / 2) ** 2 + b * b);
-  const l1 = half + d, l2 = half - d;
-  if (!(l1 >= 0 && l2 >= 0 && Number.isFinite(l1))) return null;
+  const r1 = Math.sqrt(Math.max(half + d, 0)), r2 = Math.sqrt(Math.max(half - d, 0));
+  if (!(r1 > 0) || !Number.isFinite(r1) || !m.every(Number.isFinite)) return null;
   const theta = 0.5 * Math.atan2(2 * b, a - c);
-  const [r1, r2] = [Math.sqrt(l1), Math.sqrt(l2)];
   const out = [];
   for (let i = 0; i <= 48; i++) {
     const u = (2 * Math.PI * i) / 48;
@@ -37,13 +37,16 @@ export function drawTopView(canvas, data) {
   const W = canvas.width, H = canvas.height, pad = 40;
   g.clearRect(0, 0, W, H);
   g.font = '12px sans-serif';
-  const ts = data.poses.map(p => p.t);
+  const finite = t => t.every(Number.isFinite);
+  const poses = data.poses.filter(p => finite(p.t));
+  const ts = poses.map(p => p.t);
   if (ts.length === 0) return;
   const [ax, ay] = viewAxes(ts);
   const pts = ts.map(t => [t[ax], t[ay]]);
-  const all = data.poses.map(p => sigmaEllipse([p.t[ax], p.t[ay]], p.cov[ax][ax], p.cov[ax][ay], p.cov[ay][ay]));
+  const all = poses.map(p => sigmaEllipse([p.t[ax], p.t[ay]], p.cov[ax][ax], p.cov[ax][ay], p.cov[ay][ay]))
+    .filter(Boolean);
   const stride = Math.max(1, Math.ceil(all.length / MAX_ELLIPSES));
-  const ellipses = all.filter((e, i) => e && (i % stride === 0 || i + 1 === all.length));
+  const ellipses = all.filter((e, i) => i % stride === 0 || i + 1 === all.length);
   // The view holds the trajectory, and the ellipses unless they dwarf it.
   const bounds = ps => ps.reduce(([x0, y0, x1, y1], [x, y]) =>
     [Math.min(x0, x), Math.min(y0, y), Math.max(x1, x), Math.max(y1, y)], [Infinity, Infinity, -Infinity, -Infinity]);

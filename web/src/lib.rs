@@ -71,20 +71,24 @@ impl Session {
     /// Opens the browser's WebGPU adapter and builds the engine.
     /// - `weights`, `weights_name`: the .safetensors file's bytes and its name (for messages).
     /// - `camera`, `camera_name`: `fx,fy,cx,cy[,k1,k2,p1,p2[,k3]]` as `--intrinsics` takes it
-    ///   (no name), or the text of a calibration file that `--calib` reads and its name.
+    ///   (no name), or the text of a calibration file that `--calib` reads and its name;
+    ///   `camera_id` picks a camera of a Kalibr camchain (`--camera`).
     /// - `samples`, `seed`: `--samples` and `--seed`.
     /// - `kernels`: `--kernels` (auto, cpu, gpu, portable); empty is auto.
+    // One argument per input of the page, as JS passes them.
+    #[allow(clippy::too_many_arguments)]
     pub async fn open(
         weights: Vec<u8>,
         weights_name: String,
         camera: String,
         camera_name: Option<String>,
+        camera_id: Option<String>,
         samples: u32,
         seed: u64,
         kernels: String,
     ) -> Result<Session, JsValue> {
         let camera = match &camera_name {
-            Some(name) => calib::parse_camera_file(&camera, name, None),
+            Some(name) => calib::parse_camera_file(&camera, name, camera_id.as_deref()),
             None => calib::parse_intrinsics_arg(&camera).map(|intrinsics| CameraFile {
                 format: calib::CalibFormat::OneLine,
                 intrinsics,
