@@ -148,88 +148,60 @@ fn page_tells_bad_input_as_the_cli() {
         .unwrap();
     std::fs::write(tmp.0.join("notes.safetensors"), "these are not weights\n").unwrap();
     let frames = "/data/frames/frame0.png,/data/frames/frame1.png,/data/frames/frame2.png";
-    let run = |weights: &str| {
-        [
-            "run",
-            "--weights",
-            weights,
-            "--images",
-            s(&tmp.0.join("frames")),
-            "--intrinsics",
-            INTRINSICS,
-            "--out",
-        ]
-        .map(str::to_string)
+    let (images, out) = (tmp.0.join("frames"), tmp.0.join("out"));
+    let good = tmp.0.join("w.safetensors");
+    let cli = |weights: &Path, camera: &[&str]| -> Vec<String> {
+        let mut args = vec!["run", "--weights", s(weights), "--images", s(&images)];
+        args.extend(camera);
+        args.extend(["--out", s(&out)]);
+        args.into_iter().map(str::to_string).collect()
     };
-    let out = tmp.0.join("out");
-    let bad_weights = tmp.0.join("notes.safetensors");
-    let mut args = run(s(&bad_weights)).to_vec();
-    args.push(s(&out).into());
-    let want = cli_error(&args.iter().map(String::as_str).collect::<Vec<_>>(), &tmp.0);
-    let outcome = page(
-        &tmp.0,
-        &format!("weights=/data/notes.safetensors&frames={frames}&intrinsics={INTRINSICS}"),
-    );
-    assert_eq!(outcome["state"], "error", "{outcome:#}");
-    assert_eq!(outcome["error"].as_str().unwrap(), want);
+    let intrinsics = ["--intrinsics", INTRINSICS];
+    // The page, given `query`, ends in the error the CLI gives for `args` (paths under `dir`
+    // named as the page names them); that message.
+    let says_as_cli = |args: Vec<String>, dir: &Path, query: String| -> String {
+        let want = cli_error(&args.iter().map(String::as_str).collect::<Vec<_>>(), dir);
+        let outcome = page(&tmp.0, &query);
+        assert_eq!(outcome["state"], "error", "{outcome:#}");
+        assert_eq!(outcome["error"].as_str().unwrap(), want);
+        want
+    };
+    let with =
+        |weights: &str, camera: &str| format!("weights=/data/{weights}&frames={frames}&{camera}");
+    let page_intrinsics = format!("intrinsics={INTRINSICS}");
 
-    std::fs::write(tmp.0.join("frames/frame1.png"), "not a PNG").unwrap();
-    let mut args = run(s(&tmp.0.join("w.safetensors"))).to_vec();
-    args.push(s(&out).into());
-    let want = cli_error(
-        &args.iter().map(String::as_str).collect::<Vec<_>>(),
-        &tmp.0.join("frames"),
-    );
-    let outcome = page(
+    let bad_weights = tmp.0.join("notes.safetensors");
+    says_as_cli(
+        cli(&bad_weights, &intrinsics),
         &tmp.0,
-        &format!("weights=/data/w.safetensors&frames={frames}&intrinsics={INTRINSICS}"),
+        with("notes.safetensors", &page_intrinsics),
     );
-    assert_eq!(outcome["state"], "error", "{outcome:#}");
-    assert_eq!(outcome["error"].as_str().unwrap(), want);
+
+    std::fs::write(images.join("frame1.png"), "not a PNG").unwrap();
+    says_as_cli(
+        cli(&good, &intrinsics),
+        &images,
+        with("w.safetensors", &page_intrinsics),
+    );
 
     // A frame of another size: refused with the first frame named, as the CLI does.
     let small = write_frames(&tmp.0.join("small"), 1, 80, 60);
-    std::fs::copy(&small[0], tmp.0.join("frames/frame1.png")).unwrap();
-    let want = cli_error(
-        &args.iter().map(String::as_str).collect::<Vec<_>>(),
-        &tmp.0.join("frames"),
+    std::fs::copy(&small[0], images.join("frame1.png")).unwrap();
+    let said = says_as_cli(
+        cli(&good, &intrinsics),
+        &images,
+        with("w.safetensors", &page_intrinsics),
     );
-    assert!(want.contains("frame 1 is 80x60"), "{want}");
-    let outcome = page(
-        &tmp.0,
-        &format!("weights=/data/w.safetensors&frames={frames}&intrinsics={INTRINSICS}"),
-    );
-    assert_eq!(outcome["state"], "error", "{outcome:#}");
-    assert_eq!(outcome["error"].as_str().unwrap(), want);
+    assert!(said.contains("frame 1 is 80x60"), "{said}");
 
     // A Kalibr camchain without the camera asked for (the page's camera= is --camera).
-    std::fs::copy(
-        repo("tests/fixtures/calib/kalibr_camchain.yaml"),
-        tmp.0.join("chain.yaml"),
-    )
-    .unwrap();
-    let want = cli_error(
-        &[
-            "run",
-            "--weights",
-            s(&tmp.0.join("w.safetensors")),
-            "--images",
-            s(&tmp.0.join("frames")),
-            "--calib",
-            s(&tmp.0.join("chain.yaml")),
-            "--camera",
-            "cam7",
-            "--out",
-            s(&out),
-        ],
+    let chain = tmp.0.join("chain.yaml");
+    std::fs::copy(repo("tests/fixtures/calib/kalibr_camchain.yaml"), &chain).unwrap();
+    let said = says_as_cli(
+        cli(&good, &["--calib", s(&chain), "--camera", "cam7"]),
         &tmp.0,
+        with("w.safetensors", "calib=/data/chain.yaml&camera=cam7"),
     );
-    assert!(want.contains("cam7"), "{want}");
-    let outcome = page(
-        &tmp.0,
-        &format!("weights=/data/w.safetensors&frames={frames}&calib=/data/chain.yaml&camera=cam7"),
-    );
-    assert_eq!(outcome["state"], "error", "{outcome:#}");
-    assert_eq!(outcome["error"].as_str().unwrap(), want);
+    assert!(said.contains("cam7"), "{said}");
     println!("bad weights, a frame that is no image, a frame of another size, a camera the calibration lacks: the page said what the CLI says");
 }
