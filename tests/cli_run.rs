@@ -522,6 +522,23 @@ fn bench_plan_prices_every_dispatch() {
             "{set}: {largest} would come near a GPU watchdog"
         );
         println!("{set}: largest dispatch {largest}");
+        let memory = &v["memory"];
+        let bytes = memory["bytes"].as_u64().unwrap();
+        assert!(memory["buffers"].as_u64().unwrap() > 500, "{memory}");
+        assert!(
+            bytes > memory["largest"]["bytes"].as_u64().unwrap(),
+            "{memory}"
+        );
+        assert!(
+            memory["largest"]["bytes"].as_u64() <= memory["max_buffer_size"].as_u64(),
+            "{memory}"
+        );
+        // 640x480 RGBA8, twice, and more: the frame's preprocessing is counted beside the plan.
+        assert!(
+            memory["preprocess_bytes"].as_u64().unwrap() >= 2 * 4 * 640 * 480,
+            "{memory}"
+        );
+        println!("{set}: GPU memory {memory}");
     }
     assert!(bounds[0] <= 3.0, "gpu set bound {} ms", bounds[0]);
     assert!(

@@ -126,25 +126,17 @@ fn out_of_memory_names_the_buffer_and_half_weights_fit() {
     let half_bytes = build(&half, &weights).unwrap().ctx.gpu.allocated_bytes();
     assert!(half_bytes < full_bytes);
     let budget = (full_bytes + half_bytes) / 2;
-    let err = build(
-        &Options {
-            memory_budget: Some(budget),
-            ..options()
-        },
-        &weights,
-    )
-    .err()
-    .expect("over the memory budget");
-    let msg = err.to_string();
-    assert!(matches!(err, Error::OutOfMemory(_)), "{msg}");
-    for needle in [
-        "out of GPU memory: buffer '",
-        " bytes could not be allocated",
-        "bytes allocated so far",
-        "--half-weights",
-    ] {
-        assert!(msg.contains(needle), "{needle:?} in {msg}");
-    }
+    let over = |options: &Options| {
+        let err = build(options, &weights)
+            .err()
+            .expect("over the memory budget");
+        assert!(matches!(err, Error::OutOfMemory(_)), "{err}");
+        err.to_string()
+    };
+    let msg = over(&Options {
+        memory_budget: Some(budget),
+        ..options()
+    });
     assert!(msg.contains(&format!("budget of {budget} bytes")), "{msg}");
     // The same budget holds the engine with f16 convolution weights.
     build(
@@ -155,4 +147,124 @@ fn out_of_memory_names_the_buffer_and_half_weights_fit() {
         &weights,
     )
     .unwrap();
+
+    // What the plan leaves out fails where it is allocated: the first frame's preprocessing
+    // (its image uploads), with the budget a byte above the engine's.
+    let engine = build(
+        &Options {
+            memory_budget: Some(full_bytes + 1),
+            ..options()
+        },
+        &weights,
+    )
+    .unwrap();
+    let mut odometry = engine.odometry(posefm::Intrinsics::new(50.0, 50.0, 32.0, 24.0).unwrap());
+    let frame = posefm::io::image::Image::from_rgb8(64, 48, &[100; 64 * 48 * 3]).unwrap();
+    let err = odometry
+        .push(&frame)
+        .expect_err("the upload is over the budget");
+    let msg = err.to_string();
+    assert!(matches!(err, Error::OutOfMemory(_)), "{msg}");
+    for needle in [
+        "out of GPU memory: buffer '",
+        " bytes could not be allocated",
+        &format!("with {full_bytes} bytes allocated so far"),
+        "--half-weights",
+    ] {
+        assert!(msg.contains(needle), "{needle:?} in {msg}");
+    }
+}
+
+/// The memory plan is what the build allocates, buffer by buffer, for every kernel choice with
+/// f32 and f16 weights, PoseFM and TartanVO: the plan is measured on a no-op twin of the
+/// device, and this is the test that keeps the twin's build and the real one from parting.
+#[test]
+fn the_memory_plan_is_what_the_engine_allocates() {
+    for model in [ModelKind::PoseFm, ModelKind::TartanVo] {
+        let weights = synth::synth_weights(model, 7);
+        let ctx = common::ctx();
+        for kernels in common::kernel_choices(&ctx) {
+            for half_weights in [false, true] {
+                let mut ctx = common::ctx();
+                ctx.kernels = posefm::gpu::Kernels {
+                    half_weights,
+                    ..kernels
+                };
+                let started = std::time::Instant::now();
+                let engine = Engine::new(ctx, &weights, SamplerConfig::default()).unwrap();
+                let plan = engine.memory_plan();
+                let row = format!("{model:?} {:?}", engine.ctx.kernels);
+                println!(
+                    "{row}: {} buffers, {} bytes, built in {:.2} s",
+                    plan.buffers.len(),
+                    plan.total_bytes(),
+                    started.elapsed().as_secs_f64()
+                );
+                assert_eq!(plan.buffers, engine.ctx.gpu.allocations(), "{row}");
+                assert_eq!(
+                    plan.total_bytes(),
+                    engine.ctx.gpu.allocated_bytes(),
+                    "{row}"
+                );
+            }
+        }
+    }
+}
+
+/// A plan over the budget or over the adapter's buffer limit is refused before the device
+/// holds a byte of it, naming the total or the buffer, and --half-weights.
+#[test]
+fn a_plan_that_does_not_fit_is_refused_before_allocating() {
+    let weights = synth::synth_weights(ModelKind::PoseFm, 7);
+    let config = SamplerConfig::default();
+    let plan = build(&options(), &weights).unwrap().memory_plan().clone();
+    let (largest, largest_bytes) = plan.largest().cloned().unwrap();
+    let mut adapter = common::ctx().gpu.limits.clone();
+    adapter.max_buffer_size = largest_bytes - 4;
+    let rows = [
+        (
+            Options {
+                memory_budget: Some(plan.total_bytes() - 1),
+                ..options()
+            },
+            format!("over the memory budget of {} bytes", plan.total_bytes() - 1),
+        ),
+        (
+            Options {
+                custom_limits: Some(adapter.clone()),
+                ..options()
+            },
+            format!(
+                "buffer '{largest}' of {largest_bytes} bytes is over the adapter's max_buffer_size of {}",
+                largest_bytes - 4
+            ),
+        ),
+    ];
+    for (options, needle) in rows {
+        let ctx = Context::with_options(&options).unwrap();
+        let buffers = || ctx.gpu.device.get_internal_counters().hal.buffers.read();
+        let before = buffers();
+        let err = Engine::plan_memory(&ctx, &weights, &config).expect_err("refused");
+        assert_eq!(ctx.gpu.allocated_bytes(), 0);
+        assert_eq!(buffers(), before, "buffers on the device");
+        assert_eq!(
+            build(&options, &weights).err().map(|e| e.to_string()),
+            Some(err.to_string()),
+            "Engine::new refuses as its plan does"
+        );
+        let msg = err.to_string();
+        assert!(matches!(err, Error::OutOfMemory(_)), "{msg}");
+        for n in [
+            needle.as_str(),
+            &format!(
+                "the engine's {} buffers need {} bytes",
+                plan.buffers.len(),
+                plan.total_bytes()
+            ),
+            "none was allocated",
+            "--half-weights",
+        ] {
+            assert!(msg.contains(n), "{n:?} in {msg}");
+        }
+    }
 }

@@ -3,7 +3,7 @@
 //! largest one a watchdog would see.
 
 use crate::error::Result;
-use crate::gpu::{self};
+use crate::gpu::{self, mib, MemoryPlan};
 use crate::Intrinsics;
 
 use super::{engine, frame, json_string, BenchOptions};
@@ -91,6 +91,12 @@ pub struct PlanReport {
     pub adapter: String,
     pub kernels: &'static str,
     pub dispatches: Vec<PlannedDispatch>,
+    /// The buffers built with the engine, measured before it allocated them.
+    pub memory: MemoryPlan,
+    /// Bytes of the 640x480 frame's preprocessing (its image uploads), allocated at the frame.
+    pub preprocess_bytes: u64,
+    /// The adapter's max_buffer_size, which each buffer of the plan is checked against.
+    pub max_buffer_size: u64,
 }
 
 impl PlanReport {
@@ -138,8 +144,17 @@ impl PlanReport {
             ),
             None => "null".into(),
         };
+        let (label, bytes) = self.memory.largest().cloned().unwrap_or_default();
+        let memory = format!(
+            "{{\"buffers\":{},\"bytes\":{},\"largest\":{{\"label\":{},\"bytes\":{bytes}}},\"preprocess_bytes\":{},\"max_buffer_size\":{}}}",
+            self.memory.buffers.len(),
+            self.memory.total_bytes(),
+            json_string(&label),
+            self.preprocess_bytes,
+            self.max_buffer_size
+        );
         format!(
-            "{{\"kernels\":\"{}\",\"adapter\":{},\"bound_ms\":{:.4},\"largest\":{largest},\"dispatches\":[{}]}}",
+            "{{\"kernels\":\"{}\",\"adapter\":{},\"bound_ms\":{:.4},\"largest\":{largest},\"memory\":{memory},\"dispatches\":[{}]}}",
             self.kernels,
             json_string(&self.adapter),
             self.bound_ms(),
@@ -184,6 +199,16 @@ impl PlanReport {
                 d.work.cost.macs as f64 / 1e9
             );
         }
+        if let Some((label, bytes)) = self.memory.largest() {
+            out += &format!(
+                "GPU memory: {} in {} buffers built with the engine, checked before any was allocated (largest '{label}', {}; max_buffer_size {}), and {} of preprocessing for 640x480 frames\n",
+                mib(self.memory.total_bytes()),
+                self.memory.buffers.len(),
+                mib(*bytes),
+                mib(self.max_buffer_size),
+                mib(self.preprocess_bytes)
+            );
+        }
         out
     }
 }
@@ -193,6 +218,7 @@ pub fn plan(opts: &BenchOptions) -> Result<PlanReport> {
     let mut engine = engine(opts)?;
     let kernels = engine.ctx.kernels.set.name();
     let adapter = engine.ctx.gpu.describe();
+    let memory = engine.memory_plan().clone();
     let dispatches = engine
         .stream_dispatches(640, 480, None)?
         .into_iter()
@@ -212,5 +238,8 @@ pub fn plan(opts: &BenchOptions) -> Result<PlanReport> {
         adapter,
         kernels,
         dispatches,
+        preprocess_bytes: engine.ctx.gpu.allocated_bytes() - memory.total_bytes(),
+        memory,
+        max_buffer_size: engine.ctx.gpu.limits.max_buffer_size,
     })
 }

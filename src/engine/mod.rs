@@ -15,7 +15,7 @@ use crate::arch::ModelKind;
 use crate::error::{Error, Result};
 use crate::geometry::Intrinsics;
 use crate::geometry::Motion;
-use crate::gpu::{map_read, Context, GpuTensor, Kernel, Plan, Timer, Workload};
+use crate::gpu::{map_read, Context, GpuTensor, Kernel, MemoryPlan, Plan, Timer, Workload};
 use crate::io::flo::FlowField;
 use crate::io::image::Image;
 use crate::model::fmnet::{Encoder, EncoderBuffers, Regression, SamplerBuffers, VectorField};
@@ -87,7 +87,19 @@ pub struct Engine {
     cpu_ms: (f64, f64),
     /// Tests only: where the device is destroyed next, and how many times more.
     fault: Option<(FaultPoint, u32)>,
+    /// The buffers built with the engine, measured before they were allocated.
+    memory_plan: MemoryPlan,
 }
+
+/// What [`Engine::build`] makes: the flow network, its buffers, the pyramid and decoder plans
+/// of each slot order, and the pose stage.
+type Built = (
+    FlowNet,
+    FlowBuffers,
+    [Plan; 2],
+    [Plan; 2],
+    Option<PoseStage>,
+);
 
 /// The stages of one submission, each recorded as a compute pass of its own (and timed as such
 /// when timing is on): preprocess, pyramid, decoder, encoder, sampler.
@@ -96,24 +108,24 @@ pub const STAGES: [&str; 5] = ["preprocess", "pyramid", "decoder", "encoder", "s
 impl Engine {
     /// Builds everything for `weights` on `ctx`. The model kind is detected from the weights:
     /// PoseFM samples the vector field, TartanVO regresses one motion, flow-only weights run
-    /// only [`Engine::flow`]. Every kernel's needs are checked against the device's limits
-    /// before its pipeline is built, and every buffer against the binding and buffer limits
-    /// before it is allocated; an allocation that failed is an [`Error::OutOfMemory`] naming it.
+    /// only [`Engine::flow`]. Before anything is allocated, the engine's [`MemoryPlan`] is
+    /// measured and checked against the adapter's buffer limit (and a test's memory budget);
+    /// every kernel's needs are checked against the device's limits before its pipeline is
+    /// built. An allocation that fails all the same is an [`Error::OutOfMemory`] naming it.
     pub fn new(ctx: Context, weights: &Weights, config: SamplerConfig) -> Result<Self> {
         config.validate()?;
-        let flow_net = FlowNet::new(&ctx, weights, NET_H, NET_W)?;
-        let flow_bufs = FlowBuffers::new(&ctx, &flow_net)?;
-        let mut pyramid_plans = [Plan::default(), Plan::default()];
-        let mut decoder_plans = [Plan::default(), Plan::default()];
-        for i in 0..2 {
-            flow_net.record_pyramid(&ctx, &mut pyramid_plans[i], &flow_bufs, i)?;
-            flow_net.record_decoder(&ctx, &mut decoder_plans[i], &flow_bufs, i)?;
-        }
+        #[cfg(not(target_arch = "wasm32"))]
+        let memory_plan = Self::plan_memory(&ctx, weights, &config)?;
+        let (flow_net, flow_bufs, pyramid_plans, decoder_plans, pose) =
+            Self::build(&ctx, weights, &config)?;
+        // The browser has no no-op backend: its plan is what the build allocated.
+        #[cfg(target_arch = "wasm32")]
+        let memory_plan = MemoryPlan::allocated(&ctx.gpu);
         let x0 = X0Generator::new(match config.init {
             InitialSamples::Seed(s) => s,
             InitialSamples::Given(_) => 0,
         });
-        let mut engine = Engine {
+        let engine = Engine {
             ctx,
             model: weights.model,
             flow_net,
@@ -121,7 +133,7 @@ impl Engine {
             pyramid_plans,
             decoder_plans,
             prep: None,
-            pose: None,
+            pose,
             config,
             x0,
             undistort_fov: None,
@@ -129,21 +141,54 @@ impl Engine {
             timer: None,
             cpu_ms: (0.0, 0.0),
             fault: None,
+            memory_plan,
         };
-        engine.pose = engine.build_pose(weights)?;
         // An allocation that failed (out of memory, over a limit) is told here, by its name.
         engine.ctx.gpu.check()?;
         Ok(engine)
     }
 
-    fn build_pose(&self, weights: &Weights) -> Result<Option<PoseStage>> {
-        let ctx = &self.ctx;
-        let (prefix, head, m) = match self.model {
+    /// The buffers an engine of `weights` would allocate on `ctx`, measured on the device's
+    /// no-op twin and checked against its buffer limit and memory budget; `ctx`'s device
+    /// allocates nothing. [`Engine::new`] starts with it.
+    #[cfg(not(target_arch = "wasm32"))]
+    pub fn plan_memory(
+        ctx: &Context,
+        weights: &Weights,
+        config: &SamplerConfig,
+    ) -> Result<MemoryPlan> {
+        let plan = MemoryPlan::measure(ctx, |twin| Self::build(twin, weights, config))?;
+        plan.check(&ctx.gpu)?;
+        Ok(plan)
+    }
+
+    /// The layers, buffers and plans of `weights` on `ctx`: what [`Engine::new`] builds, and
+    /// what [`MemoryPlan::measure`] builds on the no-op twin.
+    fn build(ctx: &Context, weights: &Weights, config: &SamplerConfig) -> Result<Built> {
+        let flow_net = FlowNet::new(ctx, weights, NET_H, NET_W)?;
+        let flow_bufs = FlowBuffers::new(ctx, &flow_net)?;
+        let mut pyramid_plans = [Plan::default(), Plan::default()];
+        let mut decoder_plans = [Plan::default(), Plan::default()];
+        for i in 0..2 {
+            flow_net.record_pyramid(ctx, &mut pyramid_plans[i], &flow_bufs, i)?;
+            flow_net.record_decoder(ctx, &mut decoder_plans[i], &flow_bufs, i)?;
+        }
+        let pose = Self::build_pose(ctx, weights, config, &flow_bufs)?;
+        Ok((flow_net, flow_bufs, pyramid_plans, decoder_plans, pose))
+    }
+
+    fn build_pose(
+        ctx: &Context,
+        weights: &Weights,
+        config: &SamplerConfig,
+        flow_bufs: &FlowBuffers,
+    ) -> Result<Option<PoseStage>> {
+        let (prefix, head, m) = match weights.model {
             ModelKind::FlowOnly => return Ok(None),
             ModelKind::PoseFm => (
                 "poseNet",
                 Head::FlowMatching(VectorField::new(ctx, weights)?),
-                self.config.samples as u32,
+                config.samples as u32,
             ),
             ModelKind::TartanVo => (
                 "flowPoseNet",
@@ -151,7 +196,7 @@ impl Engine {
                 1,
             ),
         };
-        let pose_input = self.flow_bufs.pose_input.clone();
+        let pose_input = flow_bufs.pose_input.clone();
         let encoder = Encoder::new(ctx, weights, prefix, &pose_input)?;
         let enc_bufs = EncoderBuffers::new(ctx, pose_input, &encoder)?;
         let sampler = SamplerBuffers::new(ctx, m)?;
@@ -164,7 +209,7 @@ impl Engine {
                 &mut head_plan,
                 enc_bufs.features(),
                 &sampler,
-                self.config.num_t,
+                config.num_t,
             )?,
             Head::Regression(r) => r.record(ctx, &mut head_plan, enc_bufs.features(), &sampler)?,
         }
@@ -185,6 +230,13 @@ impl Engine {
             head_plan,
             readback,
         }))
+    }
+
+    /// The long-lived buffers built with the engine (label, bytes), as measured before any was
+    /// allocated. The preprocessing of an input size (two image uploads, a lens map) is
+    /// allocated when the first frame of that size arrives, and is not in it.
+    pub fn memory_plan(&self) -> &MemoryPlan {
+        &self.memory_plan
     }
 
     pub fn model(&self) -> ModelKind {

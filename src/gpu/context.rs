@@ -1,7 +1,6 @@
 //! The GPU context: adapter choice, device with the adapter's own limits, and error capture so
 //! that wgpu validation or device loss becomes an `Error` instead of a panic.
 
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
 use wgpu::util::DeviceExt;
@@ -25,11 +24,14 @@ pub struct Gpu {
     errors: Arc<Mutex<Vec<String>>>,
     /// Set by wgpu's device-lost callback: the reason and message.
     lost: Arc<Mutex<Option<String>>>,
-    allocated: AtomicU64,
+    /// Every long-lived buffer created, in order: (label, bytes).
+    allocations: Mutex<Vec<(String, u64)>>,
     /// Bytes [`Gpu::buffer`] may allocate in all (a test's lower limit; None: no limit).
     memory_budget: Option<u64>,
     /// The first allocation that failed (out of memory, or over a limit or the budget).
     out_of_memory: Mutex<Option<String>>,
+    /// A no-op twin ([`Gpu::sizing_twin`]): allocations are recorded, never refused.
+    sizing: bool,
 }
 
 impl Gpu {
@@ -80,7 +82,6 @@ impl Gpu {
                 .await
                 .map_err(|_| Error::NoAdapter)?,
         };
-        let info = adapter.get_info();
         let limits = match (&options.custom_limits, options.limits) {
             (Some(custom), _) => custom.clone(),
             (None, DeviceLimits::Adapter) => adapter.limits(),
@@ -88,6 +89,65 @@ impl Gpu {
         };
         let features =
             adapter.features() & (wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SUBGROUP);
+        let info = adapter.get_info();
+        let profile = DeviceProfile::new(&info, features, &limits);
+        Self::on(
+            &adapter,
+            info,
+            limits,
+            features,
+            profile,
+            options.memory_budget,
+        )
+        .await
+    }
+
+    /// A device of wgpu's no-op backend that passes for this one: its limits, features, adapter
+    /// info and profile, so that a build there chooses the same kernels and allocates the same
+    /// buffers, without touching this GPU ([`super::MemoryPlan::measure`]). It allocates
+    /// whatever it is asked (the plan's check tells what would not fit), keeping each buffer
+    /// in host memory until the twin is dropped.
+    #[cfg(not(target_arch = "wasm32"))]
+    pub(super) fn sizing_twin(&self) -> Result<Gpu> {
+        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+        desc.backends = wgpu::Backends::NOOP;
+        desc.backend_options.noop = wgpu::NoopBackendOptions {
+            enable: true,
+            limits: Some(self.limits.clone()),
+            features: Some(self.features),
+            device_type: Some(self.info.device_type),
+            subgroup_min_size: Some(self.info.subgroup_min_size),
+            subgroup_max_size: Some(self.info.subgroup_max_size),
+        };
+        desc.backend_options.noop.limits = Some(wgpu::Limits {
+            max_buffer_size: u64::MAX,
+            ..self.limits.clone()
+        });
+        let instance = wgpu::Instance::new(desc);
+        let adapter = pollster::block_on(instance.request_adapter(&Default::default()))
+            .map_err(|e| Error::Gpu(format!("wgpu's no-op backend did not open: {e}")))?;
+        let mut twin = pollster::block_on(Self::on(
+            &adapter,
+            self.info.clone(),
+            adapter.limits(),
+            self.features,
+            self.profile.clone(),
+            None,
+        ))?;
+        twin.limits = self.limits.clone();
+        twin.sizing = true;
+        Ok(twin)
+    }
+
+    /// Opens `adapter`'s device with `limits` and `features`, its errors and loss captured.
+    async fn on(
+        adapter: &wgpu::Adapter,
+        info: wgpu::AdapterInfo,
+        limits: wgpu::Limits,
+        features: wgpu::Features,
+        profile: DeviceProfile,
+        memory_budget: Option<u64>,
+    ) -> Result<Self> {
         let (device, queue) = adapter
             .request_device(&wgpu::DeviceDescriptor {
                 label: Some("posefm"),
@@ -126,7 +186,6 @@ impl Gpu {
                 f.get_or_insert(m);
             }
         });
-        let profile = DeviceProfile::new(&info, features, &limits);
         let absent = Arc::new(device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("absent input"),
             size: 16,
@@ -144,9 +203,10 @@ impl Gpu {
             absent,
             errors,
             lost,
-            allocated: AtomicU64::new(0),
-            memory_budget: options.memory_budget,
+            allocations: Mutex::new(Vec::new()),
+            memory_budget,
             out_of_memory: Mutex::new(None),
+            sizing: false,
         })
     }
 
@@ -196,6 +256,15 @@ impl Gpu {
     /// Creates and fills a long-lived buffer, counted like [`Gpu::buffer`].
     pub fn buffer_init(&self, desc: &wgpu::util::BufferInitDescriptor<'_>) -> wgpu::Buffer {
         let bytes = desc.contents.len() as u64;
+        if self.sizing {
+            // A twin's buffers are never read: their size is all it needs.
+            return self.buffer(&wgpu::BufferDescriptor {
+                label: desc.label,
+                size: bytes,
+                usage: desc.usage,
+                mapped_at_creation: false,
+            });
+        }
         self.allocating(desc.label, bytes, || self.device.create_buffer_init(desc))
     }
 
@@ -207,7 +276,11 @@ impl Gpu {
         bytes: u64,
         create: impl FnOnce() -> wgpu::Buffer,
     ) -> wgpu::Buffer {
-        let before = self.allocated.fetch_add(bytes, Ordering::Relaxed);
+        let before = self.allocated_bytes();
+        lock(&self.allocations).push((label.unwrap_or("unnamed").to_string(), bytes));
+        if self.sizing {
+            return create();
+        }
         let over = if bytes > self.limits.max_buffer_size {
             Some(format!(
                 "over the adapter's max_buffer_size of {}",
@@ -232,11 +305,7 @@ impl Gpu {
         #[cfg(target_arch = "wasm32")]
         let (buffer, failed) = (create(), None::<String>);
         if let Some(why) = over.or(failed) {
-            let mut oom = self
-                .out_of_memory
-                .lock()
-                .unwrap_or_else(|poisoned| poisoned.into_inner());
-            oom.get_or_insert_with(|| {
+            lock(&self.out_of_memory).get_or_insert_with(|| {
                 format!(
                     "buffer '{}' of {bytes} bytes could not be allocated ({why}) with {before} bytes allocated so far; try --half-weights (convolution weights in half the memory) or another adapter",
                     label.unwrap_or("unnamed")
@@ -248,7 +317,17 @@ impl Gpu {
 
     /// Bytes of all long-lived buffers created so far (weights, activations, uniforms).
     pub fn allocated_bytes(&self) -> u64 {
-        self.allocated.load(Ordering::Relaxed)
+        lock(&self.allocations).iter().map(|(_, bytes)| bytes).sum()
+    }
+
+    /// Every long-lived buffer created so far, in order: (label, bytes).
+    pub fn allocations(&self) -> Vec<(String, u64)> {
+        lock(&self.allocations).clone()
+    }
+
+    /// The bytes a test's memory budget allows (None: no budget).
+    pub(super) fn memory_budget(&self) -> Option<u64> {
+        self.memory_budget
     }
 
     /// Returns the first GPU error recorded since the last check; an allocation that failed
@@ -289,6 +368,11 @@ impl Gpu {
             .map_err(|e| Error::Gpu(format!("waiting for the GPU failed: {e}")))?;
         self.check()
     }
+}
+
+/// A lock whose holder's panic left nothing half-written (a push or an insert).
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
 fn describe(a: &wgpu::Adapter) -> String {

@@ -5,6 +5,7 @@ mod capture;
 mod context;
 mod kernel;
 mod mapping;
+mod memory;
 mod plan;
 mod profile;
 mod tensor;
@@ -15,6 +16,7 @@ pub(crate) mod uniform;
 pub use capture::{kernel_json, Capture, Expected, Tolerance};
 pub use context::{adapter_reports, list_adapters, Gpu};
 pub use mapping::map_read;
+pub use memory::{mib, MemoryPlan};
 // The plumbing of the ops: public for the tests and benchmarks, not the API.
 #[doc(hidden)]
 pub use kernel::{for_naga, GemmTile, Kernel, Requirements, ENABLE_SUBGROUPS};

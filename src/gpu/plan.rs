@@ -126,8 +126,10 @@ impl Pipelines {
                 },
                 cache: None,
             });
-        gpu.check()
-            .map_err(|e| Error::Gpu(format!("{name}: {e}")))?;
+        gpu.check().map_err(|e| match e {
+            Error::Gpu(m) => Error::Gpu(format!("{name}: {m}")),
+            other => other,
+        })?;
         let compiled = Arc::new(Compiled { pipeline, writable });
         cache.insert(kernel, compiled.clone());
         self.built

@@ -42,21 +42,15 @@ pub struct Workspace {
     pub(super) partial_len: u64,
 }
 
-fn storage(gpu: &Gpu, label: &str, values: u64) -> Result<Arc<wgpu::Buffer>> {
-    let bytes = 4 * values.max(1);
-    if bytes > gpu.limits.max_buffer_size {
-        return Err(Error::Gpu(format!(
-            "{label} needs {bytes} bytes, over the adapter's {}-byte buffer limit",
-            gpu.limits.max_buffer_size
-        )));
-    }
-    Ok(Arc::new(gpu.buffer(&wgpu::BufferDescriptor {
+fn storage(gpu: &Gpu, label: &str, values: u64) -> Arc<wgpu::Buffer> {
+    // A size over the adapter's buffer limit is told by the engine's memory plan.
+    Arc::new(gpu.buffer(&wgpu::BufferDescriptor {
         label: Some(label),
-        size: bytes,
+        size: 4 * values.max(1),
         // COPY_SRC: a capture (gpu::Capture) reads every buffer of a plan back.
         usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
         mapped_at_creation: false,
-    })))
+    }))
 }
 
 impl Workspace {
@@ -80,11 +74,11 @@ impl Workspace {
         Ok(Workspace {
             max_binding: max,
             align: gpu.profile.storage_offset_alignment,
-            tiles: storage(gpu, "winograd tiles", size.tiles)?,
+            tiles: storage(gpu, "winograd tiles", size.tiles),
             tile_len: size.tiles,
-            products: storage(gpu, "winograd products", size.products)?,
+            products: storage(gpu, "winograd products", size.products),
             product_len: size.products,
-            partials: storage(gpu, "split-K partial sums", size.partials)?,
+            partials: storage(gpu, "split-K partial sums", size.partials),
             partial_len: size.partials,
         })
     }
