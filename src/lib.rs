@@ -57,6 +57,8 @@ pub mod ops;
 #[cfg(not(target_arch = "wasm32"))]
 mod plot;
 #[cfg(not(target_arch = "wasm32"))]
+pub mod ros2;
+#[cfg(not(target_arch = "wasm32"))]
 pub mod run;
 pub mod synth;
 pub mod uncertainty;

@@ -68,17 +68,22 @@ pub fn propagate(poses: &[Pose], motions: &[[f64; 6]], covariances: &[Mat6]) -> 
     let mut sigma = [[0.0; 6]; 6];
     let mut out = vec![sigma];
     for ((step, m), c) in poses.windows(2).zip(motions).zip(covariances) {
-        let (pose, next) = (step[0], step[1]);
-        let mut a = identity::<6>();
-        set_block(&mut a, 0, 3, -skew(pose.r * DVec3::new(m[0], m[1], m[2])));
-        let b = block_diag(
-            pose.r,
-            next.r * right_jacobian(DVec3::new(m[3], m[4], m[5])),
-        );
-        sigma = add(&congruence(&a, &sigma), &congruence(&b, c));
+        sigma = propagate_step(&sigma, &step[0], &step[1], m, c);
         out.push(sigma);
     }
     out
+}
+
+/// One step of [`propagate`]: the covariance of `next` = `pose` composed with motion `m` of
+/// covariance `c`, from `sigma`, the covariance of `pose` (a live stream's way).
+pub fn propagate_step(sigma: &Mat6, pose: &Pose, next: &Pose, m: &[f64; 6], c: &Mat6) -> Mat6 {
+    let mut a = identity::<6>();
+    set_block(&mut a, 0, 3, -skew(pose.r * DVec3::new(m[0], m[1], m[2])));
+    let b = block_diag(
+        pose.r,
+        next.r * right_jacobian(DVec3::new(m[3], m[4], m[5])),
+    );
+    add(&congruence(&a, sigma), &congruence(&b, c))
 }
 
 #[cfg(test)]

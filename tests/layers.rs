@@ -23,7 +23,7 @@ const LAYERS: &[(&str, &[&str])] = &[
     ("model", &["model"]),
     ("engine", &["engine"]),
     ("analysis", &["uncertainty", "eval", "plot"]),
-    ("workflows", &["run", "bench", "kernel_catalog"]),
+    ("workflows", &["run", "bench", "kernel_catalog", "ros2"]),
 ];
 
 /// A module path without `crate::`, segments joined by `::`; "" is the crate root.

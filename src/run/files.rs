@@ -128,29 +128,14 @@ impl Results {
         let used = self.used_motions();
         (0..self.poses.len())
             .map(|i| {
-                let twist = i.checked_sub(1).map(|p| {
-                    let dt = self.timestamps[i] - self.timestamps[p];
-                    // Frames without a positive time between them: the motion per frame.
-                    let dt = if dt > 0.0 { dt } else { 1.0 };
-                    let m = &used[p];
-                    let v = m.mean_in(Frame::Camera).map(|x| x / dt);
-                    let c = m
-                        .covariance(Frame::Camera)
-                        .map(|row| row.map(|x| x / (dt * dt)));
-                    (v, c)
-                });
-                OdometryFrame {
-                    stamp: match &self.frames[i].message {
-                        Some(m) => m.stamp,
-                        None => odometry::stamp_of(self.timestamps[i]),
-                    },
-                    pose: self.poses[i],
-                    // Exactly symmetric: the upper triangle (trajectory_cov.csv's) mirrored.
-                    pose_covariance: std::array::from_fn(|r| {
-                        std::array::from_fn(|c| covariances[i][r.min(c)][r.max(c)])
-                    }),
-                    twist,
-                }
+                let stamp = match &self.frames[i].message {
+                    Some(m) => m.stamp,
+                    None => odometry::stamp_of(self.timestamps[i]),
+                };
+                let pair = i
+                    .checked_sub(1)
+                    .map(|p| (&used[p], self.timestamps[i] - self.timestamps[p]));
+                OdometryFrame::new(stamp, self.poses[i], &covariances[i], pair)
             })
             .collect()
     }

@@ -13,6 +13,7 @@ mod console;
 mod eval;
 mod flow;
 mod gpu_args;
+mod node;
 mod parse;
 mod run;
 mod tools;
@@ -165,6 +166,18 @@ enum Command {
     /// posegraph.g2o (see `posefm run --help`); the count is reported.
     #[command(verbatim_doc_comment)]
     Eval(eval::EvalArgs),
+    /// A live ROS 2 odometry node: camera topics in, nav_msgs/Odometry and /tf out
+    ///
+    /// Subscribes to a camera (sensor_msgs/Image or CompressedImage, with the sensor-data QoS
+    /// ROS 2 drivers publish with: best effort, keep last 5) and its CameraInfo, and publishes
+    /// per processed frame a nav_msgs/Odometry (reliable): the pose with its propagated
+    /// covariance (trajectory_cov.csv's) and the velocity of the pair ending there with its
+    /// covariance over dt, stamped with the image's stamp; and odom -> camera on /tf. DDS is
+    /// RustDDS (pure Rust), so no ROS install is needed. Frames that arrive while the GPU is
+    /// busy are dropped, keeping the newest, and counted; a status line every 10 s says
+    /// processed and dropped frames and the latency from stamp to publication. Bad messages
+    /// are warned about and skipped. Ctrl-C stops.
+    Node(Box<node::NodeArgs>),
     /// Frames per second of the whole pipeline on generated 640x480 frames.
     ///
     /// Synthetic PoseFM weights (seed 7) unless --weights is given. Streams a first frame (no
@@ -276,6 +289,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Run(args) => run::run(*args),
         Command::Eval(args) => eval::run(args),
         Command::Bench(args) => bench::run(args),
+        Command::Node(args) => node::run(*args),
         Command::Inspect {
             weights,
             weights_flag,

@@ -69,6 +69,24 @@ const MALFORMED: &[(&str, &str, &[&str], &[&str])] = &[
     ("synth-weights", "--variant", &["--variant", "big"], &["[possible values: posefm, tartanvo]"]),
     ("synth-weights", "--out", &["--out", ""], &["<FILE>"]),
     ("bag-info", "FILE", &[""], &["<FILE>"]),
+    ("node", "--weights", &["--weights", ""], &["<FILE>"]),
+    ("node", "--image-topic", &["--image-topic", ""], &["<TOPIC>"]),
+    ("node", "--camera-info-topic", &["--camera-info-topic", ""], &["<TOPIC>"]),
+    ("node", "--calib", &["--calib", ""], &["<FILE>"]),
+    ("node", "--camera", &["--calib", "camchain.yaml", "--camera", "left"], &["expected camN"]),
+    ("node", "--intrinsics", &["--intrinsics", "525,525,319.5"], &["expected fx,fy,cx,cy", "3 values given"]),
+    ("node", "--odom-topic", &["--odom-topic", ""], &["<TOPIC>"]),
+    ("node", "--frame-id", &["--frame-id", ""], &["<FRAME>"]),
+    ("node", "--child-frame-id", &["--child-frame-id", ""], &["<FRAME>"]),
+    ("node", "--domain-id", &["--domain-id", "300"], &["300 is not in 0..=232"]),
+    ("node", "--network", &["--network", "localhost"], &["invalid IP address syntax"]),
+    ("node", "--samples", &["--samples", "0"], &["expected a whole number of samples per pair"]),
+    ("node", "--steps", &["--steps", "1"], &["expected a whole number of points of the time grid"]),
+    ("node", "--seed", &["--seed", "-1"], &["expected a whole number from 0 to 18446744073709551615"]),
+    ("node", "--record", &["--record", ""], &["<DIR>"]),
+    ("node", "--status-every", &["--status-every", "-1"], &["expected a non-negative number of seconds"]),
+    ("node", "--adapter", &["--adapter", ""], &["<NAME>"]),
+    ("node", "--kernels", &["--kernels", "fast"], &["[possible values: auto, cpu, gpu, portable]"]),
 ];
 
 /// What a subcommand needs besides the argument under test, as groups of alternatives:
@@ -94,6 +112,7 @@ fn required(subcommand: &str) -> Vec<(&'static [&'static str], &'static [&'stati
         "inspect" => vec![(&["FILE", "--weights"], &["w.safetensors"])],
         "synth-weights" => vec![(&["--out"], &["--out", "w.safetensors"])],
         "bag-info" => vec![(&["FILE"], &["drive.mcap"])],
+        "node" => vec![(&["--weights"], &["--weights", "w.safetensors"])],
         _ => Vec::new(),
     }
 }

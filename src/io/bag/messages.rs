@@ -8,7 +8,7 @@ use crate::io::image::{decode_frame, Image};
 
 /// The two image message types, by their ROS 2 names.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(super) enum ImageType {
+pub enum ImageType {
     Raw,
     Compressed,
 }
@@ -167,6 +167,13 @@ pub(super) fn image_header(kind: ImageType, bytes: &[u8]) -> CdrResult<((i32, u3
     }
 }
 
+/// A live image message (`posefm node`'s): header stamp and frame_id, and the pixels, checked
+/// and converted as a bag's are.
+pub fn image_message(kind: ImageType, bytes: &[u8]) -> CdrResult<((i32, u32), String, Image)> {
+    let (stamp, frame_id) = read_header(&mut CdrReader::new(bytes)?)?;
+    Ok((stamp, frame_id, decode_image(kind, bytes)?))
+}
+
 /// Decodes an image message to RGBA8.
 pub(super) fn decode_image(kind: ImageType, bytes: &[u8]) -> CdrResult<Image> {
     match kind {
@@ -179,7 +186,7 @@ pub(super) fn decode_image(kind: ImageType, bytes: &[u8]) -> CdrResult<Image> {
 }
 
 /// Parses a sensor_msgs/CameraInfo into the camera: (width, height, intrinsics).
-pub(super) fn parse_camera_info(bytes: &[u8]) -> CdrResult<(u32, u32, Intrinsics)> {
+pub fn parse_camera_info(bytes: &[u8]) -> CdrResult<(u32, u32, Intrinsics)> {
     let mut r = CdrReader::new(bytes)?;
     read_header(&mut r)?;
     let height = r.u32("height")?;

@@ -16,4 +16,5 @@ mod sequence;
 
 pub use container::bag_file;
 pub use info::{info_text, summary, TopicSummary};
+pub use messages::{image_message, parse_camera_info, ImageType};
 pub use sequence::{camera_info_topic, sequence, BagImages};

@@ -11,7 +11,7 @@ use mcap::records::MessageHeader;
 use super::cdr::CdrWriter;
 use crate::error::{Error, Result};
 use crate::geometry::matrix::Mat6;
-use crate::geometry::Pose;
+use crate::geometry::{Frame, Motion, Pose};
 
 pub const ODOMETRY_TOPIC: &str = "/posefm/odometry";
 pub const POSE_TOPIC: &str = "/posefm/pose";
@@ -33,6 +33,30 @@ pub struct OdometryFrame {
     /// The velocity (vx, vy, vz, wx, wy, wz) in the camera frame, from the pair that ends at
     /// this frame, and its covariance; None for the first frame.
     pub twist: Option<([f64; 6], Mat6)>,
+}
+
+impl OdometryFrame {
+    /// The frame at `stamp` of `pose`, its propagated covariance `sigma` (its upper triangle
+    /// mirrored, so exactly symmetric, as trajectory_cov.csv holds it) and the velocity of the
+    /// pair `motion` that ends there, over `dt` seconds.
+    pub fn new(stamp: (i32, u32), pose: Pose, sigma: &Mat6, pair: Option<(&Motion, f64)>) -> Self {
+        OdometryFrame {
+            stamp,
+            pose,
+            pose_covariance: std::array::from_fn(|r| {
+                std::array::from_fn(|c| sigma[r.min(c)][r.max(c)])
+            }),
+            twist: pair.map(|(m, dt)| {
+                // Frames without a positive time between them: the motion per frame.
+                let dt = if dt > 0.0 { dt } else { 1.0 };
+                let v = m.mean_in(Frame::Camera).map(|x| x / dt);
+                let c = m
+                    .covariance(Frame::Camera)
+                    .map(|row| row.map(|x| x / (dt * dt)));
+                (v, c)
+            }),
+        }
+    }
 }
 
 /// Seconds as a ROS time (seconds, nanoseconds), rounded to the nanosecond.
@@ -143,10 +167,12 @@ fn covariance(c: &mut CdrWriter, m: &Mat6) {
     m.iter().for_each(|row| c.f64s(row));
 }
 
-fn odometry_message(f: &OdometryFrame) -> Vec<u8> {
+/// A nav_msgs/Odometry in CDR (with its encapsulation header, as a bag or DDS carries it):
+/// the pose in `frame_id`, the velocity in `child_frame_id`.
+pub fn odometry_message(f: &OdometryFrame, frame_id: &str, child_frame_id: &str) -> Vec<u8> {
     let mut c = CdrWriter::new();
-    header(&mut c, f.stamp, ODOM_FRAME);
-    c.string(CAMERA_FRAME);
+    header(&mut c, f.stamp, frame_id);
+    c.string(child_frame_id);
     pose(&mut c, &f.pose);
     covariance(&mut c, &f.pose_covariance);
     match &f.twist {
@@ -163,6 +189,16 @@ fn odometry_message(f: &OdometryFrame) -> Vec<u8> {
             covariance(&mut c, &unknown);
         }
     }
+    c.finish()
+}
+
+/// A tf2_msgs/TFMessage in CDR with one transform, `frame_id` to `child_frame_id`: the pose.
+pub fn tf_message(f: &OdometryFrame, frame_id: &str, child_frame_id: &str) -> Vec<u8> {
+    let mut c = CdrWriter::new();
+    c.u32(1);
+    header(&mut c, f.stamp, frame_id);
+    c.string(child_frame_id);
+    pose(&mut c, &f.pose);
     c.finish()
 }
 
@@ -219,7 +255,11 @@ pub fn odometry_mcap(frames: &[OdometryFrame]) -> Result<Vec<u8>> {
         w.write_to_known_channel(&header, data).map_err(fail)
     };
     for f in frames {
-        write(odometry, f.stamp, &odometry_message(f))?;
+        write(
+            odometry,
+            f.stamp,
+            &odometry_message(f, ODOM_FRAME, CAMERA_FRAME),
+        )?;
         let mut c = CdrWriter::new();
         pose_stamped(&mut c, f);
         write(poses, f.stamp, &c.finish())?;
