@@ -113,16 +113,16 @@ impl Gpu {
         desc.backends = wgpu::Backends::NOOP;
         desc.backend_options.noop = wgpu::NoopBackendOptions {
             enable: true,
-            limits: Some(self.limits.clone()),
+            // Any buffer size: a buffer over this adapter's limit is the plan's to tell.
+            limits: Some(wgpu::Limits {
+                max_buffer_size: u64::MAX,
+                ..self.limits.clone()
+            }),
             features: Some(self.features),
             device_type: Some(self.info.device_type),
             subgroup_min_size: Some(self.info.subgroup_min_size),
             subgroup_max_size: Some(self.info.subgroup_max_size),
         };
-        desc.backend_options.noop.limits = Some(wgpu::Limits {
-            max_buffer_size: u64::MAX,
-            ..self.limits.clone()
-        });
         let instance = wgpu::Instance::new(desc);
         let adapter = pollster::block_on(instance.request_adapter(&Default::default()))
             .map_err(|e| Error::Gpu(format!("wgpu's no-op backend did not open: {e}")))?;
