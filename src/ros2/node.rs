@@ -209,7 +209,8 @@ fn admit(
     kind: ImageType,
     bytes: &[u8],
     camera: Camera,
-    (size, last): (Option<(u32, u32)>, Option<(i32, u32)>),
+    size: Option<(u32, u32)>,
+    last: Option<(i32, u32)>,
 ) -> std::result::Result<Admitted, Skip> {
     let (stamp, frame_id, image) = image_message(kind, bytes)
         .map_err(|e| Skip::Bad(format!("{topic} {}: {e}", stamp_text(bytes))))?;
@@ -303,13 +304,7 @@ pub fn run(
                 .map_err(|e| format!("{}: {e}", config.camera_info_topic.as_deref().unwrap_or(""))),
             (None, None) => Ok(None),
         };
-        let frame = match admit(
-            topic,
-            kind,
-            &bytes,
-            camera,
-            (stream.size, stream.last_stamp),
-        ) {
+        let frame = match admit(topic, kind, &bytes, camera, stream.size, stream.last_stamp) {
             Ok(frame) => frame,
             Err(skip) => {
                 stats.skipped += 1;
@@ -393,22 +388,18 @@ impl Stream {
     fn push(&mut self, frame: &Admitted) -> Result<OdometryFrame> {
         let (stamp, k) = (frame.stamp, frame.camera);
         let time = stamp.0 as f64 + stamp.1 as f64 * 1e-9;
-        if self
-            .odometry
-            .as_ref()
-            .is_some_and(|(_, current)| *current != k)
-        {
-            let (odometry, _) = self.odometry.take().expect("checked");
-            let engine = odometry.into_engine();
-            *self = Stream::new(engine);
-        }
         let odometry = match self.odometry.take() {
-            Some((odometry, _)) => odometry,
-            None => self
-                .engine
-                .take()
-                .ok_or_else(|| Error::Invalid("the engine is gone".into()))?
-                .odometry(k),
+            Some((odometry, current)) if current == k => odometry,
+            previous => {
+                // The first frame, or a new camera: the stream starts again from this frame.
+                if let Some((odometry, _)) = previous {
+                    *self = Stream::new(odometry.into_engine());
+                }
+                self.engine
+                    .take()
+                    .ok_or_else(|| Error::Invalid("the engine is gone".into()))?
+                    .odometry(k)
+            }
         };
         let odometry = &mut self.odometry.insert((odometry, k)).0;
         let motion = odometry.push(&frame.image)?;
@@ -517,7 +508,14 @@ mod tests {
             ("truncated CDR", truncated, camera(), &["at 10.000000005"]),
         ];
         for (row, bytes, camera, needles) in rows {
-            match admit("/cam/image_raw", ImageType::Raw, &bytes, camera, stream) {
+            match admit(
+                "/cam/image_raw",
+                ImageType::Raw,
+                &bytes,
+                camera,
+                stream.0,
+                stream.1,
+            ) {
                 Err(Skip::Bad(why)) => {
                     assert!(why.starts_with("/cam/image_raw "), "{row}: {why}");
                     for n in needles {
@@ -528,13 +526,28 @@ mod tests {
                 Ok(_) => panic!("{row}: admitted"),
             }
         }
-        let admitted = admit("/cam/image_raw", ImageType::Raw, &good, camera(), stream).unwrap();
+        let admitted = admit(
+            "/cam/image_raw",
+            ImageType::Raw,
+            &good,
+            camera(),
+            stream.0,
+            stream.1,
+        )
+        .unwrap();
         assert_eq!(
             (admitted.stamp, admitted.frame_id.as_str()),
             ((10, 5), "camera")
         );
         assert!(matches!(
-            admit("/cam/image_raw", ImageType::Raw, &good, Ok(None), stream),
+            admit(
+                "/cam/image_raw",
+                ImageType::Raw,
+                &good,
+                Ok(None),
+                stream.0,
+                stream.1
+            ),
             Err(Skip::NoCamera)
         ));
     }
