@@ -5,7 +5,7 @@ use serde_json::{json, Value};
 
 use crate::arch::ModelKind;
 use crate::error::{Error, Result};
-use crate::gpu::{kernel_json, Context, Kernel, KernelSet, Kernels};
+use crate::gpu::{kernel_json, Context, Kernel, KernelSet, Kernels, Options, ShaderChecks};
 use crate::ops::conv::gemm;
 use crate::{synth, Distortion, Engine, Intrinsics, SamplerConfig};
 
@@ -17,27 +17,42 @@ pub struct Catalog {
     /// The adapter, as [`crate::gpu::Gpu::describe`] names it.
     pub adapter: String,
     pub kernels: Vec<Kernel>,
+    /// wgpu's runtime checks the kernels were compiled with (the default's: none).
+    pub checks: ShaderChecks,
 }
 
 impl Catalog {
-    /// The kernels built on the adapter whose name contains `adapter` (None: the
-    /// high-performance one): those of both models (synthetic weights) streaming a 640x480
+    /// The kernels built on the adapter of `options` (its kernel set is not used: every set is
+    /// built; its shader checks are): those of both models (synthetic weights) streaming a 640x480
     /// frame, with and without a lens, with every kernel set the adapter runs, f32 and f16
     /// weights, Winograd on and off; then every family of [`Kernel::ALL`] the adapter runs and
     /// every GEMM tile with f32 and f16 weights. Building an engine's plans runs nothing on the
     /// GPU, but compiles every pipeline.
-    pub fn build(adapter: Option<&str>) -> Result<Self> {
-        let ctx = Context::new(adapter)?;
+    pub fn build(options: &Options) -> Result<Self> {
+        let ctx = Context::with_options(options)?;
         let adapter = ctx.gpu.describe();
+        let checks = ctx.gpu.shader_checks;
         let mut kernels = build_all(ctx)?;
         // Grouped by file, each file's kernels in the order they were built.
         kernels.sort_by_key(|k| k.source().0);
-        Ok(Catalog { adapter, kernels })
+        Ok(Catalog {
+            adapter,
+            kernels,
+            checks,
+        })
     }
 
     /// `posefm kernels --json`: `{"adapter", "kernels": [...]}`, each kernel as
-    /// [`kernel_json`] with its `workgroup_size` and `workgroup_bytes`.
+    /// [`kernel_json`] with its `workgroup_size`, `workgroup_bytes` and `runtime_checks` (the
+    /// wgpu checks it is compiled with on native back ends: bounds_checks, force_loop_bounding,
+    /// int_div_checks; tools/radv compiles it so).
     pub fn to_json(&self) -> Result<Value> {
+        let checks = self.checks.runtime_checks();
+        let runtime_checks = json!({
+            "bounds_checks": checks.bounds_checks,
+            "force_loop_bounding": checks.force_loop_bounding,
+            "int_div_checks": checks.int_div_checks,
+        });
         let kernels = self
             .kernels
             .iter()
@@ -45,6 +60,7 @@ impl Catalog {
                 let mut v = kernel_json(*k);
                 v["workgroup_size"] = json!(k.workgroup_size());
                 v["workgroup_bytes"] = json!(workgroup_bytes(*k)?);
+                v["runtime_checks"] = runtime_checks.clone();
                 Ok(v)
             })
             .collect::<Result<Vec<_>>>()?;
@@ -69,7 +85,15 @@ impl Catalog {
                 workgroup_bytes(*k)?
             );
         }
-        out += &format!("\n{} kernels on {}\n", self.kernels.len(), self.adapter);
+        out += &format!(
+            "\n{} kernels on {}, compiled with {} of wgpu's runtime checks\n",
+            self.kernels.len(),
+            self.adapter,
+            match self.checks {
+                ShaderChecks::Trusted => "none",
+                ShaderChecks::All => "all",
+            }
+        );
         Ok(out)
     }
 }

@@ -106,7 +106,7 @@ fn every_kernel_translates_to_msl_hlsl_and_valid_spirv() {
         );
     }
     let dir = tempfile_dir();
-    let kernels = Catalog::build(None)
+    let kernels = Catalog::build(&posefm::gpu::Options::default())
         .unwrap_or_else(|e| panic!("the catalog is built on an adapter (CI: lavapipe): {e}"))
         .kernels;
     let mut failures = Vec::new();

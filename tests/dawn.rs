@@ -87,8 +87,11 @@ fn dawn_compiles_every_kernel() {
     if !dawn_installed("dawn_compiles_every_kernel") {
         return;
     }
-    let adapter = std::env::var("POSEFM_ADAPTER").ok();
-    let catalog = Catalog::build(adapter.as_deref()).unwrap();
+    let options = posefm::gpu::Options {
+        adapter: std::env::var("POSEFM_ADAPTER").ok(),
+        ..Default::default()
+    };
+    let catalog = Catalog::build(&options).unwrap();
     println!("{} kernels on {}", catalog.kernels.len(), catalog.adapter);
     let path = work_dir("catalog").join("kernels.json");
     std::fs::write(&path, catalog.to_json().unwrap().to_string()).unwrap();

@@ -4,8 +4,8 @@
 
 mod common;
 
-use common::{ctx, errors, golden};
-use posefm::gpu::{Context, GpuTensor, KernelSet, Kernels, Plan};
+use common::{errors, golden};
+use posefm::gpu::{Context, GpuTensor, KernelSet, Kernels, Options, Plan, ShaderChecks};
 use posefm::ops::conv::{self, ConvAlgorithm};
 use posefm::ops::deconv::DeconvAlgorithm;
 use posefm::ops::{
@@ -23,6 +23,14 @@ const TOL_HALF_WEIGHTS: f32 = 1e-3;
 const SENTINEL: f32 = -1234.5;
 
 type Golden = std::collections::HashMap<String, (Vec<usize>, Vec<f32>)>;
+
+/// What a run of every case found: the cases over tolerance, and every GPU output in the order
+/// computed (two runs compared bit for bit).
+#[derive(Default)]
+struct Report {
+    failures: Vec<String>,
+    outputs: Vec<(String, Vec<f32>)>,
+}
 
 fn tensor(g: &Golden, name: &str) -> Tensor {
     let (shape, data) = g
@@ -68,18 +76,19 @@ fn u(case: &Value, key: &str) -> u32 {
         .unwrap_or_else(|| panic!("case {case} lacks {key}")) as u32
 }
 
-fn check(name: &str, got: &[f32], want: &[f32], failures: &mut Vec<String>) {
-    check_tol(name, got, want, TOL, failures)
+fn check(name: &str, got: &[f32], want: &[f32], report: &mut Report) {
+    check_tol(name, got, want, TOL, report)
 }
 
-fn check_tol(name: &str, got: &[f32], want: &[f32], tol: f32, failures: &mut Vec<String>) {
+fn check_tol(name: &str, got: &[f32], want: &[f32], tol: f32, report: &mut Report) {
+    report.outputs.push((name.to_string(), got.to_vec()));
     let e = errors(got, want);
     println!(
         "{name:10} max abs {:.3e}  max|ref| {:.3e}  max rel {:.3e}",
         e.max_abs, e.max_ref, e.max_rel
     );
     if e.max_abs > tol * e.max_ref.max(1e-30) {
-        failures.push(format!(
+        report.failures.push(format!(
             "{name}: max abs error {:.3e} at {} (got {}, want {})",
             e.max_abs, e.worst, got[e.worst], want[e.worst]
         ));
@@ -156,7 +165,7 @@ const VEC4_CASES: [&str; 8] = [
 ];
 const SHARED_ROW_CASES: [&str; 4] = ["conv_i", "conv_k", "conv_n", "conv_p"];
 
-fn run_case(ctx: &Context, g: &Golden, case: &Value, failures: &mut Vec<String>) {
+fn run_case(ctx: &Context, g: &Golden, case: &Value, report: &mut Report) {
     let name = case["name"].as_str().unwrap();
     let key = |role: &str| format!("{name}.{role}");
     let mut plan = Plan::default();
@@ -266,12 +275,12 @@ fn run_case(ctx: &Context, g: &Golden, case: &Value, failures: &mut Vec<String>)
                     let out = embedded(ctx, oc, oh, ow, None);
                     run_conv(ctx, &conv, &x, &out, residual);
                     let name = &format!("{name}{suffix}");
-                    check_tol(name, &read_checked(ctx, &out, name), expect, tol, failures);
+                    check_tol(name, &read_checked(ctx, &out, name), expect, tol, report);
                     if algorithm == winograd {
                         let out = embedded(ctx, oc, oh, ow, None);
                         winograd_shared(ctx, name, (&weight, &bias), spec, &x, &out, residual);
                         let name = &format!("{name}/shared");
-                        check_tol(name, &read_checked(ctx, &out, name), expect, tol, failures);
+                        check_tol(name, &read_checked(ctx, &out, name), expect, tol, report);
                     }
                 }
             }
@@ -313,7 +322,7 @@ fn run_case(ctx: &Context, g: &Golden, case: &Value, failures: &mut Vec<String>)
                 name,
                 &read_checked(ctx, &out, name),
                 &tensor(g, &key("output")).data,
-                failures,
+                report,
             );
         }
         "corr" => {
@@ -327,7 +336,7 @@ fn run_case(ctx: &Context, g: &Golden, case: &Value, failures: &mut Vec<String>)
                 name,
                 &read_checked(ctx, &out, name),
                 &tensor(g, &key("output")).data,
-                failures,
+                report,
             );
         }
         "warp" => {
@@ -347,7 +356,7 @@ fn run_case(ctx: &Context, g: &Golden, case: &Value, failures: &mut Vec<String>)
                 name,
                 &read_checked(ctx, &out, name),
                 &tensor(g, &key("output")).data,
-                failures,
+                report,
             );
         }
         "preprocess" => {
@@ -373,7 +382,7 @@ fn run_case(ctx: &Context, g: &Golden, case: &Value, failures: &mut Vec<String>)
             let out = embedded(ctx, 3, th, tw, None);
             let lens = case.get("k").map(|k| {
                 let u = undistort_of(case, k, w);
-                check_map(g, name, &crop, &u, failures);
+                check_map(g, name, &crop, &u, report);
                 LensMap::new(&ctx.gpu, &u, &crop)
             });
             ops::preprocess(ctx, &mut plan, name, &up, &crop, lens.as_ref(), &out).unwrap();
@@ -382,10 +391,10 @@ fn run_case(ctx: &Context, g: &Golden, case: &Value, failures: &mut Vec<String>)
                 name,
                 &read_checked(ctx, &out, name),
                 &tensor(g, &key("output")).data,
-                failures,
+                report,
             );
             if let Some(map) = &lens {
-                check_positions(ctx, g, name, map, failures);
+                check_positions(ctx, g, name, map, report);
             }
         }
         op => panic!("unknown op {op}"),
@@ -426,7 +435,7 @@ fn undistort_of(case: &Value, k: &Value, w: u32) -> Undistort {
 
 /// The undistortion map against OpenCV's float maps (CV_32FC1): the same f32 values, or one
 /// ulp off where OpenCV's f64 arithmetic rounds the other way.
-fn check_map(g: &Golden, name: &str, crop: &Crop, u: &Undistort, failures: &mut Vec<String>) {
+fn check_map(g: &Golden, name: &str, crop: &Crop, u: &Undistort, report: &mut Report) {
     let got = u.positions(crop);
     let (map_x, map_y) = (
         tensor(g, &format!("{name}.map_x")).data,
@@ -446,7 +455,7 @@ fn check_map(g: &Golden, name: &str, crop: &Crop, u: &Undistort, failures: &mut 
         2 * got.len()
     );
     if got.len() != map_x.len() || worst_ulp > 1 || worst_px > 1e-3 {
-        failures.push(format!(
+        report.failures.push(format!(
             "{name}: map {worst_ulp} ulp ({worst_px} px) from OpenCV's"
         ));
     }
@@ -455,13 +464,7 @@ fn check_map(g: &Golden, name: &str, crop: &Crop, u: &Undistort, failures: &mut 
 /// The sampling positions of an undistortion on the GPU against OpenCV's float maps, within
 /// 1e-3 px: an image whose red channel is x and green is y returns the position where all four
 /// bilinear taps lie inside the image (images are at most 256 pixels wide and high).
-fn check_positions(
-    ctx: &Context,
-    g: &Golden,
-    name: &str,
-    map: &LensMap,
-    failures: &mut Vec<String>,
-) {
+fn check_positions(ctx: &Context, g: &Golden, name: &str, map: &LensMap, report: &mut Report) {
     let crop = &map.crop;
     let (w, h) = (crop.src_w, crop.src_h);
     let ramp: Vec<u8> = (0..h)
@@ -475,6 +478,9 @@ fn check_positions(
     ops::preprocess(ctx, &mut plan, name, &up, crop, Some(map), &out).unwrap();
     plan.run(&ctx.gpu).unwrap();
     let got = read_checked(ctx, &out, name);
+    report
+        .outputs
+        .push((format!("{name} positions"), got.clone()));
     let plane = (crop.out_w * crop.out_h) as usize;
     let (map_x, map_y) = (
         tensor(g, &format!("{name}.map_x")).data,
@@ -492,22 +498,75 @@ fn check_positions(
     }
     println!("{name:10} positions: max abs {worst:.3e} px over {checked} of {plane} pixels");
     if worst > 1e-3 || checked < plane / 4 {
-        failures.push(format!(
+        report.failures.push(format!(
             "{name}: positions off by {worst} px ({checked} checked)"
         ));
     }
 }
 
+/// Every case with every kernel set the adapter runs, compiled with all of wgpu's runtime checks
+/// and with none (posefm's default, [`ShaderChecks`]): both within tolerance of the reference,
+/// and the two bit for bit the same. An index out of range reads a clamped element with the
+/// checks and another one without, a loop that did not end would hang: the same bits from both
+/// are what lets posefm leave the checks out.
 #[test]
 fn kernels_match_pytorch_reference() {
-    let mut ctx = ctx();
-    println!("adapter: {}", ctx.gpu.describe());
+    let checks = [ShaderChecks::Trusted, ShaderChecks::All].map(|shader_checks| {
+        let options = Options {
+            shader_checks,
+            ..common::options()
+        };
+        let ctx = Context::with_options(&options).unwrap();
+        println!(
+            "adapter: {}, shader checks: {}",
+            ctx.gpu.describe(),
+            shader_checks.name()
+        );
+        every_case(ctx)
+    });
+    let mut failures = Vec::new();
+    for (report, checks) in checks.iter().zip(["no", "all"]) {
+        failures.extend(
+            report
+                .failures
+                .iter()
+                .map(|f| format!("{f} ({checks} checks)")),
+        );
+    }
+    let [trusted, all] = checks.map(|r| r.outputs);
+    assert_eq!(trusted.len(), all.len());
+    for ((name, a), (_, b)) in trusted.iter().zip(&all) {
+        let differ = a
+            .iter()
+            .zip(b)
+            .filter(|(x, y)| x.to_bits() != y.to_bits())
+            .count();
+        if differ > 0 {
+            failures.push(format!(
+                "{name}: {differ} of {} values differ between no and all shader checks",
+                a.len()
+            ));
+        }
+    }
+    println!(
+        "{} outputs bit-equal with and without shader checks",
+        trusted.len()
+    );
+    assert!(
+        failures.is_empty(),
+        "{} failures:\n{}",
+        failures.len(),
+        failures.join("\n")
+    );
+}
+
+fn every_case(mut ctx: Context) -> Report {
     let g = golden("tests/golden/kernels.safetensors");
     let cases: Vec<Value> = serde_json::from_str(
         &std::fs::read_to_string(common::repo("tests/golden/kernels.json")).unwrap(),
     )
     .unwrap();
-    let mut failures = Vec::new();
+    let mut report = Report::default();
     for op in ["conv", "deconv", "corr", "warp", "preprocess"] {
         assert!(
             cases.iter().any(|c| c["op"] == op),
@@ -515,7 +574,7 @@ fn kernels_match_pytorch_reference() {
         );
     }
     for case in &cases {
-        run_case(&ctx, &g, case, &mut failures);
+        run_case(&ctx, &g, case, &mut report);
     }
     // Every kernel set the adapter runs, convs with f32 and f16-stored weights (deconv weights
     // stay f32 and its variants differ by set only: once per set).
@@ -540,14 +599,9 @@ fn kernels_match_pytorch_reference() {
                 &["conv"][..]
             };
             for case in cases.iter().filter(|c| ops.iter().any(|op| c["op"] == *op)) {
-                run_case(&ctx, &g, case, &mut failures);
+                run_case(&ctx, &g, case, &mut report);
             }
         }
     }
-    assert!(
-        failures.is_empty(),
-        "{} cases over tolerance:\n{}",
-        failures.len(),
-        failures.join("\n")
-    );
+    report
 }

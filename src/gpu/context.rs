@@ -5,7 +5,7 @@ use std::sync::{Arc, Mutex};
 
 use wgpu::util::DeviceExt;
 
-use super::{DeviceLimits, DeviceProfile, KernelSet, Options};
+use super::{DeviceLimits, DeviceProfile, KernelSet, Options, ShaderChecks};
 use crate::error::{Error, Result};
 
 /// An opened GPU device and its queue.
@@ -17,6 +17,8 @@ pub struct Gpu {
     pub features: wgpu::Features,
     /// What kernel selection reads of the adapter.
     pub profile: DeviceProfile,
+    /// wgpu's runtime checks in the kernels compiled here ([`super::Pipelines::get`]).
+    pub shader_checks: ShaderChecks,
     /// A 16-byte storage buffer bound where a kernel's optional input is absent (a conv
     /// without a residual): WebGPU refuses one buffer bound twice in a dispatch where one
     /// binding is writable, so the output cannot stand in for it. Never read.
@@ -91,7 +93,7 @@ impl Gpu {
             adapter.features() & (wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SUBGROUP);
         let info = adapter.get_info();
         let profile = DeviceProfile::new(&info, features, &limits);
-        Self::on(
+        let mut gpu = Self::on(
             &adapter,
             info,
             limits,
@@ -99,7 +101,9 @@ impl Gpu {
             profile,
             options.memory_budget,
         )
-        .await
+        .await?;
+        gpu.shader_checks = options.shader_checks;
+        Ok(gpu)
     }
 
     /// A device of wgpu's no-op backend that passes for this one: its limits, features, adapter
@@ -135,6 +139,7 @@ impl Gpu {
             None,
         ))?;
         twin.limits = self.limits.clone();
+        twin.shader_checks = self.shader_checks;
         twin.sizing = true;
         Ok(twin)
     }
@@ -200,6 +205,7 @@ impl Gpu {
             limits,
             features,
             profile,
+            shader_checks: ShaderChecks::default(),
             absent,
             errors,
             lost,

@@ -24,6 +24,7 @@ pub use kernel::{for_naga, GemmTile, Kernel, Requirements, ENABLE_SUBGROUPS};
 pub use plan::{Compiled, Cost, Pipelines, Plan, Workload};
 pub use profile::{
     parse_kernels, DeviceClass, DeviceLimits, DeviceProfile, KernelSet, Kernels, Options,
+    ShaderChecks,
 };
 #[doc(hidden)]
 pub use tensor::{constant_buffer, GpuTensor};

@@ -106,12 +106,17 @@ impl Pipelines {
         kernel.check_limits(&gpu.limits, &gpu.info.name)?;
         let (name, src) = kernel.source();
         let constants = kernel.constants();
-        let module = gpu
-            .device
-            .create_shader_module(wgpu::ShaderModuleDescriptor {
-                label: Some(name),
-                source: wgpu::ShaderSource::Wgsl(for_naga(&src).into()),
-            });
+        let desc = wgpu::ShaderModuleDescriptor {
+            label: Some(name),
+            source: wgpu::ShaderSource::Wgsl(for_naga(&src).into()),
+        };
+        // SAFETY: wgpu's checks are left out only for posefm's own kernels, whose loops end
+        // and whose indices and divisors are in range by construction; tests/kernels.rs holds
+        // every kernel's output bit-equal to its fully checked output (ShaderChecks).
+        let module = unsafe {
+            gpu.device
+                .create_shader_module_trusted(desc, gpu.shader_checks.runtime_checks())
+        };
         let writable = kernel.writable_bindings().map_err(Error::Gpu)?;
         let pipeline = gpu
             .device

@@ -163,6 +163,57 @@ impl DeviceLimits {
     }
 }
 
+/// Which of wgpu's runtime checks posefm's own kernels are compiled with on native back ends
+/// (WebGPU in a browser keeps the browser's checks whatever this says).
+///
+/// wgpu's defaults are for shaders it cannot trust: every array index clamped, every loop given
+/// a 64-bit iteration counter (so the compiler can never know a trip count, and constant loops
+/// neither unroll nor lose their compare and branch), and every integer division guarded.
+/// RADV's compiler counts ~29 instructions per FMA in the gpu set's conv GEMM tile with them
+/// and ~2 without (ARCHITECTURE.md, "The kernels as a GPU compiler sees them").
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ShaderChecks {
+    /// None of the three: posefm's kernels have loops that end, indices in range and nonzero
+    /// divisors by construction. tests/kernels.rs holds every kernel's output bit-equal to
+    /// its output with [`ShaderChecks::All`], for every kernel set; storage buffers stay
+    /// bounded where the driver has robust buffer access (wgpu asks for it).
+    #[default]
+    Trusted,
+    /// All of wgpu's checks, as for any shader (POSEFM_SHADER_CHECKS=all).
+    All,
+}
+
+impl ShaderChecks {
+    pub const ALL: [ShaderChecks; 2] = [ShaderChecks::Trusted, ShaderChecks::All];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            ShaderChecks::Trusted => "trusted",
+            ShaderChecks::All => "all",
+        }
+    }
+
+    pub fn parse(name: &str) -> Result<Self> {
+        Self::ALL
+            .into_iter()
+            .find(|c| c.name() == name)
+            .ok_or_else(|| Error::Invalid(format!("unknown shader checks '{name}' (trusted, all)")))
+    }
+
+    /// wgpu's runtime checks for this choice.
+    pub fn runtime_checks(self) -> wgpu::ShaderRuntimeChecks {
+        match self {
+            ShaderChecks::Trusted => wgpu::ShaderRuntimeChecks {
+                bounds_checks: false,
+                force_loop_bounding: false,
+                int_div_checks: false,
+                ..wgpu::ShaderRuntimeChecks::checked()
+            },
+            ShaderChecks::All => wgpu::ShaderRuntimeChecks::checked(),
+        }
+    }
+}
+
 /// How to open a [`super::Context`]. The library reads no environment variable: the command
 /// line turns its flags and `POSEFM_*` variables into these.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -177,6 +228,8 @@ pub struct Options {
     pub half_weights: bool,
     /// The adapter's limits, or WebGPU's defaults (to check that posefm runs in a browser).
     pub limits: DeviceLimits,
+    /// wgpu's runtime checks in posefm's kernels: none by default.
+    pub shader_checks: ShaderChecks,
     /// Tests only: open the device with these limits (each at most the adapter's), to play
     /// an adapter that is too small.
     #[doc(hidden)]
@@ -195,6 +248,7 @@ impl Default for Options {
             winograd: true,
             half_weights: false,
             limits: DeviceLimits::Adapter,
+            shader_checks: ShaderChecks::Trusted,
             custom_limits: None,
             memory_budget: None,
         }
@@ -203,15 +257,17 @@ impl Default for Options {
 
 impl Options {
     /// The environment variables [`Options::from_vars`] reads.
-    pub const VARS: [&'static str; 4] = [
+    pub const VARS: [&'static str; 5] = [
         "POSEFM_ADAPTER",
         "POSEFM_KERNELS",
         "POSEFM_WINOGRAD",
         "POSEFM_LIMITS",
+        "POSEFM_SHADER_CHECKS",
     ];
 
     /// Options from `POSEFM_ADAPTER` (an adapter name), `POSEFM_KERNELS` (auto, cpu, gpu,
-    /// portable), `POSEFM_WINOGRAD` (0: off) and `POSEFM_LIMITS` (adapter, webgpu), looked up
+    /// portable), `POSEFM_WINOGRAD` (0: off), `POSEFM_LIMITS` (adapter, webgpu) and
+    /// `POSEFM_SHADER_CHECKS` (trusted, all), looked up
     /// with `var`: the command line passes a lookup of the process environment; the library
     /// itself reads none.
     pub fn from_vars(var: impl Fn(&str) -> Option<String>) -> Result<Self> {
@@ -227,6 +283,10 @@ impl Options {
         if let Some(name) = var("POSEFM_LIMITS").filter(|s| !s.is_empty()) {
             options.limits = DeviceLimits::parse(&name)
                 .map_err(|e| Error::Invalid(format!("POSEFM_LIMITS: {e}")))?;
+        }
+        if let Some(name) = var("POSEFM_SHADER_CHECKS").filter(|s| !s.is_empty()) {
+            options.shader_checks = ShaderChecks::parse(&name)
+                .map_err(|e| Error::Invalid(format!("POSEFM_SHADER_CHECKS: {e}")))?;
         }
         Ok(options)
     }

@@ -34,10 +34,14 @@ pub fn golden(path: &str) -> HashMap<String, (Vec<usize>, Vec<f32>)> {
 /// (POSEFM_ADAPTER, POSEFM_KERNELS, POSEFM_LIMITS=webgpu for WebGPU's default limits); the
 /// tests need an adapter (CI installs lavapipe).
 pub fn ctx() -> Context {
-    let options = Options::from_vars(|name| std::env::var(name).ok()).expect("POSEFM_* variables");
-    Context::with_options(&options).unwrap_or_else(|e| {
+    Context::with_options(&options()).unwrap_or_else(|e| {
         panic!("GPU tests need a Vulkan/Metal/DX12 adapter (bash .ci/install-lavapipe): {e}")
     })
+}
+
+/// The options of [`ctx`]: the POSEFM_* variables.
+pub fn options() -> Options {
+    Options::from_vars(|name| std::env::var(name).ok()).expect("POSEFM_* variables")
 }
 
 /// Every kernel choice the adapter runs, default first: the CPU set with and without Winograd,

@@ -33,6 +33,11 @@ pub struct GpuArgs {
     /// gives, to check that a run fits there (POSEFM_LIMITS=webgpu does the same).
     #[arg(long)]
     webgpu_limits: bool,
+    /// Compile the kernels with all of wgpu's runtime checks (index clamps, forced loop bounds,
+    /// guarded integer division), as for a shader it cannot trust, instead of none: the same
+    /// bits, slower (POSEFM_SHADER_CHECKS=all does the same). A browser keeps its own checks.
+    #[arg(long)]
+    all_shader_checks: bool,
 }
 
 impl GpuArgs {
@@ -49,6 +54,9 @@ impl GpuArgs {
         options.half_weights = self.half_weights;
         if self.webgpu_limits {
             options.limits = gpu::DeviceLimits::WebGpuDefault;
+        }
+        if self.all_shader_checks {
+            options.shader_checks = gpu::ShaderChecks::All;
         }
         Ok(options)
     }

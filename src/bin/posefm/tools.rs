@@ -63,8 +63,11 @@ pub fn adapters(verbose: bool) -> Result<()> {
 }
 
 pub fn kernels(json: bool, adapter: Option<String>) -> Result<()> {
-    let adapter = adapter.or_else(|| std::env::var("POSEFM_ADAPTER").ok());
-    let catalog = posefm::kernel_catalog::Catalog::build(adapter.as_deref())?;
+    let mut options = posefm::gpu::Options::from_vars(|name| std::env::var(name).ok())?;
+    if adapter.is_some() {
+        options.adapter = adapter;
+    }
+    let catalog = posefm::kernel_catalog::Catalog::build(&options)?;
     match json {
         true => out(&format!("{}\n", catalog.to_json()?)),
         false => out(&catalog.table()?),
