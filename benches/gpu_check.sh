@@ -9,7 +9,8 @@
 # takes at most 8 minutes:
 #   - test binaries (kernels, fmnet, flow, selection, shaders) against the GPU adapter: every
 #     kernel set the adapter runs, against the float64 goldens;
-#   - `posefm bench --json` for the gpu and portable sets, each with and without --half-weights;
+#   - `posefm bench --json` for the gpu and portable sets, each with and without --half-weights,
+#     and the gpu set with --all-shader-checks (wgpu's runtime checks, which posefm leaves out);
 #   - `posefm bench --plan --json` (gpu, portable), `bench --profile` and `bench --tiles` (gpu);
 #   - weights-format/bench_reference.py --device cuda (PyTorch's batched procedure, same card).
 # OUT/summary.json gathers the figures; OUT/*.log hold each step's output. The binaries need glibc
@@ -94,6 +95,7 @@ for set in gpu portable; do
   run_step "bench-$set" 60 ./.gpu/posefm bench --json --frames 50 --warmup 5 --kernels $set
   run_step "bench-$set-half" 60 ./.gpu/posefm bench --json --frames 50 --warmup 5 --kernels $set --half-weights
 done
+run_step bench-gpu-checked 60 ./.gpu/posefm bench --json --frames 50 --warmup 5 --kernels gpu --all-shader-checks
 run_step profile-gpu 60 ./.gpu/posefm bench --profile --kernels gpu
 run_step tiles-gpu 90 ./.gpu/posefm bench --tiles --json --kernels gpu
 (cd weights-format && PYTHONUNBUFFERED=1 run_step pytorch-cuda 120 python3 bench_reference.py --device cuda --pairs 50)
@@ -105,7 +107,7 @@ def read(name):
     p = os.path.join(out, name + ".log")
     return open(p).read() if os.path.exists(p) else ""
 summary = {"steps": read("steps").splitlines(), "machine": read("machine").splitlines()}
-for name in ["bench-gpu", "bench-gpu-half", "bench-portable", "bench-portable-half", "plan-gpu", "plan-portable"]:
+for name in ["bench-gpu", "bench-gpu-half", "bench-gpu-checked", "bench-portable", "bench-portable-half", "plan-gpu", "plan-portable"]:
     for line in read(name).splitlines():
         if line.startswith("{"):
             r = json.loads(line)

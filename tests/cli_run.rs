@@ -481,7 +481,8 @@ fn bench_json_has_the_documented_fields() {
 }
 
 /// `bench --plan --json`: every dispatch of a frame with its workload, and the H100 bound they
-/// add up to; the gpu set's bound is within the 3 ms per frame it was designed for. The
+/// add up to; the gpu set's bound, with its conv GEMM tiles priced at RADV's instructions per
+/// FMA (4.68 ms; 2.50 ms as if loops were free), stays under 5 ms. The
 /// largest dispatch of every set takes under 0.5 s at 0.1 TFLOP/s (an integrated GPU at a
 /// quarter of its peak), a quarter of the 2 s after which Windows resets a hung GPU.
 #[test]
@@ -505,6 +506,12 @@ fn bench_plan_prices_every_dispatch() {
             assert_eq!(d["workgroups"].as_array().unwrap().len(), 3);
             let b = d["bound_ms"].as_f64().unwrap();
             assert!(b >= 0.002, "every dispatch costs at least 2 us: {d}");
+            let ipf = d["instructions_per_fma"].as_f64().unwrap();
+            let kernel = d["kernel"].as_str().unwrap();
+            assert_eq!(ipf, posefm::bench::instructions_per_fma(kernel), "{d}");
+            if kernel.starts_with("conv_gemm.wgsl") {
+                assert!(ipf > 2.0, "a conv GEMM tile is priced at RADV's count: {d}");
+            }
             sum += b;
         }
         let bound = v["bound_ms"].as_f64().unwrap();
@@ -540,7 +547,7 @@ fn bench_plan_prices_every_dispatch() {
         );
         println!("{set}: GPU memory {memory}");
     }
-    assert!(bounds[0] <= 3.0, "gpu set bound {} ms", bounds[0]);
+    assert!(bounds[0] <= 5.0, "gpu set bound {} ms", bounds[0]);
     assert!(
         bounds[1] > bounds[0],
         "the portable set is slower: {bounds:?}"

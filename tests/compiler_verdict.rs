@@ -48,6 +48,12 @@ fn radv_compiles_every_kernel_without_spills() {
     let catalog = catalog();
     let kernels = catalog["kernels"].as_array().expect("kernels");
     let asm_dir = std::env::var_os("POSEFM_VERDICT_ASM").map(std::path::PathBuf::from);
+    // The plan's prices (src/bench/efficiency.rs) are for this build's kernels with the
+    // default checks (none).
+    let own_build = std::env::var_os("POSEFM_VERDICT_CATALOG").is_none()
+        && kernels
+            .iter()
+            .all(|k| k["runtime_checks"]["force_loop_bounding"] == false);
     let mut failures = Vec::new();
     for family in FAMILIES {
         let radv = Radv::open(family);
@@ -77,6 +83,18 @@ fn radv_compiles_every_kernel_without_spills() {
                     .k_step()
                     .unwrap_or_else(|e| panic!("{family} {name}: {e}"));
                 println!("    K step: {}", k.describe());
+                if family == "navi31" && own_build {
+                    let priced = posefm::bench::NAVI31_K_STEP
+                        .iter()
+                        .find(|(n, _)| *n == name);
+                    match priced {
+                        Some((_, ipf)) if (ipf - k.per_fma()).abs() <= 0.05 => {}
+                        _ => failures.push(format!(
+                            "{family} {name}: src/bench/efficiency.rs prices {priced:?} instructions per FMA, RADV counts {:.2}: update it",
+                            k.per_fma()
+                        )),
+                    }
+                }
                 if family == "navi31" {
                     let bound = match name.contains(" 4x256/") {
                         true => NARROW_MAX_INSTRUCTIONS_PER_FMA,

@@ -6,7 +6,7 @@ use crate::error::Result;
 use crate::gpu::{self, mib, MemoryPlan};
 use crate::Intrinsics;
 
-use super::{engine, frame, json_string, BenchOptions};
+use super::{engine, frame, instructions_per_fma, json_string, BenchOptions};
 
 /// Times every dispatch of one pair on its own (`posefm bench --profile`): the slowest
 /// dispatches and the totals per layer family, as a table.
@@ -81,9 +81,16 @@ pub const WATCHDOG_FLOPS_PER_S: f64 = 1e11;
 pub struct PlannedDispatch {
     pub label: String,
     pub work: gpu::Workload,
-    /// max(MACs / 30e12, chain / 1.7e9, bytes / 3e12) + 2 us, in ms.
+    /// Instructions per FMA of the kernel's inner loop as RADV compiles it
+    /// ([`instructions_per_fma`]; 1 where not measured).
+    pub instructions_per_fma: f64,
+    /// max(MACs x instructions per FMA / 30e12, chain / 1.7e9, bytes / 3e12) + 2 us, in ms.
     pub bound_ms: f64,
 }
+
+/// The bound's formula, as the table and `bench --help` state it.
+pub const PLAN_FORMULA: &str =
+    "max(MACs x instructions per FMA / 30e12, chain / 1.7e9, bytes / 3e12) + 2 us";
 
 /// Every dispatch of one streamed 640x480 frame with the chosen kernels, as the engine records
 /// them, and the frame's lower bound (`posefm bench --plan`). Runs nothing on the adapter.
@@ -121,7 +128,7 @@ impl PlanReport {
             .map(|d| {
                 let (w, c) = (&d.work, &d.work.cost);
                 format!(
-                    "{{\"label\":{},\"kernel\":{},\"workgroup_size\":{},\"workgroups\":[{},{},{}],\"macs\":{},\"chain\":{},\"bytes\":{},\"bound_ms\":{:.6}}}",
+                    "{{\"label\":{},\"kernel\":{},\"workgroup_size\":{},\"workgroups\":[{},{},{}],\"macs\":{},\"chain\":{},\"bytes\":{},\"instructions_per_fma\":{},\"bound_ms\":{:.6}}}",
                     json_string(&d.label),
                     json_string(&w.kernel.describe()),
                     w.kernel.workgroup_size(),
@@ -131,6 +138,7 @@ impl PlanReport {
                     c.macs,
                     c.chain,
                     c.bytes,
+                    d.instructions_per_fma,
                     d.bound_ms
                 )
             })
@@ -165,14 +173,14 @@ impl PlanReport {
     /// A table: every dispatch, then the totals.
     pub fn table(&self) -> String {
         let mut out = format!(
-            "{} kernels, planned on {}; bound per dispatch = max(MACs / 30e12, chain / 1.7e9, bytes / 3e12) + 2 us\n\n{:<34}{:<32}{:>5}{:>18}{:>14}{:>10}{:>12}{:>10}\n",
-            self.kernels, self.adapter, "dispatch", "kernel", "wg", "workgroups", "MACs", "chain", "bytes", "bound us"
+            "{} kernels, planned on {}; bound per dispatch = {PLAN_FORMULA} (instructions per FMA: RADV's count for navi31, 1 where not measured)\n\n{:<34}{:<32}{:>5}{:>18}{:>14}{:>10}{:>12}{:>7}{:>10}\n",
+            self.kernels, self.adapter, "dispatch", "kernel", "wg", "workgroups", "MACs", "chain", "bytes", "i/FMA", "bound us"
         );
         for d in &self.dispatches {
             let (w, c) = (&d.work, &d.work.cost);
             let [x, y, z] = w.groups;
             out += &format!(
-                "{:<34}{:<32}{:>5}{:>18}{:>14}{:>10}{:>12}{:>10.2}\n",
+                "{:<34}{:<32}{:>5}{:>18}{:>14}{:>10}{:>12}{:>7.2}{:>10.2}\n",
                 d.label,
                 w.kernel.describe(),
                 w.kernel.workgroup_size(),
@@ -180,6 +188,7 @@ impl PlanReport {
                 c.macs,
                 c.chain,
                 c.bytes,
+                d.instructions_per_fma,
                 1e3 * d.bound_ms
             );
         }
@@ -224,12 +233,15 @@ pub fn plan(opts: &BenchOptions) -> Result<PlanReport> {
         .into_iter()
         .map(|(label, work)| {
             let c = work.cost;
-            let s = (c.macs as f64 / PLAN_MACS_PER_S)
+            // A loop that issues n instructions per FMA does at most 1/n of the peak's FMAs.
+            let ipf = instructions_per_fma(&work.kernel.describe());
+            let s = (c.macs as f64 * ipf / PLAN_MACS_PER_S)
                 .max(c.chain as f64 / PLAN_CHAIN_PER_S)
                 .max(c.bytes as f64 / PLAN_BYTES_PER_S);
             PlannedDispatch {
                 label,
                 work,
+                instructions_per_fma: ipf,
                 bound_ms: 1e3 * (s + PLAN_DISPATCH_S),
             }
         })

@@ -2,15 +2,18 @@
 //! frames through [`Odometry`](crate::Odometry), warm-up first, then per-stage medians.
 //!
 //! [`profile`] and [`plan`] report on the dispatches of one frame (dispatches.rs), [`tiles()`]
-//! times the GEMM tiles (tiles.rs).
+//! times the GEMM tiles (tiles.rs); efficiency.rs holds the compiler's instructions per FMA the
+//! plan's bound prices.
 
 mod dispatches;
+mod efficiency;
 mod tiles;
 
 pub use dispatches::{
     plan, profile, PlanReport, PlannedDispatch, PLAN_BYTES_PER_S, PLAN_CHAIN_PER_S,
     PLAN_DISPATCH_S, PLAN_MACS_PER_S, WATCHDOG_FLOPS_PER_S,
 };
+pub use efficiency::{instructions_per_fma, NAVI31_K_STEP};
 pub use tiles::{tiles, tiles_header, tiles_json, tiles_row, TileTiming};
 
 use std::path::PathBuf;
