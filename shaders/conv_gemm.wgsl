@@ -16,22 +16,8 @@
 override WG: u32 = 256u;  // (BM / TM) (BN / TN) invocations per workgroup
 override HALF: bool = false;  // weights as f16 pairs of output channels in each u32
 
-struct Params {
-    in_c: u32, in_h: u32, in_w: u32, in_off: u32,
-    out_c: u32, out_h: u32, out_w: u32, out_off: u32,
-    stride: u32, pad: u32, dil: u32, ksize: u32,
-    act: u32,
-    oc_pad: u32,   // the weights' row length: output channels padded to 8
-    res_off: u32,  // NO_RESIDUAL for none
-    k_split: u32,  // K per split (a multiple of BK)
-}
 
-@group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(1) var<storage, read_write> src: array<f32>;
 @group(0) @binding(2) var<storage, read> wts: array<u32>;  // [K][oc_pad]: f32 bits, or f16 pairs
-@group(0) @binding(3) var<storage, read> bias: array<f32>;
-@group(0) @binding(4) var<storage, read_write> res: array<f32>;
-@group(0) @binding(5) var<storage, read_write> dst: array<f32>;  // the output, or partial sums
 
 var<workgroup> a_tile: array<f32, BK * BM>;  // weights [k][m]
 var<workgroup> b_tile: array<f32, BK * BN>;  // patches [k][n]
@@ -147,21 +133,12 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
         }
         workgroupBarrier();
     }
-    let partial = p.k_split < k_total;
     for (var i = 0u; i < TM; i++) {
         let oc = m0 + tm * TM + i;
         for (var j = 0u; j < TN; j++) {
             let n = n0 + tn * TN + j;
             if (oc < p.out_c && n < pixels) {
-                if (partial) {
-                    dst[(wid.z * p.out_c + oc) * pixels + n] = acc[i][j];
-                } else {
-                    var v = acc[i][j] + bias[oc];
-                    if (p.res_off != NO_RESIDUAL) {
-                        v += res[p.res_off + oc * pixels + n];
-                    }
-                    dst[p.out_off + oc * pixels + n] = activate(v);
-                }
+                store_output(wid.z, oc, n, acc[i][j]);
             }
         }
     }

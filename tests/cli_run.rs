@@ -482,7 +482,7 @@ fn bench_json_has_the_documented_fields() {
 
 /// `bench --plan --json`: every dispatch of a frame with its workload, and the H100 bound they
 /// add up to; the gpu set's bound, with its conv GEMM tiles priced at RADV's instructions per
-/// FMA (4.68 ms; 2.50 ms as if loops were free), stays under 5 ms. The
+/// FMA (4.64 ms; 2.50 ms as if loops were free), stays under 5 ms. The
 /// largest dispatch of every set takes under 0.5 s at 0.1 TFLOP/s (an integrated GPU at a
 /// quarter of its peak), a quarter of the 2 s after which Windows resets a hung GPU.
 #[test]
@@ -509,8 +509,11 @@ fn bench_plan_prices_every_dispatch() {
             let ipf = d["instructions_per_fma"].as_f64().unwrap();
             let kernel = d["kernel"].as_str().unwrap();
             assert_eq!(ipf, posefm::bench::instructions_per_fma(kernel), "{d}");
-            if kernel.starts_with("conv_gemm.wgsl") {
-                assert!(ipf > 2.0, "a conv GEMM tile is priced at RADV's count: {d}");
+            if kernel.starts_with("conv_gemm.wgsl") || kernel.starts_with("conv_narrow.wgsl") {
+                let priced = posefm::bench::NAVI31_K_STEP
+                    .iter()
+                    .any(|(n, _)| *n == kernel);
+                assert!(priced, "a conv GEMM tile is priced at RADV's count: {d}");
             }
             sum += b;
         }

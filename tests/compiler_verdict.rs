@@ -25,13 +25,8 @@ use serde_json::Value;
 const RADV_ICD: &str = "/usr/share/vulkan/icd.d/radeon_icd.json";
 const FAMILIES: [&str; 2] = ["navi31", "navi21"];
 /// The most instructions a conv GEMM tile's K step may cost per FMA on navi31 (loads, im2col,
-/// barriers, loop overhead and FMAs together), for the tiles of layers of 16 or more output
-/// channels: 64x64, 32x128 and 16x128 (2.2, 2.1 and 2.9 today).
+/// barriers, loop overhead and FMAs together), for every tile the gpu set selects.
 const MAX_INSTRUCTIONS_PER_FMA: f64 = 3.0;
-/// The same for the 4x256 tile of the 2-channel layers (predict_flow, dc_conv7): each staged
-/// pixel feeds only 4 FMAs, so its staging dominates (5.4 today; issue 33 is open on it). A
-/// guard against losing what the others gained, not the goal.
-const NARROW_MAX_INSTRUCTIONS_PER_FMA: f64 = 6.0;
 /// The fewest waves per SIMD a conv GEMM tile may get on navi31.
 const MIN_WAVES: f64 = 8.0;
 
@@ -78,9 +73,10 @@ fn radv_compiles_every_kernel_without_spills() {
                 let file = format!("{family} {name}.s").replace(['/', ' '], "_");
                 std::fs::write(dir.join(file), &verdict.assembly).unwrap();
             }
-            if name.starts_with("conv_gemm.wgsl") {
+            let gemm = ["conv_gemm.wgsl", "conv_narrow.wgsl"];
+            if let Some(file) = gemm.iter().find(|f| name.starts_with(*f)) {
                 let k = verdict
-                    .k_step()
+                    .k_step(*file == "conv_gemm.wgsl")
                     .unwrap_or_else(|e| panic!("{family} {name}: {e}"));
                 println!("    K step: {}", k.describe());
                 if family == "navi31" && own_build {
@@ -96,11 +92,7 @@ fn radv_compiles_every_kernel_without_spills() {
                     }
                 }
                 if family == "navi31" {
-                    let bound = match name.contains(" 4x256/") {
-                        true => NARROW_MAX_INSTRUCTIONS_PER_FMA,
-                        false => MAX_INSTRUCTIONS_PER_FMA,
-                    };
-                    if let Some(why) = k.over_bound(bound) {
+                    if let Some(why) = k.over_bound(MAX_INSTRUCTIONS_PER_FMA) {
                         failures.push(format!("{family} {name}: K step {why}"));
                     }
                     if verdict.waves < MIN_WAVES {
@@ -487,10 +479,12 @@ impl Verdict {
         )
     }
 
-    /// The K loop of a conv GEMM tile: the innermost loop whose body stages the tiles in
-    /// workgroup memory and holds the FMAs (a workgroup of one wave has no barriers), counted
-    /// from the assembly.
-    fn k_step(&self) -> Result<Mix, String> {
+    /// The K loop of a conv GEMM tile: the innermost loop whose body holds the FMAs and, where
+    /// the tile is `staged`, stages the tiles in workgroup memory (a workgroup of one wave has
+    /// no barriers), counted from the assembly. conv_narrow.wgsl's K loop is its channel loop,
+    /// inside the loop over taps whose per-tap setup it leaves out (at least 32 channels a tap
+    /// in the model's layers).
+    fn k_step(&self, staged: bool) -> Result<Mix, String> {
         let blocks = blocks(&self.assembly);
         // A loop is a branch back to an earlier block: (head, tail) as block indices.
         let loops: Vec<(usize, usize)> = blocks
@@ -512,9 +506,12 @@ impl Verdict {
         let (head, tail) = loops
             .iter()
             .copied()
-            .filter(|&l| holds(l, is_lds_store) && holds(l, |i| fmas(i) > 0))
+            .filter(|&l| (!staged || holds(l, is_lds_store)) && holds(l, |i| fmas(i) > 0))
             .min_by_key(|(h, t)| t - h)
-            .ok_or("no loop both stores to workgroup memory and holds an FMA")?;
+            .ok_or(match staged {
+                true => "no loop both stores to workgroup memory and holds an FMA",
+                false => "no loop holds an FMA",
+            })?;
         let inner_loops = loops
             .iter()
             .filter(|&&(h, t)| (h, t) != (head, tail) && head <= h && t <= tail)
@@ -589,16 +586,19 @@ fn is_barrier(i: &str) -> bool {
 }
 
 /// The f32 fused multiply-adds of one instruction: RDNA3's dual-issue (VOPD) pairs count two
-/// where both halves are FMAs.
+/// where both halves are FMAs. `v_fma_mix_f32` takes f16 operands (f16 weights) to f32; by 1.0
+/// it is ACO's f16 to f32 conversion, not an FMA.
 fn fmas(i: &str) -> u32 {
     i.split("::")
         .map(|half| {
             let m = mnemonic(half.trim());
             let m = m.strip_prefix("v_dual_").map_or(m, |r| r);
             let m = m.strip_prefix("v_").unwrap_or("");
+            let conversion = || half.split(',').nth(2).map(str::trim) == Some("1.0");
             match m {
+                "fma_mix_f32" if conversion() => 0,
                 "fma_f32" | "fmac_f32" | "mac_f32" | "fmamk_f32" | "fmaak_f32"
-                | "fmac_legacy_f32" | "fma_legacy_f32" => 1,
+                | "fmac_legacy_f32" | "fma_legacy_f32" | "fma_mix_f32" => 1,
                 "pk_fma_f32" => 2,
                 _ => 0,
             }

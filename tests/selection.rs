@@ -66,9 +66,10 @@ fn algorithm(code: &str) -> ConvAlgorithm {
 /// stride-2 and 1x1 convs are direct; 3x3 stride-1 convs of 64 or more input channels are
 /// Winograd in the cpu set; the others take the vec4 kernels where widths are multiples of 4
 /// and heights even, sharing input rows where heights are multiples of 2 x dilation. In the gpu
-/// set every conv is a GEMM: the widest tile (64, 32, 16, 4 channels) that pads the output
-/// channels by at most an eighth, the reduction split until the layer gives 264 workgroups,
-/// keeping at least 128 of K per split.
+/// set every conv is a GEMM: the unstaged 4-channel tile for layers of at most 4 channels, else
+/// the widest staged tile (64, 32, 16 channels) that pads the output channels by at most an
+/// eighth, the reduction split until the layer gives 264 workgroups, keeping at least 128 of K
+/// per split (whole channels for the 4-channel tile).
 const CONVS: [(&str, &str); 109] = [
     ("flowNet.conv1a.0", "D D G16/1 D"),            // 448x640
     ("flowNet.conv1aa.0", "S S G16/1 V"),           // 224x320
@@ -99,7 +100,7 @@ const CONVS: [(&str, &str); 109] = [
     ("flowNet.conv5_2.0", "W S G32/30 V"),          // 14x20
     ("flowNet.conv5_3.0", "W S G64/36 V"),          // 14x20
     ("flowNet.conv5_4.0", "W S G32/40 V"),          // 14x20
-    ("flowNet.predict_flow5", "W S G4/44 V"),       // 14x20
+    ("flowNet.predict_flow5", "W S G4/45 V"),       // 14x20
     ("flowNet.conv4_0.0", "W S G64/8 V"),           // 28x40
     ("flowNet.conv4_1.0", "W S G64/8 V"),           // 28x40
     ("flowNet.conv4_2.0", "W S G32/10 V"),          // 28x40
@@ -111,13 +112,13 @@ const CONVS: [(&str, &str); 109] = [
     ("flowNet.conv3_2.0", "W S G32/3 V"),           // 56x80
     ("flowNet.conv3_3.0", "W S G64/4 V"),           // 56x80
     ("flowNet.conv3_4.0", "W S G32/8 V"),           // 56x80
-    ("flowNet.predict_flow3", "W S G4/15 V"),       // 56x80
+    ("flowNet.predict_flow3", "W S G4/30 V"),       // 56x80
     ("flowNet.conv2_0.0", "W S G64/1 V"),           // 112x160
     ("flowNet.conv2_1.0", "W S G64/1 V"),           // 112x160
     ("flowNet.conv2_2.0", "W S G32/1 V"),           // 112x160
     ("flowNet.conv2_3.0", "W S G64/1 V"),           // 112x160
     ("flowNet.conv2_4.0", "W S G32/2 V"),           // 112x160
-    ("flowNet.predict_flow2", "W S G4/4 V"),        // 112x160
+    ("flowNet.predict_flow2", "W S G4/8 V"),        // 112x160
     ("flowNet.dc_conv1.0", "W S G64/1 V"),          // 112x160
     ("flowNet.dc_conv2.0", "W S G64/1 V"),          // 112x160
     ("flowNet.dc_conv3.0", "W S G64/1 V"),          // 112x160
@@ -289,8 +290,9 @@ fn gemm_tiles_follow_the_devices_workgroup_limits() {
             "{name}"
         );
     }
-    // 8 KiB of workgroup memory: only the 64x64 tile (8,192 bytes) fits, and every GEMM layer
-    // takes it; with 4 KiB none fits and the layers run the direct kernel.
+    // 8 KiB of workgroup memory: of the staged tiles only the 64x64 (8,192 bytes) fits, and
+    // every layer of more than 4 channels takes it; with 4 KiB none fits and they run the
+    // direct kernel. The unstaged tile needs none: the layers of at most 4 keep it.
     let small = DeviceProfile {
         max_workgroup_storage: 8192,
         ..webgpu.clone()
@@ -300,15 +302,20 @@ fn gemm_tiles_follow_the_devices_workgroup_limits() {
         ..webgpu
     };
     for (name, spec) in &layers {
+        let few_channels = spec.out_c <= conv::gemm::NARROW.bm;
+        let (small_tile, none_tile) = match few_channels {
+            true => (conv::gemm::NARROW, Some(conv::gemm::NARROW)),
+            false => (conv::gemm::WIDE, None),
+        };
         match conv::select(spec, &small, &gpu_set) {
-            ConvAlgorithm::Gemm { tile, .. } => assert_eq!(tile, conv::gemm::WIDE, "{name}"),
+            ConvAlgorithm::Gemm { tile, .. } => assert_eq!(tile, small_tile, "{name}"),
             other => panic!("{name}: {other:?}"),
         }
-        assert_eq!(
-            conv::select(spec, &none, &gpu_set),
-            ConvAlgorithm::Direct,
-            "{name}"
-        );
+        match (conv::select(spec, &none, &gpu_set), none_tile) {
+            (ConvAlgorithm::Gemm { tile, .. }, Some(want)) => assert_eq!(tile, want, "{name}"),
+            (ConvAlgorithm::Direct, None) => {}
+            (other, _) => panic!("{name}: {other:?}"),
+        }
     }
 }
 

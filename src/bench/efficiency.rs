@@ -2,9 +2,10 @@
 //! instruction-efficiency term of `posefm bench --plan`'s bound, which otherwise assumes that
 //! a dispatch's multiply-adds are all its instructions.
 //!
-//! The figures are RADV's for navi31 (RDNA3, wave64), one K step of each conv GEMM tile with
-//! posefm's default shader checks (none). tests/compiler_verdict.rs counts them again on every
-//! run and fails when one here is more than 0.05 from what it counts, so they cannot go stale.
+//! The figures are RADV's for navi31 (RDNA3, wave64), one K step of each conv GEMM tile
+//! (conv_gemm.wgsl, and conv_narrow.wgsl's channel loop) with posefm's default shader checks
+//! (none). tests/compiler_verdict.rs counts them again on every run and fails when one here is
+//! more than 0.05 from what it counts, so they cannot go stale.
 //! Kernels not listed are priced at 1 instruction per FMA: not yet measured.
 
 /// (kernel as [`crate::gpu::Kernel::describe`] names it, instructions per FMA of a K step).
@@ -15,8 +16,8 @@ pub const NAVI31_K_STEP: [(&str, f64); 8] = [
     ("conv_gemm.wgsl 32x128/16 4x4 HALF=1", 2.20),
     ("conv_gemm.wgsl 16x128/16 2x4 HALF=0", 2.91),
     ("conv_gemm.wgsl 16x128/16 2x4 HALF=1", 2.97),
-    ("conv_gemm.wgsl 4x256/8 4x4 HALF=0", 5.41),
-    ("conv_gemm.wgsl 4x256/8 4x4 HALF=1", 5.47),
+    ("conv_narrow.wgsl 4x512 4x8 HALF=0", 2.44),
+    ("conv_narrow.wgsl 4x512 4x8 HALF=1", 2.44),
 ];
 
 /// Instructions per FMA of the kernel named `kernel` ([`NAVI31_K_STEP`]), at least 1; 1 where

@@ -63,7 +63,9 @@ pub enum Kernel {
 }
 
 /// The tile of a [`Kernel::ConvGemm`] workgroup: `bm` output channels x `bn` pixels, the
-/// reduction `bk` at a time, `tm` x `tn` outputs per invocation.
+/// reduction `bk` at a time, `tm` x `tn` outputs per invocation. A tile of one invocation
+/// column (`tm == bm`) shares nothing between invocations: it is not staged (see
+/// [`GemmTile::staged`]) and takes K one element at a time (`bk` 1).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct GemmTile {
     pub bm: u32,
@@ -79,9 +81,20 @@ impl GemmTile {
         (self.bm / self.tm) * (self.bn / self.tn)
     }
 
-    /// Bytes of workgroup memory: the BK x BM weight and BK x BN patch tiles of f32.
+    /// Whether the workgroup stages its operands in workgroup memory (conv_gemm.wgsl). A tile
+    /// whose invocations each hold all its channels reads the weights and the input straight
+    /// from memory instead (conv_narrow.wgsl): staged, each patch element would feed only `bm`
+    /// FMAs.
+    pub const fn staged(self) -> bool {
+        self.tm < self.bm
+    }
+
+    /// Bytes of workgroup memory: the BK x BM weight and BK x BN patch tiles of f32, if staged.
     pub const fn workgroup_bytes(self) -> u32 {
-        4 * self.bk * (self.bm + self.bn)
+        match self.staged() {
+            true => 4 * self.bk * (self.bm + self.bn),
+            false => 0,
+        }
     }
 
     /// Whether an adapter of `profile` can run a workgroup of this tile.
@@ -90,15 +103,20 @@ impl GemmTile {
             && self.invocations() <= profile.max_workgroup_invocations
     }
 
-    /// `64x64/16 4x4`: channels x pixels / K step, per-invocation block.
+    /// `64x64/16 4x4`: channels x pixels / K step, per-invocation block (`4x512 4x8` where
+    /// not staged).
     pub fn name(self) -> String {
         let GemmTile { bm, bn, bk, tm, tn } = self;
-        format!("{bm}x{bn}/{bk} {tm}x{tn}")
+        match self.staged() {
+            true => format!("{bm}x{bn}/{bk} {tm}x{tn}"),
+            false => format!("{bm}x{bn} {tm}x{tn}"),
+        }
     }
 }
 
 impl Kernel {
-    pub const ALL: [Kernel; 20] = [
+    /// One of each kernel file (a GEMM tile of each kind: staged, and not).
+    pub const ALL: [Kernel; 21] = [
         Kernel::Conv { half: false },
         Kernel::ConvVec4 {
             dil: 1,
@@ -116,6 +134,16 @@ impl Kernel {
                 bk: 16,
                 tm: 4,
                 tn: 4,
+            },
+            half: false,
+        },
+        Kernel::ConvGemm {
+            tile: GemmTile {
+                bm: 4,
+                bn: 512,
+                bk: 1,
+                tm: 4,
+                tn: 8,
             },
             half: false,
         },
@@ -154,6 +182,7 @@ impl Kernel {
         const LINEAR_COMMON: (&str, &str) = wgsl!("linear_common.wgsl");
         const DECONV_COMMON: (&str, &str) = wgsl!("deconv_common.wgsl");
         const EPILOGUE: (&str, &str) = wgsl!("epilogue.wgsl");
+        const CONV_GEMM_COMMON: (&str, &str) = wgsl!("conv_gemm_common.wgsl");
         const PLANE_COMMON: (&str, &str) = wgsl!("plane_common.wgsl");
         const IMAGE_COMMON: (&str, &str) = wgsl!("image_common.wgsl");
         match self {
@@ -167,7 +196,10 @@ impl Kernel {
             Kernel::ConvVec4Subgroup { .. } => {
                 &[EPILOGUE, CONV_VEC4_COMMON, wgsl!("conv_vec4_sg.wgsl")]
             }
-            Kernel::ConvGemm { .. } => &[EPILOGUE, wgsl!("conv_gemm.wgsl")],
+            Kernel::ConvGemm { tile, .. } if !tile.staged() => {
+                &[EPILOGUE, CONV_GEMM_COMMON, wgsl!("conv_narrow.wgsl")]
+            }
+            Kernel::ConvGemm { .. } => &[EPILOGUE, CONV_GEMM_COMMON, wgsl!("conv_gemm.wgsl")],
             Kernel::ConvReduce => &[EPILOGUE, wgsl!("conv_reduce.wgsl")],
             Kernel::Deconv => &[DECONV_COMMON, wgsl!("deconv.wgsl")],
             Kernel::DeconvSubgroup => &[DECONV_COMMON, wgsl!("deconv_sg.wgsl")],

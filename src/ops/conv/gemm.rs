@@ -1,6 +1,6 @@
-//! Implicit-GEMM convolution for GPUs (conv_gemm.wgsl, and conv_reduce.wgsl after a split-K
-//! product): the tile is chosen from the output channels, the split from how many workgroups the
-//! layer gives (see [`choose`]). Weights are laid out as for the direct kernels,
+//! Implicit-GEMM convolution for GPUs (conv_gemm.wgsl, conv_narrow.wgsl for layers of a few
+//! channels, and conv_reduce.wgsl after a split-K product): the tile is chosen from the output
+//! channels, the split from how many workgroups the layer gives (see [`choose`]). Weights are laid out as for the direct kernels,
 //! `[ic][ky][kx][oc padded to 8]`, i.e. K x output channels.
 
 use super::workspace::{Workspace, WorkspaceSize};
@@ -32,15 +32,16 @@ pub const MEDIUM: GemmTile = GemmTile {
     tm: 2,
     tn: 4,
 };
-/// 4 channels x 256 pixels, 4 x 4 per invocation (64), for layers of a few channels
-/// (predict_flow, dc_conv7). K steps of 8: with 16 its tiles took 16,640 bytes of workgroup
-/// memory, over WebGPU's default and Vulkan's required 16,384.
+/// 4 channels x 256 pixels, 4 x 4 per invocation (64), for layers of at most 4 channels
+/// (predict_flow, dc_conv7): not staged (conv_narrow.wgsl). Staged through workgroup memory
+/// (conv_gemm.wgsl, K steps of 8) each patch element fed 4 FMAs, and a K step cost 5.4
+/// instructions per FMA on RADV navi31.
 pub const NARROW: GemmTile = GemmTile {
     bm: 4,
-    bn: 256,
-    bk: 8,
+    bn: 512,
+    bk: 1,
     tm: 4,
-    tn: 4,
+    tn: 8,
 };
 
 /// Workgroups that keep a large GPU busy: 2 per multiprocessor of a 132-SM H100. Layers that
@@ -54,14 +55,17 @@ const MIN_K_PER_SPLIT: u32 = 128;
 pub const TILES: [GemmTile; 4] = [WIDE, HALF_WIDE, MEDIUM, NARROW];
 
 /// The GEMM algorithm for `spec` on `profile`: of the tiles the adapter's workgroup limits
-/// allow, the widest whose channel padding wastes at most an eighth of the work (else the
-/// narrowest), and the number of K ranges the reduction is split into. None where no tile fits.
+/// allow, the unstaged one where it holds all the layer's channels; else the widest staged
+/// tile whose channel padding wastes at most an eighth of the work (else the narrowest staged);
+/// and the number of K ranges the reduction is split into. None where no tile fits.
 pub fn choose(spec: &ConvSpec, profile: &DeviceProfile) -> Option<ConvAlgorithm> {
     let padded = |t: &GemmTile| spec.out_c.div_ceil(t.bm) * t.bm;
     let fitting = || TILES.into_iter().filter(|t| t.fits(profile));
+    let staged = || fitting().filter(|t| t.staged());
     let tile = fitting()
-        .find(|t| 8 * padded(t) <= 9 * spec.out_c)
-        .or_else(|| fitting().next_back())?;
+        .find(|t| !t.staged() && spec.out_c <= t.bm)
+        .or_else(|| staged().find(|t| 8 * padded(t) <= 9 * spec.out_c))
+        .or_else(|| staged().next_back())?;
     Some(choose_with(spec, tile))
 }
 
@@ -73,11 +77,11 @@ pub fn choose_with(spec: &ConvSpec, tile: GemmTile) -> ConvAlgorithm {
     let wanted = TARGET_WORKGROUPS.div_ceil(groups.max(1));
     let splits = wanted.min((k / MIN_K_PER_SPLIT).max(1));
     // Ranges of whole K-steps, none empty.
-    let splits = k.div_ceil(k_split(k, splits, tile.bk));
+    let splits = k.div_ceil(k_split(k, splits, granule(spec, tile)));
     ConvAlgorithm::Gemm { tile, splits }
 }
 
-/// Whether `splits` K ranges of whole `tile.bk` steps are all non-empty (the kernel tells a
+/// Whether `splits` K ranges of whole steps ([`granule`]) are all non-empty (the kernel tells a
 /// split product by its K range) and their partial sums fit one binding.
 pub(super) fn supports(
     spec: &ConvSpec,
@@ -92,7 +96,7 @@ pub(super) fn supports(
         && tile.fits(profile)
         && tile.bm.is_multiple_of(tile.tm)
         && tile.bn.is_multiple_of(tile.tn)
-        && k.div_ceil(k_split(k, splits, tile.bk)) == splits
+        && k.div_ceil(k_split(k, splits, granule(spec, tile))) == splits
         && (splits == 1 || partials <= profile.max_storage_binding)
 }
 
@@ -100,9 +104,18 @@ fn k_total(spec: &ConvSpec) -> u32 {
     spec.in_c * spec.k * spec.k
 }
 
-/// K per split: `k` in `splits` ranges of whole `bk` steps.
-fn k_split(k: u32, splits: u32, bk: u32) -> u32 {
-    k.div_ceil(splits.max(1)).div_ceil(bk) * bk
+/// What a K range is a whole number of: the tile's K step, or for an unstaged tile (split by
+/// input channels) a channel's taps.
+fn granule(spec: &ConvSpec, tile: GemmTile) -> u32 {
+    match tile.staged() {
+        true => tile.bk,
+        false => spec.k * spec.k,
+    }
+}
+
+/// K per split: `k` in `splits` ranges of whole `granule`s.
+fn k_split(k: u32, splits: u32, granule: u32) -> u32 {
+    k.div_ceil(splits.max(1)).div_ceil(granule) * granule
 }
 
 /// The partial sums of a split layer.
@@ -169,7 +182,7 @@ pub(super) fn record(
     let s = &conv.spec;
     let (oh, ow) = conv.out_size();
     let (k, pixels) = (k_total(s), oh * ow);
-    let k_split = k_split(k, splits, tile.bk);
+    let k_split = k_split(k, splits, granule(s, tile));
     let split = splits > 1;
     // Each view bound as its own bytes, with its element offset there.
     let gpu = &ctx.gpu;

@@ -102,8 +102,9 @@ pub enum ConvAlgorithm {
     /// Winograd F(2x2, 3x3) (three dispatches, a [`Workspace`]): 16 multiplies per 2x2 output
     /// tile and input channel instead of 36.
     Winograd,
-    /// conv_gemm.wgsl: implicit GEMM tiled through workgroup memory, the reduction split into
-    /// `splits` ranges summed by conv_reduce.wgsl when there are several (see [`gemm::choose`]).
+    /// conv_gemm.wgsl: implicit GEMM tiled through workgroup memory (conv_narrow.wgsl for the
+    /// unstaged tile of layers of a few channels), the reduction split into `splits` ranges
+    /// summed by conv_reduce.wgsl when there are several (see [`gemm::choose`]).
     Gemm { tile: GemmTile, splits: u32 },
 }
 
