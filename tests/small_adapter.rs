@@ -191,8 +191,10 @@ fn the_memory_plan_is_what_the_engine_allocates() {
                     ..kernels
                 };
                 let started = std::time::Instant::now();
-                let engine = Engine::new(ctx, &weights, SamplerConfig::default()).unwrap();
-                let plan = engine.memory_plan();
+                let config = SamplerConfig::default();
+                let plan = &Engine::plan_memory(&ctx, &weights, &config).unwrap();
+                let engine = Engine::new(ctx, &weights, config).unwrap();
+                assert_eq!(engine.memory_plan(), plan);
                 let row = format!("{model:?} {:?}", engine.ctx.kernels);
                 println!(
                     "{row}: {} buffers, {} bytes, built in {:.2} s",

@@ -210,7 +210,7 @@ impl PlanReport {
         }
         if let Some((label, bytes)) = self.memory.largest() {
             out += &format!(
-                "GPU memory: {} in {} buffers built with the engine, checked before any was allocated (largest '{label}', {}; max_buffer_size {}), and {} of preprocessing for 640x480 frames\n",
+                "GPU memory: {} in {} buffers built with the engine (largest '{label}', {}; max_buffer_size {}), and {} of preprocessing for 640x480 frames\n",
                 mib(self.memory.total_bytes()),
                 self.memory.buffers.len(),
                 mib(*bytes),

@@ -108,19 +108,25 @@ pub const STAGES: [&str; 5] = ["preprocess", "pyramid", "decoder", "encoder", "s
 impl Engine {
     /// Builds everything for `weights` on `ctx`. The model kind is detected from the weights:
     /// PoseFM samples the vector field, TartanVO regresses one motion, flow-only weights run
-    /// only [`Engine::flow`]. Before anything is allocated, the engine's [`MemoryPlan`] is
-    /// measured and checked against the adapter's buffer limit (and a test's memory budget);
-    /// every kernel's needs are checked against the device's limits before its pipeline is
-    /// built. An allocation that fails all the same is an [`Error::OutOfMemory`] naming it.
+    /// only [`Engine::flow`]. On an adapter whose limits could refuse it (a buffer limit under
+    /// 1 GiB, or a test's memory budget: [`MemoryPlan::worth_measuring`]), the engine's
+    /// [`MemoryPlan`] is measured and checked before anything is allocated; elsewhere each
+    /// buffer is checked against the limits as it is allocated. Every kernel's needs are
+    /// checked against the device's limits before its pipeline is built. An allocation that
+    /// fails all the same is an [`Error::OutOfMemory`] naming it.
     pub fn new(ctx: Context, weights: &Weights, config: SamplerConfig) -> Result<Self> {
         config.validate()?;
+        // The browser has no no-op backend to measure on.
         #[cfg(not(target_arch = "wasm32"))]
-        let memory_plan = Self::plan_memory(&ctx, weights, &config)?;
+        let measured = match MemoryPlan::worth_measuring(&ctx.gpu) {
+            true => Some(Self::plan_memory(&ctx, weights, &config)?),
+            false => None,
+        };
+        #[cfg(target_arch = "wasm32")]
+        let measured = None;
         let (flow_net, flow_bufs, pyramid_plans, decoder_plans, pose) =
             Self::build(&ctx, weights, &config)?;
-        // The browser has no no-op backend: its plan is what the build allocated.
-        #[cfg(target_arch = "wasm32")]
-        let memory_plan = MemoryPlan::allocated(&ctx.gpu);
+        let memory_plan = measured.unwrap_or_else(|| MemoryPlan::allocated(&ctx.gpu));
         let x0 = X0Generator::new(match config.init {
             InitialSamples::Seed(s) => s,
             InitialSamples::Given(_) => 0,

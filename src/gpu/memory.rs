@@ -9,6 +9,10 @@ use super::Gpu;
 use super::{Context, Pipelines};
 use crate::error::{Error, Result};
 
+/// A buffer limit that no build of the engine comes near (its largest buffer is 38.6 MiB:
+/// PoseFM, m = 10, 448x640), from which [`MemoryPlan::worth_measuring`] says no.
+pub const ROOMY_BUFFER_LIMIT: u64 = 1 << 30;
+
 /// What a build allocates, in order: (label, bytes).
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct MemoryPlan {
@@ -16,6 +20,18 @@ pub struct MemoryPlan {
 }
 
 impl MemoryPlan {
+    /// Whether a build on `gpu` is measured on the twin before it allocates (`Engine::new`):
+    /// where a memory budget is set or the adapter's buffer limit is under
+    /// [`ROOMY_BUFFER_LIMIT`] (WebGPU's default is 256 MiB), so that a build that does not fit
+    /// is refused before a byte is allocated. Elsewhere the twin would find nothing to refuse
+    /// and cost nearly half of `Engine::new` (the no-op backend zeroes and copies every
+    /// buffer in host memory); the real build still checks each buffer against the limits
+    /// before allocating it and names the first that does not fit, and its plan is what it
+    /// allocated.
+    pub fn worth_measuring(gpu: &Gpu) -> bool {
+        gpu.memory_budget().is_some() || gpu.limits.max_buffer_size < ROOMY_BUFFER_LIMIT
+    }
+
     /// The buffers `build` allocates on `ctx`'s device, learned by running it on the device's
     /// no-op twin with `ctx`'s kernels and options. The build's own errors (a binding over a
     /// limit, a kernel the adapter cannot run) come out of it before anything is allocated.

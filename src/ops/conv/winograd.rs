@@ -28,31 +28,34 @@ pub(super) fn padded(out_c: u32) -> u32 {
 }
 
 /// U = G g G^T of every (output, input) channel pair of a PyTorch (out, in, 3, 3) weight,
-/// laid out [pos][ic][oc padded to 16], computed in f64.
+/// laid out [pos][ic][oc padded to 16], computed in f64 (exactly, but for weights more than
+/// 2^25 apart within a kernel: G's entries are 0, 1 and halves). Output channels innermost, so
+/// that the 16 positions are written as 16 sequential runs.
 pub(super) fn transform_weights(weight: &Tensor) -> Vec<f32> {
-    const G: [[f64; 3]; 4] = [
-        [1.0, 0.0, 0.0],
-        [0.5, 0.5, 0.5],
-        [0.5, -0.5, 0.5],
-        [0.0, 0.0, 1.0],
-    ];
+    /// G x for G = [1 0 0; 1/2 1/2 1/2; 1/2 -1/2 1/2; 0 0 1].
+    fn g_times(x: [f64; 3]) -> [f64; 4] {
+        [
+            x[0],
+            0.5 * (x[0] + x[1] + x[2]),
+            0.5 * (x[0] - x[1] + x[2]),
+            x[2],
+        ]
+    }
     let [out_c, in_c, ..] = weight.shape[..] else {
         unreachable!("checked by Conv::with_algorithm")
     };
     let ocp = padded(out_c as u32) as usize;
     let mut u = vec![0f32; POSITIONS as usize * in_c * ocp];
-    for o in 0..out_c {
-        for i in 0..in_c {
+    for i in 0..in_c {
+        for o in 0..out_c {
             let g = &weight.data[(o * in_c + i) * 9..][..9];
-            for (r, gr) in G.iter().enumerate() {
-                for (c, gc) in G.iter().enumerate() {
-                    let mut s = 0f64;
-                    for a in 0..3 {
-                        for b in 0..3 {
-                            s += gr[a] * g[a * 3 + b] as f64 * gc[b];
-                        }
-                    }
-                    u[((r * 4 + c) * in_c + i) * ocp + o] = s as f32;
+            // G g, one column of g at a time: gg[b][r].
+            let gg = [0, 1, 2].map(|b| g_times([0, 1, 2].map(|a| g[a * 3 + b] as f64)));
+            for r in 0..4 {
+                // Row r of (G g) G^T = G applied to row r of G g.
+                let row = g_times([0, 1, 2].map(|b| gg[b][r]));
+                for (c, v) in row.into_iter().enumerate() {
+                    u[((r * 4 + c) * in_c + i) * ocp + o] = v as f32;
                 }
             }
         }
