@@ -10,9 +10,11 @@
 #   - test binaries (kernels, fmnet, flow, selection, shaders) against the GPU adapter: every
 #     kernel set the adapter runs, against the float64 goldens;
 #   - `posefm bench --json` for the gpu and portable sets, each with and without --half-weights,
-#     and the gpu set with --all-shader-checks (wgpu's runtime checks, which posefm leaves out);
+#     the gpu set with --all-shader-checks (wgpu's runtime checks, which posefm leaves out) and
+#     with --precision f16-matrix (cooperative matrices, where the driver exposes them);
 #   - `posefm bench --plan --json` (gpu, portable), `bench --profile` and `bench --tiles` (gpu);
-#   - weights-format/bench_reference.py --device cuda (PyTorch's batched procedure, same card).
+#   - weights-format/bench_reference.py --device cuda (PyTorch's batched procedure, same card),
+#     in FP32 and in TF32 (PyTorch's default for convolutions on tensor cores).
 # OUT/summary.json gathers the figures; OUT/*.log hold each step's output. The binaries need glibc
 # 2.35 or newer (built on Debian 12).
 set -uo pipefail
@@ -96,9 +98,14 @@ for set in gpu portable; do
   run_step "bench-$set-half" 60 ./.gpu/posefm bench --json --frames 50 --warmup 5 --kernels $set --half-weights
 done
 run_step bench-gpu-checked 60 ./.gpu/posefm bench --json --frames 50 --warmup 5 --kernels gpu --all-shader-checks
+# Cooperative matrices (tensor cores), where the driver exposes them to wgpu; else it says why.
+run_step bench-gpu-matrix 60 ./.gpu/posefm bench --json --frames 50 --warmup 5 --kernels gpu --precision f16-matrix
+run_step plan-gpu-matrix 30 ./.gpu/posefm bench --plan --json --kernels gpu --precision f16-matrix
+POSEFM_EXPECT_MATRICES=1 run_step test-matrix 150 ./.gpu/kernels matrix --nocapture
 run_step profile-gpu 60 ./.gpu/posefm bench --profile --kernels gpu
 run_step tiles-gpu 90 ./.gpu/posefm bench --tiles --json --kernels gpu
 (cd weights-format && PYTHONUNBUFFERED=1 run_step pytorch-cuda 120 python3 bench_reference.py --device cuda --pairs 50)
+(cd weights-format && PYTHONUNBUFFERED=1 run_step pytorch-cuda-tf32 120 python3 bench_reference.py --device cuda --pairs 50 --precision tf32)
 
 python3 - "$out" <<'PY'
 import json, os, sys
@@ -107,12 +114,14 @@ def read(name):
     p = os.path.join(out, name + ".log")
     return open(p).read() if os.path.exists(p) else ""
 summary = {"steps": read("steps").splitlines(), "machine": read("machine").splitlines()}
-for name in ["bench-gpu", "bench-gpu-half", "bench-gpu-checked", "bench-portable", "bench-portable-half", "plan-gpu", "plan-portable"]:
+for name in ["bench-gpu", "bench-gpu-half", "bench-gpu-checked", "bench-gpu-matrix", "bench-portable", "bench-portable-half", "plan-gpu", "plan-gpu-matrix", "plan-portable"]:
     for line in read(name).splitlines():
         if line.startswith("{"):
             r = json.loads(line)
             summary[name] = {k: r[k] for k in ("fps", "ms", "gpu_mem_mb", "kernels", "adapter") if k in r} if "fps" in r else {"bound_ms": r.get("bound_ms")}
 summary["pytorch-cuda"] = read("pytorch-cuda").strip().splitlines()[-1:]
+summary["pytorch-cuda-tf32"] = read("pytorch-cuda-tf32").strip().splitlines()[-1:]
+summary["bench-gpu-matrix-log"] = read("bench-gpu-matrix").strip().splitlines()[-2:]
 summary["tests"] = {t: [l for l in read("test-" + t).splitlines() if l.startswith("test result")] for t in ["selection", "shaders", "kernels", "fmnet", "flow"]}
 summary["profile-gpu"] = read("profile-gpu").splitlines()[:40]
 tiles = read("tiles-gpu").strip()

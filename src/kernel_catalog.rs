@@ -5,7 +5,9 @@ use serde_json::{json, Value};
 
 use crate::arch::ModelKind;
 use crate::error::{Error, Result};
-use crate::gpu::{kernel_json, Context, Kernel, KernelSet, Kernels, Options, ShaderChecks};
+use crate::gpu::{
+    kernel_json, Context, Kernel, KernelSet, Kernels, Options, Precision, ShaderChecks,
+};
 use crate::ops::conv::gemm;
 use crate::{synth, Distortion, Engine, Intrinsics, SamplerConfig};
 
@@ -120,8 +122,10 @@ fn build_all(mut ctx: Context) -> Result<Vec<Kernel>> {
     let tiles = gemm::TILES
         .into_iter()
         .flat_map(|tile| [false, true].map(|half| Kernel::ConvGemm { tile, half }));
+    // The matrix kernels are built by the engines above, for the device's own matrix and
+    // subgroup sizes, where it has them.
     for kernel in Kernel::ALL.into_iter().chain(tiles) {
-        if subgroups || !kernel.uses_subgroups() {
+        if (subgroups || !kernel.uses_subgroups()) && !kernel.uses_matrices() {
             ctx.pipelines.get(&ctx.gpu, kernel)?;
         }
     }
@@ -146,8 +150,18 @@ fn kernel_choices(ctx: &Context) -> Vec<Kernels> {
                     set,
                     winograd,
                     half_weights,
+                    precision: Precision::F32,
                 });
             }
+        }
+        // A device opened for cooperative matrices runs every set's convolutions on them too.
+        if ctx.profile().matrix_size.is_some() {
+            choices.push(Kernels {
+                set,
+                winograd: false,
+                half_weights: true,
+                precision: Precision::F16Matrix,
+            });
         }
     }
     choices

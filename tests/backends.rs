@@ -142,6 +142,32 @@ fn every_kernel_translates_to_msl_hlsl_and_valid_spirv() {
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
 
+/// The cooperative-matrix kernels (8x8 and 16x16; no catalog here has them) through naga's
+/// back ends: SPIR-V must translate (Debian 12's spirv-val predates SPV_KHR_cooperative_matrix;
+/// RADV compiles it in tests/compiler_verdict.rs and Mesa 26's lavapipe runs it in CI); what MSL
+/// and HLSL do is printed (naga 30: MSL translates, HLSL refuses; ARCHITECTURE.md,
+/// "Convolutions on cooperative matrices").
+#[test]
+fn matrix_kernels_translate_to_spirv() {
+    for (size, workgroup) in [(8, 8), (16, 32)] {
+        let kernel = posefm::gpu::Kernel::ConvMatrix {
+            tile: posefm::ops::conv::gemm::matrix_tile(size),
+            workgroup,
+        };
+        let name = kernel.describe();
+        let (module, info) = specialised(kernel);
+        let verdict = |r: Result<String, String>| match r {
+            Ok(_) => "translates".to_string(),
+            Err(e) => format!("refused ({})", e.lines().next().unwrap_or("")),
+        };
+        println!("{name}: MSL {}", verdict(msl(kernel, &module, &info)));
+        println!("{name}: HLSL {}", verdict(hlsl(kernel, &module, &info)));
+        if let Err(e) = spirv(kernel, &module, &info) {
+            panic!("{name}: SPIR-V: {e}");
+        }
+    }
+}
+
 fn tempfile_dir() -> std::path::PathBuf {
     let dir = std::env::temp_dir().join(format!("posefm-spirv-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();

@@ -31,6 +31,7 @@ fn choices(ctx: &Context) -> Vec<Kernels> {
         set,
         winograd,
         half_weights,
+        precision: posefm::gpu::Precision::F32,
     };
     let all = [
         kernels(KernelSet::Cpu, true, false),

@@ -41,7 +41,9 @@ fn radv_compiles_every_kernel_without_spills() {
         return;
     }
     let catalog = catalog();
-    let kernels = catalog["kernels"].as_array().expect("kernels");
+    let mut kernels = catalog["kernels"].as_array().expect("kernels").clone();
+    kernels.extend(matrix_kernels(&kernels));
+    let kernels = &kernels;
     let asm_dir = std::env::var_os("POSEFM_VERDICT_ASM").map(std::path::PathBuf::from);
     // The plan's prices (src/bench/efficiency.rs) are for this build's kernels with the
     // default checks (none).
@@ -60,6 +62,11 @@ fn radv_compiles_every_kernel_without_spills() {
         );
         for kernel in kernels {
             let name = kernel["name"].as_str().unwrap();
+            let matrix = name.starts_with("conv_matrix.wgsl");
+            if matrix && !radv.has_matrices {
+                println!("{name:<50} (no cooperative matrices on this family)");
+                continue;
+            }
             let verdict = radv.compile(kernel);
             println!("{}", verdict.row(name));
             if verdict.spills > 0 {
@@ -73,10 +80,20 @@ fn radv_compiles_every_kernel_without_spills() {
                 let file = format!("{family} {name}.s").replace(['/', ' '], "_");
                 std::fs::write(dir.join(file), &verdict.assembly).unwrap();
             }
+            if matrix {
+                let k = verdict
+                    .k_step(true, is_matrix_op)
+                    .unwrap_or_else(|e| panic!("{family} {name}: {e}"));
+                let wmma = verdict.assembly.lines().filter(|l| is_matrix_op(l)).count();
+                println!("    {wmma} v_wmma in the kernel; K step: {}", k.describe());
+                if family == "navi31" && k.matrix_ops == 0 {
+                    failures.push(format!("{family} {name}: no v_wmma in its K step"));
+                }
+            }
             let gemm = ["conv_gemm.wgsl", "conv_narrow.wgsl"];
             if let Some(file) = gemm.iter().find(|f| name.starts_with(*f)) {
                 let k = verdict
-                    .k_step(*file == "conv_gemm.wgsl")
+                    .k_step(*file == "conv_gemm.wgsl", |i| fmas(i) > 0)
                     .unwrap_or_else(|e| panic!("{family} {name}: {e}"));
                 println!("    K step: {}", k.describe());
                 if family == "navi31" && own_build {
@@ -109,6 +126,19 @@ fn radv_compiles_every_kernel_without_spills() {
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
 
+/// The cooperative-matrix kernels as a device of RDNA3's 16x16x16 f16 matrices and wave64
+/// would build them (no wgpu adapter here has that shape), with the catalog's runtime checks.
+fn matrix_kernels(catalog: &[Value]) -> Vec<Value> {
+    let checks = catalog[0]["runtime_checks"].clone();
+    let kernel = posefm::gpu::Kernel::ConvMatrix {
+        tile: posefm::ops::conv::gemm::matrix_tile(16),
+        workgroup: 64,
+    };
+    let mut json = posefm::gpu::kernel_json(kernel);
+    json["runtime_checks"] = checks;
+    vec![json]
+}
+
 /// `posefm kernels --json` on the test's own adapter (lavapipe in CI), with RADV's variables
 /// kept out of its environment; or the file POSEFM_VERDICT_CATALOG names (another build's or
 /// another device's catalog).
@@ -134,6 +164,8 @@ fn catalog() -> Value {
 /// A Vulkan device on RADV's null device for one GPU family.
 struct Radv {
     name: String,
+    /// Whether the device has VK_KHR_cooperative_matrix (navi31, not navi21).
+    has_matrices: bool,
     _entry: ash::Entry,
     instance: ash::Instance,
     device: ash::Device,
@@ -184,11 +216,29 @@ impl Radv {
         let mut vulkan13 = vk::PhysicalDeviceVulkan13Features::default()
             .subgroup_size_control(true)
             .shader_zero_initialize_workgroup_memory(true);
+        // What conv_matrix.wgsl needs: cooperative matrices, f16 arithmetic and f16 storage.
+        let mut matrices =
+            vk::PhysicalDeviceCooperativeMatrixFeaturesKHR::default().cooperative_matrix(true);
+        let mut vulkan12 = vk::PhysicalDeviceVulkan12Features::default()
+            .shader_float16(true)
+            .vulkan_memory_model(true)
+            .vulkan_memory_model_device_scope(true);
+        let mut vulkan11 = vk::PhysicalDeviceVulkan11Features::default()
+            .storage_buffer16_bit_access(true)
+            .uniform_and_storage_buffer16_bit_access(true);
         let features = vk::PhysicalDeviceFeatures::default().robust_buffer_access(true);
-        let extensions = [
+        // RDNA2 has no matrix instructions, and RADV no cooperative matrices there.
+        let has_matrices = unsafe { instance.enumerate_device_extension_properties(physical) }
+            .unwrap()
+            .iter()
+            .any(|e| e.extension_name_as_c_str() == Ok(ash::khr::cooperative_matrix::NAME));
+        let mut extensions = vec![
             ash::khr::pipeline_executable_properties::NAME.as_ptr(),
             ash::ext::robustness2::NAME.as_ptr(),
         ];
+        if has_matrices {
+            extensions.push(ash::khr::cooperative_matrix::NAME.as_ptr());
+        }
         let queues = [vk::DeviceQueueCreateInfo::default()
             .queue_family_index(family_index)
             .queue_priorities(&[1.0])];
@@ -198,12 +248,19 @@ impl Radv {
             .enabled_features(&features)
             .push_next(&mut executable_info)
             .push_next(&mut robustness2)
-            .push_next(&mut vulkan13);
+            .push_next(&mut vulkan13)
+            .push_next(&mut vulkan12)
+            .push_next(&mut vulkan11);
+        let info = match has_matrices {
+            true => info.push_next(&mut matrices),
+            false => info,
+        };
         let device = unsafe { instance.create_device(physical, &info, None) }
             .unwrap_or_else(|e| panic!("{name}: no device ({e})"));
         let executables = ash::khr::pipeline_executable_properties::Device::new(&instance, &device);
         Radv {
             name,
+            has_matrices,
             _entry: entry,
             instance,
             device,
@@ -484,7 +541,7 @@ impl Verdict {
     /// no barriers), counted from the assembly. conv_narrow.wgsl's K loop is its channel loop,
     /// inside the loop over taps whose per-tap setup it leaves out (at least 32 channels a tap
     /// in the model's layers).
-    fn k_step(&self, staged: bool) -> Result<Mix, String> {
+    fn k_step(&self, staged: bool, work: fn(&str) -> bool) -> Result<Mix, String> {
         let blocks = blocks(&self.assembly);
         // A loop is a branch back to an earlier block: (head, tail) as block indices.
         let loops: Vec<(usize, usize)> = blocks
@@ -506,11 +563,11 @@ impl Verdict {
         let (head, tail) = loops
             .iter()
             .copied()
-            .filter(|&l| (!staged || holds(l, is_lds_store)) && holds(l, |i| fmas(i) > 0))
+            .filter(|&l| (!staged || holds(l, is_lds_store)) && holds(l, work))
             .min_by_key(|(h, t)| t - h)
             .ok_or(match staged {
-                true => "no loop both stores to workgroup memory and holds an FMA",
-                false => "no loop holds an FMA",
+                true => "no loop both stores to workgroup memory and does the product",
+                false => "no loop does the product",
             })?;
         let inner_loops = loops
             .iter()
@@ -581,6 +638,11 @@ fn is_lds_store(i: &str) -> bool {
     m.starts_with("ds_store") || m.starts_with("ds_write")
 }
 
+/// A matrix multiply-accumulate of RDNA3's WMMA unit.
+fn is_matrix_op(i: &str) -> bool {
+    mnemonic(i.trim()).starts_with("v_wmma")
+}
+
 fn is_barrier(i: &str) -> bool {
     mnemonic(i).starts_with("s_barrier")
 }
@@ -615,6 +677,8 @@ struct Mix {
     /// Workgroup-memory loads by width in bits.
     lds_loads: BTreeMap<u32, u32>,
     lds_stores: u32,
+    /// WMMA instructions (cooperative-matrix multiply-adds).
+    matrix_ops: u32,
     memory_loads: u32,
     scalar: u32,
     branches: u32,
@@ -632,6 +696,8 @@ impl Mix {
         let f = fmas(i);
         if f > 0 {
             self.fmas += f;
+        } else if is_matrix_op(i) {
+            self.matrix_ops += 1;
         } else if m.starts_with("v_") {
             self.other_valu += 1;
         } else if m.starts_with("ds_read") || m.starts_with("ds_load") {
@@ -686,8 +752,12 @@ impl Mix {
             .map(|(w, n)| format!("{n}x{w}b"))
             .collect();
         format!(
-            "{} instructions, {} FMAs ({:.2} per FMA), {} other VALU, LDS loads {}, {} LDS stores, {} memory loads, {} scalar, {} branches, {} barriers, {} waits{}",
+            "{} instructions, {}{} FMAs ({:.2} per FMA), {} other VALU, LDS loads {}, {} LDS stores, {} memory loads, {} scalar, {} branches, {} barriers, {} waits{}",
             self.instructions,
+            match self.matrix_ops {
+                0 => String::new(),
+                n => format!("{n} v_wmma, "),
+            },
             self.fmas,
             self.per_fma(),
             self.other_valu,

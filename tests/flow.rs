@@ -21,6 +21,65 @@ fn flow_network_matches_pytorch_reference() {
     }
 }
 
+/// The flow with every convolution on cooperative matrices (`Precision::F16Matrix`, where the
+/// adapter has them: Mesa 26's lavapipe in CI) against the reference with every Conv2d's
+/// operands rounded to f16 (tests/golden/matrix.safetensors), and its distance from the f64
+/// flow beside TF32's (PyTorch CUDA's default for convolutions), in pixels.
+#[test]
+fn flow_on_cooperative_matrices_matches_the_f16_operand_reference() {
+    let Some(ctx) = common::matrix_ctx() else {
+        return;
+    };
+    let weights = posefm::synth::synth_weights(ModelKind::PoseFm, 7);
+    let mut engine = Engine::new(ctx, &weights, SamplerConfig::default()).unwrap();
+    let a = Image::load(&repo("tests/data/frame0.png")).unwrap();
+    let b = Image::load(&repo("tests/data/frame1.png")).unwrap();
+    engine.flow(&a, &b).unwrap();
+    let got = engine.flow_buffers().flow.read(&engine.ctx.gpu).unwrap();
+    let exact = golden("tests/golden/flow_448x640.safetensors");
+    let rounded = golden("tests/golden/matrix.safetensors");
+    let px = |want: &[f32]| {
+        let d: Vec<f32> = got
+            .iter()
+            .zip(want)
+            .map(|(g, w)| 20.0 * (g - w).abs())
+            .collect();
+        let max = d.iter().cloned().fold(0.0, f32::max);
+        (max, d.iter().sum::<f32>() / d.len() as f32)
+    };
+    let between = |x: &[f32], y: &[f32]| {
+        x.iter()
+            .zip(y)
+            .map(|(a, b)| 20.0 * (a - b).abs())
+            .fold(0.0, f32::max)
+    };
+    let (f16_ref, tf32_ref) = (
+        &rounded["flow_f16_operands"].1,
+        &rounded["flow_tf32_operands"].1,
+    );
+    let (max, mean) = px(f16_ref);
+    let (max_exact, mean_exact) = px(&exact["flow"].1);
+    println!(
+        "{} on {}: from the f16-operand reference max {max:.4} px, mean {mean:.5} px; from f64 max {max_exact:.4} px, mean {mean_exact:.5} px (the f16-operand reference {:.4} px, TF32 {:.4} px)",
+        engine.ctx.kernels.precision.name(),
+        engine.ctx.gpu.describe(),
+        between(f16_ref, &exact["flow"].1),
+        between(tf32_ref, &exact["flow"].1),
+    );
+    assert!(
+        max < MATRIX_FLOW_PX,
+        "{max} px from the f16-operand reference"
+    );
+    assert!(max_exact < MATRIX_FLOW_PX, "{max_exact} px from f64");
+}
+
+/// How far (pixels) the matrix path's flow may be from the f16-operand reference and from f64.
+/// Each layer's kernel matches the reference to f32 rounding (tests/kernels.rs), but the f32
+/// sums' order differs, which flips f16 roundings of the next layer's operands, so through 100
+/// layers the two are about as far apart as rounding to f16 itself moves the flow (0.024 px and
+/// 0.036 px on Mesa 26.1.6); TF32 moves it 0.031 px.
+const MATRIX_FLOW_PX: f32 = 0.05;
+
 fn check_flow(mut engine: Engine) {
     let a = Image::load(&repo("tests/data/frame0.png")).unwrap();
     let b = Image::load(&repo("tests/data/frame1.png")).unwrap();

@@ -233,6 +233,38 @@ fn sampled_pair_matches_reference() {
     assert!(report("samples from images", &normalised(&pair), &g["samples"].1) <= 1e-4);
 }
 
+/// The same pair with every convolution on cooperative matrices (`Precision::F16Matrix`, where
+/// the adapter has them: Mesa 26's lavapipe in CI): its samples from the f64 reference, in
+/// pose_std units (f16 operands move them as TF32 would: weights-format/gen_goldens.py's
+/// matrix part).
+#[test]
+fn sampled_pair_on_cooperative_matrices() {
+    let Some(ctx) = common::matrix_ctx() else {
+        return;
+    };
+    let g = golden("tests/golden/fmnet.safetensors");
+    let weights = synth::synth_weights(ModelKind::PoseFm, 7);
+    let a = Image::load(&repo("tests/data/frame0.png")).unwrap();
+    let b = Image::load(&repo("tests/data/frame1.png")).unwrap();
+    let mut engine = Engine::new(ctx, &weights, given_x0(&g)).unwrap();
+    let pair = engine.estimate(&a, &b, &k()).unwrap();
+    let exact = &g["samples"].1;
+    let rounded = golden("tests/golden/matrix.safetensors");
+    let from_exact = |x: &[f32]| errors(x, exact).max_abs;
+    println!(
+        "the references from f64, pose_std units: f16 operands {:.3e}, TF32 operands {:.3e}",
+        from_exact(&rounded["samples_f16_operands"].1),
+        from_exact(&rounded["samples_tf32_operands"].1)
+    );
+    let name = "samples on f16 matrices, pose_std units";
+    assert!(report(name, &normalised(&pair), exact) <= MATRIX_SAMPLES);
+}
+
+/// How far the matrix path's samples may be from f64, in pose_std units: 9x what it measured
+/// on Mesa 26.1.6 (5.5e-3; the f16-operand reference 5.5e-3, TF32 8.3e-3), as the flow's
+/// bound is, since f16 roundings flip with the sums' order.
+const MATRIX_SAMPLES: f32 = 0.05;
+
 #[test]
 fn stream_gives_the_pairs_motion() {
     let g = golden("tests/golden/fmnet.safetensors");

@@ -165,29 +165,35 @@ const VEC4_CASES: [&str; 8] = [
 ];
 const SHARED_ROW_CASES: [&str; 4] = ["conv_i", "conv_k", "conv_n", "conv_p"];
 
+/// The layer of a conv case of tests/golden/kernels.json.
+fn conv_spec(case: &Value) -> ConvSpec {
+    let act = match case["act"].as_str().unwrap() {
+        "leaky" => Act::Leaky,
+        "relu" => Act::Relu,
+        _ => Act::None,
+    };
+    ConvSpec {
+        in_c: u(case, "in_c"),
+        out_c: u(case, "out_c"),
+        k: u(case, "k"),
+        stride: u(case, "stride"),
+        pad: u(case, "pad"),
+        dil: u(case, "dil"),
+        act,
+        h: u(case, "h"),
+        w: u(case, "w"),
+        input: InputKind::Activation,
+    }
+}
+
 fn run_case(ctx: &Context, g: &Golden, case: &Value, report: &mut Report) {
     let name = case["name"].as_str().unwrap();
     let key = |role: &str| format!("{name}.{role}");
     let mut plan = Plan::default();
     match case["op"].as_str().unwrap() {
         "conv" => {
-            let act = match case["act"].as_str().unwrap() {
-                "leaky" => Act::Leaky,
-                "relu" => Act::Relu,
-                _ => Act::None,
-            };
-            let spec = ConvSpec {
-                in_c: u(case, "in_c"),
-                out_c: u(case, "out_c"),
-                k: u(case, "k"),
-                stride: u(case, "stride"),
-                pad: u(case, "pad"),
-                dil: u(case, "dil"),
-                act,
-                h: u(case, "h"),
-                w: u(case, "w"),
-                input: InputKind::Activation,
-            };
+            let spec = conv_spec(case);
+            let act = spec.act;
             let (weight, bias) = (tensor(g, &key("weight")), tensor(g, &key("bias")));
             let input = tensor(g, &key("input"));
             let x = embedded(ctx, spec.in_c, spec.h, spec.w, Some(&input.data));
@@ -509,6 +515,82 @@ fn check_positions(ctx: &Context, g: &Golden, name: &str, map: &LensMap, report:
 /// and the two bit for bit the same. An index out of range reads a clamped element with the
 /// checks and another one without, a loop that did not end would hang: the same bits from both
 /// are what lets posefm leave the checks out.
+/// The convolutions on cooperative matrices (`Precision::F16Matrix`, where the adapter has
+/// them: Mesa 26's lavapipe in CI) against the reference with both operands rounded to f16 and
+/// f64 sums (tests/golden/matrix.safetensors), whole and split into 3 K ranges, with and
+/// without a residual. f16 x f16 products are exact in f32, so what is left is the f32 sums'
+/// rounding: the tolerance of the f32 kernels, 1e-5 of the largest output.
+#[test]
+fn matrix_convs_match_the_f16_operand_reference() {
+    let Some(ctx) = common::matrix_ctx() else {
+        return;
+    };
+    let size = ctx.profile().matrix_size.unwrap();
+    println!("adapter: {}, {size}x{size} matrices", ctx.gpu.describe());
+    let g = golden("tests/golden/kernels.safetensors");
+    let rounded = golden("tests/golden/matrix.safetensors");
+    let cases: Vec<Value> = serde_json::from_str(
+        &std::fs::read_to_string(common::repo("tests/golden/kernels.json")).unwrap(),
+    )
+    .unwrap();
+    let mut report = Report::default();
+    let tile = conv::gemm::matrix_tile(size);
+    for case in cases.iter().filter(|c| c["op"] == "conv") {
+        let name = case["name"].as_str().unwrap();
+        let spec = conv_spec(case);
+        let (weight, bias) = (
+            tensor(&g, &format!("{name}.weight")),
+            tensor(&g, &format!("{name}.bias")),
+        );
+        let input = tensor(&g, &format!("{name}.input"));
+        let want = tensor(&rounded, &format!("{name}.output"));
+        let x = embedded(&ctx, spec.in_c, spec.h, spec.w, Some(&input.data));
+        let (oc, oh, ow) = (
+            want.shape[0] as u32,
+            want.shape[1] as u32,
+            want.shape[2] as u32,
+        );
+        let chosen = conv::select(&spec, ctx.profile(), &ctx.kernels);
+        for splits in [1, 3] {
+            let algorithm = ConvAlgorithm::MatrixGemm { tile, splits };
+            if !algorithm.supports(&spec, ctx.profile()) {
+                continue;
+            }
+            let conv = Conv::with_algorithm(&ctx, name, &weight, &bias, spec, algorithm).unwrap();
+            let res: Vec<f32> = (0..want.data.len())
+                .map(|i| (i % 7) as f32 * 0.25 - 0.5)
+                .collect();
+            let with_res: Vec<f32> = want.data.iter().zip(&res).map(|(a, b)| a + b).collect();
+            let r = (spec.act == Act::None).then(|| embedded(&ctx, oc, oh, ow, Some(&res)));
+            for residual in [None].into_iter().chain(r.as_ref().map(Some)) {
+                let (suffix, expect) = match residual {
+                    Some(_) => ("+res", &with_res),
+                    None => ("", &want.data),
+                };
+                let label = format!("{name}/matrix {}/{splits}{suffix}", tile.name());
+                let out = embedded(&ctx, oc, oh, ow, None);
+                run_conv(&ctx, &conv, &x, &out, residual);
+                check(
+                    &label,
+                    &read_checked(&ctx, &out, &label),
+                    expect,
+                    &mut report,
+                );
+            }
+        }
+        assert!(
+            matches!(chosen, ConvAlgorithm::MatrixGemm { .. }),
+            "{name}: f16-matrix precision chose {chosen:?}"
+        );
+    }
+    assert!(
+        report.outputs.len() >= 32,
+        "{} outputs checked",
+        report.outputs.len()
+    );
+    assert!(report.failures.is_empty(), "{}", report.failures.join("\n"));
+}
+
 #[test]
 fn kernels_match_pytorch_reference() {
     let checks = [ShaderChecks::Trusted, ShaderChecks::All].map(|shader_checks| {

@@ -2,7 +2,7 @@
 //! table and checked against each op's `select`, without a GPU. The layer shapes come from the
 //! same functions the models are built from (model::pwc, model::fmnet) at 448x640.
 
-use posefm::gpu::{DeviceClass, DeviceProfile, KernelSet, Kernels};
+use posefm::gpu::{DeviceClass, DeviceProfile, KernelSet, Kernels, Precision};
 use posefm::model::{fmnet, pwc};
 use posefm::ops::conv::{self, ConvAlgorithm};
 use posefm::ops::{deconv, mlp};
@@ -18,6 +18,7 @@ fn lavapipe() -> DeviceProfile {
         max_workgroups_per_dimension: 65535,
         max_workgroup_storage: 32768,
         max_workgroup_invocations: 1024,
+        matrix_size: None,
     }
 }
 
@@ -200,6 +201,7 @@ fn every_conv_runs_the_algorithm_of_the_table() {
                 set: *set,
                 winograd: *winograd,
                 half_weights: false,
+                precision: Precision::F32,
             };
             let chosen = conv::select(spec, &profile, &kernels);
             assert_eq!(chosen, algorithm(code), "{name} {spec:?} with {kernels:?}");
@@ -214,6 +216,7 @@ fn every_conv_runs_the_algorithm_of_the_table() {
             set: KernelSet::auto(&gpu),
             winograd: true,
             half_weights: false,
+            precision: Precision::F32,
         };
         let gemm = codes.split(' ').nth(2).unwrap();
         assert_eq!(
@@ -255,6 +258,7 @@ fn deconv_and_linear_layers_follow_the_set() {
             set,
             winograd: true,
             half_weights: false,
+            precision: Precision::F32,
         };
         for (name, spec) in &deconvs {
             let chosen = deconv::select(spec, &profile, &kernels);
@@ -275,6 +279,7 @@ fn gemm_tiles_follow_the_devices_workgroup_limits() {
         set: KernelSet::Gpu,
         winograd: true,
         half_weights: false,
+        precision: Precision::F32,
     };
     // WebGPU's defaults: every tile fits, so the choices are those of the table.
     let webgpu = DeviceProfile {
@@ -384,4 +389,58 @@ fn options_come_from_the_posefm_variables() {
         err.to_string(),
         "POSEFM_KERNELS: unknown kernel set 'gpu2' (auto, cpu, gpu, portable)"
     );
+}
+
+/// With `Precision::F16Matrix` on a device with cooperative matrices every conv of the model
+/// runs on them, split as the GEMM tiles split, in every set; without matrices, or at f32, the
+/// choices are those of the table.
+#[test]
+fn f16_matrix_precision_takes_the_matrix_tile_where_the_device_has_one() {
+    let mut layers = pwc::conv_layers((448, 640));
+    layers.extend(fmnet::conv_layers("poseNet", (4, 112, 160)));
+    for size in [8, 16] {
+        let profile = DeviceProfile {
+            matrix_size: Some(size),
+            ..gpu()
+        };
+        for set in KernelSet::ALL {
+            let kernels = Kernels {
+                set,
+                winograd: true,
+                half_weights: false,
+                precision: Precision::F16Matrix,
+            };
+            for (name, spec) in &layers {
+                match conv::select(spec, &profile, &kernels) {
+                    ConvAlgorithm::MatrixGemm { tile, .. } => {
+                        assert_eq!(tile, conv::gemm::matrix_tile(size), "{name}")
+                    }
+                    other => panic!("{name} in the {set:?} set: {other:?}"),
+                }
+            }
+        }
+    }
+    let f32_kernels = Kernels {
+        set: KernelSet::Gpu,
+        winograd: true,
+        half_weights: false,
+        precision: Precision::F32,
+    };
+    let no_matrices = Kernels {
+        precision: Precision::F16Matrix,
+        ..f32_kernels
+    };
+    let with_matrices = DeviceProfile {
+        matrix_size: Some(16),
+        ..gpu()
+    };
+    for (name, spec) in &layers {
+        let table = conv::select(spec, &gpu(), &f32_kernels);
+        assert_eq!(
+            conv::select(spec, &with_matrices, &f32_kernels),
+            table,
+            "{name}"
+        );
+        assert_eq!(conv::select(spec, &gpu(), &no_matrices), table, "{name}");
+    }
 }

@@ -26,9 +26,13 @@ fn every_shader_validates() {
         let module = kernel.parse().unwrap_or_else(|e| panic!("{e}"));
         // Core WGSL (unpack2x16float included); subgroups only in the subgroup variants.
         let core = naga::valid::Capabilities::SHADER_FLOAT16_IN_FLOAT32;
-        let caps = match kernel.uses_subgroups() {
-            true => core | naga::valid::Capabilities::SUBGROUP,
-            false => core,
+        let caps = match (kernel.uses_subgroups(), kernel.uses_matrices()) {
+            (true, _) => core | naga::valid::Capabilities::SUBGROUP,
+            (_, true) => {
+                core | naga::valid::Capabilities::COOPERATIVE_MATRIX
+                    | naga::valid::Capabilities::SHADER_FLOAT16
+            }
+            _ => core,
         };
         naga::valid::Validator::new(naga::valid::ValidationFlags::all(), caps)
             .subgroup_stages(naga::valid::ShaderStages::COMPUTE)

@@ -23,8 +23,13 @@ def main():
     ap.add_argument("--pairs", type=int, default=5)
     ap.add_argument("--samples", type=int, default=10)
     ap.add_argument("--steps", type=int, default=5)
+    ap.add_argument("--precision", choices=["fp32", "tf32"], default="fp32",
+                    help="convolutions and matmuls in full FP32, or TF32 on tensor cores")
     args = ap.parse_args()
     dev = torch.device(args.device)
+    tf32 = args.precision == "tf32"
+    torch.backends.cudnn.allow_tf32 = tf32
+    torch.backends.cuda.matmul.allow_tf32 = tf32
     model = ref.build("posefm", synth_state_dict("posefm", 7), dtype=torch.float32).to(dev)
     frames = [ref.preprocess(f)[0].float()[None].to(dev) for f in load_frames()]
     k = ref.intrinsics_layer(320.0, 320.0, 320.0, 240.0, 480, 640).float()[None].to(dev)
@@ -49,7 +54,7 @@ def main():
     times.sort()
     ms = 1e3 * times[len(times) // 2]
     name = torch.cuda.get_device_name(dev) if dev.type == "cuda" else f"CPU, {torch.get_num_threads()} threads"
-    print(f"PyTorch {torch.__version__} batched procedure on {name}: {ms:.1f} ms per pair, {1e3 / ms:.3f} FPS (median of {args.pairs})")
+    print(f"PyTorch {torch.__version__} batched procedure on {name}, {args.precision.upper()}: {ms:.1f} ms per pair, {1e3 / ms:.3f} FPS (median of {args.pairs})")
 
 
 if __name__ == "__main__":

@@ -1,9 +1,10 @@
 """Regenerate the golden files of the Rust tests (see SPEC.md, "Golden files").
 
-    python3 weights-format/gen_goldens.py [kernels] [images] [flow] [fmnet] [enlarge]
+    python3 weights-format/gen_goldens.py [kernels] [images] [flow] [fmnet] [enlarge] [matrix]
 
 Writes tests/data/frame{0,1}.png and tests/golden/{kernels.safetensors, kernels.json,
-flow_448x640.safetensors, fmnet.safetensors, enlarge.json, kitti_size.safetensors} (only the
+flow_448x640.safetensors, fmnet.safetensors, enlarge.json, kitti_size.safetensors,
+matrix.safetensors} (only the
 named parts; all without arguments). Computation is in float64 on float32 inputs; results are
 stored as float32.
 """
@@ -417,7 +418,71 @@ def enlarge_goldens():
     save_file(tensors, GOLDEN / "kitti_size.safetensors", meta)
 
 
-PARTS = ("kernels", "images", "flow", "fmnet", "enlarge")
+# --------------------------------------------------------------------------- matrix goldens
+
+def f16(t):
+    """Rounded to f16 (nearest even), as the cooperative-matrix kernels stage their operands."""
+    return t.to(torch.float16).to(F64)
+
+
+def tf32(t):
+    """Rounded to TF32 (f32 with a 10-bit mantissa, nearest even), PyTorch CUDA's default for
+    convolution operands on tensor cores."""
+    bits = t.to(torch.float32).view(torch.int32).to(torch.int64)
+    keep = bits >> 13
+    rest = bits & 0x1FFF
+    up = (rest > 0x1000) | ((rest == 0x1000) & (keep & 1 == 1))
+    rounded = ((keep + up.to(torch.int64)) << 13).to(torch.int32)
+    return rounded.view(torch.float32).to(F64)
+
+
+def matrix_goldens():
+    """The conv kernel goldens with operands rounded to f16 (input and weights; bias and sums
+    in f64), and the whole flow with every Conv2d's operands rounded to f16 and to TF32 (the
+    deconvolutions and the cost volume stay exact, as in the engine)."""
+    cases = json.loads((GOLDEN / "kernels.json").read_text())
+    inputs = load_file(str(GOLDEN / "kernels.safetensors"))
+    tensors = {}
+    for c in (c for c in cases if c["op"] == "conv"):
+        n = c["name"]
+        x, wt, b = (inputs[f"{n}.{r}"].to(F64) for r in ("input", "weight", "bias"))
+        y = F.conv2d(f16(x)[None], f16(wt), b, c["stride"], c["pad"], c["dil"])[0]
+        tensors[f"{n}.output"] = f32(ACTIVATIONS[c["act"]](y))
+    (im1, _), (im2, _) = [ref.preprocess(f) for f in load_frames()]
+    weights = synth_state_dict("posefm", SEED)
+    model = ref.build("posefm", weights, F64)
+    exact = torch.nn.functional.conv2d
+    meta = {"format": "posefm-matrix-goldens", "weights": f"synthetic posefm seed {SEED}",
+            "units": "flow in pixels of the 448x640 crop / 20"}
+    # The sampled pair of fmnet_golden (its x0, drawn after x and tau), from each flow.
+    gen = torch.Generator().manual_seed(SEED)
+    randn(gen, 5, 6), uniform(gen, 0, 1, 5)
+    x0 = ref.draw_x0(10, gen).to(torch.float32).to(F64)
+    intr = ref.intrinsics_layer(320.0, 320.0, 320.0, 240.0, 480, 640)
+    flows, samples = {}, {}
+    for name, rnd in (("exact", None), ("f16_operands", f16), ("tf32_operands", tf32)):
+        if rnd is not None:
+            torch.nn.functional.conv2d = lambda x, w, *a, r=rnd: exact(r(x), r(w), *a)
+        try:
+            with torch.no_grad():
+                flows[name] = model.flowNet(im1[None].to(F64), im2[None].to(F64))[0][0]
+                inp = torch.cat([flows[name], intr])[None]
+                samples[name] = ref.sample_batched(model.poseNet, inp, x0)
+        finally:
+            torch.nn.functional.conv2d = exact
+    for name in ("f16_operands", "tf32_operands"):
+        tensors[f"flow_{name}"] = f32(flows[name])
+        tensors[f"samples_{name}"] = f32(samples[name])
+        err = (flows[name] - flows["exact"]).abs() * 20
+        s_err = (samples[name] - samples["exact"]).abs().max()
+        meta[f"flow_{name}_px"] = f"max {err.max():.4g} mean {err.mean():.4g}"
+        meta[f"samples_{name}_pose_std"] = f"max {s_err:.4g}"
+        print(f"{name}: flow max {err.max():.4g} px, mean {err.mean():.4g} px; "
+              f"samples max {s_err:.4g} pose_std from f64")
+    save_file(tensors, GOLDEN / "matrix.safetensors", meta)
+
+
+PARTS = ("kernels", "images", "flow", "fmnet", "enlarge", "matrix")
 
 
 def main(parts):
@@ -438,6 +503,8 @@ def main(parts):
         fmnet_golden()
     if "enlarge" in parts:
         enlarge_goldens()
+    if "matrix" in parts:
+        matrix_goldens()
     for path in sorted(list(GOLDEN.iterdir()) + list(DATA.iterdir())):
         print(f"{path.relative_to(ROOT)}\t{path.stat().st_size} bytes")
 

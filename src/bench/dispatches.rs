@@ -67,6 +67,9 @@ slowest dispatches:
 /// second (half the fp32 peak), one multiply-add per cycle along a chain, device-memory bytes
 /// per second, and the cost of one dispatch.
 pub const PLAN_MACS_PER_S: f64 = 30e12;
+/// Multiply-adds per second of the cooperative-matrix kernels (f16 operands, f32 sums): an H100
+/// SXM's dense FP16 tensor-core peak, 989.4 TFLOP/s in NVIDIA's H100 datasheet.
+pub const PLAN_MATRIX_MACS_PER_S: f64 = 494.7e12;
 pub const PLAN_CHAIN_PER_S: f64 = 1.7e9;
 pub const PLAN_BYTES_PER_S: f64 = 3e12;
 pub const PLAN_DISPATCH_S: f64 = 2e-6;
@@ -84,13 +87,14 @@ pub struct PlannedDispatch {
     /// Instructions per FMA of the kernel's inner loop as RADV compiles it
     /// ([`instructions_per_fma`]; 1 where not measured).
     pub instructions_per_fma: f64,
-    /// max(MACs x instructions per FMA / 30e12, chain / 1.7e9, bytes / 3e12) + 2 us, in ms.
+    /// max(MACs x instructions per FMA / 30e12 (494.7e12 on matrices), chain / 1.7e9,
+    /// bytes / 3e12) + 2 us, in ms.
     pub bound_ms: f64,
 }
 
 /// The bound's formula, as the table and `bench --help` state it.
 pub const PLAN_FORMULA: &str =
-    "max(MACs x instructions per FMA / 30e12, chain / 1.7e9, bytes / 3e12) + 2 us";
+    "max(MACs x instructions per FMA / 30e12 (494.7e12 on cooperative matrices), chain / 1.7e9, bytes / 3e12) + 2 us";
 
 /// Every dispatch of one streamed 640x480 frame with the chosen kernels, as the engine records
 /// them, and the frame's lower bound (`posefm bench --plan`). Runs nothing on the adapter.
@@ -235,7 +239,11 @@ pub fn plan(opts: &BenchOptions) -> Result<PlanReport> {
             let c = work.cost;
             // A loop that issues n instructions per FMA does at most 1/n of the peak's FMAs.
             let ipf = instructions_per_fma(&work.kernel.describe());
-            let s = (c.macs as f64 * ipf / PLAN_MACS_PER_S)
+            let peak = match work.kernel.uses_matrices() {
+                true => PLAN_MATRIX_MACS_PER_S,
+                false => PLAN_MACS_PER_S,
+            };
+            let s = (c.macs as f64 * ipf / peak)
                 .max(c.chain as f64 / PLAN_CHAIN_PER_S)
                 .max(c.bytes as f64 / PLAN_BYTES_PER_S);
             PlannedDispatch {

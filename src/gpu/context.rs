@@ -5,7 +5,7 @@ use std::sync::{Arc, Mutex};
 
 use wgpu::util::DeviceExt;
 
-use super::{DeviceLimits, DeviceProfile, KernelSet, Options, ShaderChecks};
+use super::{DeviceLimits, DeviceProfile, KernelSet, Options, Precision, ShaderChecks};
 use crate::error::{Error, Result};
 
 /// An opened GPU device and its queue.
@@ -89,10 +89,27 @@ impl Gpu {
             (None, DeviceLimits::Adapter) => adapter.limits(),
             (None, DeviceLimits::WebGpuDefault) => wgpu::Limits::default(),
         };
-        let features =
-            adapter.features() & (wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SUBGROUP);
+        // Cooperative matrices only where asked for: they are an experimental feature of wgpu,
+        // and a device opened for them is one a browser cannot be.
+        let matrix = wgpu::Features::EXPERIMENTAL_COOPERATIVE_MATRIX | wgpu::Features::SHADER_F16;
+        let wanted = match (options.precision, options.limits) {
+            (Precision::F16Matrix, DeviceLimits::Adapter) => matrix,
+            _ => wgpu::Features::empty(),
+        };
+        let mut features = adapter.features()
+            & (wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SUBGROUP | wanted);
+        let matrix_size = match features.contains(matrix) {
+            true => DeviceProfile::matrix_size_of(&adapter.cooperative_matrix_properties()),
+            false => None,
+        };
+        if matrix_size.is_none() {
+            features.remove(matrix);
+        }
         let info = adapter.get_info();
-        let profile = DeviceProfile::new(&info, features, &limits);
+        let profile = DeviceProfile {
+            matrix_size,
+            ..DeviceProfile::new(&info, features, &limits)
+        };
         let mut gpu = Self::on(
             &adapter,
             info,
@@ -158,7 +175,15 @@ impl Gpu {
                 label: Some("posefm"),
                 required_features: features,
                 required_limits: limits.clone(),
-                experimental_features: wgpu::ExperimentalFeatures::disabled(),
+                experimental_features: match features
+                    .contains(wgpu::Features::EXPERIMENTAL_COOPERATIVE_MATRIX)
+                {
+                    // SAFETY: wgpu's experimental features may be unsound where misused;
+                    // posefm uses only cooperative matrices, in conv_matrix.wgsl, which
+                    // tests/kernels.rs holds to its goldens on a driver that runs it.
+                    true => unsafe { wgpu::ExperimentalFeatures::enabled() },
+                    false => wgpu::ExperimentalFeatures::disabled(),
+                },
                 memory_hints: wgpu::MemoryHints::Performance,
                 trace: wgpu::Trace::Off,
             })

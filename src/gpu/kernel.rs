@@ -32,6 +32,12 @@ pub enum Kernel {
         tile: GemmTile,
         half: bool,
     },
+    /// The implicit-GEMM convolution on cooperative matrices (conv_matrix.wgsl): `tile.tm`
+    /// (= `tile.tn`) is the matrix side, `workgroup` the subgroup size; weights f16.
+    ConvMatrix {
+        tile: GemmTile,
+        workgroup: u32,
+    },
     /// The partial sums of a split-K ConvGemm, with bias, residual and activation.
     ConvReduce,
     Deconv,
@@ -115,8 +121,8 @@ impl GemmTile {
 }
 
 impl Kernel {
-    /// One of each kernel file (a GEMM tile of each kind: staged, and not).
-    pub const ALL: [Kernel; 21] = [
+    /// One of each kernel file (a GEMM tile of each kind: staged, not staged, on matrices).
+    pub const ALL: [Kernel; 22] = [
         Kernel::Conv { half: false },
         Kernel::ConvVec4 {
             dil: 1,
@@ -146,6 +152,16 @@ impl Kernel {
                 tn: 8,
             },
             half: false,
+        },
+        Kernel::ConvMatrix {
+            tile: GemmTile {
+                bm: 32,
+                bn: 32,
+                bk: 16,
+                tm: 8,
+                tn: 8,
+            },
+            workgroup: 8,
         },
         Kernel::ConvReduce,
         Kernel::Deconv,
@@ -200,6 +216,7 @@ impl Kernel {
                 &[EPILOGUE, CONV_GEMM_COMMON, wgsl!("conv_narrow.wgsl")]
             }
             Kernel::ConvGemm { .. } => &[EPILOGUE, CONV_GEMM_COMMON, wgsl!("conv_gemm.wgsl")],
+            Kernel::ConvMatrix { .. } => &[EPILOGUE, CONV_GEMM_COMMON, wgsl!("conv_matrix.wgsl")],
             Kernel::ConvReduce => &[EPILOGUE, wgsl!("conv_reduce.wgsl")],
             Kernel::Deconv => &[DECONV_COMMON, wgsl!("deconv.wgsl")],
             Kernel::DeconvSubgroup => &[DECONV_COMMON, wgsl!("deconv_sg.wgsl")],
@@ -226,15 +243,26 @@ impl Kernel {
     pub fn source(self) -> (&'static str, String) {
         let files = self.files();
         let name = files[files.len() - 1].0;
-        let enable = match self.uses_subgroups() {
-            true => format!("{ENABLE_SUBGROUPS}\n"),
-            false => String::new(),
+        let enable = match (self.uses_subgroups(), self.uses_matrices()) {
+            (true, _) => format!("{ENABLE_SUBGROUPS}\n"),
+            (_, true) => "enable f16;\nenable wgpu_cooperative_matrix;\n".into(),
+            _ => String::new(),
         };
         let prelude = match self {
             Kernel::ConvGemm { tile, .. } => {
                 let GemmTile { bm, bn, bk, tm, tn } = tile;
                 format!(
                     "const BM: u32 = {bm}u;\nconst BN: u32 = {bn}u;\nconst BK: u32 = {bk}u;\nconst TM: u32 = {tm}u;\nconst TN: u32 = {tn}u;\n\n"
+                )
+            }
+            Kernel::ConvMatrix { tile, .. } => {
+                let GemmTile { bm, bn, bk, tm, .. } = tile;
+                let mat = |t: &str, role: &str| format!("coop_mat{tm}x{tm}<{t}, {role}>");
+                format!(
+                    "const BM: u32 = {bm}u;\nconst BN: u32 = {bn}u;\nconst BK: u32 = {bk}u;\nconst MS: u32 = {tm}u;\nalias MatA = {};\nalias MatB = {};\nalias Acc = {};\n\n",
+                    mat("f16", "A"),
+                    mat("f16", "B"),
+                    mat("f32", "C")
                 )
             }
             _ => String::new(),
@@ -346,9 +374,17 @@ impl Kernel {
     pub fn workgroup_size(self) -> u32 {
         match self {
             Kernel::ConvGemm { tile, .. } => tile.invocations(),
-            Kernel::WinogradGemm { workgroup, .. } => workgroup,
+            Kernel::WinogradGemm { workgroup, .. } | Kernel::ConvMatrix { workgroup, .. } => {
+                workgroup
+            }
             _ => 64,
         }
+    }
+
+    /// Whether the kernel uses cooperative matrices (and f16): only on a device opened for
+    /// them ([`super::DeviceProfile::matrix_size`]).
+    pub fn uses_matrices(self) -> bool {
+        matches!(self, Kernel::ConvMatrix { .. })
     }
 
     /// Whether the kernel uses subgroup operations.
@@ -393,7 +429,7 @@ impl Kernel {
     /// (`posefm bench --profile`).
     pub fn describe(self) -> String {
         let mut s = self.files()[self.files().len() - 1].0.to_string();
-        if let Kernel::ConvGemm { tile, .. } = self {
+        if let Kernel::ConvGemm { tile, .. } | Kernel::ConvMatrix { tile, .. } = self {
             s += &format!(" {}", tile.name());
         }
         // A GEMM tile implies its workgroup size; other kernels name theirs unless it is 64.

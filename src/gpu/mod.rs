@@ -16,7 +16,7 @@ pub(crate) mod uniform;
 pub use capture::{kernel_json, Capture, Expected, Tolerance};
 pub use context::{adapter_reports, list_adapters, Gpu};
 pub use mapping::map_read;
-pub use memory::{mib, MemoryPlan};
+pub use memory::{mib, MemoryPlan, ROOMY_BUFFER_LIMIT};
 // The plumbing of the ops: public for the tests and benchmarks, not the API.
 #[doc(hidden)]
 pub use kernel::{for_naga, GemmTile, Kernel, Requirements, ENABLE_SUBGROUPS};
@@ -24,7 +24,7 @@ pub use kernel::{for_naga, GemmTile, Kernel, Requirements, ENABLE_SUBGROUPS};
 pub use plan::{Compiled, Cost, Pipelines, Plan, Workload};
 pub use profile::{
     parse_kernels, DeviceClass, DeviceLimits, DeviceProfile, KernelSet, Kernels, Options,
-    ShaderChecks,
+    Precision, ShaderChecks,
 };
 #[doc(hidden)]
 pub use tensor::{constant_buffer, GpuTensor};

@@ -29,6 +29,10 @@ pub struct DeviceProfile {
     pub max_workgroup_storage: u32,
     /// Invocations of a one-dimensional workgroup: the lesser of the total and the x limit.
     pub max_workgroup_invocations: u32,
+    /// The side of the square cooperative matrices (8 or 16) the device multiplies as f16
+    /// times f16 plus f32, the largest where it has both, where the device was opened for
+    /// them ([`Precision::F16Matrix`]).
+    pub matrix_size: Option<u32>,
 }
 
 impl DeviceProfile {
@@ -49,7 +53,21 @@ impl DeviceProfile {
             max_workgroup_invocations: limits
                 .max_compute_invocations_per_workgroup
                 .min(limits.max_compute_workgroup_size_x),
+            matrix_size: None,
         }
+    }
+
+    /// The largest square shape of f16 operands and f32 sums among `properties` that WGSL has a
+    /// type for (`coop_mat8x8`, `coop_mat16x16`).
+    pub fn matrix_size_of(properties: &[wgpu::CooperativeMatrixProperties]) -> Option<u32> {
+        use wgpu::CooperativeScalarType as T;
+        properties
+            .iter()
+            .filter(|p| p.ab_type == T::F16 && p.cr_type == T::F32)
+            .filter(|p| p.m_size == p.n_size && p.n_size == p.k_size)
+            .map(|p| p.m_size)
+            .filter(|s| [8, 16].contains(s))
+            .max()
     }
 
     /// Whether every subgroup has at least `lanes` lanes.
@@ -117,13 +135,51 @@ pub struct Kernels {
     pub winograd: bool,
     /// Convolution weights stored as f16 (arithmetic stays f32): half their memory.
     pub half_weights: bool,
+    /// The arithmetic of the convolutions.
+    pub precision: Precision,
+}
+
+/// The arithmetic of the convolutions, a choice the user makes as PyTorch's users make TF32.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum Precision {
+    /// f32 operands and sums (weights stored f16 with `half_weights`, widened to f32).
+    #[default]
+    F32,
+    /// Cooperative matrices (tensor cores, matrix cores): operands rounded to f16 (weights
+    /// stored f16, activations rounded as they are staged), f32 sums, bias, residual and
+    /// activation. Needs a device with f16 x f16 + f32 cooperative matrices
+    /// ([`DeviceProfile::matrix_size`]). Not the default: it is outside the goldens'
+    /// tolerance, as TF32 is (on the test frames the flow moves by up to 0.034 px, TF32's by
+    /// 0.031 px in PyTorch; ARCHITECTURE.md, "Convolutions on cooperative matrices").
+    F16Matrix,
+}
+
+impl Precision {
+    pub const ALL: [Precision; 2] = [Precision::F32, Precision::F16Matrix];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Precision::F32 => "f32",
+            Precision::F16Matrix => "f16-matrix",
+        }
+    }
+
+    pub fn parse(name: &str) -> Result<Self> {
+        Self::ALL
+            .into_iter()
+            .find(|p| p.name() == name)
+            .ok_or_else(|| Error::Invalid(format!("unknown precision '{name}' (f32, f16-matrix)")))
+    }
 }
 
 impl Kernels {
-    /// The name `posefm bench` reports for the convolution kernels: "winograd" (the CPU set
-    /// with Winograd), "subgroup" (the CPU set's direct kernels), "gemm" (the GPU set) or
-    /// "portable".
+    /// The name `posefm bench` reports for the convolution kernels: "matrix" (cooperative
+    /// matrices, [`Precision::F16Matrix`]), "winograd" (the CPU set with Winograd), "subgroup"
+    /// (the CPU set's direct kernels), "gemm" (the GPU set) or "portable".
     pub fn conv_name(&self) -> &'static str {
+        if self.precision == Precision::F16Matrix {
+            return "matrix";
+        }
         match (self.set, self.winograd) {
             (KernelSet::Cpu, true) => "winograd",
             (KernelSet::Cpu, false) => "subgroup",
@@ -230,6 +286,8 @@ pub struct Options {
     pub limits: DeviceLimits,
     /// wgpu's runtime checks in posefm's kernels: none by default.
     pub shader_checks: ShaderChecks,
+    /// The convolutions' arithmetic: f32 by default.
+    pub precision: Precision,
     /// Tests only: open the device with these limits (each at most the adapter's), to play
     /// an adapter that is too small.
     #[doc(hidden)]
@@ -249,6 +307,7 @@ impl Default for Options {
             half_weights: false,
             limits: DeviceLimits::Adapter,
             shader_checks: ShaderChecks::Trusted,
+            precision: Precision::F32,
             custom_limits: None,
             memory_budget: None,
         }
@@ -257,17 +316,18 @@ impl Default for Options {
 
 impl Options {
     /// The environment variables [`Options::from_vars`] reads.
-    pub const VARS: [&'static str; 5] = [
+    pub const VARS: [&'static str; 6] = [
         "POSEFM_ADAPTER",
         "POSEFM_KERNELS",
         "POSEFM_WINOGRAD",
         "POSEFM_LIMITS",
         "POSEFM_SHADER_CHECKS",
+        "POSEFM_PRECISION",
     ];
 
     /// Options from `POSEFM_ADAPTER` (an adapter name), `POSEFM_KERNELS` (auto, cpu, gpu,
     /// portable), `POSEFM_WINOGRAD` (0: off), `POSEFM_LIMITS` (adapter, webgpu) and
-    /// `POSEFM_SHADER_CHECKS` (trusted, all), looked up
+    /// `POSEFM_SHADER_CHECKS` (trusted, all) and `POSEFM_PRECISION` (f32, f16-matrix), looked up
     /// with `var`: the command line passes a lookup of the process environment; the library
     /// itself reads none.
     pub fn from_vars(var: impl Fn(&str) -> Option<String>) -> Result<Self> {
@@ -288,6 +348,10 @@ impl Options {
             options.shader_checks = ShaderChecks::parse(&name)
                 .map_err(|e| Error::Invalid(format!("POSEFM_SHADER_CHECKS: {e}")))?;
         }
+        if let Some(name) = var("POSEFM_PRECISION").filter(|s| !s.is_empty()) {
+            options.precision = Precision::parse(&name)
+                .map_err(|e| Error::Invalid(format!("POSEFM_PRECISION: {e}")))?;
+        }
         Ok(options)
     }
 
@@ -305,10 +369,20 @@ impl Options {
                 }
             )));
         }
+        if self.precision == Precision::F16Matrix && profile.matrix_size.is_none() {
+            return Err(Error::Invalid(format!(
+                "--precision f16-matrix needs f16 cooperative matrices (Vulkan's VK_KHR_cooperative_matrix with 8x8 or 16x16 f16 x f16 + f32, and f16 shaders); {adapter} has none{}",
+                match self.limits {
+                    DeviceLimits::WebGpuDefault => " at WebGPU's limits",
+                    DeviceLimits::Adapter => "",
+                }
+            )));
+        }
         Ok(Kernels {
             set,
             winograd: self.winograd,
             half_weights: self.half_weights,
+            precision: self.precision,
         })
     }
 }

@@ -336,7 +336,13 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
     let ctx = Context::with_options(&opts.gpu)?;
     let mut engine = Engine::new(ctx, &weights, opts.sampler.clone())?;
     engine.set_undistort_fov(opts.undistort_fov);
-    let device = engine.ctx.gpu.describe();
+    let device = match engine.ctx.kernels.precision {
+        crate::gpu::Precision::F32 => engine.ctx.gpu.describe(),
+        crate::gpu::Precision::F16Matrix => format!(
+            "{}, convolutions on f16 cooperative matrices",
+            engine.ctx.gpu.describe()
+        ),
+    };
     let mut odometry = engine.odometry(intrinsics);
     // Only a recovering stream keeps the weights, to rebuild from.
     if let Some(policy) = &opts.recovery {

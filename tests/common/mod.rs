@@ -39,6 +39,25 @@ pub fn ctx() -> Context {
     })
 }
 
+/// A context of [`options`] opened for cooperative matrices (`Precision::F16Matrix`), where
+/// the adapter has them; None elsewhere, except that POSEFM_EXPECT_MATRICES=1 (CI's Mesa 26
+/// step) makes their absence a failure.
+#[allow(dead_code)]
+pub fn matrix_ctx() -> Option<Context> {
+    let options = Options {
+        precision: posefm::gpu::Precision::F16Matrix,
+        ..options()
+    };
+    match Context::with_options(&options) {
+        Ok(ctx) => Some(ctx),
+        Err(e) if std::env::var_os("POSEFM_EXPECT_MATRICES").is_none() => {
+            eprintln!("no cooperative matrices here, nothing run: {e}");
+            None
+        }
+        Err(e) => panic!("POSEFM_EXPECT_MATRICES is set: {e}"),
+    }
+}
+
 /// The options of [`ctx`]: the POSEFM_* variables.
 pub fn options() -> Options {
     Options::from_vars(|name| std::env::var(name).ok()).expect("POSEFM_* variables")
@@ -61,6 +80,7 @@ pub fn kernel_choices(ctx: &Context) -> Vec<Kernels> {
                 set,
                 winograd,
                 half_weights: false,
+                precision: posefm::gpu::Precision::F32,
             };
             if !choices.contains(&k) && (set == KernelSet::Cpu || !winograd) {
                 choices.push(k);

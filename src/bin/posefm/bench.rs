@@ -59,11 +59,12 @@ pub struct BenchArgs {
     /// Instead, list every dispatch of one streamed frame with the chosen kernels (kernel,
     /// workgroup size and count, multiply-adds, the longest chain of them in one
     /// invocation, bytes read and written) and a lower bound on an H100-class GPU: the sum
-    /// of max(MACs x instructions per FMA / 30e12, chain / 1.7e9, bytes / 3e12) + 2 us per
-    /// dispatch (instructions per FMA: RADV's count of the kernel's inner loop for navi31, 1
-    /// where not measured); then the
+    /// of max(MACs x instructions per FMA / 30e12 (494.7e12, the FP16 tensor peak, for the
+    /// cooperative-matrix kernels), chain / 1.7e9, bytes / 3e12) + 2 us per dispatch
+    /// (instructions per FMA: RADV's count of the kernel's inner loop for navi31, 1 where not
+    /// measured); then the
     /// largest dispatch (its ms at 0.1 TFLOP/s, against a watchdog's 2 s) and the GPU memory
-    /// plan (the buffers built with the engine, checked before any is allocated). Runs nothing
+    /// plan (the buffers built with the engine). Runs nothing
     /// on the adapter; with --json one object
     /// {"kernels","adapter","bound_ms","largest","memory","dispatches"}.
     #[arg(long, conflicts_with = "tiles")]

@@ -38,6 +38,11 @@ pub struct GpuArgs {
     /// bits, slower (POSEFM_SHADER_CHECKS=all does the same). A browser keeps its own checks.
     #[arg(long)]
     all_shader_checks: bool,
+    /// Convolution arithmetic: f32, or f16-matrix (cooperative matrices, the tensor or matrix
+    /// cores: operands rounded to f16, f32 sums; a TF32-like choice, about 10x TF32's error;
+    /// needs a device with them). Default: POSEFM_PRECISION, else f32
+    #[arg(long, value_name = "PRECISION")]
+    precision: Option<String>,
 }
 
 impl GpuArgs {
@@ -57,6 +62,10 @@ impl GpuArgs {
         }
         if self.all_shader_checks {
             options.shader_checks = gpu::ShaderChecks::All;
+        }
+        if let Some(name) = &self.precision {
+            options.precision = gpu::Precision::parse(name)
+                .map_err(|e| posefm::Error::Invalid(format!("--precision: {e}")))?;
         }
         Ok(options)
     }

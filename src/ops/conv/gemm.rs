@@ -81,6 +81,50 @@ pub fn choose_with(spec: &ConvSpec, tile: GemmTile) -> ConvAlgorithm {
     ConvAlgorithm::Gemm { tile, splits }
 }
 
+/// The cooperative-matrix tile of `size` x `size` matrices (conv_matrix.wgsl): 4 x 4 of them
+/// per subgroup, K steps of 16.
+pub const fn matrix_tile(size: u32) -> GemmTile {
+    GemmTile {
+        bm: 4 * size,
+        bn: 4 * size,
+        bk: 16,
+        tm: size,
+        tn: size,
+    }
+}
+
+/// Bytes of workgroup memory of a matrix tile: the f16 weight and patch tiles and the f32 sums.
+pub const fn matrix_workgroup_bytes(tile: GemmTile) -> u32 {
+    2 * tile.bk * (tile.bm + tile.bn) + 4 * tile.bm * tile.bn
+}
+
+/// The cooperative-matrix algorithm for `spec` on `profile` (where it has matrices, and a
+/// subgroup size to make its workgroup of), split as [`choose`] splits.
+pub fn choose_matrix(spec: &ConvSpec, profile: &DeviceProfile) -> Option<ConvAlgorithm> {
+    let tile = matrix_tile(profile.matrix_size?);
+    let ConvAlgorithm::Gemm { splits, .. } = choose_with(spec, tile) else {
+        unreachable!("choose_with makes a GEMM")
+    };
+    let algorithm = ConvAlgorithm::MatrixGemm { tile, splits };
+    algorithm.supports(spec, profile).then_some(algorithm)
+}
+
+/// Whether a matrix tile runs on `profile`: its matrices, a workgroup of one subgroup, its
+/// workgroup memory, and `splits` as for [`supports`].
+pub(super) fn supports_matrix(
+    spec: &ConvSpec,
+    tile: GemmTile,
+    splits: u32,
+    profile: &DeviceProfile,
+) -> bool {
+    profile.matrix_size == Some(tile.tm)
+        && profile
+            .subgroup_sizes
+            .is_some_and(|(_, lanes)| lanes <= profile.max_workgroup_invocations)
+        && matrix_workgroup_bytes(tile) <= profile.max_workgroup_storage
+        && splits_fit(spec, tile, splits, profile)
+}
+
 /// Whether `splits` K ranges of whole steps ([`granule`]) are all non-empty (the kernel tells a
 /// split product by its K range) and their partial sums fit one binding.
 pub(super) fn supports(
@@ -89,11 +133,14 @@ pub(super) fn supports(
     splits: u32,
     profile: &DeviceProfile,
 ) -> bool {
+    tile.fits(profile) && splits_fit(spec, tile, splits, profile)
+}
+
+fn splits_fit(spec: &ConvSpec, tile: GemmTile, splits: u32, profile: &DeviceProfile) -> bool {
     let k = k_total(spec);
     let (oh, ow) = spec.out_size().unwrap_or((0, 0));
     let partials = 4 * splits as u64 * spec.out_c as u64 * (oh * ow) as u64;
     splits >= 1
-        && tile.fits(profile)
         && tile.bm.is_multiple_of(tile.tm)
         && tile.bn.is_multiple_of(tile.tn)
         && k.div_ceil(k_split(k, splits, granule(spec, tile))) == splits
@@ -176,8 +223,21 @@ pub(super) fn record(
     out: &GpuTensor,
     residual: Option<&GpuTensor>,
 ) -> Result<()> {
-    let ConvAlgorithm::Gemm { tile, splits } = conv.algorithm else {
-        unreachable!("Conv::record matches the algorithm")
+    let (tile, splits, kernel) = match conv.algorithm {
+        ConvAlgorithm::Gemm { tile, splits } => (
+            tile,
+            splits,
+            Kernel::ConvGemm {
+                tile,
+                half: conv.half,
+            },
+        ),
+        ConvAlgorithm::MatrixGemm { tile, splits } => {
+            let (_, lanes) = ctx.profile().subgroup_sizes.unwrap_or((32, 32));
+            let workgroup = lanes;
+            (tile, splits, Kernel::ConvMatrix { tile, workgroup })
+        }
+        _ => unreachable!("Conv::record matches the algorithm"),
     };
     let s = &conv.spec;
     let (oh, ow) = conv.out_size();
@@ -217,17 +277,18 @@ pub(super) fn record(
         res_off,
         k_split,
     };
-    let kernel = Kernel::ConvGemm {
-        tile,
-        half: conv.half,
-    };
     let (gm, gn) = (s.out_c.div_ceil(tile.bm), pixels.div_ceil(tile.bn));
     let weight_bytes = (k * direct::padded(s.out_c)) as u64 * if conv.half { 2 } else { 4 };
     let (in_bytes, out_bytes) = (4 * input.len() as u64, 4 * (s.out_c * pixels) as u64);
     let res_bytes = if residual.is_some() { out_bytes } else { 0 };
     let work = Workload::new(kernel, [gm, gn, splits]).with_cost(
         (gm * tile.bm) as u64 * (gn * tile.bn) as u64 * (splits * k_split) as u64,
-        (k_split * tile.tm * tile.tn) as u64,
+        // The longest chain: an invocation's TM x TN outputs, or a subgroup's matrices on one
+        // tensor core, which does 512 f16 multiply-adds a cycle on an H100.
+        match kernel.uses_matrices() {
+            true => (k_split * tile.bm * tile.bn).div_ceil(512),
+            false => k_split * tile.tm * tile.tn,
+        } as u64,
         in_bytes + weight_bytes + splits as u64 * out_bytes + if split { 0 } else { res_bytes },
     );
     let target = match split {

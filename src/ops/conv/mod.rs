@@ -20,6 +20,7 @@ use super::expect_shape;
 use crate::error::{Error, Result};
 use crate::gpu::{
     constant_buffer, Context, DeviceProfile, GemmTile, GpuTensor, KernelSet, Kernels, Plan,
+    Precision,
 };
 use crate::weights::{Tensor, Weights};
 
@@ -106,6 +107,9 @@ pub enum ConvAlgorithm {
     /// unstaged tile of layers of a few channels), the reduction split into `splits` ranges
     /// summed by conv_reduce.wgsl when there are several (see [`gemm::choose`]).
     Gemm { tile: GemmTile, splits: u32 },
+    /// conv_matrix.wgsl: the same GEMM on cooperative matrices of side `tile.tm`, f16
+    /// operands and f32 sums ([`crate::gpu::Precision::F16Matrix`]).
+    MatrixGemm { tile: GemmTile, splits: u32 },
 }
 
 impl ConvAlgorithm {
@@ -117,6 +121,7 @@ impl ConvAlgorithm {
             ConvAlgorithm::Vec4Subgroup { shared_rows: false } => "vec4-subgroup",
             ConvAlgorithm::Winograd => "winograd",
             ConvAlgorithm::Gemm { .. } => "gemm",
+            ConvAlgorithm::MatrixGemm { .. } => "matrix-gemm",
         }
     }
 
@@ -137,6 +142,9 @@ impl ConvAlgorithm {
                 spec.is_same_3x3() && subgroups && winograd::fits(spec, profile)
             }
             ConvAlgorithm::Gemm { tile, splits } => gemm::supports(spec, tile, splits, profile),
+            ConvAlgorithm::MatrixGemm { tile, splits } => {
+                gemm::supports_matrix(spec, tile, splits, profile)
+            }
         }
     }
 }
@@ -150,6 +158,15 @@ pub const WINOGRAD_MIN_IN_CHANNELS: u32 = 64;
 /// The algorithm a layer of `spec` runs with the kernel choices `kernels` on `profile`.
 pub fn select(spec: &ConvSpec, profile: &DeviceProfile, kernels: &Kernels) -> ConvAlgorithm {
     let pick = |a: ConvAlgorithm| a.supports(spec, profile).then_some(a);
+    // Cooperative matrices where the precision asks for them, in every set; the set's own
+    // kernels where the device cannot run a matrix tile.
+    let matrix = match kernels.precision {
+        Precision::F16Matrix => gemm::choose_matrix(spec, profile),
+        Precision::F32 => None,
+    };
+    if let Some(algorithm) = matrix {
+        return algorithm;
+    }
     let candidates = match kernels.set {
         KernelSet::Cpu => [
             (kernels.winograd && spec.in_c >= WINOGRAD_MIN_IN_CHANNELS)
@@ -223,7 +240,9 @@ impl Conv {
                 ctx.gpu.describe()
             )));
         }
-        let half = ctx.kernels.half_weights;
+        // The matrix kernel multiplies f16 weights as they are stored.
+        let half =
+            ctx.kernels.half_weights || matches!(algorithm, ConvAlgorithm::MatrixGemm { .. });
         let (weights, bias_len) = match algorithm {
             ConvAlgorithm::Winograd => (
                 winograd::transform_weights(weight),
@@ -251,7 +270,9 @@ impl Conv {
     pub fn workspace(&self) -> WorkspaceSize {
         match self.algorithm {
             ConvAlgorithm::Winograd => winograd::workspace(&self.spec),
-            ConvAlgorithm::Gemm { splits, .. } => gemm::workspace(&self.spec, splits),
+            ConvAlgorithm::Gemm { splits, .. } | ConvAlgorithm::MatrixGemm { splits, .. } => {
+                gemm::workspace(&self.spec, splits)
+            }
             _ => WorkspaceSize::default(),
         }
     }
@@ -292,10 +313,14 @@ impl Conv {
             (ConvAlgorithm::Vec4 | ConvAlgorithm::Vec4Subgroup { .. }, _) => {
                 direct::record_vec4(ctx, plan, label, self, &x, out, residual)
             }
-            (ConvAlgorithm::Gemm { .. }, ConvInput::Activation(_, ws)) => {
-                gemm::record(ctx, plan, label, self, &x, ws, out, residual)
-            }
-            (ConvAlgorithm::Gemm { .. }, ConvInput::Shared(shared, _)) => {
+            (
+                ConvAlgorithm::Gemm { .. } | ConvAlgorithm::MatrixGemm { .. },
+                ConvInput::Activation(_, ws),
+            ) => gemm::record(ctx, plan, label, self, &x, ws, out, residual),
+            (
+                ConvAlgorithm::Gemm { .. } | ConvAlgorithm::MatrixGemm { .. },
+                ConvInput::Shared(shared, _),
+            ) => {
                 let ws = shared.workspace();
                 gemm::record(ctx, plan, label, self, &x, ws, out, residual)
             }
