@@ -877,7 +877,7 @@ fn bad_cli_inputs_table() {
     ));
 
     // Usage errors: one line as well, exit code 2.
-    rows.push(("unknown option", usage_error(&posefm(&["run", "--weights", w, "--bogus"])), "error: unexpected argument '--bogus' found (usage: posefm run --weights <FILE> --out <DIR> <--images <DIR>|--dataset <KIND> <PATH>|--bag <FILE>>; see --help)".into()));
+    rows.push(("unknown option", usage_error(&posefm(&["run", "--weights", w, "--bogus"])), "error: unexpected argument '--bogus' found (usage: posefm run --weights <FILE> --out <DIR> <--images <DIR>|--dataset <KIND> <PATH>|--bag <FILE>|--video <FILE>>; see --help)".into()));
     rows.push(("invalid number", usage(&[k, "--samples", "ten"]), "error: invalid value 'ten' for '--samples <M>': expected a whole number of samples per pair (see --help)".into()));
 
     check_table(&rows);
@@ -1250,7 +1250,7 @@ fn bad_bags_table() {
         ("not an MCAP file", run(&not_mcap, &[]), format!("error: {}: not an MCAP file (it does not start with the MCAP magic; a ROS 2 bag in the sqlite3 format converts with `ros2 bag convert`)", s(&not_mcap))),
         ("folder of a split bag", run(&two, &[]), format!("error: {}: 2 .mcap files (a split bag): pass one of them", s(&two))),
         ("--odometry-out a folder", run(&single, &[k, "--odometry-out", s(&folder_mcap)]), format!("error: {}: --odometry-out is a folder, not a .mcap file", s(&folder_mcap))),
-        ("--topic without --bag", usage_error(&posefm(&["run", "--weights", "w", "--out", s(&out), "--images", s(&two), "--topic", "/x"])), "error: the argument '--images <DIR>' cannot be used with '--topic <TOPIC>' (usage: posefm run --weights <FILE> --out <DIR> <--images <DIR>|--dataset <KIND> <PATH>|--bag <FILE>>; see --help)".into()),
+        ("--topic without --bag", usage_error(&posefm(&["run", "--weights", "w", "--out", s(&out), "--images", s(&two), "--topic", "/x"])), "error: the argument '--images <DIR>' cannot be used with '--topic <TOPIC>' (usage: posefm run --weights <FILE> --out <DIR> <--images <DIR>|--dataset <KIND> <PATH>|--bag <FILE>|--video <FILE>>; see --help)".into()),
     ];
     check_table(&rows);
     assert!(

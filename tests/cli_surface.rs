@@ -71,7 +71,7 @@ fn usage_errors_exit_2() {
     fails_with(
         &posefm(&["run", "-w", "w.safetensors", "-o", "out"]),
         2,
-        &["not provided: <--images <DIR>|--dataset <KIND> <PATH>|--bag <FILE>>"],
+        &["not provided: <--images <DIR>|--dataset <KIND> <PATH>|--bag <FILE>|--video <FILE>>"],
     );
 }
 

@@ -5,6 +5,7 @@
 
 use std::cmp::Ordering;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use crate::error::{Error, Result};
 use crate::geometry::{Intrinsics, Pose};
@@ -12,6 +13,7 @@ use crate::io::association::associate_frames;
 use crate::io::calib::{self, CalibratedSize};
 use crate::io::sequence::{Frame, FrameRange, GroundTruth, Sequence};
 use crate::io::trajectory::{self, data_lines, numbers, TrajFormat};
+use crate::io::video::{Video, VideoFrame};
 
 /// The dataset layouts `posefm run --dataset` reads.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -179,6 +181,7 @@ fn image_folder_noting(dir: &Path, notes: &mut Vec<String>) -> Result<Vec<Frame>
             path,
             timestamp: None,
             message: None,
+            video: None,
         })
         .collect())
 }
@@ -269,6 +272,7 @@ fn listed_frames(entries: Vec<ListEntry>, dir: &Path, origin: &str) -> Result<Ve
             path: image,
             timestamp: Some(t),
             message: None,
+            video: None,
         });
     }
     if frames.is_empty() {
@@ -563,6 +567,40 @@ fn associated(
         poses: associate_frames(&seq.frames, seq.first, stamps, poses, &source)?,
         source,
     })
+}
+
+/// The sequence of `video`'s frames that `range` selects (source frames, in presentation
+/// order), timestamped, with camera `k`.
+pub fn video(video: Video, k: Intrinsics, range: FrameRange) -> Result<Sequence> {
+    let video = Arc::new(video);
+    let name = video
+        .path
+        .file_stem()
+        .map_or("video".into(), |s| s.to_string_lossy().into_owned());
+    let frames = (video.timestamps.iter().enumerate())
+        .map(|(index, &t)| Frame {
+            path: video.path.clone(),
+            timestamp: Some(t),
+            message: None,
+            video: Some(VideoFrame {
+                video: video.clone(),
+                index,
+            }),
+        })
+        .collect();
+    let mut seq = Sequence::select(name, frames, range, k)?;
+    if video.rotation != 0 {
+        seq.notes.push(format!(
+            "{}: the video is displayed rotated by {} degrees; {}",
+            video.path.display(),
+            video.rotation,
+            match video.coded_orientation {
+                true => "its frames are used as coded (--coded-orientation)",
+                false => "its frames are rotated so (--coded-orientation keeps them as coded)",
+            }
+        ));
+    }
+    Ok(seq)
 }
 
 #[cfg(test)]

@@ -13,6 +13,7 @@ pub mod outputs;
 pub mod scale;
 pub mod sequence;
 pub mod trajectory;
+pub mod video;
 
 use std::io::{Read, Write};
 use std::path::Path;

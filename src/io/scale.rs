@@ -136,6 +136,7 @@ mod tests {
                     path: "f.png".into(),
                     timestamp: *t,
                     message: None,
+                    video: None,
                 })
                 .collect(),
             first,

@@ -32,6 +32,8 @@ pub struct Frame {
     pub timestamp: Option<f64>,
     /// In a bag: the message that holds the image.
     pub message: Option<BagMessage>,
+    /// In a video: the frame's index in it (`path` is the video).
+    pub video: Option<super::video::VideoFrame>,
 }
 
 /// Ground-truth camera poses (camera frame, x right, y down, z forward), one per frame.

@@ -10,6 +10,7 @@ use crate::io::bag::BagImages;
 use crate::io::check_writable_dir;
 use crate::io::image::{header_size, load_frame, size_mismatch, Image};
 use crate::io::sequence::Frame;
+use crate::io::video::VideoFrames;
 
 /// Why a frame is bad, without the path (which `skipped.csv` has in its own column).
 pub(super) fn reason(e: &Error) -> String {
@@ -85,6 +86,9 @@ fn header_error<'a>(frame: &'a Frame, index: usize, size: &mut FirstSize<'a>) ->
 /// The size in the header of frame `index`: its image file's, or what listing its bag message
 /// found.
 fn frame_size(frame: &Frame, index: usize) -> Result<(u32, u32)> {
+    if let Some(v) = &frame.video {
+        return Ok((v.video.width, v.video.height));
+    }
     match &frame.message {
         Some(m) => m.header.clone().map_err(|msg| Error::Image {
             path: frame.path.clone(),
@@ -143,18 +147,26 @@ pub(super) fn check_output_dirs(
 }
 
 /// Decodes the frames of a stream in order: image files one by one, bag messages in one pass
-/// over the bag (opened at its first frame).
+/// over the bag (opened at its first frame), video frames from one ffmpeg decoder.
 #[derive(Default)]
 pub(super) struct FrameReader {
     bag: Option<BagImages>,
+    video: Option<VideoFrames>,
 }
 
 impl FrameReader {
     /// A frame, which must decode to `size`, the size its header said.
     pub(super) fn load(&mut self, frame: &Frame, size: (u32, u32)) -> Result<Image> {
-        let img = match &frame.message {
-            None => load_frame(&frame.path)?,
-            Some(m) => {
+        let img = match (&frame.video, &frame.message) {
+            (Some(v), _) => {
+                let frames = match &mut self.video {
+                    Some(frames) => frames,
+                    None => self.video.insert(VideoFrames::open(v.video.clone())?),
+                };
+                frames.frame(v.index)?
+            }
+            (None, None) => load_frame(&frame.path)?,
+            (None, Some(m)) => {
                 let bag = match &mut self.bag {
                     Some(bag) => bag,
                     None => self.bag.insert(BagImages::open(&frame.path, m)?),

@@ -35,7 +35,7 @@ use crate::gpu::Context;
 use crate::io::calib::CalibratedSize;
 use crate::io::dataset::{self, DatasetKind};
 use crate::io::sequence::{FrameRange, Sequence};
-use crate::io::{bag, write_atomic};
+use crate::io::{bag, video, write_atomic};
 use crate::model::sampler::SamplerConfig;
 use crate::{Engine, Odometry, RecoveryPolicy, Weights};
 
@@ -51,6 +51,13 @@ pub enum Source {
     Bag {
         path: PathBuf,
         topic: Option<String>,
+    },
+    /// A video file FFmpeg reads (`ffmpeg`: its program where not on PATH); needs intrinsics.
+    /// `coded_orientation` keeps the frames as coded instead of applying the display rotation.
+    Video {
+        path: PathBuf,
+        ffmpeg: Option<PathBuf>,
+        coded_orientation: bool,
     },
 }
 
@@ -162,6 +169,20 @@ pub fn load_sequence(
             frames,
         )?,
         Source::Bag { path, topic } => bag::sequence(path, topic.as_deref(), intrinsics, frames)?,
+        Source::Video {
+            path,
+            ffmpeg,
+            coded_orientation,
+        } => {
+            let k = intrinsics.ok_or_else(|| {
+                Error::Invalid(
+                    "--video needs the camera: --calib FILE or --intrinsics fx,fy,cx,cy (a video does not say which lens took it)".into(),
+                )
+            })?;
+            let ffmpeg = video::Ffmpeg::locate(ffmpeg.as_deref())?;
+            let v = video::Video::probe(&ffmpeg, path, *coded_orientation)?;
+            dataset::video(v, k, frames)?
+        }
     };
     match gt {
         GroundTruthChoice::Dataset => {}
@@ -185,6 +206,7 @@ fn check_source_exists(source: &Source) -> Result<()> {
         Source::Images(dir) => ("--images".to_string(), dir, true),
         Source::Dataset(kind, dir) => (format!("--dataset {}", kind.name()), dir, true),
         Source::Bag { path, .. } => ("--bag".to_string(), path, false),
+        Source::Video { path, .. } => ("--video".to_string(), path, false),
     };
     let what = match (path.exists(), folder) {
         (false, true) => "no such folder",

@@ -41,7 +41,7 @@ pub struct GpuArgs {
     /// Convolution arithmetic: f32, or f16-matrix (cooperative matrices, the tensor or matrix
     /// cores: operands rounded to f16, f32 sums; a TF32-like choice, about 10x TF32's error;
     /// needs a device with them). Default: POSEFM_PRECISION, else f32
-    #[arg(long, value_name = "PRECISION")]
+    #[arg(long, value_name = "PRECISION", value_parser = ["f32", "f16-matrix"])]
     precision: Option<String>,
 }
 

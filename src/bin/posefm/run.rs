@@ -18,9 +18,9 @@ use crate::gpu_args::GpuArgs;
 use crate::value;
 
 #[derive(clap::Args)]
-// One source of frames, any of the three (a missing one is then named as all three).
+// One source of frames, any of the four (a missing one is then named as all four).
 #[command(group(
-    clap::ArgGroup::new("source").required(true).args(["images", "dataset", "bag"])
+    clap::ArgGroup::new("source").required(true).args(["images", "dataset", "bag", "video"])
 ))]
 pub struct RunArgs {
     /// Weights file (.safetensors): PoseFM (poseNet.*) or TartanVO (flowPoseNet.*).
@@ -55,6 +55,20 @@ pub struct RunArgs {
     /// /cam/image_raw) unless --calib or --intrinsics is given. `posefm bag-info` lists a bag.
     #[arg(long, value_name = "FILE")]
     bag: Option<PathBuf>,
+    /// A video file in any container and codec FFmpeg reads (mp4, mov, mkv, webm, avi, ts;
+    /// H.264, HEVC, VP9, AV1, MJPEG, FFV1, ...), decoded by the ffmpeg program: its frames in
+    /// presentation order, timestamped from the first (trajectory.tum, frames.csv), rotated as
+    /// players show them (--coded-orientation keeps them as coded). --frames counts its frames.
+    /// Needs --calib or --intrinsics, and FFmpeg (apt-get install ffmpeg).
+    #[arg(long, value_name = "FILE")]
+    video: Option<PathBuf>,
+    /// The ffmpeg program for --video (ffprobe is taken from beside it). Default:
+    /// POSEFM_FFMPEG, else ffmpeg on PATH.
+    #[arg(long, value_name = "PATH", requires = "video")]
+    ffmpeg: Option<PathBuf>,
+    /// Use --video's frames as coded, without the display rotation its container states.
+    #[arg(long, requires = "video")]
+    coded_orientation: bool,
     /// The image topic of --bag (needed when the bag has several).
     #[arg(
         long,
@@ -245,11 +259,22 @@ pub fn run(args: RunArgs) -> Result<()> {
             path: bag.clone(),
             topic: args.topic.clone(),
         },
-        _ => {
-            return Err(Error::Invalid(
-                "give --images DIR, --dataset KIND PATH or --bag FILE".into(),
-            ))
-        }
+        _ => match &args.video {
+            Some(path) => Source::Video {
+                path: path.clone(),
+                ffmpeg: args.ffmpeg.clone().or_else(|| {
+                    std::env::var_os("POSEFM_FFMPEG")
+                        .filter(|v| !v.is_empty())
+                        .map(PathBuf::from)
+                }),
+                coded_orientation: args.coded_orientation,
+            },
+            None => {
+                return Err(Error::Invalid(
+                    "give --images DIR, --dataset KIND PATH, --bag FILE or --video FILE".into(),
+                ))
+            }
+        },
     };
     let (intrinsics, calibrated_size, camera_source) = match (&args.calib, &args.intrinsics) {
         (Some(f), _) => {

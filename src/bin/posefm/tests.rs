@@ -18,6 +18,7 @@ const MALFORMED: &[(&str, &str, &[&str], &[&str])] = &[
     ("flow", "--png", &["--png", ""], &["<FILE>"]),
     ("flow", "--adapter", &["--adapter", ""], &["<NAME>"]),
     ("flow", "--kernels", &["--kernels", "fast"], &["[possible values: auto, cpu, gpu, portable]"]),
+    ("flow", "--precision", &["--precision", "f8"], &["[possible values: f32, f16-matrix]"]),
     ("run", "--weights", &["--weights", ""], &["<FILE>"]),
     ("run", "--out", &["--out", ""], &["<DIR>"]),
     ("run", "--images", &["--images", ""], &["<DIR>"]),
@@ -45,7 +46,10 @@ const MALFORMED: &[(&str, &str, &[&str], &[&str])] = &[
     ("run", "--frames", &["--frames", "100"], &["expected START:END, START: or :END"]),
     ("run", "--adapter", &["--adapter", ""], &["<NAME>"]),
     ("run", "--fallback-adapter", &["--fallback-adapter", ""], &["<NAME>"]),
+    ("run", "--video", &["--video", ""], &["<FILE>"]),
+    ("run", "--ffmpeg", &["--video", "v.mp4", "--ffmpeg", ""], &["<PATH>"]),
     ("run", "--kernels", &["--kernels", "fast"], &["[possible values: auto, cpu, gpu, portable]"]),
+    ("run", "--precision", &["--precision", "f8"], &["[possible values: f32, f16-matrix]"]),
     ("eval", "--ref", &["--ref", ""], &["<FILE>"]),
     ("eval", "--est", &["--est", ""], &["<FILE>"]),
     ("eval", "--cov", &["--cov", ""], &["<FILE>"]),
@@ -63,6 +67,7 @@ const MALFORMED: &[(&str, &str, &[&str], &[&str])] = &[
     ("bench", "--adapter", &["--adapter", ""], &["<NAME>"]),
     ("kernels", "--adapter", &["--adapter", ""], &["<NAME>"]),
     ("bench", "--kernels", &["--kernels", "fast"], &["[possible values: auto, cpu, gpu, portable]"]),
+    ("bench", "--precision", &["--precision", "f8"], &["[possible values: f32, f16-matrix]"]),
     ("inspect", "FILE", &[""], &["[FILE]"]),
     ("inspect", "--weights", &["--weights", ""], &["<FILE>"]),
     ("synth-weights", "--seed", &["--seed", "seven"], &["expected a whole number from 0 to"]),
@@ -87,6 +92,7 @@ const MALFORMED: &[(&str, &str, &[&str], &[&str])] = &[
     ("node", "--status-every", &["--status-every", "-1"], &["expected a non-negative number of seconds"]),
     ("node", "--adapter", &["--adapter", ""], &["<NAME>"]),
     ("node", "--kernels", &["--kernels", "fast"], &["[possible values: auto, cpu, gpu, portable]"]),
+    ("node", "--precision", &["--precision", "f8"], &["[possible values: f32, f16-matrix]"]),
 ];
 
 /// What a subcommand needs besides the argument under test, as groups of alternatives:
@@ -103,7 +109,10 @@ fn required(subcommand: &str) -> Vec<(&'static [&'static str], &'static [&'stati
         "run" => vec![
             (&["--weights"], &["--weights", "w.safetensors"]),
             (&["--out"], &["--out", "out"]),
-            (&["--images", "--dataset", "--bag"], &["--images", "frames"]),
+            (
+                &["--images", "--dataset", "--bag", "--video"],
+                &["--images", "frames"],
+            ),
         ],
         "eval" => vec![
             (&["--ref"], &["--ref", "gt.tum"]),
@@ -204,7 +213,7 @@ fn a_missing_source_lists_every_source() {
         panic!("parsed without a source");
     };
     assert!(
-        line.starts_with("the following required arguments were not provided: <--images <DIR>|--dataset <KIND> <PATH>|--bag <FILE>>"),
+        line.starts_with("the following required arguments were not provided: <--images <DIR>|--dataset <KIND> <PATH>|--bag <FILE>|--video <FILE>>"),
         "{line}"
     );
 }

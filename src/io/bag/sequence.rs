@@ -235,6 +235,7 @@ pub fn sequence(
                 stamp: l.stamp,
                 header: l.header,
             }),
+            video: None,
         })
         .collect();
     if frames.is_empty() {
