@@ -44,6 +44,19 @@ impl Catalog {
         })
     }
 
+    /// Adds the cooperative-matrix kernels a device of `size` x `size` f16 matrices and
+    /// `lanes`-lane subgroups would build (`posefm kernels --matrix`), without building them:
+    /// no adapter here has that shape.
+    pub fn list_matrix_kernels(&mut self, size: u32, lanes: u32) {
+        let kernel = Kernel::ConvMatrix {
+            tile: gemm::matrix_tile(size),
+            workgroup: lanes,
+        };
+        if !self.kernels.contains(&kernel) {
+            self.kernels.push(kernel);
+        }
+    }
+
     /// `posefm kernels --json`: `{"adapter", "kernels": [...]}`, each kernel as
     /// [`kernel_json`] with its `workgroup_size`, `workgroup_bytes` and `runtime_checks` (the
     /// wgpu checks it is compiled with on native back ends: bounds_checks, force_loop_bounding,

@@ -41,9 +41,7 @@ fn radv_compiles_every_kernel_without_spills() {
         return;
     }
     let catalog = catalog();
-    let mut kernels = catalog["kernels"].as_array().expect("kernels").clone();
-    kernels.extend(matrix_kernels(&kernels));
-    let kernels = &kernels;
+    let kernels = catalog["kernels"].as_array().expect("kernels");
     let asm_dir = std::env::var_os("POSEFM_VERDICT_ASM").map(std::path::PathBuf::from);
     // The plan's prices (src/bench/efficiency.rs) are for this build's kernels with the
     // default checks (none).
@@ -126,22 +124,10 @@ fn radv_compiles_every_kernel_without_spills() {
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
 
-/// The cooperative-matrix kernels as a device of RDNA3's 16x16x16 f16 matrices and wave64
-/// would build them (no wgpu adapter here has that shape), with the catalog's runtime checks.
-fn matrix_kernels(catalog: &[Value]) -> Vec<Value> {
-    let checks = catalog[0]["runtime_checks"].clone();
-    let kernel = posefm::gpu::Kernel::ConvMatrix {
-        tile: posefm::ops::conv::gemm::matrix_tile(16),
-        workgroup: 64,
-    };
-    let mut json = posefm::gpu::kernel_json(kernel);
-    json["runtime_checks"] = checks;
-    vec![json]
-}
-
-/// `posefm kernels --json` on the test's own adapter (lavapipe in CI), with RADV's variables
-/// kept out of its environment; or the file POSEFM_VERDICT_CATALOG names (another build's or
-/// another device's catalog).
+/// `posefm kernels --json` on the test's own adapter (lavapipe in CI), with the
+/// cooperative-matrix kernels as RDNA3 would build them (16x16x16 f16 matrices, wave64; no
+/// adapter here has them) and RADV's variables kept out of its environment; or the file
+/// POSEFM_VERDICT_CATALOG names (another build's or another device's catalog).
 fn catalog() -> Value {
     if let Some(path) = std::env::var_os("POSEFM_VERDICT_CATALOG") {
         let text = std::fs::read_to_string(&path)
@@ -149,7 +135,7 @@ fn catalog() -> Value {
         return serde_json::from_str(&text).expect("POSEFM_VERDICT_CATALOG is JSON");
     }
     let out = Command::new(env!("CARGO_BIN_EXE_posefm"))
-        .args(["-q", "kernels", "--json"])
+        .args(["-q", "kernels", "--json", "--matrix", "16x16x16@64"])
         .env_remove("RADV_FORCE_FAMILY")
         .output()
         .expect("posefm kernels --json");
@@ -752,14 +738,17 @@ impl Mix {
             .map(|(w, n)| format!("{n}x{w}b"))
             .collect();
         format!(
-            "{} instructions, {}{} FMAs ({:.2} per FMA), {} other VALU, LDS loads {}, {} LDS stores, {} memory loads, {} scalar, {} branches, {} barriers, {} waits{}",
+            "{} instructions, {}{} FMAs{}, {} other VALU, LDS loads {}, {} LDS stores, {} memory loads, {} scalar, {} branches, {} barriers, {} waits{}",
             self.instructions,
             match self.matrix_ops {
                 0 => String::new(),
                 n => format!("{n} v_wmma, "),
             },
             self.fmas,
-            self.per_fma(),
+            match self.fmas {
+                0 => String::new(),
+                _ => format!(" ({:.2} per FMA)", self.per_fma()),
+            },
             self.other_valu,
             if lds.is_empty() { "none".into() } else { lds.join(" ") },
             self.lds_stores,

@@ -261,6 +261,12 @@ enum Command {
         /// environment variable POSEFM_ADAPTER, else the high-performance adapter.
         #[arg(long, value_name = "NAME", value_parser = NonEmptyStringValueParser::new())]
         adapter: Option<String>,
+        /// Also list the cooperative-matrix kernels as a device with these f16 matrices and
+        /// subgroup size would build them (`16x16x16@64`: AMD RDNA3 in wave64; `16x16x16@32`:
+        /// NVIDIA), compiled by no adapter here: what tests/compiler_verdict.rs compiles on
+        /// RADV's null device.
+        #[arg(long, value_name = "SHAPE@LANES", value_parser = value::matrix_device)]
+        matrix: Option<(u32, u32)>,
     },
 }
 
@@ -297,6 +303,10 @@ fn run(cli: Cli) -> Result<()> {
         Command::SynthWeights { seed, variant, out } => tools::synth_weights(seed, variant, out),
         Command::BagInfo { bag } => console::out(&posefm::io::bag::info_text(&bag)?),
         Command::Adapters { verbose } => tools::adapters(verbose),
-        Command::Kernels { json, adapter } => tools::kernels(json, adapter),
+        Command::Kernels {
+            json,
+            adapter,
+            matrix,
+        } => tools::kernels(json, adapter, matrix),
     }
 }

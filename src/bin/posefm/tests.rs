@@ -66,6 +66,7 @@ const MALFORMED: &[(&str, &str, &[&str], &[&str])] = &[
     ("bench", "--steps", &["--steps", "1"], &["between 2 and 1000"]),
     ("bench", "--adapter", &["--adapter", ""], &["<NAME>"]),
     ("kernels", "--adapter", &["--adapter", ""], &["<NAME>"]),
+    ("kernels", "--matrix", &["--matrix", "16x8x16@32"], &["expected 8x8x8@LANES or 16x16x16@LANES"]),
     ("bench", "--kernels", &["--kernels", "fast"], &["[possible values: auto, cpu, gpu, portable]"]),
     ("bench", "--precision", &["--precision", "f8"], &["[possible values: f32, f16-matrix]"]),
     ("inspect", "FILE", &[""], &["[FILE]"]),

@@ -62,12 +62,15 @@ pub fn adapters(verbose: bool) -> Result<()> {
     Ok(())
 }
 
-pub fn kernels(json: bool, adapter: Option<String>) -> Result<()> {
+pub fn kernels(json: bool, adapter: Option<String>, matrix: Option<(u32, u32)>) -> Result<()> {
     let mut options = posefm::gpu::Options::from_vars(|name| std::env::var(name).ok())?;
     if adapter.is_some() {
         options.adapter = adapter;
     }
-    let catalog = posefm::kernel_catalog::Catalog::build(&options)?;
+    let mut catalog = posefm::kernel_catalog::Catalog::build(&options)?;
+    if let Some((size, lanes)) = matrix {
+        catalog.list_matrix_kernels(size, lanes);
+    }
     match json {
         true => out(&format!("{}\n", catalog.to_json()?)),
         false => out(&catalog.table()?),

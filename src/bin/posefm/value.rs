@@ -15,6 +15,21 @@ pub fn whole_number(s: &str) -> Result<usize, String> {
         .map_err(|_| "expected a whole number (0, 1, 2, ...)".to_string())
 }
 
+/// `kernels --matrix`: the square f16 cooperative-matrix shape a device would have, and its
+/// subgroup size (`16x16x16@64`: RDNA3's matrices in wave64); the side and the lanes.
+pub fn matrix_device(s: &str) -> Result<(u32, u32), String> {
+    let form = "expected 8x8x8@LANES or 16x16x16@LANES (a square f16 shape WGSL has, and the subgroup size)";
+    let (shape, lanes) = s.split_once('@').ok_or(form)?;
+    let sides: Vec<&str> = shape.split('x').collect();
+    let lanes: u32 = lanes.parse().map_err(|_| form)?;
+    match (&sides[..], lanes) {
+        ([m, n, k], 1..=128) if m == n && n == k && (*m == "8" || *m == "16") => {
+            Ok((m.parse().unwrap(), lanes))
+        }
+        _ => Err(form.into()),
+    }
+}
+
 /// Timed frames of `bench`: at least one, or there is nothing to report.
 pub fn frame_count(s: &str) -> Result<usize, String> {
     match whole_number(s)? {
