@@ -98,14 +98,16 @@ impl Gpu {
         };
         let mut features = adapter.features()
             & (wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SUBGROUP | wanted);
-        let matrix_size = match features.contains(matrix) {
+        // Lavapipe with 4-lane subgroups lists the feature, but wgpu 30 panics opening a
+        // device with it ("Requested feature is not available"): subgroups of 8 lanes or more.
+        let info = adapter.get_info();
+        let matrix_size = match features.contains(matrix) && info.subgroup_min_size >= 8 {
             true => DeviceProfile::matrix_size_of(&adapter.cooperative_matrix_properties()),
             false => None,
         };
         if matrix_size.is_none() {
             features.remove(matrix);
         }
-        let info = adapter.get_info();
         let profile = DeviceProfile {
             matrix_size,
             ..DeviceProfile::new(&info, features, &limits)
