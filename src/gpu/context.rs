@@ -98,10 +98,14 @@ impl Gpu {
         };
         let mut features = adapter.features()
             & (wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SUBGROUP | wanted);
-        // Lavapipe with 4-lane subgroups lists the feature, but wgpu 30 panics opening a
-        // device with it ("Requested feature is not available"): subgroups of 8 lanes or more.
+        // Lavapipe lists the feature at every vector width, but only 8-lane subgroups work:
+        // with 4 lanes wgpu 30 panics opening the device ("Requested feature is not
+        // available"), with 16 Mesa 26.1.6 crashes running the matrix kernel. On CPU adapters,
+        // 8 lanes only.
         let info = adapter.get_info();
-        let matrix_size = match features.contains(matrix) && info.subgroup_min_size >= 8 {
+        let cpu_lanes_ok = info.device_type != wgpu::DeviceType::Cpu
+            || (info.subgroup_min_size, info.subgroup_max_size) == (8, 8);
+        let matrix_size = match features.contains(matrix) && cpu_lanes_ok {
             true => DeviceProfile::matrix_size_of(&adapter.cooperative_matrix_properties()),
             false => None,
         };
