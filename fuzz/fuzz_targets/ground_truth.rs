@@ -20,7 +20,7 @@ fuzz_target!(|data: &[u8]| {
     let euroc = dataset::parse_euroc_list(&list, "data.csv");
     for entries in [tum, euroc].into_iter().flatten() {
         assert!(entries.iter().all(|(_, t, _)| t.is_finite()));
-        let frames: Vec<Frame> = entries.iter().map(|(_, t, f)| Frame { path: PathBuf::from(f), timestamp: Some(*t), message: None }).collect();
+        let frames: Vec<Frame> = entries.iter().map(|(_, t, f)| Frame { path: PathBuf::from(f), timestamp: Some(*t), message: None, video: None }).collect();
         let mut tracks: Vec<(Vec<f64>, Vec<Pose>)> = Vec::new();
         if let Ok(t) = trajectory::parse_tum(&gt, "groundtruth.txt") {
             tracks.push((t.stamps.unwrap_or_default(), t.poses));
