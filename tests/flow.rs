@@ -94,39 +94,12 @@ fn check_flow(mut engine: Engine) {
     );
     assert_eq!((flow.width, flow.height), (160, 112));
 
-    let g = golden("tests/golden/flow_448x640.safetensors");
-    let bufs = engine.flow_buffers();
-    let mut worst = 0f32;
-    for (i, level) in (2..=6).rev().enumerate() {
-        let got = bufs.flows[i].read(&engine.ctx.gpu).unwrap();
-        let e = errors(&got, &g[&format!("flow{level}")].1);
-        println!(
-            "flow{level}: max abs {:.3e}  max|ref| {:.3e}",
-            e.max_abs, e.max_ref
-        );
-        worst = worst.max(e.max_abs);
-    }
-    let got = bufs.flow.read(&engine.ctx.gpu).unwrap();
-    let want = &g["flow"].1;
-    let e = errors(&got, want);
+    let got = engine.flow_buffers().flow.read(&engine.ctx.gpu).unwrap();
     assert!(
         flow.data.iter().zip(&got).all(|(a, b)| *a == b * 20.0),
         "the .flo flow is the network output x 20"
     );
-    println!(
-        "flow (final, flow/20 units): max abs {:.3e}  max|ref| {:.3e}  max rel {:.3e}",
-        e.max_abs, e.max_ref, e.max_rel
-    );
-    let above = got
-        .iter()
-        .zip(want)
-        .filter(|(x, y)| (*x - *y).abs() > 1e-3)
-        .count();
-    assert!(
-        e.max_abs <= 1e-3 && worst <= 1e-3,
-        "{above} elements above 1e-3 (max {:.3e}, intermediate max {worst:.3e})",
-        e.max_abs
-    );
+    common::assert_flow_is_the_golden(&engine);
 }
 
 /// The whole PWC-Net on KITTI-size frames (1241x376, enlarged by the published 8-bit resize)

@@ -224,12 +224,15 @@ fn golden_pair(g: &Golden) -> (Engine, Image, Image) {
     (Engine::new(ctx(), &weights, given_x0(g)).unwrap(), a, b)
 }
 
-/// A sampled pair from the images, end to end (CI runs this one on SwiftShader as well).
+/// A sampled pair from the images, end to end: its flow (every pyramid level, as tests/flow.rs
+/// holds it) and its samples against the references. CI runs this one on SwiftShader and at
+/// WebGPU's limits as well, where it is also the flow golden of the set auto takes.
 #[test]
 fn sampled_pair_matches_reference() {
     let g = golden("tests/golden/fmnet.safetensors");
     let (mut engine, a, b) = golden_pair(&g);
     let pair = engine.estimate(&a, &b, &k()).unwrap();
+    common::assert_flow_is_the_golden(&engine);
     assert!(report("samples from images", &normalised(&pair), &g["samples"].1) <= 1e-4);
 }
 

@@ -234,3 +234,39 @@ pub fn eval_run(out: &Path) -> serde_json::Value {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     serde_json::from_slice(&o.stdout).unwrap()
 }
+
+/// The flow the engine computed last, at every pyramid level and the final one, within 1e-3
+/// (flow/20 units) of the float64 reference for tests/data/frame{0,1}.png on synthetic weights
+/// of seed 7 (tests/golden/flow_448x640.safetensors), whether `Engine::flow` or
+/// `Engine::estimate` ran it.
+pub fn assert_flow_is_the_golden(engine: &posefm::Engine) {
+    let g = golden("tests/golden/flow_448x640.safetensors");
+    let bufs = engine.flow_buffers();
+    let mut worst = 0f32;
+    for (i, level) in (2..=6).rev().enumerate() {
+        let got = bufs.flows[i].read(&engine.ctx.gpu).unwrap();
+        let e = errors(&got, &g[&format!("flow{level}")].1);
+        println!(
+            "flow{level}: max abs {:.3e}  max|ref| {:.3e}",
+            e.max_abs, e.max_ref
+        );
+        worst = worst.max(e.max_abs);
+    }
+    let got = bufs.flow.read(&engine.ctx.gpu).unwrap();
+    let want = &g["flow"].1;
+    let e = errors(&got, want);
+    println!(
+        "flow (final, flow/20 units): max abs {:.3e}  max|ref| {:.3e}  max rel {:.3e}",
+        e.max_abs, e.max_ref, e.max_rel
+    );
+    let above = got
+        .iter()
+        .zip(want)
+        .filter(|(x, y)| (*x - *y).abs() > 1e-3)
+        .count();
+    assert!(
+        e.max_abs <= 1e-3 && worst <= 1e-3,
+        "{above} elements above 1e-3 (max {:.3e}, intermediate max {worst:.3e})",
+        e.max_abs
+    );
+}
