@@ -1,7 +1,8 @@
 //! The documents stand alone and say what the code does: no tracked file points outside the
 //! repository (a clone has nothing beside it), every Markdown link and every `.md` file named
-//! exists, the README's examples use the weights file its own commands write, its Rust
-//! example is the crate page's, which `cargo test --doc` compiles, and its memory figures of
+//! exists, the README is a short front door linking every topic page under docs/, the examples
+//! there use the weights file the README's commands write, its Rust example is the crate page's,
+//! which `cargo test --doc` compiles, and docs/performance.md's memory figures of
 //! `--half-weights` are what `posefm bench` reports.
 
 use std::collections::BTreeSet;
@@ -187,15 +188,52 @@ fn code_blocks(text: &str, lang: &str) -> Vec<String> {
     blocks
 }
 
-/// A newcomer copies the README's commands in order: every weights file they use
-/// (`--weights`, `-w`, `Engine(...)`, `Weights::load`) is one that its commands write
-/// (`synth-weights --out`, the converter's output).
+/// The topic pages the README links to (docs/*.md), with their text.
+fn topic_pages() -> Vec<(PathBuf, String)> {
+    let mut pages: Vec<(PathBuf, String)> = std::fs::read_dir(root().join("docs"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "md"))
+        .map(|p| {
+            let text = std::fs::read_to_string(&p).unwrap();
+            (p, text)
+        })
+        .collect();
+    pages.sort();
+    pages
+}
+
+/// The README is a front door: at most 200 lines, and it links every topic page under docs/.
+#[test]
+fn readme_is_short_and_links_every_topic_page() {
+    let text = readme();
+    let lines = text.lines().count();
+    assert!(lines <= 200, "README.md has {lines} lines: move the detail to docs/");
+    for (page, _) in topic_pages() {
+        let name = page.file_name().unwrap().to_string_lossy();
+        assert!(
+            text.contains(&format!("](docs/{name})")),
+            "README.md does not link docs/{name}"
+        );
+    }
+}
+
+/// A newcomer copies the README's commands in order, then a topic page's: every weights file
+/// they use (`--weights`, `-w`, `Engine(...)`, `Weights::load`) is one that the README's
+/// commands write (`synth-weights --out`, the converter's output) or the page's own.
 #[test]
 fn readme_examples_use_weights_its_commands_write() {
-    let text = readme();
-    let blocks: Vec<String> = ["", "rust", "python"]
+    let readme = readme();
+    for (page, text) in topic_pages() {
+        check_weights_written(&format!("{readme}\n{text}"), &page.display().to_string());
+    }
+    check_weights_written(&readme, "README.md");
+}
+
+fn check_weights_written(text: &str, name: &str) {
+    let blocks: Vec<String> = ["", "rust", "python", "bash"]
         .iter()
-        .flat_map(|lang| code_blocks(&text, lang))
+        .flat_map(|lang| code_blocks(text, lang))
         .collect();
     let (mut written, mut used) = (BTreeSet::new(), BTreeSet::new());
     for block in &blocks {
@@ -232,7 +270,7 @@ fn readme_examples_use_weights_its_commands_write() {
     let unwritten: Vec<&String> = used.difference(&written).collect();
     assert!(
         unwritten.is_empty(),
-        "used but written by no README command: {unwritten:?} (written: {written:?})"
+        "{name}: used but written by no README command: {unwritten:?} (written: {written:?})"
     );
 }
 
@@ -269,7 +307,9 @@ fn readme_library_example_is_the_compiled_one() {
 /// without the flag, for lavapipe's cpu kernel set, where the figures were taken.
 #[test]
 fn readme_half_weights_memory_is_what_bench_reports() {
-    let text = readme().replace('\n', " ");
+    let text = std::fs::read_to_string(root().join("docs/performance.md"))
+        .unwrap()
+        .replace('\n', " ");
     let (_, after) = text
         .split_once("as f16: ")
         .expect("the --half-weights figures");

@@ -25,7 +25,7 @@ pub struct GpuArgs {
     no_winograd: bool,
     /// Store the convolution weights as f16 (arithmetic stays f32): half their memory. On
     /// the synthetic test weights the flow moves by at most 1e-3 (in flow/20 units) and the
-    /// samples by 5e-4 of their range; no faster on lavapipe (see README).
+    /// samples by 5e-4 of their range; no faster on lavapipe (docs/performance.md).
     #[arg(long)]
     half_weights: bool,
     /// Open the device with exactly WebGPU's default limits (16 KiB of workgroup memory, 8
