@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 
 /// Everything that can go wrong, from loading weights to running on the GPU.
-#[derive(Debug, thiserror::Error)]
+#[derive(thiserror::Error)]
 pub enum Error {
     /// No GPU adapter is visible to wgpu at all.
     #[error("no GPU adapter found (Vulkan, Metal or DX12); on Linux without a GPU install Mesa lavapipe: apt-get install mesa-vulkan-drivers")]
@@ -81,4 +81,25 @@ impl Error {
     }
 }
 
+/// The message, as Display gives it: a `main` that returns [`Result`] then prints `Error:
+/// MESSAGE` (the file, tensor or frame named), not the variant's fields.
+impl std::fmt::Debug for Error {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        std::fmt::Display::fmt(self, f)
+    }
+}
+
 pub type Result<T> = std::result::Result<T, Error>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `fn main() -> posefm::Result<()>` prints `Error: {e:?}`: the message, naming the file.
+    #[test]
+    fn debug_is_the_message() {
+        let e = Error::io(Path::new("000000.png"), std::io::ErrorKind::NotFound.into());
+        assert_eq!(format!("{e:?}"), e.to_string());
+        assert!(format!("{e:?}").starts_with("000000.png: "), "{e:?}");
+    }
+}

@@ -49,6 +49,27 @@ impl Weights {
         Self::parse(&bytes, path)
     }
 
+    /// A quick look at the start of a weights file, before anything else of a run is read: a
+    /// file that is plainly something else (an image, a PyTorch checkpoint, text) is refused
+    /// at once with what it is. A missing or unreadable file is left to [`Weights::load`].
+    pub fn sniff(path: &Path) -> Result<()> {
+        use std::io::Read;
+        let mut head = Vec::with_capacity(512);
+        let Ok(file) = std::fs::File::open(path) else {
+            return Ok(());
+        };
+        if file.take(512).read_to_end(&mut head).is_err() || head.len() < 9 {
+            return Ok(());
+        }
+        match (head[8] != b'{').then(|| recognise(&head)).flatten() {
+            Some(what) => Err(Error::weights(
+                path,
+                format!("not a safetensors file: {what}"),
+            )),
+            None => Ok(()),
+        }
+    }
+
     /// Fails unless these weights estimate motion (PoseFM or TartanVO, not the flow network
     /// alone); `path` names the file in the error.
     pub fn check_odometry(&self, path: &Path) -> Result<()> {
@@ -255,6 +276,14 @@ fn check_header(bytes: &[u8], path: &Path) -> Result<()> {
             ),
         ));
     }
+    if bytes.get(8) != Some(&b'{') {
+        if let Some(what) = recognise(bytes) {
+            return Err(Error::weights(
+                path,
+                format!("not a safetensors file: {what}"),
+            ));
+        }
+    }
     let n = u64::from_le_bytes(bytes[..8].try_into().expect("8 bytes"));
     if n > 100_000_000 {
         return Err(Error::weights(
@@ -274,6 +303,39 @@ fn check_header(bytes: &[u8], path: &Path) -> Result<()> {
         ));
     }
     Ok(())
+}
+
+/// What a file that is not safetensors (its JSON header does not start at byte 8) seems to be,
+/// from its first bytes, with what to do about it.
+fn recognise(bytes: &[u8]) -> Option<&'static str> {
+    let starts = |magic: &[u8]| bytes.starts_with(magic);
+    Some(match () {
+        _ if starts(b"\x89PNG\r\n\x1a\n") => "it is a PNG image",
+        _ if starts(b"\xff\xd8\xff") => "it is a JPEG image",
+        _ if starts(b"PK\x03\x04") => "it is a zip archive, as PyTorch saves a .pt/.pth checkpoint; convert it once: python3 weights-format/convert.py CHECKPOINT OUT.safetensors",
+        _ if bytes.len() > 1 && bytes[0] == 0x80 && (2..=5).contains(&bytes[1]) => {
+            "it is a Python pickle, as PyTorch saves a .pkl checkpoint (TartanVO's tartanvo_1914.pkl); convert it once: python3 weights-format/convert.py CHECKPOINT OUT.safetensors"
+        }
+        _ if starts(b"version https://git-lfs") => {
+            "it is a Git LFS pointer, not the file it points to (git lfs pull fetches it)"
+        }
+        _ if starts(b"\x1f\x8b") => "it is gzip-compressed (decompress it first)",
+        _ if starts(b"\x89HDF") => "it is an HDF5 file (Keras?); posefm reads PyTorch's names, see weights-format/SPEC.md",
+        _ => {
+            let head = &bytes[..bytes.len().min(512)];
+            let text = std::str::from_utf8(head).is_ok_and(|t| {
+                t.chars().all(|c| !c.is_control() || c.is_whitespace())
+            });
+            let lower = String::from_utf8_lossy(head).to_lowercase();
+            match () {
+                _ if lower.trim_start().starts_with("<!doctype html") || lower.contains("<html") => {
+                    "it is an HTML page (a download that saved a web page instead of the file?)"
+                }
+                _ if text => "it is a text file",
+                _ => return None,
+            }
+        }
+    })
 }
 
 /// Why the tensor data after a valid header does not have the size the header describes.

@@ -561,7 +561,7 @@ fn bad_cli_inputs_table() {
         "corrupt image in the middle",
         run(&[k]),
         format!(
-            "error: {}: frame 2: cannot read the image header: unexpected end of file",
+            "error: {}: frame 2: cannot read the image header: unexpected end of file (--skip-bad-frames leaves such frames out)",
             s(&f[2])
         ),
     ));
@@ -569,7 +569,10 @@ fn bad_cli_inputs_table() {
     rows.push((
         "empty image in the middle",
         run(&[k]),
-        format!("error: {}: frame 2: empty file (0 bytes)", s(&f[2])),
+        format!(
+            "error: {}: frame 2: empty file (0 bytes) (--skip-bad-frames leaves such frames out)",
+            s(&f[2])
+        ),
     ));
     std::fs::write(
         &f[2],
@@ -579,12 +582,12 @@ fn bad_cli_inputs_table() {
     rows.push((
         "frames of different sizes",
         run(&[k]),
-        format!("error: {}: frame 2 is 30x24, but frame 0 ({}) is 32x24: all images of a sequence must have one size", s(&f[2]), s(&f[0])),
+        format!("error: {}: frame 2 is 30x24, but frame 0 ({}) is 32x24: all images of a sequence must have one size (--skip-bad-frames leaves such frames out)", s(&f[2]), s(&f[0])),
     ));
     rows.push((
         "frames of different sizes, named by their index in the sequence (as in frames.csv)",
         run(&[k, "--frames", "1:"]),
-        format!("error: {}: frame 2 is 30x24, but frame 1 ({}) is 32x24: all images of a sequence must have one size", s(&f[2]), s(&f[1])),
+        format!("error: {}: frame 2 is 30x24, but frame 1 ({}) is 32x24: all images of a sequence must have one size (--skip-bad-frames leaves such frames out)", s(&f[2]), s(&f[1])),
     ));
     std::fs::copy(&f[1], &f[2]).unwrap();
 
@@ -800,8 +803,23 @@ fn bad_cli_inputs_table() {
         "eval --run: no covariances.csv",
         eval_run(),
         format!(
-            "error: {}: No such file or directory (os error 2)",
+            "error: --run {}: No such file or directory (os error 2)",
             s(&run_dir.join("covariances.csv"))
+        ),
+    ));
+    let no_est = tmp.path("nosuch.tum");
+    rows.push((
+        "eval --est: no such file",
+        cli_error(&posefm(&[
+            "eval",
+            "--ref",
+            s(&eval_gt),
+            "--est",
+            s(&no_est),
+        ])),
+        format!(
+            "error: --est {}: No such file or directory (os error 2)",
+            s(&no_est)
         ),
     ));
     let mut cov_text = covariances_header() + "\n";
@@ -877,7 +895,7 @@ fn bad_cli_inputs_table() {
     ));
 
     // Usage errors: one line as well, exit code 2.
-    rows.push(("unknown option", usage_error(&posefm(&["run", "--weights", w, "--bogus"])), "error: unexpected argument '--bogus' found (usage: posefm run --weights <FILE> --out <DIR> <--images <DIR>|--dataset <KIND> <PATH>|--bag <FILE>|--video <FILE>>; see --help)".into()));
+    rows.push(("unknown option", usage_error(&posefm(&["run", "--weights", w, "--bogus"])), "error: unexpected argument '--bogus' found (usage: posefm run --weights <FILE> --out <DIR> <--images <DIR>|--dataset <KIND> <PATH>|--bag <FILE>|--video <SOURCE>>; see --help)".into()));
     rows.push(("invalid number", usage(&[k, "--samples", "ten"]), "error: invalid value 'ten' for '--samples <M>': expected a whole number of samples per pair (see --help)".into()));
 
     check_table(&rows);
@@ -1234,12 +1252,12 @@ fn bad_bags_table() {
     let image_topics = "/garbled/image_raw (sensor_msgs/msg/Image, 3 messages), /yuv/image_raw (sensor_msgs/msg/Image, 3 messages), /short/image_raw (sensor_msgs/msg/Image, 3 messages), /tiff/image_raw/compressed (sensor_msgs/msg/CompressedImage, 3 messages), /cutjpeg/image_raw/compressed (sensor_msgs/msg/CompressedImage, 3 messages)";
     let (b, c) = (s(&bad), s(&cut));
     let rows = vec![
-        ("truncated bag", run(&cut, &[k]), format!("error: {c}: frame 2: /cam/image_raw message 2: the bag cannot be read from here on (truncated or corrupt): MCAP file ended in the middle of a record")),
+        ("truncated bag", run(&cut, &[k]), format!("error: {c}: frame 2: /cam/image_raw message 2: the bag cannot be read from here on (truncated or corrupt): MCAP file ended in the middle of a record (--skip-bad-frames leaves such frames out)")),
         ("truncated bag (bag-info)", cli_error(&posefm(&["bag-info", c])), format!("error: {c}: truncated or corrupt after message 1 of /cam/image_raw: MCAP file ended in the middle of a record")),
-        ("unknown encoding", run(&bad, &["--topic", "/yuv/image_raw", k]), format!("error: {b}: frame 1: /yuv/image_raw message 1: encoding 'yuv422' is not supported (rgb8, bgr8, rgba8, bgra8, mono8 or mono16)")),
-        ("data shorter than the image", run(&bad, &["--topic", "/short/image_raw", k]), format!("error: {b}: frame 1: /short/image_raw message 1: data holds 2299 bytes, but 24 rows of step 96 are 2304 bytes")),
-        ("CDR that does not parse", run(&bad, &["--topic", "/garbled/image_raw", k]), format!("error: {b}: frame 1: /garbled/image_raw message 1: CDR: header.frame_id claims 1000 element(s) of 1 byte(s) at byte 12, but only 3 bytes follow")),
-        ("unknown compressed format", run(&bad, &["--topic", "/tiff/image_raw/compressed", k]), format!("error: {b}: frame 1: /tiff/image_raw/compressed message 1: format 'tiff' is not supported (jpeg or png)")),
+        ("unknown encoding", run(&bad, &["--topic", "/yuv/image_raw", k]), format!("error: {b}: frame 1: /yuv/image_raw message 1: encoding 'yuv422' is not supported (rgb8, bgr8, rgba8, bgra8, mono8 or mono16) (--skip-bad-frames leaves such frames out)")),
+        ("data shorter than the image", run(&bad, &["--topic", "/short/image_raw", k]), format!("error: {b}: frame 1: /short/image_raw message 1: data holds 2299 bytes, but 24 rows of step 96 are 2304 bytes (--skip-bad-frames leaves such frames out)")),
+        ("CDR that does not parse", run(&bad, &["--topic", "/garbled/image_raw", k]), format!("error: {b}: frame 1: /garbled/image_raw message 1: CDR: header.frame_id claims 1000 element(s) of 1 byte(s) at byte 12, but only 3 bytes follow (--skip-bad-frames leaves such frames out)")),
+        ("unknown compressed format", run(&bad, &["--topic", "/tiff/image_raw/compressed", k]), format!("error: {b}: frame 1: /tiff/image_raw/compressed message 1: format 'tiff' is not supported (jpeg or png) (--skip-bad-frames leaves such frames out)")),
         ("no camera info", run(&bad, &["--topic", "/short/image_raw"]), format!("error: {b}: no sensor_msgs/msg/CameraInfo on /short/camera_info (CameraInfo topics: /yuv/camera_info): pass the camera with --calib FILE or --intrinsics fx,fy,cx,cy")),
         ("no such topic", run(&bad, &["--topic", "/nope"]), format!("error: {b}: no topic /nope; image topics: {image_topics}")),
         ("topic of another type", run(&bad, &["--topic", "/yuv/camera_info"]), format!("error: {b}: topic /yuv/camera_info holds sensor_msgs/msg/CameraInfo, not sensor_msgs/msg/Image or CompressedImage; image topics: {image_topics}")),
@@ -1250,7 +1268,7 @@ fn bad_bags_table() {
         ("not an MCAP file", run(&not_mcap, &[]), format!("error: {}: not an MCAP file (it does not start with the MCAP magic; a ROS 2 bag in the sqlite3 format converts with `ros2 bag convert`)", s(&not_mcap))),
         ("folder of a split bag", run(&two, &[]), format!("error: {}: 2 .mcap files (a split bag): pass one of them", s(&two))),
         ("--odometry-out a folder", run(&single, &[k, "--odometry-out", s(&folder_mcap)]), format!("error: {}: --odometry-out is a folder, not a .mcap file", s(&folder_mcap))),
-        ("--topic without --bag", usage_error(&posefm(&["run", "--weights", "w", "--out", s(&out), "--images", s(&two), "--topic", "/x"])), "error: the argument '--images <DIR>' cannot be used with '--topic <TOPIC>' (usage: posefm run --weights <FILE> --out <DIR> <--images <DIR>|--dataset <KIND> <PATH>|--bag <FILE>|--video <FILE>>; see --help)".into()),
+        ("--topic without --bag", usage_error(&posefm(&["run", "--weights", "w", "--out", s(&out), "--images", s(&two), "--topic", "/x"])), "error: the argument '--images <DIR>' cannot be used with '--topic <TOPIC>' (usage: posefm run --weights <FILE> --out <DIR> <--images <DIR>|--dataset <KIND> <PATH>|--bag <FILE>|--video <SOURCE>>; see --help)".into()),
     ];
     check_table(&rows);
     assert!(
@@ -1281,7 +1299,14 @@ fn skip_bad_frames_prescan_and_skipped_csv() {
         Some((0, None)),
     )
     .unwrap();
-    let (size, skipped) = posefm::run::check_images_skipping(&seq.frames, 10).unwrap();
+    // As if the folder's frames were 10 to 14 of a longer sequence: messages name frames so.
+    let frames: Vec<_> = (seq.frames.iter().cloned())
+        .map(|mut f| {
+            f.index += 10;
+            f
+        })
+        .collect();
+    let (size, skipped) = posefm::run::check_images_skipping(&frames).unwrap();
     assert_eq!(size, (32, 24), "the first readable frame sets the size");
     let got: Vec<(usize, String)> = skipped
         .iter()
@@ -1309,7 +1334,7 @@ fn skip_bad_frames_prescan_and_skipped_csv() {
     std::fs::write(&f[1], b"").unwrap();
     std::fs::write(&f[3], b"").unwrap();
     assert_eq!(
-        err(posefm::run::check_images_skipping(&seq.frames, 0)),
+        err(posefm::run::check_images_skipping(&seq.frames)),
         "1 of 5 frames can be read: at least 2 are needed (with --skip-bad-frames)"
     );
 }

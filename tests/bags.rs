@@ -43,11 +43,7 @@ fn every_encoding_decodes_as_the_same_frame_from_a_file() {
     for (topic, file) in topics {
         let seq = bag::sequence(&bag, Some(topic), Some(k), None).unwrap();
         assert_eq!(seq.timestamps(), STAMPS, "{topic}");
-        assert_eq!(
-            run::check_images(&seq.frames, seq.first).unwrap(),
-            (32, 24),
-            "{topic}"
-        );
+        assert_eq!(run::check_images(&seq.frames).unwrap(), (32, 24), "{topic}");
         let first = seq.frames[0].message.as_ref().unwrap();
         let mut images = BagImages::open(&bag, first).unwrap();
         for (i, frame) in seq.frames.iter().enumerate() {
@@ -130,7 +126,7 @@ fn skip_bad_frames_sets_bad_messages_aside() {
     let bad = fixture("bad.mcap");
     let k = Intrinsics::new(200.0, 210.0, 16.0, 12.0).unwrap();
     let seq = bag::sequence(&bad, Some("/yuv/image_raw"), Some(k), None).unwrap();
-    let (size, skipped) = run::check_images_skipping(&seq.frames, seq.first).unwrap();
+    let (size, skipped) = run::check_images_skipping(&seq.frames).unwrap();
     assert_eq!(size, (32, 24));
     let got: Vec<(usize, &Path, &str)> = skipped
         .iter()

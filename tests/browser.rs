@@ -86,6 +86,40 @@ fn page_gives_the_cli_samples() {
     );
     let outcome = page(&tmp.0, &query);
     assert_eq!(outcome["state"], "done", "{outcome:#}");
+    // The query's inputs are shown in the form; the rate below one frame a second is seconds
+    // per pair; the GPU stages are said to be unmeasured; no request of the page fails.
+    let form = &outcome["form"];
+    assert_eq!(
+        (
+            &form["weights-url"],
+            &form["fx"],
+            &form["cy"],
+            &form["samples"],
+            &form["seed"]
+        ),
+        (
+            &"/data/w.safetensors".into(),
+            &"320".into(),
+            &"60".into(),
+            &"2".into(),
+            &"3".into()
+        ),
+        "{outcome:#}"
+    );
+    let progress = outcome["progress"].as_str().unwrap();
+    assert!(
+        progress.contains("FPS") || progress.contains("s per pair"),
+        "{progress}"
+    );
+    assert!(!progress.contains("0.00 FPS"), "{progress}");
+    assert!(
+        outcome["stages"].as_str().unwrap().contains("GPU stages"),
+        "{outcome:#}"
+    );
+    let failed: Vec<&Value> = (outcome["console"].as_array().unwrap().iter())
+        .filter(|l| l.as_str().is_some_and(|l| l.contains("404")))
+        .collect();
+    assert!(failed.is_empty(), "{failed:?}");
     let result: Value = serde_json::from_str(outcome["result"].as_str().unwrap()).unwrap();
     let set = match result["kernels"].as_str().unwrap() {
         "gemm" => "gpu",
@@ -203,5 +237,23 @@ fn page_tells_bad_input_as_the_cli() {
         with("w.safetensors", "calib=/data/chain.yaml&camera=cam7"),
     );
     assert!(said.contains("cam7"), "{said}");
+
+    // No camera at all: the page names its own fields, says the run stopped, and shows the
+    // error where the Run button is, above the figure.
+    let outcome = page(&tmp.0, &with("w.safetensors", "samples=2"));
+    assert_eq!(outcome["state"], "error", "{outcome:#}");
+    let error = outcome["error"].as_str().unwrap();
+    assert!(
+        error.contains("intrinsics=fx,fy,cx,cy") && error.contains("fx, fy, cx and cy fields"),
+        "{error}"
+    );
+    assert_eq!(
+        outcome["progress"],
+        "stopped by an error (below the Run button)"
+    );
+    assert!(
+        outcome["error_top"].as_f64().unwrap() < 800.0,
+        "{outcome:#}"
+    );
     println!("bad weights, a frame that is no image, a frame of another size, a camera the calibration lacks: the page said what the CLI says");
 }

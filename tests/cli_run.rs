@@ -3,7 +3,7 @@
 //! in-process. The errors of bad input are checked too (those need no GPU).
 
 mod common;
-use common::{fails_with, posefm, read, s};
+use common::{csv_without, fails_with, posefm, read, s};
 
 use common::{write_frames, TempDir};
 
@@ -289,6 +289,7 @@ fn run_writes_every_output_as_the_library_computes_it() {
             "metrics.json",
             "motions.csv",
             "posegraph.g2o",
+            "run.json",
             "samples.csv",
             "trajectory.kitti",
             "trajectory.png",
@@ -608,4 +609,202 @@ fn inspect_takes_weights_as_a_flag_too() {
             "{option} has help text: {line}"
         );
     }
+}
+
+/// `--stride 2` runs every second frame: the motions, samples and covariances of a folder
+/// holding those frames alone, bit for bit, with the source's frame indices in frames.csv and
+/// motions.csv (each pair spans two source frames).
+#[test]
+fn stride_keeps_every_nth_frame() {
+    let tmp = TempDir::new("cli", "stride");
+    let frames = write_frames(&tmp.0.join("all"), 5, 160, 120);
+    let every_second = tmp.0.join("every-second");
+    std::fs::create_dir_all(&every_second).unwrap();
+    for (k, frame) in frames.iter().step_by(2).enumerate() {
+        std::fs::copy(frame, every_second.join(format!("frame{k}.png"))).unwrap();
+    }
+    let wpath = tmp.0.join("w.safetensors");
+    synth::synth_weights(ModelKind::PoseFm, 7)
+        .save(&wpath)
+        .unwrap();
+    let run = |images: &Path, out: &Path, extra: &[&str]| {
+        let base = [
+            "run",
+            "-q",
+            "-w",
+            s(&wpath),
+            "-i",
+            s(images),
+            "--intrinsics",
+            "200,210,80,60",
+            "-o",
+            s(out),
+            "--samples",
+            "3",
+            "--steps",
+            "2",
+        ];
+        let o = posefm(&[&base[..], extra].concat());
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    let (strided, plain) = (tmp.0.join("strided"), tmp.0.join("plain"));
+    run(&tmp.0.join("all"), &strided, &["--stride", "2"]);
+    run(&every_second, &plain, &[]);
+    // Without timestamps a frame's time is its index: t0, t1 differ with the indices.
+    let indices = ["t0", "t1", "frame0", "frame1"];
+    for file in ["motions.csv", "samples.csv", "covariances.csv"] {
+        assert_eq!(
+            csv_without(&read(&strided.join(file)), &indices),
+            csv_without(&read(&plain.join(file)), &indices),
+            "{file}"
+        );
+    }
+    let motions = read(&strided.join("motions.csv"));
+    let header: Vec<&str> = motions.lines().next().unwrap().split(',').collect();
+    let others: Vec<&str> = (header.iter().copied())
+        .filter(|h| !h.starts_with("frame"))
+        .collect();
+    let pairs: Vec<(String, String)> = csv_without(&motions, &others)
+        .into_iter()
+        .map(|r| (r[0].clone(), r[1].clone()))
+        .collect();
+    assert_eq!(pairs, [("0".into(), "2".into()), ("2".into(), "4".into())]);
+    let listed: Vec<String> = (read(&strided.join("frames.csv")).lines().skip(1))
+        .map(|l| l.split(',').next().unwrap().to_string())
+        .collect();
+    assert_eq!(listed, ["0", "2", "4"]);
+    let o = posefm(&[
+        "run",
+        "-w",
+        s(&wpath),
+        "-i",
+        s(&tmp.0.join("all")),
+        "--intrinsics",
+        "200,210,80,60",
+        "-o",
+        s(&tmp.0.join("one")),
+        "--stride",
+        "5",
+    ]);
+    fails_with(
+        &o,
+        1,
+        &["--stride 5", "keeps 1 frame: at least 2 are needed"],
+    );
+}
+
+/// A sequence run in three chunks that overlap by one frame (`--frames 0:3`, `2:5`, `4:6`),
+/// joined by `posefm merge`: every file of the one-process run, byte for byte (the chunks draw
+/// the whole run's x0: a skip-ahead of its generator). A gap, chunks of another seed, and a
+/// folder that is no run are refused, naming the chunks.
+#[test]
+fn chunks_merge_into_the_whole_run_bit_for_bit() {
+    let tmp = TempDir::new("cli", "merge");
+    write_frames(&tmp.0.join("images"), 6, 160, 120);
+    let wpath = tmp.0.join("w.safetensors");
+    synth::synth_weights(ModelKind::PoseFm, 7)
+        .save(&wpath)
+        .unwrap();
+    let mut gt = posefm::Trajectory::new();
+    for i in 0..5 {
+        // One motion per pair: 6 poses for the 6 frames.
+        gt.push(&[
+            1.0 + 0.1 * i as f64,
+            0.05,
+            -0.02 * i as f64,
+            0.0,
+            0.01,
+            0.03,
+        ]);
+    }
+    let gt_path = tmp.0.join("gt.kitti");
+    std::fs::write(&gt_path, trajectory::kitti_string(&gt.camera())).unwrap();
+    let images = tmp.0.join("images");
+    let run = |out: &Path, extra: &[&str]| {
+        let base = [
+            "run",
+            "-q",
+            "-w",
+            s(&wpath),
+            "-i",
+            s(&images),
+            "--intrinsics",
+            "200,210,80,60",
+            "--gt",
+            s(&gt_path),
+            "-o",
+            s(out),
+            "--samples",
+            "3",
+            "--steps",
+            "2",
+        ];
+        let o = posefm(&[&base[..], extra].concat());
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    let whole = tmp.0.join("whole");
+    run(&whole, &["--seed", "5"]);
+    let chunks: Vec<_> = ["0:3", "2:5", "4:6"]
+        .iter()
+        .map(|range| {
+            let dir = tmp.0.join(format!("chunk-{}", range.replace(':', "-")));
+            run(&dir, &["--frames", range, "--seed", "5"]);
+            dir
+        })
+        .collect();
+    let merged = tmp.0.join("merged");
+    let mut args = vec!["merge", s(&merged)];
+    args.extend(chunks.iter().map(|c| s(c)));
+    let o = posefm(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut names: Vec<String> = std::fs::read_dir(&whole)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert!(names.contains(&"metrics.json".to_string()), "{names:?}");
+    for name in &names {
+        assert_eq!(
+            std::fs::read(merged.join(name)).unwrap(),
+            std::fs::read(whole.join(name)).unwrap(),
+            "{name} of the merged chunks differs from the whole run's"
+        );
+    }
+    // A gap between the chunks: 0:3 ends at frame 2, 4:6 starts at 4.
+    let o = posefm(&["merge", s(&tmp.0.join("gap")), s(&chunks[0]), s(&chunks[2])]);
+    fails_with(
+        &o,
+        1,
+        &[
+            s(&chunks[0]),
+            s(&chunks[2]),
+            "ends at frame 2",
+            "starts at frame 4",
+            "a gap",
+        ],
+    );
+    let other_seed = tmp.0.join("other-seed");
+    run(&other_seed, &["--frames", "2:5", "--seed", "6"]);
+    let o = posefm(&[
+        "merge",
+        s(&tmp.0.join("seeds")),
+        s(&chunks[0]),
+        s(&other_seed),
+    ]);
+    fails_with(
+        &o,
+        1,
+        &[
+            s(&chunks[0]),
+            s(&other_seed),
+            "not chunks of one run",
+            "sampler",
+        ],
+    );
+    let o = posefm(&["merge", s(&tmp.0.join("none")), s(&chunks[0]), s(&images)]);
+    fails_with(
+        &o,
+        1,
+        &["run.json", "not the folder of a finished posefm run"],
+    );
 }

@@ -71,7 +71,7 @@ fn usage_errors_exit_2() {
     fails_with(
         &posefm(&["run", "-w", "w.safetensors", "-o", "out"]),
         2,
-        &["not provided: <--images <DIR>|--dataset <KIND> <PATH>|--bag <FILE>|--video <FILE>>"],
+        &["not provided: <--images <DIR>|--dataset <KIND> <PATH>|--bag <FILE>|--video <SOURCE>>"],
     );
 }
 
@@ -292,10 +292,10 @@ fn run_lists_flow_and_removes_a_stale_one() {
     let o = run(&["--save-flow"]);
     let err = stderr(&o);
     assert!(o.status.success(), "{err}");
-    let wrote = err.trim_end().split("; wrote ").nth(1).unwrap();
+    let wrote = err.trim_end().split("; wrote into ").nth(1).unwrap();
     assert_eq!(
         wrote,
-        "trajectory.tum, trajectory.kitti, frames.csv, motions.csv, samples.csv, covariances.csv, trajectory_cov.csv, posegraph.g2o, trajectory.png, flow/"
+        format!("{}: trajectory.tum, trajectory.kitti, frames.csv, motions.csv, samples.csv, covariances.csv, trajectory_cov.csv, posegraph.g2o, trajectory.png, flow/, run.json", s(&out))
     );
     assert!(out.join("flow/000000.flo").is_file());
     std::fs::write(out.join("flow/000007.flo"), "from an even earlier run").unwrap();

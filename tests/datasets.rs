@@ -447,7 +447,7 @@ fn image_folders_ground_truth_files_and_image_checks() {
     .unwrap();
     // Natural order, and regardless of case.
     assert_eq!(names(&seq), ["f0.PNG", "f9.png", "f10.png", "F100.png"]);
-    assert_eq!(run::check_images(&seq.frames, seq.first).unwrap(), (8, 8));
+    assert_eq!(run::check_images(&seq.frames).unwrap(), (8, 8));
     let d = dir.display();
     assert_eq!(
         seq.notes,
@@ -524,7 +524,7 @@ fn image_folders_ground_truth_files_and_image_checks() {
 
     // A frame of another size, a file that is not an image, a truncated PNG and JPEG.
     image::RgbImage::new(8, 6).save(dir.join("f9.png")).unwrap();
-    let e = run::check_images(&seq_frames(&dir, k), 0)
+    let e = run::check_images(&seq_frames(&dir, k))
         .unwrap_err()
         .to_string();
     assert!(
@@ -535,7 +535,7 @@ fn image_folders_ground_truth_files_and_image_checks() {
         "{e}"
     );
     std::fs::write(dir.join("f9.png"), b"definitely not a png").unwrap();
-    let e = run::check_images(&seq_frames(&dir, k), 0)
+    let e = run::check_images(&seq_frames(&dir, k))
         .unwrap_err()
         .to_string();
     assert!(e.contains("f9.png") && e.contains("frame 1"), "{e}");

@@ -179,6 +179,8 @@ fn run_options(out: &std::path::Path, weights: &std::path::Path) -> posefm::run:
         ground_truth: GroundTruthChoice::Dataset,
         scale: ScaleChoice::GroundTruth,
         frames: Some((0, Some(FRAMES))),
+        stride: 1,
+        stream_timeout: std::time::Duration::from_secs(10),
         gpu: posefm::gpu::Options::from_vars(|name| std::env::var(name).ok()).unwrap(),
         save_flow: false,
         skip_bad_frames: false,

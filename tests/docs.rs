@@ -208,7 +208,10 @@ fn topic_pages() -> Vec<(PathBuf, String)> {
 fn readme_is_short_and_links_every_topic_page() {
     let text = readme();
     let lines = text.lines().count();
-    assert!(lines <= 200, "README.md has {lines} lines: move the detail to docs/");
+    assert!(
+        lines <= 200,
+        "README.md has {lines} lines: move the detail to docs/"
+    );
     for (page, _) in topic_pages() {
         let name = page.file_name().unwrap().to_string_lossy();
         assert!(

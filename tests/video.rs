@@ -7,7 +7,7 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use common::{fails_with, posefm, read, s};
+use common::{csv_without as without, fails_with, posefm, read, s};
 
 fn have_ffmpeg() -> bool {
     let found = Command::new("ffmpeg").arg("-version").output().is_ok();
@@ -84,21 +84,6 @@ fn run(w: &Path, source: &[&str], out: &Path, extra: &[&str]) {
     args.extend(extra);
     let o = posefm(&args);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-}
-
-/// A CSV without the columns named `drop`.
-fn without(text: &str, drop: &[&str]) -> Vec<Vec<String>> {
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let keep: Vec<usize> = (0..header.len())
-        .filter(|&i| !drop.contains(&header[i]))
-        .collect();
-    lines
-        .map(|l| {
-            let cells: Vec<&str> = l.split(',').collect();
-            keep.iter().map(|&i| cells[i].to_string()).collect()
-        })
-        .collect()
 }
 
 /// The video's frames give the motions and samples of the same frames as PNG files, bit for
@@ -258,4 +243,313 @@ fn video_errors_name_the_flag_and_the_fix() {
     let missing = d.join("no.mp4");
     fails_with(&with_camera(&missing, &[]), 1, &["--video", "no such file"]);
     assert!(!out.exists(), "no output folder after an error");
+}
+
+/// Five textured 320x240 PNG frames that move a little from one to the next.
+fn png_frames(d: &Path) -> PathBuf {
+    let png = d.join("png");
+    common::write_frames(&png, 5, 320, 240);
+    png
+}
+
+/// The frames of a flow/ folder of `run --save-flow`.
+fn flows(out: &Path) -> Vec<posefm::io::flo::FlowField> {
+    (0..4)
+        .map(|i| {
+            let path = out.join(format!("flow/{i:06}.flo"));
+            posefm::io::flo::FlowField::from_flo(&std::fs::read(&path).unwrap(), &path).unwrap()
+        })
+        .collect()
+}
+
+/// A lossless video (FFV1 in Matroska, RGB) of PNG frames gives their motions, samples and
+/// covariances bit for bit; an H.264 mp4 of them (yuv420p, CRF 18, as a phone or a screen
+/// recorder would make it) runs too, and its flow stays within H264_FLOW_PX of the lossless one.
+#[test]
+fn a_lossless_video_is_its_frames_and_h264_moves_the_flow_little() {
+    if !have_ffmpeg() {
+        return;
+    }
+    let d = dir("lossless");
+    let png = png_frames(&d);
+    let w = d.join("w.safetensors");
+    assert!(posefm(&["synth-weights", "-q", "-o", s(&w)])
+        .status
+        .success());
+    let pattern = png.join("frame%d.png");
+    let (lossless, h264) = (d.join("frames.mkv"), d.join("frames.mp4"));
+    ffmpeg(&[
+        "-framerate",
+        "10",
+        "-i",
+        s(&pattern),
+        "-c:v",
+        "ffv1",
+        "-pix_fmt",
+        "bgr0",
+        s(&lossless),
+    ]);
+    ffmpeg(&[
+        "-framerate",
+        "10",
+        "-i",
+        s(&pattern),
+        "-c:v",
+        "libx264",
+        "-crf",
+        "18",
+        "-pix_fmt",
+        "yuv420p",
+        s(&h264),
+    ]);
+    let out = |name: &str| d.join(name);
+    run(&w, &["--images", s(&png)], &out("images"), &["--save-flow"]);
+    run(
+        &w,
+        &["--video", s(&lossless)],
+        &out("lossless"),
+        &["--save-flow"],
+    );
+    run(&w, &["--video", s(&h264)], &out("h264"), &["--save-flow"]);
+    for file in ["motions.csv", "samples.csv", "covariances.csv"] {
+        assert_eq!(
+            without(&read(&out("lossless").join(file)), &["t0", "t1"]),
+            without(&read(&out("images").join(file)), &["t0", "t1"]),
+            "{file}"
+        );
+    }
+    let (exact, lossy) = (flows(&out("lossless")), flows(&out("h264")));
+    let (mut max, mut sum, mut n) = (0f32, 0f64, 0usize);
+    for (a, b) in exact.iter().zip(&lossy) {
+        for (x, y) in a.data.iter().zip(&b.data) {
+            max = max.max((x - y).abs());
+            sum += (x - y).abs() as f64;
+            n += 1;
+        }
+    }
+    let mean = sum / n as f64;
+    println!(
+        "H.264 (CRF 18) against lossless: flow max {max:.4} px, mean {mean:.5} px over 4 pairs"
+    );
+    assert!(
+        max < H264_FLOW_PX && mean < H264_FLOW_MEAN_PX,
+        "{max} px, mean {mean} px"
+    );
+}
+
+/// How far H.264 at CRF 18 may move the flow (pixels of the 448x640 crop): about twice what it
+/// measured on these synthetic frames and weights (max 0.83 px, mean 0.142 px; Debian 12's
+/// FFmpeg 5.1 and x264).
+const H264_FLOW_PX: f32 = 2.0;
+const H264_FLOW_MEAN_PX: f64 = 0.3;
+
+/// Bad videos, each with its message: a video cut off in the middle runs the frames before the
+/// cut and says so; a frame size that changes mid-stream is refused.
+#[test]
+fn a_cut_video_and_a_size_change() {
+    if !have_ffmpeg() {
+        return;
+    }
+    let d = dir("damaged");
+    let png = png_frames(&d);
+    let w = d.join("w.safetensors");
+    assert!(posefm(&["synth-weights", "-q", "-o", s(&w)])
+        .status
+        .success());
+    let whole = d.join("whole.avi");
+    // MJPEG in AVI: every frame stands alone, so a file cut short still decodes to its cut.
+    ffmpeg(&[
+        "-framerate",
+        "10",
+        "-i",
+        s(&png.join("frame%d.png")),
+        "-c:v",
+        "mjpeg",
+        "-q:v",
+        "3",
+        s(&whole),
+    ]);
+    let bytes = std::fs::read(&whole).unwrap();
+    let cut = d.join("cut.avi");
+    std::fs::write(&cut, &bytes[..bytes.len() * 55 / 100]).unwrap();
+    let run_video = |video: &Path, out: &Path| {
+        posefm(&[
+            "run",
+            "-w",
+            s(&w),
+            "-o",
+            s(out),
+            "--video",
+            s(video),
+            "--intrinsics",
+            "300,300,160,120",
+            "--samples",
+            "2",
+            "--steps",
+            "2",
+        ])
+    };
+    let out = d.join("out");
+    let o = run_video(&cut, &out);
+    let err = String::from_utf8_lossy(&o.stderr);
+    println!("{err}");
+    assert!(o.status.success(), "{err}");
+    let pairs = read(&out.join("motions.csv")).lines().count() - 1;
+    assert!(
+        (1..4).contains(&pairs),
+        "{pairs} pairs of the 4 before the cut"
+    );
+    assert!(err.contains("ffprobe read past damage"), "{err}");
+
+    let segment = |size: &str, name: &str| {
+        let path = d.join(name);
+        ffmpeg(&[
+            "-f",
+            "lavfi",
+            "-i",
+            &format!("testsrc2=size={size}:rate=10"),
+            "-frames:v",
+            "3",
+            "-c:v",
+            "libx264",
+            "-pix_fmt",
+            "yuv420p",
+            s(&path),
+        ]);
+        std::fs::read(&path).unwrap()
+    };
+    let spliced = d.join("spliced.ts");
+    std::fs::write(
+        &spliced,
+        [segment("320x240", "a.ts"), segment("160x120", "b.ts")].concat(),
+    )
+    .unwrap();
+    let out = d.join("out-spliced");
+    fails_with(
+        &run_video(&spliced, &out),
+        1,
+        &[
+            s(&spliced),
+            "is 160x120, but the stream is 320x240",
+            "changes mid-stream",
+            "scale=320:240",
+        ],
+    );
+    assert!(!out.exists(), "no output folder after an error");
+}
+
+/// A live MPEG-TS stream that ffmpeg sends to 127.0.0.1 in real time (`-re`, 10 frames a second
+/// for 8 s, starting 1.5 s after posefm), faster than lavapipe takes it: frames are dropped and counted in metrics.json, the
+/// processed frames come in order, and the run ends cleanly when the stream stops sending
+/// (`--stream-timeout`), with the files of every pair. Loopback only; both processes are this
+/// test's, waited for with a deadline and killed by it if they overrun.
+#[test]
+fn a_live_stream_drops_what_the_gpu_cannot_take() {
+    if !have_ffmpeg() {
+        return;
+    }
+    use std::time::{Duration, Instant};
+    let d = dir("live");
+    let w = d.join("w.safetensors");
+    assert!(posefm(&["synth-weights", "-q", "-o", s(&w)])
+        .status
+        .success());
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let url = format!("udp://127.0.0.1:{port}");
+    let out = d.join("out");
+    let bin = env!("CARGO_BIN_EXE_posefm");
+    let mut run = Command::new(bin)
+        .args(["run", "-w", s(&w), "-o", s(&out), "--video", &url])
+        .args([
+            "--intrinsics",
+            "300,300,160,120",
+            "--samples",
+            "2",
+            "--steps",
+            "2",
+        ])
+        .args(["--stream-timeout", "6"])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The receiver joins a stream in progress, as a camera's viewer does: every keyframe (one a
+    // second) carries the codec's headers.
+    std::thread::sleep(Duration::from_millis(1500));
+    let mut send = Command::new("ffmpeg")
+        .args([
+            "-v",
+            "error",
+            "-re",
+            "-f",
+            "lavfi",
+            "-i",
+            "testsrc2=size=320x240:rate=10",
+            "-t",
+            "8",
+        ])
+        .args([
+            "-c:v",
+            "libx264",
+            "-g",
+            "10",
+            "-x264-params",
+            "repeat-headers=1",
+        ])
+        .args(["-pix_fmt", "yuv420p", "-f", "mpegts"])
+        .arg(format!("{url}?pkt_size=1316"))
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let wait = |child: &mut std::process::Child, what: &str| loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return status;
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("{what} did not end within 120 s");
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert!(wait(&mut send, "the sender").success());
+    let status = wait(&mut run, "posefm run");
+    let mut err = String::new();
+    std::io::Read::read_to_string(run.stderr.as_mut().unwrap(), &mut err).unwrap();
+    println!("{err}");
+    assert!(status.success(), "{err}");
+    let metrics: serde_json::Value =
+        serde_json::from_str(&read(&out.join("metrics.json"))).unwrap();
+    let live = &metrics["live"];
+    let (received, processed, dropped) = (
+        live["frames_received"].as_u64().unwrap(),
+        live["frames_processed"].as_u64().unwrap(),
+        live["frames_dropped"].as_u64().unwrap(),
+    );
+    assert!(processed >= 2 && dropped > 0, "{live}");
+    assert!(received >= processed + dropped, "{live}");
+    assert!(
+        live["ended"].as_str().unwrap().contains("--stream-timeout"),
+        "{live}"
+    );
+    assert!(
+        err.contains(&format!("dropped {dropped} of {received} frames")),
+        "{err}"
+    );
+    // The processed frames in the source's order, and each pair between two of them.
+    let frames = without(
+        &read(&out.join("frames.csv")),
+        &["file", "topic", "message"],
+    );
+    assert_eq!(frames.len() as u64, processed);
+    let index: Vec<u64> = frames.iter().map(|r| r[0].parse().unwrap()).collect();
+    let time: Vec<f64> = frames.iter().map(|r| r[1].parse().unwrap()).collect();
+    assert!(index.windows(2).all(|p| p[0] < p[1]), "{index:?}");
+    assert!(time.windows(2).all(|p| p[0] < p[1]), "{time:?}");
+    let pairs = read(&out.join("motions.csv")).lines().count() - 1;
+    assert_eq!(pairs as u64, processed - 1);
+    println!("live: {received} frames received, {processed} processed, {dropped} dropped");
 }

@@ -22,6 +22,14 @@ const NO_WEBGPU = `This browser has no WebGPU (navigator.gpu is missing), so pos
 - Safari has it from version 26; before, Develop > Feature Flags > WebGPU.
 - The page must come from https:// or from localhost (WebGPU needs a secure context).`;
 
+// navigator.gpu is there, but the browser gives the page no adapter (WebGPU turned off, or the
+// GPU on the browser's blocklist): the native hint about Mesa does not apply here.
+const NO_ADAPTER = `This browser has WebGPU but gives the page no GPU adapter, so posefm cannot run here.
+- Chrome and Edge: chrome://gpu says whether WebGPU is enabled and why not; a GPU on the
+  blocklist runs with --enable-unsafe-webgpu (on Linux also --enable-features=Vulkan).
+- Without a GPU, Chrome can run WebGPU on the CPU: --enable-unsafe-webgpu
+  --use-webgpu-adapter=swiftshader (slow: minutes a pair).`;
+
 let stopRequested = false;
 // Rejected when the wasm module traps (a panic is a bug: its message is on the console): every
 // wait of a run races it, so a run always ends.
@@ -50,7 +58,9 @@ function setState(state) { document.body.dataset.state = state; }
 function fail(e) {
   const message = e instanceof Error ? e.message : String(e);
   $('error').textContent = message;
+  $('progress-text').textContent = 'stopped by an error (below the Run button)';
   setState('error');
+  $('error').scrollIntoView?.({ block: 'nearest' });
 }
 
 async function fetchBytes(url) {
@@ -114,9 +124,12 @@ function fromQuery(query) {
   const calib = query.get('calib');
   return {
     weights: async () => ({ bytes: await fetchBytes(query.get('weights')), name: baseName(query.get('weights')) }),
-    camera: async () => calib
-      ? { text: new TextDecoder().decode(await fetchBytes(calib)), name: baseName(calib) }
-      : { text: query.get('intrinsics') ?? '', name: undefined },
+    camera: async () => {
+      if (calib) return { text: new TextDecoder().decode(await fetchBytes(calib)), name: baseName(calib) };
+      const k = query.get('intrinsics');
+      if (!k) throw new Error('give the camera: intrinsics=fx,fy,cx,cy or calib=URL in the query (the form\'s fx, fy, cx and cy fields, or its calibration file)');
+      return { text: k, name: undefined };
+    },
     cameraId: query.get('camera') ?? '',
     frames: async () => urls.map(url => ({ name: baseName(url), load: async () => ({ bytes: await fetchBytes(url) }) })),
     samples: query.get('samples') ?? '10',
@@ -141,7 +154,10 @@ function fromForm() {
     camera: async () => {
       if (calib) return { text: await calib.text(), name: calib.name };
       const k = ['fx', 'fy', 'cx', 'cy'].map(id => $(id).value.trim());
-      if (k.some(v => v === '')) throw new Error('give the camera: fx, fy, cx and cy, or a calibration file');
+      if (k.every(v => v === '')) throw new Error('give the camera: fx, fy, cx and cy, or a calibration file');
+      const bad = ['fx', 'fy', 'cx', 'cy'].find((id, i) => !Number.isFinite(Number(k[i])) || k[i] === '');
+      if (bad) throw new Error(`camera field ${bad}: '${$(bad).value}' is not a number (pixels)`);
+      if (!(Number(k[0]) > 0 && Number(k[1]) > 0)) throw new Error('camera fields fx and fy: the focal lengths must be positive (pixels)');
       return { text: k.join(','), name: undefined };
     },
     cameraId: $('camera-id').value.trim(),
@@ -175,10 +191,20 @@ const STAGE_NAMES = {
   readback: 'GPU work and readback (the wait)',
 };
 
+// The GPU's own stages (pyramid, decoder, encoder, sampler) need timestamp queries, which the
+// page's engine does not record: said so in the table, beside the CPU clock's stages.
+const GPU_STAGES = 'GPU stages (pyramid, flow decoder, FMNet, sampler): not measured on the web (timestamp queries are not wired into the page; posefm bench gives them natively)';
+
 function showStages(stages) {
   const rows = Object.entries(stages).map(([name, ms]) => `<tr><th>${STAGE_NAMES[name]}</th><td>${median(ms).toFixed(1)} ms</td></tr>`);
-  $('stages').innerHTML = '<tr><th>stage (median per frame, CPU clock)</th><td></td></tr>' + rows.join('');
+  $('stages').innerHTML = '<tr><th>stage (median per frame, CPU clock)</th><td></td></tr>' + rows.join('') +
+    `<tr><th colspan="2">${GPU_STAGES}</th></tr>`;
 }
+
+// The rate of a run: frames per second, or seconds per pair below one frame a second.
+const rate = (pairs, seconds) => (pairs / seconds >= 1
+  ? `${(pairs / seconds).toFixed(2)} FPS`
+  : `${(seconds / pairs).toFixed(1)} s per pair`);
 
 function offerDownloads(session) {
   const files = [
@@ -226,6 +252,11 @@ async function run(inputs) {
     if (frames.length < 2) throw new Error(`${frames.length} frames: at least 2 are needed`);
     // The browser's own words for its adapter (wgpu's name of it is empty on the web).
     const gpu = await guarded(navigator.gpu.requestAdapter());
+    if (!gpu) {
+      $('nowebgpu').textContent = NO_ADAPTER;
+      $('nowebgpu').hidden = false;
+      throw new Error(NO_ADAPTER);
+    }
     const info = gpu?.info ?? {};
     const browserAdapter = [info.vendor, info.architecture, info.device, info.description].filter(Boolean).join(' ');
     $('progress-text').textContent = 'building the engine...';
@@ -264,7 +295,7 @@ async function run(inputs) {
       const seconds = (performance.now() - first) / 1e3;
       $('progress').value = (i + 1) / frames.length;
       $('progress-text').textContent = `frame ${i + 1} of ${frames.length}` +
-        (pairs > 0 && seconds > 0 ? `, ${(pairs / seconds).toFixed(2)} FPS` : '');
+        (pairs > 0 && seconds > 0 ? `, ${rate(pairs, seconds)}` : '');
       showStages(stages);
     }
     const pairs = JSON.parse(session.motions_json());
@@ -294,6 +325,21 @@ async function run(inputs) {
   }
 }
 
+// The inputs a query string gives, shown in the form's fields (the frames, which have no URL
+// field, in the progress line), so that the page says what it runs.
+function showQueryInForm(query) {
+  const set = (id, value) => { if (value !== null) $(id).value = value; };
+  set('weights-url', query.get('weights'));
+  const k = (query.get('intrinsics') ?? '').split(',');
+  if (k.length >= 4) ['fx', 'fy', 'cx', 'cy'].forEach((id, i) => set(id, k[i]));
+  set('camera-id', query.get('camera'));
+  set('samples', query.get('samples'));
+  set('seed', query.get('seed'));
+  set('kernels', query.get('kernels'));
+  const frames = query.get('frames');
+  if (frames) $('progress-text').textContent = `frames from the query: ${frames.split(',').filter(Boolean).length}`;
+}
+
 async function main() {
   if (!navigator.gpu) {
     $('nowebgpu').textContent = NO_WEBGPU;
@@ -308,7 +354,9 @@ async function main() {
   });
   await init();
   $('run').disabled = false;
-  const scripted = fromQuery(new URLSearchParams(location.search));
+  const query = new URLSearchParams(location.search);
+  showQueryInForm(query);
+  const scripted = fromQuery(query);
   if (scripted) await run(scripted);
   else setState('ready');
 }

@@ -5,6 +5,7 @@ The Rust library does all the work; this package only names it:
 - :class:`Engine` -- weights loaded once; ``flow``, ``estimate`` and ``odometry``;
 - :class:`Odometry` -- a stream of frames: ``push``, ``poses``, ``motions``;
 - :class:`Motion` -- one pair's samples, mean, std and covariance;
+- :func:`video_frames` -- a video's frames and their times, decoded by FFmpeg;
 - :mod:`posefm.eval` -- ATE and RPE as ``posefm eval`` computes them;
 - :class:`PosefmError`, with :class:`InputError` (bad input) and :class:`GpuError`.
 """
@@ -16,7 +17,9 @@ from ._posefm import (
     Motion,
     Odometry,
     PosefmError,
+    VideoFrames,
     __version__,
+    video_frames,
 )
 from . import eval
 
@@ -27,6 +30,8 @@ __all__ = [
     "Motion",
     "Odometry",
     "PosefmError",
+    "VideoFrames",
     "eval",
+    "video_frames",
     "__version__",
 ]

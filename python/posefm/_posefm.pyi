@@ -16,11 +16,13 @@ __all__ = [
     "Odometry",
     "PosefmError",
     "Stats",
+    "VideoFrames",
     "__version__",
     "_frame_rgba",
     "ate",
     "evaluate",
     "rpe",
+    "video_frames",
 ]
 
 _Path = Union[str, "os.PathLike[str]"]
@@ -213,3 +215,21 @@ def rpe(
     stamps: Optional[Sequence[float]] = None,
 ) -> Tuple[Stats, Stats]: ...
 def _frame_rgba(img: _ImageLike, *, bgr: bool = False) -> Tuple[int, int, bytes]: ...
+
+@final
+class VideoFrames:
+    """A video's frames in presentation order: (seconds from the first frame, HxWx3 uint8 RGB)."""
+
+    def __iter__(self) -> "VideoFrames": ...
+    def __next__(self) -> Tuple[float, npt.NDArray[np.uint8]]: ...
+    def __len__(self) -> int: ...
+    @property
+    def timestamps(self) -> List[float]: ...
+    @property
+    def size(self) -> Tuple[int, int]: ...
+    @property
+    def rotation(self) -> int: ...
+
+def video_frames(
+    path: _Path, *, ffmpeg: Optional[_Path] = None, coded_orientation: bool = False
+) -> VideoFrames: ...

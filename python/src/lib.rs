@@ -10,6 +10,7 @@
 mod convert;
 mod engine;
 mod evaluation;
+mod video;
 
 use std::panic::AssertUnwindSafe;
 use std::sync::mpsc::{self, RecvTimeoutError};
@@ -120,6 +121,8 @@ fn _posefm(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(evaluation::ate, m)?)?;
     m.add_function(wrap_pyfunction!(evaluation::rpe, m)?)?;
     m.add_function(wrap_pyfunction!(convert::_frame_rgba, m)?)?;
+    m.add_class::<video::VideoFrames>()?;
+    m.add_function(wrap_pyfunction!(video::video_frames, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -176,15 +176,21 @@ impl PlanReport {
 
     /// A table: every dispatch, then the totals.
     pub fn table(&self) -> String {
+        // The two text columns as wide as their longest entry, so that the numbers line up.
+        let widest = |len: fn(&PlannedDispatch) -> usize| {
+            self.dispatches.iter().map(len).max().unwrap_or(0).max(8) + 2
+        };
+        let label_w = widest(|d| d.label.len());
+        let kernel_w = widest(|d| d.work.kernel.describe().len());
         let mut out = format!(
-            "{} kernels, planned on {}; bound per dispatch = {PLAN_FORMULA} (instructions per FMA: RADV's count for navi31, 1 where not measured)\n\n{:<34}{:<32}{:>5}{:>18}{:>14}{:>10}{:>12}{:>7}{:>10}\n",
+            "{} kernels, planned on {}; bound per dispatch = {PLAN_FORMULA} (instructions per FMA: RADV's count for navi31, 1 where not measured)\n\n{:<label_w$}{:<kernel_w$}{:>5}{:>18}{:>14}{:>10}{:>12}{:>7}{:>10}\n",
             self.kernels, self.adapter, "dispatch", "kernel", "wg", "workgroups", "MACs", "chain", "bytes", "i/FMA", "bound us"
         );
         for d in &self.dispatches {
             let (w, c) = (&d.work, &d.work.cost);
             let [x, y, z] = w.groups;
             out += &format!(
-                "{:<34}{:<32}{:>5}{:>18}{:>14}{:>10}{:>12}{:>7.2}{:>10.2}\n",
+                "{:<label_w$}{:<kernel_w$}{:>5}{:>18}{:>14}{:>10}{:>12}{:>7.2}{:>10.2}\n",
                 d.label,
                 w.kernel.describe(),
                 w.kernel.workgroup_size(),

@@ -294,6 +294,15 @@ impl Engine {
         self.last_flow_async().await
     }
 
+    /// Starts the seeded x0 stream where a run from the first frame would be at `pair`: a run of
+    /// part of a sequence (`--frames START:END`, a chunk) then draws the whole run's samples for
+    /// its pairs, and chunks join bit for bit. No effect with given x0.
+    pub fn start_at_pair(&mut self, pair: usize) {
+        if let InitialSamples::Seed(seed) = self.config.init {
+            self.x0 = X0Generator::after(seed, (pair * self.config.samples) as u64);
+        }
+    }
+
     /// The flow of the last pair run (pixels of the 448 x 640 crop), e.g. for `--save-flow`.
     #[cfg(not(target_arch = "wasm32"))]
     pub fn last_flow(&self) -> Result<FlowField> {

@@ -84,11 +84,7 @@ impl Gpu {
                 .await
                 .map_err(|_| Error::NoAdapter)?,
         };
-        let limits = match (&options.custom_limits, options.limits) {
-            (Some(custom), _) => custom.clone(),
-            (None, DeviceLimits::Adapter) => adapter.limits(),
-            (None, DeviceLimits::WebGpuDefault) => wgpu::Limits::default(),
-        };
+        let limits = device_limits(&adapter, options);
         // Cooperative matrices only where asked for: they are an experimental feature of wgpu,
         // and a device opened for them is one a browser cannot be.
         let matrix = wgpu::Features::EXPERIMENTAL_COOPERATIVE_MATRIX | wgpu::Features::SHADER_F16;
@@ -431,19 +427,45 @@ fn adapters() -> Vec<wgpu::Adapter> {
 /// What `posefm adapters --verbose` says of every adapter: what it is, what kernel selection
 /// reads of it, and the kernel set `auto` takes there; for lavapipe, the Mesa version with a
 /// hint when it is older than 25 (25.x ran compute 1.7x faster than 22.3 here).
-pub fn adapter_reports() -> Vec<String> {
+/// The limits a device of `adapter` is opened with under `options`.
+fn device_limits(adapter: &wgpu::Adapter, options: &Options) -> wgpu::Limits {
+    match (&options.custom_limits, options.limits) {
+        (Some(custom), _) => custom.clone(),
+        (None, DeviceLimits::Adapter) => adapter.limits(),
+        (None, DeviceLimits::WebGpuDefault) => wgpu::Limits::default(),
+    }
+}
+
+/// Per adapter, what the engine reads of it when opened with `options`: the limits the device
+/// gets (the adapter's, or WebGPU's defaults), the subgroups, the cooperative-matrix shapes and
+/// the kernel set `options` chooses there.
+pub fn adapter_reports(options: &Options) -> Vec<String> {
     adapters()
         .iter()
         .map(|a| {
-            let (info, features, limits) = (a.get_info(), a.features(), a.limits());
+            let (info, features) = (a.get_info(), a.features());
+            let limits = device_limits(a, options);
             let profile = DeviceProfile::new(&info, features, &limits);
+            let set = options.kernels.unwrap_or_else(|| KernelSet::auto(&profile));
+            let which_limits = match (&options.custom_limits, options.limits) {
+                (Some(_), _) => "custom limits",
+                (None, DeviceLimits::Adapter) => "the adapter's limits",
+                (None, DeviceLimits::WebGpuDefault) => "WebGPU's default limits",
+            };
+            let matrices = match features.contains(wgpu::Features::EXPERIMENTAL_COOPERATIVE_MATRIX) {
+                true => match DeviceProfile::matrix_size_of(&a.cooperative_matrix_properties()) {
+                    Some(n) => format!("{n}x{n}x{n} f16 (--precision f16-matrix)"),
+                    None => "none of the shapes posefm uses".into(),
+                },
+                false => "none".into(),
+            };
             let has = |f: wgpu::Features| if features.contains(f) { "yes" } else { "no" };
             let subgroups = match profile.subgroup_sizes {
                 Some((min, max)) => format!("{min}-{max} lanes"),
                 None => "none".into(),
             };
             let mut report = format!(
-                "{}\n  backend {:?}, type {:?}, driver {} ({})\n  subgroups {subgroups}; timestamps {}, f16 shaders {}\n  storage binding {} MiB, buffer {} MiB, {} storage buffers per stage, workgroup memory {} KiB, {} invocations per workgroup\n  kernel set auto: {}\n",
+                "{}\n  backend {:?}, type {:?}, driver {} ({})\n  subgroups {subgroups}; timestamps {}, f16 shaders {}; cooperative matrices {matrices}\n  {which_limits}: storage binding {} MiB, buffer {} MiB, {} storage buffers per stage, workgroup memory {} KiB, {} invocations per workgroup\n  kernel set {}: {}\n",
                 describe(a),
                 info.backend,
                 info.device_type,
@@ -456,7 +478,11 @@ pub fn adapter_reports() -> Vec<String> {
                 limits.max_storage_buffers_per_shader_stage,
                 limits.max_compute_workgroup_storage_size >> 10,
                 limits.max_compute_invocations_per_workgroup,
-                KernelSet::auto(&profile).name(),
+                match options.kernels {
+                    Some(_) => "(--kernels)",
+                    None => "auto",
+                },
+                set.name(),
             );
             if let Some(major) = mesa_major(&info) {
                 if major < 25 && info.name.contains("llvmpipe") {

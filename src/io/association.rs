@@ -71,11 +71,10 @@ fn nearest_sorted(long: &[f64], s: f64, max_diff: f64) -> Option<usize> {
 }
 
 /// For each frame the pose with the nearest stamp within [`MAX_DIFF`] (frames without a
-/// timestamp use their index in the whole sequence, `first + i`); an error names the first
-/// frame not covered.
+/// timestamp use their index in the whole sequence); an error names the first frame not
+/// covered.
 pub fn associate_frames(
     frames: &[Frame],
-    first: usize,
     stamps: &[f64],
     poses: &[Pose],
     source: &Path,
@@ -84,8 +83,8 @@ pub fn associate_frames(
     order.sort_by(|&a, &b| stamps[a].total_cmp(&stamps[b]));
     let sorted: Vec<f64> = order.iter().map(|&i| stamps[i]).collect();
     let mut out = Vec::with_capacity(frames.len());
-    for (k, f) in frames.iter().enumerate() {
-        let i = first + k;
+    for f in frames {
+        let i = f.index;
         let t = f.timestamp.unwrap_or(i as f64);
         let j = sorted.partition_point(|&s| s < t);
         let best = [j.checked_sub(1), (j < sorted.len()).then_some(j)]

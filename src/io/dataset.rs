@@ -177,7 +177,9 @@ fn image_folder_noting(dir: &Path, notes: &mut Vec<String>) -> Result<Vec<Frame>
     });
     Ok(paths
         .into_iter()
-        .map(|path| Frame {
+        .enumerate()
+        .map(|(index, path)| Frame {
+            index,
             path,
             timestamp: None,
             message: None,
@@ -269,6 +271,7 @@ fn listed_frames(entries: Vec<ListEntry>, dir: &Path, origin: &str) -> Result<Ve
             )));
         }
         frames.push(Frame {
+            index: frames.len(),
             path: image,
             timestamp: Some(t),
             message: None,
@@ -564,7 +567,7 @@ fn associated(
     source: PathBuf,
 ) -> Result<GroundTruth> {
     Ok(GroundTruth {
-        poses: associate_frames(&seq.frames, seq.first, stamps, poses, &source)?,
+        poses: associate_frames(&seq.frames, stamps, poses, &source)?,
         source,
     })
 }
@@ -579,6 +582,7 @@ pub fn video(video: Video, k: Intrinsics, range: FrameRange) -> Result<Sequence>
         .map_or("video".into(), |s| s.to_string_lossy().into_owned());
     let frames = (video.timestamps.iter().enumerate())
         .map(|(index, &t)| Frame {
+            index,
             path: video.path.clone(),
             timestamp: Some(t),
             message: None,
@@ -599,6 +603,10 @@ pub fn video(video: Video, k: Intrinsics, range: FrameRange) -> Result<Sequence>
                 false => "its frames are rotated so (--coded-orientation keeps them as coded)",
             }
         ));
+    }
+    if let Some(damage) = &video.damage {
+        seq.notes
+            .push(format!("{}: {damage}", video.path.display()));
     }
     Ok(seq)
 }

@@ -47,9 +47,9 @@ pub struct FrameRecord {
 impl FrameRecord {
     /// One per frame of `seq`, indexed in the whole sequence.
     pub fn of_sequence(seq: &Sequence) -> Vec<Self> {
-        (seq.frames.iter().enumerate())
-            .map(|(i, frame)| FrameRecord {
-                index: seq.first + i,
+        (seq.frames.iter())
+            .map(|frame| FrameRecord {
+                index: frame.index,
                 path: frame.path.clone(),
                 message: frame.message.clone(),
             })

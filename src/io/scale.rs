@@ -67,9 +67,7 @@ fn from_norms(rows: &[(usize, Vec<f64>)], origin: &str, seq: &Sequence) -> Resul
     for (k, (_, v)) in rows.iter().enumerate() {
         travelled[k + 1] = travelled[k] + v[0];
     }
-    Ok((0..seq.frames.len())
-        .map(|i| travelled[seq.first + i])
-        .collect())
+    Ok(seq.frames.iter().map(|f| travelled[f.index]).collect())
 }
 
 fn from_speeds(rows: &[(usize, Vec<f64>)], origin: &str, seq: &Sequence) -> Result<Vec<f64>> {
@@ -105,15 +103,14 @@ fn from_speeds(rows: &[(usize, Vec<f64>)], origin: &str, seq: &Sequence) -> Resu
     };
     seq.frames
         .iter()
-        .enumerate()
-        .map(|(i, frame)| {
+        .map(|frame| {
             let Some(t) = frame.timestamp else {
                 return Err(Error::Invalid(format!("{origin}: speeds need the frames' timestamps, and {} has none (an image folder): give one translation norm per pair instead", seq.name)));
             };
             if t < t0 || t > t1 {
                 return Err(Error::Invalid(format!(
                     "{origin}: the speeds cover {t0} to {t1} s, frame {} is at {t} s",
-                    seq.first + i
+                    frame.index
                 )));
             }
             Ok(distance(t))
@@ -132,7 +129,9 @@ mod tests {
             name: "s".into(),
             frames: stamps
                 .iter()
-                .map(|t| Frame {
+                .enumerate()
+                .map(|(k, t)| Frame {
+                    index: first + k,
                     path: "f.png".into(),
                     timestamp: *t,
                     message: None,

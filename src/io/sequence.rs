@@ -26,6 +26,9 @@ pub struct BagMessage {
 /// One image of a sequence.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Frame {
+    /// Index in the whole sequence as its source lists it (what `--frames` counts and frames.csv
+    /// writes; with `--stride N` every Nth).
+    pub index: usize,
     /// The image file, or the bag that holds the image.
     pub path: PathBuf,
     /// Seconds, when the dataset has timestamps.
@@ -92,17 +95,27 @@ impl Sequence {
         }
         Ok(GroundTruth {
             source: source.to_path_buf(),
-            poses: poses[self.first..self.first + self.frames.len()].to_vec(),
+            poses: self.frames.iter().map(|f| poses[f.index]).collect(),
         })
     }
 
     /// Timestamps of the frames: the dataset's, else the frame index in the whole sequence.
     pub fn timestamps(&self) -> Vec<f64> {
-        self.frames
-            .iter()
-            .enumerate()
-            .map(|(i, f)| f.timestamp.unwrap_or((self.first + i) as f64))
+        (self.frames.iter())
+            .map(|f| f.timestamp.unwrap_or(f.index as f64))
             .collect()
+    }
+
+    /// Every `stride`th frame of the selection, from its first (`--stride`), with the ground
+    /// truth of those frames: a pair then spans `stride` frames of the source.
+    pub fn every(mut self, stride: usize) -> Sequence {
+        if stride > 1 {
+            self.frames = self.frames.into_iter().step_by(stride).collect();
+            if let Some(gt) = &mut self.gt {
+                gt.poses = gt.poses.iter().copied().step_by(stride).collect();
+            }
+        }
+        self
     }
 }
 

@@ -61,6 +61,9 @@ impl SamplerConfig {
     }
 }
 
+/// splitmix64's increment of its state per draw.
+const GAMMA: u64 = 0x9E37_79B9_7F4A_7C15;
+
 /// x0 per the paper: translation ~ N(0, I3), rotation = rotation vector of a uniformly random
 /// rotation (angle in [0, pi]). The generator is splitmix64; normals come from Box-Muller on
 /// 53-bit uniforms; the rotation from a normalised Gaussian quaternion with w >= 0. Values are
@@ -79,8 +82,24 @@ impl X0Generator {
         }
     }
 
+    /// The generator of `seed` as it is after `draws` x0 samples, without drawing them: the
+    /// state advances by a constant per u64, and a sample takes 7 normals, two per pair of
+    /// u64s (an odd count leaves the pair's second normal spare). So a run that starts at pair
+    /// k of a sequence (`--frames START:END`, a chunk) draws what the whole run draws there.
+    pub fn after(seed: u64, draws: u64) -> Self {
+        let normals = 7 * draws;
+        let mut g = X0Generator {
+            state: seed.wrapping_add(GAMMA.wrapping_mul(normals / 2 * 2)),
+            spare: None,
+        };
+        if normals % 2 == 1 {
+            g.normal(); // the last pair drawn: its first normal used, its second spare
+        }
+        g
+    }
+
     fn next_u64(&mut self) -> u64 {
-        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        self.state = self.state.wrapping_add(GAMMA);
         let mut z = self.state;
         z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
         z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
@@ -167,6 +186,21 @@ pub fn parse_x0(text: &str, origin: &str) -> Result<Vec<[f32; 6]>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Skipping ahead lands where drawing does, after an even or an odd count of normals.
+    #[test]
+    fn after_skips_to_where_drawing_gets() {
+        for draws in 0..12u64 {
+            let mut drawn = X0Generator::new(42);
+            drawn.samples(draws as usize);
+            let mut skipped = X0Generator::after(42, draws);
+            assert_eq!(
+                skipped.samples(5),
+                drawn.samples(5),
+                "after {draws} samples"
+            );
+        }
+    }
 
     #[test]
     fn x0_distribution_is_plausible() {

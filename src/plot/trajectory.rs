@@ -21,8 +21,8 @@ const GT_COLOR: RGBColor = RGBColor(0, 0, 0);
 /// apart on long runs.
 const MAX_ELLIPSES: usize = 40;
 
-/// What the plot shows; positions and covariances are 3-D (camera frame, metres), the view
-/// drops the axis along which the trajectory varies least.
+/// What the plot shows; positions and covariances are 3-D in the first camera's frame (x right,
+/// y down, z forward; metres), seen from above: x across, z up the page.
 pub struct PlotInput<'a> {
     pub title: String,
     pub ground_truth: Option<&'a [DVec3]>,
@@ -50,30 +50,6 @@ pub fn trajectory_png(input: &PlotInput) -> Result<Vec<u8>> {
 struct TrajectoryMaps {
     top_view: DataToPixel,
     pair_std: Cartesian2d<RangedCoordi32, RangedCoordf64>,
-}
-
-/// The two coordinate axes to show: all but the one of least spread (of the ground truth when
-/// there is one).
-fn view_axes(points: &[DVec3]) -> (usize, usize) {
-    let spread = |k: usize| {
-        let (lo, hi) = points
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
-                (lo.min(p[k]), hi.max(p[k]))
-            });
-        hi - lo
-    };
-    let s = [spread(0), spread(1), spread(2)];
-    // Ties (e.g. a straight line) prefer dropping y: the camera frame's down axis.
-    let drop = [1usize, 0, 2]
-        .into_iter()
-        .min_by(|&a, &b| s[a].total_cmp(&s[b]))
-        .unwrap_or(1);
-    match drop {
-        0 => (2, 1),
-        1 => (0, 2),
-        _ => (0, 1),
-    }
 }
 
 /// The smallest box around the finite points.
@@ -158,11 +134,8 @@ fn sigma_ellipse(m: (f64, f64), s: [[f64; 2]; 2]) -> Option<Vec<(f64, f64)>> {
 
 /// Draws the trajectory plot; also returns where it put the data.
 fn draw_trajectory(input: &PlotInput) -> Result<(RgbImage, TrajectoryMaps)> {
-    let basis = input
-        .ground_truth
-        .filter(|g| !g.is_empty())
-        .unwrap_or(input.estimate);
-    let (ax, ay) = view_axes(basis);
+    // The top view: x (right) across, z (forward) up.
+    let (ax, ay) = (0, 2);
     let project = |p: &DVec3| (p[ax], p[ay]);
     let finite = |p: &(f64, f64)| p.0.is_finite() && p.1.is_finite();
     let gt: Vec<(f64, f64)> = input
@@ -213,7 +186,7 @@ fn draw_trajectory(input: &PlotInput) -> Result<(RgbImage, TrajectoryMaps)> {
         }
         None => traj,
     };
-    let names = ["x", "y", "z"];
+    let names = ["x (right)", "y (down)", "z (forward)"];
     const SIGMA_LABEL: &str = "1σ position (propagated covariance, trajectory_cov.csv)";
     let mut labels = Vec::new();
     if !ellipses.is_empty() {
@@ -386,14 +359,6 @@ mod tests {
             unit: "m".into(),
             note: Some("ATE rmse 1.0000 m".into()),
         }
-    }
-
-    #[test]
-    fn view_drops_the_flattest_axis() {
-        let pts = [DVec3::new(0.0, 0.1, 0.0), DVec3::new(5.0, 0.0, 3.0)];
-        assert_eq!(view_axes(&pts), (0, 2));
-        let pts = [DVec3::new(0.0, 0.0, 0.0), DVec3::new(5.0, 3.0, 0.1)];
-        assert_eq!(view_axes(&pts), (0, 1));
     }
 
     #[test]

@@ -72,6 +72,11 @@ impl NodeStats {
                 .copied()
         };
         let latency = match (at(0.5), at(0.95)) {
+            // Stamps a minute or more from now are not wall-clock time (a simulator's clock, a
+            // bag replayed with its own stamps): a latency cannot be told from them.
+            (Some(m), _) if m.abs() >= STAMPS_NOT_WALL_CLOCK_MS => {
+                "latency unknown: the image stamps are not wall-clock time".into()
+            }
             (Some(m), Some(p)) => format!("latency median {m:.0} ms, p95 {p:.0} ms"),
             _ => "no latency yet".into(),
         };
@@ -81,6 +86,9 @@ impl NodeStats {
         )
     }
 }
+
+/// A median "latency" this large (ms, either way) means the stamps are on another clock.
+const STAMPS_NOT_WALL_CLOCK_MS: f64 = 60_000.0;
 
 /// The newest message of a topic, and how many arrived since the last take.
 #[derive(Default)]
@@ -349,7 +357,20 @@ pub fn run(
     let _ = receiver.thread.join();
     log(&format!("node: {}", stats.line()));
     let recorded = match &config.record {
-        Some(dir) => stream.record(dir, topic),
+        Some(dir) => stream.record(dir, topic).map(|files| {
+            let names: Vec<String> = (files.iter())
+                .filter_map(|f| f.file_name())
+                .map(|n| n.to_string_lossy().into_owned())
+                .collect();
+            match names.is_empty() {
+                true => log("node: --record: no frame was processed, nothing written"),
+                false => log(&format!(
+                    "node: wrote into {}: {}",
+                    dir.display(),
+                    names.join(", ")
+                )),
+            }
+        }),
         None => Ok(()),
     };
     result.and(recorded).map(|_| stats)
@@ -419,9 +440,9 @@ impl Stream {
 
     /// `--record DIR`: the files of `posefm run` and its odometry bag, for the frames processed
     /// since the camera last changed.
-    fn record(&self, dir: &Path, topic: &str) -> Result<()> {
+    fn record(&self, dir: &Path, topic: &str) -> Result<Vec<PathBuf>> {
         if self.times.is_empty() {
-            return Ok(());
+            return Ok(Vec::new());
         }
         let frames = self
             .stamps
@@ -446,8 +467,11 @@ impl Stream {
             None,
         )?
         .with_frames(frames)?;
-        results.write(dir)?;
-        write_atomic(&dir.join("odometry.mcap"), &results.odometry_mcap()?)
+        let mut files = results.write(dir)?;
+        let bag = dir.join("odometry.mcap");
+        write_atomic(&bag, &results.odometry_mcap()?)?;
+        files.push(bag);
+        Ok(files)
     }
 }
 
@@ -475,6 +499,27 @@ fn stamp_text(bytes: &[u8]) -> String {
 mod tests {
     use super::*;
     use crate::io::bag::cdr::CdrWriter;
+
+    #[test]
+    fn the_status_line_tells_stamps_on_another_clock() {
+        let stats = |latencies_ms: Vec<f64>| NodeStats {
+            received: 3,
+            processed: 3,
+            latencies_ms,
+            ..NodeStats::default()
+        };
+        assert_eq!(
+            stats(vec![80.0, 85.0, 120.0]).line(),
+            "processed 3, dropped 0, skipped 0 of 3 frames; latency median 85 ms, p95 120 ms"
+        );
+        // Stamps from a simulator's clock that started at 0.
+        let line = stats(vec![1.798e12; 3]).line();
+        assert!(
+            line.ends_with("latency unknown: the image stamps are not wall-clock time"),
+            "{line}"
+        );
+        assert!(stats(vec![-9e5; 3]).line().contains("latency unknown"));
+    }
 
     fn image(stamp: (i32, u32), encoding: &str, w: u32, h: u32) -> Vec<u8> {
         let mut c = CdrWriter::new();

@@ -22,12 +22,12 @@ pub(super) fn reason(e: &Error) -> String {
 }
 
 /// Reads every image header: each must exist, be a PNG or JPEG (or a readable image message of
-/// a bag), and have the size of the first. Returns that size. `first` is the index of
-/// `frames[0]` in the sequence: errors name frames as frames.csv does.
-pub fn check_images(frames: &[Frame], first: usize) -> Result<(u32, u32)> {
+/// a bag), and have the size of the first. Returns that size. Errors name frames by their
+/// index in the sequence, as frames.csv does.
+pub fn check_images(frames: &[Frame]) -> Result<(u32, u32)> {
     let mut size = None;
-    for (k, f) in frames.iter().enumerate() {
-        if let Some(e) = header_error(f, first + k, &mut size) {
+    for f in frames {
+        if let Some(e) = header_error(f, f.index, &mut size) {
             return Err(e);
         }
     }
@@ -38,13 +38,13 @@ pub fn check_images(frames: &[Frame], first: usize) -> Result<(u32, u32)> {
 /// [`check_images`] for `--skip-bad-frames`: frames whose header cannot be read, or whose size
 /// differs from the first readable frame, are returned as skipped. Errors when fewer than two
 /// frames are left.
-pub fn check_images_skipping(frames: &[Frame], first: usize) -> Result<((u32, u32), Vec<Skipped>)> {
+pub fn check_images_skipping(frames: &[Frame]) -> Result<((u32, u32), Vec<Skipped>)> {
     let mut size = None;
-    let skipped: Vec<Skipped> = (frames.iter().enumerate())
-        .filter_map(|(k, f)| {
-            let e = header_error(f, first + k, &mut size)?;
+    let skipped: Vec<Skipped> = (frames.iter())
+        .filter_map(|f| {
+            let e = header_error(f, f.index, &mut size)?;
             Some(Skipped {
-                frame: first + k,
+                frame: f.index,
                 path: f.path.clone(),
                 reason: reason(&e),
             })

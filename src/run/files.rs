@@ -229,10 +229,22 @@ impl Results {
             }
             None => (self.poses.iter().map(|p| p.t).collect(), covs),
         };
+        // One view for every run: the first camera's frame seen from above (x right, z
+        // forward). The estimate starts there; a ground truth in a world frame of its own (TUM's
+        // motion capture), and the estimate aligned to it, are brought into the frame of the
+        // ground truth's first pose.
+        let first = (self.ground_truth.as_ref())
+            .and_then(|g| g.first().copied())
+            .unwrap_or(Pose::IDENTITY);
+        let to_first = |p: DVec3| first.r.transpose() * (p - first.t);
+        let est: Vec<DVec3> = est.into_iter().map(to_first).collect();
+        let covs: Vec<DMat3> = (covs.iter())
+            .map(|c| first.r.transpose() * *c * first.r)
+            .collect();
         let gt: Option<Vec<DVec3>> = self
             .ground_truth
             .as_ref()
-            .map(|g| g.iter().map(|p| p.t).collect());
+            .map(|g| g.iter().map(|p| to_first(p.t)).collect());
         let pair_std: Vec<f64> = self
             .used_motions()
             .iter()
@@ -254,7 +266,7 @@ impl Results {
         });
         let input = PlotInput {
             title: format!(
-                "posefm: {} ({} frames{}), top view",
+                "posefm: {} ({} frames{}), top view of the first camera's frame",
                 self.name,
                 self.timestamps.len(),
                 match self.motions.first().map(|m| m.samples.len()) {

@@ -14,6 +14,7 @@ use crate::geometry::Motion;
 use crate::geometry::Pose;
 use crate::io::outputs::FrameRecord;
 use crate::io::sequence::Sequence;
+use crate::io::write_atomic;
 
 /// Stops a [`super::run`] that holds it in [`super::RunOptions::stop`].
 #[derive(Debug, Default)]
@@ -74,8 +75,6 @@ pub(super) struct Finished {
     /// Of every frame of the sequence (the run takes those of `pushed`).
     timestamps: Vec<f64>,
     ground_truth: Option<Vec<Pose>>,
-    /// Index of the sequence's first frame in the whole sequence.
-    first: usize,
     out: PathBuf,
     /// --skip-bad-frames: skipped.csv is written.
     skip_bad_frames: bool,
@@ -93,6 +92,8 @@ pub(super) struct Finished {
     pub skipped: Vec<Skipped>,
     /// Rebuilds after a lost GPU device (metrics.json's "device_recoveries").
     pub device_recoveries: usize,
+    /// run.json: what made the outputs (weights, sampler, scale), for `posefm merge`.
+    pub record: String,
     /// Once the outputs are written (or failed to be), how it went, for the run and the
     /// interrupt alike: nothing may write them again, nor flow files beside them.
     pub written: Option<String>,
@@ -110,7 +111,6 @@ impl Finished {
             name: seq.name.clone(),
             timestamps: seq.timestamps(),
             ground_truth: seq.gt.as_ref().map(|g| g.poses.clone()),
-            first: seq.first,
             out: opts.out.clone(),
             skip_bad_frames: opts.skip_bad_frames,
             flow_dir,
@@ -118,6 +118,7 @@ impl Finished {
             frames: FrameRecord::of_sequence(seq),
             scale: opts.scale.clone(),
             travelled,
+            record: String::new(),
             pushed: Vec::with_capacity(seq.frames.len()),
             motions: Vec::with_capacity(seq.frames.len()),
             skipped,
@@ -187,13 +188,18 @@ impl Finished {
             self.flow_dir.as_deref(),
             self.odometry_out.as_deref(),
         )?;
+        let mut files = files;
+        let record = self.out.join(super::merge::RECORD);
+        write_atomic(&record, self.record.as_bytes())?;
+        files.push(record);
         Ok(Some((results, files)))
     }
 
     /// "the outputs of the N frames finished (P pairs, frames A to B) were written to OUT".
     pub fn description(&self) -> String {
         let done = self.done();
-        let (first, last) = (self.first + done[0], self.first + done[done.len() - 1]);
+        let index = |k: usize| self.frames[k].index;
+        let (first, last) = (index(done[0]), index(done[done.len() - 1]));
         let pairs = self.motions.len();
         format!(
             "the outputs of the {} frames finished ({pairs} pair{}, frames {first} to {last}) were written to {}",

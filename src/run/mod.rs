@@ -11,6 +11,8 @@
 mod checks;
 mod files;
 mod interrupt;
+mod live;
+mod merge;
 mod results;
 
 // The run's frame checks: public for the tests and fuzz targets, not the API.
@@ -19,6 +21,7 @@ pub use checks::{check_images, check_images_skipping};
 #[doc(hidden)]
 pub use files::skipped_csv;
 pub use interrupt::Interrupt;
+pub use merge::merge;
 pub use results::{PairScale, Results};
 
 use std::path::{Path, PathBuf};
@@ -59,6 +62,16 @@ pub enum Source {
         ffmpeg: Option<PathBuf>,
         coded_orientation: bool,
     },
+}
+
+impl Source {
+    /// The folder or file the frames come from, as the user gave it.
+    pub fn path(&self) -> &Path {
+        match self {
+            Source::Images(path) | Source::Dataset(_, path) => path,
+            Source::Bag { path, .. } | Source::Video { path, .. } => path,
+        }
+    }
 }
 
 /// Which ground truth to use.
@@ -107,6 +120,11 @@ pub struct RunOptions {
     pub scale: ScaleChoice,
     /// Frames `start..end` only.
     pub frames: FrameRange,
+    /// Every `stride`th frame of those (1: all).
+    pub stride: usize,
+    /// A live source (a URL or a device as `--video`) that sends no frame for this long ends
+    /// the run.
+    pub stream_timeout: std::time::Duration,
     /// Adapter and kernel choices.
     pub gpu: crate::gpu::Options,
     pub save_flow: bool,
@@ -191,9 +209,13 @@ pub fn load_sequence(
     }
     if seq.frames.len() < 2 {
         return Err(Error::Invalid(format!(
-            "{}: {} frame(s): at least 2 are needed",
-            seq.name,
-            seq.frames.len()
+            "{}: {} frame(s){}: at least 2 are needed",
+            source.path().display(),
+            seq.frames.len(),
+            match frames {
+                Some(_) => " in the --frames range",
+                None => "",
+            }
         )));
     }
     Ok(seq)
@@ -269,8 +291,34 @@ pub struct RunSummary {
 pub enum Event {
     /// Something the user should hear about (e.g. files left out of an image folder).
     Note(String),
+    /// Something that is probably a mistake but does not stop the run (a principal point
+    /// outside the frames).
+    Warning(String),
     /// `done` of `total` frames went through the engine.
     Progress { done: usize, total: usize },
+}
+
+/// A frame that cannot be read, with the flag that would have left it out.
+fn suggest_skipping(e: Error) -> Error {
+    match e {
+        Error::Image { path, msg } => Error::Image {
+            path,
+            msg: format!("{msg} (--skip-bad-frames leaves such frames out)"),
+        },
+        e => e,
+    }
+}
+
+/// A camera whose principal point lies outside frames of `size` was almost certainly given for
+/// another image size (`--intrinsics 500,500,320,240` for 160x120 frames).
+fn principal_point_outside(k: &Intrinsics, (w, h): (u32, u32)) -> Option<String> {
+    let inside = |c: f64, n: u32| (0.0..n as f64).contains(&c);
+    (!(inside(k.cx, w) && inside(k.cy, h))).then(|| {
+        format!(
+            "the principal point (cx={}, cy={}) is outside the {w}x{h} frames: are the intrinsics for another image size? (--calib scales a file's camera to the frames when it states its size)",
+            k.cx, k.cy
+        )
+    })
 }
 
 /// Frames decoded ahead of the stream: enough to hide a decode behind a GPU frame, few enough
@@ -280,19 +328,40 @@ const DECODE_AHEAD: usize = 3;
 /// Runs `posefm run`: loads and checks everything, streams the frames through the engine,
 /// writes the outputs into `opts.out`, reporting notes and progress through `events`.
 pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummary> {
+    // A weights file that is plainly something else is told first, before notes on the frames;
+    // the weights themselves are loaded after the checks of the inputs.
+    Weights::sniff(&opts.weights)?;
+    if let Source::Video { path, ffmpeg, .. } = &opts.source {
+        if crate::io::video::is_live(path) {
+            let weights = Weights::load(&opts.weights)?;
+            weights.check_odometry(&opts.weights)?;
+            return live::run(opts, path, ffmpeg.as_deref(), &weights, events);
+        }
+    }
     let seq = load_sequence(
         &opts.source,
         opts.intrinsics,
         &opts.ground_truth,
         opts.frames,
-    )?;
+    )?
+    .every(opts.stride.max(1));
+    if seq.frames.len() < 2 {
+        return Err(Error::Invalid(format!(
+            "--stride {}: {} keeps 1 frame: at least 2 are needed",
+            opts.stride,
+            opts.source.path().display()
+        )));
+    }
     for n in &seq.notes {
         events(Event::Note(n.clone()));
     }
     let (size, mut skipped) = if opts.skip_bad_frames {
-        check_images_skipping(&seq.frames, seq.first)?
+        check_images_skipping(&seq.frames)?
     } else {
-        (check_images(&seq.frames, seq.first)?, Vec::new())
+        (
+            check_images(&seq.frames).map_err(suggest_skipping)?,
+            Vec::new(),
+        )
     };
     for s in &skipped {
         events(Event::Note(s.note()));
@@ -322,6 +391,9 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
             "{} states {}x{}, the frames are {}x{}: intrinsics scaled to fx={} fy={} cx={} cy={}",
             stated.source, stated.width, stated.height, size.0, size.1, k.fx, k.fy, k.cx, k.cy
         )));
+    }
+    if let Some(warning) = principal_point_outside(&intrinsics, size) {
+        events(Event::Warning(warning));
     }
     // Distance travelled at each frame, when a file gives the scale: checked before the GPU.
     let odometer = match &opts.scale {
@@ -355,6 +427,7 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
     let flow_dir = check_output_dirs(&opts.out, opts.save_flow, opts.odometry_out.as_deref())?;
     let weights = Arc::new(Weights::load(&opts.weights)?);
     weights.check_odometry(&opts.weights)?;
+    let record = merge::record(opts, &weights, &seq.name)?;
     let ctx = Context::with_options(&opts.gpu)?;
     let mut engine = Engine::new(ctx, &weights, opts.sampler.clone())?;
     engine.set_undistort_fov(opts.undistort_fov);
@@ -365,6 +438,8 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
             engine.ctx.gpu.describe()
         ),
     };
+    // Pair k of the run is pair START + k of the whole sequence: its x0 is the whole run's.
+    engine.start_at_pair(seq.frames[0].index / opts.stride.max(1));
     let mut odometry = engine.odometry(intrinsics);
     // Only a recovering stream keeps the weights, to rebuild from.
     if let Some(policy) = &opts.recovery {
@@ -373,9 +448,11 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
     let start = Instant::now();
     let n = seq.frames.len();
     let mut header_bad = vec![false; n];
-    skipped
-        .iter()
-        .for_each(|s| header_bad[s.frame - seq.first] = true);
+    for s in &skipped {
+        if let Some(k) = seq.frames.iter().position(|f| f.index == s.frame) {
+            header_bad[k] = true;
+        }
+    }
     // The frames finished, where an interrupt can write them from another thread.
     let stop = opts.stop.clone().unwrap_or_default();
     *stop.lock() = Some(Finished::new(
@@ -385,6 +462,7 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
         odometer,
         std::mem::take(&mut skipped),
     ));
+    stop.update(|f| f.record = record);
     let mut stopped: Option<Error> = None;
     let interrupted = || stop.is_requested();
     // The stream is pipelined (frame n + 1 submitted before frame n's samples are read) unless
@@ -416,16 +494,16 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
                 Ok(img) => img,
                 Err(e) if opts.skip_bad_frames => {
                     let s = Skipped {
-                        frame: seq.first + i,
+                        frame: frame.index,
                         path: frame.path.clone(),
-                        reason: reason(&at_frame(e, seq.first + i, &frame.path)),
+                        reason: reason(&at_frame(e, frame.index, &frame.path)),
                     };
                     events(Event::Note(s.note()));
                     stop.update(|f| f.skipped.push(s));
                     continue;
                 }
                 Err(e) => {
-                    stopped = Some(at_frame(e, seq.first + i, &frame.path));
+                    stopped = Some(suggest_skipping(at_frame(e, frame.index, &frame.path)));
                     break;
                 }
             };
@@ -438,7 +516,7 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
                 true => odometry.push_pipelined(&img),
                 false => odometry.push(&img),
             };
-            tell_recoveries(&odometry, seq.first + i, &stop, events);
+            tell_recoveries(&odometry, frame.index, &stop, events);
             // The flow is read back before the lock is taken: an interrupt never waits for
             // the GPU. The pair is recorded under it, so that an interrupt writes all of a
             // pair or none of it.
@@ -465,7 +543,7 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
                 })
             });
             if let Err(e) = recorded {
-                stopped = Some(at_frame(e, seq.first + i, &frame.path));
+                stopped = Some(at_frame(e, frame.index, &frame.path));
                 break;
             }
             events(Event::Progress {
@@ -477,12 +555,11 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
     // The pair in flight: the frame in progress is finished, also after an interrupt.
     if let Some(last) = stop.update(|f| f.pushed.last().copied()) {
         let motion = odometry.finish();
-        tell_recoveries(&odometry, seq.first + last, &stop, events);
+        let frame = &seq.frames[last];
+        tell_recoveries(&odometry, frame.index, &stop, events);
         match motion {
             Ok(motion) => stop.update(|f| f.motions.extend(motion)),
-            Err(e) if stopped.is_none() => {
-                stopped = Some(at_frame(e, seq.first + last, &seq.frames[last].path))
-            }
+            Err(e) if stopped.is_none() => stopped = Some(at_frame(e, frame.index, &frame.path)),
             Err(_) => {}
         }
     }

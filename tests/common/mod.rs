@@ -270,3 +270,18 @@ pub fn assert_flow_is_the_golden(engine: &posefm::Engine) {
         e.max_abs
     );
 }
+
+/// The rows of a CSV text (its header left out) without the columns named `drop`.
+pub fn csv_without(text: &str, drop: &[&str]) -> Vec<Vec<String>> {
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let keep: Vec<usize> = (0..header.len())
+        .filter(|&i| !drop.contains(&header[i]))
+        .collect();
+    lines
+        .map(|l| {
+            let cells: Vec<&str> = l.split(',').collect();
+            keep.iter().map(|&i| cells[i].to_string()).collect()
+        })
+        .collect()
+}

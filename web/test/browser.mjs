@@ -4,7 +4,8 @@
 //   query: the page's query string, flags: Chromium's extra flags, timeout_s, and
 //   optionally screenshot: a PNG file to write of the page as it ended.
 // Both folders are served by this script on 127.0.0.1 only. Prints one JSON line:
-// {"state": "done"|"error"|"timeout", "result": ..., "error": ..., "console": [...]}.
+// {"state": "done"|"error"|"timeout", "result": ..., "error": ..., "progress": ..., "form": {...},
+// "console": [...]}.
 import { createServer } from 'node:http';
 import { readFile } from 'node:fs/promises';
 import { extname, join, normalize } from 'node:path';
@@ -57,6 +58,11 @@ try {
     progress: document.getElementById('progress-text').textContent,
     device: document.getElementById('device').textContent,
     stages: document.getElementById('stages').textContent,
+    // The form's fields, as the query string filled them.
+    form: Object.fromEntries(['weights-url', 'fx', 'fy', 'cx', 'cy', 'samples', 'seed', 'kernels']
+      .map(id => [id, document.getElementById(id).value])),
+    // Whether the error box is on the first screen (the page's top 800 pixels).
+    error_top: document.getElementById('error').getBoundingClientRect().top + window.scrollY,
   }));
   if (outcome.state === 'running') outcome.state = 'timeout';
   if (config.screenshot) await page.screenshot({ path: config.screenshot, fullPage: true });

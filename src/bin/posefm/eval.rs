@@ -98,27 +98,27 @@ pub fn run(args: EvalArgs) -> Result<()> {
             .unwrap_or(Path::new("."));
         posefm::io::check_writable_dir(dir, "folder of --plot")?;
     }
-    let reference = trajectory::read(&args.reference, format)?;
-    let (est_path, est_format) = match (&args.run, &args.est) {
+    let reference = trajectory::read(&args.reference, format).map_err(given_by("--ref"))?;
+    let (est_path, est_format, est_flag) = match (&args.run, &args.est) {
         (Some(dir), _) => {
             let name = match reference.stamps {
                 Some(_) => "trajectory.tum",
                 None => "trajectory.kitti",
             };
-            (dir.join(name), None)
+            (dir.join(name), None, "--run")
         }
-        (None, Some(est)) => (est.clone(), format),
+        (None, Some(est)) => (est.clone(), format, "--est"),
         (None, None) => return Err(Error::Invalid("give --est FILE or --run DIR".into())),
     };
-    let estimate = trajectory::read(&est_path, est_format)?;
+    let estimate = trajectory::read(&est_path, est_format).map_err(given_by(est_flag))?;
     let (r, e) = (
         args.reference.display().to_string(),
         est_path.display().to_string(),
     );
     let mut metrics = eval::evaluate_files(&reference, &estimate, align, args.max_diff, (&r, &e))?;
     let pairs = match (&args.run, &args.cov) {
-        (Some(dir), _) => Some(PairEstimates::read_run(dir)?),
-        (None, Some(cov)) => Some(PairEstimates::read_covariances(cov)?),
+        (Some(dir), _) => Some(PairEstimates::read_run(dir).map_err(given_by("--run"))?),
+        (None, Some(cov)) => Some(PairEstimates::read_covariances(cov).map_err(given_by("--cov"))?),
         (None, None) => None,
     };
     if let Some(pairs) = pairs {
@@ -152,5 +152,14 @@ pub fn run(args: EvalArgs) -> Result<()> {
 pub fn warn_if_unaligned(metrics: &eval::Metrics) {
     if let Some(why) = &metrics.alignment_skipped {
         eprintln!("warning: {why}; ATE and RPE are of the unaligned estimate");
+    }
+}
+
+/// A file that cannot be read, with the flag that named it in front (`--est nosuch.tum: No
+/// such file or directory`); the library's error has no flag to name.
+fn given_by(flag: &'static str) -> impl Fn(Error) -> Error {
+    move |e| match e {
+        Error::Io { .. } => Error::Invalid(format!("{flag} {e}")),
+        e => e,
     }
 }

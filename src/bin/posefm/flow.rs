@@ -20,7 +20,7 @@ pub struct FlowArgs {
     #[arg(long, value_name = "FILE")]
     img2: PathBuf,
     /// Output .flo file (Middlebury); needed unless --png is given.
-    #[arg(long, short, value_name = "FILE", required_unless_present = "png")]
+    #[arg(long, short, value_name = "FILE")]
     out: Option<PathBuf>,
     /// Write a colour-coded PNG of the flow (Middlebury colour wheel: hue the direction,
     /// saturation the length, relative to the largest flow), at the flow's 160x112.
@@ -33,6 +33,13 @@ pub struct FlowArgs {
     png_crop: bool,
     #[command(flatten)]
     gpu: GpuArgs,
+}
+
+impl FlowArgs {
+    /// Whether a .flo or a picture is asked for (the parser refuses a command with neither).
+    pub fn has_output(&self) -> bool {
+        self.out.is_some() || self.png.is_some()
+    }
 }
 
 pub fn run(args: FlowArgs) -> Result<()> {

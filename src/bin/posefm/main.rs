@@ -25,7 +25,6 @@ mod tests;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use clap::builder::NonEmptyStringValueParser;
 use clap::{Parser, Subcommand};
 use posefm::Result;
 
@@ -116,9 +115,9 @@ enum Command {
     ///                     the trajectory's formats (what metrics.json was computed against;
     ///                     `posefm eval --ref DIR/groundtruth.tum --run DIR`)
     ///
-    ///   trajectory.png    1000x1000: top view (equal scale, the flattest axis dropped) of
-    ///                     the estimate (Sim(3)-aligned when there is ground truth) and the
-    ///                     ground truth, the start, and up to 40 1-sigma position ellipses
+    ///   trajectory.png    1000x1000: top view of the first camera's frame (x right across,
+    ///                     z forward up; equal scale) of the estimate (Sim(3)-aligned when
+    ///                     there is ground truth) and the ground truth, the start, and up to 40 1-sigma position ellipses
     ///                     of trajectory_cov.csv; below it the per-pair translation std;
     ///                     a title with the sequence, frames, samples per pair, ATE and RPE
     ///
@@ -145,6 +144,24 @@ enum Command {
     /// the outputs of the frames finished so far and exits with 1 (130 after an interrupt).
     #[command(verbatim_doc_comment)]
     Run(Box<run::RunArgs>),
+    /// Join the folders of a sequence's chunks into the files of one run
+    ///
+    /// Each CHUNK is the --out folder of `posefm run --frames START:END` on one sequence, with
+    /// one weights file, sampler, scale and stride; each chunk starts at the last frame of the
+    /// one before (--frames 0:101, 100:201, ...). A run of part of a sequence draws the x0 the
+    /// whole run draws there, so OUT gets the one-process run's files, byte for byte:
+    /// motions.csv, samples.csv, covariances.csv, frames.csv, and the trajectory, its
+    /// covariances, pose graph, metrics and plot computed from them. A gap, an overlap of more
+    /// than one frame, a shared frame that differs, or chunks of other weights, samplers or
+    /// scales are refused, naming the chunks.
+    Merge {
+        /// The folder of the joined run (created when missing).
+        #[arg(value_name = "OUT")]
+        out: PathBuf,
+        /// The chunks' folders, in the order of their frames.
+        #[arg(value_name = "CHUNK", required = true, num_args = 1..)]
+        chunks: Vec<PathBuf>,
+    },
     /// ATE and RPE (as evo), and how well covariances predict the errors
     ///
     /// ATE: position errors after Umeyama alignment (`evo_ape -a -s` for sim3); RPE: relative
@@ -239,11 +256,18 @@ enum Command {
         bag: PathBuf,
     },
     /// List the GPU adapters wgpu can see (names usable with --adapter).
+    ///
+    /// With -v, what the engine reads of each adapter when the GPU flags given here open it:
+    /// the limits of the device (the adapter's, or WebGPU's with --webgpu-limits), subgroups,
+    /// cooperative matrices and the kernel set chosen.
     Adapters {
-        /// Per adapter: backend, driver, device type, subgroup sizes, features, key limits and
-        /// the kernel set `--kernels auto` takes there (and for lavapipe, its Mesa version).
+        /// Per adapter: backend, driver, device type, subgroup sizes, features, the limits the
+        /// device is opened with and the kernel set taken there (and for lavapipe, its Mesa
+        /// version).
         #[arg(long, short)]
         verbose: bool,
+        #[command(flatten)]
+        gpu: gpu_args::GpuArgs,
     },
     /// List every kernel the engine builds on the adapter
     ///
@@ -257,10 +281,8 @@ enum Command {
         /// compiles with Dawn.
         #[arg(long)]
         json: bool,
-        /// Use the adapter whose name contains NAME (case-insensitive); default: the
-        /// environment variable POSEFM_ADAPTER, else the high-performance adapter.
-        #[arg(long, value_name = "NAME", value_parser = NonEmptyStringValueParser::new())]
-        adapter: Option<String>,
+        #[command(flatten)]
+        gpu: gpu_args::GpuArgs,
         /// Also list the cooperative-matrix kernels as a device with these f16 matrices and
         /// subgroup size would build them (`16x16x16@64`: AMD RDNA3 in wave64; `16x16x16@32`:
         /// NVIDIA), compiled by no adapter here: what tests/compiler_verdict.rs compiles on
@@ -301,12 +323,9 @@ fn run(cli: Cli) -> Result<()> {
             weights_flag,
         } => tools::inspect(weights.or(weights_flag).unwrap_or_default()),
         Command::SynthWeights { seed, variant, out } => tools::synth_weights(seed, variant, out),
+        Command::Merge { out, chunks } => tools::merge(&out, &chunks),
         Command::BagInfo { bag } => console::out(&posefm::io::bag::info_text(&bag)?),
-        Command::Adapters { verbose } => tools::adapters(verbose),
-        Command::Kernels {
-            json,
-            adapter,
-            matrix,
-        } => tools::kernels(json, adapter, matrix),
+        Command::Adapters { verbose, gpu } => tools::adapters(verbose, &gpu),
+        Command::Kernels { json, gpu, matrix } => tools::kernels(json, &gpu, matrix),
     }
 }

@@ -59,8 +59,11 @@ pub struct RunArgs {
     /// H.264, HEVC, VP9, AV1, MJPEG, FFV1, ...), decoded by the ffmpeg program: its frames in
     /// presentation order, timestamped from the first (trajectory.tum, frames.csv), rotated as
     /// players show them (--coded-orientation keeps them as coded). --frames counts its frames.
-    /// Needs --calib or --intrinsics, and FFmpeg (apt-get install ffmpeg).
-    #[arg(long, value_name = "FILE")]
+    /// Needs --calib or --intrinsics, and FFmpeg (apt-get install ffmpeg). Also a live source,
+    /// read as it comes: a URL (rtsp://, udp://, srt://, http://) or a camera (/dev/video0);
+    /// frames that arrive while the GPU is busy are dropped and counted (metrics.json), and
+    /// the run ends when the stream does, after --stream-timeout without a frame, or on Ctrl-C.
+    #[arg(long, value_name = "SOURCE")]
     video: Option<PathBuf>,
     /// The ffmpeg program for --video (ffprobe is taken from beside it). Default:
     /// POSEFM_FFMPEG, else ffmpeg on PATH.
@@ -168,6 +171,14 @@ pub struct RunArgs {
     /// Only frames START..END (0-based, END excluded; `100:`, `:500` and `100:500` work).
     #[arg(long, value_name = "START:END", value_parser = value::frame_range)]
     frames: Option<(usize, Option<usize>)>,
+    /// Keep every Nth frame of the source (of the --frames range, from its first): each pair
+    /// then spans N source frames, and frames.csv and motions.csv name the source's frames.
+    #[arg(long, value_name = "N", default_value_t = 1, value_parser = value::stride)]
+    stride: usize,
+    /// A live --video source (a URL or a device) that sends no frame for this many seconds
+    /// ends the run, with the files of every pair finished (also the wait for its first frame).
+    #[arg(long, value_name = "SECONDS", default_value_t = 10.0, value_parser = value::positive_seconds)]
+    stream_timeout: f64,
     /// Also write the flow of every pair as flow/NNNNNN.flo (Middlebury; 112x160, in pixels of
     /// the 448x640 network crop).
     #[arg(long)]
@@ -329,6 +340,8 @@ pub fn run(args: RunArgs) -> Result<()> {
         ground_truth,
         scale: args.scale,
         frames: args.frames,
+        stride: args.stride,
+        stream_timeout: std::time::Duration::from_secs_f64(args.stream_timeout),
         gpu: args.gpu.options()?,
         save_flow: args.save_flow,
         skip_bad_frames: args.skip_bad_frames,
@@ -340,12 +353,18 @@ pub fn run(args: RunArgs) -> Result<()> {
         }),
         inject_device_loss: None,
     };
+    let out_dir = opts.out.clone();
     let mut bar: Option<ProgressBar> = None;
     let result = posefm::run::run(&opts, &mut |event| match event {
         // Printed above the bar, which is then drawn again.
         Event::Note(n) => match &bar {
             Some(b) => b.suspend(|| inform(&format!("note: {n}"))),
             None => inform(&format!("note: {n}")),
+        },
+        // Warnings are printed even with --quiet.
+        Event::Warning(w) => match &bar {
+            Some(b) => b.suspend(|| eprintln!("warning: {w}")),
+            None => eprintln!("warning: {w}"),
         },
         Event::Progress { .. } if quiet() => {}
         Event::Progress { done, total } => bar
@@ -372,13 +391,14 @@ pub fn run(args: RunArgs) -> Result<()> {
         })
         .collect();
     inform(&format!(
-        "{}: {frames} frames, {} pair{} in {:.1} s ({:.2} frames/s) on {}; wrote {}",
+        "{}: {frames} frames, {} pair{} in {:.1} s ({:.2} frames/s) on {}; wrote into {}: {}",
         r.name,
         r.motions.len(),
         if r.motions.len() == 1 { "" } else { "s" },
         summary.seconds,
         frames as f64 / summary.seconds.max(1e-9),
         summary.device,
+        out_dir.display(),
         written.join(", ")
     ));
     if !summary.skipped.is_empty() {

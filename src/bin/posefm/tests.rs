@@ -45,8 +45,10 @@ const MALFORMED: &[(&str, &str, &[&str], &[&str])] = &[
     ("run", "--frames", &["--frames", "1:1"], &["expected START:END, START: or :END", "1:1 holds no frame"]),
     ("run", "--frames", &["--frames", "100"], &["expected START:END, START: or :END"]),
     ("run", "--adapter", &["--adapter", ""], &["<NAME>"]),
+    ("run", "--stream-timeout", &["--stream-timeout", "0"], &["expected a number of seconds above 0"]),
+    ("run", "--stride", &["--stride", "0"], &["expected a whole number of source frames per kept frame, at least 1"]),
     ("run", "--fallback-adapter", &["--fallback-adapter", ""], &["<NAME>"]),
-    ("run", "--video", &["--video", ""], &["<FILE>"]),
+    ("run", "--video", &["--video", ""], &["<SOURCE>"]),
     ("run", "--ffmpeg", &["--video", "v.mp4", "--ffmpeg", ""], &["<PATH>"]),
     ("run", "--kernels", &["--kernels", "fast"], &["[possible values: auto, cpu, gpu, portable]"]),
     ("run", "--precision", &["--precision", "f8"], &["[possible values: f32, f16-matrix]"]),
@@ -66,6 +68,11 @@ const MALFORMED: &[(&str, &str, &[&str], &[&str])] = &[
     ("bench", "--steps", &["--steps", "1"], &["between 2 and 1000"]),
     ("bench", "--adapter", &["--adapter", ""], &["<NAME>"]),
     ("kernels", "--adapter", &["--adapter", ""], &["<NAME>"]),
+    ("kernels", "--kernels", &["--kernels", "fast"], &["[possible values: auto, cpu, gpu, portable]"]),
+    ("kernels", "--precision", &["--precision", "f8"], &["[possible values: f32, f16-matrix]"]),
+    ("adapters", "--adapter", &["--adapter", ""], &["<NAME>"]),
+    ("adapters", "--kernels", &["--kernels", "fast"], &["[possible values: auto, cpu, gpu, portable]"]),
+    ("adapters", "--precision", &["--precision", "f8"], &["[possible values: f32, f16-matrix]"]),
     ("kernels", "--matrix", &["--matrix", "16x8x16@32"], &["expected 8x8x8@LANES or 16x16x16@LANES"]),
     ("bench", "--kernels", &["--kernels", "fast"], &["[possible values: auto, cpu, gpu, portable]"]),
     ("bench", "--precision", &["--precision", "f8"], &["[possible values: f32, f16-matrix]"]),
@@ -75,6 +82,8 @@ const MALFORMED: &[(&str, &str, &[&str], &[&str])] = &[
     ("synth-weights", "--variant", &["--variant", "big"], &["[possible values: posefm, tartanvo]"]),
     ("synth-weights", "--out", &["--out", ""], &["<FILE>"]),
     ("bag-info", "FILE", &[""], &["<FILE>"]),
+    ("merge", "OUT", &["", "chunk0"], &["<OUT>"]),
+    ("merge", "CHUNK", &["merged", ""], &["<CHUNK>"]),
     ("node", "--weights", &["--weights", ""], &["<FILE>"]),
     ("node", "--image-topic", &["--image-topic", ""], &["<TOPIC>"]),
     ("node", "--camera-info-topic", &["--camera-info-topic", ""], &["<TOPIC>"]),
@@ -214,7 +223,78 @@ fn a_missing_source_lists_every_source() {
         panic!("parsed without a source");
     };
     assert!(
-        line.starts_with("the following required arguments were not provided: <--images <DIR>|--dataset <KIND> <PATH>|--bag <FILE>|--video <FILE>>"),
+        line.starts_with("the following required arguments were not provided: <--images <DIR>|--dataset <KIND> <PATH>|--bag <FILE>|--video <SOURCE>>"),
         "{line}"
     );
+}
+
+/// `posefm flow` with neither output says that one of the two is needed.
+#[test]
+fn flow_without_an_output_asks_for_one_of_them() {
+    let args = [
+        "posefm",
+        "flow",
+        "-w",
+        "w.safetensors",
+        "--img1",
+        "a.png",
+        "--img2",
+        "b.png",
+    ];
+    let Err(NotParsed::Usage(line)) = parse_command_line(args.map(OsString::from)) else {
+        panic!("parsed without an output");
+    };
+    assert!(
+        line.starts_with("one of --out <FILE> (a .flo) and --png <FILE> (a picture) is needed"),
+        "{line}"
+    );
+}
+
+/// Every GPU command takes the GPU flags (`posefm adapters -v --webgpu-limits`).
+#[test]
+fn every_gpu_command_takes_the_gpu_flags() {
+    let command = Cli::command();
+    for name in ["flow", "run", "bench", "node", "adapters", "kernels"] {
+        let sub = command.find_subcommand(name).unwrap();
+        for flag in [
+            "adapter",
+            "kernels",
+            "no-winograd",
+            "half-weights",
+            "webgpu-limits",
+            "all-shader-checks",
+            "precision",
+        ] {
+            assert!(
+                sub.get_arguments().any(|a| a.get_long() == Some(flag)),
+                "posefm {name} has no --{flag}"
+            );
+        }
+    }
+}
+
+/// `-h` gives one line per option (its first sentence), `--help` the whole text.
+#[test]
+fn short_help_is_one_line_per_option() {
+    let help = |flag: &str| match parse_command_line(["posefm", "run", flag].map(OsString::from)) {
+        Err(NotParsed::Help(e)) => e.render().to_string(),
+        _ => panic!("run {flag}: no help"),
+    };
+    let (short, long) = (help("-h"), help("--help"));
+    let options = short.split("Options:").nth(1).unwrap();
+    let flags = options
+        .lines()
+        .filter(|l| l.trim_start().starts_with('-'))
+        .count();
+    let lines = options.lines().filter(|l| !l.trim().is_empty()).count();
+    assert!(flags > 30, "{short}");
+    assert_eq!(
+        lines, flags,
+        "an option's short help runs over one line:\n{short}"
+    );
+    assert!(
+        long.lines().count() > 3 * short.lines().count(),
+        "--help is the long text"
+    );
+    assert!(long.contains("trajectory_cov.csv"), "{long}");
 }

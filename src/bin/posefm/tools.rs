@@ -6,7 +6,8 @@ use clap::ValueEnum;
 use posefm::gpu::{self, list_adapters};
 use posefm::{synth, ModelKind, Result, Weights};
 
-use crate::console::{inform, out};
+use crate::console::{inform, out, Status};
+use crate::gpu_args::GpuArgs;
 
 #[derive(Clone, Copy, ValueEnum)]
 pub enum SynthVariant {
@@ -46,9 +47,9 @@ pub fn synth_weights(seed: u64, variant: SynthVariant, out: PathBuf) -> Result<(
     Ok(())
 }
 
-pub fn adapters(verbose: bool) -> Result<()> {
+pub fn adapters(verbose: bool, gpu_args: &GpuArgs) -> Result<()> {
     let adapters = match verbose {
-        true => gpu::adapter_reports(),
+        true => gpu::adapter_reports(&gpu_args.options()?),
         false => list_adapters()
             .into_iter()
             .map(|a| format!("{a}\n"))
@@ -62,12 +63,13 @@ pub fn adapters(verbose: bool) -> Result<()> {
     Ok(())
 }
 
-pub fn kernels(json: bool, adapter: Option<String>, matrix: Option<(u32, u32)>) -> Result<()> {
-    let mut options = posefm::gpu::Options::from_vars(|name| std::env::var(name).ok())?;
-    if adapter.is_some() {
-        options.adapter = adapter;
-    }
-    let mut catalog = posefm::kernel_catalog::Catalog::build(&options)?;
+pub fn kernels(json: bool, gpu_args: &GpuArgs, matrix: Option<(u32, u32)>) -> Result<()> {
+    let options = gpu_args.options()?;
+    let mut status = Status::new("kernels");
+    status.say("building both models with every kernel set the adapter runs (every pipeline compiled: about 40 s on lavapipe)");
+    let catalog = posefm::kernel_catalog::Catalog::build(&options);
+    status.finish();
+    let mut catalog = catalog?;
     if let Some((size, lanes)) = matrix {
         catalog.list_matrix_kernels(size, lanes);
     }
@@ -75,4 +77,22 @@ pub fn kernels(json: bool, adapter: Option<String>, matrix: Option<(u32, u32)>) 
         true => out(&format!("{}\n", catalog.to_json()?)),
         false => out(&catalog.table()?),
     }
+}
+
+pub fn merge(out: &std::path::Path, chunks: &[PathBuf]) -> Result<()> {
+    let (results, files) = posefm::run::merge(out, chunks)?;
+    let names: Vec<String> = (files.iter())
+        .filter_map(|f| f.file_name())
+        .map(|n| n.to_string_lossy().into_owned())
+        .collect();
+    inform(&format!(
+        "{}: {} chunks, {} frames, {} pairs; wrote into {}: {}",
+        results.name,
+        chunks.len(),
+        results.timestamps.len(),
+        results.motions.len(),
+        out.display(),
+        names.join(", ")
+    ));
+    Ok(())
 }

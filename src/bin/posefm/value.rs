@@ -30,6 +30,16 @@ pub fn matrix_device(s: &str) -> Result<(u32, u32), String> {
     }
 }
 
+/// `run --stride`: every Nth frame, N at least 1.
+pub fn stride(s: &str) -> Result<usize, String> {
+    match whole_number(s) {
+        Ok(0) | Err(_) => {
+            Err("expected a whole number of source frames per kept frame, at least 1".into())
+        }
+        Ok(n) => Ok(n),
+    }
+}
+
 /// Timed frames of `bench`: at least one, or there is nothing to report.
 pub fn frame_count(s: &str) -> Result<usize, String> {
     match whole_number(s)? {
@@ -62,6 +72,14 @@ fn sampler_field(s: &str, what: &str, set: fn(&mut SamplerConfig, usize)) -> Res
 pub fn seed(s: &str) -> Result<u64, String> {
     s.parse()
         .map_err(|_| format!("expected a whole number from 0 to {}", u64::MAX))
+}
+
+/// A time that must pass: seconds above 0 (and below a day, so that a Duration holds it).
+pub fn positive_seconds(s: &str) -> Result<f64, String> {
+    s.parse::<f64>()
+        .ok()
+        .filter(|t| *t > 0.0 && *t <= 86_400.0)
+        .ok_or_else(|| "expected a number of seconds above 0 (at most 86400)".to_string())
 }
 
 pub fn seconds(s: &str) -> Result<f64, String> {

@@ -226,6 +226,7 @@ pub fn sequence(
         .into_iter()
         .enumerate()
         .map(|(index, l)| Frame {
+            index,
             path: path.to_path_buf(),
             timestamp: Some(seconds(l.stamp)),
             message: Some(BagMessage {
