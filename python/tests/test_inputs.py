@@ -203,7 +203,8 @@ def test_bad_eval_files_and_settings_give_the_cli_messages(data):
     want = cli_error("eval", "--ref", missing, "--est", d / "gt.tum")
     with pytest.raises(posefm.InputError) as e:
         posefm.eval.ate(missing, d / "gt.tum")
-    assert str(e.value) == want
+    # The CLI names the flag of a file it cannot read; the package has no flags.
+    assert want == f"--ref {e.value}"
     want = cli_error("eval", "--ref", d / "gt.tum", "--est", d / "gt.kitti")
     with pytest.raises(posefm.InputError) as e:
         posefm.eval.rpe(d / "gt.tum", d / "gt.kitti")

@@ -42,7 +42,7 @@ def test_an_odometry_fed_from_a_video_gives_the_cli_run(data, lossless):
     with engine.odometry(INTRINSICS) as stream:
         for stamp, frame in posefm.video_frames(lossless):
             stream.push(frame, stamp=stamp)
-    np.testing.assert_array_equal(np.array([m.samples for m in stream.motions]), read_samples_csv(out / "samples.csv"))
+    np.testing.assert_array_equal(np.concatenate([m.samples for m in stream.motions]), read_samples_csv(out / "samples.csv"))
     np.testing.assert_allclose(stream.stamps, [0.0, 0.1, 0.2])
 
 
