@@ -56,13 +56,15 @@ fn page(data: &Path, query: &str) -> Value {
 }
 
 /// The CLI's `error: ...` line (after its notes), with `dir/` taken out of the paths it names (the page
-/// names its inputs by their URLs' last segment).
+/// names its inputs by their URLs' last segment), and without the hint of a flag the page does not
+/// have (--skip-bad-frames).
 fn cli_error(args: &[&str], dir: &Path) -> String {
     let o = posefm(args);
     assert_eq!(o.status.code(), Some(1), "{o:?}");
     let err = String::from_utf8_lossy(&o.stderr);
     let line = (err.lines().find_map(|l| l.strip_prefix("error: ")))
         .unwrap_or_else(|| panic!("no error line: {err}"));
+    let line = line.trim_end_matches(" (--skip-bad-frames leaves such frames out)");
     line.replace(&format!("{}/", dir.display()), "")
 }
 
