@@ -424,7 +424,7 @@ impl LiveFrames {
 
     /// The newest frame not taken yet, waiting for one at most `timeout`, or until `stop` says
     /// so. None when the stream ended, sent nothing for `timeout`, or `stop` was set; then
-    /// [`LiveFrames::end`] says which.
+    /// [`LiveFrames::counts`] says which.
     pub fn next(&self, timeout: std::time::Duration, stop: &dyn Fn() -> bool) -> Option<LiveFrame> {
         let (lock, arrived) = &*self.newest;
         let deadline = std::time::Instant::now() + timeout;
