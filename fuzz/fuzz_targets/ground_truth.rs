@@ -20,7 +20,7 @@ fuzz_target!(|data: &[u8]| {
     let euroc = dataset::parse_euroc_list(&list, "data.csv");
     for entries in [tum, euroc].into_iter().flatten() {
         assert!(entries.iter().all(|(_, t, _)| t.is_finite()));
-        let frames: Vec<Frame> = entries.iter().map(|(_, t, f)| Frame { path: PathBuf::from(f), timestamp: Some(*t), message: None, video: None }).collect();
+        let frames: Vec<Frame> = entries.iter().enumerate().map(|(index, (_, t, f))| Frame { index, path: PathBuf::from(f), timestamp: Some(*t), message: None, video: None }).collect();
         let mut tracks: Vec<(Vec<f64>, Vec<Pose>)> = Vec::new();
         if let Ok(t) = trajectory::parse_tum(&gt, "groundtruth.txt") {
             tracks.push((t.stamps.unwrap_or_default(), t.poses));
@@ -30,12 +30,12 @@ fuzz_target!(|data: &[u8]| {
         }
         for (stamps, poses) in tracks {
             assert_eq!(stamps.len(), poses.len());
-            if let Ok(assoc) = associate_frames(&frames, 0, &stamps, &poses, Path::new("gt")) {
+            if let Ok(assoc) = associate_frames(&frames, &stamps, &poses, Path::new("gt")) {
                 assert_eq!(assoc.len(), frames.len());
             }
-            // Frames without timestamps use their index.
-            let plain: Vec<Frame> = frames.iter().map(|f| Frame { timestamp: None, ..f.clone() }).collect();
-            let _ = associate_frames(&plain, 3, &stamps, &poses, Path::new("gt"));
+            // Frames without timestamps use their index (here as if the list began at frame 3).
+            let plain: Vec<Frame> = frames.iter().map(|f| Frame { timestamp: None, index: f.index + 3, ..f.clone() }).collect();
+            let _ = associate_frames(&plain, &stamps, &poses, Path::new("gt"));
         }
     }
     if let Ok(poses) = dataset::parse_tartanair_poses(&gt, "pose_left.txt") {
