@@ -44,6 +44,15 @@ fn dir(name: &str) -> PathBuf {
     d
 }
 
+/// Synthetic PoseFM weights in `d`, written by `posefm synth-weights`.
+fn synth_weights(d: &Path) -> PathBuf {
+    let w = d.join("w.safetensors");
+    assert!(posefm(&["synth-weights", "-q", "-o", s(&w)])
+        .status
+        .success());
+    w
+}
+
 /// Five 320x240 frames of FFmpeg's test pattern as H.264 with B-frames, shown at 0, 0.1, 0.2,
 /// 0.35 and 0.45 s (a variable frame rate), and synthetic weights.
 fn video(d: &Path) -> (PathBuf, PathBuf) {
@@ -71,10 +80,7 @@ fn video(d: &Path) -> (PathBuf, PathBuf) {
         "yuv420p",
         s(&v),
     ]);
-    let w = d.join("w.safetensors");
-    let o = posefm(&["synth-weights", "-q", "-o", s(&w)]);
-    assert!(o.status.success());
-    (v, w)
+    (v, synth_weights(d))
 }
 
 fn run(w: &Path, source: &[&str], out: &Path, extra: &[&str]) {
@@ -272,10 +278,7 @@ fn a_lossless_video_is_its_frames_and_h264_moves_the_flow_little() {
     }
     let d = dir("lossless");
     let png = png_frames(&d);
-    let w = d.join("w.safetensors");
-    assert!(posefm(&["synth-weights", "-q", "-o", s(&w)])
-        .status
-        .success());
+    let w = synth_weights(&d);
     let pattern = png.join("frame%d.png");
     let (lossless, h264) = (d.join("frames.mkv"), d.join("frames.mp4"));
     ffmpeg(&[
@@ -352,10 +355,7 @@ fn a_cut_video_and_a_size_change() {
     }
     let d = dir("damaged");
     let png = png_frames(&d);
-    let w = d.join("w.safetensors");
-    assert!(posefm(&["synth-weights", "-q", "-o", s(&w)])
-        .status
-        .success());
+    let w = synth_weights(&d);
     let whole = d.join("whole.avi");
     // MJPEG in AVI: every frame stands alone, so a file cut short still decodes to its cut.
     ffmpeg(&[
@@ -450,10 +450,7 @@ fn a_live_stream_drops_what_the_gpu_cannot_take() {
     }
     use std::time::{Duration, Instant};
     let d = dir("live");
-    let w = d.join("w.safetensors");
-    assert!(posefm(&["synth-weights", "-q", "-o", s(&w)])
-        .status
-        .success());
+    let w = synth_weights(&d);
     let port = std::net::UdpSocket::bind("127.0.0.1:0")
         .unwrap()
         .local_addr()
