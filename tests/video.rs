@@ -213,42 +213,162 @@ fn the_display_rotation_is_applied_unless_the_coded_orientation_is_asked_for() {
 
 /// A video without a camera, without FFmpeg or that is not a video: one error line that says
 /// what to give, and no output folder.
+/// Every bad video is one line of error that names it, exit 1, and never a hang: a row per
+/// case. Errors found before the GPU starts leave no output folder; a decoder that stops
+/// mid-file names the frame and its time and keeps the finished pair's files.
 #[test]
-fn video_errors_name_the_flag_and_the_fix() {
+fn every_bad_video_is_one_error_that_names_it() {
     if !have_ffmpeg() {
         return;
     }
     let d = dir("errors");
     let (v, w) = video(&d);
-    let out = d.join("out");
-    let o = posefm(&["run", "-w", s(&w), "-o", s(&out), "--video", s(&v)]);
-    fails_with(
-        &o,
-        1,
-        &["--video needs the camera", "--calib", "--intrinsics"],
-    );
-    // `run --video VIDEO` with a camera, and `extra`.
-    let with_camera = |video: &Path, extra: &[&str]| {
-        let camera = ["--intrinsics", "300,300,160,120"];
-        let args = ["run", "-w", s(&w), "-o", s(&out), "--video", s(video)];
-        posefm(&[&args[..], &camera, extra].concat())
-    };
-    let o = with_camera(&v, &["--ffmpeg", "/nowhere/ffmpeg"]);
-    fails_with(
-        &o,
-        1,
-        &["/nowhere/ffmpeg", "apt-get install ffmpeg", "--ffmpeg"],
-    );
     let text = d.join("notes.txt");
     std::fs::write(&text, "not a video\n").unwrap();
-    fails_with(
-        &with_camera(&text, &[]),
-        1,
-        &[s(&text), "cannot read it as a video"],
-    );
     let missing = d.join("no.mp4");
-    fails_with(&with_camera(&missing, &[]), 1, &["--video", "no such file"]);
-    assert!(!out.exists(), "no output folder after an error");
+    // A codec this FFmpeg has no decoder for: an MJPEG AVI whose FourCC names none.
+    let mjpeg = d.join("mjpeg.avi");
+    ffmpeg(&[
+        "-f",
+        "lavfi",
+        "-i",
+        "testsrc2=size=320x240:rate=10",
+        "-frames:v",
+        "3",
+        "-c:v",
+        "mjpeg",
+        s(&mjpeg),
+    ]);
+    let unknown = d.join("unknown.avi");
+    let mut bytes = std::fs::read(&mjpeg).unwrap();
+    for i in 0..bytes.len() - 3 {
+        if &bytes[i..i + 4] == b"MJPG" {
+            bytes[i..i + 4].copy_from_slice(b"ZQ9X");
+        }
+    }
+    std::fs::write(&unknown, bytes).unwrap();
+    // Two streams of different sizes, one after the other in one MPEG-TS file.
+    let segment = |size: &str, name: &str| {
+        let path = d.join(name);
+        ffmpeg(&[
+            "-f",
+            "lavfi",
+            "-i",
+            &format!("testsrc2=size={size}:rate=10"),
+            "-frames:v",
+            "3",
+            "-c:v",
+            "libx264",
+            "-pix_fmt",
+            "yuv420p",
+            s(&path),
+        ]);
+        std::fs::read(&path).unwrap()
+    };
+    let spliced = d.join("spliced.ts");
+    let parts = [segment("320x240", "a.ts"), segment("160x120", "b.ts")];
+    std::fs::write(&spliced, parts.concat()).unwrap();
+    // An ffmpeg whose output ends after two 320x240 RGBA frames, as a decoder that dies
+    // mid-file would (ffprobe, on PATH, still counts five).
+    let stops = d.join("stops");
+    std::fs::create_dir_all(&stops).unwrap();
+    let fake = stops.join("ffmpeg");
+    std::fs::write(&fake, "#!/bin/sh\nffmpeg \"$@\" | head -c 614400\n").unwrap();
+    let mut permissions = std::fs::metadata(&fake).unwrap().permissions();
+    std::os::unix::fs::PermissionsExt::set_mode(&mut permissions, 0o755);
+    std::fs::set_permissions(&fake, permissions).unwrap();
+    // A port on 127.0.0.1 that nothing sends to.
+    let silent = {
+        let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        format!("udp://127.0.0.1:{}", socket.local_addr().unwrap().port())
+    };
+    let camera = ["--intrinsics", "300,300,160,120"];
+    let small = ["--samples", "2", "--steps", "2"];
+    // (what, --video, flags, the error's words, pairs whose files are kept)
+    let rows: [(&str, &str, Vec<&str>, Vec<&str>, Option<usize>); 8] = [
+        (
+            "no camera",
+            s(&v),
+            vec![],
+            vec!["--video needs the camera", "--calib", "--intrinsics"],
+            None,
+        ),
+        (
+            "FFmpeg missing",
+            s(&v),
+            [&camera[..], &["--ffmpeg", "/nowhere/ffmpeg"]].concat(),
+            vec!["/nowhere/ffmpeg", "apt-get install ffmpeg", "--ffmpeg"],
+            None,
+        ),
+        (
+            "not a video",
+            s(&text),
+            camera.to_vec(),
+            vec![s(&text), "cannot read it as a video"],
+            None,
+        ),
+        (
+            "no such file",
+            s(&missing),
+            camera.to_vec(),
+            vec!["--video", s(&missing), "no such file"],
+            None,
+        ),
+        (
+            "a codec FFmpeg lacks",
+            s(&unknown),
+            camera.to_vec(),
+            vec![s(&unknown), "tag ZQ9X", "is not one this FFmpeg decodes"],
+            None,
+        ),
+        (
+            "a frame size change mid-stream",
+            s(&spliced),
+            camera.to_vec(),
+            vec![
+                s(&spliced),
+                "is 160x120, but the stream is 320x240",
+                "changes mid-stream",
+                "scale=320:240",
+            ],
+            None,
+        ),
+        (
+            "a decoder that stops mid-file",
+            s(&v),
+            [&camera[..], &small, &["--ffmpeg", s(&fake)]].concat(),
+            vec![
+                s(&v),
+                "frame 2: ffmpeg gave no more frames at t = 0.2 s",
+                "ffprobe counted 5",
+                "1 pair",
+                "were written to",
+            ],
+            Some(1),
+        ),
+        (
+            "a stream that sends nothing",
+            &silent,
+            [&camera[..], &["--stream-timeout", "1"]].concat(),
+            vec![&silent, "no video arrived within 1 s", "--stream-timeout"],
+            None,
+        ),
+    ];
+    for (i, (what, video, flags, words, kept)) in rows.into_iter().enumerate() {
+        let out = d.join(format!("out{i}"));
+        let args = ["run", "-q", "-w", s(&w), "-o", s(&out), "--video", video];
+        let o = posefm(&[&args[..], &flags].concat());
+        println!("{what}: {}", String::from_utf8_lossy(&o.stderr).trim());
+        fails_with(&o, 1, &words);
+        match kept {
+            None => assert!(!out.exists(), "{what}: no output folder after the error"),
+            Some(pairs) => assert_eq!(
+                read(&out.join("motions.csv")).lines().count() - 1,
+                pairs,
+                "{what}: the finished pairs' motions"
+            ),
+        }
+    }
 }
 
 /// Five textured 320x240 PNG frames that move a little from one to the next.
@@ -346,10 +466,9 @@ fn a_lossless_video_is_its_frames_and_h264_moves_the_flow_little() {
 const H264_FLOW_PX: f32 = 2.0;
 const H264_FLOW_MEAN_PX: f64 = 0.3;
 
-/// Bad videos, each with its message: a video cut off in the middle runs the frames before the
-/// cut and says so; a frame size that changes mid-stream is refused.
+/// A video cut off in the middle runs the frames before the cut and says so.
 #[test]
-fn a_cut_video_and_a_size_change() {
+fn a_video_cut_short_runs_the_frames_it_holds() {
     if !have_ffmpeg() {
         return;
     }
@@ -372,25 +491,17 @@ fn a_cut_video_and_a_size_change() {
     let bytes = std::fs::read(&whole).unwrap();
     let cut = d.join("cut.avi");
     std::fs::write(&cut, &bytes[..bytes.len() * 55 / 100]).unwrap();
-    let run_video = |video: &Path, out: &Path| {
-        posefm(&[
-            "run",
-            "-w",
-            s(&w),
-            "-o",
-            s(out),
-            "--video",
-            s(video),
-            "--intrinsics",
-            "300,300,160,120",
-            "--samples",
-            "2",
-            "--steps",
-            "2",
-        ])
-    };
     let out = d.join("out");
-    let o = run_video(&cut, &out);
+    let camera = [
+        "--intrinsics",
+        "300,300,160,120",
+        "--samples",
+        "2",
+        "--steps",
+        "2",
+    ];
+    let args = ["run", "-w", s(&w), "-o", s(&out), "--video", s(&cut)];
+    let o = posefm(&[&args[..], &camera].concat());
     let err = String::from_utf8_lossy(&o.stderr);
     println!("{err}");
     assert!(o.status.success(), "{err}");
@@ -400,42 +511,6 @@ fn a_cut_video_and_a_size_change() {
         "{pairs} pairs of the 4 before the cut"
     );
     assert!(err.contains("ffprobe read past damage"), "{err}");
-
-    let segment = |size: &str, name: &str| {
-        let path = d.join(name);
-        ffmpeg(&[
-            "-f",
-            "lavfi",
-            "-i",
-            &format!("testsrc2=size={size}:rate=10"),
-            "-frames:v",
-            "3",
-            "-c:v",
-            "libx264",
-            "-pix_fmt",
-            "yuv420p",
-            s(&path),
-        ]);
-        std::fs::read(&path).unwrap()
-    };
-    let spliced = d.join("spliced.ts");
-    std::fs::write(
-        &spliced,
-        [segment("320x240", "a.ts"), segment("160x120", "b.ts")].concat(),
-    )
-    .unwrap();
-    let out = d.join("out-spliced");
-    fails_with(
-        &run_video(&spliced, &out),
-        1,
-        &[
-            s(&spliced),
-            "is 160x120, but the stream is 320x240",
-            "changes mid-stream",
-            "scale=320:240",
-        ],
-    );
-    assert!(!out.exists(), "no output folder after an error");
 }
 
 /// A live MPEG-TS stream that ffmpeg sends to 127.0.0.1 in real time (`-re`, 10 frames a second

@@ -82,7 +82,7 @@ impl Video {
             .args(["-v", "error", "-select_streams", "v:0", "-of", "json"])
             .args([
                 "-show_entries",
-                "stream=width,height:stream_side_data=rotation:frame=best_effort_timestamp_time,width,height",
+                "stream=codec_name,codec_tag_string,width,height:stream_side_data=rotation:frame=best_effort_timestamp_time,width,height",
             ])
             .arg(path)
             .stdin(Stdio::null())
@@ -116,8 +116,24 @@ impl Video {
             f["best_effort_timestamp_time"].as_str()?.parse().ok()
         };
         let mut pts: Vec<f64> = frames.iter().filter_map(time).collect();
+        if pts.is_empty() {
+            // ffprobe names no codec it has no decoder for, only the container's tag.
+            let tag = stream["codec_tag_string"].as_str().unwrap_or("?");
+            return Err(failed(&match stream["codec_name"].as_str() {
+                None | Some("unknown") => format!(
+                    "its video codec (tag {tag}) is not one this FFmpeg decodes (`ffmpeg -decoders` lists those it has): use an FFmpeg built with it, or convert the video where one is"
+                ),
+                Some(codec) => format!(
+                    "ffprobe decoded no frame of its {codec} video stream{}",
+                    String::from_utf8_lossy(&out.stderr)
+                        .lines()
+                        .next()
+                        .map_or(String::new(), |l| format!(": {}", l.trim()))
+                ),
+            }));
+        }
         pts.sort_by(f64::total_cmp);
-        let start = pts.first().copied().unwrap_or(0.0);
+        let start = pts[0];
         // ffmpeg scales every frame to the first one's size without a word: a size that
         // changes mid-stream (a screen recording, a spliced file) is refused instead.
         let size = |f: &serde_json::Value| (f["width"].as_u64(), f["height"].as_u64());
@@ -210,8 +226,7 @@ impl VideoFrames {
             self.pipe.read_exact(&mut rgba).map_err(|e| Error::Image {
                 path: self.video.path.clone(),
                 msg: format!(
-                    "frame {} (t = {} s): ffmpeg gave no more frames ({e}); ffprobe counted {}",
-                    self.next,
+                    "ffmpeg gave no more frames at t = {} s ({e}); ffprobe counted {}",
                     (self.video.timestamps.get(self.next)).map_or("?".into(), |t| t.to_string()),
                     self.video.timestamps.len()
                 ),

@@ -40,10 +40,17 @@ pub(super) fn run(
         )));
     }
     opts.sampler.validate()?;
-    super::check_output_dirs(&opts.out, false, opts.odometry_out.as_deref())?;
     let ffmpeg = Ffmpeg::locate(ffmpeg)?;
+    let created = !opts.out.exists();
+    super::check_output_dirs(&opts.out, false, opts.odometry_out.as_deref())?;
     let timeout = opts.stream_timeout;
-    let live = LiveFrames::open(&ffmpeg, source, timeout)?;
+    let live = LiveFrames::open(&ffmpeg, source, timeout).inspect_err(|_| {
+        // A stream that never sent a frame wrote nothing: the folder made for it goes again
+        // (remove_dir takes only an empty one).
+        if created {
+            let _ = std::fs::remove_dir(&opts.out);
+        }
+    })?;
     if let Some(w) = super::principal_point_outside(&k, (live.width, live.height)) {
         events(Event::Warning(w));
     }
