@@ -696,7 +696,8 @@ fn stride_keeps_every_nth_frame() {
 /// A sequence run in three chunks that overlap by one frame (`--frames 0:3`, `2:5`, `4:6`),
 /// joined by `posefm merge`: every file of the one-process run, byte for byte (the chunks draw
 /// the whole run's x0: a skip-ahead of its generator). A gap, chunks of another seed, and a
-/// folder that is no run are refused, naming the chunks.
+/// folder that is no run are refused, naming the chunks. The same chunks as requests to one
+/// `posefm batch` process share its engine and merge to the same files.
 #[test]
 fn chunks_merge_into_the_whole_run_bit_for_bit() {
     let tmp = TempDir::new("cli", "merge");
@@ -806,5 +807,106 @@ fn chunks_merge_into_the_whole_run_bit_for_bit() {
         &o,
         1,
         &["run.json", "not the folder of a finished posefm run"],
+    );
+
+    // The same chunks and merge as requests to one `posefm batch` process: the second and
+    // third chunk take the first one's engine, and the merged files are the whole run's.
+    let run_args = |images: &Path, out: &Path, range: &str| {
+        let args = [
+            "run",
+            "-w",
+            s(&wpath),
+            "-i",
+            s(images),
+            "--intrinsics",
+            "200,210,80,60",
+            "--gt",
+            s(&gt_path),
+            "-o",
+            s(out),
+            "--samples",
+            "3",
+            "--steps",
+            "2",
+            "--seed",
+            "5",
+            "--frames",
+            range,
+        ];
+        serde_json::json!(args)
+    };
+    let batch_chunks: Vec<_> = (0..3).map(|k| tmp.0.join(format!("batch-{k}"))).collect();
+    let batch_merged = tmp.0.join("batch-merged");
+    let mut requests = vec![
+        serde_json::json!({"id": "count", "args": run_args(&images, &whole, "0:6"), "count": true}),
+    ];
+    for (k, range) in ["0:3", "2:5", "4:6"].iter().enumerate() {
+        requests
+            .push(serde_json::json!({"id": k, "args": run_args(&images, &batch_chunks[k], range)}));
+    }
+    let mut merge = vec!["merge".to_string(), s(&batch_merged).to_string()];
+    merge.extend(batch_chunks.iter().map(|c| s(c).to_string()));
+    requests.push(serde_json::json!({"id": "merge", "args": merge}));
+    requests.push(serde_json::json!({"id": "usage", "args": ["run", "--samples", "x"]}));
+    let missing = run_args(&tmp.0.join("nosuch"), &tmp.0.join("m"), "0:9");
+    requests.push(serde_json::json!({"id": "missing", "args": missing}));
+    let input: String = requests
+        .iter()
+        .map(|r| format!("{r}\nnot json\n"))
+        .collect();
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_posefm"))
+        .args(["-q", "batch"])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::io::Write::write_all(child.stdin.as_mut().unwrap(), input.as_bytes()).unwrap();
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let replies: Vec<serde_json::Value> = String::from_utf8(o.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(
+        replies.len(),
+        2 * requests.len(),
+        "a reply per line: {replies:?}"
+    );
+    let reply = |id: serde_json::Value| replies.iter().find(|r| r["id"] == id).unwrap();
+    assert_eq!(reply("count".into())["frames"], 6);
+    let reused: Vec<_> = (0..3)
+        .map(|k| reply(k.into())["engine_reused"].clone())
+        .collect();
+    assert_eq!(reused, [false, true, true], "{replies:?}");
+    assert_eq!(reply("merge".into())["pairs"], 5, "{replies:?}");
+    for name in &names {
+        assert_eq!(
+            std::fs::read(batch_merged.join(name)).unwrap(),
+            std::fs::read(whole.join(name)).unwrap(),
+            "{name} of the batch's merged chunks differs from the whole run's"
+        );
+    }
+    let usage = reply("usage".into());
+    assert_eq!(
+        (usage["ok"].clone(), usage["exit"].clone()),
+        (false.into(), 2.into()),
+        "{usage}"
+    );
+    let missing = reply("missing".into());
+    assert_eq!(missing["exit"], 1, "{missing}");
+    assert!(
+        missing["error"]
+            .as_str()
+            .unwrap()
+            .ends_with("nosuch: no such folder"),
+        "{missing}"
+    );
+    let junk = replies.iter().filter(|r| r["id"].is_null()).count();
+    assert_eq!(
+        junk,
+        requests.len(),
+        "each line that is no JSON is answered so"
     );
 }

@@ -285,7 +285,8 @@ fn every_bad_video_is_one_error_that_names_it() {
     let camera = ["--intrinsics", "300,300,160,120"];
     let small = ["--samples", "2", "--steps", "2"];
     // (what, --video, flags, the error's words, pairs whose files are kept)
-    let rows: [(&str, &str, Vec<&str>, Vec<&str>, Option<usize>); 8] = [
+    type Row<'a> = (&'a str, &'a str, Vec<&'a str>, Vec<&'a str>, Option<usize>);
+    let rows: [Row; 8] = [
         (
             "no camera",
             s(&v),

@@ -373,8 +373,7 @@ impl LiveFrames {
                 let said = said.lock().unwrap_or_else(|e| e.into_inner()).clone();
                 let last = said
                     .lines()
-                    .filter(|l| !l.trim().is_empty())
-                    .last()
+                    .rfind(|l| !l.trim().is_empty())
                     .unwrap_or("")
                     .to_string();
                 return Err(failed(format!(

@@ -162,6 +162,7 @@ pub(super) fn run(
             seconds,
             device,
             skipped: Vec::new(),
+            engine_reused: false,
         }),
     }
 }

@@ -9,6 +9,7 @@
 //! `results` what is computed from the motions and `files` the files written.
 
 mod checks;
+mod engines;
 mod files;
 mod interrupt;
 mod live;
@@ -18,6 +19,7 @@ mod results;
 // The run's frame checks: public for the tests and fuzz targets, not the API.
 #[doc(hidden)]
 pub use checks::{check_images, check_images_skipping};
+pub use engines::Engines;
 #[doc(hidden)]
 pub use files::skipped_csv;
 pub use interrupt::Interrupt;
@@ -34,13 +36,12 @@ use interrupt::{stop_error, Finished};
 use crate::engine::FaultPoint;
 use crate::error::{Error, Result};
 use crate::geometry::Intrinsics;
-use crate::gpu::Context;
 use crate::io::calib::CalibratedSize;
 use crate::io::dataset::{self, DatasetKind};
 use crate::io::sequence::{FrameRange, Sequence};
 use crate::io::{bag, video, write_atomic};
 use crate::model::sampler::SamplerConfig;
-use crate::{Engine, Odometry, RecoveryPolicy, Weights};
+use crate::{Odometry, RecoveryPolicy, Weights};
 
 /// Where the images come from.
 #[derive(Clone, Debug, PartialEq)]
@@ -284,6 +285,8 @@ pub struct RunSummary {
     pub device: String,
     /// Frames left out by `--skip-bad-frames`.
     pub skipped: Vec<Skipped>,
+    /// Whether the engine was the run before's ([`run_with`]'s `engines`).
+    pub engine_reused: bool,
 }
 
 /// What [`run`] reports while it works.
@@ -328,6 +331,16 @@ const DECODE_AHEAD: usize = 3;
 /// Runs `posefm run`: loads and checks everything, streams the frames through the engine,
 /// writes the outputs into `opts.out`, reporting notes and progress through `events`.
 pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummary> {
+    run_with(opts, &mut Engines::default(), events)
+}
+
+/// [`run`], taking the weights and engine from `engines` when the run before in this process
+/// had the same ones, and leaving this run's there for the next (unless its GPU failed).
+pub fn run_with(
+    opts: &RunOptions,
+    engines: &mut Engines,
+    events: &mut dyn FnMut(Event),
+) -> Result<RunSummary> {
     // A weights file that is plainly something else is told first, before notes on the frames;
     // the weights themselves are loaded after the checks of the inputs.
     Weights::sniff(&opts.weights)?;
@@ -425,11 +438,14 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
         )));
     }
     let flow_dir = check_output_dirs(&opts.out, opts.save_flow, opts.odometry_out.as_deref())?;
-    let weights = Arc::new(Weights::load(&opts.weights)?);
-    weights.check_odometry(&opts.weights)?;
+    let (weights, mut engine, reused) = engines.take(opts)?;
+    if reused {
+        events(Event::Note(
+            "the engine of the run before (same weights, sampler and GPU options) runs this one"
+                .into(),
+        ));
+    }
     let record = merge::record(opts, &weights, &seq.name)?;
-    let ctx = Context::with_options(&opts.gpu)?;
-    let mut engine = Engine::new(ctx, &weights, opts.sampler.clone())?;
     engine.set_undistort_fov(opts.undistort_fov);
     let device = match engine.ctx.kernels.precision {
         crate::gpu::Precision::F32 => engine.ctx.gpu.describe(),
@@ -443,7 +459,7 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
     let mut odometry = engine.odometry(intrinsics);
     // Only a recovering stream keeps the weights, to rebuild from.
     if let Some(policy) = &opts.recovery {
-        odometry.recover(policy.clone(), weights)?;
+        odometry.recover(policy.clone(), weights.clone())?;
     }
     let start = Instant::now();
     let n = seq.frames.len();
@@ -564,6 +580,13 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
         }
     }
     let seconds = start.elapsed().as_secs_f64();
+    let gpu_failed = matches!(
+        stopped,
+        Some(Error::Gpu(_) | Error::DeviceLost(_) | Error::OutOfMemory(_))
+    );
+    if !gpu_failed {
+        engines.keep(opts, weights, odometry.into_engine());
+    }
     if stopped.is_none() && interrupted() {
         // Interrupted during the last frame: everything was done, but the user asked to stop.
         stopped = Some(Error::Interrupted(String::new()));
@@ -605,5 +628,6 @@ pub fn run(opts: &RunOptions, events: &mut dyn FnMut(Event)) -> Result<RunSummar
         seconds,
         device,
         skipped,
+        engine_reused: reused,
     })
 }

@@ -8,6 +8,7 @@
 //! [`Cli`] or one line of usage error, [`value`] checks the values of flags, [`gpu_args`] is
 //! the device flags every GPU command shares, [`console`] what is printed.
 
+mod batch;
 mod bench;
 mod console;
 mod eval;
@@ -162,6 +163,16 @@ enum Command {
         #[arg(value_name = "CHUNK", required = true, num_args = 1..)]
         chunks: Vec<PathBuf>,
     },
+    /// Run and merge command lines read as JSON lines from stdin, in one process
+    ///
+    /// Each line of stdin is one request, {"id": ANY, "args": ["run", ...]} or {"id": ANY,
+    /// "args": ["merge", OUT, CHUNK...]}, with "count": true to learn only how many frames a
+    /// run would read; each is answered by one line of JSON on stdout: the id, "ok", and the
+    /// run's "frames", "pairs", "seconds", "device" and "engine_reused", or "error" and
+    /// "exit" (the message and exit code `posefm` itself would give). A run with the weights,
+    /// sampler and GPU options of the run before takes its engine: the weights load and the
+    /// engine builds once. The Ray workers of the Python package's posefm.ray drive one each.
+    Batch,
     /// ATE and RPE (as evo), and how well covariances predict the errors
     ///
     /// ATE: position errors after Umeyama alignment (`evo_ape -a -s` for sim3); RPE: relative
@@ -324,6 +335,7 @@ fn run(cli: Cli) -> Result<()> {
         } => tools::inspect(weights.or(weights_flag).unwrap_or_default()),
         Command::SynthWeights { seed, variant, out } => tools::synth_weights(seed, variant, out),
         Command::Merge { out, chunks } => tools::merge(&out, &chunks),
+        Command::Batch => batch::batch(),
         Command::BagInfo { bag } => console::out(&posefm::io::bag::info_text(&bag)?),
         Command::Adapters { verbose, gpu } => tools::adapters(verbose, &gpu),
         Command::Kernels { json, gpu, matrix } => tools::kernels(json, &gpu, matrix),

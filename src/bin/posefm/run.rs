@@ -241,7 +241,7 @@ pub fn dataset_kind(name: &str) -> Option<DatasetKind> {
 /// The first SIGINT / SIGTERM stops the run after the current frame (it then writes its
 /// outputs); a second one writes the outputs of the frames finished at once, dropping the frame
 /// in progress, and quits.
-fn interrupt_handler() -> Result<Arc<Interrupt>> {
+pub fn interrupt_handler() -> Result<Arc<Interrupt>> {
     let stop = Arc::new(Interrupt::default());
     let handler = stop.clone();
     ctrlc::set_handler(move || {
@@ -259,6 +259,12 @@ fn interrupt_handler() -> Result<Arc<Interrupt>> {
 }
 
 pub fn run(args: RunArgs) -> Result<()> {
+    let opts = options(args, interrupt_handler()?)?;
+    report(&opts, &mut posefm::run::Engines::default())
+}
+
+/// The library's options for `posefm run ARGS`, interrupted through `stop`.
+pub fn options(args: RunArgs, stop: Arc<Interrupt>) -> Result<RunOptions> {
     // clap requires exactly one source and has checked --dataset's KIND.
     let source = match (&args.images, args.dataset.as_deref(), &args.bag) {
         (Some(dir), _, _) => Source::Images(dir.clone()),
@@ -324,7 +330,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         (None, true) => GroundTruthChoice::Ignore,
         (None, false) => GroundTruthChoice::Dataset,
     };
-    let opts = RunOptions {
+    Ok(RunOptions {
         source,
         intrinsics,
         calibrated_size,
@@ -345,17 +351,21 @@ pub fn run(args: RunArgs) -> Result<()> {
         gpu: args.gpu.options()?,
         save_flow: args.save_flow,
         skip_bad_frames: args.skip_bad_frames,
-        stop: Some(interrupt_handler()?),
+        stop: Some(stop),
         odometry_out: args.odometry_out,
         recovery: (!args.no_recover).then(|| RecoveryPolicy {
             fallback_adapter: args.fallback_adapter,
             ..RecoveryPolicy::default()
         }),
         inject_device_loss: None,
-    };
+    })
+}
+
+/// Runs `opts` with the engine `engines` keeps, printing its notes, progress and summary.
+fn report(opts: &RunOptions, engines: &mut posefm::run::Engines) -> Result<()> {
     let out_dir = opts.out.clone();
     let mut bar: Option<ProgressBar> = None;
-    let result = posefm::run::run(&opts, &mut |event| match event {
+    let result = posefm::run::run_with(opts, engines, &mut |event| match event {
         // Printed above the bar, which is then drawn again.
         Event::Note(n) => match &bar {
             Some(b) => b.suspend(|| inform(&format!("note: {n}"))),
