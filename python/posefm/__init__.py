@@ -7,6 +7,7 @@ The Rust library does all the work; this package only names it:
 - :class:`Motion` -- one pair's samples, mean, std and covariance;
 - :func:`video_frames` -- a video's frames and their times, decoded by FFmpeg;
 - :mod:`posefm.eval` -- ATE and RPE as ``posefm eval`` computes them;
+- :mod:`posefm.ray` -- many sequences on a Ray cluster (the ``ray`` extra; not imported here);
 - :class:`PosefmError`, with :class:`InputError` (bad input) and :class:`GpuError`.
 """
 
