@@ -58,11 +58,43 @@ def wait_for_nodes(python: str, count: int, work: Path) -> None:
     raise SystemExit(f"the cluster did not reach {count} nodes:\n{logs}")
 
 
-def job(python: str, posefm: str, manifest: Path, out: Path, kill: bool) -> tuple:
+def start_cluster(python: str, work: Path, nodes: list) -> float:
+    """A head (no CPUs: it runs no worker) and two worker nodes of one CPU each, appended to
+    `nodes` as they start; the seconds until all three are up."""
+    # Ray's token authentication (on by default): a token of this cluster's own, for its nodes
+    # and the driver, inherited from here.
+    token = work / "ray-token"
+    token.write_text(secrets.token_hex(32))
+    token.chmod(0o600)
+    os.environ.update(RAY_USAGE_STATS_ENABLED="0", RAY_AUTH_TOKEN_PATH=str(token))
+    ray = str(Path(python).parent / "ray")
+    started = time.monotonic()
+    nodes.append(node(ray, work / "head.log", "--head", f"--port={PORT}", "--num-cpus=0",
+                      "--num-gpus=0", "--include-dashboard=false", "--disable-usage-stats"))
+    wait_for_nodes(python, 1, work)
+    for k in range(2):
+        nodes.append(node(ray, work / f"worker{k}.log", f"--address=127.0.0.1:{PORT}",
+                          "--num-cpus=1", "--num-gpus=0"))
+    wait_for_nodes(python, 3, work)
+    return time.monotonic() - started
+
+
+def stop_cluster(nodes: list) -> None:
+    """Ends the nodes this process started (their `ray start --block`), by PID."""
+    for p in reversed(nodes):
+        p.send_signal(signal.SIGTERM)
+    for p in reversed(nodes):
+        try:
+            p.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            p.kill()
+
+
+def job(python: str, posefm: str, manifest: Path, out: Path, kill: bool, workers: int = 2) -> tuple:
     """Runs the manifest; with `kill`, kills a busy worker after the first item's reply. Returns
     (exit code, output lines, pid killed)."""
     cmd = [python, "-m", "posefm.ray", str(manifest), "--out", str(out),
-           "--address", f"127.0.0.1:{PORT}", "--workers", "2", "--gpus-per-worker", "0",
+           "--address", f"127.0.0.1:{PORT}", "--workers", str(workers), "--gpus-per-worker", "0",
            "--posefm", posefm]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
     lines, pids, killed = [], [], None
@@ -97,14 +129,7 @@ def same_folders(a: Path, b: Path) -> list:
 def main() -> int:
     posefm, work = sys.argv[1], Path(sys.argv[2])
     python = sys.executable
-    ray = str(Path(python).parent / "ray")
     work.mkdir(parents=True, exist_ok=True)
-    # Ray's token authentication (on by default): a token of this cluster's own, for its nodes
-    # and the driver, inherited from here.
-    token = work / "ray-token"
-    token.write_text(secrets.token_hex(32))
-    token.chmod(0o600)
-    os.environ.update(RAY_USAGE_STATS_ENABLED="0", RAY_AUTH_TOKEN_PATH=str(token))
     weights = work / "w.safetensors"
     sh(posefm, "-q", "synth-weights", "-o", str(weights))
     lengths = {"seq-a": 3, "seq-b": 7, "seq-c": 3}
@@ -123,17 +148,9 @@ def main() -> int:
         sh(posefm, "-q", "run", "-w", "w.safetensors", "-i", f"frames/{name}",
            "-o", f"ref/{name}", *run_opts, cwd=work)
 
-    nodes = []
+    nodes: list = []
     try:
-        started = time.monotonic()
-        nodes.append(node(ray, work / "head.log", "--head", f"--port={PORT}", "--num-cpus=0",
-                          "--num-gpus=0", "--include-dashboard=false", "--disable-usage-stats"))
-        wait_for_nodes(python, 1, work)
-        for k in range(2):
-            nodes.append(node(ray, work / f"worker{k}.log", f"--address=127.0.0.1:{PORT}",
-                              "--num-cpus=1", "--num-gpus=0"))
-        wait_for_nodes(python, 3, work)
-        cluster_s = time.monotonic() - started
+        cluster_s = start_cluster(python, work, nodes)
         out = work / "out"
         code, lines, killed = job(python, posefm, manifest, out, kill=True)
         assert code == 1, f"exit {code}: the missing folder must fail the job"
@@ -169,13 +186,7 @@ def main() -> int:
         print(json.dumps({"cluster_start_s": round(cluster_s, 1), "killed_pid": killed,
                           "files_compared": compared, "job": lines[-1]}))
     finally:
-        for p in reversed(nodes):
-            p.send_signal(signal.SIGTERM)
-        for p in reversed(nodes):
-            try:
-                p.wait(timeout=60)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        stop_cluster(nodes)
     return 0
 
 
