@@ -125,6 +125,11 @@ def load_manifest(path: Path) -> tuple[Path, List[Sequence]]:
                 raise ManifestError(f'{path}: {where}: {flag} is the manifest\'s to give')
         if chunk is not None and "--frames" in options:
             raise ManifestError(f'{path}: {where}: "chunk" sets --frames itself')
+        # What `posefm merge` does not join (it refuses --skip-bad-frames and --scale FILE
+        # runs itself, naming the chunk).
+        for flag in ("--odometry-out", "--save-flow"):
+            if chunk is not None and flag in options:
+                raise ManifestError(f'{path}: {where}: {flag} is for whole sequences, not chunks')
         out.append(Sequence(name, strings(s.get("input"), f'{where} "input"'), options, chunk))
     return Path(m["weights"]), out
 

@@ -28,6 +28,7 @@ def test_a_manifest_names_what_is_wrong(tmp_path):
         ({"weights": "w", "sequences": [{"name": "a", "input": [], "options": ["-o", "x"]}]}, "-o"),
         ({"weights": "w", "chunk": 5, "sequences": [{"name": "a", "input": [], "options": ["--frames", "0:9"]}]}, "--frames"),
         ({"weights": "w", "sequences": [{"name": "a", "input": []}, {"name": "a", "input": []}]}, "two sequences"),
+        ({"weights": "w", "sequences": [{"name": "a", "input": [], "chunk": 2, "options": ["--save-flow"]}]}, "--save-flow is for whole"),
     ]
     for m, words in bad:
         with pytest.raises(ray_module.ManifestError, match=re.escape(words)):
