@@ -32,6 +32,7 @@ from __future__ import annotations
 import argparse
 import csv
 import ctypes
+import fcntl
 import json
 import os
 import shutil
@@ -98,7 +99,9 @@ def load_manifest(path: Path) -> tuple[Path, List[Sequence]]:
     def strings(value: Any, where: str) -> List[str]:
         if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
             raise ManifestError(f"{path}: {where} must be a list of strings (command-line flags)")
-        return list(value)
+        # --flag=value as two words, so that the flags below are found in either form.
+        split = [a.split("=", 1) if a.startswith("--") and "=" in a else [a] for a in value]
+        return [w for words in split for w in words]
 
     if not isinstance(m, dict) or not isinstance(m.get("weights"), str):
         raise ManifestError(f'{path}: "weights" (the weights file) is missing')
@@ -112,7 +115,7 @@ def load_manifest(path: Path) -> tuple[Path, List[Sequence]]:
         if not isinstance(s, dict) or not isinstance(s.get("name"), str) or not s["name"]:
             raise ManifestError(f'{path}: {where} needs a "name"')
         name = s["name"]
-        if "/" in name or name.startswith("."):
+        if "/" in name or name.startswith(".") or name in ("summary.csv", "summary.json"):
             raise ManifestError(f'{path}: {where} "name" {name!r} must be a plain folder name')
         if name in (o.name for o in out):
             raise ManifestError(f'{path}: {where}: two sequences are named {name!r}')
@@ -130,6 +133,10 @@ def load_manifest(path: Path) -> tuple[Path, List[Sequence]]:
         for flag in ("--odometry-out", "--save-flow"):
             if chunk is not None and flag in options:
                 raise ManifestError(f'{path}: {where}: {flag} is for whole sequences, not chunks')
+        if "--stride" in options:
+            k = options.index("--stride") + 1
+            if k == len(options) or not options[k].isdigit() or int(options[k]) < 1:
+                raise ManifestError(f"{path}: {where}: --stride takes a whole number, at least 1")
         out.append(Sequence(name, strings(s.get("input"), f'{where} "input"'), options, chunk))
     return Path(m["weights"]), out
 
@@ -148,9 +155,14 @@ class Worker:
     """One ``posefm batch`` process, fed one request at a time."""
 
     def __init__(self, posefm: str, cwd: str) -> None:
-        self.batch = subprocess.Popen(
-            [posefm, "batch"],
-            cwd=cwd,
+        self.command, self.cwd = [posefm, "batch"], cwd
+        self.batch = self._start()
+        self.asked = 0
+
+    def _start(self) -> subprocess.Popen:
+        return subprocess.Popen(
+            self.command,
+            cwd=self.cwd,
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             text=True,
@@ -161,16 +173,31 @@ class Worker:
         return os.getpid()
 
     def ask(self, request: Dict[str, Any]) -> Dict[str, Any]:
+        """The answer of ``posefm batch`` to `request`; a batch process that died (a crash, the
+        OOM killer) is started again for the next request."""
+        if self.batch.poll() is not None:
+            self.batch = self._start()
+        self.asked += 1
+        request = dict(request, id=self.asked)
         assert self.batch.stdin and self.batch.stdout
-        self.batch.stdin.write(json.dumps(request) + "\n")
-        self.batch.stdin.flush()
-        line = self.batch.stdout.readline()
-        if not line:
-            code = self.batch.wait()
-            return {"ok": False, "error": f"posefm batch ended (exit {code})", "exit": code}
-        reply: Dict[str, Any] = json.loads(line)
-        reply["pid"] = os.getpid()
-        return reply
+        try:
+            self.batch.stdin.write(json.dumps(request) + "\n")
+            self.batch.stdin.flush()
+            # The answer is the line with this request's id; anything else a library printed
+            # to stdout is passed on to the worker's log.
+            for line in self.batch.stdout:
+                try:
+                    reply = json.loads(line)
+                except ValueError:
+                    reply = None
+                if isinstance(reply, dict) and reply.get("id") == self.asked:
+                    reply["pid"] = os.getpid()
+                    return reply
+                print(f"posefm batch: {line.rstrip()}", file=sys.stderr)
+        except BrokenPipeError:
+            pass
+        code = self.batch.wait()
+        return {"ok": False, "error": f"posefm batch ended (exit {code})", "pid": os.getpid()}
 
 
 def _say(line: str) -> None:
@@ -214,12 +241,21 @@ class Job:
                 running[actor.ask.remote(requests[i])] = (i, actor)
             [ready], _ = ray.wait(list(running), num_returns=1)
             i, actor = running.pop(ready)
-            idle.append(actor)
             try:
                 reply = ray.get(ready)
-            except ray.exceptions.RayActorError as e:
+                idle.append(actor)
+            except ray.exceptions.RayActorError as e:  # its restarts are spent: not used again
                 reply = {"ok": False, "error": f"the worker died and its retries are spent: {e}"}
+                self.actors.remove(actor)
+            except ray.exceptions.RayError as e:
+                reply = {"ok": False, "error": f"Ray: {e}"}
+                idle.append(actor)
+            if not self.actors:
+                for k in todo:
+                    replies[k] = {"ok": False, "error": "every worker died"}
+                todo = []
             replies[i] = reply
+            reply.setdefault("error", "no error given")
             status = f"{reply['seconds']:.1f} s" if "seconds" in reply else "done"
             if reply.get("engine_reused"):
                 status += ", engine kept"
@@ -295,7 +331,11 @@ class Job:
             if o.status != "done":
                 continue
             done = self.work / seq.name / ("merged" if seq.chunk else "whole")
-            os.replace(done, self.out / seq.name)
+            try:
+                os.rename(done, self.out / seq.name)  # refused where a folder is in the way
+            except OSError as e:
+                outcomes[seq.name] = Outcome(seq.name, "failed", f"{self.out / seq.name}: {e}")
+                continue
             shutil.rmtree(self.work / seq.name, ignore_errors=True)
         for o in outcomes.values():
             self._read_metrics(o)
@@ -306,13 +346,16 @@ class Job:
 
     def _read_metrics(self, o: Outcome) -> None:
         folder = self.out / o.name
-        if o.status == "failed" or not folder.is_dir():
+        if o.status == "failed":
             return
-        o.frames = len((folder / "frames.csv").read_text().splitlines()) - 1
-        o.pairs = len((folder / "motions.csv").read_text().splitlines()) - 1
-        metrics = folder / "metrics.json"
-        if metrics.is_file():
-            o.metrics = json.loads(metrics.read_text())
+        try:
+            o.frames = len((folder / "frames.csv").read_text().splitlines()) - 1
+            o.pairs = len((folder / "motions.csv").read_text().splitlines()) - 1
+            metrics = folder / "metrics.json"
+            if metrics.is_file():
+                o.metrics = json.loads(metrics.read_text())
+        except (OSError, ValueError) as e:
+            o.error = f"{folder}: {e}"
 
 
 SUMMARY_COLUMNS = [
@@ -387,13 +430,22 @@ def main(argv: Optional[List[str]] = None) -> int:
     except ManifestError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
+    (args.out / WORK).mkdir(parents=True, exist_ok=True)
+    # One job at a time on an --out: a second would share its chunks' folders.
+    lock = (args.out / WORK / "lock").open("w")  # held until the process ends
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        print(f"error: {args.out}: another posefm.ray job is writing there", file=sys.stderr)
+        return 1
     start = time.monotonic()
     ray.init(address=args.address, log_to_driver=False)
     gpus_in_cluster = int(ray.cluster_resources().get("GPU", 0))
     gpus = args.gpus_per_worker if args.gpus_per_worker is not None else (1 if gpus_in_cluster else 0)
     workers = args.workers or max(gpus_in_cluster, 1)
-    args.out.mkdir(parents=True, exist_ok=True)
-    job = Job(args.manifest, args.out, args.posefm, workers, gpus)
+    # The workers start it in the manifest's folder: a relative path is the caller's.
+    posefm = str(Path(args.posefm).resolve()) if os.sep in args.posefm else args.posefm
+    job = Job(args.manifest, args.out, posefm, workers, gpus)
     outcomes = job.run()
     write_summary(args.out.resolve(), outcomes)
     failed = [o for o in outcomes if o.status == "failed"]

@@ -29,6 +29,9 @@ def test_a_manifest_names_what_is_wrong(tmp_path):
         ({"weights": "w", "chunk": 5, "sequences": [{"name": "a", "input": [], "options": ["--frames", "0:9"]}]}, "--frames"),
         ({"weights": "w", "sequences": [{"name": "a", "input": []}, {"name": "a", "input": []}]}, "two sequences"),
         ({"weights": "w", "sequences": [{"name": "a", "input": [], "chunk": 2, "options": ["--save-flow"]}]}, "--save-flow is for whole"),
+        ({"weights": "w", "sequences": [{"name": "a", "input": [], "options": ["--out=x"]}]}, "--out is the manifest's"),
+        ({"weights": "w", "sequences": [{"name": "a", "input": [], "options": ["--stride", "x"]}]}, "--stride takes"),
+        ({"weights": "w", "sequences": [{"name": "summary.csv", "input": []}]}, "plain folder name"),
     ]
     for m, words in bad:
         with pytest.raises(ray_module.ManifestError, match=re.escape(words)):
@@ -49,3 +52,10 @@ def test_a_manifest_names_what_is_wrong(tmp_path):
 def test_chunks_overlap_by_one_frame(frames, chunk, options, ranges):
     seq = ray_module.Sequence("a", [], options, chunk)
     assert ray_module._chunks(seq, frames) == ranges
+
+
+def test_flags_with_an_equals_sign_count_too(tmp_path):
+    m = {"weights": "w", "sequences": [{"name": "a", "input": [], "chunk": 1, "options": ["--stride=2"]}]}
+    [seq] = ray_module.load_manifest(manifest(tmp_path, m))[1]
+    assert seq.options == ["--stride", "2"]
+    assert ray_module._chunks(seq, 7) == ["0:3", "2:5", "4:7"]

@@ -8,7 +8,7 @@ use std::time::SystemTime;
 
 use crate::error::Result;
 use crate::gpu::Context;
-use crate::{Engine, Weights};
+use crate::{Engine, Odometry, Weights};
 
 use super::RunOptions;
 
@@ -18,10 +18,11 @@ pub struct Engines {
     kept: Option<(Key, Arc<Weights>, Engine)>,
 }
 
-/// What makes two runs' engines the same: the weights file as it is on disk, the sampler and
-/// the adapter and kernel choices.
+/// What makes two runs' engines the same: the weights file as it is on disk (its path, size and
+/// modification time, as make and cargo tell a changed file), the sampler and the adapter and
+/// kernel choices.
 #[derive(PartialEq)]
-struct Key {
+pub struct Key {
     weights: PathBuf,
     len: u64,
     modified: Option<SystemTime>,
@@ -43,26 +44,49 @@ impl Key {
 }
 
 impl Engines {
-    /// The weights and an engine for `opts`: the kept ones when they fit, else loaded and built.
-    /// `reused` says which.
-    pub(super) fn take(&mut self, opts: &RunOptions) -> Result<(Arc<Weights>, Engine, bool)> {
+    /// The weights and an engine for `opts`: the kept ones when they fit, else loaded and built;
+    /// `reused` says which. The key, taken before the weights are read, goes back with the
+    /// engine to [`Engines::keep`] (a file replaced during the run is then not taken for it).
+    pub(super) fn take(&mut self, opts: &RunOptions) -> Result<Taken> {
         let key = Key::of(opts);
         match self.kept.take() {
-            Some((kept, weights, engine)) if key.as_ref() == Some(&kept) => {
-                Ok((weights, engine, true))
-            }
+            Some((kept, weights, engine)) if key.as_ref() == Some(&kept) => Ok(Taken {
+                key,
+                weights,
+                engine,
+                reused: true,
+            }),
             _ => {
                 let weights = Arc::new(Weights::load(&opts.weights)?);
                 weights.check_odometry(&opts.weights)?;
                 let ctx = Context::with_options(&opts.gpu)?;
                 let engine = Engine::new(ctx, &weights, opts.sampler.clone())?;
-                Ok((weights, engine, false))
+                Ok(Taken {
+                    key,
+                    weights,
+                    engine,
+                    reused: false,
+                })
             }
         }
     }
 
-    /// Keeps a run's engine for the next run with the same options.
-    pub(super) fn keep(&mut self, opts: &RunOptions, weights: Arc<Weights>, engine: Engine) {
-        self.kept = Key::of(opts).map(|key| (key, weights, engine));
+    /// Keeps a run's engine for the next run with the same options, unless its device was
+    /// lost or replaced on the way (a fresh engine would open the adapter asked for).
+    pub(super) fn keep(&mut self, key: Option<Key>, weights: Arc<Weights>, odometry: Odometry) {
+        let healthy = odometry.recoveries().is_empty();
+        let engine = odometry.into_engine();
+        self.kept = match (key, healthy && engine.ctx.gpu.lost().is_none()) {
+            (Some(key), true) => Some((key, weights, engine)),
+            _ => None,
+        };
     }
+}
+
+/// What [`Engines::take`] gives a run.
+pub(super) struct Taken {
+    pub key: Option<Key>,
+    pub weights: Arc<Weights>,
+    pub engine: Engine,
+    pub reused: bool,
 }

@@ -438,7 +438,12 @@ pub fn run_with(
         )));
     }
     let flow_dir = check_output_dirs(&opts.out, opts.save_flow, opts.odometry_out.as_deref())?;
-    let (weights, mut engine, reused) = engines.take(opts)?;
+    let engines::Taken {
+        key,
+        weights,
+        mut engine,
+        reused,
+    } = engines.take(opts)?;
     if reused {
         events(Event::Note(
             "the engine of the run before (same weights, sampler and GPU options) runs this one"
@@ -585,7 +590,7 @@ pub fn run_with(
         Some(Error::Gpu(_) | Error::DeviceLost(_) | Error::OutOfMemory(_))
     );
     if !gpu_failed {
-        engines.keep(opts, weights, odometry.into_engine());
+        engines.keep(key, weights, odometry);
     }
     if stopped.is_none() && interrupted() {
         // Interrupted during the last frame: everything was done, but the user asked to stop.

@@ -14,11 +14,13 @@ Prints the figures as one JSON line; exits non-zero on any difference.
 import csv
 import json
 import os
+import queue
 import secrets
 import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -97,10 +99,20 @@ def job(python: str, posefm: str, manifest: Path, out: Path, kill: bool, workers
            "--address", f"127.0.0.1:{PORT}", "--workers", str(workers), "--gpus-per-worker", "0",
            "--posefm", posefm]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+    # Lines through a queue, so that a job that hangs without a word still meets the deadline.
+    lines_in: queue.Queue = queue.Queue()
+    threading.Thread(target=lambda: [lines_in.put(l) for l in p.stdout] + [lines_in.put(None)],
+                     daemon=True).start()
     lines, pids, killed = [], [], None
-    start = time.monotonic()
-    assert p.stdout
-    for line in p.stdout:
+    deadline = time.monotonic() + DEADLINE_S
+    while True:
+        try:
+            line = lines_in.get(timeout=max(deadline - time.monotonic(), 0))
+        except queue.Empty:
+            p.kill()
+            raise SystemExit("the job ran past its deadline")
+        if line is None:
+            break
         line = line.rstrip()
         print(line, flush=True)
         lines.append(line)
@@ -112,9 +124,6 @@ def job(python: str, posefm: str, manifest: Path, out: Path, kill: bool, workers
             killed = next(pid for pid in pids if pid != replied)
             os.kill(killed, signal.SIGKILL)
             print(f"cluster.py: killed worker pid {killed}", flush=True)
-        if time.monotonic() - start > DEADLINE_S:
-            p.kill()
-            raise SystemExit("the job ran past its deadline")
     return p.wait(), lines, killed
 
 

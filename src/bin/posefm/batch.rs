@@ -25,6 +25,10 @@ pub fn batch() -> Result<()> {
     let stop = run::interrupt_handler()?;
     let mut engines = Engines::default();
     for line in std::io::stdin().lock().lines() {
+        // An interrupt while waiting for a request ends the batch before the next one.
+        if stop.is_requested() {
+            return Err(Error::Interrupted("batch: no further request read".into()));
+        }
         let line = line.map_err(|e| Error::io(Path::new("stdin"), e))?;
         if line.trim().is_empty() {
             continue;
@@ -109,10 +113,14 @@ fn answer(
                 )?;
                 return Ok(json!({"frames": seq.frames.len()}));
             }
-            let summary = posefm::run::run_with(&opts, engines, &mut |event| {
-                if let posefm::run::Event::Note(n) | posefm::run::Event::Warning(n) = event {
-                    inform(&format!("note: {}: {n}", opts.out.display()));
+            let summary = posefm::run::run_with(&opts, engines, &mut |event| match event {
+                posefm::run::Event::Note(n) => {
+                    inform(&format!("note: {}: {n}", opts.out.display()))
                 }
+                posefm::run::Event::Warning(w) => {
+                    eprintln!("warning: {}: {w}", opts.out.display())
+                }
+                posefm::run::Event::Progress { .. } => {}
             })?;
             Ok(json!({
                 "frames": summary.results.timestamps.len(),
