@@ -127,6 +127,37 @@ impl Finished {
         }
     }
 
+    /// A live source's frames finished, filled in as they come ([`Finished::push_live`]): no
+    /// ground truth, scale or run.json (a live run is not a chunk of anything).
+    pub fn live(opts: &RunOptions, name: String) -> Self {
+        Finished {
+            name,
+            timestamps: Vec::new(),
+            ground_truth: None,
+            out: opts.out.clone(),
+            skip_bad_frames: false,
+            flow_dir: None,
+            odometry_out: opts.odometry_out.clone(),
+            frames: Vec::new(),
+            scale: ScaleChoice::None,
+            travelled: None,
+            record: String::new(),
+            pushed: Vec::new(),
+            motions: Vec::new(),
+            skipped: Vec::new(),
+            device_recoveries: 0,
+            written: None,
+        }
+    }
+
+    /// A live frame that went through the stream, with the motion it finished, if any.
+    pub fn push_live(&mut self, stamp: f64, frame: FrameRecord, motion: Option<Motion>) {
+        self.pushed.push(self.frames.len());
+        self.timestamps.push(stamp);
+        self.frames.push(frame);
+        self.motions.extend(motion);
+    }
+
     /// The frames whose pairs were read (a pipelined stream has one more frame in flight).
     pub fn done(&self) -> &[usize] {
         &self.pushed[..self.pushed.len().min(self.motions.len() + 1)]
@@ -189,9 +220,11 @@ impl Finished {
             self.odometry_out.as_deref(),
         )?;
         let mut files = files;
-        let record = self.out.join(super::merge::RECORD);
-        write_atomic(&record, self.record.as_bytes())?;
-        files.push(record);
+        if !self.record.is_empty() {
+            let record = self.out.join(super::merge::RECORD);
+            write_atomic(&record, self.record.as_bytes())?;
+            files.push(record);
+        }
         Ok(Some((results, files)))
     }
 

@@ -8,13 +8,13 @@
 use std::path::Path;
 use std::time::{Duration, Instant};
 
+use super::interrupt::Finished;
 use super::{Event, RunOptions, RunSummary};
 use crate::error::{Error, Result};
 use crate::gpu::Context;
 use crate::io::outputs::FrameRecord;
 use crate::io::video::{Ffmpeg, LiveFrames};
 use crate::io::write_atomic;
-use crate::run::Results;
 use crate::{Engine, Weights};
 
 /// How often the status line is printed.
@@ -66,31 +66,31 @@ pub(super) fn run(
         live.height
     )));
     let stop = opts.stop.clone().unwrap_or_default();
+    // The frames finished, where a second interrupt writes them at once, as in a file's run.
+    *stop.lock() = Some(Finished::live(opts, source.display().to_string()));
     let start = Instant::now();
     let mut last_status = Instant::now();
-    let (mut stamps, mut frames, mut motions) = (Vec::new(), Vec::new(), Vec::new());
     let mut failed = None;
+    let mut processed = 0;
     while let Some(frame) = live.next(timeout, &|| stop.is_requested()) {
-        match odometry.push(&frame.image) {
-            Ok(motion) => motions.extend(motion),
+        let motion = match odometry.push(&frame.image) {
+            Ok(motion) => motion,
             Err(e) => {
                 failed = Some(e);
                 break;
             }
-        }
-        stamps.push(frame.stamp);
-        frames.push(FrameRecord {
+        };
+        let record = FrameRecord {
             index: frame.index,
             path: source.to_path_buf(),
             message: None,
-        });
+        };
+        stop.update(|f| f.push_live(frame.stamp, record, motion));
+        processed += 1;
         if last_status.elapsed() >= STATUS_EVERY {
             let (received, dropped, _) = live.counts();
             events(Event::Note(status_line(
-                source,
-                frames.len(),
-                dropped,
-                received,
+                source, processed, dropped, received,
             )));
             last_status = Instant::now();
         }
@@ -102,29 +102,32 @@ pub(super) fn run(
     let (received, dropped, ended) = live.counts();
     drop(live);
     let ended = match (&failed, stop.is_requested()) {
-        (Some(e), _) => format!("stopped at frame {}: {e}", frames.len()),
+        (Some(e), _) => format!("stopped at frame {processed}: {e}"),
         (None, true) => "interrupted".to_string(),
         (None, false) => ended.unwrap_or_else(|| "the stream ended".into()),
     };
     events(Event::Note(format!(
         "{} ({ended})",
-        status_line(source, frames.len(), dropped, received)
+        status_line(source, processed, dropped, received)
     )));
-    if motions.is_empty() {
-        return Err(failed.unwrap_or_else(|| {
-            Error::Invalid(format!(
-                "{}: {} frame(s) processed before the end ({ended}): at least 2 are needed for a pair",
-                source.display(),
-                frames.len()
-            ))
-        }));
-    }
-    // The frames of the finished pairs (a failed push leaves its frame out).
-    frames.truncate(motions.len() + 1);
-    stamps.truncate(motions.len() + 1);
-    let name = source.display().to_string();
-    let results = Results::from_parts(name, stamps, motions, None)?.with_frames(frames)?;
-    let mut files = results.write(&opts.out)?;
+    // Written here, or by a second interrupt that came first (which then ends the process).
+    let mut finished = stop.lock();
+    let f = finished.as_mut().expect("set before the stream");
+    let Some(written) = f.write_once() else {
+        return Err(Error::Interrupted(f.written.clone().unwrap_or_default()));
+    };
+    let (results, mut files) = match written {
+        Ok(Some(w)) => w,
+        Ok(None) => {
+            return Err(failed.unwrap_or_else(|| {
+                Error::Invalid(format!(
+                    "{}: {processed} frame(s) processed before the end ({ended}): at least 2 are needed for a pair",
+                    source.display(),
+                ))
+            }))
+        }
+        Err(e) => return Err(e),
+    };
     let metrics = serde_json::json!({
         "live": {
             "source": source.display().to_string(),
@@ -137,25 +140,15 @@ pub(super) fn run(
     });
     let path = opts.out.join("metrics.json");
     write_atomic(&path, format!("{metrics:#}\n").as_bytes())?;
-    files.push(path);
-    if let Some(bag) = &opts.odometry_out {
-        write_atomic(bag, &results.odometry_mcap()?)?;
-        files.push(bag.clone());
+    if !files.contains(&path) {
+        files.push(path);
     }
     match failed {
         Some(e) => Err(Error::Stopped {
             cause: Box::new(e),
-            outputs: format!(
-                "the outputs of the {} pairs finished were written to {}",
-                results.motions.len(),
-                opts.out.display()
-            ),
+            outputs: f.description(),
         }),
-        None if stop.is_requested() => Err(Error::Interrupted(format!(
-            "the outputs of the {} pairs finished were written to {}",
-            results.motions.len(),
-            opts.out.display()
-        ))),
+        None if stop.is_requested() => Err(Error::Interrupted(f.description())),
         None => Ok(RunSummary {
             results,
             files,
