@@ -46,16 +46,23 @@ def node(ray: str, log: Path, *args: str) -> subprocess.Popen:
                             stderr=subprocess.STDOUT)
 
 
-def wait_for_nodes(python: str, count: int, work: Path) -> None:
+def wait_for_nodes(python: str, count: int, work: Path, starting=None) -> bool:
+    """Whether `count` nodes are alive within 120 s; False at once when `starting` (the node
+    being started) ended first."""
     probe = (
         "import ray; ray.init(address='127.0.0.1:%d', log_to_driver=False); "
         "print(sum(n['Alive'] for n in ray.nodes()))" % PORT
     )
-    for _ in range(60):
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
         r = subprocess.run([python, "-c", probe], text=True, capture_output=True)
         if r.returncode == 0 and r.stdout.strip().splitlines()[-1:] == [str(count)]:
-            return
+            return True
+        if starting is not None and starting.poll() is not None:
+            return False
         time.sleep(2)
+    if starting is not None:
+        return False
     logs = "".join(f"--- {p.name}\n{p.read_text()[-3000:]}" for p in sorted(work.glob("*.log")))
     raise SystemExit(f"the cluster did not reach {count} nodes:\n{logs}")
 
@@ -74,10 +81,17 @@ def start_cluster(python: str, work: Path, nodes: list) -> float:
     nodes.append(node(ray, work / "head.log", "--head", f"--port={PORT}", "--num-cpus=0",
                       "--num-gpus=0", "--include-dashboard=false", "--disable-usage-stats"))
     wait_for_nodes(python, 1, work)
+    # One worker node at a time: two starting together on one address can time out (seen
+    # once in CI). A node whose `ray start` ended before it joined is started once more.
     for k in range(2):
-        nodes.append(node(ray, work / f"worker{k}.log", f"--address=127.0.0.1:{PORT}",
-                          "--num-cpus=1", "--num-gpus=0"))
-    wait_for_nodes(python, 3, work)
+        for attempt in range(2):
+            log = work / f"worker{k}-{attempt}.log"
+            nodes.append(node(ray, log, f"--address=127.0.0.1:{PORT}", "--num-cpus=1",
+                              "--num-gpus=0"))
+            if wait_for_nodes(python, k + 2, work, nodes[-1]):
+                break
+        else:
+            raise SystemExit(f"worker node {k} did not join the cluster:\n{log.read_text()[-3000:]}")
     return time.monotonic() - started
 
 
