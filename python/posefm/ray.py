@@ -174,11 +174,15 @@ class Worker:
 
     def ask(self, request: Dict[str, Any]) -> Dict[str, Any]:
         """The answer of ``posefm batch`` to `request`; a batch process that died (a crash, the
-        OOM killer) is started again for the next request."""
+        OOM killer) is started again for the next request. The request's ``out`` folder is
+        emptied first: a retry must not inherit what a killed attempt half wrote there."""
         if self.batch.poll() is not None:
             self.batch = self._start()
         self.asked += 1
         request = dict(request, id=self.asked)
+        out = request.pop("out", None)
+        if out:
+            shutil.rmtree(out, ignore_errors=True)
         assert self.batch.stdin and self.batch.stdout
         try:
             self.batch.stdin.write(json.dumps(request) + "\n")
@@ -294,7 +298,9 @@ class Job:
             else:
                 folder = self.work / seq.name / "whole"
                 items.append(Item(seq.name, self._run_args(seq, folder), folder))
-        replies = self._ask_all([{"args": i.args} for i in items], [i.label() for i in items])
+        replies = self._ask_all(
+            [{"args": i.args, "out": str(i.folder)} for i in items], [i.label() for i in items]
+        )
         # Sequences whose runs all finished: chunks merged, then the folder moved into place.
         merges: List[Sequence] = []
         for seq in todo:
@@ -318,7 +324,8 @@ class Job:
         merged = self._ask_all(
             [
                 {"args": ["merge", str(self.work / s.name / "merged")]
-                 + [str(i.folder) for i in items if i.sequence == s.name]}
+                 + [str(i.folder) for i in items if i.sequence == s.name],
+                 "out": str(self.work / s.name / "merged")}
                 for s in merges
             ],
             [f"{s.name}: merging {outcomes[s.name].chunks} chunks" for s in merges],

@@ -175,6 +175,12 @@ def main() -> int:
     try:
         cluster_s = start_cluster(python, work, nodes)
         out = work / "out"
+        # What an earlier job killed mid-write leaves in the work folders (a stray temporary
+        # file, a torn output): every attempt must start from an empty folder.
+        for stale in ["seq-a/whole/.covariances.csv.1-1.tmp", "seq-a/whole/motions.csv",
+                      "seq-b/chunk-0001/.samples.csv.1-2.tmp", "seq-b/merged/run.json"]:
+            (out / ".posefm-ray" / stale).parent.mkdir(parents=True, exist_ok=True)
+            (out / ".posefm-ray" / stale).write_text("torn")
         code, lines, killed = job(python, posefm, manifest, out, kill=True)
         assert code == 1, f"exit {code}: the missing folder must fail the job"
         assert killed is not None, "no worker was killed"
