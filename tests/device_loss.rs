@@ -97,7 +97,9 @@ fn a_recovering_stream_gives_the_uninterrupted_motions() {
         (true, 2, submit(1), 1),
         (true, 2, readback(3), 3),
     ];
-    for (pipelined, at, fault, recoveries) in table {
+    // Each row on a device of its own, side by side: a row's engine builds and recoveries
+    // are host work on one core.
+    common::side_by_side(table.to_vec(), |(pipelined, at, fault, recoveries)| {
         let what = format!("pipelined {pipelined}, {fault:?} before frame {at}");
         let (got, made) =
             run(&weights, pipelined, Some((at, fault))).unwrap_or_else(|e| panic!("{what}: {e}"));
@@ -106,7 +108,7 @@ fn a_recovering_stream_gives_the_uninterrupted_motions() {
             got, want,
             "{what}: the motions differ from the uninterrupted run's"
         );
-    }
+    });
 }
 
 /// A lost device at the end of a pipelined stream (the last pair in flight) is recovered too.

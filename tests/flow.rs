@@ -14,11 +14,11 @@ use posefm::{Engine, SamplerConfig};
 #[test]
 fn flow_network_matches_pytorch_reference() {
     let weights = posefm::synth::synth_weights(ModelKind::PoseFm, 7);
-    for kernels in kernel_choices(&ctx()) {
+    common::side_by_side(kernel_choices(&ctx()), |kernels| {
         let mut ctx = ctx();
         ctx.kernels = kernels;
         check_flow(Engine::new(ctx, &weights, SamplerConfig::default()).unwrap());
-    }
+    });
 }
 
 /// The flow with every convolution on cooperative matrices (`Precision::F16Matrix`, where the

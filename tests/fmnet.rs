@@ -60,9 +60,7 @@ fn intrinsics_layer_matches_reference() {
 
 #[test]
 fn encoder_and_ode_from_flow_match_reference() {
-    for kernels in common::kernel_choices(&ctx()) {
-        check_encoder_and_ode(kernels);
-    }
+    common::side_by_side(common::kernel_choices(&ctx()), check_encoder_and_ode);
 }
 
 /// The encoder and the ODE from the golden flow with `kernels`.
@@ -148,9 +146,7 @@ fn vector_field_evaluations_match_reference() {
 
 #[test]
 fn tartanvo_regression_matches_reference() {
-    for kernels in common::kernel_choices(&ctx()) {
-        check_tartanvo(kernels);
-    }
+    common::side_by_side(common::kernel_choices(&ctx()), check_tartanvo);
 }
 
 /// TartanVO's encoder and regression heads from the golden flow with `kernels`.
@@ -328,7 +324,8 @@ fn every_kernel_set_gives_the_reference_samples() {
     let weights = synth::synth_weights(ModelKind::PoseFm, 7);
     let a = Image::load(&repo("tests/data/frame0.png")).unwrap();
     let b = Image::load(&repo("tests/data/frame1.png")).unwrap();
-    for kernels in common::kernel_choices(&ctx()).into_iter().skip(1) {
+    let others = common::kernel_choices(&ctx()).split_off(1);
+    common::side_by_side(others, |kernels| {
         let mut ctx = ctx();
         ctx.kernels = kernels;
         let mut engine = Engine::new(ctx, &weights, given_x0(&g)).unwrap();
@@ -339,7 +336,7 @@ fn every_kernel_set_gives_the_reference_samples() {
             kernels.conv_name()
         );
         assert!(report(&name, &normalised(&pair), &g["samples"].1) <= 1e-4);
-    }
+    });
 }
 
 /// With f16-stored conv weights the whole pipeline stays near the float64 reference; the errors

@@ -593,19 +593,23 @@ fn matrix_convs_match_the_f16_operand_reference() {
 
 #[test]
 fn kernels_match_pytorch_reference() {
-    let checks = [ShaderChecks::Trusted, ShaderChecks::All].map(|shader_checks| {
-        let options = Options {
-            shader_checks,
-            ..common::options()
-        };
-        let ctx = Context::with_options(&options).unwrap();
-        println!(
-            "adapter: {}, shader checks: {}",
-            ctx.gpu.describe(),
-            shader_checks.name()
-        );
-        every_case(ctx)
-    });
+    // The two passes side by side, each on a device of its own.
+    let checks = common::side_by_side(
+        vec![ShaderChecks::Trusted, ShaderChecks::All],
+        |shader_checks| {
+            let options = Options {
+                shader_checks,
+                ..common::options()
+            };
+            let ctx = Context::with_options(&options).unwrap();
+            println!(
+                "adapter: {}, shader checks: {}",
+                ctx.gpu.describe(),
+                shader_checks.name()
+            );
+            every_case(ctx)
+        },
+    );
     let mut failures = Vec::new();
     for (report, checks) in checks.iter().zip(["no", "all"]) {
         failures.extend(
@@ -615,7 +619,9 @@ fn kernels_match_pytorch_reference() {
                 .map(|f| format!("{f} ({checks} checks)")),
         );
     }
-    let [trusted, all] = checks.map(|r| r.outputs);
+    let [trusted, all] = <[Report; 2]>::try_from(checks)
+        .unwrap_or_else(|_| unreachable!("two passes"))
+        .map(|r| r.outputs);
     assert_eq!(trusted.len(), all.len());
     for ((name, a), (_, b)) in trusted.iter().zip(&all) {
         let differ = a

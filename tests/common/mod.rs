@@ -63,6 +63,27 @@ pub fn options() -> Options {
     Options::from_vars(|name| std::env::var(name).ok()).expect("POSEFM_* variables")
 }
 
+/// `check(item)` for every item, side by side on threads of their own, the results in the
+/// items' order; a panic in one is raised again as it was. lavapipe and SwiftShader compile a
+/// pipeline on the calling thread, so a cold shader cache is compiled on every core, not one
+/// (tests/kernels.rs: 224 s cold one after the other, 115 s side by side, on 2 cores).
+pub fn side_by_side<T: Send, R: Send>(items: Vec<T>, check: impl Fn(T) -> R + Sync) -> Vec<R> {
+    std::thread::scope(|s| {
+        let check = &check;
+        let running: Vec<_> = items
+            .into_iter()
+            .map(|item| s.spawn(move || check(item)))
+            .collect();
+        running
+            .into_iter()
+            .map(|t| {
+                t.join()
+                    .unwrap_or_else(|panic| std::panic::resume_unwind(panic))
+            })
+            .collect()
+    })
+}
+
 /// Every kernel choice the adapter runs, default first: the CPU set with and without Winograd,
 /// and the portable set; only the context's own where POSEFM_KERNELS names a set (CI runs the
 /// slowest goldens on SwiftShader for one set).
