@@ -17,8 +17,10 @@ bindgen="${CARGO_HOME:-$HOME/.cargo}/bin/wasm-bindgen"
 if [ "$("$bindgen" --version 2>/dev/null)" != "wasm-bindgen $version" ]; then
   echo "web/build.sh: installing wasm-bindgen-cli $version" >&2
   # --force: cargo may list it as installed while its binary is gone. Only the wasm-bindgen
-  # program, without the test runner's TLS (its default feature): 132 s on 2 cores, not 166.
-  cargo install -q --force wasm-bindgen-cli --version "$version" --no-default-features \
+  # program, without the test runner's TLS (its default feature), and unoptimised: it writes
+  # the same files in 1.3 s instead of 0.4, and builds in 56 s on 2 cores instead of 132.
+  CARGO_PROFILE_RELEASE_OPT_LEVEL=0 CARGO_PROFILE_RELEASE_DEBUG=0 \
+    cargo install -q --force wasm-bindgen-cli --version "$version" --no-default-features \
     --bin wasm-bindgen
 fi
 # CARGO_TARGET_DIR, where given, keeps the wasm32 build (CI keeps it across clean clones).
