@@ -15,7 +15,27 @@ use super::RunOptions;
 /// The engine of the last run, for the next one.
 #[derive(Default)]
 pub struct Engines {
-    kept: Option<(Key, Arc<Weights>, Engine)>,
+    kept: Option<(Key, Loaded, Engine)>,
+}
+
+/// A weights file as it was read: its tensors, and its size and FNV-1a hash for run.json (the
+/// bytes the engine was built from, hashed once however many runs it serves).
+#[derive(Clone)]
+pub(super) struct Loaded {
+    pub weights: Arc<Weights>,
+    pub bytes: usize,
+    pub fnv1a64: u64,
+}
+
+impl Loaded {
+    fn read(path: &std::path::Path) -> Result<Self> {
+        let bytes = crate::io::read_file(path, crate::io::MAX_WEIGHTS_BYTES, "a weights file")?;
+        Ok(Loaded {
+            weights: Arc::new(Weights::parse(&bytes, path)?),
+            bytes: bytes.len(),
+            fnv1a64: crate::synth::fnv1a64(&bytes),
+        })
+    }
 }
 
 /// What makes two runs' engines the same: the weights file as it is on disk (its path, size and
@@ -50,20 +70,20 @@ impl Engines {
     pub(super) fn take(&mut self, opts: &RunOptions) -> Result<Taken> {
         let key = Key::of(opts);
         match self.kept.take() {
-            Some((kept, weights, engine)) if key.as_ref() == Some(&kept) => Ok(Taken {
+            Some((kept, loaded, engine)) if key.as_ref() == Some(&kept) => Ok(Taken {
                 key,
-                weights,
+                loaded,
                 engine,
                 reused: true,
             }),
             _ => {
-                let weights = Arc::new(Weights::load(&opts.weights)?);
-                weights.check_odometry(&opts.weights)?;
+                let loaded = Loaded::read(&opts.weights)?;
+                loaded.weights.check_odometry(&opts.weights)?;
                 let ctx = Context::with_options(&opts.gpu)?;
-                let engine = Engine::new(ctx, &weights, opts.sampler.clone())?;
+                let engine = Engine::new(ctx, &loaded.weights, opts.sampler.clone())?;
                 Ok(Taken {
                     key,
-                    weights,
+                    loaded,
                     engine,
                     reused: false,
                 })
@@ -73,11 +93,11 @@ impl Engines {
 
     /// Keeps a run's engine for the next run with the same options, unless its device was
     /// lost or replaced on the way (a fresh engine would open the adapter asked for).
-    pub(super) fn keep(&mut self, key: Option<Key>, weights: Arc<Weights>, odometry: Odometry) {
+    pub(super) fn keep(&mut self, key: Option<Key>, loaded: Loaded, odometry: Odometry) {
         let healthy = odometry.recoveries().is_empty();
         let engine = odometry.into_engine();
         self.kept = match (key, healthy && engine.ctx.gpu.lost().is_none()) {
-            (Some(key), true) => Some((key, weights, engine)),
+            (Some(key), true) => Some((key, loaded, engine)),
             _ => None,
         };
     }
@@ -86,7 +106,7 @@ impl Engines {
 /// What [`Engines::take`] gives a run.
 pub(super) struct Taken {
     pub key: Option<Key>,
-    pub weights: Arc<Weights>,
+    pub loaded: Loaded,
     pub engine: Engine,
     pub reused: bool,
 }

@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 
 use serde_json::{json, Value};
 
+use super::engines::Loaded;
 use super::files::write_outputs;
 use super::{PairScale, Results, RunOptions, ScaleChoice};
 use crate::error::{Error, Result};
@@ -21,7 +22,6 @@ use crate::io::sequence::BagMessage;
 use crate::io::trajectory::{self, TrajFormat};
 use crate::io::write_atomic;
 use crate::model::sampler::InitialSamples;
-use crate::Weights;
 
 /// The file of a run's folder that says what made it.
 pub const RECORD: &str = "run.json";
@@ -31,8 +31,7 @@ const SAME_IN_EVERY_CHUNK: [&str; 6] = ["name", "model", "weights", "sampler", "
 
 /// run.json of a run: the sequence's name, the model, the weights file (its bytes and their
 /// FNV-1a hash, so that a copy elsewhere matches), the sampler, the scale and the stride.
-pub(super) fn record(opts: &RunOptions, weights: &Weights, name: &str) -> Result<String> {
-    let bytes = std::fs::read(&opts.weights).map_err(|e| Error::io(&opts.weights, e))?;
+pub(super) fn record(opts: &RunOptions, loaded: &Loaded, name: &str) -> String {
     let x0 = match &opts.sampler.init {
         InitialSamples::Seed(seed) => json!({ "seed": seed }),
         InitialSamples::Given(x0) => {
@@ -43,11 +42,11 @@ pub(super) fn record(opts: &RunOptions, weights: &Weights, name: &str) -> Result
     let record = json!({
         "posefm": env!("CARGO_PKG_VERSION"),
         "name": name,
-        "model": weights.model.name(),
+        "model": loaded.weights.model.name(),
         "weights": {
             "file": opts.weights.display().to_string(),
-            "bytes": bytes.len(),
-            "fnv1a64": format!("{:016x}", crate::synth::fnv1a64(&bytes)),
+            "bytes": loaded.bytes,
+            "fnv1a64": format!("{:016x}", loaded.fnv1a64),
         },
         "sampler": { "samples": opts.sampler.samples, "steps": opts.sampler.num_t, "x0": x0 },
         "scale": match &opts.scale {
@@ -57,7 +56,7 @@ pub(super) fn record(opts: &RunOptions, weights: &Weights, name: &str) -> Result
         },
         "stride": opts.stride,
     });
-    Ok(format!("{record:#}\n"))
+    format!("{record:#}\n")
 }
 
 /// A chunk's folder, read back.

@@ -440,7 +440,7 @@ pub fn run_with(
     let flow_dir = check_output_dirs(&opts.out, opts.save_flow, opts.odometry_out.as_deref())?;
     let engines::Taken {
         key,
-        weights,
+        loaded,
         mut engine,
         reused,
     } = engines.take(opts)?;
@@ -450,7 +450,7 @@ pub fn run_with(
                 .into(),
         ));
     }
-    let record = merge::record(opts, &weights, &seq.name)?;
+    let record = merge::record(opts, &loaded, &seq.name);
     engine.set_undistort_fov(opts.undistort_fov);
     let device = match engine.ctx.kernels.precision {
         crate::gpu::Precision::F32 => engine.ctx.gpu.describe(),
@@ -464,7 +464,7 @@ pub fn run_with(
     let mut odometry = engine.odometry(intrinsics);
     // Only a recovering stream keeps the weights, to rebuild from.
     if let Some(policy) = &opts.recovery {
-        odometry.recover(policy.clone(), weights.clone())?;
+        odometry.recover(policy.clone(), loaded.weights.clone())?;
     }
     let start = Instant::now();
     let n = seq.frames.len();
@@ -590,7 +590,7 @@ pub fn run_with(
         Some(Error::Gpu(_) | Error::DeviceLost(_) | Error::OutOfMemory(_))
     );
     if !gpu_failed {
-        engines.keep(key, weights, odometry);
+        engines.keep(key, loaded, odometry);
     }
     if stopped.is_none() && interrupted() {
         // Interrupted during the last frame: everything was done, but the user asked to stop.
