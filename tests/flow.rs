@@ -4,21 +4,19 @@
 
 mod common;
 
-use common::{ctx, errors, golden, kernel_choices, repo};
+use common::{ctx, errors, golden, repo};
 use posefm::io::image::Image;
 use posefm::ModelKind;
 use posefm::{Engine, SamplerConfig};
 
-/// Every kernel set the adapter runs (the CPU set with and without Winograd, the GPU set, the
-/// portable set).
+/// The adapter's default kernels through `Engine::flow`. The flow of every other kernel set the
+/// adapter runs (the CPU set with and without Winograd, the GPU set, the portable set) is
+/// checked against the same golden where tests/fmnet.rs samples a pair with each
+/// (`every_kernel_set_gives_the_reference_samples`), from the same forward.
 #[test]
 fn flow_network_matches_pytorch_reference() {
     let weights = posefm::synth::synth_weights(ModelKind::PoseFm, 7);
-    common::side_by_side(kernel_choices(&ctx()), |kernels| {
-        let mut ctx = ctx();
-        ctx.kernels = kernels;
-        check_flow(Engine::new(ctx, &weights, SamplerConfig::default()).unwrap());
-    });
+    check_flow(Engine::new(ctx(), &weights, SamplerConfig::default()).unwrap());
 }
 
 /// The flow with every convolution on cooperative matrices (`Precision::F16Matrix`, where the

@@ -317,7 +317,9 @@ fn pipelined_stream_gives_the_same_motions() {
     assert!(err.contains("call finish() before push()"), "{err}");
 }
 
-/// The samples of a pair from the images with every other kernel set the adapter runs.
+/// The flow (every pyramid level) and the samples of a pair from the images with every other
+/// kernel set the adapter runs (the default set's: [`sampled_pair_matches_reference`]); the
+/// only whole-network flow golden of those sets (tests/flow.rs checks the default set's).
 #[test]
 fn every_kernel_set_gives_the_reference_samples() {
     let g = golden("tests/golden/fmnet.safetensors");
@@ -331,10 +333,13 @@ fn every_kernel_set_gives_the_reference_samples() {
         let mut engine = Engine::new(ctx, &weights, given_x0(&g)).unwrap();
         let pair = engine.estimate(&a, &b, &k()).unwrap();
         let name = format!(
-            "samples from images, {} kernels ({} convolutions)",
+            "{} kernels ({} convolutions)",
             kernels.set.name(),
             kernels.conv_name()
         );
+        println!("{name}:");
+        common::assert_flow_is_the_golden(&engine);
+        let name = format!("samples from images, {name}");
         assert!(report(&name, &normalised(&pair), &g["samples"].1) <= 1e-4);
     });
 }
