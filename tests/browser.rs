@@ -89,7 +89,8 @@ fn page_gives_the_cli_samples() {
     let outcome = page(&tmp.0, &query);
     assert_eq!(outcome["state"], "done", "{outcome:#}");
     // The query's inputs are shown in the form; the rate below one frame a second is seconds
-    // per pair; the GPU stages are said to be unmeasured; no request of the page fails.
+    // per pair; the GPU stages are timed or said to be unavailable; no request of the page
+    // fails.
     let form = &outcome["form"];
     assert_eq!(
         (
@@ -114,8 +115,11 @@ fn page_gives_the_cli_samples() {
         "{progress}"
     );
     assert!(!progress.contains("0.00 FPS"), "{progress}");
+    let stages = outcome["stages"].as_str().unwrap();
     assert!(
-        outcome["stages"].as_str().unwrap().contains("GPU stages"),
+        stages.contains("GPU stages (median per pair, timestamp queries)")
+            || stages
+                .contains("unavailable, this browser's WebGPU adapter has no timestamp queries"),
         "{outcome:#}"
     );
     let failed: Vec<&Value> = (outcome["console"].as_array().unwrap().iter())
@@ -123,6 +127,19 @@ fn page_gives_the_cli_samples() {
         .collect();
     assert!(failed.is_empty(), "{failed:?}");
     let result: Value = serde_json::from_str(outcome["result"].as_str().unwrap()).unwrap();
+    // Timed: every stage of the engine's submission, each a time, and the table shows them.
+    if let Some(gpu) = result["gpu_ms"].as_object() {
+        let names: Vec<&str> = gpu.keys().map(|k| k.as_str()).collect();
+        assert_eq!(names.len(), posefm::engine::STAGES.len(), "{gpu:?}");
+        for stage in posefm::engine::STAGES {
+            let ms = gpu[stage].as_f64().unwrap_or(-1.0);
+            assert!(ms >= 0.0 && ms.is_finite(), "{stage}: {ms} ms");
+        }
+        assert!(stages.contains("GPU: flow decoder"), "{stages}");
+    } else {
+        assert!(result["gpu_ms"].is_null(), "{result:#}");
+        assert!(stages.contains("unavailable"), "{stages}");
+    }
     let set = match result["kernels"].as_str().unwrap() {
         "gemm" => "gpu",
         "winograd" | "subgroup" => "cpu",
@@ -164,9 +181,9 @@ fn page_gives_the_cli_samples() {
         }
     }
     println!(
-        "page on {} ({} kernels): {} pairs, {:.2} s per pair, {:.1} s in all; max |page - CLI --kernels {set}| / pose_std = {max_diff:.3e}; ms per stage {}",
+        "page on {} ({} kernels): {} pairs, {:.2} s per pair, {:.1} s in all; max |page - CLI --kernels {set}| / pose_std = {max_diff:.3e}; ms per stage {}; GPU ms per stage {}",
         result["adapter"], result["kernels"], motions.len(), result["seconds_per_pair"].as_f64().unwrap(),
-        result["seconds_total"].as_f64().unwrap(), result["ms"]
+        result["seconds_total"].as_f64().unwrap(), result["ms"], result["gpu_ms"]
     );
     assert!(max_diff <= 1e-4, "{max_diff}");
 }

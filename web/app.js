@@ -181,8 +181,7 @@ const median = xs => {
   return s.length ? (s.length % 2 ? s[(s.length - 1) / 2] : (s[s.length / 2 - 1] + s[s.length / 2]) / 2) : NaN;
 };
 
-// What each stage of a frame is (the page has only the CPU's clock: WebGPU's timestamps are
-// behind a flag).
+// What each stage of a frame is, by the CPU's clock.
 const STAGE_NAMES = {
   read: 'read (file or fetch)',
   decode: 'decode (PNG/JPEG, in wasm)',
@@ -191,14 +190,25 @@ const STAGE_NAMES = {
   readback: 'GPU work and readback (the wait)',
 };
 
-// The GPU's own stages (pyramid, decoder, encoder, sampler) need timestamp queries, which the
-// page's engine does not record: said so in the table, beside the CPU clock's stages.
-const GPU_STAGES = 'GPU stages (pyramid, flow decoder, FMNet, sampler): not measured on the web (timestamp queries are not wired into the page; posefm bench gives them natively)';
+// The GPU's own stages of a pair, by its timestamps (where the adapter has timestamp queries):
+// the engine's five compute passes.
+const GPU_STAGE_NAMES = {
+  preprocess: 'GPU: preprocess (resize, normalise)',
+  pyramid: 'GPU: feature pyramid',
+  decoder: 'GPU: flow decoder (cost volumes)',
+  encoder: 'GPU: FMNet encoder',
+  sampler: 'GPU: sampler (the ODE)',
+};
+const NO_GPU_STAGES = 'GPU stages (preprocess, pyramid, flow decoder, FMNet encoder, sampler): unavailable, this browser\'s WebGPU adapter has no timestamp queries (posefm bench gives them natively)';
 
-function showStages(stages) {
-  const rows = Object.entries(stages).map(([name, ms]) => `<tr><th>${STAGE_NAMES[name]}</th><td>${median(ms).toFixed(1)} ms</td></tr>`);
-  $('stages').innerHTML = '<tr><th>stage (median per frame, CPU clock)</th><td></td></tr>' + rows.join('') +
-    `<tr><th colspan="2">${GPU_STAGES}</th></tr>`;
+function showStages(stages, gpuStages) {
+  const row = (names) => ([name, ms]) => `<tr><th>${names[name] ?? name}</th><td>${median(ms).toFixed(1)} ms</td></tr>`;
+  const gpu = Object.entries(gpuStages);
+  $('stages').innerHTML = '<tr><th>stage (median per frame, CPU clock)</th><td></td></tr>' +
+    Object.entries(stages).map(row(STAGE_NAMES)).join('') +
+    (gpu.length
+      ? '<tr><th>GPU stages (median per pair, timestamp queries)</th><td></td></tr>' + gpu.map(row(GPU_STAGE_NAMES)).join('')
+      : `<tr><th colspan="2">${NO_GPU_STAGES}</th></tr>`);
 }
 
 // The rate of a run: frames per second, or seconds per pair below one frame a second.
@@ -267,6 +277,7 @@ async function run(inputs) {
     lastSession = session;
     $('device').textContent = `${browserAdapter || session.adapter}, ${session.kernels} kernels`;
     const stages = { read: [], decode: [], upload: [], submit: [], readback: [] };
+    const gpuStages = {};
     const start = performance.now();
     let first = null;
     for (const [i, frame] of frames.entries()) {
@@ -286,6 +297,7 @@ async function run(inputs) {
       if (json) {
         const motion = JSON.parse(json);
         for (const [k, ms] of Object.entries(motion.ms)) stages[k].push(ms);
+        for (const [k, ms] of Object.entries(motion.gpu_ms ?? {})) (gpuStages[k] ??= []).push(ms);
         console.log(`pair ${motion.pair}: ${JSON.stringify(motion.ms)} ms`);
         const plot = JSON.parse(session.plot_json());
         drawTopView($('top-view'), plot);
@@ -296,7 +308,7 @@ async function run(inputs) {
       $('progress').value = (i + 1) / frames.length;
       $('progress-text').textContent = `frame ${i + 1} of ${frames.length}` +
         (pairs > 0 && seconds > 0 ? `, ${rate(pairs, seconds)}` : '');
-      showStages(stages);
+      showStages(stages, gpuStages);
     }
     const pairs = JSON.parse(session.motions_json());
     const result = {
@@ -306,6 +318,9 @@ async function run(inputs) {
       seconds_per_pair: pairs.length ? (performance.now() - first) / 1e3 / pairs.length : null,
       seconds_total: (performance.now() - start) / 1e3,
       ms: Object.fromEntries(Object.entries(stages).map(([k, v]) => [k, median(v)])),
+      gpu_ms: Object.keys(gpuStages).length
+        ? Object.fromEntries(Object.entries(gpuStages).map(([k, v]) => [k, median(v)]))
+        : null,
       motions: pairs,
     };
     $('result').textContent = JSON.stringify(result);

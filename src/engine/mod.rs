@@ -590,8 +590,13 @@ impl Engine {
 
     /// GPU milliseconds per stage of the last submission (empty without timing).
     pub fn stage_times(&mut self) -> Result<Vec<(String, f64)>> {
+        pollster::block_on(self.stage_times_async())
+    }
+
+    /// [`Engine::stage_times`] without blocking.
+    pub async fn stage_times_async(&mut self) -> Result<Vec<(String, f64)>> {
         match &mut self.timer {
-            Some(t) => t.read(&self.ctx.gpu),
+            Some(t) => t.read_async(&self.ctx.gpu).await,
             None => Ok(Vec::new()),
         }
     }

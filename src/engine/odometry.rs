@@ -301,6 +301,11 @@ impl Odometry {
         self.engine.stage_times()
     }
 
+    /// [`Odometry::stage_times`] without blocking.
+    pub async fn stage_times_async(&mut self) -> Result<Vec<(String, f64)>> {
+        self.engine.stage_times_async().await
+    }
+
     /// CPU milliseconds of the last frame's upload and readback.
     pub fn last_cpu_ms(&self) -> (f64, f64) {
         self.engine.cpu_ms

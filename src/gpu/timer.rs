@@ -73,20 +73,16 @@ impl Timer {
 
     /// (label, milliseconds) of every timed pass since the last read; waits for the GPU.
     pub fn read(&mut self, gpu: &Gpu) -> Result<Vec<(String, f64)>> {
+        pollster::block_on(self.read_async(gpu))
+    }
+
+    /// [`Timer::read`] without blocking (the web's way: the browser maps the buffer).
+    pub async fn read_async(&mut self, gpu: &Gpu) -> Result<Vec<(String, f64)>> {
         let n = 2 * self.labels.len();
         if n == 0 {
             return Ok(Vec::new());
         }
-        let (tx, rx) = std::sync::mpsc::channel();
-        self.readback
-            .slice(..8 * n as u64)
-            .map_async(wgpu::MapMode::Read, move |r| {
-                let _ = tx.send(r);
-            });
-        gpu.wait()?;
-        rx.recv()
-            .map_err(|_| Error::Gpu("timestamp readback never answered".into()))?
-            .map_err(|e| Error::Gpu(format!("timestamp readback: {e}")))?;
+        super::mapping::map_read(gpu, self.readback.slice(..8 * n as u64), None).await?;
         let ticks: Vec<u64> = {
             let view = self
                 .readback

@@ -48,6 +48,8 @@ enum State {
 
 struct Stream {
     state: State,
+    /// Whether each pair's GPU stages are timed (the adapter has timestamp queries).
+    timed: bool,
     camera: CameraFile,
     /// Each pushed frame's name; frame 0's size.
     names: Vec<String>,
@@ -112,10 +114,13 @@ impl Session {
         let ctx = Context::open(&options).await.map_err(js_error)?;
         let adapter = ctx.gpu.describe();
         let kernels = ctx.kernels.conv_name().to_string();
-        let engine = Engine::new(ctx, &weights, config).map_err(js_error)?;
+        let mut engine = Engine::new(ctx, &weights, config).map_err(js_error)?;
+        // GPU timestamps per stage where the browser's adapter has timestamp queries.
+        let timed = engine.enable_timing();
         Ok(Session {
             stream: Rc::new(RefCell::new(Stream {
                 state: State::Waiting(engine),
+                timed,
                 camera,
                 names: Vec::new(),
                 size: None,
@@ -294,6 +299,22 @@ impl Stream {
         let push_ms = start.elapsed().as_secs_f64() * 1e3;
         let motion = motion?;
         let (upload_ms, readback_ms) = odometry.last_cpu_ms();
+        // The GPU's own time per stage of this pair (preprocess .. sampler), or null. Read after
+        // every frame: the first frame's passes are timed too, and the timer holds one
+        // submission's.
+        let stages = match self.timed {
+            true => odometry.stage_times_async().await?,
+            false => Vec::new(),
+        };
+        let gpu_ms = match stages.is_empty() {
+            false => serde_json::Value::Object(
+                stages
+                    .into_iter()
+                    .map(|(stage, ms)| (stage, serde_json::json!(ms)))
+                    .collect(),
+            ),
+            true => serde_json::Value::Null,
+        };
         self.state = State::Streaming(odometry);
         self.names.push(name);
         self.size = Some(dims);
@@ -305,6 +326,7 @@ impl Stream {
                 json["ms"] = serde_json::json!({
                     "decode": decode_ms, "upload": upload_ms, "submit": submit_ms, "readback": readback_ms,
                 });
+                json["gpu_ms"] = gpu_ms;
                 self.motions.push(m);
                 JsValue::from_str(&json.to_string())
             }
