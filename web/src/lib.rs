@@ -48,8 +48,6 @@ enum State {
 
 struct Stream {
     state: State,
-    /// Whether each pair's GPU stages are timed (the adapter has timestamp queries).
-    timed: bool,
     camera: CameraFile,
     /// Each pushed frame's name; frame 0's size.
     names: Vec<String>,
@@ -116,11 +114,10 @@ impl Session {
         let kernels = ctx.kernels.conv_name().to_string();
         let mut engine = Engine::new(ctx, &weights, config).map_err(js_error)?;
         // GPU timestamps per stage where the browser's adapter has timestamp queries.
-        let timed = engine.enable_timing();
+        engine.enable_timing();
         Ok(Session {
             stream: Rc::new(RefCell::new(Stream {
                 state: State::Waiting(engine),
-                timed,
                 camera,
                 names: Vec::new(),
                 size: None,
@@ -299,13 +296,10 @@ impl Stream {
         let push_ms = start.elapsed().as_secs_f64() * 1e3;
         let motion = motion?;
         let (upload_ms, readback_ms) = odometry.last_cpu_ms();
-        // The GPU's own time per stage of this pair (preprocess .. sampler), or null. Read after
-        // every frame: the first frame's passes are timed too, and the timer holds one
-        // submission's.
-        let stages = match self.timed {
-            true => odometry.stage_times_async().await?,
-            false => Vec::new(),
-        };
+        // The GPU's own time per stage of this pair (preprocess .. sampler), or null (no
+        // timestamp queries). Read after every frame: the first frame's passes are timed too,
+        // and the timer holds one submission's.
+        let stages = odometry.stage_times_async().await?;
         let gpu_ms = match stages.is_empty() {
             false => serde_json::Value::Object(
                 stages
